@@ -1,0 +1,1 @@
+"""Input and output: frame sources, flight folders, result files (outside the flight core)."""

@@ -1,0 +1,166 @@
+"""Atomic file output: write to a temporary name, rename on success.
+
+A failed or interrupted run never leaves a half-written file that looks complete
+(``../shared/DESIGN.md``): :class:`AtomicFile` writes ``name.partial`` and renames
+it onto ``name`` only when its ``with`` block ends without an exception.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import shutil
+import tempfile
+from pathlib import Path
+from types import TracebackType
+from typing import IO, Any, Iterable, Sequence
+
+
+class AtomicFile:
+    """Context manager giving a text file that appears under ``path`` only on success.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> d = pathlib.Path(tempfile.mkdtemp())
+    >>> with AtomicFile(d / "a.txt") as f:
+    ...     _ = f.write("hello")
+    >>> (d / "a.txt").read_text()
+    'hello'
+    """
+
+    def __init__(self, path: str | os.PathLike[str], mode: str = "w", newline: str | None = "") -> None:
+        self.path = Path(path)
+        self.tmp = self.path.with_name(self.path.name + ".partial")
+        self.mode = mode
+        self.newline = newline if "b" not in mode else None
+        self._fh: IO[Any] | None = None
+
+    def __enter__(self) -> IO[Any]:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        if "b" in self.mode:
+            self._fh = open(self.tmp, self.mode)
+        else:
+            self._fh = open(self.tmp, self.mode, newline=self.newline, encoding="utf-8")
+        return self._fh
+
+    def __exit__(self, et: type[BaseException] | None, ev: BaseException | None, tb: TracebackType | None) -> None:
+        assert self._fh is not None
+        self._fh.close()
+        if et is None:
+            os.replace(self.tmp, self.path)
+        else:
+            self.tmp.unlink(missing_ok=True)
+
+
+class CsvSink:
+    """A CSV file written row by row, committed atomically by :meth:`close`.
+
+    Use :meth:`abort` (or leave the ``with`` block by an exception) to discard it.
+    """
+
+    def __init__(self, path: str | os.PathLike[str], header: Sequence[str]) -> None:
+        self._af = AtomicFile(path)
+        self._fh = self._af.__enter__()
+        self._w = csv.writer(self._fh, lineterminator="\n")
+        self._w.writerow(header)
+        self.header = tuple(header)
+        self.rows = 0
+
+    def write(self, row: Sequence[Any]) -> None:
+        self._w.writerow([_fmt(v) for v in row])
+        self.rows += 1
+
+    def writemany(self, rows: Iterable[Sequence[Any]]) -> None:
+        for r in rows:
+            self.write(r)
+
+    def close(self) -> None:
+        if self._fh is not None:
+            self._af.__exit__(None, None, None)
+            self._fh = None  # type: ignore[assignment]
+
+    def abort(self) -> None:
+        if self._fh is not None:
+            self._af.__exit__(RuntimeError, RuntimeError("abort"), None)
+            self._fh = None  # type: ignore[assignment]
+
+    def __enter__(self) -> "CsvSink":
+        return self
+
+    def __exit__(self, et: type[BaseException] | None, ev: BaseException | None, tb: TracebackType | None) -> None:
+        if et is None:
+            self.close()
+        else:
+            self.abort()
+
+
+def _fmt(v: Any) -> Any:
+    if isinstance(v, float):
+        return f"{v:.6g}" if abs(v) < 1e5 else f"{v:.9g}"
+    return v
+
+
+def write_json(path: str | os.PathLike[str], data: Any) -> None:
+    """Write JSON atomically (indent 2, sorted keys off, NaN written as null)."""
+    with AtomicFile(path) as f:
+        json.dump(_clean(data), f, indent=2)
+        f.write("\n")
+
+
+def write_csv(path: str | os.PathLike[str], header: Sequence[str], rows: Iterable[Sequence[Any]]) -> None:
+    """Write a whole CSV atomically."""
+    with CsvSink(path, header) as s:
+        s.writemany(rows)
+
+
+def _clean(obj: Any) -> Any:
+    import math
+
+    import numpy as np
+
+    if isinstance(obj, dict):
+        return {str(k): _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _clean(obj.tolist())
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, Path):
+        return str(obj)
+    return obj
+
+
+class StagedDir:
+    """Build a folder under a temporary name beside ``path``; move it into place on success.
+
+    Used for whole flight folders (``saa simulate``): an interrupted simulation leaves
+    no folder that looks complete. An existing target is replaced only on success.
+    """
+
+    def __init__(self, path: str | os.PathLike[str]) -> None:
+        self.path = Path(path)
+        self.tmp: Path | None = None
+
+    def __enter__(self) -> Path:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.tmp = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.", suffix=".partial", dir=self.path.parent))
+        return self.tmp
+
+    def __exit__(self, et: type[BaseException] | None, ev: BaseException | None, tb: TracebackType | None) -> None:
+        assert self.tmp is not None
+        if et is not None:
+            shutil.rmtree(self.tmp, ignore_errors=True)
+            return
+        if self.path.exists():
+            old = self.path.with_name(f".{self.path.name}.old")
+            shutil.rmtree(old, ignore_errors=True)
+            os.replace(self.path, old)
+            os.replace(self.tmp, self.path)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(self.tmp, self.path)

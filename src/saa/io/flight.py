@@ -1,0 +1,166 @@
+"""Flight folders (``../shared/DESIGN.md``): write them (simulator, recorders) and read truth.
+
+::
+
+    FLIGHT/
+      frames/000000.png ...   lossless 8-bit grey
+      meta.json               {"fps": ..., "hfov_deg": ..., "camera": {...}, ...}
+      state.csv               frame,time_s,roll_rad,pitch_rad,yaw_rad[,...]
+      truth.csv               frame,time_s,target_id,x,y,range_m[,...]
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable, Sequence
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from ..errors import InputError
+from .atomic import CsvSink, StagedDir, write_json
+
+TRUTH_REQUIRED = ("frame", "time_s", "target_id", "x", "y", "range_m")
+STATE_HEADER = ("frame", "time_s", "roll_rad", "pitch_rad", "yaw_rad")
+
+
+@dataclass(frozen=True)
+class Truth:
+    """Truth rows as parallel arrays (one row per target per frame).
+
+    ``x, y`` in raw-frame pixels; NaN when the target is outside the image.
+    ``extra`` holds further numeric columns (bearing_deg, snr, tcpa_s, visible, ...).
+    """
+
+    frame: NDArray[np.int64]
+    time_s: NDArray[np.float64]
+    target_id: NDArray[np.int64]
+    x: NDArray[np.float64]
+    y: NDArray[np.float64]
+    range_m: NDArray[np.float64]
+    extra: dict[str, NDArray[np.float64]] = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.frame)
+
+    def column(self, name: str) -> NDArray[np.float64]:
+        """A column by name, from the fixed ones or ``extra``."""
+        if name in self.extra:
+            return self.extra[name]
+        return np.asarray(getattr(self, name), dtype=float)
+
+    def select(self, mask: NDArray[np.bool_]) -> "Truth":
+        return Truth(self.frame[mask], self.time_s[mask], self.target_id[mask], self.x[mask],
+                     self.y[mask], self.range_m[mask], {k: v[mask] for k, v in self.extra.items()})
+
+    @classmethod
+    def empty(cls) -> "Truth":
+        z = np.zeros(0)
+        return cls(z.astype(np.int64), z, z.astype(np.int64), z, z, z, {})
+
+    @classmethod
+    def read(cls, path: str | Path) -> "Truth":
+        """Read ``truth.csv``; empty fields read as NaN (target out of view)."""
+        path = Path(path)
+        if path.is_dir():
+            path = path / "truth.csv"
+        if not path.is_file():
+            raise InputError(f"{path}: no truth file")
+        with open(path, newline="", encoding="utf-8") as fh:
+            rows = list(csv.reader(fh))
+        if not rows:
+            raise InputError(f"{path}: empty truth file")
+        header = [h.strip() for h in rows[0]]
+        missing = [c for c in TRUTH_REQUIRED if c not in header]
+        if missing:
+            raise InputError(f"{path}: missing column(s) {', '.join(missing)}")
+        data: dict[str, list[float]] = {h: [] for h in header}
+        for ln, row in enumerate(rows[1:], start=2):
+            if not row:
+                continue
+            if len(row) != len(header):
+                raise InputError(f"{path}: line {ln}: expected {len(header)} fields, got {len(row)}")
+            for h, c in zip(header, row):
+                c = c.strip()
+                try:
+                    data[h].append(float(c) if c not in ("", "nan", "NaN") else math.nan)
+                except ValueError:
+                    if h in TRUTH_REQUIRED:
+                        raise InputError(f"{path}: line {ln}: column {h}: not a number: {c!r}") from None
+                    data[h].append(math.nan)
+        arr = {h: np.asarray(v, dtype=float) for h, v in data.items()}
+        extra = {h: v for h, v in arr.items() if h not in TRUTH_REQUIRED}
+        return cls(arr["frame"].astype(np.int64), arr["time_s"], arr["target_id"].astype(np.int64),
+                   arr["x"], arr["y"], arr["range_m"], extra)
+
+
+class FlightWriter:
+    """Write a flight folder frame by frame; the folder appears only when complete.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib, numpy as np
+    >>> out = pathlib.Path(tempfile.mkdtemp()) / "f"
+    >>> with FlightWriter(out, meta={"fps": 10.0}) as fw:
+    ...     fw.add_frame(np.zeros((4, 6), np.uint8))
+    >>> sorted(p.name for p in out.iterdir())
+    ['frames', 'meta.json']
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        *,
+        meta: dict[str, Any],
+        state_extra: Sequence[str] = (),
+        truth_extra: Sequence[str] = (),
+        with_state: bool = False,
+        with_truth: bool = False,
+    ) -> None:
+        self.path = Path(path)
+        self.meta = meta
+        self._staged = StagedDir(self.path)
+        self.state_header = tuple(STATE_HEADER) + tuple(state_extra)
+        self.truth_header = tuple(TRUTH_REQUIRED) + tuple(truth_extra)
+        self.with_state = with_state
+        self.with_truth = with_truth
+        self.n = 0
+
+    def __enter__(self) -> "FlightWriter":
+        self.tmp = self._staged.__enter__()
+        (self.tmp / "frames").mkdir()
+        self.state = CsvSink(self.tmp / "state.csv", self.state_header) if self.with_state else None
+        self.truth = CsvSink(self.tmp / "truth.csv", self.truth_header) if self.with_truth else None
+        return self
+
+    def add_frame(self, image: NDArray[np.uint8]) -> None:
+        """Write the next frame as a lossless PNG (fast compression level)."""
+        if image.dtype != np.uint8 or image.ndim != 2:
+            raise ValueError("frames must be 2-D uint8")
+        ok = cv2.imwrite(str(self.tmp / "frames" / f"{self.n:06d}.png"), image, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+        if not ok:
+            raise OSError(f"{self.tmp}: cannot write frame {self.n}")
+        self.n += 1
+
+    def add_state(self, row: Iterable[Any]) -> None:
+        assert self.state is not None
+        self.state.write(list(row))
+
+    def add_truth(self, row: Iterable[Any]) -> None:
+        assert self.truth is not None
+        self.truth.write(list(row))
+
+    def __exit__(self, et: Any, ev: Any, tb: Any) -> None:
+        sinks = [s for s in (self.state, self.truth) if s is not None]
+        if et is None:
+            for s in sinks:
+                s.close()
+            write_json(self.tmp / "meta.json", {**self.meta, "n_frames": self.n})
+        else:
+            for s in sinks:
+                s.abort()
+        self._staged.__exit__(et, ev, tb)
