@@ -15,7 +15,10 @@ from .. import __version__
 from ..errors import InputError
 
 #: Subcommand modules, in the order shown by ``saa --help``.
-COMMANDS = ("run", "simulate", "evaluate", "study", "closedloop", "dataset", "bench", "demo", "calibrate", "stabilisation")
+COMMANDS = (
+    "run", "simulate", "evaluate", "study", "scenarios", "closedloop", "dataset",
+    "bench", "demo", "calibrate", "stabilisation",
+)
 
 
 class _Parser(argparse.ArgumentParser):
