@@ -1,0 +1,334 @@
+"""Scoring detections against boxed truth (the Halmstad clips) and summarising a dataset run.
+
+Definitions used throughout (the docs state them beside every table):
+
+* **Match rule.** A detection at ``(u, v)`` matches a labelled object with box centre
+  ``(cx, cy)`` and size ``w x h`` when it lies inside the box enlarged by ``margin_px`` on
+  every side, ``|u - cx| <= w/2 + margin`` and ``|v - cy| <= h/2 + margin``, or within
+  ``gate_px`` of the centre, ``hypot(u - cx, v - cy) <= gate``. The boxes of this dataset
+  are loose (a few-pixel target in a 14-31 px box), so the box, not its area, is the test.
+* **Detection probability** ``Pd``: over labelled (frame, object) pairs after the warm-up
+  (frames with ``time_s >= warmup_s``), the fraction with at least one matching detection.
+* **False detection**: a detection after the warm-up that matches no object of its frame.
+  ``fd_per_min`` counts them per minute of evaluated video (every false detection on every
+  frame counts).
+* **False alarm event**: false detections chained in space and time (within ``gate_px``
+  of the previous one, with gaps of at most ``event_gap_frames``) count as one event;
+  ``fa_per_min`` is events per minute. An event lasting ``>= sustained_s`` is *sustained*.
+* **Declaration delay**: time from the first labelled frame of a clip to the first frame
+  with a detection matching an object (NaN when never declared).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Iterable, Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ..errors import InputError
+from ..io.flight import Truth
+from ..io.halmstad import is_label_csv, labels_for_video, read_labels
+from ..validate import check_range
+
+
+def load_truth(path: str | Path, *, fps: float = 30.0) -> Truth:
+    """Truth from a flight folder / ``truth.csv``, a Halmstad label CSV or a Halmstad clip.
+
+    Parameters
+    ----------
+    path : str or Path
+        A flight folder or ``truth.csv`` (read by :meth:`Truth.read`); a Halmstad
+        ``<seq>_LABELS.csv`` (recognised by its header; box centres, ``box_w``/``box_h``
+        in ``extra``); or a Halmstad ``.mp4`` whose label file sits in the dataset layout.
+    fps : float
+        Frame rate for Halmstad labels (``time_s = frame / fps``).
+    """
+    p = Path(path)
+    if p.suffix.lower() == ".mp4":
+        lab = labels_for_video(p)
+        if lab is None:
+            raise InputError(f"{p}: no label CSV found in the dataset layout (labels_csv/<sensor>/)")
+        return read_labels(lab, fps=fps)
+    if is_label_csv(p):
+        return read_labels(p, fps=fps)
+    return Truth.read(p)
+
+
+@dataclass(frozen=True)
+class BoxMatchConfig:
+    """Box-aware match rule and the event definitions (see the module docstring)."""
+
+    margin_px: float = 8.0
+    gate_px: float = 15.0
+    warmup_s: float = 1.0
+    event_gap_frames: int = 5
+    sustained_s: float = 1.0
+
+    def __post_init__(self) -> None:
+        check_range("margin_px", self.margin_px, 0.0, 1e4)
+        check_range("gate_px", self.gate_px, 0.0, 1e4)
+        check_range("warmup_s", self.warmup_s, 0.0, 1e4)
+        check_range("event_gap_frames", self.event_gap_frames, 0, 10_000, integer=True)
+        check_range("sustained_s", self.sustained_s, 0.0, 1e4)
+
+
+def match_boxes(
+    det_xy: ArrayLike,
+    box_cxcywh: ArrayLike,
+    *,
+    margin_px: float = 8.0,
+    gate_px: float = 15.0,
+) -> NDArray[np.bool_]:
+    """Which detections match which boxes: ``(M boxes, N detections)`` bool.
+
+    Parameters
+    ----------
+    det_xy : (N, 2) float
+        Detections (x, y), 0-based pixels.
+    box_cxcywh : (M, 4) float
+        Box centre and size (cx, cy, w, h); a NaN size means "centre only" (gate test).
+    margin_px, gate_px : float
+        Enlargement of the box on every side, and radius around the centre.
+
+    Notes
+    -----
+    ``match[m, n] = (|u_n - cx_m| <= w_m/2 + margin and |v_n - cy_m| <= h_m/2 + margin)
+    or (u_n - cx_m)^2 + (v_n - cy_m)^2 <= gate^2``.
+
+    Examples
+    --------
+    >>> match_boxes([[10, 10], [30, 10]], [[12, 10, 4, 4]], margin_px=1, gate_px=0).tolist()
+    [[True, False]]
+    """
+    d = np.asarray(det_xy, dtype=float).reshape(-1, 2)
+    b = np.asarray(box_cxcywh, dtype=float).reshape(-1, 4)
+    dx = np.abs(d[None, :, 0] - b[:, None, 0])
+    dy = np.abs(d[None, :, 1] - b[:, None, 1])
+    hw = np.nan_to_num(b[:, 2:3] / 2.0, nan=-np.inf)
+    hh = np.nan_to_num(b[:, 3:4] / 2.0, nan=-np.inf)
+    in_box = (dx <= hw + margin_px) & (dy <= hh + margin_px)
+    in_gate = dx * dx + dy * dy <= gate_px * gate_px
+    return in_box | in_gate
+
+
+@dataclass(frozen=True)
+class ClipScore:
+    """Counts for one clip; sums over clips give the dataset table (see :func:`summarise`)."""
+
+    name: str
+    sensor: str = ""
+    cls: str = ""
+    n_frames: int = 0
+    eval_frames: int = 0
+    eval_s: float = 0.0
+    truth_pairs: int = 0
+    detected_pairs: int = 0
+    false_detections: int = 0
+    fa_events: int = 0
+    sustained_events: int = 0
+    declaration_delay_s: float = math.nan
+    extra: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def pd(self) -> float:
+        return self.detected_pairs / self.truth_pairs if self.truth_pairs else math.nan
+
+    def as_row(self) -> dict[str, object]:
+        row = {k: v for k, v in asdict(self).items() if k != "extra"}
+        row["pd"] = self.pd
+        row.update(self.extra)
+        return row
+
+
+def _boxes(truth: Truth) -> NDArray[np.float64]:
+    w = truth.extra.get("box_w", np.full(len(truth), np.nan))
+    h = truth.extra.get("box_h", np.full(len(truth), np.nan))
+    return np.column_stack([truth.x, truth.y, w, h]) if len(truth) else np.zeros((0, 4))
+
+
+def false_alarm_events(
+    frames: ArrayLike, xy: ArrayLike, *, gate_px: float, gap_frames: int
+) -> list[tuple[int, int, float, float]]:
+    """Chain false detections into events: ``[(first_frame, last_frame, x, y), ...]``.
+
+    A false detection joins the live event whose last position is nearest and within
+    ``gate_px`` and whose last frame is at most ``gap_frames + 1`` frames before; otherwise
+    it starts a new event. Events are returned in order of their first frame.
+
+    Examples
+    --------
+    >>> false_alarm_events([0, 1, 2, 9, 2], [[0, 0], [1, 0], [2, 0], [3, 0], [50, 50]],
+    ...                    gate_px=5, gap_frames=2)
+    [(0, 2, 2.0, 0.0), (2, 2, 50.0, 50.0), (9, 9, 3.0, 0.0)]
+    """
+    f = np.asarray(frames, dtype=np.int64).reshape(-1)
+    p = np.asarray(xy, dtype=float).reshape(-1, 2)
+    order = np.argsort(f, kind="stable")
+    live: list[list[float]] = []  # [first, last, x, y]
+    done: list[list[float]] = []
+    for i in order:
+        fi, (x, y) = int(f[i]), p[i]
+        still = []
+        for ev in live:
+            (still if fi - ev[1] <= gap_frames + 1 else done).append(ev)
+        live = still
+        best, best_d = None, gate_px
+        for ev in live:
+            dist = math.hypot(ev[2] - x, ev[3] - y)
+            if dist <= best_d and ev[1] < fi:
+                best, best_d = ev, dist
+        if best is None:
+            live.append([fi, fi, float(x), float(y)])
+        else:
+            best[1], best[2], best[3] = fi, float(x), float(y)
+    done.extend(live)
+    done.sort(key=lambda e: (e[0], e[1]))
+    return [(int(a), int(b), x, y) for a, b, x, y in done]
+
+
+def score_clip(
+    det_frame: ArrayLike,
+    det_xy: ArrayLike,
+    truth: Truth,
+    *,
+    n_frames: int,
+    fps: float,
+    cfg: BoxMatchConfig = BoxMatchConfig(),
+    name: str = "",
+    sensor: str = "",
+    cls: str = "",
+    extra: dict[str, float] | None = None,
+) -> ClipScore:
+    """Score one clip's detections against its boxes (definitions in the module docstring).
+
+    Parameters
+    ----------
+    det_frame : (K,) int
+        Frame index of each detection.
+    det_xy : (K, 2) float
+        Detection positions in raw-frame pixels.
+    truth : Truth
+        Labelled objects (``extra`` may carry ``box_w``, ``box_h``; without them the gate
+        alone decides).
+    n_frames : int
+        Frames in the clip (frames without a label still count for false alarms).
+    fps : float
+        Frame rate; the warm-up is the first ``round(warmup_s * fps)`` frames.
+    """
+    if n_frames < 0 or not (fps > 0):
+        raise ValueError("score_clip: n_frames must be >= 0 and fps > 0")
+    df = np.asarray(det_frame, dtype=np.int64).reshape(-1)
+    dxy = np.asarray(det_xy, dtype=float).reshape(-1, 2)
+    if len(df) != len(dxy):
+        raise ValueError("score_clip: det_frame and det_xy must have the same length")
+    boxes = _boxes(truth)
+    warm = int(round(cfg.warmup_s * fps))
+    first_lab = int(truth.frame.min()) if len(truth) else -1
+    det_sorted = np.argsort(df, kind="stable")
+    df_s, dxy_s = df[det_sorted], dxy[det_sorted]
+    t_sorted = np.argsort(truth.frame, kind="stable")
+    tf_s, boxes_s = truth.frame[t_sorted], boxes[t_sorted]
+    truth_pairs = detected = 0
+    first_hit = -1
+    false_mask = np.zeros(len(df_s), bool)
+    for k in np.unique(np.r_[df_s, tf_s]):
+        d0, d1 = np.searchsorted(df_s, k), np.searchsorted(df_s, k, side="right")
+        t0, t1 = np.searchsorted(tf_s, k), np.searchsorted(tf_s, k, side="right")
+        m = match_boxes(dxy_s[d0:d1], boxes_s[t0:t1], margin_px=cfg.margin_px, gate_px=cfg.gate_px)
+        hit_obj = m.any(axis=1)
+        if hit_obj.any() and first_hit < 0:
+            first_hit = int(k)
+        if k < warm or k >= n_frames:
+            continue
+        truth_pairs += t1 - t0
+        detected += int(hit_obj.sum())
+        false_mask[d0:d1] = ~m.any(axis=0)
+    ok = false_mask & (df_s >= warm) & (df_s < n_frames)
+    events = false_alarm_events(df_s[ok], dxy_s[ok], gate_px=cfg.gate_px, gap_frames=cfg.event_gap_frames)
+    sus = sum(1 for a, b, _, _ in events if (b - a + 1) >= cfg.sustained_s * fps)
+    eval_frames = max(0, n_frames - warm)
+    delay = (first_hit - first_lab) / fps if first_hit >= 0 and first_lab >= 0 else math.nan
+    return ClipScore(name, sensor, cls, int(n_frames), eval_frames, eval_frames / fps, int(truth_pairs),
+                     int(detected), int(ok.sum()), len(events), int(sus), float(delay), dict(extra or {}))
+
+
+SUMMARY_COLUMNS = ("sensor", "cls", "clips", "eval_min", "pd", "fd_per_min", "fa_per_min",
+                   "sustained", "clips_pd_ge_goal", "delay_median_s", "never_declared")
+
+
+def summarise(scores: Iterable[ClipScore], *, keys: Sequence[str] = ("sensor", "cls"),
+              goals: dict[str, float] | None = None) -> list[dict[str, object]]:
+    """Pool clip scores by ``keys`` (sums of counts, not means of ratios), plus an 'ALL' row.
+
+    ``clips_pd_ge_goal`` counts clips whose own Pd reaches ``goals[cls]`` (default 0.9).
+    """
+    goals = goals or {}
+    groups: dict[tuple[str, ...], list[ClipScore]] = {}
+    sc = list(scores)
+    for s in sc:
+        groups.setdefault(tuple(str(getattr(s, k)) for k in keys), []).append(s)
+    for sensor in sorted({s.sensor for s in sc}):
+        groups[(sensor,) + ("ALL",) * (len(keys) - 1)] = [s for s in sc if s.sensor == sensor]
+    rows = []
+    for key, g in sorted(groups.items(), key=lambda kv: (kv[0][0], kv[0][1:] == ("ALL",) * (len(keys) - 1), kv[0])):
+        tp = sum(s.truth_pairs for s in g)
+        minutes = sum(s.eval_s for s in g) / 60.0
+        delays = np.array([s.declaration_delay_s for s in g], float)
+        fin = delays[np.isfinite(delays)]
+        row: dict[str, object] = dict(zip(keys, key))
+        row.update({
+            "clips": len(g),
+            "eval_min": minutes,
+            "pd": sum(s.detected_pairs for s in g) / tp if tp else math.nan,
+            "fd_per_min": sum(s.false_detections for s in g) / minutes if minutes else math.nan,
+            "fa_per_min": sum(s.fa_events for s in g) / minutes if minutes else math.nan,
+            "sustained": sum(s.sustained_events for s in g),
+            "clips_pd_ge_goal": sum(1 for s in g if s.truth_pairs and s.pd >= goals.get(s.cls, 0.9)),
+            "delay_median_s": float(np.median(fin)) if len(fin) else math.nan,
+            "never_declared": int(np.sum(~np.isfinite(delays))),
+        })
+        rows.append(row)
+    return rows
+
+
+def markdown_table(rows: Sequence[dict[str, object]], columns: Sequence[str]) -> str:
+    """A GitHub markdown table; floats with 3 significant figures, Pd as a percentage."""
+    def fmt(c: str, v: object) -> str:
+        if isinstance(v, float):
+            if math.isnan(v):
+                return "-"
+            if c == "pd":
+                return f"{100 * v:.1f}%"
+            return f"{v:.3g}" if abs(v) < 1000 else f"{v:.0f}"
+        return str(v)
+    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+    lines += ["| " + " | ".join(fmt(c, r.get(c, "")) for c in columns) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+SECTION = "## Real footage (Halmstad)"
+
+
+def write_docs_section(path: str | Path, body: str) -> None:
+    """Put ``SECTION`` + ``body`` at the end of ``path``, replacing an earlier copy of it.
+
+    Only the text from the section heading to the next ``## `` heading (or the end) is
+    replaced; the rest of the file is kept byte for byte. Written atomically.
+    """
+    from ..io.atomic import AtomicFile
+
+    p = Path(path)
+    text = p.read_text(encoding="utf-8") if p.is_file() else "# Evaluation\n"
+    start = text.find("\n" + SECTION + "\n")
+    if start >= 0:
+        nxt = text.find("\n## ", start + len(SECTION) + 2)
+        tail = text[nxt:] if nxt >= 0 else ""
+        text = text[:start].rstrip("\n") + tail
+    text = text.rstrip("\n") + "\n\n" + SECTION + "\n\n" + body.strip("\n") + "\n"
+    p.parent.mkdir(parents=True, exist_ok=True)
+    with AtomicFile(p, "w", newline=None) as fh:
+        fh.write(text)

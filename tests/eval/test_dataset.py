@@ -1,0 +1,118 @@
+"""Dataset metrics on tiny hand-made cases (box match, Pd, false alarms, events, delay)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from saa.eval.dataset import (BoxMatchConfig, ClipScore, false_alarm_events, load_truth, markdown_table,
+                              match_boxes, score_clip, summarise, write_docs_section)
+from saa.io.flight import Truth
+
+
+def _truth(frames, xs, ys, w=10.0, h=6.0) -> Truth:
+    n = len(frames)
+    f = np.asarray(frames, np.int64)
+    return Truth(f, f / 10.0, np.zeros(n, np.int64), np.asarray(xs, float), np.asarray(ys, float),
+                 np.full(n, np.nan), {"box_w": np.full(n, w), "box_h": np.full(n, h)})
+
+
+def test_match_boxes_against_loop() -> None:
+    rng = np.random.default_rng(3)
+    det = rng.uniform(0, 60, (40, 2))
+    boxes = np.column_stack([rng.uniform(0, 60, (5, 2)), rng.uniform(1, 20, (5, 2))])
+    boxes[2, 2:] = np.nan  # centre-only object
+    got = match_boxes(det, boxes, margin_px=2.0, gate_px=6.0)
+    for m, (cx, cy, w, h) in enumerate(boxes):
+        for n, (u, v) in enumerate(det):
+            inside = (not math.isnan(w)) and abs(u - cx) <= w / 2 + 2 and abs(v - cy) <= h / 2 + 2
+            assert got[m, n] == (inside or math.hypot(u - cx, v - cy) <= 6.0)
+    assert match_boxes(np.zeros((0, 2)), boxes).shape == (5, 0)
+
+
+def test_score_clip_hand_worked() -> None:
+    # 20 frames at 10 fps, warm-up 1 s = frames 0..9 ignored. Target labelled on frames 0..19
+    # at (50, 50), box 10x6, margin 2 -> |dx| <= 7, |dy| <= 5; gate 3.
+    fps, n = 10.0, 20
+    truth = _truth(range(20), [50] * 20, [50] * 20)
+    det_f, det_xy = [], []
+    for k in range(20):
+        if k >= 3 and k % 2 == 1:          # hits on odd frames from 3: 3,5,...,19
+            det_f.append(k); det_xy.append((56.5, 54.0))   # inside enlarged box, outside gate
+    for k in (12, 13, 14):                  # one false alarm event of 3 frames at (5, 5)
+        det_f.append(k); det_xy.append((5.0 + 0.5 * (k - 12), 5.0))
+    det_f.append(18); det_xy.append((58.0, 50.0))          # 8 px right: outside box+margin -> false
+    cfg = BoxMatchConfig(margin_px=2.0, gate_px=3.0, warmup_s=1.0, event_gap_frames=1, sustained_s=0.3)
+    s = score_clip(det_f, det_xy, truth, n_frames=n, fps=fps, cfg=cfg, name="c", sensor="V", cls="DRONE")
+    assert s.truth_pairs == 10                    # frames 10..19
+    assert s.detected_pairs == 5                  # 11,13,15,17,19
+    assert s.pd == pytest.approx(0.5)
+    assert s.false_detections == 4                # 12,13,14 and the 8-px-off one
+    assert s.fa_events == 2
+    assert s.sustained_events == 1                # the 3-frame event lasts 0.3 s
+    assert s.declaration_delay_s == pytest.approx(0.3)   # first hit on frame 3, first label frame 0
+    assert s.eval_s == pytest.approx(1.0)
+
+
+def test_score_clip_nothing() -> None:
+    s = score_clip([], np.zeros((0, 2)), _truth([5], [1], [1]), n_frames=10, fps=1.0)
+    assert s.detected_pairs == 0 and s.truth_pairs == 1 and s.eval_frames == 9 and math.isnan(s.declaration_delay_s)
+    s = score_clip([4], [[0, 0]], Truth.empty(), n_frames=10, fps=1.0)
+    assert s.false_detections == 1 and math.isnan(s.pd)
+
+
+def test_detections_past_the_end_are_ignored() -> None:
+    s = score_clip([30], [[0, 0]], Truth.empty(), n_frames=10, fps=1.0)
+    assert s.false_detections == 0
+
+
+def test_false_alarm_events_gap_and_gate() -> None:
+    ev = false_alarm_events([0, 1, 4, 5, 5], [[0, 0], [1, 1], [2, 2], [2, 3], [40, 0]], gate_px=3, gap_frames=1)
+    # frame 4 is 3 frames after frame 1 (> gap 1 + 1): a new event
+    assert ev == [(0, 1, 1.0, 1.0), (4, 5, 2.0, 3.0), (5, 5, 40.0, 0.0)]
+    assert false_alarm_events([], np.zeros((0, 2)), gate_px=1, gap_frames=0) == []
+
+
+def test_summarise_pools_counts() -> None:
+    a = ClipScore("a", "V", "DRONE", 100, 90, 60.0, 90, 90, 3, 1, 0, 0.5)
+    b = ClipScore("b", "V", "DRONE", 100, 90, 60.0, 10, 0, 0, 0, 0, math.nan)
+    c = ClipScore("c", "IR", "BIRD", 100, 90, 120.0, 50, 25, 0, 4, 2, 1.0)
+    rows = summarise([a, b, c])
+    by = {(r["sensor"], r["cls"]): r for r in rows}
+    assert by[("V", "DRONE")]["pd"] == pytest.approx(0.9)        # 90 / 100, not mean(1, 0)
+    assert by[("V", "DRONE")]["fa_per_min"] == pytest.approx(0.5)
+    assert by[("V", "DRONE")]["fd_per_min"] == pytest.approx(1.5)
+    assert by[("V", "DRONE")]["never_declared"] == 1
+    assert by[("V", "DRONE")]["clips_pd_ge_goal"] == 1
+    assert by[("IR", "ALL")]["sustained"] == 2
+    assert by[("V", "ALL")]["clips"] == 2
+    md = markdown_table(rows, ["sensor", "cls", "pd"])
+    assert "| V | DRONE | 90.0% |" in md
+
+
+def test_load_truth_recognises_formats(tmp_path: Path) -> None:
+    p = tmp_path / "x_LABELS.csv"
+    p.write_text("frame,label,x,y,width,height\n2,DRONE,11,21,4,6\n")
+    t = load_truth(p)
+    assert (t.x[0], t.y[0], t.extra["box_w"][0]) == (12.0, 23.0, 4.0)
+    q = tmp_path / "truth.csv"
+    q.write_text("frame,time_s,target_id,x,y,range_m\n0,0.0,1,3.5,4.5,100\n")
+    assert load_truth(tmp_path).x[0] == 3.5
+
+
+def test_docs_section_replaced_not_duplicated(tmp_path: Path) -> None:
+    p = tmp_path / "evaluation.md"
+    p.write_text("# Evaluation\n\n## Theirs\n\ntext\n")
+    write_docs_section(p, "first")
+    write_docs_section(p, "second")
+    text = p.read_text()
+    assert text.count("## Real footage (Halmstad)") == 1 and "second" in text and "first" not in text
+    assert text.startswith("# Evaluation\n\n## Theirs\n\ntext\n")
+
+
+def test_config_validation() -> None:
+    with pytest.raises(ValueError, match="margin_px"):
+        BoxMatchConfig(margin_px=-1)
