@@ -1,0 +1,241 @@
+"""Detection: declare targets from the track-before-detect output.
+
+A frame is declared to contain targets when the filter's test statistic
+exceeds the threshold (``gamma_k > threshold``). The locations are the peaks of
+the posterior (HMM belief, bank best branch's belief, or Viterbi ``max_r F``):
+
+1. candidate peaks: the posterior is smoothed and halved (``cv2.pyrDown``, a
+   5x5 Gaussian, so a peak's score reflects its local mass rather than one
+   pixel) and the largest values are taken greedily, each suppressing a
+   square of half-side ``min_separation_px`` around it; each candidate is then
+   moved to the largest full-resolution posterior pixel within 2 px.
+2. score of a peak = the posterior value at its pixel (HMM: probability of
+   the target being in that pixel; Viterbi: the branch-combined ``F``).
+3. per-peak test: the best peak is declared with the frame; every further
+   peak is declared only if ``score_i >= relative_score * score_0`` (a second
+   target must hold a comparable share of the belief), up to ``max_targets``.
+4. sub-pixel refinement on the 3x3 neighbourhood, per axis (``refine``):
+   ``"gaussian"`` (parabola through the log values: exact for a Gaussian blob)
+   ``d = 0.5 (ln l - ln r) / (ln l - 2 ln c + ln r)``; ``"parabola"`` the same on
+   the values; ``"centroid"`` the 3x3 centre of mass; ``"none"``. ``d`` is
+   clipped to [-0.5, 0.5]; an axis at the image border is not refined.
+
+Coordinates are those of the filter image (stabilised reference); the
+pipeline maps them to raw frame coordinates with ``Transform.to_raw``.
+
+Default thresholds (``DEFAULT_THRESHOLDS``) come from :mod:`saa.calibrate`
+(``saa calibrate --filter NAME``): target-free synthetic sky, a Gumbel fit of
+block maxima of the statistic, one false declaration per 10 flight hours at
+15 frames/s, for 1024x768 frames and the default configs.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from .tbd.base import FILTERS, TBDOutput
+from .types import Detections
+from .validate import check_choice, check_range
+
+__all__ = ["DEFAULT_THRESHOLDS", "Detector", "DetectorConfig", "find_peaks", "refine_peak"]
+
+#: Calibrated thresholds per filter (see module docstring; ``saa calibrate``).
+DEFAULT_THRESHOLDS: dict[str, float] = {"hmm": 3.0, "viterbi": 5.0, "bank": 3.0}
+
+REFINE = ("gaussian", "parabola", "centroid", "none")
+
+
+@dataclass(frozen=True)
+class DetectorConfig:
+    """Detector settings.
+
+    Attributes
+    ----------
+    threshold : float or None
+        Declare when ``statistic > threshold``; None: the calibrated default of
+        the filter the detector is built for (:data:`DEFAULT_THRESHOLDS`).
+    min_separation_px : float
+        Two declared targets are at least this far apart (Chebyshev distance, px).
+    max_targets : int
+        Most targets declared in one frame.
+    relative_score : float
+        Per-peak test for every peak after the first (module docstring).
+    refine : {"gaussian", "parabola", "centroid", "none"}
+        Sub-pixel refinement.
+    n_candidates : int
+        How many candidate peaks :meth:`Detector.candidates` returns.
+    """
+
+    threshold: float | None = None
+    min_separation_px: float = 8.0
+    max_targets: int = 3
+    relative_score: float = 0.5
+    refine: str = "gaussian"
+    n_candidates: int = 5
+
+    def __post_init__(self) -> None:
+        if self.threshold is not None:
+            check_range("threshold", self.threshold, -1e9, 1e9)
+        check_range("min_separation_px", self.min_separation_px, 1, 1000)
+        check_range("max_targets", self.max_targets, 1, 100, integer=True)
+        check_range("relative_score", self.relative_score, 0, 1)
+        check_choice("refine", self.refine, REFINE)
+        check_range("n_candidates", self.n_candidates, 1, 1000, integer=True)
+
+
+def refine_peak(P: NDArray, x: int, y: int, *, method: str = "gaussian") -> tuple[float, float]:
+    """Sub-pixel position of the peak at integer pixel (x, y) of image ``P``.
+
+    Examples
+    --------
+    >>> yy, xx = np.mgrid[0:9, 0:9]
+    >>> P = np.exp(-((xx - 4.3) ** 2 + (yy - 3.8) ** 2) / 2.0)
+    >>> [round(v, 6) for v in refine_peak(P, 4, 4)]
+    [4.3, 3.8]
+    """
+    H, W = P.shape
+    if method == "none":
+        return float(x), float(y)
+    if method == "centroid":
+        y0, y1, x0, x1 = max(y - 1, 0), min(y + 2, H), max(x - 1, 0), min(x + 2, W)
+        w = np.asarray(P[y0:y1, x0:x1], dtype=np.float64)
+        w = w - min(w.min(), 0.0)
+        s = w.sum()
+        if not s > 0:
+            return float(x), float(y)
+        gy, gx = np.mgrid[y0:y1, x0:x1]
+        return float((w * gx).sum() / s), float((w * gy).sum() / s)
+    return (x + _vertex(P, y, x, 0, 1, W, method), y + _vertex(P, y, x, 1, 0, H, method))
+
+
+def _vertex(P: NDArray, y: int, x: int, dy: int, dx: int, n: int, method: str) -> float:
+    i = x if dx else y
+    if i <= 0 or i >= n - 1:
+        return 0.0
+    l, c, r = float(P[y - dy, x - dx]), float(P[y, x]), float(P[y + dy, x + dx])
+    if method == "gaussian":
+        if min(l, c, r) <= 0.0:
+            method = "parabola"
+        else:
+            l, c, r = math.log(l), math.log(c), math.log(r)
+    den = l - 2.0 * c + r
+    if not den < 0.0:  # not a strict maximum along this axis
+        return 0.0
+    return float(np.clip(0.5 * (l - r) / den, -0.5, 0.5))
+
+
+def find_peaks(
+    posterior: NDArray,
+    *,
+    k: int = 5,
+    min_separation_px: float = 8.0,
+    refine: str = "gaussian",
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The ``k`` best separated peaks of a posterior image, regardless of any threshold.
+
+    Parameters
+    ----------
+    posterior : (H, W) float32
+        Filter output (not modified).
+    k : int
+        Number of peaks wanted (fewer when the image has fewer separated peaks).
+    min_separation_px : float
+        Suppression half-side around each chosen peak (px).
+    refine : str
+        Sub-pixel refinement (:func:`refine_peak`).
+
+    Returns
+    -------
+    xy : (K, 2) float64
+        Peak positions, x right, y down, best first.
+    score : (K,) float64
+        Posterior value at each peak's pixel.
+
+    Examples
+    --------
+    >>> P = np.zeros((40, 40), np.float32); P[10, 5] = 1.0; P[30, 30] = 0.5
+    >>> xy, s = find_peaks(P, k=2)
+    >>> xy.tolist(), s.tolist()
+    ([[5.0, 10.0], [30.0, 30.0]], [1.0, 0.5])
+    """
+    P = np.asarray(posterior)
+    if P.ndim != 2 or P.size == 0:
+        raise ValueError(f"posterior must be a non-empty 2-D image, got shape {P.shape}")
+    if P.dtype != np.float32:
+        P = P.astype(np.float32)
+    H, W = P.shape
+    small = min(H, W) < 16
+    S = P.copy() if small else cv2.pyrDown(P)
+    f = 1 if small else 2
+    sh, sw = S.shape
+    rad = max(1, int(math.ceil(min_separation_px / f)) - 1)
+    xs, ys, scores = [], [], []
+    for _ in range(k):
+        _, vmax, _, (sx, sy) = cv2.minMaxLoc(S)
+        if not math.isfinite(vmax):
+            break
+        # back to full resolution: the best pixel within 2 px of the candidate
+        cx, cy = sx * f, sy * f
+        x0, x1, y0, y1 = max(cx - 2, 0), min(cx + 3, W), max(cy - 2, 0), min(cy + 3, H)
+        win = P[y0:y1, x0:x1]
+        iy, ix = np.unravel_index(int(np.argmax(win)), win.shape)
+        px, py = x0 + int(ix), y0 + int(iy)
+        rx, ry = refine_peak(P, px, py, method=refine)
+        xs.append(rx)
+        ys.append(ry)
+        scores.append(float(P[py, px]))
+        S[max(sy - rad, 0):sy + rad + 1, max(sx - rad, 0):sx + rad + 1] = -np.inf
+    xy = np.column_stack([xs, ys]).astype(np.float64) if xs else np.zeros((0, 2))
+    return xy, np.asarray(scores, np.float64)
+
+
+class Detector:
+    """Threshold the statistic and locate the target(s); see module docstring.
+
+    Parameters
+    ----------
+    cfg : DetectorConfig
+        Settings.
+    filter : {"hmm", "viterbi", "bank"}
+        The filter feeding this detector; picks the default threshold when
+        ``cfg.threshold`` is None.
+    """
+
+    def __init__(self, cfg: DetectorConfig | None = None, *, filter: str = "bank") -> None:
+        self.cfg = cfg or DetectorConfig()
+        check_choice("filter", filter, FILTERS)
+        self.filter = filter
+        self.threshold = (DEFAULT_THRESHOLDS[filter] if self.cfg.threshold is None
+                          else float(self.cfg.threshold))
+
+    def reset(self) -> None:
+        """Nothing to forget (the detector keeps no state)."""
+
+    def candidates(self, out: TBDOutput, k: int | None = None
+                   ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Top-``k`` (default ``n_candidates``) peaks and scores of ``out``, no threshold."""
+        c = self.cfg
+        return find_peaks(out.posterior, k=k or c.n_candidates,
+                          min_separation_px=c.min_separation_px, refine=c.refine)
+
+    def step(self, out: TBDOutput) -> Detections:
+        """Detections of one frame (filter image coordinates); N = 0 below threshold."""
+        if not isinstance(out, TBDOutput):
+            raise TypeError(f"Detector.step expects a TBDOutput, got {type(out).__name__}")
+        stat = float(out.statistic)
+        if not stat > self.threshold:
+            return Detections.empty(stat)
+        c = self.cfg
+        xy, score = find_peaks(out.posterior, k=c.max_targets,
+                               min_separation_px=c.min_separation_px, refine=c.refine)
+        if len(score) == 0:
+            return Detections.empty(stat)
+        keep = score >= c.relative_score * score[0]
+        keep[0] = True
+        n = int(keep.sum())
+        return Detections(xy[keep], score[keep], stat, np.full(n, out.branch, np.int64))

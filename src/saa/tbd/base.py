@@ -1,0 +1,225 @@
+"""The track-before-detect interface, its output record, its config and the patches.
+
+Every filter (:class:`~saa.tbd.hmm.HMMFilter`, :class:`~saa.tbd.viterbi.ViterbiFilter`,
+:class:`~saa.tbd.bank.HMMFilterBank`) is built for one image shape and offers
+
+* ``step(Y) -> TBDOutput``: one frame of morphology output ``Y`` (H, W), float32 >= 0;
+* ``reset()``: forget everything (the state after construction);
+* ``shift(matrix_2x3)``: move the belief by an affine map when the stabiliser
+  re-bases its reference frame (old-reference pixels -> new-reference pixels),
+  so the filter does not restart.
+
+Transition patches
+------------------
+``T(a, b)`` is the probability that the target moves ``a`` pixels down and ``b``
+pixels right in one frame, ``-h <= a, b <= h`` with ``h = patch_px // 2``
+(chapter Figure 10.5). All patches here are separable, ``T(a, b) = k_v(a) k_h(b)``,
+with discretised Gaussian 1-D kernels::
+
+    k(o; c, s) = exp(-(o - c)^2 / (2 s^2)) / sum_o exp(-(o - c)^2 / (2 s^2)),  o = -h..h
+
+* the HMM filter: ``k_v = k_h = k(o; 0, spread_px)`` (no preferred direction);
+* bank branch r in (right, left, down, up): along the branch direction
+  ``k(o; +-bias_px, along_px)``, across it ``k(o; 0, across_px)``.
+
+The chapter's (and [15]'s) optimised patch values are not published; these are
+tunable stand-ins with the stated structure.
+"""
+
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..errors import ConfigError
+from ..validate import check_choice, check_range
+from .measurement import MeasurementConfig
+
+__all__ = [
+    "DIRECTIONS",
+    "FILTERS",
+    "TBDConfig",
+    "TBDFilter",
+    "TBDOutput",
+    "branch_kernels",
+    "gaussian_kernel",
+]
+
+#: Branch order of the bank and of the Viterbi filter: (name, unit motion (dy, dx)).
+DIRECTIONS: tuple[tuple[str, tuple[int, int]], ...] = (
+    ("right", (0, 1)), ("left", (0, -1)), ("down", (1, 0)), ("up", (-1, 0)),
+)
+FILTERS = ("hmm", "viterbi", "bank")
+
+
+@dataclass(frozen=True)
+class TBDOutput:
+    """One frame of track-before-detect output.
+
+    Attributes
+    ----------
+    statistic : float
+        Test statistic gamma_k (bank: max over branches; Viterbi: max of F).
+    posterior : (H, W) float32
+        HMM: normalised belief alpha_k (sums to 1). Bank: the best branch's.
+        Viterbi: ``max_r F_k^r`` (not a probability).
+    location_xy : (float, float)
+        Argmax pixel of ``posterior``, x right, y down (filter image coordinates).
+    branch : int
+        Branch with the largest statistic (0 for the single HMM filter).
+    log_norm : float
+        ``ln N_k`` of this step (best branch for the bank); NaN for Viterbi.
+    """
+
+    statistic: float
+    posterior: NDArray[np.float32]
+    location_xy: tuple[float, float]
+    branch: int = 0
+    log_norm: float = float("nan")
+
+
+@dataclass(frozen=True)
+class TBDConfig:
+    """Settings of the temporal filters (one config for all three).
+
+    Attributes
+    ----------
+    filter : {"hmm", "viterbi", "bank"}
+        Which filter :func:`saa.tbd.make_filter` builds.
+    beta : float
+        HMM / bank statistic weighting, gamma_k = beta gamma_{k-1} + (1 - beta) ln N_k
+        (chapter: 0.9).
+    viterbi_beta : float
+        Viterbi forgetting factor (chapter: 0.75).
+    patch_px : int
+        Odd side of the transition patch (chapter: 5).
+    spread_px : float
+        Standard deviation of the HMM filter's symmetric patch kernel (px/frame).
+    bias_px : float
+        Bank: mean motion along each branch direction (px/frame).
+    along_px, across_px : float
+        Bank: kernel standard deviations along and across the branch direction.
+    mixing : float
+        Per-frame probability that the target jumps anywhere (uniform "birth");
+        keeps every belief value > 0 so the filter never locks up.
+    viterbi_reach_px : int
+        Viterbi: largest step along the branch direction and across it.
+    measurement : MeasurementConfig
+        Measurement model B (HMM and bank) and the Viterbi input scale.
+    """
+
+    filter: str = "bank"
+    beta: float = 0.9
+    viterbi_beta: float = 0.75
+    patch_px: int = 5
+    spread_px: float = 0.7
+    bias_px: float = 0.5
+    along_px: float = 0.7
+    across_px: float = 0.5
+    mixing: float = 1e-3
+    viterbi_reach_px: int = 1
+    measurement: MeasurementConfig = field(default_factory=MeasurementConfig)
+
+    def __post_init__(self) -> None:
+        check_choice("filter", self.filter, FILTERS)
+        check_range("beta", self.beta, 0, 1, lo_open=True, hi_open=True)
+        check_range("viterbi_beta", self.viterbi_beta, 0, 1, lo_open=True, hi_open=True)
+        check_range("patch_px", self.patch_px, 1, 15, integer=True)
+        if self.patch_px % 2 == 0:
+            raise ConfigError(f"patch_px: must be an odd integer in [1, 15], got {self.patch_px}")
+        check_range("spread_px", self.spread_px, 0.05, 10)
+        check_range("bias_px", self.bias_px, 0, self.patch_px // 2)
+        check_range("along_px", self.along_px, 0.05, 10)
+        check_range("across_px", self.across_px, 0.05, 10)
+        check_range("mixing", self.mixing, 0, 0.5, lo_open=True)
+        check_range("viterbi_reach_px", self.viterbi_reach_px, 1, 7, integer=True)
+        if not isinstance(self.measurement, MeasurementConfig):
+            raise ConfigError(f"measurement: must be a MeasurementConfig, got {self.measurement!r}")
+
+
+def gaussian_kernel(size_px: int, center: float, sigma: float) -> NDArray[np.float64]:
+    """Discretised, normalised Gaussian ``k(o; center, sigma)`` on ``o = -h..h``.
+
+    Examples
+    --------
+    >>> np.round(gaussian_kernel(3, 0.0, 1.0), 3)
+    array([0.274, 0.452, 0.274])
+    """
+    h = size_px // 2
+    o = np.arange(-h, h + 1, dtype=np.float64)
+    k = np.exp(-0.5 * ((o - center) / sigma) ** 2)
+    return k / k.sum()
+
+
+def branch_kernels(cfg: TBDConfig) -> list[tuple[NDArray[np.float64], NDArray[np.float64]]]:
+    """The bank's four ``(k_v, k_h)`` pairs, in :data:`DIRECTIONS` order.
+
+    ``T_r(a, b) = k_v[a + h] * k_h[b + h]``: probability of moving a down, b right.
+    """
+    n = cfg.patch_px
+    across = gaussian_kernel(n, 0.0, cfg.across_px)
+    out = []
+    for _, (dy, dx) in DIRECTIONS:
+        if dy == 0:
+            out.append((across, gaussian_kernel(n, dx * cfg.bias_px, cfg.along_px)))
+        else:
+            out.append((gaussian_kernel(n, dy * cfg.bias_px, cfg.along_px), across))
+    return out
+
+
+def check_frame(Y: NDArray, shape: tuple[int, int]) -> NDArray[np.float32]:
+    """The morphology output as float32 of the filter's shape, or a clear ValueError."""
+    arr = np.asarray(Y)
+    if arr.ndim != 2:
+        raise ValueError(f"Y must be a 2-D (H, W) image, got shape {arr.shape}")
+    if arr.shape != tuple(shape):
+        raise ValueError(f"Y has shape {arr.shape}, but the filter was built for {tuple(shape)}")
+    if arr.dtype.kind not in "fiu":
+        raise ValueError(f"Y must be a real-valued image, got dtype {arr.dtype}")
+    if arr.dtype != np.float32:
+        arr = arr.astype(np.float32)
+    return arr
+
+
+def check_shape(shape: tuple[int, int]) -> tuple[int, int]:
+    """Validate a filter image shape (H, W) of positive integers."""
+    try:
+        H, W = (int(s) for s in shape)
+    except (TypeError, ValueError):
+        raise ValueError(f"shape must be (H, W), got {shape!r}") from None
+    if H < 1 or W < 1:
+        raise ValueError(f"shape must be positive (H, W), got {shape!r}")
+    return H, W
+
+
+class TBDFilter(abc.ABC):
+    """Interface of a track-before-detect filter over an (H, W) pixel grid."""
+
+    shape: tuple[int, int]
+
+    @abc.abstractmethod
+    def step(self, Y: NDArray) -> TBDOutput:
+        """Process one frame of morphology output ``Y`` (H, W) float32 >= 0."""
+
+    @abc.abstractmethod
+    def reset(self) -> None:
+        """Return to the state right after construction."""
+
+    @abc.abstractmethod
+    def shift(self, matrix_2x3: NDArray) -> None:
+        """Move the state by the affine map old-reference -> new-reference pixels."""
+
+
+def warp_state(img: NDArray[np.float32], matrix_2x3: NDArray) -> NDArray[np.float32]:
+    """``out(p) = img(M^-1 p)``: bilinear, zero outside (shared by the filters' ``shift``)."""
+    import cv2
+
+    M = np.asarray(matrix_2x3, dtype=np.float64)
+    if M.shape != (2, 3) or not np.isfinite(M).all():
+        raise ValueError(f"matrix_2x3 must be a finite (2, 3) affine map, got shape {M.shape}")
+    H, W = img.shape
+    return cv2.warpAffine(img, M, (W, H), flags=cv2.INTER_LINEAR,
+                          borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)

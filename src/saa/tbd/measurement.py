@@ -1,0 +1,230 @@
+"""Measurement model B of the track-before-detect filters.
+
+The HMM filters need, for every pixel ``(i, j)``, the likelihood ratio of the
+morphology output ``y = Y_k(i, j)`` under "target in this pixel" versus "noise
+only". The default is the Gaussian mean-shift model::
+
+    z(i, j) = (y(i, j) - m) / sigma                      (standardised output)
+    b(i, j) = p(y | target) / p(y | noise)
+            = exp(mu * z - mu^2 / 2)                      (N(mu, 1) vs N(0, 1) in z)
+
+with ``mu`` the expected target amplitude in noise standard deviations (the
+design SNR, default 3) and ``m``, ``sigma`` a robust location and scale of the
+noise in this frame: the sigma-clipped mean and standard deviation::
+
+    m_0, sigma_0 = mean(Y), std(Y)
+    m_{t+1}, sigma_{t+1} = mean, std of {y : y <= m_t + c sigma_t}   (t = 0, 1; c = 4)
+
+computed on a strided subsample of the frame (every ``stride_px``-th row and
+column). The median/MAD pair is not usable here: a bottom-hat with the line
+elements is exactly 0 on more than half of a noise-only frame, so its median
+and MAD are both 0. Clipping removes the target and other bright outliers
+(stars of clutter) from the scale. With ``scale="local"`` the pair is taken per
+tile of about ``tile_px x tile_px`` pixels and bilinearly interpolated over
+the frame, so a cloudy half of the image does not share the noise scale of the
+clear half. The morphology output of Gaussian sky noise is not Gaussian (it is
+>= 0 with a heavier right tail), so ``b`` is a model, not the exact ratio: the
+detection thresholds are calibrated on target-free frames
+(:mod:`saa.calibrate`) rather than taken from the model.
+
+The exponent is clipped to ``[-clip, +clip]`` (default 40): ``exp(40)`` is
+2.4e17 and ``exp(-40)`` 4e-18, so neither float32 overflow nor an exact zero
+can occur, and products with the belief (>= mixing / (H W)) stay far above the
+float32 normal range (1.2e-38).
+
+This module also gives the standardised output ``Y / sigma`` used as the
+Viterbi filter's input (no location shift, so it stays >= 0).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from ..validate import check_choice, check_range
+
+__all__ = ["MeasurementConfig", "Measurement", "likelihood_ratio", "robust_scale"]
+
+_MAD_TO_SIGMA = 1.4826
+#: Floor on the noise scale, as a fraction of the frame's dynamic range, and absolute.
+_SIGMA_FLOOR = 1e-6
+
+
+@dataclass(frozen=True)
+class MeasurementConfig:
+    """Settings of the measurement model B.
+
+    Attributes
+    ----------
+    model : {"gaussian"}
+        The mean-shift Gaussian likelihood ratio (module docstring).
+    snr : float
+        ``mu``: target amplitude in the standardised morphology output.
+    scale : {"global", "local"}
+        One robust (median, MAD) pair per frame, or one per tile, interpolated.
+    tile_px : int
+        Tile side for ``scale="local"`` (pixels).
+    stride_px : int
+        Subsampling stride of the robust statistics (1 = every pixel).
+    clip : float
+        Clip of the log likelihood ratio ``mu z - mu^2/2`` to ``[-clip, clip]``.
+    center : bool
+        Subtract the robust location ``m`` (True) or use ``z = y / sigma``.
+    clip_sigma : float
+        Outlier clip ``c`` of the robust scale (in sigmas).
+    """
+
+    model: str = "gaussian"
+    snr: float = 3.0
+    scale: str = "global"
+    tile_px: int = 128
+    stride_px: int = 4
+    clip: float = 40.0
+    center: bool = True
+    clip_sigma: float = 4.0
+
+    def __post_init__(self) -> None:
+        check_choice("model", self.model, ("gaussian",))
+        check_range("snr", self.snr, 0, 20, lo_open=True)
+        check_choice("scale", self.scale, ("global", "local"))
+        check_range("tile_px", self.tile_px, 8, 4096, integer=True)
+        check_range("stride_px", self.stride_px, 1, 64, integer=True)
+        check_range("clip", self.clip, 1, 80)
+        check_choice("center", self.center, (True, False))
+        check_range("clip_sigma", self.clip_sigma, 1.5, 100)
+
+
+def robust_scale(Y: NDArray, *, stride_px: int = 4, clip_sigma: float = 4.0,
+                 iterations: int = 2) -> tuple[float, float]:
+    """Sigma-clipped mean and standard deviation of ``Y[::s, ::s]``.
+
+    Returns ``(m, sigma)``; ``sigma`` is floored at ``1e-6 * max(1, |m|)`` so a
+    flat frame does not divide by zero.
+
+    Examples
+    --------
+    >>> Y = np.zeros((10, 10), np.float32); Y[::2] = 2.0; Y[5, 5] = 1000.0
+    >>> m, sd = robust_scale(Y, stride_px=1)      # the outlier is clipped away
+    >>> round(m, 2), round(sd, 2)
+    (1.01, 1.0)
+    """
+    s = np.ascontiguousarray(Y[::stride_px, ::stride_px], dtype=np.float32).ravel()
+    m = float(s.mean(dtype=np.float64))
+    sd = float(s.std(dtype=np.float64))
+    for _ in range(iterations):
+        keep = s[s <= m + clip_sigma * sd]
+        if keep.size < 2:
+            break
+        m = float(keep.mean(dtype=np.float64))
+        sd = float(keep.std(dtype=np.float64))
+    return m, max(sd, _SIGMA_FLOOR * max(1.0, abs(m)))
+
+
+def _local_maps(Y: NDArray, tile_px: int, stride_px: int, clip_sigma: float) -> tuple[NDArray, NDArray]:
+    """Per-tile median and scale, bilinearly interpolated to (H, W) float32 maps."""
+    H, W = Y.shape
+    ty = max(1, int(round(H / tile_px)))
+    tx = max(1, int(round(W / tile_px)))
+    med = np.empty((ty, tx), np.float32)
+    sig = np.empty((ty, tx), np.float32)
+    ys = np.linspace(0, H, ty + 1).astype(int)
+    xs = np.linspace(0, W, tx + 1).astype(int)
+    for a in range(ty):
+        for b in range(tx):
+            m, s = robust_scale(Y[ys[a]:ys[a + 1], xs[b]:xs[b + 1]], stride_px=stride_px,
+                                clip_sigma=clip_sigma)
+            med[a, b], sig[a, b] = m, s
+    # Tile centres map to pixel centres; INTER_LINEAR resize does exactly this.
+    med_map = cv2.resize(med, (W, H), interpolation=cv2.INTER_LINEAR)
+    sig_map = cv2.resize(sig, (W, H), interpolation=cv2.INTER_LINEAR)
+    return med_map, sig_map
+
+
+def likelihood_ratio(
+    Y: NDArray,
+    *,
+    snr: float = 3.0,
+    scale: str = "global",
+    tile_px: int = 128,
+    stride_px: int = 4,
+    clip: float = 40.0,
+    center: bool = True,
+    clip_sigma: float = 4.0,
+    out: NDArray[np.float32] | None = None,
+) -> tuple[NDArray[np.float32], float]:
+    """Per-pixel likelihood ratio ``b = exp(clip(mu z - mu^2/2))`` of a morphology output.
+
+    Parameters
+    ----------
+    Y : (H, W) float32
+        Morphology output (>= 0, target bright).
+    snr : float
+        ``mu``, the target amplitude in noise standard deviations.
+    scale : {"global", "local"}
+        Robust scale per frame or per tile (see module docstring).
+    tile_px, stride_px, clip, center, clip_sigma
+        As :class:`MeasurementConfig`.
+    out : (H, W) float32, optional
+        Buffer to write into.
+
+    Returns
+    -------
+    b : (H, W) float32, > 0
+        Likelihood ratio per pixel.
+    sigma : float
+        The frame's global robust scale (median of the local ones for "local").
+
+    Examples
+    --------
+    >>> Y = np.zeros((4, 4), np.float32); Y[::2] = 1.0   # mean 0.5, std 0.5
+    >>> b, s = likelihood_ratio(Y, snr=2.0, stride_px=1)
+    >>> s, round(float(b[0, 0]), 4)                      # z = 1: exp(2 - 2) = 1
+    (0.5, 1.0)
+    """
+    Y = np.asarray(Y)
+    if Y.dtype != np.float32:
+        Y = Y.astype(np.float32)
+    if out is None:
+        out = np.empty(Y.shape, np.float32)
+    mu = float(snr)
+    if scale == "global":
+        m, sigma = robust_scale(Y, stride_px=stride_px, clip_sigma=clip_sigma)
+        if not center:
+            m = 0.0
+        # mu*z - mu^2/2 = (mu/sigma) * Y + (-mu*m/sigma - mu^2/2)
+        a = mu / sigma
+        c = -mu * m / sigma - 0.5 * mu * mu
+        cv2.addWeighted(Y, a, Y, 0.0, c, dst=out)
+    else:
+        med_map, sig_map = _local_maps(Y, tile_px, stride_px, clip_sigma)
+        if not center:
+            med_map[...] = 0.0
+        cv2.subtract(Y, med_map, dst=out)
+        cv2.divide(out, sig_map, dst=out, scale=mu)
+        cv2.subtract(out, 0.5 * mu * mu, dst=out)
+        sigma = float(np.median(sig_map[::stride_px, ::stride_px]))
+    np.clip(out, -clip, clip, out=out)
+    cv2.exp(out, dst=out)
+    return out, sigma
+
+
+class Measurement:
+    """Configured measurement model with a preallocated output buffer."""
+
+    def __init__(self, cfg: MeasurementConfig | None = None) -> None:
+        self.cfg = cfg or MeasurementConfig()
+        self._buf: NDArray[np.float32] | None = None
+        self.sigma = float("nan")
+
+    def __call__(self, Y: NDArray[np.float32]) -> NDArray[np.float32]:
+        """``b`` for this frame; the buffer is reused on the next call (copy to keep)."""
+        if self._buf is None or self._buf.shape != Y.shape:
+            self._buf = np.empty(Y.shape, np.float32)
+        c = self.cfg
+        b, self.sigma = likelihood_ratio(
+            Y, snr=c.snr, scale=c.scale, tile_px=c.tile_px, stride_px=c.stride_px,
+            clip=c.clip, center=c.center, clip_sigma=c.clip_sigma, out=self._buf)
+        return b
