@@ -1,0 +1,13 @@
+"""Image stabilisation (chapter section 10.4): the ``stabilise`` stage.
+
+``Stabiliser(StabiliseConfig, camera).step(frame) -> (stabilised uint8 image, Transform)``
+where :class:`saa.types.Transform` maps raw-frame pixels to reference pixels.
+Methods live in sibling modules: :mod:`.prc` (image projection correlation),
+:mod:`.flow` (optical flow + least squares, eqs. 10.2/10.3), :mod:`.imu`
+(inertial); :mod:`.base` holds the interface and the shared geometry.
+"""
+
+from .base import Estimator, Motion, warp_to_reference
+from .stabiliser import METHODS, StabiliseConfig, Stabiliser
+
+__all__ = ["Estimator", "METHODS", "Motion", "StabiliseConfig", "Stabiliser", "warp_to_reference"]
