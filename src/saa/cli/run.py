@@ -1,0 +1,107 @@
+"""``saa detect`` and ``saa run``: the pipeline over a flight folder, image folder, video or camera."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from ..errors import InputError
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("source", metavar="SOURCE", help="flight folder, image folder, video file, or camera:N")
+    p.add_argument("--out", required=True, metavar="OUT", help="results folder")
+    p.add_argument("--config", metavar="FILE", help="TOML configuration (see docs/architecture.md)")
+    p.add_argument("--filter", choices=("hmm", "viterbi", "bank"), help="track-before-detect filter")
+    p.add_argument("--threshold", type=float, help="detection threshold on the test statistic")
+    p.add_argument("--stabilise", choices=("auto", "prc", "flow", "imu", "none"), help="image stabilisation method")
+    p.add_argument("--hfov", type=float, metavar="DEG", help="horizontal field of view (overrides meta.json)")
+    p.add_argument("--lens", choices=("wide51", "narrow17"), help="the chapter's lens presets")
+    p.add_argument("--fps", type=float, metavar="N", help="frame rate (overrides meta.json / the video)")
+    p.add_argument("--detect-below-horizon", action="store_true", help="allow detections on terrain below the horizon")
+    p.add_argument("--skip-bad-frames", action="store_true",
+                   help="skip corrupt frames with a warning (counted in run.json) instead of failing")
+    p.add_argument("--max-frames", type=int, metavar="N", help="stop after N frames")
+    p.add_argument("--truth", metavar="PATH", help="truth (flight folder or truth.csv) for the report's markers")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--progress", dest="progress", action="store_true", default=None, help="always show a progress bar")
+    g.add_argument("--quiet", dest="progress", action="store_false", help="no progress bar")
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    d = sub.add_parser("detect", help="detection (and tracking) on a recording: detections.csv, tracks.csv, run.json")
+    _common(d)
+    d.add_argument("--no-track", action="store_true", help="detection only (no tracks.csv / alerts.csv)")
+    d.set_defaults(func=cmd_detect)
+
+    r = sub.add_parser("run", help="the whole pipeline: detections, tracks, alerts, commands, annotated video, report")
+    _common(r)
+    r.add_argument("--video", choices=("lossless", "high", "none"), default="lossless",
+                   help="annotated video: lossless FFV1 .mkv (default), high-quality .mp4, or none")
+    r.add_argument("--no-report", action="store_true", help="skip the one-page report")
+    r.set_defaults(func=cmd_run)
+
+
+def build_config(args: argparse.Namespace, **extra: Any):  # type: ignore[no-untyped-def]
+    """The pipeline config from ``--config`` plus command-line overrides (validated)."""
+    from ..config import load_config
+    from ..validate import check_range
+
+    o: dict[str, dict[str, Any]] = {}
+    if args.filter:
+        o.setdefault("tbd", {})["filter"] = args.filter
+    if args.threshold is not None:
+        check_range("--threshold", args.threshold, None, None)
+        o.setdefault("detect", {})["threshold"] = args.threshold
+    if args.stabilise:
+        o.setdefault("stabilise", {})["method"] = args.stabilise
+    if args.hfov is not None:
+        check_range("--hfov", args.hfov, 0, 180, lo_open=True, hi_open=True)
+        o.setdefault("camera", {})["hfov_deg"] = args.hfov
+    if args.lens:
+        o.setdefault("camera", {})["lens"] = args.lens
+    if args.detect_below_horizon:
+        o.setdefault("skymask", {})["detect_below_horizon"] = True
+    if args.fps is not None:
+        check_range("--fps", args.fps, 0, 10000, lo_open=True)
+    if args.max_frames is not None:
+        check_range("--max-frames", args.max_frames, 1, None, integer=True)
+    for k, v in extra.items():
+        o[k] = v  # type: ignore[assignment]
+    return load_config(args.config, o)
+
+
+def _print_summary(summary: Any) -> None:
+    print(f"{summary.frames} frames at {summary.fps:.1f} fps; {summary.detections} detections"
+          + (f", first at frame {summary.first_detection_frame}" if summary.first_detection_frame >= 0 else "")
+          + (f"; first warning at frame {summary.first_warning_frame}" if summary.first_warning_frame >= 0 else ""))
+    if summary.skipped:
+        print(f"skipped {len(summary.skipped)} bad frame(s): {', '.join(summary.skipped[:5])}"
+              + (" ..." if len(summary.skipped) > 5 else ""))
+    print(f"wrote {summary.out}/: {', '.join(summary.files)}")
+
+
+def cmd_detect(args: argparse.Namespace) -> int:
+    from ..runner import run
+
+    cfg = build_config(args)
+    cfg = cfg.replace(avoid_enabled=False, track_enabled=not args.no_track)
+    summary = run(args.source, args.out, cfg, fps=args.fps, skip_bad_frames=args.skip_bad_frames,
+                  progress=args.progress, max_frames=args.max_frames)
+    _print_summary(summary)
+    return 0
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from ..runner import run
+
+    cfg = build_config(args)
+    video = None if args.video == "none" else args.video
+    summary = run(args.source, args.out, cfg, fps=args.fps, skip_bad_frames=args.skip_bad_frames,
+                  progress=args.progress, video=video, report=not args.no_report, truth=args.truth,
+                  max_frames=args.max_frames)
+    _print_summary(summary)
+    return 0
+
+
+__all__ = ["register", "build_config", "InputError"]

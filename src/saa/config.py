@@ -1,0 +1,200 @@
+"""The pipeline configuration: every stage's config composed into one, loaded from TOML.
+
+A TOML file has one table per stage, keys as the stage config's fields (units in
+the names)::
+
+    [camera]
+    lens = "narrow17"          # or hfov_deg = 17.0
+
+    [tbd]
+    filter = "bank"
+    beta = 0.9
+
+    [detect]
+    threshold = 1.2
+
+A bad value fails at load time naming the file, the key, the allowed range and
+the value received, e.g. ``cfg.toml: tbd.beta: must be in (0, 1), got 1.5``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .assess import AssessConfig
+from .avoid import AvoidConfig
+from .camera import LENSES, Camera
+from .detect import DetectorConfig
+from .enhance import EnhanceConfig
+from .errors import ConfigError, InputError
+from .skymask import SkyMaskConfig
+from .stabilise import StabiliseConfig
+from .tbd import TBDConfig
+from .track import TrackerConfig
+from .validate import check_choice, check_range, from_mapping, to_mapping
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """Which camera model to build.
+
+    Attributes
+    ----------
+    lens : str
+        ``""`` (use the source's meta.json, else 51 deg), ``"wide51"`` or ``"narrow17"``.
+    hfov_deg : float
+        Horizontal field of view; 0 = from ``lens`` / meta.json. Wins over ``lens``.
+    """
+
+    lens: str = ""
+    hfov_deg: float = 0.0
+
+    def __post_init__(self) -> None:
+        check_choice("lens", self.lens, ("",) + tuple(LENSES))
+        if self.hfov_deg != 0.0:
+            check_range("hfov_deg", self.hfov_deg, 0, 180, lo_open=True, hi_open=True)
+
+    def resolve_hfov(self) -> float | None:
+        """The field of view this config forces, or None to defer to the source."""
+        if self.hfov_deg:
+            return float(self.hfov_deg)
+        if self.lens:
+            return LENSES[self.lens][0]
+        return None
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    """All stages. ``track_enabled``/``avoid_enabled`` switch the later stages off."""
+
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    stabilise: StabiliseConfig = field(default_factory=StabiliseConfig)
+    skymask: SkyMaskConfig = field(default_factory=SkyMaskConfig)
+    enhance: EnhanceConfig = field(default_factory=EnhanceConfig)
+    tbd: TBDConfig = field(default_factory=TBDConfig)
+    detect: DetectorConfig = field(default_factory=DetectorConfig)
+    track: TrackerConfig = field(default_factory=TrackerConfig)
+    assess: AssessConfig = field(default_factory=AssessConfig)
+    avoid: AvoidConfig = field(default_factory=AvoidConfig)
+    track_enabled: bool = True
+    avoid_enabled: bool = True
+    candidates_k: int = 5
+
+    def __post_init__(self) -> None:
+        for name in ("track_enabled", "avoid_enabled"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f"{name}: must be true or false, got {getattr(self, name)!r}")
+        check_range("candidates_k", self.candidates_k, 0, 100, integer=True)
+
+    def replace(self, **changes: Any) -> "PipelineConfig":
+        """A copy with top-level fields replaced (stage configs are replaced whole)."""
+        return dataclasses.replace(self, **changes)
+
+    def with_stage(self, stage: str, **changes: Any) -> "PipelineConfig":
+        """A copy with fields of one stage config changed, validated again.
+
+        Examples
+        --------
+        >>> cfg = PipelineConfig().with_stage("tbd", filter="hmm")
+        >>> cfg.tbd.filter
+        'hmm'
+        """
+        sub = getattr(self, stage)
+        try:
+            new = dataclasses.replace(sub, **changes)
+        except ConfigError as exc:
+            raise ConfigError(f"{stage}.{exc}") from None
+        return dataclasses.replace(self, **{stage: new})
+
+    def to_dict(self) -> dict[str, Any]:
+        return to_mapping(self)
+
+    def camera_for(self, source_camera: Camera | None, width: int, height: int) -> Camera:
+        """The camera: forced by this config, else the source's, else 51 deg."""
+        hfov = self.camera.resolve_hfov()
+        if hfov is not None:
+            return Camera.from_hfov(hfov, width, height)
+        if source_camera is not None:
+            return source_camera
+        return Camera.from_hfov(LENSES["wide51"][0], width, height)
+
+
+def load_config(path: str | Path | None = None, overrides: dict[str, Any] | None = None) -> PipelineConfig:
+    """Load a TOML config file (None: defaults) and apply ``overrides`` (a nested dict).
+
+    Raises
+    ------
+    InputError
+        The file is missing or not TOML.
+    ConfigError
+        A key is unknown or a value is out of range (the message names the file and key).
+    """
+    data: dict[str, Any] = {}
+    where = "config"
+    if path is not None:
+        p = Path(path)
+        where = str(p)
+        try:
+            data = tomllib.loads(p.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise InputError(f"{p}: no such config file") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise InputError(f"{p}: not valid TOML ({exc})") from None
+        except OSError as exc:
+            raise InputError(f"{p}: cannot read ({exc.strerror})") from None
+    if overrides:
+        data = _merge(data, overrides)
+    try:
+        return from_mapping(PipelineConfig, data, "")
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
+
+
+def _merge(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
+    out = dict(a)
+    for k, v in b.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = _merge(out[k], v)
+        else:
+            out[k] = v
+    return out
+
+
+def dump_toml(cfg: PipelineConfig) -> str:
+    """The config as TOML text (so a run's config can be re-used as a file)."""
+    d = cfg.to_dict()
+    top = {k: v for k, v in d.items() if not isinstance(v, dict)}
+    lines = [f"{k} = {_toml_value(v)}" for k, v in top.items()]
+    for k, v in d.items():
+        if isinstance(v, dict):
+            lines += _toml_table(k, v)
+    return "\n".join(lines) + "\n"
+
+
+def _toml_table(name: str, d: dict[str, Any]) -> list[str]:
+    lines = ["", f"[{name}]"]
+    subs = []
+    for k, v in d.items():
+        if isinstance(v, dict):
+            subs.append((k, v))
+        elif v is not None:
+            lines.append(f"{k} = {_toml_value(v)}")
+    for k, v in subs:
+        lines += _toml_table(f"{name}.{k}", v)
+    return lines
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, float):
+        return repr(v) if v == v and v not in (float("inf"), float("-inf")) else ("nan" if v != v else ("inf" if v > 0 else "-inf"))
+    return str(v)

@@ -1,0 +1,204 @@
+"""The whole flight pipeline, one frame at a time (flight core).
+
+::
+
+    frame ─► Stabiliser ─► SkyMasker ─► Enhancer ─► TBD filter ─► Detector ─► Tracker ─► Assessor ─► Avoider
+             (raw→ref)     (sky only)   (morphology) (HMM/bank)    (ref→raw)   (angles)   (alerts)   (command)
+
+Everything the pipeline reports is in raw-frame pixel coordinates: detections
+are found in the stabilised (reference) image and mapped back through the
+frame's :class:`~saa.types.Transform`. When the stabiliser re-bases its
+reference (``Transform.rebase``), the temporal filter's belief is moved with it
+instead of being restarted.
+
+:meth:`Pipeline.step` is for live use; :meth:`Pipeline.run` iterates a source.
+The stages are built lazily on the first frame (the temporal filter needs the
+image size).
+"""
+
+from __future__ import annotations
+
+import time
+from collections import defaultdict
+from dataclasses import dataclass, field
+from typing import Iterable, Iterator
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .assess import Assessor
+from .avoid import Avoider
+from .camera import Camera
+from .config import PipelineConfig
+from .detect import Detector
+from .enhance import Enhancer
+from .frame import Frame
+from .skymask import SkyMasker
+from .stabilise import Stabiliser
+from .tbd import TBDFilter, make_filter
+from .track import Tracker
+from .types import Alert, Command, Detections, Track, Transform
+
+STAGES = ("stabilise", "skymask", "enhance", "tbd", "detect", "track", "assess", "avoid")
+
+
+@dataclass(frozen=True)
+class FrameResult:
+    """Everything the pipeline concluded from one frame (raw-frame coordinates).
+
+    Attributes
+    ----------
+    index, time_s : int, float
+        The frame.
+    transform : Transform
+        Raw -> reference motion estimate used for this frame.
+    statistic : float
+        Test statistic gamma_k of the temporal filter.
+    detections : Detections
+        Declared detections (N = 0 when none).
+    candidates : Detections
+        The strongest ``candidates_k`` peaks regardless of the threshold (for evaluation).
+    tracks, alerts : list
+        Live tracks and their assessments.
+    command : Command
+        Avoidance command (inactive when there is no conflict).
+    ms : dict of str to float
+        Milliseconds spent per stage on this frame.
+    """
+
+    index: int
+    time_s: float
+    transform: Transform
+    statistic: float
+    detections: Detections
+    candidates: Detections
+    tracks: list[Track] = field(default_factory=list)
+    alerts: list[Alert] = field(default_factory=list)
+    command: Command = field(default_factory=Command)
+    ms: dict[str, float] = field(default_factory=dict)
+    sky_fraction: float = 1.0
+
+
+class Pipeline:
+    """Chain the stages of :mod:`saa` for one camera.
+
+    Parameters
+    ----------
+    cfg : PipelineConfig
+        All stage settings.
+    camera : Camera
+        The camera model (from the source and/or the config).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from saa.frame import Frame
+    >>> cam = Camera.from_hfov(51.0, 64, 48)
+    >>> p = Pipeline(PipelineConfig(), cam)
+    >>> r = p.step(Frame(0, 0.0, np.full((48, 64), 120, np.uint8)))
+    >>> len(r.detections)
+    0
+    """
+
+    def __init__(self, cfg: PipelineConfig, camera: Camera) -> None:
+        self.cfg = cfg
+        self.camera = camera
+        self.stabiliser = Stabiliser(cfg.stabilise, camera)
+        self.skymasker = SkyMasker(cfg.skymask)
+        self.enhancer = Enhancer(cfg.enhance)
+        self.detector = Detector(cfg.detect, filter=cfg.tbd.filter)
+        self.tracker = Tracker(cfg.track, camera) if cfg.track_enabled else None
+        self.assessor = Assessor(cfg.assess) if cfg.track_enabled else None
+        self.avoider = Avoider(cfg.avoid, camera) if (cfg.track_enabled and cfg.avoid_enabled) else None
+        self.tbd: TBDFilter | None = None
+        self.total_ms: dict[str, float] = defaultdict(float)
+        self.frames = 0
+
+    # ------------------------------------------------------------------ live use
+    def reset(self) -> None:
+        """Forget everything learnt from earlier frames."""
+        for stage in (self.stabiliser, self.skymasker, self.enhancer, self.detector,
+                      self.tracker, self.assessor, self.avoider, self.tbd):
+            if stage is not None and hasattr(stage, "reset"):
+                stage.reset()
+        self.total_ms.clear()
+        self.frames = 0
+
+    def step(self, frame: Frame) -> FrameResult:
+        """Process one frame."""
+        if frame.image.shape != self.camera.shape:
+            h, w = frame.image.shape[:2]
+            raise ValueError(
+                f"{frame.name or f'frame {frame.index}'}: size {w}x{h} differs from the camera's "
+                f"{self.camera.width}x{self.camera.height}"
+            )
+        ms: dict[str, float] = {}
+        t = time.perf_counter
+
+        t0 = t()
+        image, transform = self.stabiliser.step(frame)
+        t1 = t(); ms["stabilise"] = (t1 - t0) * 1e3
+
+        mask = self.skymasker.step(image)
+        t2 = t(); ms["skymask"] = (t2 - t1) * 1e3
+
+        Y = self.enhancer.step(image)
+        if mask is not None and not mask.all():
+            Y = np.where(mask, Y, np.float32(0.0))
+        t3 = t(); ms["enhance"] = (t3 - t2) * 1e3
+
+        if self.tbd is None:
+            self.tbd = make_filter(self.cfg.tbd, Y.shape)
+        elif transform.rebase is not None:
+            self.tbd.shift(transform.rebase)
+        out = self.tbd.step(Y)
+        t4 = t(); ms["tbd"] = (t4 - t3) * 1e3
+
+        det_ref = self.detector.step(out)
+        detections = det_ref.with_xy(transform.to_raw(det_ref.xy)) if len(det_ref) else det_ref
+        if self.cfg.candidates_k:
+            cxy, cscore = self.detector.candidates(out, self.cfg.candidates_k)
+            candidates = Detections(transform.to_raw(cxy) if len(cscore) else cxy, cscore, out.statistic)
+        else:
+            candidates = Detections.empty(out.statistic)
+        t5 = t(); ms["detect"] = (t5 - t4) * 1e3
+
+        tracks: list[Track] = []
+        alerts: list[Alert] = []
+        command = Command()
+        if self.tracker is not None:
+            tracks = self.tracker.step(frame.time_s, detections, frame.attitude)
+        t6 = t(); ms["track"] = (t6 - t5) * 1e3
+        if self.assessor is not None:
+            alerts = self.assessor.step(frame.time_s, tracks)
+        t7 = t(); ms["assess"] = (t7 - t6) * 1e3
+        if self.avoider is not None:
+            command = self.avoider.step(frame.time_s, tracks, alerts)
+        t8 = t(); ms["avoid"] = (t8 - t7) * 1e3
+
+        for k, v in ms.items():
+            self.total_ms[k] += v
+        self.frames += 1
+        sky = float(mask.mean()) if mask is not None else 1.0
+        return FrameResult(frame.index, frame.time_s, transform, float(out.statistic), detections,
+                           candidates, tracks, alerts, command, ms, sky)
+
+    def run(self, frames: Iterable[Frame]) -> Iterator[FrameResult]:
+        """Process frames in order, yielding one result per frame."""
+        for frame in frames:
+            yield self.step(frame)
+
+    # ------------------------------------------------------------------ reporting
+    def timings(self) -> dict[str, dict[str, float]]:
+        """Mean milliseconds per frame and the implied fps, per stage and in total."""
+        n = max(self.frames, 1)
+        out = {k: {"ms_per_frame": v / n, "fps": (n * 1e3 / v) if v > 0 else float("inf")}
+               for k, v in self.total_ms.items()}
+        total = sum(self.total_ms.values())
+        out["total"] = {"ms_per_frame": total / n, "fps": (n * 1e3 / total) if total > 0 else float("inf")}
+        return out
+
+    @property
+    def state_arrays(self) -> dict[str, NDArray[np.float32]]:
+        """Internal images for display (the last posterior), when available."""
+        return {}

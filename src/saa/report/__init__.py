@@ -1,0 +1,1 @@
+"""Reporting: annotated video and the one-page report (outside the flight core)."""
