@@ -24,9 +24,9 @@ def _results(path, n=40, fps=10.0, delay=10, filt="hmm", seed=0):
     rng = np.random.default_rng(seed)
     det = [[k, k / fps, 10.0 + k, 20.0, 1.0] for k in range(delay, n)] + [[5, 0.5, 90.0, 90.0, 0.7]]
     write_csv(path / "detections.csv", ["frame", "time_s", "x", "y", "score"], det)
-    cand = [[k, k / fps, 10.0 + k, 20.0, 0.5 + k / n, 1.0] for k in range(n)]
-    cand += [[k, k / fps, *rng.uniform(50, 100, 2), rng.random(), 1.0] for k in range(n)]
-    write_csv(path / "candidates.csv", ["frame", "time_s", "x", "y", "score", "statistic"], cand)
+    cand = [[k, k / fps, 0, 10.0 + k, 20.0, 0.9, k / n] for k in range(n)]
+    cand += [[k, k / fps, 1, *rng.uniform(50, 100, 2), rng.random() * 0.9, k / n] for k in range(n)]
+    write_csv(path / "candidates.csv", ["frame", "time_s", "rank", "x", "y", "score", "statistic"], cand)
     write_csv(path / "tracks.csv", ["frame", "time_s", "track_id", "x", "y", "status"],
               [[k, k / fps, 1, 10.0 + k, 20.0, "confirmed"] for k in range(delay, n)])
     write_json(path / "run.json", {"config": {"tbd": {"filter": filt}}, "n_frames": n, "fps": fps})
@@ -89,3 +89,17 @@ def test_bad_input_exits_2(tmp_path, capsys, case):
     assert len(err) == 1 and err[0].startswith("saa evaluate: error:")
     if case != "no_out":
         assert not (tmp_path / "out" / "metrics.json").exists() or case == "unpaired"
+
+
+def test_sweep_inputs_replays_the_detector_rule():
+    from saa.eval.evaluate import sweep_inputs
+    from saa.eval.results import Table
+
+    c = Table.from_columns(frame=[0, 0, 0, 0, 1, 1], rank=[0, 1, 2, 3, 1, 0], x=[0, 1, 2, 3, 4, 5],
+                           y=[0] * 6, score=[1.0, 0.6, 0.4, 0.55, 0.09, 0.2], statistic=[2, 2, 2, 2, 3, 3])
+    sel, v = sweep_inputs(c, relative_score=0.5, max_targets=3)
+    # frame 0: ranks 0 and 1 (0.6 >= 0.5), rank 2 fails, rank 3 is beyond max_targets;
+    # frame 1: rank 0 only (0.09 < 0.5 * 0.2)
+    assert sel["x"].tolist() == [0, 1, 5] and v.tolist() == [2, 2, 3]
+    sel, v = sweep_inputs(c, "score")
+    assert len(sel) == 6 and v.tolist() == c["score"].tolist()

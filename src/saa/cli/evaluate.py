@@ -30,6 +30,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
                    help="declared = detected at k and in >= this share of later visible frames (default 0.9)")
     p.add_argument("--aot-range-scale", type=float, default=1.0,
                    help="scale the AOT challenge's 700/330/300 m encounter ranges (default 1)")
+    p.add_argument("--sweep-on", choices=("statistic", "score"), default="statistic",
+                   help="operating curves threshold the frame statistic (as the detector does) or peak scores")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.set_defaults(func=run_cli)
 
@@ -37,11 +39,13 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 def run_cli(args: argparse.Namespace) -> int:
     from ..eval.curves import SweepCounts, thresholds_from_scores
     from ..eval.evaluate import (
-        EvalConfig, _filter_name, evaluate, format_table, match_rule_text, pair_folders, summary_row,
+        EvalConfig, _detect_rule, _filter_name, evaluate, format_table, match_rule_text, pair_folders,
+        summary_row, sweep_inputs,
     )
     from ..eval.results import Results, read_flight_truth
 
-    cfg = EvalConfig(gate_px=args.gate_px, hold_fraction=args.hold_fraction, aot_range_scale=args.aot_range_scale)
+    cfg = EvalConfig(gate_px=args.gate_px, hold_fraction=args.hold_fraction, aot_range_scale=args.aot_range_scale,
+                     sweep_on=args.sweep_on)
     out = Path(args.out)
     truth = Path(args.truth)
     if not out.is_dir():
@@ -59,10 +63,10 @@ def run_cli(args: argparse.Namespace) -> int:
     scores: dict[str, list[np.ndarray]] = defaultdict(list)
     for _, res, _, fil in loaded:
         if res.candidates is not None:
-            scores[fil].append(res.candidates["score"])
+            scores[fil].append(sweep_inputs(res.candidates, cfg.sweep_on, **_detect_rule(res.run))[1])
     grids = {k: thresholds_from_scores(np.concatenate(v), cfg.n_thresholds) for k, v in scores.items()}
     evs = [evaluate(ft, res.detections, candidates=res.candidates, tracks=res.tracks, alerts=res.alerts, cfg=cfg,
-                    name=r.name, filter_name=fil, thresholds=grids.get(fil))
+                    name=r.name, filter_name=fil, thresholds=grids.get(fil), **_detect_rule(res.run))
            for r, res, ft, fil in loaded]
 
     rows = [summary_row(e) for e in evs]

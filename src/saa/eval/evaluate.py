@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from ..validate import check_range
+from ..validate import check_choice, check_range
 from .curves import SweepCounts, frame_statistic, presence_roc, sweep, thresholds_from_scores
 from .match import DEFAULT_GATE_PX, match_flight, visible_mask
 from .metrics import (
@@ -44,6 +44,12 @@ class EvalConfig:
         Track rows that count as reports for EDR / HFAR (tentative tracks are not reported).
     n_thresholds : int
         Points on the operating curves.
+    sweep_on : {"statistic", "score"}
+        What the operating curves threshold. ``"statistic"`` (default) replays
+        :class:`saa.detect.Detector`: a frame is declared when its test statistic
+        gamma_k reaches the threshold, and then reports its best candidate plus those with
+        ``score >= relative_score * best score``, up to ``max_targets`` (read from the
+        run's config). ``"score"`` thresholds each candidate's own peak score instead.
     """
 
     gate_px: float = DEFAULT_GATE_PX
@@ -52,8 +58,10 @@ class EvalConfig:
     aot_range_scale: float = 1.0
     track_statuses: tuple[str, ...] = ("confirmed", "coasting")
     n_thresholds: int = 60
+    sweep_on: str = "statistic"
 
     def __post_init__(self) -> None:
+        check_choice("sweep_on", self.sweep_on, ("statistic", "score"))
         check_range("gate_px", self.gate_px, 0, None, lo_open=True)
         check_range("aot_range_scale", self.aot_range_scale, 0, None, lo_open=True)
         check_range("n_thresholds", self.n_thresholds, 2, 10000, integer=True)
@@ -144,8 +152,13 @@ def evaluate(
     name: str = "",
     filter_name: str = "",
     thresholds: np.ndarray | None = None,
+    relative_score: float = 0.5,
+    max_targets: int = 3,
 ) -> Evaluation:
-    """All metrics of one run against one flight's truth (tables in memory)."""
+    """All metrics of one run against one flight's truth (tables in memory).
+
+    ``relative_score`` and ``max_targets`` are the detector's per-peak rule, used to replay
+    it on the candidates (see :class:`EvalConfig`, ``sweep_on``)."""
     truth = flight.truth
     n = flight.n_frames
     fm = frame_metrics(detections.frame, detections.xy, truth, n_frames=n, fps=flight.fps, gate_px=cfg.gate_px)
@@ -170,8 +183,9 @@ def evaluate(
     sw = None
     presence = None
     if candidates is not None:
-        th = thresholds if thresholds is not None else thresholds_from_scores(candidates["score"], cfg.n_thresholds)
-        sw = sweep(candidates.frame, candidates.xy, candidates["score"], truth, th, n_frames=n, fps=flight.fps,
+        cand, value = sweep_inputs(candidates, cfg.sweep_on, relative_score=relative_score, max_targets=max_targets)
+        th = thresholds if thresholds is not None else thresholds_from_scores(value, cfg.n_thresholds)
+        sw = sweep(cand.frame, cand.xy, value, truth, th, n_frames=n, fps=flight.fps,
                    gate_px=cfg.gate_px, hold_fraction=cfg.hold_fraction)
         present = np.zeros(n, bool)
         vf = truth.frame[visible_mask(truth)]
@@ -196,12 +210,51 @@ def evaluate(
     return Evaluation(name, filter_name, flight, fm, decl, aot, source, n_false_tracks, sw, al, presence)
 
 
+def sweep_inputs(
+    candidates: Table, sweep_on: str = "statistic", *, relative_score: float = 0.5, max_targets: int = 3
+) -> tuple[Table, np.ndarray]:
+    """The candidates a threshold sweep considers and the value it thresholds.
+
+    ``"statistic"``: per frame, candidates in rank order (``rank`` column, else file order)
+    keep the best one and those with ``score >= relative_score * best``, at most
+    ``max_targets``; the value is the frame's statistic. ``"score"``: all candidates, by
+    their score.
+    """
+    if sweep_on == "score" or len(candidates) == 0:
+        return candidates, candidates["score"]
+    f = candidates.frame
+    rank = candidates["rank"] if "rank" in candidates else np.arange(len(f), dtype=float)
+    order = np.lexsort((rank, f))
+    fo = f[order]
+    first = np.r_[True, fo[1:] != fo[:-1]]
+    grp = np.cumsum(first) - 1
+    start = np.flatnonzero(first)
+    pos = np.arange(len(fo)) - start[grp]
+    sc = candidates["score"][order]
+    best = sc[start][grp]
+    keep_o = (pos == 0) | ((sc >= relative_score * best) & (pos < max_targets))
+    keep = np.zeros(len(f), bool)
+    keep[order[keep_o]] = True
+    sel = candidates.select(keep)
+    return sel, sel["statistic"]
+
+
+def _detect_rule(run: dict[str, Any]) -> dict[str, Any]:
+    det = run.get("config", {}).get("detect", {}) if isinstance(run.get("config"), dict) else {}
+    out: dict[str, Any] = {}
+    if isinstance(det.get("relative_score"), (int, float)):
+        out["relative_score"] = float(det["relative_score"])
+    if isinstance(det.get("max_targets"), int):
+        out["max_targets"] = int(det["max_targets"])
+    return out
+
+
 def evaluate_dir(results_dir: str | Path, flight_dir: str | Path, *, cfg: EvalConfig = EvalConfig()) -> Evaluation:
     """Read a results folder and a flight (folder or truth.csv) and evaluate."""
     res = Results.read(results_dir)
     ft = read_flight_truth(flight_dir, res)
     return evaluate(ft, res.detections, candidates=res.candidates, tracks=res.tracks, alerts=res.alerts, cfg=cfg,
-                    name=Path(results_dir).name, filter_name=_filter_name(res.run))
+                    name=Path(results_dir).name, filter_name=_filter_name(res.run), **_detect_rule(res.run))
 
 
 def pair_folders(results_root: str | Path, flights_root: str | Path) -> list[tuple[Path, Path]]:

@@ -201,7 +201,7 @@ def read_flight_truth(path: str | Path, results: Results | None = None) -> Fligh
     """Read truth and frame count / rate for a flight folder (or a ``truth.csv`` path).
 
     ``n_frames`` and ``fps`` come from the flight's ``meta.json`` when present, else from
-    the results' ``run.json`` (``n_frames``, ``fps``), else from truth (last frame + 1 and
+    the results' ``run.json`` (``n_frames`` or ``frames``; ``fps`` or ``fps_source``), else from truth (last frame + 1 and
     the median time step). A flight with neither is an error.
     """
     path = Path(path)
@@ -221,14 +221,14 @@ def read_flight_truth(path: str | Path, results: Results | None = None) -> Fligh
         except (json.JSONDecodeError, UnicodeDecodeError) as exc:
             raise InputError(f"{mp}: not valid JSON ({exc})") from None
     run = results.run if results is not None else {}
-    n = meta.get("n_frames") or run.get("n_frames")
+    n = meta.get("n_frames") or run.get("n_frames") or run.get("frames")
     if not n:
         n_frames_dir = folder / "frames"
         if n_frames_dir.is_dir():
             n = sum(1 for p in n_frames_dir.iterdir() if p.suffix.lower() in (".png", ".tif", ".tiff", ".bmp"))
     if not n and len(truth):
         n = int(truth.frame.max()) + 1
-    fps = meta.get("fps") or run.get("fps")
+    fps = meta.get("fps") or run.get("fps") or run.get("fps_source")
     if not fps and len(truth) > 1:
         dt = np.diff(np.unique(truth.time_s))
         fi = np.diff(np.unique(truth.frame))
