@@ -1,0 +1,293 @@
+"""Threat assessment: the constant-bearing test, looming, time to collision, alert levels.
+
+Chapter sec. 10.1 and 10.6.1: aircraft that converge at constant velocity on a
+collision course keep a constant bearing, so the intruder is a stationary
+feature once the own-ship's rotation is removed; traffic that sweeps across
+the image is not a threat.
+
+Notes
+-----
+**Line-of-sight rate.** A target at range ``r`` closing at ``v`` whose closest
+approach is at miss distance ``d`` has relative velocity ``v_perp ~ d v / r``
+across the line of sight, so the line-of-sight angular rate is::
+
+    omega ~ v_perp / r = d v / r^2          (near head-on geometry)
+
+A true collision course (``d = 0``) has ``omega = 0`` and its estimate is
+noise: with tracker rate one-sigma ``sigma`` (tenths to one mrad/s after a
+second of track at 15 fps, 0.5 px, 0.87 mrad/px) the magnitude of a zero-mean
+2-D estimate is Rayleigh with mean ``1.25 sigma``. The tracker's rates are in
+the local level frame (own rotation removed, :mod:`saa.track.tracker`), and::
+
+    omega = sqrt((cos(elevation) * bearing_rate)^2 + elevation_rate^2)
+    sigma_omega = max(cos(elevation) * rate_std[0], rate_std[1])    (conservative)
+
+**Thresholds (defaults).** ``warn_rate_mradps = 5``: at the 12.5 s a pilot needs
+(the chapter, after [62]) plus a few seconds, a 50 m/s closure is at
+``r ~ 750-1000 m`` where ``omega = 5 mrad/s`` means ``d = omega r^2 / v ~ 55-100 m``:
+well inside the near-mid-air-collision cylinder (152 m horizontal); at 100 m/s
+closure (``r ~ 1.5-2 km``) it means 110-200 m. ``advisory_rate_mradps = 15``:
+``d`` up to ~170-300 m at those ranges, the traffic worth watching. Crossing
+traffic at ``v_perp`` 20-60 m/s and 1-3 km has ``omega`` ~ 7-60 mrad/s and
+(for non-conflicting geometry) a rate that *grows* as it nears.
+
+**Test.** Per confirmed track, with ``k = k_sigma``:
+
+- *warning* candidate when the upper bound ``omega + k sigma_omega < warn`` and
+  ``sigma_omega <= max_rate_sigma_mradps`` (confidently constant bearing), and the
+  target is not significantly shrinking (a receding target on a constant bearing
+  is leaving); with ``require_looming`` it must also be significantly growing.
+- *advisory* candidate when ``omega - k sigma_omega < advisory`` (collision course
+  cannot be excluded), or a warning candidate that fails the looming condition.
+- else *none*.
+
+``confidence = Phi((warn - omega) / sigma_omega)``: the probability, under the
+Gaussian approximation, that the rate is below the warning threshold.
+
+**Looming.** Least-squares slope ``L`` (1/s) of ``ln(score)`` over the last
+``looming_window_s`` of associated detections, with its standard error. For an
+unresolved target the integrated contrast grows as ``1/r^2`` so ``L = 2 v / r``;
+for a resolved one the size grows as ``1/r``. "Significant" means ``|L| > k se``.
+
+**Time to collision from image expansion** (resolved targets, sizes supplied):
+``s ~ b / r`` so ``tau = r / v = s / (ds/dt) = 1 / (d ln s / dt)`` (Lee's tau),
+fitted over the same window; NaN when no size is available or it is not growing.
+
+**Hysteresis.** The reported level moves up to a higher candidate only after
+``up_frames`` consecutive frames of candidates at least that high, and down only
+after ``down_frames`` consecutive frames of lower candidates, so it does not
+flicker. A coasting track keeps its level (no new evidence).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from .types import Alert, Track
+from .validate import check_choice, check_range
+
+LEVELS = ("none", "advisory", "warning")
+_RANK = {name: i for i, name in enumerate(LEVELS)}
+
+
+@dataclass(frozen=True)
+class AssessConfig:
+    """Assessment settings (see the module Notes for where the defaults come from).
+
+    Parameters
+    ----------
+    warn_rate_mradps, advisory_rate_mradps : float
+        Line-of-sight rate thresholds (mrad/s).
+    k_sigma : float
+        Confidence multiplier on the rate one-sigma.
+    max_rate_sigma_mradps : float
+        A track's rate must be known this well before it can warn.
+    up_frames, down_frames : int
+        Hysteresis: consecutive frames needed to raise / lower the level.
+    looming_window_s : float
+        Window for the looming and expansion fits.
+    require_looming : bool
+        Warnings also need a significant growth of score (or size).
+    """
+
+    warn_rate_mradps: float = 5.0
+    advisory_rate_mradps: float = 15.0
+    k_sigma: float = 2.0
+    max_rate_sigma_mradps: float = 2.0
+    up_frames: int = 5
+    down_frames: int = 15
+    looming_window_s: float = 2.0
+    require_looming: bool = False
+
+    def __post_init__(self) -> None:
+        check_range("assess.warn_rate_mradps", self.warn_rate_mradps, 0, 1e4, lo_open=True)
+        check_range("assess.advisory_rate_mradps", self.advisory_rate_mradps, self.warn_rate_mradps, 1e4)
+        check_range("assess.k_sigma", self.k_sigma, 0, 10)
+        check_range("assess.max_rate_sigma_mradps", self.max_rate_sigma_mradps, 0, 1e4, lo_open=True)
+        check_range("assess.up_frames", self.up_frames, 1, 1000, integer=True)
+        check_range("assess.down_frames", self.down_frames, 1, 1000, integer=True)
+        check_range("assess.looming_window_s", self.looming_window_s, 0, 60, lo_open=True)
+        check_choice("assess.require_looming", self.require_looming, (True, False))
+
+
+def los_rate(track: Track) -> tuple[float, float]:
+    """Line-of-sight angular speed and its (conservative) one-sigma, rad/s."""
+    c = math.cos(track.elevation) if math.isfinite(track.elevation) else 1.0
+    wa = c * track.bearing_rate
+    we = track.elevation_rate
+    sd = np.asarray(track.rate_std, dtype=float)
+    return math.hypot(wa, we), max(c * float(sd[0]), float(sd[1]))
+
+
+def log_slope(t: Sequence[float], v: Sequence[float]) -> tuple[float, float]:
+    """Least-squares slope of ``ln v`` against ``t`` and its standard error (NaN if < 3 points).
+
+    Examples
+    --------
+    >>> s, se = log_slope([0.0, 1.0, 2.0], [1.0, math.e, math.e ** 2])
+    >>> round(s, 12), round(se, 12)
+    (1.0, 0.0)
+    """
+    t = np.asarray(t, dtype=float)
+    v = np.asarray(v, dtype=float)
+    ok = np.isfinite(t) & np.isfinite(v) & (v > 0)
+    t, y = t[ok], np.log(v[ok])
+    n = len(t)
+    if n < 3 or np.ptp(t) <= 0:
+        return float("nan"), float("nan")
+    tc = t - t.mean()
+    sxx = float(tc @ tc)
+    slope = float(tc @ (y - y.mean())) / sxx
+    resid = y - y.mean() - slope * tc
+    se = math.sqrt(max(float(resid @ resid), 0.0) / (n - 2) / sxx)
+    return slope, se
+
+
+def time_to_collision(t: Sequence[float], size: Sequence[float]) -> float:
+    """Lee's tau from image expansion: ``1 / (d ln s / dt)`` (s); NaN unless growing.
+
+    Examples
+    --------
+    >>> r = 1000.0 - 50.0 * np.arange(5)          # range closing at 50 m/s
+    >>> round(time_to_collision(np.arange(5), 10.0 / r))  # about r/v = 900/50 s at the middle
+    18
+    """
+    slope, _ = log_slope(t, size)
+    return 1.0 / slope if math.isfinite(slope) and slope > 0 else float("nan")
+
+
+def _phi(x: float) -> float:
+    return 0.5 * (1.0 + math.erf(x / math.sqrt(2.0)))
+
+
+@dataclass
+class _State:
+    level: str = "none"
+    up: int = 0
+    down: int = 0
+    bound: int = 0
+    times: deque = field(default_factory=deque)
+    scores: deque = field(default_factory=deque)
+    sizes: deque = field(default_factory=deque)
+
+
+class Assessor:
+    """Collision-course assessment per track: ``step(time_s, tracks) -> list[Alert]``.
+
+    Returns one :class:`saa.types.Alert` per confirmed or coasting track (level
+    'none' included), sorted by track id; tentative tracks are not assessed.
+
+    Examples
+    --------
+    >>> a = Assessor(AssessConfig(up_frames=2))
+    >>> trk = Track(1, np.zeros(2), 0.0, 0.0, 1e-4, 0.0, np.array([2e-4, 2e-4]), "confirmed")
+    >>> [a.step(k / 15, [trk])[0].level for k in range(3)]
+    ['none', 'warning', 'warning']
+    """
+
+    def __init__(self, config: AssessConfig) -> None:
+        self.config = config
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget every track's history and level."""
+        self._states: dict[int, _State] = {}
+
+    def step(self, time_s: float, tracks: Sequence[Track],
+             sizes: Mapping[int, float] | None = None) -> list[Alert]:
+        """Assess this frame's tracks.
+
+        Parameters
+        ----------
+        time_s : float
+            Frame time (s).
+        tracks : sequence of saa.types.Track
+            The tracker's output for this frame.
+        sizes : mapping track_id -> size (pixels), optional
+            Apparent size of resolved targets, for the time to collision.
+        """
+        cfg = self.config
+        t = float(time_s)
+        live = [tr for tr in tracks if tr.status in ("confirmed", "coasting")]
+        ids = {tr.track_id for tr in live}
+        for tid in list(self._states):
+            if tid not in ids:
+                del self._states[tid]
+        alerts = []
+        for tr in sorted(live, key=lambda x: x.track_id):
+            st = self._states.setdefault(tr.track_id, _State())
+            self._remember(st, t, tr, None if sizes is None else sizes.get(tr.track_id))
+            alerts.append(self._assess(st, tr))
+        return alerts
+
+    def _remember(self, st: _State, t: float, tr: Track, size: float | None) -> None:
+        w = self.config.looming_window_s
+        if tr.status == "confirmed" and math.isfinite(tr.score):
+            st.times.append(t)
+            st.scores.append(float(tr.score))
+            st.sizes.append(float("nan") if size is None else float(size))
+        while st.times and st.times[0] < t - w:
+            st.times.popleft()
+            st.scores.popleft()
+            st.sizes.popleft()
+
+    def _assess(self, st: _State, tr: Track) -> Alert:
+        cfg = self.config
+        k = cfg.k_sigma
+        w, s = los_rate(tr)
+        warn = 1e-3 * cfg.warn_rate_mradps
+        adv = 1e-3 * cfg.advisory_rate_mradps
+        loom, loom_se = log_slope(st.times, st.scores)
+        growing = math.isfinite(loom) and loom > k * loom_se and loom > 0
+        shrinking = math.isfinite(loom) and loom < -k * loom_se and loom < 0
+        ttc = time_to_collision(st.times, st.sizes)
+        if math.isfinite(ttc):
+            growing = True
+        conf = _phi((warn - w) / s) if s > 0 else float(w < warn)
+        known = s <= 1e-3 * cfg.max_rate_sigma_mradps
+
+        if known and w + k * s < warn and not shrinking and (growing or not cfg.require_looming):
+            cand, why = "warning", "constant bearing"
+        elif known and w + k * s < warn:
+            cand, why = "advisory", "constant bearing but " + ("receding" if shrinking else "no looming")
+        elif w - k * s < adv:
+            cand, why = "advisory", "near-constant bearing" if known else "rate not yet known"
+        else:
+            cand, why = "none", "bearing moving (crossing)"
+
+        if tr.status == "coasting":
+            cand, why = st.level, "coasting: level held"
+        self._hysteresis(st, cand)
+
+        loom_s = f"{loom:+.2f}/s" if math.isfinite(loom) else "n/a"
+        ttc_s = f"{ttc:.1f} s" if math.isfinite(ttc) else "n/a"
+        reason = (f"{why}: LOS rate {1e3 * w:.2f} +/- {1e3 * s:.2f} mrad/s "
+                  f"(warn < {cfg.warn_rate_mradps:g}, advisory < {cfg.advisory_rate_mradps:g}); "
+                  f"p(rate<warn)={conf:.2f}; looming {loom_s}; ttc {ttc_s}; candidate {cand}")
+        return Alert(track_id=tr.track_id, level=st.level, reason=reason, los_rate=w,
+                     los_rate_std=s, looming=loom, ttc_s=ttc, confidence=conf)
+
+    def _hysteresis(self, st: _State, cand: str) -> None:
+        """Move the level after a streak of higher (lower) candidates, to the streak's
+        lowest (highest) candidate, so one odd frame never decides."""
+        cfg = self.config
+        rc, rl = _RANK[cand], _RANK[st.level]
+        if rc > rl:
+            st.down = 0
+            st.up += 1
+            st.bound = rc if st.up == 1 else min(st.bound, rc)
+            if st.up >= cfg.up_frames:
+                st.level, st.up = LEVELS[st.bound], 0
+        elif rc < rl:
+            st.up = 0
+            st.down += 1
+            st.bound = rc if st.down == 1 else max(st.bound, rc)
+            if st.down >= cfg.down_frames:
+                st.level, st.down = LEVELS[st.bound], 0
+        else:
+            st.up = st.down = 0

@@ -1,0 +1,369 @@
+"""The track file manager: one extended Kalman filter per target (chapter sec. 10.5.2).
+
+Notes
+-----
+Per frame (``Tracker.step``):
+
+1. Pixel detections (raw frame) are the measurements ``z = h(x) + v`` of each
+   target's line-of-sight state ``x = [a, a_dot, e, e_dot]`` (see
+   :mod:`saa.track.los`), ``v ~ N(0, sigma_px^2 I)``.
+2. Every track is predicted with the constant-velocity model, gated with the
+   Mahalanobis distance ``d < g``, ``g = sqrt(-2 ln(1 - p_gate))`` (2 dof), and
+   detections are assigned by global nearest neighbour: confirmed and coasting
+   tracks first, tentative ones on the detections left (so clutter-born
+   tentatives cannot steal an established target's detection).
+3. Assigned tracks get the extended Kalman update (:mod:`saa.track.kalman`).
+4. Life cycle: a detection no track claims (and not within
+   ``spawn_exclusion_px`` of a track that has one) starts a *tentative* track,
+   position from the inverse measurement, velocity 0 with one-sigma
+   ``init_rate_sigma_mradps``. A tentative track is *confirmed* once it has
+   ``confirm_m`` hits among its first ``confirm_n`` frames (M-of-N, birth frame
+   included) and deleted as soon as it can no longer reach that. A confirmed
+   track without a detection is *coasting* (predicted only); it is deleted after
+   ``max_coast_s`` without a detection, when its angle sigma exceeds
+   ``max_angle_sigma_mrad`` or when it leaves the image.
+5. IDs: confirmed tracks are numbered 1, 2, 3, ... in order of confirmation and
+   keep their number for life. Tentative tracks carry provisional negative ids
+   (-1, -2, ...) and are only reported when ``report_tentative`` is true.
+
+Reported :class:`saa.types.Track` fields:
+
+- ``xy``, ``bearing``, ``elevation``: the estimated line of sight at this frame,
+  in raw pixels and as the camera angles of eq. 10.4; ``angle_std`` their
+  one-sigma uncertainty (``G P G^T`` with ``G`` the Jacobian of eq. 10.4 with
+  respect to the state).
+- ``bearing_rate``, ``elevation_rate``: ``a_dot`` and ``e_dot``. With attitude
+  these are the rates of azimuth (from north, towards east) and elevation (up)
+  of the line of sight in the local level NED frame: the platform's own
+  rotation is removed, and a target on a collision course (constant velocity)
+  has both near zero. The line-of-sight angular speed is
+  ``sqrt((cos e * a_dot)^2 + e_dot^2)``. Without attitude they are the rates of
+  the eq. 10.4 camera angles (own rotation included). ``rate_std`` are
+  ``sqrt(P[1, 1])`` and ``sqrt(P[3, 3])``.
+
+Stone Soup (``backend='stonesoup'``) supplies the predictor, the extended
+updater, the hypothesiser, the Mahalanobis measure and the GNN assignment.
+Written here because Stone Soup lacks them: the camera measurement model (pixel
+from angles through :class:`saa.camera.Camera` with attitude), the M-of-N track
+file manager with tentative/confirmed/coasting states and stable ids, and the
+batched numpy path (``backend='lean'``, the default) that does the same
+arithmetic about 50-100 times faster (``saa bench --only tracking``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..camera import Camera
+from ..frame import Attitude
+from ..types import Detections, Track
+from ..validate import check_choice, check_range
+from . import kalman
+from .associate import gate_distance
+from .backend import make_backend, measure_fn
+from .los import angles_to_cam, boresight_azimuth, cam_to_los, cam_to_pixels, ned_from_cam, pixels_to_angles, wrap_near
+
+F64 = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """Tracker settings.
+
+    Parameters
+    ----------
+    sigma_px : float
+        One-sigma detection position noise (pixels).
+    accel_noise_mradps2 : float
+        Square root of the white-noise angular-acceleration spectral density
+        ``q`` (mrad/s^2 per sqrt(Hz)): ``q = (1e-3 * accel_noise_mradps2)^2`` rad^2/s^3.
+    init_rate_sigma_mradps : float
+        Prior one-sigma line-of-sight rate of a new track (mrad/s).
+    gate_prob : float
+        Probability mass inside the Mahalanobis gate.
+    confirm_m, confirm_n : int
+        M-of-N confirmation over the first N frames of a track.
+    max_coast_s : float
+        Delete a confirmed track after this long without a detection.
+    max_angle_sigma_mrad : float
+        Delete a track whose angle one-sigma exceeds this.
+    spawn_exclusion_px : float
+        No new track from a detection this close to a track updated this frame.
+    max_tracks : int
+        Upper bound on live tracks (new ones are not started beyond it).
+    report_tentative : bool
+        Also report tentative tracks (with negative provisional ids).
+    frame : str
+        ``'auto'`` (level frame when attitude is given on the first frame),
+        ``'level'`` or ``'camera'``.
+    backend : str
+        ``'lean'`` (numpy) or ``'stonesoup'``.
+    """
+
+    sigma_px: float = 0.7
+    accel_noise_mradps2: float = 1.0
+    init_rate_sigma_mradps: float = 50.0
+    gate_prob: float = 0.999
+    confirm_m: int = 4
+    confirm_n: int = 6
+    max_coast_s: float = 1.5
+    max_angle_sigma_mrad: float = 20.0
+    spawn_exclusion_px: float = 6.0
+    max_tracks: int = 32
+    report_tentative: bool = False
+    frame: str = "auto"
+    backend: str = "lean"
+
+    def __post_init__(self) -> None:
+        check_range("track.sigma_px", self.sigma_px, 0, 100, lo_open=True)
+        check_range("track.accel_noise_mradps2", self.accel_noise_mradps2, 0, 1e4, lo_open=True)
+        check_range("track.init_rate_sigma_mradps", self.init_rate_sigma_mradps, 0, 1e5, lo_open=True)
+        check_range("track.gate_prob", self.gate_prob, 0, 1, lo_open=True, hi_open=True)
+        check_range("track.confirm_n", self.confirm_n, 1, 100, integer=True)
+        check_range("track.confirm_m", self.confirm_m, 1, self.confirm_n, integer=True)
+        check_range("track.max_coast_s", self.max_coast_s, 0, 60)
+        check_range("track.max_angle_sigma_mrad", self.max_angle_sigma_mrad, 0, 1e4, lo_open=True)
+        check_range("track.spawn_exclusion_px", self.spawn_exclusion_px, 0, 1e4)
+        check_range("track.max_tracks", self.max_tracks, 1, 10000, integer=True)
+        check_choice("track.report_tentative", self.report_tentative, (True, False))
+        check_choice("track.frame", self.frame, ("auto", "level", "camera"))
+        check_choice("track.backend", self.backend, ("lean", "stonesoup"))
+
+
+@dataclass
+class _Record:
+    """Internal state of one track (mutable; never leaves the stage)."""
+
+    pid: int
+    x: F64
+    P: F64
+    track_id: int = 0  # 0 until confirmed
+    hits: int = 1
+    misses: int = 0
+    age: int = 1
+    last_hit_s: float = 0.0
+    score: float = float("nan")
+    history: list[bool] = field(default_factory=lambda: [True])
+
+    @property
+    def confirmed(self) -> bool:
+        return self.track_id > 0
+
+
+class Tracker:
+    """Multi-target line-of-sight tracker: ``step(time_s, detections, attitude) -> list[Track]``.
+
+    Parameters
+    ----------
+    config : TrackerConfig
+    camera : saa.camera.Camera
+        The camera that took the frames (raw-frame pixels).
+
+    Examples
+    --------
+    >>> cam = Camera.from_hfov(51.0, 1024, 768)
+    >>> trk = Tracker(TrackerConfig(confirm_m=2, confirm_n=2), cam)
+    >>> for k in range(3):
+    ...     out = trk.step(k / 15, Detections([[600.0, 300.0]], [5.0]), None)
+    >>> [(t.track_id, t.status) for t in out]
+    [(1, 'confirmed')]
+    """
+
+    def __init__(self, config: TrackerConfig, camera: Camera) -> None:
+        self.config = config
+        self.camera = camera
+        self._q = (1e-3 * config.accel_noise_mradps2) ** 2
+        self._gate = gate_distance(config.gate_prob)
+        self._backend = make_backend(config.backend, self._q, config.sigma_px)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget every track and restart ids from 1."""
+        self._records: list[_Record] = []
+        self._next_id = 1
+        self._next_pid = 1
+        self._last_t: float | None = None
+        self._mode: str | None = None
+        self._last_rot: F64 | None = None
+
+    # ------------------------------------------------------------------ helpers
+    def _rotation(self, attitude: Attitude | None) -> F64 | None:
+        if self._mode is None:
+            if self.config.frame == "auto":
+                self._mode = "level" if attitude is not None else "camera"
+            else:
+                self._mode = self.config.frame
+        if self._mode == "camera":
+            return None
+        rot = ned_from_cam(attitude)
+        if rot is None:  # attitude missing on this frame: hold the last one
+            rot = self._last_rot if self._last_rot is not None else ned_from_cam(Attitude(0.0, 0.0, 0.0))
+        self._last_rot = rot
+        return rot
+
+    @property
+    def frame(self) -> str | None:
+        """The tracking frame in use ('level' or 'camera'; None before the first step)."""
+        return self._mode
+
+    def _new_record(self, xy: F64, score: float, t: float, rot: F64 | None) -> _Record:
+        cfg = self.config
+        ang = pixels_to_angles(self.camera, xy.reshape(1, 2), rot)[0]
+        if rot is not None:
+            ang[0] = wrap_near(ang[0], boresight_azimuth(rot))
+        x = np.array([ang[0], 0.0, ang[1], 0.0])
+        J = kalman.jacobian(measure_fn(self.camera, rot), x[None])[0][:, [0, 2]]  # d pixel / d(a, e)
+        Jinv = np.linalg.inv(J)
+        Ppos = Jinv @ (np.eye(2) * cfg.sigma_px ** 2) @ Jinv.T
+        P = np.zeros((4, 4))
+        P[np.ix_([0, 2], [0, 2])] = Ppos
+        P[1, 1] = P[3, 3] = (1e-3 * cfg.init_rate_sigma_mradps) ** 2
+        rec = _Record(pid=self._next_pid, x=x, P=P, last_hit_s=t, score=score)
+        self._next_pid += 1
+        return rec
+
+    # ------------------------------------------------------------------ step
+    def step(self, time_s: float, detections: Detections, attitude: Attitude | None = None) -> list[Track]:
+        """Advance to ``time_s`` with this frame's detections (raw-frame pixels).
+
+        Parameters
+        ----------
+        time_s : float
+            Frame time (s); must not decrease.
+        detections : saa.types.Detections
+            This frame's detections in raw-frame pixel coordinates (may be empty).
+        attitude : saa.frame.Attitude or None
+            Platform attitude at this frame (radians), from ``state.csv``.
+
+        Returns
+        -------
+        list of saa.types.Track
+            Live confirmed and coasting tracks (plus tentative ones when
+            ``report_tentative``), sorted by id.
+
+        Raises
+        ------
+        ValueError
+            If ``time_s`` is not finite or goes backwards.
+        """
+        t = float(time_s)
+        if not math.isfinite(t):
+            raise ValueError(f"Tracker.step: time_s must be finite, got {time_s!r}")
+        if self._last_t is not None and t < self._last_t:
+            raise ValueError(f"Tracker.step: time went backwards ({t} < {self._last_t})")
+        dt = 0.0 if self._last_t is None else t - self._last_t
+        self._last_t = t
+        cfg = self.config
+        rot = self._rotation(attitude)
+
+        xy = np.asarray(detections.xy, dtype=float).reshape(-1, 2)
+        score = np.asarray(detections.score, dtype=float).reshape(-1)
+        ok = np.all(np.isfinite(xy), axis=1)
+        xy, score = xy[ok], score[ok]
+
+        recs = self._records
+        n = len(recs)
+        if n:
+            x = np.stack([r.x for r in recs])
+            P = np.stack([r.P for r in recs])
+        else:
+            x = np.zeros((0, 4))
+            P = np.zeros((0, 4, 4))
+        est = np.array([i for i, r in enumerate(recs) if r.confirmed], np.int64)
+        ten = np.array([i for i, r in enumerate(recs) if not r.confirmed], np.int64)
+        out = self._backend.step(x, P, dt, xy, self.camera, rot, (est, ten), self._gate)
+
+        az0 = boresight_azimuth(rot)
+        pix = measure_fn(self.camera, rot)(out.x) if n else np.zeros((0, 2))
+        keep: list[_Record] = []
+        for i, r in enumerate(recs):
+            r.x = out.x[i].copy()
+            if rot is not None:
+                r.x[0] = float(wrap_near(r.x[0], az0))
+            r.P = 0.5 * (out.P[i] + out.P[i].T)
+            r.age += 1
+            j = int(out.assign[i])
+            hit = j >= 0
+            r.history.append(hit)
+            if hit:
+                r.hits += 1
+                r.misses = 0
+                r.last_hit_s = t
+                r.score = float(score[j])
+            else:
+                r.misses += 1
+                r.score = float("nan")
+            if not r.confirmed:
+                window = r.history[: cfg.confirm_n]
+                if sum(window) >= cfg.confirm_m:
+                    r.track_id = self._next_id
+                    self._next_id += 1
+                elif sum(window) + (cfg.confirm_n - len(window)) < cfg.confirm_m:
+                    continue  # cannot reach M of N any more
+            sig = math.sqrt(max(r.P[0, 0], r.P[2, 2]))
+            if sig > 1e-3 * cfg.max_angle_sigma_mrad:
+                continue
+            if not hit:
+                if r.confirmed and t - r.last_hit_s > cfg.max_coast_s:
+                    continue
+                if not np.all(np.isfinite(pix[i])) or not bool(self.camera.contains(pix[i, 0], pix[i, 1])):
+                    continue
+            keep.append(r)
+
+        # births
+        claimed = np.zeros(len(xy), bool)
+        claimed[out.assign[out.assign >= 0]] = True
+        anchors = [pix[i] for i, r in enumerate(recs) if out.assign[i] >= 0 or r.confirmed]
+        anchors_arr = np.array(anchors).reshape(-1, 2)
+        anchors_arr = anchors_arr[np.all(np.isfinite(anchors_arr), axis=1)]
+        ex2 = cfg.spawn_exclusion_px ** 2
+        for j in np.argsort(-score, kind="stable"):
+            if claimed[j] or len(keep) >= cfg.max_tracks:
+                continue
+            if len(anchors_arr) and np.min(np.sum((anchors_arr - xy[j]) ** 2, axis=1)) < ex2:
+                continue
+            keep.append(self._new_record(xy[j], float(score[j]), t, rot))
+            anchors_arr = np.vstack([anchors_arr, xy[j][None]])
+        self._records = keep
+        return self._report(rot)
+
+    def _report(self, rot: F64 | None) -> list[Track]:
+        recs = [r for r in self._records if r.confirmed or self.config.report_tentative]
+        if not recs:
+            return []
+        x = np.stack([r.x for r in recs])
+        P = np.stack([r.P for r in recs])
+        u = angles_to_cam(x[:, 0], x[:, 2], rot)
+        pix = cam_to_pixels(self.camera, u)
+        lam, dl = cam_to_los(u)
+
+        def g(s: F64) -> F64:
+            return np.stack(cam_to_los(angles_to_cam(s[:, 0], s[:, 2], rot)), axis=-1)
+
+        G = kalman.jacobian(g, x)
+        C = G @ P @ np.transpose(G, (0, 2, 1))
+        astd = np.sqrt(np.maximum(np.diagonal(C, axis1=1, axis2=2), 0.0))
+        tracks = []
+        for k, r in enumerate(recs):
+            status = "tentative" if not r.confirmed else ("confirmed" if r.misses == 0 else "coasting")
+            tracks.append(Track(
+                track_id=r.track_id if r.confirmed else -r.pid,
+                xy=pix[k].copy(),
+                bearing=float(lam[k]),
+                elevation=float(dl[k]),
+                bearing_rate=float(r.x[1]),
+                elevation_rate=float(r.x[3]),
+                rate_std=np.sqrt(np.array([r.P[1, 1], r.P[3, 3]])),
+                status=status,
+                hits=r.hits,
+                misses=r.misses,
+                age=r.age,
+                score=r.score,
+                angle_std=astd[k].copy(),
+            ))
+        tracks.sort(key=lambda tr: (tr.track_id < 0, abs(tr.track_id)))
+        return tracks

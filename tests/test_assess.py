@@ -1,0 +1,147 @@
+"""Assessor: constant bearing, looming, time to collision, hysteresis, contract."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from saa.assess import AssessConfig, Assessor, log_slope, los_rate, time_to_collision
+from saa.camera import Camera
+from saa.errors import ConfigError
+from saa.frame import Attitude
+from saa.geometry import R_BODY_FROM_CAM, ned_from_body
+from saa.track import Tracker, TrackerConfig
+from saa.types import Detections, Track
+
+CAM = Camera.from_hfov(51.0, 1024, 768)
+FPS = 15.0
+
+
+def track(rate_mradps: float, *, tid: int = 1, std_mradps: float = 0.3, status: str = "confirmed",
+          score: float = 1.0) -> Track:
+    return Track(tid, np.zeros(2), 0.0, 0.0, 1e-3 * rate_mradps, 0.0,
+                 np.full(2, 1e-3 * std_mradps), status, score=score)
+
+
+def levels(assessor: Assessor, rates, **kw) -> list[str]:
+    return [assessor.step(k / FPS, [track(r, **kw)])[0].level for k, r in enumerate(rates)]
+
+
+def test_los_rate_by_hand():
+    tr = Track(1, np.zeros(2), 0.0, math.radians(60.0), 0.004, 0.003, np.array([2e-3, 1e-4]), "confirmed")
+    w, s = los_rate(tr)
+    assert w == pytest.approx(math.hypot(0.002, 0.003))
+    assert s == pytest.approx(1e-3)
+
+
+def test_hysteresis_no_flicker_and_persistence_counts():
+    a = Assessor(AssessConfig(up_frames=5, down_frames=10))
+    flicker = levels(a, [0.5, 40.0] * 10)
+    assert set(flicker) == {"none"}
+    a.reset()
+    seq = levels(a, [0.5] * 8 + [40.0] * 3 + [0.5] * 3 + [40.0] * 12)
+    assert seq[:4] == ["none"] * 4 and seq[4] == "warning"  # raised on the 5th frame
+    assert set(seq[4:14]) == {"warning"}  # 3 odd frames do not lower it
+    first_none = seq.index("none", 5)
+    assert first_none == 14 + 9  # the 10th consecutive crossing frame lowers it
+
+
+def test_raise_goes_to_the_lowest_level_of_the_streak():
+    a = Assessor(AssessConfig(up_frames=4))
+    seq = levels(a, [10.0, 0.5, 0.5, 0.5])  # advisory, then warnings
+    assert seq[-1] == "advisory"
+
+
+def test_uncertain_rate_cannot_warn():
+    a = Assessor(AssessConfig(up_frames=1))
+    assert levels(a, [0.5], std_mradps=5.0) == ["advisory"]  # rate not yet known
+    assert "not yet known" in a.step(1.0, [track(0.5, std_mradps=5.0)])[0].reason
+
+
+def test_receding_on_constant_bearing_is_not_a_warning():
+    a = Assessor(AssessConfig(up_frames=1))
+    out = [a.step(k / FPS, [track(0.3, score=10.0 * math.exp(-0.5 * k / FPS))])[0] for k in range(30)]
+    assert out[-1].level == "advisory" and "receding" in out[-1].reason
+    assert out[-1].looming == pytest.approx(-0.5, rel=1e-6)
+
+
+def test_require_looming():
+    a = Assessor(AssessConfig(up_frames=1, require_looming=True))
+    assert levels(a, [0.3] * 20)[-1] == "advisory"
+    b = Assessor(AssessConfig(up_frames=1, require_looming=True))
+    out = [b.step(k / FPS, [track(0.3, score=math.exp(0.3 * k / FPS))])[0] for k in range(20)]
+    assert out[-1].level == "warning"
+
+
+def test_time_to_collision_from_expansion():
+    v, span = 60.0, 11.0
+    a = Assessor(AssessConfig(looming_window_s=1.0))
+    for k in range(40):
+        t = k / FPS
+        r = 1200.0 - v * t
+        al = a.step(t, [track(0.2)], sizes={1: CAM.fx * span / r})[0]
+    assert al.ttc_s == pytest.approx(r / v, rel=0.05)  # window centre is 0.5 s back
+    assert math.isnan(time_to_collision([0, 1, 2], [5.0, 4.0, 3.0]))
+    assert all(math.isnan(v) for v in log_slope([0.0, 1.0], [1.0, 2.0]))
+
+
+def test_contract_reset_empty_tentative_and_forgetting():
+    a = Assessor(AssessConfig(up_frames=2))
+    assert a.step(0.0, []) == []
+    assert a.step(0.1, [track(0.3, status="tentative")]) == []
+    first = levels(a, [0.3] * 5)
+    a.reset()
+    assert levels(a, [0.3] * 5) == first == ["none"] + ["warning"] * 4
+    a.step(10.0, [])  # the track is gone: its level is forgotten
+    assert a.step(10.1, [track(0.3)])[0].level == "none"
+    al = a.step(10.2, [track(0.3), track(50.0, tid=2)])
+    assert [x.track_id for x in al] == [1, 2] and all(x.reason for x in al)
+    with pytest.raises(ConfigError, match="assess.advisory_rate_mradps"):
+        AssessConfig(warn_rate_mradps=5.0, advisory_rate_mradps=2.0)
+
+
+# ----------------------------------------------------------------------------- geometry
+def _encounter(p_rel0, v_rel, n_frames, seed, wobble=0.02):
+    """Own-ship heading north with a yaw/pitch wobble; intruder relative position p_rel0 + v_rel t (NED)."""
+    rng = np.random.default_rng(seed)
+    trk = Tracker(TrackerConfig(), CAM)
+    asr = Assessor(AssessConfig())
+    out = []
+    for k in range(n_frames):
+        t = k / FPS
+        att = Attitude(0.5 * wobble * math.sin(3.0 * t), wobble * math.sin(2.1 * t + 1), wobble * math.sin(2 * math.pi * t))
+        r = ned_from_body(att.roll, att.pitch, att.yaw) @ R_BODY_FROM_CAM
+        p = np.asarray(p_rel0, float) + np.asarray(v_rel, float) * t
+        x, y, vis = CAM.project((r.T @ p)[None])
+        d = Detections(np.array([[x[0], y[0]]]) + rng.normal(0, 0.7, (1, 2)), [1.0]) if vis[0] else Detections.empty()
+        tracks = trk.step(t, d, att)
+        out.append((t, asr.step(t, tracks)))
+    return out
+
+
+def _first(out, level):
+    for t, alerts in out:
+        if any(a.level == level for a in alerts):
+            return t
+    return None
+
+
+@pytest.mark.parametrize("bearing_deg", [0.0, 20.0])
+def test_collision_course_warns_early(bearing_deg):
+    b = math.radians(bearing_deg)
+    p0 = 2000.0 * np.array([math.cos(b), math.sin(b), -0.02])
+    out = _encounter(p0, -p0 / 20.0, int(12 * FPS), seed=2)  # CPA (d = 0) at t = 20 s
+    tw = _first(out, "warning")
+    assert tw is not None and 20.0 - tw > 12.5
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_crossing_traffic_never_warns(seed):
+    v_rel = np.array([-50.0, 40.0, 0.0])
+    perp = np.array([40.0, 50.0, 0.0]) / math.hypot(40.0, 50.0)
+    p0 = 500.0 * perp - v_rel * 20.0  # miss distance 500 m at t = 20 s
+    out = _encounter(p0, v_rel, int(16 * FPS), seed=seed)
+    assert _first(out, "warning") is None
+    assert any(alerts for _, alerts in out)  # it was tracked and assessed
