@@ -66,6 +66,17 @@ def test_target_in_sky_is_not_masked(rng: np.random.Generator) -> None:
         assert mask[y, x]
 
 
+def test_large_target_above_horizon_is_not_masked(rng: np.random.Generator) -> None:
+    # a 20x14 px bright aircraft 20 px above the horizon: the spike closing keeps it in the sky
+    img, truth = scene(rng, row0=180)
+    img[146:160, 150:170] = 250
+    m = SkyMasker()
+    for _ in range(3):
+        mask = m.step(img)
+    assert mask[146:160, 150:170].all()
+    assert _errors(mask, truth)[0] < 0.005
+
+
 def test_open_sky_and_all_ground(rng: np.random.Generator) -> None:
     img, _ = scene(rng, row0=1000)        # no ground in view
     assert sky_mask(img).all()

@@ -30,8 +30,10 @@ Method (per frame, on a coarse grid of ``block_px`` cells; cheap):
    from outweighing the column of sky cells below it. ``w_s > 1`` makes the
    mask conservative (terrain wrongly called sky is worse than a lost strip of sky).
    ``J_c(b)`` for every ``b`` is two cumulative sums, so the whole grid is solved at once.
-5. The boundary is median-filtered across columns (``smooth_cols``), interpolated to pixel
-   columns and lowered by nothing / raised by ``margin_px``: ``mask[y, x] = y < B(x) - margin``.
+5. The boundary is median-filtered across columns (``smooth_cols``), closed (1-D grey
+   closing over ``spike_cols`` columns: narrow upward spikes of "ground", such as a
+   large target sitting above the horizon, are removed), interpolated to pixel columns
+   and raised by ``margin_px``: ``mask[y, x] = y < B(x) - margin``.
 
 Cells are square in pixels; a tilted horizon gives a tilted boundary; a camera pointed
 at open sky gives an all-True mask (every column's ``J`` is minimal at ``b = rows``).
@@ -77,6 +79,10 @@ class SkyMaskConfig:
         ``w_s``: cost weight for calling a ground-like cell sky.
     smooth_cols : int
         Median filter length across grid columns (odd; 1 = none).
+    spike_cols : int
+        Width (grid columns) of the 1-D grey closing of the boundary that removes narrow
+        upward spikes of "ground" (a large target or a cloud edge over a column); real
+        terrain narrower than this is lost too. 1 = none.
     margin_px : float
         The mask ends this far above the found boundary (tree tops, codec smear).
     temporal_alpha : float
@@ -94,6 +100,7 @@ class SkyMaskConfig:
     brightness_min: float = 20.0
     sky_weight: float = 4.0
     smooth_cols: int = 3
+    spike_cols: int = 5
     margin_px: float = 4.0
     temporal_alpha: float = 0.5
     update_every: int = 1
@@ -110,6 +117,7 @@ class SkyMaskConfig:
         check_range("smooth_cols", self.smooth_cols, 1, 99, integer=True)
         if self.smooth_cols % 2 == 0:
             raise ValueError(f"smooth_cols must be odd, got {self.smooth_cols}")
+        check_range("spike_cols", self.spike_cols, 1, 99, integer=True)
         check_range("margin_px", self.margin_px, 0.0, 1e4)
         check_range("temporal_alpha", self.temporal_alpha, 0.0, 1.0, lo_open=True)
         check_range("update_every", self.update_every, 1, 10_000, integer=True)
@@ -291,6 +299,9 @@ class SkyMasker:
         if c.smooth_cols > 1 and b.size >= c.smooth_cols:
             b = cv2.medianBlur(b.reshape(1, -1), c.smooth_cols).reshape(-1) if c.smooth_cols <= 5 else \
                 _median1d(b, c.smooth_cols)
+        if c.spike_cols > 1:
+            k = np.ones((1, c.spike_cols), np.uint8)
+            b = cv2.morphologyEx(b.reshape(1, -1), cv2.MORPH_CLOSE, k, borderType=cv2.BORDER_REPLICATE).reshape(-1)
         gr, gc = self._g.shape
         cell_h, cell_w = h / gr, w / gc
         # a column of b sky cells ends at row b * cell_h (pixel edge) -> centre coordinates - 0.5
