@@ -1,0 +1,59 @@
+"""Pipeline configuration: TOML loading, validation naming file/key/range, round trip."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from saa.config import PipelineConfig, dump_toml, load_config
+from saa.errors import ConfigError, InputError
+
+
+def test_defaults_are_valid() -> None:
+    cfg = load_config()
+    assert cfg == PipelineConfig()
+    assert cfg.tbd.filter == "bank"
+
+
+def test_toml_round_trip(tmp_path: Path) -> None:
+    cfg = PipelineConfig().with_stage("tbd", filter="viterbi").with_stage("camera", lens="narrow17")
+    p = tmp_path / "c.toml"
+    p.write_text(dump_toml(cfg))
+    assert load_config(p) == cfg
+
+
+def test_lens_preset_sets_camera() -> None:
+    cfg = load_config(overrides={"camera": {"lens": "narrow17"}})
+    cam = cfg.camera_for(None, 1024, 768)
+    assert cam.hfov_deg == pytest.approx(17.0)
+
+
+@pytest.mark.parametrize(
+    "text, words",
+    [
+        ("[tbd]\nbeta = 1.5\n", ["tbd.beta", "1.5", "(0, 1)"]),
+        ("[tbd]\nfilter = 'kalman'\n", ["tbd.filter", "kalman"]),
+        ("[tbd]\nbogus = 1\n", ["tbd.bogus", "unknown key"]),
+        ("[nonsense]\nx = 1\n", ["nonsense", "unknown key"]),
+        ("[camera]\nhfov_deg = 190.0\n", ["camera.hfov_deg", "190"]),
+    ],
+)
+def test_bad_values_name_file_key_range(tmp_path: Path, text: str, words: list[str]) -> None:
+    p = tmp_path / "cfg.toml"
+    p.write_text(text)
+    with pytest.raises(ConfigError) as ei:
+        load_config(p)
+    msg = str(ei.value)
+    assert msg.startswith(str(p)) and "\n" not in msg
+    for w in words:
+        assert w in msg
+
+
+def test_missing_and_invalid_files(tmp_path: Path) -> None:
+    with pytest.raises(InputError, match="no such config file"):
+        load_config(tmp_path / "nope.toml")
+    p = tmp_path / "broken.toml"
+    p.write_text("[tbd\nbeta=")
+    with pytest.raises(InputError, match="not valid TOML"):
+        load_config(p)
