@@ -1,0 +1,66 @@
+"""Whole-pipeline benchmark: frames per second end to end from decoded 1024x768 frames.
+
+The frames are made in memory (sky gradient, soft clouds, sensor noise, a dim
+dark target drifting, small platform jitter), so the figure excludes decoding
+and disk I/O, as the issue asks ("from decoded frames").
+"""
+
+from __future__ import annotations
+
+import time
+
+import cv2
+import numpy as np
+
+from ..camera import Camera
+from ..config import PipelineConfig
+from ..frame import Frame
+from ..pipeline import STAGES, Pipeline
+from . import BenchRow
+
+
+def synthetic_frames(n: int, shape: tuple[int, int] = (768, 1024), *, seed: int = 0,
+                     clouds: bool = True, jitter_px: float = 0.5) -> list[Frame]:
+    """``n`` decoded frames of a cloudy sky with one dim target."""
+    rng = np.random.default_rng(seed)
+    h, w = shape
+    big = np.zeros((h + 40, w + 40), np.float32)
+    ys = np.linspace(0, 1, h + 40, dtype=np.float32)[:, None]
+    big += 150 + 40 * ys
+    if clouds:
+        low = rng.standard_normal((12, 16)).astype(np.float32)
+        field = cv2.resize(low, (w + 40, h + 40), interpolation=cv2.INTER_CUBIC)
+        big += 35 * np.clip(field - 0.3, 0, None)
+    frames = []
+    for k in range(n):
+        dx, dy = rng.normal(0, jitter_px, 2)
+        M = np.float32([[1, 0, -20 + dx], [0, 1, -20 + dy]])
+        img = cv2.warpAffine(big, M, (w, h), flags=cv2.INTER_LINEAR)
+        img += rng.standard_normal((h, w), dtype=np.float32) * 2.0
+        x, y = 400 + 0.2 * k, 300 + 0.1 * k
+        cv2.circle(img, (int(x), int(y)), 1, float(img[int(y), int(x)] - 12), -1)
+        frames.append(Frame(k, k / 15.0, np.clip(img, 0, 255).astype(np.uint8)))
+    return frames
+
+
+def run(quick: bool) -> list[BenchRow]:
+    n = 30 if quick else 150
+    frames = synthetic_frames(n)
+    cam = Camera.from_hfov(51.0, 1024, 768)
+    rows = []
+    for label, cfg in (
+        ("pipeline, default (auto stabilise, bank)", PipelineConfig()),
+        ("pipeline, stabilise=none", PipelineConfig().with_stage("stabilise", method="none")),
+    ):
+        p = Pipeline(cfg, cam)
+        for f in frames[:5]:
+            p.step(f)
+        p.reset()
+        t0 = time.perf_counter()
+        for f in frames:
+            p.step(f)
+        wall = (time.perf_counter() - t0) * 1e3 / len(frames)
+        tim = p.timings()
+        parts = ", ".join(f"{s} {tim[s]['ms_per_frame']:.2f}" for s in STAGES if s in tim)
+        rows.append(BenchRow("pipeline", label, wall, note=f"ms/stage: {parts}"))
+    return rows
