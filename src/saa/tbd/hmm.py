@@ -49,6 +49,18 @@ from .measurement import Measurement
 __all__ = ["HMMFilter"]
 
 
+def aligned_empty(shape: tuple[int, int]) -> NDArray[np.float32]:
+    """An uninitialised float32 array whose data start on a 64-byte boundary.
+
+    OpenCV's SIMD reductions sum in an order that depends on the address
+    alignment; aligned buffers make ``N_k`` bit-identical between instances.
+    """
+    n = shape[0] * shape[1]
+    raw = np.empty(n + 16, np.float32)
+    off = (-raw.ctypes.data % 64) // 4
+    return raw[off:off + n].reshape(shape)
+
+
 class _Branch:
     """One HMM recursion with a separable patch ``T(a, b) = k_v(a) k_h(b)``.
 
@@ -64,8 +76,8 @@ class _Branch:
         self.mixing = float(mixing)
         self.beta = float(beta)
         self._n = shape[0] * shape[1]
-        self._spare = np.empty(shape, np.float32)
-        self.u = np.empty(shape, np.float32)
+        self._spare = aligned_empty(shape)
+        self.u = aligned_empty(shape)
         self.reset()
 
     def reset(self) -> None:

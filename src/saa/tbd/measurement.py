@@ -13,7 +13,7 @@ design SNR, default 3) and ``m``, ``sigma`` a robust location and scale of the
 noise in this frame: the sigma-clipped mean and standard deviation::
 
     m_0, sigma_0 = mean(Y), std(Y)
-    m_{t+1}, sigma_{t+1} = mean, std of {y : y <= m_t + c sigma_t}   (t = 0, 1; c = 4)
+    m_{t+1}, sigma_{t+1} = mean, std of {y : |y - m_t| <= c sigma_t}   (t = 0, 1; c = 4)
 
 computed on a strided subsample of the frame (every ``stride_px``-th row and
 column). The median/MAD pair is not usable here: a bottom-hat with the line
@@ -115,7 +115,7 @@ def robust_scale(Y: NDArray, *, stride_px: int = 4, clip_sigma: float = 4.0,
     m = float(s.mean(dtype=np.float64))
     sd = float(s.std(dtype=np.float64))
     for _ in range(iterations):
-        keep = s[s <= m + clip_sigma * sd]
+        keep = s[np.abs(s - m) <= clip_sigma * sd]
         if keep.size < 2:
             break
         m = float(keep.mean(dtype=np.float64))
