@@ -1,0 +1,444 @@
+"""Closed-loop encounter testing: the avoidance command steers the simulated own-ship.
+
+Outside the flight core. Each encounter of a set is sampled from seeded
+distributions (time to closest approach, horizontal and vertical miss
+distance, approach angle, speeds, SNR, cloud cover) and flown twice:
+
+- **without** avoidance: the own-ship holds its course (open loop). The
+  commands are never applied, so this run needs no rendering or perception:
+  it is the encounter geometry flown by the same own-ship dynamics.
+- **with** avoidance: every frame is rendered from the current geometry
+  (own-ship state from :class:`saa.sim.ownship.OwnShip`, which follows the
+  heading and climb commands with bank, bank-rate and climb limits and
+  first-order lags) and goes through the whole pipeline; the pipeline's
+  :class:`saa.types.Command` drives the own-ship for the next frame.
+
+Metrics per encounter, from the true trajectories sampled at the frame rate
+(and refined by linear interpolation between frames):
+
+- miss distance at the closest point of approach (CPA, minimum 3-D range):
+  horizontal and vertical components;
+- NMAC: at some instant horizontal < 500 ft AND vertical < 100 ft;
+- loss of well clear (small UAS, ASTM F3442): horizontal < 2000 ft AND
+  vertical < 250 ft at some instant;
+- time to CPA at the first active command (warning time).
+
+A set's risk ratio is ``P(NMAC with) / P(NMAC without)`` over the same
+encounters (NaN when no unmitigated encounter is an NMAC).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass, field, replace
+from typing import Any, Callable, Iterable, Protocol, Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..camera import LENSES, Camera
+from ..geometry import R_BODY_FROM_CAM, ned_from_body
+from ..avoid import AvoidConfig, Avoider
+from ..types import Alert, Command, Track
+from .encounter import IntruderSpec, IntruderTrajectory, Scenario, make_ownship, place_intruder
+from .ownship import OwnShip
+
+FT = 0.3048
+NMAC_H_M = 500 * FT
+NMAC_V_M = 100 * FT
+WELL_CLEAR_H_M = 2000 * FT
+WELL_CLEAR_V_M = 250 * FT
+
+IMAGE_SIZE = (1024, 768)
+
+
+# --------------------------------------------------------------------------- encounter sets
+@dataclass(frozen=True)
+class EncounterSet:
+    """Sampling ranges of one encounter set (uniform between the bounds).
+
+    ``off_headon_deg`` is the angle between the intruder's track and the
+    reciprocal of the own-ship's (0 = head-on, 90 = crossing), drawn with a
+    random side; the intruder speed follows from the sampled closing speed.
+    ``miss_h_m`` is drawn as a magnitude with a random side, ``miss_v_m`` signed.
+    ``in_view_frac``: the approach angle is redrawn until the collision bearing
+    lies within this fraction of the half field of view (None: no condition).
+    """
+
+    name: str
+    lens: str
+    closing_mps: tuple[float, float]
+    own_speed_mps: tuple[float, float]
+    t_cpa_s: tuple[float, float]
+    miss_h_m: tuple[float, float]
+    miss_v_m: tuple[float, float]
+    off_headon_deg: tuple[float, float]
+    snr: tuple[float, float] = (6.0, 10.0)
+    clouds: tuple[float, float] = (0.0, 0.3)
+    after_cpa_s: float = 4.0
+    fps: float = 15.0
+    wingspan_m: tuple[float, float] = (8.0, 11.0)
+    in_view_frac: float | None = 0.8
+    description: str = ""
+
+
+ENCOUNTER_SETS: dict[str, EncounterSet] = {
+    s.name: s
+    for s in (
+        EncounterSet(
+            "headon-converging-51", "wide51", (45.0, 55.0), (22.0, 28.0), (25.0, 32.0),
+            (0.0, 90.0), (-20.0, 20.0), (0.0, 50.0),
+            description="51 deg lens, ~50 m/s closing, head-on to 50 deg converging (collision bearing in view), near-collision "
+                        "(|hmd| <= 90 m, |vmd| <= 20 m: every unmitigated encounter is an NMAC)",
+        ),
+        EncounterSet(
+            "headon-converging-17", "narrow17", (95.0, 105.0), (45.0, 55.0), (30.0, 36.0),
+            (0.0, 90.0), (-20.0, 20.0), (0.0, 30.0),
+            description="17 deg lens, ~100 m/s closing, head-on to 30 deg converging, near-collision "
+                        "(|hmd| <= 90 m, |vmd| <= 20 m)",
+        ),
+        EncounterSet(
+            "crossing", "wide51", (35.0, 60.0), (22.0, 28.0), (25.0, 32.0),
+            (700.0, 1500.0), (-60.0, 60.0), (60.0, 120.0),
+            in_view_frac=None,
+            description="51 deg lens, crossing traffic passing well clear (700-1500 m): "
+                        "should not trigger avoidance",
+        ),
+    )
+}
+
+
+@dataclass(frozen=True)
+class EncounterSpec:
+    """One sampled encounter: the numbers drawn and the simulator scenario they make.
+
+    ``approach_deg`` is the simulator's relative heading (180 = head-on).
+    """
+
+    set_name: str
+    index: int
+    seed: int
+    scenario: Scenario
+    closing_mps: float
+
+    @property
+    def t_cpa_s(self) -> float:
+        return float(self.scenario.intruders[0].tcpa_s)
+
+    def describe(self) -> dict[str, Any]:
+        it = self.scenario.intruders[0]
+        return {
+            "index": self.index, "seed": self.seed, "lens": self.scenario.lens, "t_cpa_s": it.tcpa_s,
+            "hmd_m": it.hmd_m, "vmd_m": it.vmd_m, "approach_deg": it.approach_deg,
+            "own_speed_mps": self.scenario.own_speed_mps, "intruder_speed_mps": it.speed_mps,
+            "closing_mps": self.closing_mps, "snr": self.scenario.snr, "clouds": self.scenario.clouds,
+            "wingspan_m": it.wingspan_m,
+        }
+
+
+def intruder_speed(own_speed: float, closing: float, off_headon_rad: float) -> float:
+    """Intruder speed giving the relative (closing) speed ``closing``.
+
+    With own velocity ``V_o [1, 0]`` and intruder ``V_i [-cos a, -sin a]``
+    (``a`` off head-on), ``|v_i - v_o| = closing`` gives
+    ``V_i = -V_o cos a + sqrt(closing^2 - V_o^2 sin^2 a)``.
+
+    Examples
+    --------
+    >>> intruder_speed(25.0, 50.0, 0.0)
+    25.0
+    """
+    disc = closing**2 - (own_speed * math.sin(off_headon_rad)) ** 2
+    v = -own_speed * math.cos(off_headon_rad) + math.sqrt(max(disc, 0.0))
+    if disc <= 0 or v <= 0:
+        raise ValueError(f"no positive intruder speed closes at {closing} m/s here")
+    return v
+
+
+def collision_bearing(own_speed: float, intruder_speed: float, off_headon_rad: float) -> float:
+    """Relative bearing (rad, positive right) of an intruder on a collision course.
+
+    It lies along ``-(v_i - v_o)``; with the own-ship heading north and
+    ``v_i = V_i [-cos a, -sin a]`` that is ``atan2(V_i sin a, V_o + V_i cos a)``.
+
+    Examples
+    --------
+    >>> round(math.degrees(collision_bearing(25.0, 25.0, math.radians(45.0))), 6)
+    22.5
+    """
+    return math.atan2(intruder_speed * math.sin(off_headon_rad),
+                      own_speed + intruder_speed * math.cos(off_headon_rad))
+
+
+def sample_encounters(set_name: str, n: int, seed: int, *, fps: float | None = None,
+                      after_cpa_s: float | None = None) -> list[EncounterSpec]:
+    """``n`` encounters of a named set, reproducible from ``seed``.
+
+    Encounter ``i`` draws from ``np.random.default_rng([seed, i, tag(set)])``, so
+    a larger ``n`` extends a batch without changing its first encounters.
+
+    Raises
+    ------
+    KeyError
+        Unknown set name.
+    """
+    s = ENCOUNTER_SETS[set_name]
+    tag = sum(ord(ch) * (k + 1) for k, ch in enumerate(set_name)) % 100_003
+    out = []
+    for i in range(n):
+        rng = np.random.default_rng([seed, i, tag])
+
+        def u(lo_hi: tuple[float, float]) -> float:
+            return float(rng.uniform(*lo_hi))
+
+        own = u(s.own_speed_mps)
+        closing = u(s.closing_mps)
+        for _ in range(1000):  # redraw until the collision bearing is in view
+            a = (1.0 if rng.random() < 0.5 else -1.0) * u(s.off_headon_deg)
+            closing = max(closing, own * abs(math.sin(math.radians(a))) + 1.0)
+            vi = intruder_speed(own, closing, math.radians(a))
+            if s.in_view_frac is None or abs(collision_bearing(own, vi, math.radians(a))) <= (
+                    s.in_view_frac * math.radians(LENSES[s.lens][0]) / 2):
+                break
+        hmd = (1.0 if rng.random() < 0.5 else -1.0) * u(s.miss_h_m)
+        t_cpa = u(s.t_cpa_s)
+        intr = IntruderSpec(tcpa_s=t_cpa, hmd_m=hmd, vmd_m=u(s.miss_v_m), approach_deg=180.0 + a,
+                            speed_mps=vi, wingspan_m=u(s.wingspan_m))
+        scn = Scenario(
+            name=f"{set_name}-{i}", description=s.description, intruders=(intr,), own_speed_mps=own,
+            duration_s=t_cpa + (s.after_cpa_s if after_cpa_s is None else after_cpa_s),
+            fps=s.fps if fps is None else fps, lens=s.lens, clouds=u(s.clouds), snr=u(s.snr),
+        )
+        out.append(EncounterSpec(set_name, i, int(rng.integers(0, 2**31 - 1)), scn, closing))
+    return out
+
+
+# --------------------------------------------------------------------------- metrics
+@dataclass(frozen=True)
+class Separation:
+    """Separation summary of one flown encounter."""
+
+    miss_h_m: float
+    miss_v_m: float
+    min_range_m: float
+    t_cpa_s: float
+    nmac: bool
+    lowc: bool
+
+
+def _interp_path(t: NDArray[np.float64], p: NDArray[np.float64], sub: int) -> tuple[NDArray, NDArray]:
+    ts = np.linspace(t[0], t[-1], (len(t) - 1) * sub + 1)
+    ps = np.stack([np.interp(ts, t, p[:, k]) for k in range(p.shape[1])], axis=-1)
+    return ts, ps
+
+
+def separation(t: Sequence[float], own: NDArray[np.float64], intr: NDArray[np.float64], *, sub: int = 10) -> Separation:
+    """Miss distances at CPA and NMAC / well-clear violations from two NED paths.
+
+    Parameters
+    ----------
+    t : (T,) seconds
+    own, intr : (T, 3) NED positions (m)
+    sub : int
+        Linear sub-samples per frame interval (the paths are straight between frames
+        to the accuracy that matters: 1/15 s at 100 m/s closing is 7 m).
+    """
+    t = np.asarray(t, dtype=float)
+    d = np.asarray(intr, dtype=float) - np.asarray(own, dtype=float)
+    if len(t) > 1:
+        ts, ds = _interp_path(t, d, sub)
+    else:
+        ts, ds = t, d
+    h = np.hypot(ds[:, 0], ds[:, 1])
+    v = np.abs(ds[:, 2])
+    r = np.sqrt(h * h + v * v)
+    k = int(np.argmin(r))
+    nmac = bool(np.any((h < NMAC_H_M) & (v < NMAC_V_M)))
+    lowc = bool(np.any((h < WELL_CLEAR_H_M) & (v < WELL_CLEAR_V_M)))
+    return Separation(float(h[k]), float(v[k]), float(r[k]), float(ts[k]), nmac, lowc)
+
+
+# --------------------------------------------------------------------------- perception
+class Perception(Protocol):
+    """What the loop needs from perception: one command per frame."""
+
+    def reset(self) -> None: ...
+
+
+def los_from_truth(camera: Camera, own_pos: NDArray, attitude: tuple[float, float, float],
+                   target_pos: NDArray) -> tuple[float, float, float, bool]:
+    """(bearing, elevation, range, in_view) of a target from the own-ship state."""
+    R_nb = ned_from_body(*attitude)
+    d_cam = R_BODY_FROM_CAM.T @ (R_nb.T @ (np.asarray(target_pos, float) - np.asarray(own_pos, float)))
+    rng = float(np.linalg.norm(d_cam))
+    if d_cam[2] <= 1e-6:
+        return math.nan, math.nan, rng, False
+    x, y, vis = camera.project(d_cam.reshape(1, 3))
+    bearing = math.atan2(d_cam[0], d_cam[2])
+    elevation = math.atan2(-d_cam[1], d_cam[2])
+    return bearing, elevation, rng, bool(vis[0])
+
+
+@dataclass
+class TruthPerception:
+    """Ideal perception stub for testing the loop: tracks and alerts from truth.
+
+    A track exists while the intruder is in view and within ``detect_range_m``
+    (bearing and elevation with Gaussian noise ``angle_noise_rad``); it carries a
+    warning while the straight-line predicted horizontal miss distance is below
+    ``warn_miss_m`` and the range is closing. The avoider then acts exactly as
+    it would on the real pipeline's outputs, so the loop mechanics (command ->
+    dynamics -> new geometry) are tested apart from detection.
+    """
+
+    camera: Camera
+    avoider: Any
+    detect_range_m: float = 900.0
+    warn_miss_m: float = 300.0
+    angle_noise_rad: float = 1e-3
+    seed: int = 0
+    rng: np.random.Generator = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        self.reset()
+
+    def reset(self) -> None:
+        self.rng = np.random.default_rng(self.seed)
+        self.avoider.reset()
+
+    def step(self, time_s: float, own_pos: NDArray, own_vel: NDArray, attitude: tuple[float, float, float],
+             intr_pos: NDArray, intr_vel: NDArray) -> Command:
+        b, e, r, vis = los_from_truth(self.camera, own_pos, attitude, intr_pos)
+        tracks: list[Track] = []
+        alerts: list[Alert] = []
+        if vis and r <= self.detect_range_m:
+            b += float(self.rng.normal(0.0, self.angle_noise_rad))
+            e += float(self.rng.normal(0.0, self.angle_noise_rad))
+            x, y = self.camera.los_to_pixel(b, e)
+            tracks.append(Track(1, np.array([float(x), float(y)]), b, e, 0.0, 0.0, np.zeros(2), "confirmed"))
+            d = np.asarray(intr_pos, float) - np.asarray(own_pos, float)
+            v = np.asarray(intr_vel, float) - np.asarray(own_vel, float)
+            vh2 = float(v[0] ** 2 + v[1] ** 2)
+            tc = -float(d[0] * v[0] + d[1] * v[1]) / vh2 if vh2 > 0 else -1.0
+            if tc > 0:
+                miss = float(np.hypot(d[0] + v[0] * tc, d[1] + v[1] * tc))
+                level = "warning" if miss < self.warn_miss_m else "none"
+                alerts.append(Alert(1, level, f"truth: predicted miss {miss:.0f} m", ttc_s=tc))
+        return self.avoider.step(time_s, tracks, alerts)
+
+
+# --------------------------------------------------------------------------- the loop
+class World:
+    """True state of an encounter: the own-ship's dynamics and the intruders' paths.
+
+    The own-ship (:class:`saa.sim.ownship.OwnShip`) follows a heading command
+    ``course + heading_cmd`` and a climb-rate command; intruders fly their
+    closed-form paths (:func:`saa.sim.encounter.place_intruder`).
+    """
+
+    def __init__(self, scenario: Scenario) -> None:
+        self.scenario = scenario
+        self.ship = make_ownship(scenario)
+        self.course = self.ship.heading
+        self.intruders: list[IntruderTrajectory] = [place_intruder(scenario, s) for s in scenario.intruders]
+        self.time_s = 0.0
+
+    def intruder_states(self) -> list[tuple[NDArray[np.float64], NDArray[np.float64]]]:
+        return [tr.state(self.time_s)[:2] for tr in self.intruders]
+
+    def advance(self, dt: float, cmd: Command | None) -> None:
+        if cmd is None:
+            self.ship.step(dt, self.course, 0.0)
+        else:
+            self.ship.step(dt, self.course + math.radians(cmd.heading_cmd_deg), cmd.climb_cmd_mps)
+        self.time_s += dt
+
+
+#: A perception model: (time_s, frame index, world) -> Command.
+PerceiveFn = Callable[[float, int, World], Command]
+
+
+def truth_perceiver(spec: EncounterSpec, avoid_cfg: AvoidConfig | None = None, **kw: Any) -> PerceiveFn:
+    """A :class:`TruthPerception` for the encounter as a loop callback."""
+    cam = spec.scenario.camera()
+    tp = TruthPerception(cam, Avoider(avoid_cfg or AvoidConfig(), cam), seed=spec.seed, **kw)
+
+    def perceive(t: float, k: int, world: World) -> Command:
+        ship = world.ship
+        p, v = world.intruder_states()[0]
+        return tp.step(t, ship.position, ship.velocity, ship.attitude(), p, v)
+
+    return perceive
+
+
+def fly(spec: EncounterSpec, perceive: PerceiveFn | None) -> EncounterRun:
+    """Fly one encounter at the scenario's frame rate.
+
+    ``perceive=None`` is the open loop (no avoidance, course held). Otherwise the
+    command returned for frame ``k`` is applied over the interval to frame ``k+1``.
+    """
+    t0 = time.perf_counter()
+    scn = spec.scenario
+    world = World(scn)
+    n = scn.n_frames
+    dt = 1.0 / scn.fps
+    ts = np.zeros(n)
+    own = np.zeros((n, 3))
+    intr = np.zeros((n, 3))
+    hcmd = np.zeros(n)
+    active = np.zeros(n, bool)
+    first = math.nan
+    for k in range(n):
+        t = k * dt
+        world.time_s = t
+        ts[k] = t
+        own[k] = world.ship.position
+        intr[k] = world.intruder_states()[0][0] if world.intruders else np.nan
+        cmd = perceive(t, k, world) if perceive is not None else None
+        if cmd is not None:
+            hcmd[k] = cmd.heading_cmd_deg
+            active[k] = cmd.active
+            if cmd.active and not math.isfinite(first):
+                first = t
+        world.advance(dt, cmd)
+    sep = separation(ts, own, intr)
+    return EncounterRun(spec, perceive is not None, ts, own, intr, hcmd, active, sep, first,
+                        time.perf_counter() - t0, n)
+
+
+# --------------------------------------------------------------------------- results
+@dataclass
+class EncounterRun:
+    """One flown encounter (one of the two runs)."""
+
+    spec: EncounterSpec
+    avoid: bool
+    t: NDArray[np.float64]
+    own: NDArray[np.float64]
+    intr: NDArray[np.float64]
+    heading_cmd_deg: NDArray[np.float64]
+    active: NDArray[np.bool_]
+    sep: Separation
+    t_first_cmd_s: float
+    wall_s: float = 0.0
+    frames: int = 0
+
+    @property
+    def tcpa_at_first_cmd_s(self) -> float:
+        """Nominal time to CPA when the first active command was issued (NaN if none)."""
+        return self.spec.t_cpa_s - self.t_first_cmd_s if math.isfinite(self.t_first_cmd_s) else math.nan
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "index": self.spec.index, "avoid": self.avoid, "miss_h_m": self.sep.miss_h_m,
+            "miss_v_m": self.sep.miss_v_m, "min_range_m": self.sep.min_range_m, "nmac": self.sep.nmac,
+            "lowc": self.sep.lowc, "t_first_cmd_s": _nan_none(self.t_first_cmd_s),
+            "tcpa_at_first_cmd_s": _nan_none(self.tcpa_at_first_cmd_s),
+            "max_heading_cmd_deg": float(np.max(np.abs(self.heading_cmd_deg))) if len(self.t) else 0.0,
+            "frames": self.frames, "wall_s": round(self.wall_s, 2),
+        }
+
+
+def _nan_none(v: float) -> float | None:
+    return None if not math.isfinite(v) else float(v)

@@ -1,0 +1,184 @@
+"""Procedural sky: brightness gradient toward the horizon, seeded clouds, optional ground.
+
+The sky is rendered once per flight onto a *canvas*: the image of a virtual
+level pinhole camera (same focal length, scaled down only when the canvas
+would be too large) looking along a reference heading, much wider than the
+real field of view. Each frame is one perspective warp of the canvas, the
+homography of a pure rotation (the sky and clouds are at infinity)::
+
+    p_canvas ~ K_c  R_ref<-cam  K^-1  p_image
+
+so roll, pitch, jitter and turns move the background exactly as the camera
+model says. Clouds drift by a slow rotation of the reference about the vertical.
+
+Notes
+-----
+Sky luminance as a function of the elevation above the visible horizon
+``e = el + dip`` (dip = ``acos(R_E / (R_E + h))``)::
+
+    L(e) = L_z + (L_h - L_z) exp(-e / e0)                 e >= 0, e0 = 10 deg
+
+Below the horizon, with ground, aerial perspective blends the ground texture
+``G`` into the horizon haze: ``L = L_h + (G - L_h) (1 - exp(e / e_g))``,
+``e_g = 1 deg``; without ground the haze continues, slightly darker.
+
+Clouds: multi-octave value noise ``n`` (random grids up-sampled bicubically,
+amplitude halving per octave, cells twice as wide as tall). The threshold
+``t`` is the ``1 - coverage`` quantile of ``n`` over the sky, and the opacity::
+
+    alpha = smoothstep(clip((n - t) / w + 1/2, 0, 1))
+
+is 1/2 exactly at ``n = t`` (so the covered fraction, ``alpha > 1/2``, equals
+the coverage). The edge width ``w`` varies over the sky with another noise
+field, giving hard edges in some places and soft ones in others.
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from ..camera import Camera
+from ..geometry import R_BODY_FROM_CAM, rot_z
+from .encounter import Scenario
+
+EARTH_RADIUS_M = 6_371_000.0
+#: Largest canvas (pixels) before the canvas resolution is reduced.
+MAX_CANVAS_PX = 5_000_000
+
+
+def value_noise(rng: np.random.Generator, shape: tuple[int, int], cell_px: tuple[float, float],
+                octaves: int, persistence: float = 0.5) -> NDArray[np.float32]:
+    """Multi-octave value noise of ``shape`` (H, W), float32, zero mean roughly unit range.
+
+    ``cell_px`` is the (height, width) of the coarsest octave's cell in pixels.
+    """
+    h, w = shape
+    out = np.zeros(shape, np.float32)
+    amp = 1.0
+    ch, cw = cell_px
+    for _ in range(octaves):
+        gh = max(2, int(math.ceil(h / ch)) + 1)
+        gw = max(2, int(math.ceil(w / cw)) + 1)
+        grid = rng.random((gh, gw), dtype=np.float32) - np.float32(0.5)
+        up = cv2.resize(grid, (w, h), interpolation=cv2.INTER_CUBIC)
+        cv2.scaleAdd(up, amp, out, dst=out)
+        amp *= persistence
+        ch, cw = max(ch / 2.0, 1.0), max(cw / 2.0, 1.0)
+    return out
+
+
+def _smoothstep(x: NDArray[np.float32]) -> NDArray[np.float32]:
+    np.clip(x, 0.0, 1.0, out=x)
+    return x * x * (np.float32(3.0) - np.float32(2.0) * x)
+
+
+class SkyCanvas:
+    """The flight's sky, rendered once; :meth:`render` warps it for one camera attitude.
+
+    Parameters
+    ----------
+    scn : Scenario
+        Sky settings (``clouds``, ``horizon``, ``sky_*_grey``, ``ground_grey``, ``cloud_drift_dps``).
+    camera : Camera
+        The real camera (its focal length sets the canvas resolution).
+    rng : numpy.random.Generator
+        Seeded generator (clouds and ground texture).
+    yaw_ref : float
+        Reference heading of the canvas (rad).
+    """
+
+    def __init__(self, scn: Scenario, camera: Camera, rng: np.random.Generator, yaw_ref: float) -> None:
+        self.scn = scn
+        self.camera = camera
+        self.rng = rng
+        self.drift = math.radians(scn.cloud_drift_dps)
+        f = camera.fx
+        self.half_w = min(math.radians(camera.hfov_deg / 2 + 30.0), math.radians(72.0))
+        self.half_h = min(math.radians(camera.vfov_deg / 2 + 18.0), math.radians(65.0))
+        need_w = 2 * f * math.tan(self.half_w)
+        need_h = 2 * f * math.tan(self.half_h)
+        self.scale = max(1.0, math.sqrt(need_w * need_h / MAX_CANVAS_PX))
+        self.wc = int(math.ceil(need_w / self.scale))
+        self.hc = int(math.ceil(need_h / self.scale))
+        self.fc = f / self.scale
+        self.K_c = np.array([[self.fc, 0, (self.wc - 1) / 2], [0, self.fc, (self.hc - 1) / 2], [0, 0, 1.0]])
+        self.K_inv = np.linalg.inv(camera.K)
+        self.regenerations = 0
+        self._build(yaw_ref)
+
+    # ------------------------------------------------------------------ build
+    def _build(self, yaw_ref: float) -> None:
+        scn = self.scn
+        self.yaw_ref = float(yaw_ref)
+        hc, wc, fc = self.hc, self.wc, self.fc
+        xn = ((np.arange(wc, dtype=np.float32) - self.K_c[0, 2]) / fc)[None, :]
+        yn = ((np.arange(hc, dtype=np.float32) - self.K_c[1, 2]) / fc)[:, None]
+        dip = math.acos(EARTH_RADIUS_M / (EARTH_RADIUS_M + scn.own_alt_m))
+        el = np.arctan(-yn / np.sqrt(1.0 + xn * xn)) + np.float32(dip)  # (hc, wc)
+        e0 = math.radians(10.0)
+        lh, lz = scn.sky_horizon_grey, scn.sky_zenith_grey
+        above = el >= 0
+        sky = np.where(above, lz + (lh - lz) * np.exp(-np.maximum(el, 0) / e0),
+                       lh - 0.3 * (lh - lz) * (1 - np.exp(np.minimum(el, 0) / e0))).astype(np.float32)
+        deg = fc * math.radians(1.0)  # canvas pixels per degree
+        if scn.horizon:
+            g = value_noise(self.rng, (hc, wc), (2.0 * deg, 4.0 * deg), 5)
+            ground = scn.ground_grey * (1.0 + 0.6 * g)
+            eg = math.radians(1.0)
+            low = lh + (ground - lh) * (1 - np.exp(np.minimum(el, 0) / eg))
+            sky = np.where(above, sky, low).astype(np.float32)
+        alpha = np.zeros((hc, wc), np.float32)
+        if scn.clouds > 0:
+            n = value_noise(self.rng, (hc, wc), (5.0 * deg, 10.0 * deg), 7)
+            sel = n[above] if scn.horizon and above.any() else n
+            sub = sel.ravel()[:: max(1, sel.size // 400_000)]
+            sd = float(np.std(sub)) or 1.0
+            t = float(np.quantile(sub, 1.0 - scn.clouds)) if scn.clouds < 1 else float(sub.min()) - sd
+            s = value_noise(self.rng, (hc, wc), (12.0 * deg, 24.0 * deg), 2)
+            s = np.clip(s / (2 * (float(np.std(s)) or 1.0)) + 0.5, 0, 1)
+            w = sd * (0.015 + 0.5 * s * s)
+            alpha = _smoothstep(((n - t) / w + 0.5).astype(np.float32))
+            if scn.horizon:
+                alpha *= _smoothstep((el / math.radians(0.5)).astype(np.float32))
+            detail = value_noise(self.rng, (hc, wc), (0.4 * deg, 0.8 * deg), 3)
+            thick = np.clip((n - t) / (2.0 * sd), 0, 1)
+            lc = min(250.0, lh + 35.0)
+            cloud = lc - 45.0 * thick + 40.0 * detail
+            sky = (sky + alpha * (cloud - sky)).astype(np.float32)
+        self.luminance = np.ascontiguousarray(sky, dtype=np.float32)
+        self.alpha = np.ascontiguousarray(alpha, dtype=np.float32)
+
+    # ------------------------------------------------------------------ per frame
+    def homography(self, R_ned_from_cam: NDArray[np.float64], t: float) -> NDArray[np.float64]:
+        """Image pixel -> canvas pixel homography for a camera attitude at time ``t``."""
+        R_ned_from_ref = rot_z(self.yaw_ref + self.drift * t) @ R_BODY_FROM_CAM
+        return self.K_c @ (R_ned_from_ref.T @ R_ned_from_cam) @ self.K_inv
+
+    def ensure_in_view(self, R_ned_from_cam: NDArray[np.float64], t: float) -> bool:
+        """Re-centre the canvas (new clouds) when the view has turned near its edge. True if rebuilt."""
+        axis = (rot_z(self.yaw_ref + self.drift * t) @ R_BODY_FROM_CAM).T @ R_ned_from_cam[:, 2]
+        off = abs(math.atan2(axis[0], axis[2]))
+        if off > self.half_w - math.radians(self.camera.hfov_deg / 2 + 3.0) or axis[2] <= 0:
+            fwd = R_ned_from_cam[:, 2]
+            self.regenerations += 1
+            self._build(math.atan2(fwd[1], fwd[0]) - self.drift * t)
+            return True
+        return False
+
+    def render(self, R_ned_from_cam: NDArray[np.float64], t: float, out: NDArray[np.float32] | None = None) -> NDArray[np.float32]:
+        """The background image (H, W) float32 grey levels for this attitude."""
+        H = self.homography(R_ned_from_cam, t)
+        cam = self.camera
+        return cv2.warpPerspective(self.luminance, H, (cam.width, cam.height), dst=out,
+                                   flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                                   borderMode=cv2.BORDER_REFLECT101)
+
+    def alpha_patch(self, R_ned_from_cam: NDArray[np.float64], t: float, x0: int, y0: int, w: int, h: int) -> NDArray[np.float32]:
+        """Cloud opacity (h, w) over an image patch whose top-left pixel is (x0, y0)."""
+        H = self.homography(R_ned_from_cam, t) @ np.array([[1.0, 0, x0], [0, 1.0, y0], [0, 0, 1.0]])
+        return cv2.warpPerspective(self.alpha, H, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                                   borderMode=cv2.BORDER_REFLECT101)
