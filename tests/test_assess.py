@@ -37,7 +37,7 @@ def test_los_rate_by_hand():
 
 
 def test_hysteresis_no_flicker_and_persistence_counts():
-    a = Assessor(AssessConfig(up_frames=5, down_frames=10))
+    a = Assessor(AssessConfig(up_frames=5, down_frames=10, require_looming=False))
     flicker = levels(a, [0.5, 40.0] * 10)
     assert set(flicker) == {"none"}
     a.reset()
@@ -49,7 +49,7 @@ def test_hysteresis_no_flicker_and_persistence_counts():
 
 
 def test_raise_goes_to_the_lowest_level_of_the_streak():
-    a = Assessor(AssessConfig(up_frames=4))
+    a = Assessor(AssessConfig(up_frames=4, require_looming=False))
     seq = levels(a, [10.0, 0.5, 0.5, 0.5])  # advisory, then warnings
     assert seq[-1] == "advisory"
 
@@ -62,17 +62,19 @@ def test_uncertain_rate_cannot_warn():
 
 def test_receding_on_constant_bearing_is_not_a_warning():
     a = Assessor(AssessConfig(up_frames=1))
-    out = [a.step(k / FPS, [track(0.3, score=10.0 * math.exp(-0.5 * k / FPS))])[0] for k in range(30)]
+    out = [a.step(k / FPS, [track(0.3, score=10.0 * math.exp(-0.5 * k / FPS))])[0] for k in range(60)]
     assert out[-1].level == "advisory" and "receding" in out[-1].reason
     assert out[-1].looming == pytest.approx(-0.5, rel=1e-6)
 
 
 def test_require_looming():
-    a = Assessor(AssessConfig(up_frames=1, require_looming=True))
-    assert levels(a, [0.3] * 20)[-1] == "advisory"
-    b = Assessor(AssessConfig(up_frames=1, require_looming=True))
-    out = [b.step(k / FPS, [track(0.3, score=math.exp(0.3 * k / FPS))])[0] for k in range(20)]
+    a = Assessor(AssessConfig(up_frames=1))
+    assert levels(a, [0.3] * 20)[-1] == "advisory"  # a stationary feature: constant bearing, no growth
+    b = Assessor(AssessConfig(up_frames=1))
+    out = [b.step(k / FPS, [track(0.3, score=math.exp(0.3 * k / FPS))])[0] for k in range(60)]
     assert out[-1].level == "warning"
+    c = Assessor(AssessConfig(up_frames=1, require_looming=False))
+    assert levels(c, [0.3] * 20)[-1] == "warning"
 
 
 def test_time_to_collision_from_expansion():
@@ -88,7 +90,7 @@ def test_time_to_collision_from_expansion():
 
 
 def test_contract_reset_empty_tentative_and_forgetting():
-    a = Assessor(AssessConfig(up_frames=2))
+    a = Assessor(AssessConfig(up_frames=2, require_looming=False))
     assert a.step(0.0, []) == []
     assert a.step(0.1, [track(0.3, status="tentative")]) == []
     first = levels(a, [0.3] * 5)
@@ -115,7 +117,8 @@ def _encounter(p_rel0, v_rel, n_frames, seed, wobble=0.02):
         r = ned_from_body(att.roll, att.pitch, att.yaw) @ R_BODY_FROM_CAM
         p = np.asarray(p_rel0, float) + np.asarray(v_rel, float) * t
         x, y, vis = CAM.project((r.T @ p)[None])
-        d = Detections(np.array([[x[0], y[0]]]) + rng.normal(0, 0.7, (1, 2)), [1.0]) if vis[0] else Detections.empty()
+        score = (1000.0 / np.linalg.norm(p)) ** 2 * math.exp(rng.normal(0, 0.2))  # contrast ~ 1/r^2
+        d = Detections(np.array([[x[0], y[0]]]) + rng.normal(0, 0.7, (1, 2)), [score]) if vis[0] else Detections.empty()
         tracks = trk.step(t, d, att)
         out.append((t, asr.step(t, tracks)))
     return out
@@ -145,3 +148,11 @@ def test_crossing_traffic_never_warns(seed):
     out = _encounter(p0, v_rel, int(16 * FPS), seed=seed)
     assert _first(out, "warning") is None
     assert any(alerts for _, alerts in out)  # it was tracked and assessed
+
+
+def test_stationary_feature_at_infinity_is_advisory_not_warning():
+    """A cloud edge: constant line of sight like a collision course, but it does not grow."""
+    p0 = np.array([1e7, 2e6, -3e5])  # effectively at infinity: no parallax, score ~ constant
+    out = _encounter(p0, np.zeros(3), int(10 * FPS), seed=4)
+    assert _first(out, "warning") is None
+    assert _first(out, "advisory") is not None

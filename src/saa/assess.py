@@ -36,7 +36,12 @@ traffic at ``v_perp`` 20-60 m/s and 1-3 km has ``omega`` ~ 7-60 mrad/s and
 - *warning* candidate when the upper bound ``omega + k sigma_omega < warn`` and
   ``sigma_omega <= max_rate_sigma_mradps`` (confidently constant bearing), and the
   target is not significantly shrinking (a receding target on a constant bearing
-  is leaving); with ``require_looming`` it must also be significantly growing.
+  is leaving); with ``require_looming`` (the default) it must also be
+  significantly growing. Angles alone cannot tell a collision course from a
+  feature at infinity (a cloud edge, a star, a distant landmark): both have a
+  constant line of sight once own rotation is removed; only the target grows.
+  Consequence: when the score does not grow with closure (a simulator holding
+  SNR constant, a saturating detector), constant bearing yields advisories only.
 - *advisory* candidate when ``omega - k sigma_omega < advisory`` (collision course
   cannot be excluded), or a warning candidate that fails the looming condition.
 - else *none*.
@@ -45,9 +50,14 @@ traffic at ``v_perp`` 20-60 m/s and 1-3 km has ``omega`` ~ 7-60 mrad/s and
 Gaussian approximation, that the rate is below the warning threshold.
 
 **Looming.** Least-squares slope ``L`` (1/s) of ``ln(score)`` over the last
-``looming_window_s`` of associated detections, with its standard error. For an
+``looming_window_s`` of associated detections, with its standard error ``se``. For an
 unresolved target the integrated contrast grows as ``1/r^2`` so ``L = 2 v / r``;
-for a resolved one the size grows as ``1/r``. "Significant" means ``|L| > k se``.
+for a resolved one the size grows as ``1/r``. "Significant" means
+``|L| > looming_sigma * se`` and ``|L| > min_looming_per_s`` over a history
+spanning at least 3/4 of the window. With ln-score noise ``s_n`` per frame at
+``f`` fps, ``se ~ s_n / (sqrt(f W) * W / sqrt(12))``: 0.013/s for ``s_n = 0.2``,
+15 fps, ``W = 4 s``, so a 50 m/s closure is seen as looming from ``2 v / r >
+4 se``, i.e. ``r`` below ~1.9 km (0.8 km for ``s_n = 0.5``).
 
 **Time to collision from image expansion** (resolved targets, sizes supplied):
 ``s ~ b / r`` so ``tau = r / v = s / (ds/dt) = 1 / (d ln s / dt)`` (Lee's tau),
@@ -91,8 +101,17 @@ class AssessConfig:
         Hysteresis: consecutive frames needed to raise / lower the level.
     looming_window_s : float
         Window for the looming and expansion fits.
+    min_looming_per_s : float
+        Smallest growth rate of ln(score) that counts as looming (1/s): ``2 v / r``
+        is 0.02/s for a 50 m/s closure at 5 km.
+    looming_sigma : float
+        Growth and shrinking are significant beyond this many standard errors,
+        and only once the history spans 3/4 of the window (one-sided false-cue
+        rate ~3e-5 per independent window for Gaussian score noise).
     require_looming : bool
-        Warnings also need a significant growth of score (or size).
+        Warnings also need significant growth of score (or size): without it a
+        stationary cloud feature, whose line of sight is as constant as a
+        collision course's, would warn.
     """
 
     warn_rate_mradps: float = 5.0
@@ -101,8 +120,10 @@ class AssessConfig:
     max_rate_sigma_mradps: float = 2.0
     up_frames: int = 5
     down_frames: int = 15
-    looming_window_s: float = 2.0
-    require_looming: bool = False
+    looming_window_s: float = 4.0
+    min_looming_per_s: float = 0.02
+    looming_sigma: float = 4.0
+    require_looming: bool = True
 
     def __post_init__(self) -> None:
         check_range("assess.warn_rate_mradps", self.warn_rate_mradps, 0, 1e4, lo_open=True)
@@ -112,6 +133,8 @@ class AssessConfig:
         check_range("assess.up_frames", self.up_frames, 1, 1000, integer=True)
         check_range("assess.down_frames", self.down_frames, 1, 1000, integer=True)
         check_range("assess.looming_window_s", self.looming_window_s, 0, 60, lo_open=True)
+        check_range("assess.min_looming_per_s", self.min_looming_per_s, 0, 100)
+        check_range("assess.looming_sigma", self.looming_sigma, 0, 100)
         check_choice("assess.require_looming", self.require_looming, (True, False))
 
 
@@ -184,7 +207,7 @@ class Assessor:
 
     Examples
     --------
-    >>> a = Assessor(AssessConfig(up_frames=2))
+    >>> a = Assessor(AssessConfig(up_frames=2, require_looming=False))
     >>> trk = Track(1, np.zeros(2), 0.0, 0.0, 1e-4, 0.0, np.array([2e-4, 2e-4]), "confirmed")
     >>> [a.step(k / 15, [trk])[0].level for k in range(3)]
     ['none', 'warning', 'warning']
@@ -243,8 +266,10 @@ class Assessor:
         warn = 1e-3 * cfg.warn_rate_mradps
         adv = 1e-3 * cfg.advisory_rate_mradps
         loom, loom_se = log_slope(st.times, st.scores)
-        growing = math.isfinite(loom) and loom > k * loom_se and loom > 0
-        shrinking = math.isfinite(loom) and loom < -k * loom_se and loom < 0
+        kl = cfg.looming_sigma
+        full = bool(st.times) and st.times[-1] - st.times[0] >= 0.75 * cfg.looming_window_s
+        growing = full and math.isfinite(loom) and loom > kl * loom_se and loom > cfg.min_looming_per_s
+        shrinking = full and math.isfinite(loom) and loom < -kl * loom_se and loom < -cfg.min_looming_per_s
         ttc = time_to_collision(st.times, st.sizes)
         if math.isfinite(ttc):
             growing = True
