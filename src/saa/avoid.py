@@ -88,8 +88,10 @@ Turn and vertical sense
   makes a descent the better escape, one clearly below a climb; near co-altitude
   the avoider climbs when ``climb_when_level`` (the chapter's law is horizontal
   only; the vertical escape is our addition). Latched for the conflict.
-- Clear of conflict (no acting alert) for ``hold_s`` seconds: the climb stops
-  and the heading command returns to 0 at ``return_rate_dps``.
+- Clear of conflict (no acting alert) for ``hold_s`` seconds, and past the
+  last predicted time of collision plus ``hold_past_ttc_s`` when the alerts
+  gave one: the climb stops and the heading command returns to 0 at
+  ``return_rate_dps``.
 
 References
 ----------
@@ -150,6 +152,12 @@ class AvoidConfig:
         Climb when the target is near co-altitude (|elevation| <= vertical_deg).
     max_dt_s : float
         Longest frame gap integrated at once (a longer gap is clipped to this).
+    hold_past_ttc_s : float
+        The hold also lasts until this long after the predicted time of
+        collision of the last acting alert (``Alert.ttc_s``), when one was given:
+        a target that left the field of view is still there until it has passed.
+    ttc_trust_s : float
+        Predicted times to collision longer than this are ignored for the hold.
     """
 
     phi_max_deg: float = 30.0
@@ -162,10 +170,12 @@ class AvoidConfig:
     act_on: str = "warning"
     hold_s: float = 8.0
     return_rate_dps: float = 4.0
-    climb_rate_mps: float = 3.0
+    climb_rate_mps: float = 4.0
     vertical_deg: float = 0.5
     climb_when_level: bool = True
     max_dt_s: float = 0.5
+    hold_past_ttc_s: float = 3.0
+    ttc_trust_s: float = 60.0
 
     def __post_init__(self) -> None:
         check_range("avoid.phi_max_deg", self.phi_max_deg, 0, 90, lo_open=True)
@@ -182,6 +192,8 @@ class AvoidConfig:
         check_range("avoid.vertical_deg", self.vertical_deg, 0, 90)
         check_choice("avoid.climb_when_level", self.climb_when_level, (True, False))
         check_range("avoid.max_dt_s", self.max_dt_s, 0, None, lo_open=True)
+        check_range("avoid.hold_past_ttc_s", self.hold_past_ttc_s, 0, None)
+        check_range("avoid.ttc_trust_s", self.ttc_trust_s, 0, None)
 
 
 # --------------------------------------------------------------------------- pure functions
@@ -406,6 +418,7 @@ class Avoider:
         self.track_id = -1
         self._last_t: float | None = None
         self._clear_since: float | None = None
+        self._pass_time: float = -math.inf  # predicted time the threat has passed
 
     def step(self, time_s: float, tracks: Sequence[Track], alerts: Sequence[Alert]) -> Command:
         """One frame: update the conflict state and return the command."""
@@ -425,6 +438,8 @@ class Avoider:
             self.phase = "avoiding"
             self.track_id = trk.track_id
             self._clear_since = None
+            if math.isfinite(alert.ttc_s) and 0 <= alert.ttc_s <= cfg.ttc_trust_s:
+                self._pass_time = time_s + alert.ttc_s + cfg.hold_past_ttc_s
             gamma = float(error_function(trk.bearing, phi_max=self._phi_max, lambda_d=self._lambda_d,
                                          c=cfg.c_per_rad2))
             rate = yaw_rate_command(trk.bearing, trk.elevation, self.camera, gamma=gamma,
@@ -440,7 +455,7 @@ class Avoider:
         elif self.phase == "avoiding" or self.phase == "holding":
             if self._clear_since is None:
                 self._clear_since = time_s
-            if time_s - self._clear_since >= cfg.hold_s:
+            if time_s - self._clear_since >= cfg.hold_s and time_s >= self._pass_time:
                 self.phase = "returning"
                 self.climb_cmd = 0.0
                 reason = "clear of conflict: returning to course"
@@ -458,6 +473,7 @@ class Avoider:
                 self.turn_sense = self.vert_sense = 0
                 self.track_id = -1
                 self._clear_since = None
+                self._pass_time = -math.inf
                 reason = "back on course"
         active = self.phase != "idle"
         return Command(

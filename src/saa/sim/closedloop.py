@@ -31,8 +31,8 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass, field, replace
-from typing import Any, Callable, Iterable, Protocol, Sequence
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, Callable, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -42,15 +42,15 @@ from ..geometry import R_BODY_FROM_CAM, ned_from_body
 from ..avoid import AvoidConfig, Avoider
 from ..types import Alert, Command, Track
 from .encounter import IntruderSpec, IntruderTrajectory, Scenario, make_ownship, place_intruder
-from .ownship import OwnShip
+
+if TYPE_CHECKING:
+    from ..config import PipelineConfig
 
 FT = 0.3048
 NMAC_H_M = 500 * FT
 NMAC_V_M = 100 * FT
 WELL_CLEAR_H_M = 2000 * FT
 WELL_CLEAR_V_M = 250 * FT
-
-IMAGE_SIZE = (1024, 768)
 
 
 # --------------------------------------------------------------------------- encounter sets
@@ -62,7 +62,8 @@ class EncounterSet:
     reciprocal of the own-ship's (0 = head-on, 90 = crossing), drawn with a
     random side; the intruder speed follows from the sampled closing speed.
     ``miss_h_m`` is drawn as a magnitude with a random side, ``miss_v_m`` signed.
-    ``in_view_frac``: the approach angle is redrawn until the collision bearing
+    ``snr`` is the simulator's peak target SNR (linear, peak contrast over noise
+    sd; 2.5-5 is 8-14 dB). ``in_view_frac``: the approach angle is redrawn until the collision bearing
     lies within this fraction of the half field of view (None: no condition).
     """
 
@@ -74,7 +75,7 @@ class EncounterSet:
     miss_h_m: tuple[float, float]
     miss_v_m: tuple[float, float]
     off_headon_deg: tuple[float, float]
-    snr: tuple[float, float] = (6.0, 10.0)
+    snr: tuple[float, float] = (2.5, 5.0)
     clouds: tuple[float, float] = (0.0, 0.3)
     after_cpa_s: float = 4.0
     fps: float = 15.0
@@ -260,12 +261,6 @@ def separation(t: Sequence[float], own: NDArray[np.float64], intr: NDArray[np.fl
 
 
 # --------------------------------------------------------------------------- perception
-class Perception(Protocol):
-    """What the loop needs from perception: one command per frame."""
-
-    def reset(self) -> None: ...
-
-
 def los_from_truth(camera: Camera, own_pos: NDArray, attitude: tuple[float, float, float],
                    target_pos: NDArray) -> tuple[float, float, float, bool]:
     """(bearing, elevation, range, in_view) of a target from the own-ship state."""
@@ -278,6 +273,11 @@ def los_from_truth(camera: Camera, own_pos: NDArray, attitude: tuple[float, floa
     bearing = math.atan2(d_cam[0], d_cam[2])
     elevation = math.atan2(-d_cam[1], d_cam[2])
     return bearing, elevation, rng, bool(vis[0])
+
+
+#: Detection ranges of the ideal perception stub per lens (the chapter's flight results:
+#: 400-900 m with the 51 deg lens, 3-5 km with the 17 deg lens; the worse ends).
+TRUTH_DETECT_RANGE_M = {"wide51": 900.0, "narrow17": 3000.0}
 
 
 @dataclass
@@ -362,6 +362,7 @@ PerceiveFn = Callable[[float, int, World], Command]
 def truth_perceiver(spec: EncounterSpec, avoid_cfg: AvoidConfig | None = None, **kw: Any) -> PerceiveFn:
     """A :class:`TruthPerception` for the encounter as a loop callback."""
     cam = spec.scenario.camera()
+    kw.setdefault("detect_range_m", TRUTH_DETECT_RANGE_M.get(spec.scenario.lens, 900.0))
     tp = TruthPerception(cam, Avoider(avoid_cfg or AvoidConfig(), cam), seed=spec.seed, **kw)
 
     def perceive(t: float, k: int, world: World) -> Command:
@@ -442,3 +443,221 @@ class EncounterRun:
 
 def _nan_none(v: float) -> float | None:
     return None if not math.isfinite(v) else float(v)
+
+
+def fly_pipeline(spec: EncounterSpec, cfg: "PipelineConfig | None" = None) -> EncounterRun:
+    """Fly one encounter with the whole pipeline in the loop.
+
+    Each frame is rendered by :class:`saa.sim.Simulator` from the current
+    geometry and processed by :class:`saa.pipeline.Pipeline`; its command acts
+    over the next frame interval (``Simulator.step(command)``).
+    """
+    from ..config import PipelineConfig
+    from ..pipeline import Pipeline
+    from .simulator import Simulator
+
+    t0 = time.perf_counter()
+    sim = Simulator(spec.scenario, seed=spec.seed)
+    pipe = Pipeline(cfg or PipelineConfig(), sim.camera)
+    n = sim.n_frames
+    ts = np.zeros(n)
+    own = np.zeros((n, 3))
+    intr = np.zeros((n, 3))
+    hcmd = np.zeros(n)
+    active = np.zeros(n, bool)
+    first = math.nan
+    cmd: Command | None = None
+    for k in range(n):
+        frame, _truth = sim.step(cmd)
+        ts[k] = frame.time_s
+        own[k] = sim.ownship.position
+        intr[k] = sim.intruder_positions(frame.time_s)[0]
+        cmd = pipe.step(frame).command
+        hcmd[k] = cmd.heading_cmd_deg
+        active[k] = cmd.active
+        if cmd.active and not math.isfinite(first):
+            first = frame.time_s
+    sep = separation(ts, own, intr)
+    return EncounterRun(spec, True, ts, own, intr, hcmd, active, sep, first, time.perf_counter() - t0, n)
+
+
+def run_pair(spec: EncounterSpec, perception: str = "pipeline", cfg: "PipelineConfig | None" = None
+             ) -> tuple[EncounterRun, EncounterRun]:
+    """The encounter without (open loop) and with avoidance."""
+    without = fly(spec, None)
+    if perception == "pipeline":
+        with_ = fly_pipeline(spec, cfg)
+    elif perception == "truth":
+        with_ = fly(spec, truth_perceiver(spec, cfg.avoid if cfg is not None else None))
+    else:
+        raise ValueError(f"perception must be 'pipeline' or 'truth', got {perception!r}")
+    return without, with_
+
+
+def _run_pair_job(args: tuple[EncounterSpec, str, Any]) -> tuple[EncounterRun, EncounterRun]:
+    return run_pair(*args)
+
+
+def run_batch(specs: Sequence[EncounterSpec], *, perception: str = "pipeline", cfg: "PipelineConfig | None" = None,
+              workers: int = 1, progress: Callable[[int, int], None] | None = None
+              ) -> list[tuple[EncounterRun, EncounterRun]]:
+    """Fly every encounter twice, over ``workers`` processes; results in input order."""
+    jobs = [(sp, perception, cfg) for sp in specs]
+    out: list[tuple[EncounterRun, EncounterRun] | None] = [None] * len(jobs)
+    if workers <= 1 or len(jobs) <= 1:
+        for i, j in enumerate(jobs):
+            out[i] = _run_pair_job(j)
+            if progress:
+                progress(i + 1, len(jobs))
+        return out  # type: ignore[return-value]
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    ctx = mp.get_context("spawn")  # no forked OpenCV / BLAS thread state
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as ex:
+        futs = {ex.submit(_run_pair_job, j): i for i, j in enumerate(jobs)}
+        for done, f in enumerate(as_completed(futs), 1):
+            out[futs[f]] = f.result()
+            if progress:
+                progress(done, len(jobs))
+    return out  # type: ignore[return-value]
+
+
+# --------------------------------------------------------------------------- summary
+def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """Wilson score interval of a proportion ``k / n`` (NaN, NaN for n = 0)."""
+    if n == 0:
+        return math.nan, math.nan
+    p = k / n
+    d = 1 + z * z / n
+    c = (p + z * z / (2 * n)) / d
+    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
+    return max(0.0, c - h), min(1.0, c + h)
+
+
+def _dist(v: Sequence[float]) -> dict[str, Any]:
+    a = np.asarray([x for x in v if x is not None and math.isfinite(x)], dtype=float)
+    if a.size == 0:
+        return {"n": 0, "values": []}
+    return {"n": int(a.size), "mean": float(a.mean()), "median": float(np.median(a)), "min": float(a.min()),
+            "p10": float(np.percentile(a, 10)), "p90": float(np.percentile(a, 90)), "max": float(a.max()),
+            "values": [round(float(x), 2) for x in a]}
+
+
+def _ratio(a: float, b: float) -> float:
+    return a / b if b > 0 else math.nan
+
+
+def summarise(pairs: Sequence[tuple[EncounterRun, EncounterRun]]) -> dict[str, Any]:
+    """Rates, risk ratio and distributions of a list of (without, with) runs.
+
+    ``nmac_with`` / ``nmac_without`` (and ``lowc_*``) are rates (fractions of the
+    encounters); the ``*_count`` keys are the counts; ``*_ci95`` Wilson intervals.
+    """
+    n = len(pairs)
+    wo = [p[0] for p in pairs]
+    wi = [p[1] for p in pairs]
+    k = {
+        "nmac_with": sum(r.sep.nmac for r in wi), "nmac_without": sum(r.sep.nmac for r in wo),
+        "lowc_with": sum(r.sep.lowc for r in wi), "lowc_without": sum(r.sep.lowc for r in wo),
+    }
+    out: dict[str, Any] = {"encounters": n}
+    for key, c in k.items():
+        out[key] = c / n if n else math.nan
+        out[key + "_count"] = c
+        out[key + "_ci95"] = list(wilson(c, n))
+    out["risk_ratio"] = _ratio(out["nmac_with"], out["nmac_without"]) if n else math.nan
+    out["lowc_ratio"] = _ratio(out["lowc_with"], out["lowc_without"]) if n else math.nan
+    cmd = [r for r in wi if math.isfinite(r.t_first_cmd_s)]
+    out["commanded_fraction"] = len(cmd) / n if n else math.nan
+    out["tcpa_at_first_cmd_s"] = _dist([r.tcpa_at_first_cmd_s for r in wi])
+    out["miss_h_m"] = {"with": _dist([r.sep.miss_h_m for r in wi]), "without": _dist([r.sep.miss_h_m for r in wo])}
+    out["miss_v_m"] = {"with": _dist([r.sep.miss_v_m for r in wi]), "without": _dist([r.sep.miss_v_m for r in wo])}
+    out["min_range_m"] = {"with": _dist([r.sep.min_range_m for r in wi]),
+                          "without": _dist([r.sep.min_range_m for r in wo])}
+    out["wall_s_per_encounter"] = float(np.mean([r.wall_s for r in wi])) if n else math.nan
+    out["details"] = [{"spec": a.spec.describe(), "without": a.summary(), "with": b.summary()} for a, b in pairs]
+    return out
+
+
+def format_table(results: dict[str, dict[str, Any]]) -> str:
+    """A fixed-width table of per-set results."""
+    head = (f"{'set':<24}{'N':>4}{'NMAC w/o':>10}{'NMAC with':>11}{'risk ratio':>12}"
+            f"{'LoWC w/o':>10}{'LoWC with':>11}{'cmd':>6}{'tCPA@cmd':>10}{'hmd with':>10}")
+    lines = [head, "-" * len(head)]
+    for name, r in results.items():
+        rr = r["risk_ratio"]
+        t = r["tcpa_at_first_cmd_s"].get("median", math.nan)
+        h = r["miss_h_m"]["with"].get("median", math.nan)
+        lines.append(
+            f"{name:<24}{r['encounters']:>4}{r['nmac_without']:>10.2f}{r['nmac_with']:>11.2f}"
+            f"{('n/a' if not math.isfinite(rr) else f'{rr:.3f}'):>12}{r['lowc_without']:>10.2f}"
+            f"{r['lowc_with']:>11.2f}{r['commanded_fraction']:>6.2f}{t:>9.1f}s{h:>9.0f}m"
+        )
+    return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------- plots
+def plot_miss_distances(results: dict[str, list[tuple[EncounterRun, EncounterRun]]], path: str) -> None:
+    """Empirical CDFs of the horizontal and vertical miss distance, with and without."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(results)
+    fig, axes = plt.subplots(2, len(names), figsize=(4.2 * len(names), 6.5), squeeze=False)
+    for j, name in enumerate(names):
+        pairs = results[name]
+        for i, (attr, lim, lab) in enumerate((("miss_h_m", NMAC_H_M, "horizontal"), ("miss_v_m", NMAC_V_M, "vertical"))):
+            ax = axes[i, j]
+            for k, (label, style) in enumerate((("without", "--"), ("with", "-"))):
+                v = np.sort([getattr(p[k].sep, attr) for p in pairs])
+                if v.size:
+                    ax.step(v, np.arange(1, v.size + 1) / v.size, style, where="post", label=f"{label} avoidance")
+            ax.axvline(lim, color="r", lw=0.8, label=f"NMAC {lab} ({lim:.0f} m)")
+            ax.set_xlabel(f"{lab} miss at CPA (m)")
+            ax.set_ylabel("fraction of encounters")
+            ax.set_title(f"{name} (N={len(pairs)})", fontsize=9)
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_trajectories(results: dict[str, list[tuple[EncounterRun, EncounterRun]]], path: str, per_set: int = 3) -> None:
+    """Top views (east right, north up) of a few encounters: own-ship with and without, intruder."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(results)
+    fig, axes = plt.subplots(len(names), per_set, figsize=(4.0 * per_set, 3.8 * len(names)), squeeze=False)
+    for i, name in enumerate(names):
+        for j in range(per_set):
+            ax = axes[i, j]
+            if j >= len(results[name]):
+                ax.axis("off")
+                continue
+            wo, wi = results[name][j]
+            ax.plot(wo.own[:, 1], wo.own[:, 0], "k--", lw=1, label="own, no avoidance")
+            ax.plot(wi.own[:, 1], wi.own[:, 0], "b-", lw=1.5, label="own, with avoidance")
+            ax.plot(wi.intr[:, 1], wi.intr[:, 0], "r-", lw=1, label="intruder")
+            if wi.active.any():
+                k = int(np.argmax(wi.active))
+                ax.plot(wi.own[k, 1], wi.own[k, 0], "bo", ms=4, label="first command")
+            ax.set_aspect("equal", adjustable="datalim")
+            ax.set_title(f"{name} #{wi.spec.index}: hmd {wi.sep.miss_h_m:.0f} m / vmd {wi.sep.miss_v_m:.0f} m\n"
+                         f"(without: {wo.sep.miss_h_m:.0f} / {wo.sep.miss_v_m:.0f} m)", fontsize=8)
+            ax.set_xlabel("east (m)")
+            ax.set_ylabel("north (m)")
+            ax.grid(alpha=0.3)
+            if i == 0 and j == 0:
+                ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
