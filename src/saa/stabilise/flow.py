@@ -227,7 +227,7 @@ class FlowEstimator(Estimator):
         mask = np.zeros_like(small)
         b = self.win_px
         mask[b:h - b, b:w - b] = 255
-        pts = cv2.goodFeaturesToTrack(small, self.max_features, 0.01, max(4.0, min(h, w) / 25.0),
+        pts = cv2.goodFeaturesToTrack(small, self.max_features, 0.02, max(4.0, min(h, w) / 25.0),
                                       mask=mask, blockSize=7)
         if pts is None or len(pts) < self.min_inliers:
             self._pts = np.zeros((0, 1, 2), np.float32)
@@ -260,5 +260,6 @@ class FlowEstimator(Estimator):
             return Motion(confidence=0.0, ok=False)
         frac = self.n_inliers / len(self._pts)
         tex_conf = float(np.clip((self.texture - self.min_texture_snr) / (2.0 * self.min_texture_snr), 0.0, 1.0))
-        conf = float(np.clip((frac - 0.2) / 0.5, 0.0, 1.0)) * tex_conf
+        count_conf = min(1.0, self.n_inliers / (3.0 * self.min_inliers))
+        conf = count_conf * min(1.0, frac / 0.3) * tex_conf
         return Motion(tx, ty, th, conf, ok=bool(conf > 0.0))

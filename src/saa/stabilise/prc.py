@@ -72,14 +72,19 @@ def raised_cosine(n: int, shift: float = 0.0) -> NDArray[np.float64]:
 
 
 def detrend(p: NDArray[np.floating], sigma_px: float) -> NDArray[np.float64]:
-    """High-pass a projection: ``p - G_sigma * p`` (reflecting ends).
+    """High-pass a projection: remove its least-squares line ``l``, then ``q = (p - l) - G_sigma * (p - l)``.
 
-    Removes the mean, sky gradients and vignetting, which do not move with the
-    scene and would pull the correlation peak toward zero shift.
+    Removes the mean, sky gradients and vignetting, which would otherwise leave
+    fixed patterns (not moving with the scene) that pull the correlation peak
+    toward zero shift. The line goes first so that the reflecting ends of the
+    Gaussian leave no bumps.
     """
     p = np.asarray(p, dtype=np.float64)
+    n = len(p)
+    k = np.arange(n, dtype=np.float64) - 0.5 * (n - 1)
+    p = p - p.mean() - k * (float(k @ p) / float(k @ k))  # straight line first: no end effects
     if sigma_px <= 0:
-        return p - p.mean()
+        return p
     sm = cv2.GaussianBlur(p.reshape(1, -1), (0, 0), sigmaX=sigma_px, sigmaY=0.0,
                           borderType=cv2.BORDER_REFLECT).ravel()
     return p - sm
@@ -115,7 +120,8 @@ def _newton_peak(X: NDArray[np.complex128], n: int, tau0: float, iters: int = 4)
 
 
 def correlate_shift(ref_w: NDArray[np.float64], cur: NDArray[np.float64], window: NDArray[np.float64],
-                    *, max_shift_px: float, passes: int = 2) -> tuple[float, float]:
+                    *, max_shift_px: float, passes: int = 2, s0: float = 0.0,
+                    w0: NDArray[np.float64] | None = None) -> tuple[float, float]:
     """Shift ``s`` with ``cur(k) ~ ref(k - s)`` from windowed ``ref_w = w * ref``.
 
     Parameters
@@ -129,8 +135,12 @@ def correlate_shift(ref_w: NDArray[np.float64], cur: NDArray[np.float64], window
     max_shift_px : float
         Largest shift searched (pixels).
     passes : int
-        Correlation passes; from the second on the window on ``cur`` is moved by
-        the previous estimate.
+        Most correlation passes; each moves the window on ``cur`` by the previous
+        estimate; they stop once the estimate moves by less than 0.05 px.
+    s0 : float
+        Starting guess of the shift (the window of the first pass is moved by it).
+    w0 : (N,) float64, optional
+        ``raised_cosine(N, s0)`` when already at hand.
 
     Returns
     -------
@@ -143,10 +153,14 @@ def correlate_shift(ref_w: NDArray[np.float64], cur: NDArray[np.float64], window
     nfft = _next_pow2(2 * n)
     R = np.conj(np.fft.rfft(ref_w, nfft))
     m = int(min(max_shift_px, n - 1))
-    s = 0.0
+    s = float(s0)
     ncc = 0.0
     for it in range(max(1, passes)):
-        w_s = window if it == 0 else raised_cosine(n, s)
+        if it == 0:
+            w_s = window if s == 0.0 else (w0 if w0 is not None else raised_cosine(n, s))
+        else:
+            w_s = raised_cosine(n, s)
+        s_prev = s
         g = cur * w_s
         X = R * np.fft.rfft(g, nfft)
         c = np.fft.irfft(X, nfft)
@@ -163,6 +177,8 @@ def correlate_shift(ref_w: NDArray[np.float64], cur: NDArray[np.float64], window
         ncc = y0 / norm if norm > 0 else 0.0
         if abs(s) > max_shift_px:
             return float("nan"), 0.0
+        if abs(s - s_prev) < 0.05:
+            break
     return float(s), float(ncc)
 
 
@@ -174,21 +190,46 @@ class _Proj:
     yk: NDArray[np.float64]          # horizontal strip centres (y)
 
 
-def projections(image: NDArray[np.uint8], *, n_strips: int = 1,
-                detrend_sigma_px: float = 24.0) -> _Proj:
-    """Detrended row projections of ``n_strips`` vertical strips and column projections
-    of ``n_strips`` horizontal strips (means over the strip, float64)."""
+def _range_mean(image: NDArray[np.uint8], axis: int, a: float, b: float) -> NDArray[np.float32]:
+    """Mean over the continuous index range ``[a - 1/2, b - 1/2)`` along ``axis``.
+
+    Integer ``a``, ``b``: the mean of pixels ``a .. b-1``. Fractional: the end
+    pixels count with the fraction of them inside the range (box integration),
+    so a range moved by a sub-pixel shift sums the same piece of scene.
+    """
+    n = image.shape[axis]
+    a = min(max(a, 0.0), n - 1.0)
+    b = min(max(b, a + 1.0), float(n))
+    i0, j0 = int(math.floor(a)), int(math.floor(b))
+    f0, f1 = a - i0, b - j0
+    red = 1 if axis == 1 else 0
+    sl = (slice(None), slice(i0 + 1, j0)) if axis == 1 else (slice(i0 + 1, j0), slice(None))
+    total = cv2.reduce(image[sl], red, cv2.REDUCE_SUM, dtype=cv2.CV_32F).ravel() if j0 > i0 + 1 else 0.0
+    first = (image[:, i0] if axis == 1 else image[i0, :]).astype(np.float32)
+    total = total + (1.0 - f0) * first
+    if f1 > 0 and j0 < n:
+        total = total + f1 * (image[:, j0] if axis == 1 else image[j0, :]).astype(np.float32)
+    return np.asarray(total, dtype=np.float32) / np.float32(b - a)
+
+
+def projections(image: NDArray[np.uint8], *, n_strips: int = 1, detrend_sigma_px: float = 24.0,
+                margin_px: float = 0.0, offset_xy: tuple[float, float] = (0.0, 0.0)) -> _Proj:
+    """Detrended projections of a frame, strip by strip.
+
+    Row projections (length H) of ``n_strips`` vertical strips and column
+    projections (length W) of ``n_strips`` horizontal strips, each the mean
+    across its strip. The strips leave ``margin_px`` at the outer edges and are
+    moved across by ``offset_xy`` (the motion estimated so far), so that the
+    same piece of scene is summed in the reference and the current frame:
+    without that, scene entering and leaving across a strip's sides changes its
+    projection by something that does not shift, and biases the peak.
+    """
     h, w = image.shape
-    xe = np.linspace(0, w, n_strips + 1).round().astype(int)
-    ye = np.linspace(0, h, n_strips + 1).round().astype(int)
-    rows = []
-    for a, b in zip(xe[:-1], xe[1:]):
-        r = cv2.reduce(image[:, a:b], 1, cv2.REDUCE_AVG, dtype=cv2.CV_32F).ravel()
-        rows.append(detrend(r, detrend_sigma_px))
-    cols = []
-    for a, b in zip(ye[:-1], ye[1:]):
-        c = cv2.reduce(image[a:b, :], 0, cv2.REDUCE_AVG, dtype=cv2.CV_32F).ravel()
-        cols.append(detrend(c, detrend_sigma_px))
+    ox, oy = offset_xy
+    xe = np.linspace(margin_px, w - margin_px, n_strips + 1)
+    ye = np.linspace(margin_px, h - margin_px, n_strips + 1)
+    rows = [detrend(_range_mean(image, 1, a + ox, b + ox), detrend_sigma_px) for a, b in zip(xe[:-1], xe[1:])]
+    cols = [detrend(_range_mean(image, 0, a + oy, b + oy), detrend_sigma_px) for a, b in zip(ye[:-1], ye[1:])]
     xk = 0.5 * (xe[:-1] + xe[1:]) - 0.5
     yk = 0.5 * (ye[:-1] + ye[1:]) - 0.5
     return _Proj(rows, cols, xk, yk)
@@ -227,75 +268,137 @@ class PRCEstimator(Estimator):
         Search range of the correlation.
     detrend_sigma_px : float
         Gaussian scale of the high-pass applied to every projection.
+    margin_px : float
+        Border left out across the strips, room for them to follow the motion.
     min_ncc : float
         Normalised correlation at or below which a strip counts as unmatched.
     min_texture_snr : float
         Reference structure (:func:`~saa.stabilise.base.texture_snr`) at or below
         which the scene is called featureless (confidence 0).
+    consistency_px : float
+        Strip shifts further than this from the fitted motion are dropped one at a
+        time (worst first) while more strips remain than unknowns.
+
+    Notes
+    -----
+    Confidence: the mean over the strips of ``(ncc - min_ncc) / (1 - min_ncc)``
+    (clipped to 0..1), times 0.8 per dropped strip, times 0.5 when no strip is
+    left to check the fit (or rotation had to be given up), times the texture
+    factor ``clip((snr - min_snr) / (2 min_snr), 0, 1)``.
+
+    Each frame starts from the previous frame's estimate (the strips and the
+    correlation windows are moved by it) and is measured again from its own
+    estimate when that differs by more than ``refine_px``.
     """
 
     name = "prc"
 
-    def __init__(self, centre: tuple[float, float], *, rotation: bool = True, n_strips: int = 2,
-                 max_shift_px: float = 64.0, detrend_sigma_px: float = 24.0, min_ncc: float = 0.5,
-                 min_texture_snr: float = 2.0) -> None:
+    def __init__(self, centre: tuple[float, float], *, rotation: bool = True, n_strips: int = 3,
+                 max_shift_px: float = 64.0, detrend_sigma_px: float = 24.0, margin_px: float = 24.0,
+                 min_ncc: float = 0.5, min_texture_snr: float = 2.0, refine_px: float = 0.3,
+                 consistency_px: float = 0.5) -> None:
         self.centre = centre
         self.rotation = rotation
         self.n_strips = max(2, n_strips) if rotation else 1
         self.max_shift_px = max_shift_px
         self.detrend_sigma_px = detrend_sigma_px
+        self.margin_px = margin_px
         self.min_ncc = min_ncc
         self.min_texture_snr = min_texture_snr
+        self.refine_px = refine_px
+        self.consistency_px = consistency_px
         self.reset()
 
     def reset(self) -> None:
         self._ref: _Proj | None = None
         self._ref_w: tuple[list[NDArray[np.float64]], list[NDArray[np.float64]]] | None = None
         self._wins: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
+        self._last = (0.0, 0.0)
         self.texture = 0.0
 
     @property
     def has_reference(self) -> bool:
         return self._ref is not None
 
+    def _margin(self, image: NDArray[np.uint8]) -> float:
+        return float(min(self.margin_px, 0.2 * min(image.shape)))
+
     def set_reference(self, frame: Frame) -> bool:
         img = frame.image
         self.texture = texture_snr(img)
-        p = projections(img, n_strips=self.n_strips, detrend_sigma_px=self.detrend_sigma_px)
+        p = projections(img, n_strips=self.n_strips, detrend_sigma_px=self.detrend_sigma_px,
+                        margin_px=self._margin(img))
         h, w = img.shape
         wr, wc = raised_cosine(h), raised_cosine(w)
         self._ref = p
         self._wins = (wr, wc)
         self._ref_w = ([r * wr for r in p.rows], [c * wc for c in p.cols])
+        self._last = (0.0, 0.0)
         return True
 
-    def measure(self, frame: Frame) -> Motion:
-        if self._ref is None or self._ref_w is None or self._wins is None:
-            return Motion()
-        cur = projections(frame.image, n_strips=self.n_strips, detrend_sigma_px=self.detrend_sigma_px)
+    def _once(self, image: NDArray[np.uint8], off: tuple[float, float]) -> Motion:
+        assert self._ref is not None and self._ref_w is not None and self._wins is not None
+        cur = projections(image, n_strips=self.n_strips, detrend_sigma_px=self.detrend_sigma_px,
+                          margin_px=self._margin(image), offset_xy=off)
         wr, wc = self._wins
+        h, w = image.shape
+        wr_s, wc_s = raised_cosine(h, off[1]), raised_cosine(w, off[0])
         dy, qy, dx, qx = [], [], [], []
         for rw, r in zip(self._ref_w[0], cur.rows):
-            s, q = correlate_shift(rw, r, wr, max_shift_px=self.max_shift_px)
+            s, q = correlate_shift(rw, r, wr, max_shift_px=self.max_shift_px, s0=off[1], w0=wr_s)
             dy.append(s)
             qy.append(q)
         for cw, c in zip(self._ref_w[1], cur.cols):
-            s, q = correlate_shift(cw, c, wc, max_shift_px=self.max_shift_px)
+            s, q = correlate_shift(cw, c, wc, max_shift_px=self.max_shift_px, s0=off[0], w0=wc_s)
             dx.append(s)
             qx.append(q)
         dy_a, dx_a = np.asarray(dy), np.asarray(dx)
         qy_a, qx_a = np.nan_to_num(np.asarray(qy)), np.nan_to_num(np.asarray(qx))
         good_y = np.isfinite(dy_a) & (qy_a > self.min_ncc)
         good_x = np.isfinite(dx_a) & (qx_a > self.min_ncc)
-        need = 2 if self.rotation else 1
-        ncc = float(min(qy_a.min(), qx_a.min()))
+        q = np.concatenate([qy_a, qx_a])
+        ncc_conf = float(np.mean(np.clip((q - self.min_ncc) / (1.0 - self.min_ncc), 0.0, 1.0)))
+        # drop the worst strip while the strips disagree and there is redundancy to spare
+        while True:
+            ny, nx = int(good_y.sum()), int(good_x.sum())
+            if ny < 1 or nx < 1:
+                return Motion(confidence=0.0, ok=False)
+            # rotation needs two strips on one axis and one on the other; else translation only
+            rot = self.rotation and max(ny, nx) >= 2
+            wy = (qy_a[good_y] - self.min_ncc) ** 2
+            wx = (qx_a[good_x] - self.min_ncc) ** 2
+            tx, ty, th = solve_strips(dy_a[good_y], wy, self._ref.xk[good_y], dx_a[good_x], wx,
+                                      self._ref.yk[good_x], self.centre, rot)
+            ry = dy_a - (ty + th * (self._ref.xk - self.centre[0]))
+            rx = dx_a - (tx - th * (self._ref.yk - self.centre[1]))
+            res = np.abs(np.concatenate([np.where(good_y, ry, 0.0), np.where(good_x, rx, 0.0)]))
+            n_eq, n_par = ny + nx, (3 if rot else 2)
+            if res.max() <= self.consistency_px or n_eq <= n_par:
+                break
+            worst = int(np.argmax(res))
+            if worst < len(good_y):
+                good_y[worst] = False
+            else:
+                good_x[worst - len(good_y)] = False
+            ncc_conf *= 0.8
+        if self.rotation and n_eq <= n_par:  # nothing checks the estimate
+            ncc_conf *= 0.5
+        if self.rotation and not rot:
+            ncc_conf *= 0.5
         tex_conf = float(np.clip((self.texture - self.min_texture_snr) / (2.0 * self.min_texture_snr), 0.0, 1.0))
-        if good_y.sum() < need or good_x.sum() < need:
-            return Motion(confidence=0.0, ok=False)
-        wy = (qy_a[good_y] - self.min_ncc) ** 2
-        wx = (qx_a[good_x] - self.min_ncc) ** 2
-        tx, ty, th = solve_strips(dy_a[good_y], wy, self._ref.xk[good_y], dx_a[good_x], wx,
-                                  self._ref.yk[good_x], self.centre, self.rotation)
-        ncc_conf = float(np.clip((ncc - self.min_ncc) / (1.0 - self.min_ncc), 0.0, 1.0))
         conf = ncc_conf * tex_conf
         return Motion(tx, ty, th, conf, ok=bool(conf > 0.0))
+
+    def measure(self, frame: Frame) -> Motion:
+        if self._ref is None:
+            return Motion()
+        off = self._last
+        m = self._once(frame.image, off)
+        if m.ok and max(abs(m.tx - off[0]), abs(m.ty - off[1])) > self.refine_px:
+            m2 = self._once(frame.image, (m.tx, m.ty))
+            m = m2 if m2.ok else m
+        if not m.ok and off != (0.0, 0.0):
+            m = self._once(frame.image, (0.0, 0.0))
+        if m.ok:
+            self._last = (m.tx, m.ty)
+        return m

@@ -58,7 +58,7 @@ class StabiliseConfig:
     min_texture_snr: float = 2.0
     # projection correlation
     prc_rotation: bool = True
-    prc_strips: int = 2
+    prc_strips: int = 3
     prc_min_ncc: float = 0.5
     max_shift_px: float = 64.0
     detrend_sigma_px: float = 24.0
