@@ -212,16 +212,36 @@ class Detector:
         self.filter = filter
         self.threshold = (DEFAULT_THRESHOLDS[filter] if self.cfg.threshold is None
                           else float(self.cfg.threshold))
+        self._last: tuple[TBDOutput, int, tuple[NDArray, NDArray]] | None = None
 
     def reset(self) -> None:
-        """Nothing to forget (the detector keeps no state)."""
+        """Forget the peak cache (the detector keeps no other state)."""
+        self._last = None
+
+    def _peaks(self, out: TBDOutput, k: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Greedy peaks of ``out``, computed once per output for ``step`` and ``candidates``.
+
+        The greedy order does not depend on ``k``, so the first ``k`` of a longer
+        list are exactly the ``k``-peak answer.
+        """
+        last = self._last
+        if last is not None and last[0] is out and last[1] >= k:
+            xy, score = last[2]
+            return xy[:k], score[:k]
+        c = self.cfg
+        n = max(k, c.n_candidates, c.max_targets)
+        res = find_peaks(out.posterior, k=n, min_separation_px=c.min_separation_px,
+                         refine=c.refine)
+        self._last = (out, n, res)
+        return res[0][:k], res[1][:k]
 
     def candidates(self, out: TBDOutput, k: int | None = None
                    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Top-``k`` (default ``n_candidates``) peaks and scores of ``out``, no threshold."""
-        c = self.cfg
-        return find_peaks(out.posterior, k=k or c.n_candidates,
-                          min_separation_px=c.min_separation_px, refine=c.refine)
+        """Top-``k`` (default ``n_candidates``) peaks of ``out`` and their scores, no threshold.
+
+        Returns ``xy (K, 2)`` (filter image coordinates) and ``score (K,)``, best first.
+        """
+        return self._peaks(out, k or self.cfg.n_candidates)
 
     def step(self, out: TBDOutput) -> Detections:
         """Detections of one frame (filter image coordinates); N = 0 below threshold."""
@@ -231,8 +251,7 @@ class Detector:
         if not stat > self.threshold:
             return Detections.empty(stat)
         c = self.cfg
-        xy, score = find_peaks(out.posterior, k=c.max_targets,
-                               min_separation_px=c.min_separation_px, refine=c.refine)
+        xy, score = self._peaks(out, c.max_targets)
         if len(score) == 0:
             return Detections.empty(stat)
         keep = score >= c.relative_score * score[0]

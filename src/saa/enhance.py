@@ -89,35 +89,30 @@ def _kernels(se: str, size_px: int) -> list[NDArray[np.uint8]]:
     return [np.ones((1, n), np.uint8), np.ones((n, 1), np.uint8)]
 
 
-def _diff_f32(a: NDArray, b: NDArray) -> NDArray[np.float32]:
-    """``a - b`` as float32 (exact for uint8 inputs)."""
-    if a.dtype == np.uint8:
-        return cv2.subtract(a, b, dtype=cv2.CV_32F)
-    return cv2.subtract(a, b)
-
-
-def _combine(parts: list[NDArray[np.float32]]) -> NDArray[np.float32]:
-    out = parts[0]
-    for p in parts[1:]:
-        cv2.min(out, p, dst=out)
-    return out
-
-
 def _morph(img: NDArray, se: str, size_px: int, want: str) -> NDArray[np.float32]:
+    """Shared body of the three transforms.
+
+    uint8 frames stay uint8 until the end (differences are exact: closing >= Y
+    >= opening, so the saturating subtraction never clips), then one conversion
+    to float32; float frames are processed in float32.
+    """
     src = _check_image(img)
-    parts = []
+    out = None
     for k in _kernels(se, size_px):
-        if want in ("bh", "cmo"):
-            closing = cv2.erode(cv2.dilate(src, k, borderType=_BORDER), k, borderType=_BORDER)
-        if want in ("th", "cmo"):
-            opening = cv2.dilate(cv2.erode(src, k, borderType=_BORDER), k, borderType=_BORDER)
-        if want == "bh":
-            parts.append(_diff_f32(closing, src))
-        elif want == "th":
-            parts.append(_diff_f32(src, opening))
+        if want == "th":
+            hi = src
         else:
-            parts.append(_diff_f32(closing, opening))
-    return _combine(parts)
+            hi = cv2.erode(cv2.dilate(src, k, borderType=_BORDER), k, borderType=_BORDER)
+        if want == "bh":
+            lo = src
+        else:
+            lo = cv2.dilate(cv2.erode(src, k, borderType=_BORDER), k, borderType=_BORDER)
+        part = cv2.subtract(hi, lo)
+        out = part if out is None else cv2.min(out, part, dst=out)
+    assert out is not None
+    if out.dtype != np.float32:
+        out = out.astype(np.float32)
+    return out
 
 
 def bottom_hat(img: NDArray, *, se: str = "lines", size_px: int = 5) -> NDArray[np.float32]:

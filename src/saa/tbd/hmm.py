@@ -44,21 +44,10 @@ from numpy.typing import NDArray
 from .base import (
     TBDConfig, TBDFilter, TBDOutput, check_frame, check_shape, gaussian_kernel, warp_state,
 )
+from ._buffers import aligned_empty
 from .measurement import Measurement
 
 __all__ = ["HMMFilter"]
-
-
-def aligned_empty(shape: tuple[int, int]) -> NDArray[np.float32]:
-    """An uninitialised float32 array whose data start on a 64-byte boundary.
-
-    OpenCV's SIMD reductions sum in an order that depends on the address
-    alignment; aligned buffers make ``N_k`` bit-identical between instances.
-    """
-    n = shape[0] * shape[1]
-    raw = np.empty(n + 16, np.float32)
-    off = (-raw.ctypes.data % 64) // 4
-    return raw[off:off + n].reshape(shape)
 
 
 class _Branch:

@@ -38,6 +38,7 @@ Viterbi filter's input (no location shift, so it stays >= 0).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -45,6 +46,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..validate import check_choice, check_range
+from ._buffers import aligned_empty as _aligned_empty
 
 __all__ = ["MeasurementConfig", "Measurement", "likelihood_ratio", "robust_scale"]
 
@@ -111,15 +113,19 @@ def robust_scale(Y: NDArray, *, stride_px: int = 4, clip_sigma: float = 4.0,
     >>> round(m, 2), round(sd, 2)
     (1.01, 1.0)
     """
-    s = np.ascontiguousarray(Y[::stride_px, ::stride_px], dtype=np.float32).ravel()
-    m = float(s.mean(dtype=np.float64))
-    sd = float(s.std(dtype=np.float64))
+    sub = Y[::stride_px, ::stride_px]
+    s = _aligned_empty(sub.shape)  # aligned: OpenCV's sums are then bit-reproducible
+    s[...] = sub
+    mean, sd = cv2.meanStdDev(s)
+    m, sd = float(mean[0, 0]), float(sd[0, 0])
     for _ in range(iterations):
-        keep = s[np.abs(s - m) <= clip_sigma * sd]
-        if keep.size < 2:
+        if not (math.isfinite(m) and math.isfinite(sd)):
             break
-        m = float(keep.mean(dtype=np.float64))
-        sd = float(keep.std(dtype=np.float64))
+        mask = cv2.inRange(s, m - clip_sigma * sd, m + clip_sigma * sd)
+        if cv2.countNonZero(mask) < 2:
+            break
+        mean, sdv = cv2.meanStdDev(s, mask=mask)
+        m, sd = float(mean[0, 0]), float(sdv[0, 0])
     return m, max(sd, _SIGMA_FLOOR * max(1.0, abs(m)))
 
 
@@ -174,6 +180,12 @@ def likelihood_ratio(
     -------
     b : (H, W) float32, > 0
         Likelihood ratio per pixel.
+
+    Raises
+    ------
+    ValueError
+        When ``Y`` contains inf. A NaN pixel gives NaN in ``b`` (the filters
+        detect it in ``N_k`` and raise).
     sigma : float
         The frame's global robust scale (median of the local ones for "local").
 
@@ -189,7 +201,11 @@ def likelihood_ratio(
         Y = Y.astype(np.float32)
     if out is None:
         out = np.empty(Y.shape, np.float32)
+    ymin, ymax, _, _ = cv2.minMaxLoc(Y)  # skips NaN, which propagates into b instead
+    if not (math.isfinite(ymin) and math.isfinite(ymax)):
+        raise ValueError("Y contains NaN or inf")
     mu = float(snr)
+    need_clip = True
     if scale == "global":
         m, sigma = robust_scale(Y, stride_px=stride_px, clip_sigma=clip_sigma)
         if not center:
@@ -198,6 +214,8 @@ def likelihood_ratio(
         a = mu / sigma
         c = -mu * m / sigma - 0.5 * mu * mu
         cv2.addWeighted(Y, a, Y, 0.0, c, dst=out)
+        # the exponent is affine in Y: skip the two clipping passes when in range
+        need_clip = not (-clip <= a * ymin + c and a * ymax + c <= clip)
     else:
         med_map, sig_map = _local_maps(Y, tile_px, stride_px, clip_sigma)
         if not center:
@@ -206,7 +224,9 @@ def likelihood_ratio(
         cv2.divide(out, sig_map, dst=out, scale=mu)
         cv2.subtract(out, 0.5 * mu * mu, dst=out)
         sigma = float(np.median(sig_map[::stride_px, ::stride_px]))
-    np.clip(out, -clip, clip, out=out)
+    if need_clip:
+        cv2.min(out, clip, dst=out)
+        cv2.max(out, -clip, dst=out)
     cv2.exp(out, dst=out)
     return out, sigma
 

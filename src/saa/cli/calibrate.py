@@ -1,0 +1,55 @@
+"""``saa calibrate``: detection threshold of a filter for a false-alarm budget."""
+
+from __future__ import annotations
+
+import argparse
+
+from ..errors import InputError
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser("calibrate", help="calibrate a filter's detection threshold on target-free sky",
+                       description="Run the filter on target-free synthetic sky and fit a Gumbel law "
+                                   "to block maxima of its statistic (see saa.calibrate).")
+    p.add_argument("--filter", choices=("hmm", "viterbi", "bank"), default="bank")
+    p.add_argument("--frames", type=int, default=2000, help="number of frames (default 2000)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--size", default="1024x768", help="frame size WxH (default 1024x768)")
+    p.add_argument("--budget-hours", type=float, default=10.0,
+                   help="one false declaration per this many hours (default 10)")
+    p.add_argument("--fps", type=float, default=15.0, help="frame rate of the budget (default 15)")
+    p.add_argument("--block-frames", type=int, default=30)
+    p.add_argument("--burn-in", type=int, default=60)
+    p.add_argument("--method", choices=("bottom_hat", "top_hat", "cmo"), default="bottom_hat",
+                   help="morphology before the filter (default bottom_hat)")
+    p.add_argument("--json", metavar="FILE", help="also write the result as JSON")
+    p.set_defaults(func=run_cli)
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise InputError(f"--size: expected WxH such as 1024x768, got {text!r}") from None
+    if w < 16 or h < 16:
+        raise InputError(f"--size: both sides must be >= 16, got {text!r}")
+    return h, w
+
+
+def run_cli(args: argparse.Namespace) -> int:
+    from ..calibrate import calibrate
+    from ..enhance import EnhanceConfig
+
+    shape = _size(args.size)
+    res = calibrate(args.filter, frames=args.frames, seed=args.seed, shape=shape,
+                    burn_in=args.burn_in, block_frames=args.block_frames,
+                    budget_hours=args.budget_hours, fps=args.fps,
+                    enhance=EnhanceConfig(method=args.method))
+    print(res.describe())
+    if args.json:
+        import dataclasses
+
+        from ..io.atomic import write_json
+
+        write_json(args.json, dataclasses.asdict(res))
+    return 0
