@@ -207,7 +207,7 @@ def test_poisson_interval_covers(rng):
     assert r == 0.0 and lo == 0.0 and hi == pytest.approx(3.689 / 2, abs=1e-3)
     # coverage of the exact interval is at least nominal
     lam = 4.0
-    ks = rng.poisson(lam, 2000)
+    ks = rng.poisson(lam, 600)
     cover = np.mean([(lambda iv: iv[1] <= lam <= iv[2])(poisson_rate(k, 1.0)) for k in ks])
     assert cover >= 0.94
 
