@@ -204,8 +204,9 @@ class Simulator:
 
     def _imu_true(self, t: float) -> NDArray[np.float64]:
         """True airframe + jitter attitude at any past (or slightly future) time."""
-        ts = np.asarray(self._hist_t)
-        att = np.asarray(self._hist_att)
+        keep = int(abs(self.imu.offset_s) / self.dt) + 3  # enough history to interpolate the lag
+        ts = np.asarray(self._hist_t[-keep:])
+        att = np.asarray(self._hist_att[-keep:])
         if len(ts) == 1 or t <= ts[-1]:
             own = np.array([np.interp(t, ts, att[:, j]) for j in range(3)])
         else:
@@ -240,7 +241,7 @@ class Simulator:
         v = own.velocity
         self.state_rows.append([
             k, t, imu[0], imu[1], imu[2], true_att[0], true_att[1], float(wrap_pi(true_att[2])),
-            cam_pos[0], cam_pos[1], -cam_pos[2], v[0], v[1], v[2], math.degrees(own.bank),
+            cam_pos[0], cam_pos[1], -cam_pos[2], v[0], v[1], v[2] + 0.0, math.degrees(own.bank),
             math.degrees(float(wrap_pi(self._cmd[0]))), self._cmd[1]])
         self.truth.extend(rows)
         frame = Frame(k, t, image, Attitude(float(imu[0]), float(imu[1]), float(imu[2])), f"sim:{scn.name}#{k}")
