@@ -143,3 +143,52 @@ def calibrate(filter: str = "bank", *, frames: int = 2000, seed: int = 0,
         gumbel_scale=float(scale), max_observed=float(tail.max()), mean=float(tail.mean()),
         std=float(tail.std()), enhance=asdict(ecfg))
 
+
+
+def target_frames(shape: tuple[int, int], n: int, *, snr: float, seed: int = 0,
+                  sigma_grey: float = 3.0, speed_px: float = 0.3,
+                  level: float = 130.0) -> Iterator[NDArray[np.uint8]]:
+    """As :func:`sky_frames` plus one dark point target ``snr * sigma_grey`` deep.
+
+    The target starts at a seeded random point of the central half of the frame
+    and moves at ``speed_px`` pixels per frame in a seeded random direction.
+    """
+    H, W = shape
+    rng = np.random.default_rng(seed + 7_919)
+    x0, y0 = rng.uniform(W / 4, 3 * W / 4), rng.uniform(H / 4, 3 * H / 4)
+    th = rng.uniform(0, 2 * math.pi)
+    for k, img in enumerate(sky_frames(shape, n, seed=seed, sigma_grey=sigma_grey, level=level)):
+        x = int(round(x0 + speed_px * k * math.cos(th)))
+        y = int(round(y0 + speed_px * k * math.sin(th)))
+        if 0 <= x < W and 0 <= y < H:
+            img[y, x] = np.uint8(max(0.0, float(img[y, x]) - snr * sigma_grey))
+        yield img
+
+
+def compare_filters(*, shape: tuple[int, int] = (192, 256), calib_frames: int = 1500,
+                    runs: int = 8, frames: int = 80, snr: float = 3.0, seed: int = 0,
+                    budget_hours: float = 10.0, fps: float = 15.0) -> list[dict]:
+    """Detection at the calibrated threshold, per filter: which filter measures best.
+
+    Each filter is calibrated on ``shape`` (same budget), then run on ``runs``
+    seeded sequences with one target at ``snr``; reported: the share of runs
+    declared within ``frames`` frames, the median first-declaration frame, and
+    the mean margin ``(gamma - threshold)`` over the last half of the frames.
+    """
+    out = []
+    for name in ("hmm", "viterbi", "bank"):
+        cal = calibrate(name, frames=calib_frames, seed=seed, shape=shape,
+                        budget_hours=budget_hours, fps=fps)
+        first, margin = [], []
+        for r in range(runs):
+            g = statistic_trace(target_frames(shape, frames, snr=snr, seed=seed + 1 + r), shape,
+                                tbd=TBDConfig(filter=name))
+            hit = np.nonzero(g > cal.threshold)[0]
+            first.append(int(hit[0]) if len(hit) else -1)
+            margin.append(float(np.mean(g[frames // 2:] - cal.threshold)))
+        found = [f for f in first if f >= 0]
+        out.append({"filter": name, "threshold": cal.threshold,
+                    "declared": len(found) / runs,
+                    "median_first_frame": float(np.median(found)) if found else float("nan"),
+                    "mean_margin": float(np.mean(margin))})
+    return out

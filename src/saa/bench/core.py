@@ -3,10 +3,13 @@
 Every row has a baseline: the same work done the obvious way with
 ``scipy.ndimage`` and numpy (float64 where scipy chooses it), timed in the same
 run on the same frames. The filter rows include the measurement model B
-(``step(Y)`` computes it).
+(``step(Y)`` computes it). The note gives the process CPU time per frame
+too: on a shared machine the wall time includes waiting for a core.
 """
 
 from __future__ import annotations
+
+import time
 
 import numpy as np
 import scipy.ndimage as ndi
@@ -113,6 +116,14 @@ def _sp_detect(P: np.ndarray, k: int = 5, sep: int = 8) -> list[tuple[float, flo
     return out
 
 
+def _cpu_ms(fn, repeat: int) -> float:
+    """Process CPU time per call (all threads): insensitive to other processes' load."""
+    t0 = time.process_time()
+    for _ in range(repeat):
+        fn()
+    return (time.process_time() - t0) * 1000.0 / repeat
+
+
 # ----------------------------------------------------------------- the benchmark
 def run(quick: bool = False) -> list[BenchRow]:
     rep = 5 if quick else 30
@@ -130,7 +141,9 @@ def run(quick: bool = False) -> list[BenchRow]:
 
     def row(name: str, fast, slow, note: str = "") -> float:
         ms = time_ms(fast, repeat=rep)
+        cpu = _cpu_ms(fast, rep)
         base = time_ms(slow, repeat=brep, warmup=1)
+        note = f"cpu {cpu:.2f} ms" + (f"; {note}" if note else "")
         rows.append(BenchRow(GROUP, name, ms, base, note))
         return ms
 

@@ -14,7 +14,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--filter", choices=("hmm", "viterbi", "bank"), default="bank")
     p.add_argument("--frames", type=int, default=2000, help="number of frames (default 2000)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--size", default="1024x768", help="frame size WxH (default 1024x768)")
+    p.add_argument("--size", default=None, help="frame size WxH (default 1024x768)")
     p.add_argument("--budget-hours", type=float, default=10.0,
                    help="one false declaration per this many hours (default 10)")
     p.add_argument("--fps", type=float, default=15.0, help="frame rate of the budget (default 15)")
@@ -23,6 +23,11 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--method", choices=("bottom_hat", "top_hat", "cmo"), default="bottom_hat",
                    help="morphology before the filter (default bottom_hat)")
     p.add_argument("--json", metavar="FILE", help="also write the result as JSON")
+    p.add_argument("--compare", action="store_true",
+                   help="instead: calibrate every filter on --size and compare detection of an "
+                        "SNR --snr target at the calibrated thresholds (default size 256x192)")
+    p.add_argument("--snr", type=float, default=3.0, help="target SNR for --compare (default 3)")
+    p.add_argument("--runs", type=int, default=8, help="target runs per filter for --compare")
     p.set_defaults(func=run_cli)
 
 
@@ -40,7 +45,18 @@ def run_cli(args: argparse.Namespace) -> int:
     from ..calibrate import calibrate
     from ..enhance import EnhanceConfig
 
-    shape = _size(args.size)
+    if args.compare:
+        from ..calibrate import compare_filters
+
+        rows = compare_filters(shape=_size(args.size or "256x192"), calib_frames=args.frames,
+                               runs=args.runs, snr=args.snr, seed=args.seed,
+                               budget_hours=args.budget_hours, fps=args.fps)
+        print(f"{'filter':<8} {'threshold':>9} {'declared':>8} {'first frame':>11} {'margin':>7}")
+        for r in rows:
+            print(f"{r['filter']:<8} {r['threshold']:9.3f} {r['declared']:8.2f} "
+                  f"{r['median_first_frame']:11.1f} {r['mean_margin']:7.3f}")
+        return 0
+    shape = _size(args.size or "1024x768")
     res = calibrate(args.filter, frames=args.frames, seed=args.seed, shape=shape,
                     burn_in=args.burn_in, block_frames=args.block_frames,
                     budget_hours=args.budget_hours, fps=args.fps,

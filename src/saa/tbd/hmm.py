@@ -99,7 +99,11 @@ class _Branch:
         return float(loc[0]), float(loc[1])
 
     def shift(self, matrix_2x3: NDArray) -> None:
-        """Warp the belief; mass pushed out of the image is given back uniformly."""
+        """Warp the belief (bilinear) and renormalise it to sum 1.
+
+        Mass pushed out of the image is lost and the rest scaled up; a belief
+        pushed out entirely restarts uniform. gamma is kept.
+        """
         w = warp_state(self.u, matrix_2x3)
         s = cv2.sumElems(w)[0]
         if s <= 0.0 or not math.isfinite(s):
