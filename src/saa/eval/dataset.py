@@ -298,6 +298,8 @@ def summarise(scores: Iterable[ClipScore], *, keys: Sequence[str] = ("sensor", "
 def markdown_table(rows: Sequence[dict[str, object]], columns: Sequence[str]) -> str:
     """A GitHub markdown table; floats with 3 significant figures, Pd as a percentage."""
     def fmt(c: str, v: object) -> str:
+        if v is None:
+            return "-"
         if isinstance(v, float):
             if math.isnan(v):
                 return "-"
@@ -332,3 +334,183 @@ def write_docs_section(path: str | Path, body: str) -> None:
     p.parent.mkdir(parents=True, exist_ok=True)
     with AtomicFile(p, "w", newline=None) as fh:
         fh.write(text)
+
+
+# ---------------------------------------------------------------------------------------------
+# Running the pipeline over a folder of clips
+
+
+@dataclass
+class ClipRun:
+    """One clip through the pipeline: its score plus what the examples and CSVs need."""
+
+    score: ClipScore
+    det_frame: NDArray[np.int64]
+    det_xy: NDArray[np.float64]
+    det_score: NDArray[np.float64]
+    det_false: NDArray[np.bool_]
+    det_terrain: NDArray[np.bool_]
+    decoded_frames: int
+    ms_per_frame: float
+
+
+def run_clip(clip: "Clip", cfg: "PipelineConfig", *, artefacts: "ArtefactConfig | None" = None,
+             match: BoxMatchConfig = BoxMatchConfig(), max_frames: int | None = None) -> ClipRun:
+    """Run one Halmstad clip through :class:`saa.pipeline.Pipeline` (detection only) and score it.
+
+    ``artefacts`` (optional) swaps the pipeline's enhancer for
+    :class:`saa.artefacts.ConditionedEnhancer` (grid-phase normalisation, polarity).
+    A detection is flagged *terrain* when it lies at or below the sky mask's boundary
+    (the mask is computed even when detections below the horizon are allowed).
+    """
+    import time
+
+    from ..artefacts import ConditionedEnhancer
+    from ..io.source import open_source
+    from ..pipeline import Pipeline
+
+    cfg = cfg.replace(track_enabled=False, avoid_enabled=False, candidates_k=0)
+    src = open_source(clip.video)
+    w, h = src.frame_size()
+    pipe = Pipeline(cfg, cfg.camera_for(None, w, h))
+    if artefacts is not None:
+        pipe.enhancer = ConditionedEnhancer(cfg.enhance, artefacts)  # type: ignore[assignment]
+    truth = read_labels(clip.labels, fps=clip.fps)
+    fr: list[int] = []
+    xy: list[NDArray[np.float64]] = []
+    sc: list[NDArray[np.float64]] = []
+    terr: list[NDArray[np.bool_]] = []
+    n = 0
+    t0 = time.perf_counter()
+    for frame in src:
+        if max_frames is not None and n >= max_frames:
+            break
+        r = pipe.step(frame)
+        n += 1
+        d = r.detections
+        if len(d):
+            fr.extend([r.index] * len(d))
+            xy.append(d.xy)
+            sc.append(d.score)
+            b = pipe.skymasker.boundary_px
+            if b is None:
+                terr.append(np.zeros(len(d), bool))
+            else:
+                # boundary in reference coordinates; detections mapped to raw: use the reference position
+                ref = r.transform.to_ref(d.xy)
+                col = np.clip(np.round(ref[:, 0]).astype(int), 0, len(b) - 1)
+                terr.append(ref[:, 1] >= b[col] - pipe.skymasker.cfg.margin_px)
+    ms = (time.perf_counter() - t0) * 1e3 / max(n, 1)
+    det_frame = np.asarray(fr, np.int64)
+    det_xy = np.vstack(xy) if xy else np.zeros((0, 2))
+    det_score = np.concatenate(sc) if sc else np.zeros(0)
+    det_terrain = np.concatenate(terr) if terr else np.zeros(0, bool)
+    n_frames = n if max_frames is not None else max(n, clip.n_frames)
+    score = score_clip(det_frame, det_xy, truth, n_frames=n_frames, fps=clip.fps, cfg=match,
+                       name=clip.sequence, sensor=clip.sensor, cls=clip.cls)
+    false = _false_flags(det_frame, det_xy, truth, match)
+    warm = int(round(match.warmup_s * clip.fps))
+    tf = false & det_terrain & (det_frame >= warm)
+    t_events = false_alarm_events(det_frame[tf], det_xy[tf], gate_px=match.gate_px, gap_frames=match.event_gap_frames)
+    t_sus = sum(1 for a, b, _, _ in t_events if (b - a + 1) >= match.sustained_s * clip.fps)
+    extra = {"terrain_fd": float(tf.sum()), "terrain_sustained": float(t_sus), "decoded_frames": float(n),
+             "ms_per_frame": ms, "distance_bin": clip.distance_bin}  # type: ignore[dict-item]
+    score = ClipScore(**{**asdict(score), "extra": extra})
+    return ClipRun(score, det_frame, det_xy, det_score, false, det_terrain, n, ms)
+
+
+def _false_flags(det_frame: NDArray[np.int64], det_xy: NDArray[np.float64], truth: Truth,
+                 cfg: BoxMatchConfig) -> NDArray[np.bool_]:
+    """Per detection: matches no object of its frame (all frames, warm-up included)."""
+    out = np.ones(len(det_frame), bool)
+    boxes = _boxes(truth)
+    for k in np.unique(det_frame):
+        sel = det_frame == k
+        m = match_boxes(det_xy[sel], boxes[truth.frame == k], margin_px=cfg.margin_px, gate_px=cfg.gate_px)
+        out[sel] = ~m.any(axis=0)
+    return out
+
+
+def write_examples(runs: Sequence[ClipRun], clips: Sequence["Clip"], out: str | Path, *, n: int = 6,
+                   match: BoxMatchConfig = BoxMatchConfig()) -> list[Path]:
+    """PNG frames of failures: the ``n`` clips with the lowest Pd (a missed frame) and the
+    ``n`` with the longest false-alarm event (its middle frame).
+
+    Drawn: the labelled box enlarged by the margin (green), hits (green dots), false
+    detections (red circles), the sky-mask boundary (yellow).
+    """
+    import cv2
+
+    from ..io.source import open_source
+    from ..skymask import SkyMasker
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    by_name = {c.sequence: c for c in clips}
+    picks: list[tuple[str, int, str]] = []
+    scored = [r for r in runs if r.score.truth_pairs]
+    for r in sorted(scored, key=lambda r: r.score.pd)[:n]:
+        truth = read_labels(by_name[r.score.name].labels)
+        warm = int(round(match.warmup_s * by_name[r.score.name].fps))
+        hit = set(r.det_frame[~r.det_false].tolist())
+        missed = [int(f) for f in np.unique(truth.frame) if warm <= f < r.decoded_frames and f not in hit]
+        if missed:
+            picks.append((r.score.name, missed[len(missed) // 2], "miss"))
+    longest = []
+    for r in runs:
+        ok = r.det_false & (r.det_frame >= int(round(match.warmup_s * 30)))
+        ev = false_alarm_events(r.det_frame[ok], r.det_xy[ok], gate_px=match.gate_px, gap_frames=match.event_gap_frames)
+        if ev:
+            a, b, _, _ = max(ev, key=lambda e: e[1] - e[0])
+            longest.append((b - a, r.score.name, (a + b) // 2))
+    for _, name, f in sorted(longest, reverse=True)[:n]:
+        picks.append((name, f, "false-alarm"))
+    written = []
+    for name, f, kind in picks:
+        clip = by_name[name]
+        run = next(r for r in runs if r.score.name == name)
+        truth = read_labels(clip.labels)
+        sm = SkyMasker()
+        img = None
+        for frame in open_source(clip.video):
+            sm.step(frame.image)
+            if frame.index == f:
+                img = frame.image
+                break
+        if img is None:
+            continue
+        vis = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
+        if sm.boundary_px is not None:
+            b = sm.boundary_px - sm.cfg.margin_px
+            pts = np.column_stack([np.arange(len(b)), np.clip(b, 0, img.shape[0] - 1)]).astype(np.int32)
+            cv2.polylines(vis, [pts], False, (0, 220, 255), 1)
+        sel = truth.frame == f
+        for cx, cy, w, h in _boxes(truth.select(sel)):
+            m = match.margin_px
+            cv2.rectangle(vis, (int(cx - w / 2 - m), int(cy - h / 2 - m)), (int(cx + w / 2 + m), int(cy + h / 2 + m)),
+                          (0, 200, 0), 1)
+        d = run.det_frame == f
+        for (x, y), fa in zip(run.det_xy[d], run.det_false[d]):
+            if fa:
+                cv2.circle(vis, (int(round(x)), int(round(y))), 7, (0, 0, 255), 2)
+            else:
+                cv2.circle(vis, (int(round(x)), int(round(y))), 2, (0, 255, 0), -1)
+        cv2.putText(vis, f"{name} frame {f} ({kind})", (6, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1)
+        p = out / f"{name}_{f:04d}_{kind}.png"
+        ok, buf = cv2.imencode(".png", vis)
+        if ok:
+            from ..io.atomic import AtomicFile
+
+            with AtomicFile(p, "wb", newline=None) as fh:
+                fh.write(buf.tobytes())
+            written.append(p)
+    return written
+
+
+# imports for annotations only (kept at the bottom to keep the metric part light)
+from typing import TYPE_CHECKING  # noqa: E402
+
+if TYPE_CHECKING:  # pragma: no cover
+    from ..artefacts import ArtefactConfig
+    from ..config import PipelineConfig
+    from ..io.halmstad import Clip

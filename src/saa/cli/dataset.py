@@ -1,0 +1,261 @@
+"""``saa dataset``: run every clip of the Halmstad dataset through the pipeline and score it.
+
+Prints, per sensor and class, detection probability on labelled frames after a warm-up,
+false detections and false-alarm events per minute, sustained events and declaration
+delay (definitions: :mod:`saa.eval.dataset`); writes ``clips.csv``, ``summary.csv``,
+``summary.json`` and ``detections.csv`` to ``--out``, example frames of failures with
+``--examples``, and the table of every run beside ``--out`` into ``--docs``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+from ..errors import InputError
+
+DEFAULT_DATASET = Path("../shared/data/real/halmstad_drone_detection")
+CONDITIONS = ("none", "grid", "polarity", "both")
+TABLE_COLUMNS = ("run", "sensor", "cls", "clips", "eval_min", "pd", "fa_per_min", "fd_per_min", "sustained",
+                 "terrain_sustained", "clips_pd_ge_goal", "delay_median_s", "never_declared")
+GOALS = {"AIRPLANE": 0.9, "HELICOPTER": 0.9, "DRONE": 0.7, "BIRD": 0.7}
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser("dataset", help="run and score every clip of the Halmstad drone-detection dataset")
+    p.add_argument("dataset", nargs="?", metavar="DATASET_DIR",
+                   help=f"dataset folder with sequences.csv (default {DEFAULT_DATASET})")
+    p.add_argument("--out", required=True, metavar="DIR", help="results folder")
+    p.add_argument("--sensor", action="append", choices=("V", "IR"), help="sensor(s) to run (default both)")
+    p.add_argument("--classes", metavar="LIST", help="comma-separated classes (default all)")
+    p.add_argument("--bins", metavar="LIST", help="comma-separated distance bins (default all present)")
+    p.add_argument("--limit", type=int, metavar="N", help="at most N clips per sensor and class, spread evenly")
+    p.add_argument("--max-frames", type=int, metavar="N", help="at most N frames per clip")
+    p.add_argument("--filter", choices=("hmm", "viterbi", "bank"), help="track-before-detect filter")
+    p.add_argument("--config", metavar="FILE", help="pipeline TOML configuration")
+    p.add_argument("--set", action="append", default=[], metavar="STAGE.KEY=VALUE",
+                   help="config override, e.g. detect.max_targets=1 (TOML value syntax)")
+    p.add_argument("--condition", choices=CONDITIONS, default="none",
+                   help="real-footage conditioning (saa.artefacts): codec grid, polarity, both, none (default)")
+    p.add_argument("--workers", type=int, default=1, metavar="N", help="processes (default 1)")
+    p.add_argument("--label", metavar="NAME", help="name of this run in the docs table (default: DIR's name)")
+    p.add_argument("--docs", metavar="FILE", help="update the Halmstad table in this markdown file")
+    p.add_argument("--examples", type=int, default=0, metavar="N", help="write N example frames of failures")
+    p.add_argument("--margin", type=float, default=8.0, metavar="PX", help="box enlargement for a match (px)")
+    p.add_argument("--gate", type=float, default=15.0, metavar="PX", help="centre gate for a match (px)")
+    p.add_argument("--warmup", type=float, default=1.0, metavar="S", help="warm-up excluded from scoring (s)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.set_defaults(func=cmd_dataset)
+
+
+def _parse_sets(items: list[str]) -> dict[str, Any]:
+    import tomllib
+
+    out: dict[str, Any] = {}
+    for it in items:
+        if "=" not in it or "." not in it.split("=", 1)[0]:
+            raise InputError(f"--set {it!r}: expected STAGE.KEY=VALUE")
+        key, val = it.split("=", 1)
+        try:
+            v = tomllib.loads(f"v = {val}")["v"]
+        except tomllib.TOMLDecodeError:
+            v = val  # a bare word: a string
+        d = out
+        parts = key.strip().split(".")
+        for k in parts[:-1]:
+            d = d.setdefault(k, {})
+        d[parts[-1]] = v
+    return out
+
+
+def _select(clips: list[Any], args: argparse.Namespace) -> list[Any]:
+    from ..io.halmstad import CLASSES
+
+    sensors = args.sensor or ["V", "IR"]
+    classes = [c.strip().upper() for c in args.classes.split(",")] if args.classes else list(CLASSES)
+    bad = [c for c in classes if c not in CLASSES]
+    if bad:
+        raise InputError(f"--classes: unknown class(es) {', '.join(bad)} (expected {', '.join(CLASSES)})")
+    bins = [b.strip().upper() for b in args.bins.split(",")] if args.bins else None
+    sel = [c for c in clips if c.sensor in sensors and c.cls in classes and (bins is None or c.distance_bin in bins)]
+    if args.limit is not None:
+        if args.limit < 1:
+            raise InputError(f"--limit: must be >= 1, got {args.limit}")
+        out = []
+        for s in sensors:
+            for k in classes:
+                g = [c for c in sel if c.sensor == s and c.cls == k]
+                if len(g) > args.limit:
+                    step = len(g) / args.limit
+                    g = [g[int(i * step)] for i in range(args.limit)]
+                out.extend(g)
+        sel = out
+    if not sel:
+        raise InputError("no clip matches the selection (--sensor / --classes / --bins)")
+    return sel
+
+
+def _work(job: tuple[Any, Any, Any, Any, int | None]) -> Any:
+    import cv2
+
+    from ..eval.dataset import run_clip
+
+    cv2.setNumThreads(1)
+    clip, cfg, art, match, max_frames = job
+    return run_clip(clip, cfg, artefacts=art, match=match, max_frames=max_frames)
+
+
+def cmd_dataset(args: argparse.Namespace) -> int:
+    from ..artefacts import ArtefactConfig
+    from ..config import load_config
+    from ..eval.dataset import BoxMatchConfig, markdown_table, summarise
+    from ..io.atomic import write_csv, write_json
+    from ..io.halmstad import read_sequences
+    from ..validate import to_mapping
+
+    ds = Path(args.dataset) if args.dataset else DEFAULT_DATASET
+    clips = _select(read_sequences(ds), args)
+    if args.workers < 1:
+        raise InputError(f"--workers: must be >= 1, got {args.workers}")
+    if args.max_frames is not None and args.max_frames < 1:
+        raise InputError(f"--max-frames: must be >= 1, got {args.max_frames}")
+    overrides = _parse_sets(args.set)
+    if args.filter:
+        overrides.setdefault("tbd", {})["filter"] = args.filter
+    cfg = load_config(args.config, overrides)
+    art = None
+    if args.condition != "none":
+        art = ArtefactConfig(grid=args.condition in ("grid", "both"),
+                             polarity="auto" if args.condition in ("polarity", "both") else "config")
+    try:
+        match = BoxMatchConfig(margin_px=args.margin, gate_px=args.gate, warmup_s=args.warmup)
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{out}: exists and is not a folder")
+    label = args.label or out.name
+
+    jobs = [(c, cfg, art, match, args.max_frames) for c in clips]
+    runs = []
+    if args.workers == 1:
+        it = map(_work, jobs)
+        pool = None
+    else:
+        import multiprocessing as mp
+
+        pool = mp.get_context("fork").Pool(args.workers)
+        it = pool.imap(_work, jobs)
+    try:
+        for k, r in enumerate(it, 1):
+            runs.append(r)
+            s = r.score
+            if not args.quiet:
+                print(f"[{k}/{len(jobs)}] {s.name}: Pd {100 * s.pd:.1f}%  false {s.false_detections}  "
+                      f"events {s.fa_events}  sustained {s.sustained_events}  {r.ms_per_frame:.1f} ms/frame", flush=True)
+    finally:
+        if pool is not None:
+            pool.close()
+            pool.join()
+
+    scores = [r.score for r in runs]
+    rows = summarise(scores, goals=GOALS)
+    for row in rows:  # terrain-sourced sustained events per group
+        g = [s for s in scores if s.sensor == row["sensor"] and (row["cls"] == "ALL" or s.cls == row["cls"])]
+        row["terrain_sustained"] = int(sum(s.extra.get("terrain_sustained", 0) for s in g))
+        row["terrain_fd"] = int(sum(s.extra.get("terrain_fd", 0) for s in g))
+        row["run"] = label
+    mismatched = [f"{r.score.name} ({r.decoded_frames} decoded, {c.n_frames} listed)"
+                  for r, c in zip(runs, clips) if args.max_frames is None and r.decoded_frames != c.n_frames]
+
+    out.mkdir(parents=True, exist_ok=True)
+    clip_rows = [s.as_row() for s in scores]
+    cols = list(clip_rows[0].keys())
+    write_csv(out / "clips.csv", cols, [[r.get(c, "") for c in cols] for r in clip_rows])
+    scol = ["run", "sensor", "cls", "clips", "eval_min", "pd", "fd_per_min", "fa_per_min", "sustained",
+            "terrain_fd", "terrain_sustained", "clips_pd_ge_goal", "delay_median_s", "never_declared"]
+    write_csv(out / "summary.csv", scol, [[r[c] for c in scol] for r in rows])
+    det_rows = []
+    for r in runs:
+        for f, (x, y), sc, fa, te in zip(r.det_frame, r.det_xy, r.det_score, r.det_false, r.det_terrain):
+            det_rows.append([r.score.name, int(f), round(float(x), 2), round(float(y), 2), float(sc), int(fa), int(te)])
+    write_csv(out / "detections.csv", ["sequence", "frame", "x", "y", "score", "false", "terrain"], det_rows)
+    write_json(out / "summary.json", {
+        "label": label, "dataset": str(ds), "clips": len(clips), "rows": rows,
+        "condition": args.condition, "artefacts": to_mapping(art) if art else None,
+        "config": cfg.to_dict(), "match": to_mapping(match), "max_frames": args.max_frames,
+        "limit": args.limit, "sensors": args.sensor or ["V", "IR"], "frame_count_mismatches": mismatched,
+        "ms_per_frame_mean": sum(r.ms_per_frame for r in runs) / len(runs),
+        "command": "saa dataset " + " ".join(_argv_echo(args)),
+    })
+    print(markdown_table(rows, [c for c in TABLE_COLUMNS if c != "run"]))
+    if mismatched:
+        print(f"frame counts differ from sequences.csv: {', '.join(mismatched[:5])}")
+    if args.examples:
+        from ..eval.dataset import write_examples
+
+        paths = write_examples(runs, clips, out / "examples", n=args.examples, match=match)
+        print(f"{len(paths)} example frame(s) in {out / 'examples'}")
+    if args.docs:
+        update_docs(Path(args.docs), out.parent)
+        print(f"updated {args.docs}")
+    return 0
+
+
+def _argv_echo(args: argparse.Namespace) -> list[str]:
+    parts = [str(args.dataset or DEFAULT_DATASET), "--out", str(args.out)]
+    for k in ("sensor",):
+        for v in getattr(args, k) or []:
+            parts += [f"--{k}", v]
+    for k in ("classes", "bins", "limit", "max_frames", "filter", "config", "label"):
+        v = getattr(args, k)
+        if v is not None:
+            parts += [f"--{k.replace('_', '-')}", str(v)]
+    for v in args.set:
+        parts += ["--set", v]
+    if args.condition != "none":
+        parts += ["--condition", args.condition]
+    if args.workers != 1:
+        parts += ["--workers", str(args.workers)]
+    return parts
+
+
+TABLE_START = "<!-- halmstad-table:start (written by saa dataset --docs; do not edit by hand) -->"
+TABLE_END = "<!-- halmstad-table:end -->"
+
+
+def update_docs(path: Path, root: Path) -> None:
+    """Rewrite the table between the markers of the Halmstad section from every run under ``root``."""
+    from ..eval.dataset import SECTION, markdown_table, write_docs_section
+    from ..io.atomic import AtomicFile
+
+    runs = []
+    for p in sorted(root.glob("*/summary.json")):
+        try:
+            runs.append(json.loads(p.read_text(encoding="utf-8")))
+        except (OSError, json.JSONDecodeError):
+            continue
+    rows = [r for run in runs for r in run["rows"]]
+    lines = [TABLE_START, ""]
+    if rows:
+        lines.append(markdown_table(rows, TABLE_COLUMNS))
+        lines.append("")
+        lines.append("Runs (exact commands):")
+        lines.append("")
+        for run in runs:
+            full = "" if run.get("limit") is None else f" (subset: --limit {run['limit']})"
+            lines.append(f"- `{run['label']}`{full}: `{run.get('command', '')}`; "
+                         f"{run['clips']} clips, {run.get('ms_per_frame_mean', math.nan):.1f} ms/frame on this machine")
+    lines += ["", TABLE_END]
+    table = "\n".join(lines)
+    text = path.read_text(encoding="utf-8") if path.is_file() else ""
+    if SECTION in text and TABLE_START in text and TABLE_END in text:
+        a = text.index(TABLE_START)
+        b = text.index(TABLE_END) + len(TABLE_END)
+        with AtomicFile(path, "w", newline=None) as fh:
+            fh.write(text[:a] + table + text[b:])
+    else:
+        write_docs_section(path, table)
