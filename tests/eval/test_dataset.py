@@ -116,3 +116,79 @@ def test_docs_section_replaced_not_duplicated(tmp_path: Path) -> None:
 def test_config_validation() -> None:
     with pytest.raises(ValueError, match="margin_px"):
         BoxMatchConfig(margin_px=-1)
+
+
+def _tiny_dataset(root: Path) -> Path:
+    """A one-clip dataset in the Halmstad layout: a dark 3x3 target drifting right."""
+    import cv2
+
+    d = root / "ds"
+    (d / "Video_V").mkdir(parents=True)
+    (d / "labels_csv" / "V").mkdir(parents=True)
+    vw = cv2.VideoWriter(str(d / "Video_V" / "V_DRONE_001.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), 30.0, (96, 64))
+    rng = np.random.default_rng(0)
+    lines = ["frame,label,x,y,width,height"]
+    for k in range(45):
+        img = np.clip(rng.normal(170, 2, (64, 96)), 0, 255)
+        img[50:] = rng.uniform(40, 120, (14, 96))       # textured ground
+        x = 20 + 0.5 * k
+        img[20:23, int(x):int(x) + 3] = 90
+        vw.write(cv2.cvtColor(img.astype(np.uint8), cv2.COLOR_GRAY2BGR))
+        lines.append(f"{k},DRONE,{int(x) - 2 + 1},{20 - 2 + 1},7,7")   # 1-based top-left
+    vw.release()
+    (d / "labels_csv" / "V" / "V_DRONE_001_LABELS.csv").write_text("\n".join(lines) + "\n")
+    (d / "sequences.csv").write_text(
+        "sequence,sensor,cls,distance_bin,width,height,fps,n_frames,n_labelled_frames\n"
+        "V_DRONE_001,V,DRONE,MEDIUM,96,64,30.0,45,45\n")
+    return d
+
+
+def test_dataset_command_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    import json
+
+    from saa.cli import main
+
+    d = _tiny_dataset(tmp_path)
+    out = tmp_path / "runs" / "r1"
+    docs = tmp_path / "evaluation.md"
+    docs.write_text("# Evaluation\n\n## Someone else's section\n\nkeep me\n")
+    rc = main(["dataset", str(d), "--out", str(out), "--quiet", "--docs", str(docs),
+               "--set", "detect.max_targets=1", "--condition", "both", "--examples", "1"])
+    assert rc == 0
+    summary = json.loads((out / "summary.json").read_text())
+    row = next(r for r in summary["rows"] if r["cls"] == "DRONE")
+    assert row["clips"] == 1 and summary["frame_count_mismatches"] == []
+    assert row["pd"] > 0.8                      # the drifting dark target is found
+    assert row["terrain_sustained"] == 0
+    assert (out / "clips.csv").is_file() and (out / "detections.csv").is_file()
+    text = docs.read_text()
+    assert "keep me" in text and "| r1 | V | DRONE | 1 |" in text
+    assert "--condition both" in text
+    # running again replaces the table, does not duplicate it
+    main(["dataset", str(d), "--out", str(out), "--quiet", "--docs", str(docs)])
+    assert docs.read_text().count("halmstad-table:start") == 1
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["--classes", "UFO"], "unknown class"),
+    (["--limit", "0"], "--limit"),
+    (["--set", "nodot=1"], "STAGE.KEY=VALUE"),
+    (["--set", "tbd.beta=2.0"], "beta"),
+])
+def test_dataset_command_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture[str], argv: list[str],
+                                   words: str) -> None:
+    from saa.cli import main
+
+    d = _tiny_dataset(tmp_path)
+    rc = main(["dataset", str(d), "--out", str(tmp_path / "o"), "--quiet"] + argv)
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert words in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "o" / "summary.json").exists()
+
+
+def test_dataset_command_missing_folder(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from saa.cli import main
+
+    assert main(["dataset", str(tmp_path / "nope"), "--out", str(tmp_path / "o")]) == 2
+    assert "sequences.csv" in capsys.readouterr().err
