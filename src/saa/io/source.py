@@ -296,10 +296,12 @@ class CameraSource(Source):
     slower than the camera, older frames are dropped (counted in ``dropped``) so the
     pipeline never lags without bound."""
 
-    def __init__(self, device: int | str, *, fps: float | None = None, max_frames: int | None = None) -> None:
+    def __init__(self, device: int | str, *, fps: float | None = None, max_frames: int | None = None,
+                 capture: object | None = None) -> None:
         self.path = Path(str(device))
         self.device = device
-        self.cap = cv2.VideoCapture(device)
+        # ``capture``: anything with OpenCV's read()/get()/isOpened()/release() (tests inject one)
+        self.cap = capture if capture is not None else cv2.VideoCapture(device)
         if not self.cap.isOpened():
             raise InputError(f"camera {device}: cannot open device")
         cfps = self.cap.get(cv2.CAP_PROP_FPS)
