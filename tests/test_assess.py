@@ -79,7 +79,7 @@ def test_require_looming():
 
 def test_time_to_collision_from_expansion():
     v, span = 60.0, 11.0
-    a = Assessor(AssessConfig(looming_window_s=1.0))
+    a = Assessor(AssessConfig(looming_window_s=1.0, looming_min_span_s=0.5))
     for k in range(40):
         t = k / FPS
         r = 1200.0 - v * t

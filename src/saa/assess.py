@@ -52,12 +52,16 @@ Gaussian approximation, that the rate is below the warning threshold.
 **Looming.** Least-squares slope ``L`` (1/s) of ``ln(score)`` over the last
 ``looming_window_s`` of associated detections, with its standard error ``se``. For an
 unresolved target the integrated contrast grows as ``1/r^2`` so ``L = 2 v / r``;
-for a resolved one the size grows as ``1/r``. "Significant" means
-``|L| > looming_sigma * se`` and ``|L| > min_looming_per_s`` over a history
-spanning at least 3/4 of the window. With ln-score noise ``s_n`` per frame at
-``f`` fps, ``se ~ s_n / (sqrt(f W) * W / sqrt(12))``: 0.013/s for ``s_n = 0.2``,
-15 fps, ``W = 4 s``, so a 50 m/s closure is seen as looming from ``2 v / r >
-4 se``, i.e. ``r`` below ~1.9 km (0.8 km for ``s_n = 0.5``).
+for a resolved one the size grows as ``1/r`` (the simulator's peak SNR grows
+roughly as ``1/r`` between 1.5 km and 0.5 km: the target is resolved in span).
+"Significant" means ``L > looming_sigma * se`` and ``L > min_looming_per_s``
+over a history spanning at least ``looming_min_span_s``. With ln-score noise
+``s_n`` per frame at ``f`` fps over a history ``W``,
+``se ~ s_n / (sqrt(f W) * W / sqrt(12))``: 0.0085/s for ``s_n = 0.3``, 15 fps,
+``W = 10 s``, so a closure at ``v`` with ``L ~ v / r`` is looming below
+``r ~ v / 0.034``: 1.5 km at 50 m/s. The long window is what makes this
+sensitive: the growth is slow (``v / r`` ~ 0.03-0.1/s at 0.5-1.5 km) and the
+score noisy; a shorter window would see it only inside ~600 m.
 
 **Time to collision from image expansion** (resolved targets, sizes supplied):
 ``s ~ b / r`` so ``tau = r / v = s / (ds/dt) = 1 / (d ln s / dt)`` (Lee's tau),
@@ -100,14 +104,16 @@ class AssessConfig:
     up_frames, down_frames : int
         Hysteresis: consecutive frames needed to raise / lower the level.
     looming_window_s : float
-        Window for the looming and expansion fits.
+        Longest history used by the looming and expansion fits (s).
+    looming_min_span_s : float
+        Shortest history (s) on which growth or shrinking may be declared.
     min_looming_per_s : float
         Smallest growth rate of ln(score) that counts as looming (1/s): ``2 v / r``
         is 0.02/s for a 50 m/s closure at 5 km.
     looming_sigma : float
-        Growth and shrinking are significant beyond this many standard errors,
-        and only once the history spans 3/4 of the window (one-sided false-cue
-        rate ~3e-5 per independent window for Gaussian score noise).
+        Growth and shrinking are significant beyond this many standard errors
+        (one-sided false-cue rate ~3e-5 per independent window for Gaussian
+        score noise).
     require_looming : bool
         Warnings also need significant growth of score (or size): without it a
         stationary cloud feature, whose line of sight is as constant as a
@@ -120,7 +126,8 @@ class AssessConfig:
     max_rate_sigma_mradps: float = 2.0
     up_frames: int = 5
     down_frames: int = 15
-    looming_window_s: float = 4.0
+    looming_window_s: float = 10.0
+    looming_min_span_s: float = 2.0
     min_looming_per_s: float = 0.02
     looming_sigma: float = 4.0
     require_looming: bool = True
@@ -133,6 +140,7 @@ class AssessConfig:
         check_range("assess.up_frames", self.up_frames, 1, 1000, integer=True)
         check_range("assess.down_frames", self.down_frames, 1, 1000, integer=True)
         check_range("assess.looming_window_s", self.looming_window_s, 0, 60, lo_open=True)
+        check_range("assess.looming_min_span_s", self.looming_min_span_s, 0, self.looming_window_s)
         check_range("assess.min_looming_per_s", self.min_looming_per_s, 0, 100)
         check_range("assess.looming_sigma", self.looming_sigma, 0, 100)
         check_choice("assess.require_looming", self.require_looming, (True, False))
@@ -267,7 +275,7 @@ class Assessor:
         adv = 1e-3 * cfg.advisory_rate_mradps
         loom, loom_se = log_slope(st.times, st.scores)
         kl = cfg.looming_sigma
-        full = bool(st.times) and st.times[-1] - st.times[0] >= 0.75 * cfg.looming_window_s
+        full = bool(st.times) and st.times[-1] - st.times[0] >= cfg.looming_min_span_s
         growing = full and math.isfinite(loom) and loom > kl * loom_se and loom > cfg.min_looming_per_s
         shrinking = full and math.isfinite(loom) and loom < -kl * loom_se and loom < -cfg.min_looming_per_s
         ttc = time_to_collision(st.times, st.sizes)

@@ -39,7 +39,12 @@ Reported :class:`saa.types.Track` fields:
   has both near zero. The line-of-sight angular speed is
   ``sqrt((cos e * a_dot)^2 + e_dot^2)``. Without attitude they are the rates of
   the eq. 10.4 camera angles (own rotation included). ``rate_std`` are
-  ``sqrt(P[1, 1])`` and ``sqrt(P[3, 3])``.
+  ``sqrt(P[1, 1])`` and ``sqrt(P[3, 3])``. The camera is taken to look along
+  the nose (``saa.geometry.R_BODY_FROM_CAM``); a fixed mounting offset (e.g.
+  a pitched-up camera) only turns the level frame by a constant rotation: the
+  rates stay free of own rotation and a collision course still has zero rate,
+  only the reported azimuth/elevation values are offset. A constant IMU bias
+  does the same; IMU noise adds to the angle noise of each frame.
 
 Stone Soup (``backend='stonesoup'``) supplies the predictor, the extended
 updater, the hypothesiser, the Mahalanobis measure and the GNN assignment.
@@ -214,21 +219,28 @@ class Tracker:
         """The tracking frame in use ('level' or 'camera'; None before the first step)."""
         return self._mode
 
-    def _new_record(self, xy: F64, score: float, t: float, rot: F64 | None) -> _Record:
+    def _new_records(self, xy: F64, score: F64, t: float, rot: F64 | None) -> list[_Record]:
+        """Tentative tracks for detections ``xy (k, 2)`` (batched inverse measurement)."""
         cfg = self.config
-        ang = pixels_to_angles(self.camera, xy.reshape(1, 2), rot)[0]
+        k = len(xy)
+        if k == 0:
+            return []
+        ang = pixels_to_angles(self.camera, xy, rot)
         if rot is not None:
-            ang[0] = wrap_near(ang[0], boresight_azimuth(rot))
-        x = np.array([ang[0], 0.0, ang[1], 0.0])
-        J = kalman.jacobian(measure_fn(self.camera, rot), x[None])[0][:, [0, 2]]  # d pixel / d(a, e)
+            ang[:, 0] = wrap_near(ang[:, 0], boresight_azimuth(rot))
+        x = np.zeros((k, 4))
+        x[:, 0], x[:, 2] = ang[:, 0], ang[:, 1]
+        J = kalman.jacobian(measure_fn(self.camera, rot), x)[:, :, [0, 2]]  # d pixel / d(a, e)
         Jinv = np.linalg.inv(J)
-        Ppos = Jinv @ (np.eye(2) * cfg.sigma_px ** 2) @ Jinv.T
-        P = np.zeros((4, 4))
-        P[np.ix_([0, 2], [0, 2])] = Ppos
-        P[1, 1] = P[3, 3] = (1e-3 * cfg.init_rate_sigma_mradps) ** 2
-        rec = _Record(pid=self._next_pid, x=x, P=P, last_hit_s=t, score=score)
-        self._next_pid += 1
-        return rec
+        Ppos = cfg.sigma_px ** 2 * Jinv @ np.transpose(Jinv, (0, 2, 1))
+        P = np.zeros((k, 4, 4))
+        P[:, 0, 0], P[:, 0, 2], P[:, 2, 0], P[:, 2, 2] = Ppos[:, 0, 0], Ppos[:, 0, 1], Ppos[:, 1, 0], Ppos[:, 1, 1]
+        P[:, 1, 1] = P[:, 3, 3] = (1e-3 * cfg.init_rate_sigma_mradps) ** 2
+        out = []
+        for i in range(k):
+            out.append(_Record(pid=self._next_pid, x=x[i], P=P[i], last_hit_s=t, score=float(score[i])))
+            self._next_pid += 1
+        return out
 
     # ------------------------------------------------------------------ step
     def step(self, time_s: float, detections: Detections, attitude: Attitude | None = None) -> list[Track]:
@@ -325,13 +337,15 @@ class Tracker:
         anchors_arr = np.array(anchors).reshape(-1, 2)
         anchors_arr = anchors_arr[np.all(np.isfinite(anchors_arr), axis=1)]
         ex2 = cfg.spawn_exclusion_px ** 2
+        born: list[int] = []
         for j in np.argsort(-score, kind="stable"):
-            if claimed[j] or len(keep) >= cfg.max_tracks:
+            if claimed[j] or len(keep) + len(born) >= cfg.max_tracks:
                 continue
             if len(anchors_arr) and np.min(np.sum((anchors_arr - xy[j]) ** 2, axis=1)) < ex2:
                 continue
-            keep.append(self._new_record(xy[j], float(score[j]), t, rot))
+            born.append(int(j))
             anchors_arr = np.vstack([anchors_arr, xy[j][None]])
+        keep.extend(self._new_records(xy[born], score[born], t, rot))
         self._records = keep
         return self._report(rot)
 
