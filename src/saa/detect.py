@@ -45,7 +45,8 @@ from .validate import check_choice, check_range
 __all__ = ["DEFAULT_THRESHOLDS", "Detector", "DetectorConfig", "find_peaks", "refine_peak"]
 
 #: Calibrated thresholds per filter (see module docstring; ``saa calibrate``).
-DEFAULT_THRESHOLDS: dict[str, float] = {"hmm": 3.0, "viterbi": 5.0, "bank": 3.0}
+DEFAULT_THRESHOLDS: dict[str, float] = {"hmm": 3.0, "viterbi": 5.0, "bank": 3.0,
+                                         "local": 3.0}  # local: per tile, docs/clutter.md
 
 REFINE = ("gaussian", "parabola", "centroid", "none")
 
@@ -251,6 +252,11 @@ class Detector:
         if not stat > self.threshold:
             return Detections.empty(stat)
         c = self.cfg
+        if getattr(out, "tile_statistic", None) is not None:  # saa.tbd.local: per-tile test
+            from .tbd.local import local_detections
+
+            return local_detections(out, self.threshold, min_separation_px=c.min_separation_px,
+                                    max_targets=c.max_targets, refine=c.refine)
         xy, score = self._peaks(out, c.max_targets)
         if len(score) == 0:
             return Detections.empty(stat)

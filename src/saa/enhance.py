@@ -39,12 +39,13 @@ fusion for ATR", IEEE TIP 1997 (CMO).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from .clutter import ClutterConfig, clutter_measure
 from .errors import ConfigError
 from .validate import check_choice, check_range
 
@@ -200,11 +201,15 @@ class EnhanceConfig:
         Structuring element (see the module docstring).
     size_px : int
         Odd element length in pixels; features wider than this are removed.
+    clutter : ClutterConfig
+        Clutter front end (:mod:`saa.clutter`: edge gate, censored CFAR, border
+        guard) applied to the morphology output when ``clutter.enabled``.
     """
 
     method: str = "bottom_hat"
     se: str = "lines"
     size_px: int = 5
+    clutter: ClutterConfig = field(default_factory=ClutterConfig)
 
     def __post_init__(self) -> None:
         check_choice("method", self.method, METHODS)
@@ -223,7 +228,10 @@ class Enhancer:
     def step(self, img: NDArray) -> NDArray[np.float32]:
         """Enhance one frame (H, W) uint8/float -> (H, W) float32 >= 0."""
         c = self.cfg
-        return _FUNCS[c.method](img, se=c.se, size_px=c.size_px)
+        Y = _FUNCS[c.method](img, se=c.se, size_px=c.size_px)
+        if c.clutter.enabled:
+            Y = clutter_measure(img, Y, c.clutter, se=c.se, size_px=c.size_px)
+        return Y
 
     def reset(self) -> None:
         """Nothing to forget (the stage keeps no state)."""

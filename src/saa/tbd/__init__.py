@@ -11,6 +11,7 @@ from __future__ import annotations
 from .bank import HMMFilterBank
 from .base import FILTERS, TBDConfig, TBDFilter, TBDOutput
 from .hmm import HMMFilter
+from .local import LocalHMMFilter
 from .measurement import MeasurementConfig
 from .viterbi import ViterbiFilter
 
@@ -18,6 +19,7 @@ __all__ = [
     "FILTERS",
     "HMMFilter",
     "HMMFilterBank",
+    "LocalHMMFilter",
     "MeasurementConfig",
     "TBDConfig",
     "TBDFilter",
@@ -26,7 +28,8 @@ __all__ = [
     "make_filter",
 ]
 
-_CLASSES = {"hmm": HMMFilter, "viterbi": ViterbiFilter, "bank": HMMFilterBank}
+_CLASSES = {"hmm": HMMFilter, "viterbi": ViterbiFilter, "bank": HMMFilterBank,
+            "local": LocalHMMFilter}
 
 
 def make_filter(cfg: TBDConfig, shape: tuple[int, int]) -> TBDFilter:

@@ -52,7 +52,7 @@ __all__ = [
 DIRECTIONS: tuple[tuple[str, tuple[int, int]], ...] = (
     ("right", (0, 1)), ("left", (0, -1)), ("down", (1, 0)), ("up", (-1, 0)),
 )
-FILTERS = ("hmm", "viterbi", "bank")
+FILTERS = ("hmm", "viterbi", "bank", "local")
 
 
 @dataclass(frozen=True)
@@ -109,6 +109,11 @@ class TBDConfig:
         Viterbi: largest step along the branch direction and across it.
     measurement : MeasurementConfig
         Measurement model B (HMM and bank) and the Viterbi input scale.
+    tile_px : int
+        ``filter="local"``: side of the tiles that keep their own normaliser and
+        statistic (:mod:`saa.tbd.local`).
+    local_patch : {"hmm", "bank"}
+        ``filter="local"``: the symmetric HMM patch or the four bank patches.
     """
 
     filter: str = "bank"
@@ -122,6 +127,8 @@ class TBDConfig:
     mixing: float = 1e-3
     viterbi_reach_px: int = 1
     measurement: MeasurementConfig = field(default_factory=MeasurementConfig)
+    tile_px: int = 64
+    local_patch: str = "hmm"
 
     def __post_init__(self) -> None:
         check_choice("filter", self.filter, FILTERS)
@@ -136,6 +143,8 @@ class TBDConfig:
         check_range("across_px", self.across_px, 0.05, 10)
         check_range("mixing", self.mixing, 0, 0.5, lo_open=True)
         check_range("viterbi_reach_px", self.viterbi_reach_px, 1, 7, integer=True)
+        check_range("tile_px", self.tile_px, 8, 4096, integer=True)
+        check_choice("local_patch", self.local_patch, ("hmm", "bank"))
         if not isinstance(self.measurement, MeasurementConfig):
             raise ConfigError(f"measurement: must be a MeasurementConfig, got {self.measurement!r}")
 

@@ -1,0 +1,342 @@
+"""Clutter-aware measurement front end: edge gate, censored CFAR, border guard.
+
+The chapter's chain (bottom-hat with the 1x5 / 5x1 line pair, then an HMM
+filter with one global normaliser) passes cloud corners and narrow sky gaps
+between clouds: they are dark, smaller than the element in both directions,
+persistent and 3-4 times brighter in ``Y`` than an SNR-4 aircraft. This
+module turns the morphology output ``Y`` into a clutter-normalised output ``z``
+(still >= 0, target bright) in three steps.
+
+1. **Edge gate** (large-scale structure). A point target hardly changes the
+   *low-pass* image, while a cloud edge is a 30-80 grey step. With ``q`` the
+   image reduced ``levels`` times by ``cv2.pyrDown`` (Gaussian 5x5 blur and
+   halving, so the blur is about ``2^levels`` full-resolution pixels)::
+
+       G(p)   = |grad q|(p) / 2^levels               (grey levels per full-res pixel)
+       G_d    = max of G over a (2 r + 1)^2 square    (r = ``gate_radius_px`` / 2^levels)
+       m(p)   = [G_d(p) < g_0]                        (1 = clear sky, 0 = clutter)
+
+   ``grad`` is the 3x3 Sobel pair divided by 8. For Gaussian sky noise of
+   ``sigma`` grey levels and ``levels = 2``, ``G`` stays near ``0.1 sigma``;
+   an SNR-4 dot of 2 px area gives ``G`` about 0.2 grey/px; a cloud edge 2-10
+   grey/px. The default ``g_0 = 1`` grey/px lies between them.
+
+2. **Censored cell-averaging CFAR** (local clutter level). The scale of ``Y``
+   is the root mean square over a ``W x W`` window minus a ``G x G`` guard
+   square around the cell (so the target does not set its own scale), over
+   clear-sky pixels only (censoring: cloud pixels do not inflate the scale of
+   the clear sky beside them)::
+
+       S_W(f)  = sum of f over the W x W window          (box filter)
+       s^2(p)  = (S_W(m Y^2) - S_G(m Y^2)) / (S_W(m) - S_G(m))
+       s(p)    = max(s(p), s_floor),   s_floor = floor_fraction * median-free global RMS
+       z(p)    = m(p) Y(p) / s(p)
+
+   On clear sky ``z`` has unit root mean square whatever the noise level, so a
+   fixed measurement model applies (:mod:`saa.tbd.local`). The windows are
+   evaluated on ``Y`` reduced by ``cfar_decimate`` (area average) to save time
+   and interpolated back.
+
+3. **Border guard**: ``z = 0`` within ``border_px`` of the image border (the
+   replicated border of the morphology makes cloud edges that cross the image
+   border look like points there).
+
+An optional multi-scale check (``large_px > 0``) replaces ``Y`` by
+``max(0, 2 BH_small - BH_large)`` before the gate: a point target has
+``BH_large ~ BH_small``, a corner grows with the element. Measured, it
+removes little that the gate does not (docs/clutter.md), so it is off by default.
+
+References
+----------
+Lai, Ford, Mejias, O'Shea, Walker, "See and Avoid Using Onboard Computer
+Vision", section 10.5.1 and the open problems of section 10.7. Finn & Johnson,
+"Adaptive detection mode with threshold control as a function of spatially
+sampled clutter-level estimates", RCA Review 1968 (cell-averaging CFAR);
+Rohling, "Radar CFAR thresholding in clutter and multiple target situations",
+IEEE TAES 1983 (censoring). James, Ford, Molloy, "Learning to detect aircraft
+for long-range vision-based sense-and-avoid systems", IEEE RA-L 2018 (cloud
+clutter as the dominant false-alarm source).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import ConfigError
+from .validate import check_choice, check_range
+
+__all__ = [
+    "ClutterConfig",
+    "ClutterFilter",
+    "cfar_normalise",
+    "clutter_measure",
+    "edge_gate",
+    "edge_strength",
+]
+
+
+@dataclass(frozen=True)
+class ClutterConfig:
+    """Settings of the clutter front end (module docstring).
+
+    Attributes
+    ----------
+    enabled : bool
+        Whether :class:`saa.enhance.Enhancer` applies the front end.
+    levels : int
+        ``pyrDown`` reductions before the gradient (blur about ``2^levels`` px).
+    grad_thr_grey_px : float
+        Edge gate ``g_0``: clutter where the blurred gradient exceeds it (grey levels / px).
+        0 switches the gate off.
+    gate_radius_px : int
+        Half-side of the square around a strong edge that is gated (full-res pixels).
+    cfar_window_px, cfar_guard_px : int
+        Odd side ``W`` of the CFAR window and ``G`` of its guard square (full-res pixels).
+        ``cfar_window_px = 0`` switches the CFAR off (global RMS of clear sky instead).
+    cfar_decimate : int
+        The CFAR windows are evaluated on ``Y`` area-reduced by this factor.
+    floor_fraction : float
+        Floor of the local scale as a fraction of the global clear-sky RMS.
+    border_px : int
+        Zeroed border width (pixels).
+    large_px : int
+        Larger element of the multi-scale check (0 = off; odd, > the enhancer's element).
+    """
+
+    enabled: bool = False
+    levels: int = 2
+    grad_thr_grey_px: float = 1.0
+    gate_radius_px: int = 8
+    cfar_window_px: int = 33
+    cfar_guard_px: int = 9
+    cfar_decimate: int = 2
+    floor_fraction: float = 0.5
+    border_px: int = 3
+    large_px: int = 0
+
+    def __post_init__(self) -> None:
+        check_choice("enabled", self.enabled, (True, False))
+        check_range("levels", self.levels, 0, 5, integer=True)
+        check_range("grad_thr_grey_px", self.grad_thr_grey_px, 0, 255)
+        check_range("gate_radius_px", self.gate_radius_px, 0, 200, integer=True)
+        check_range("cfar_window_px", self.cfar_window_px, 0, 501, integer=True)
+        check_range("cfar_guard_px", self.cfar_guard_px, 1, 499, integer=True)
+        check_range("cfar_decimate", self.cfar_decimate, 1, 8, integer=True)
+        check_range("floor_fraction", self.floor_fraction, 0, 10)
+        check_range("border_px", self.border_px, 0, 100, integer=True)
+        check_range("large_px", self.large_px, 0, 101, integer=True)
+        if self.cfar_window_px:
+            for name in ("cfar_window_px", "cfar_guard_px"):
+                if getattr(self, name) % 2 == 0:
+                    raise ConfigError(f"{name}: must be an odd integer, got {getattr(self, name)}")
+            if self.cfar_guard_px >= self.cfar_window_px:
+                raise ConfigError(f"cfar_guard_px: must be smaller than cfar_window_px "
+                                  f"({self.cfar_window_px}), got {self.cfar_guard_px}")
+        if self.large_px and self.large_px % 2 == 0:
+            raise ConfigError(f"large_px: must be 0 or an odd integer, got {self.large_px}")
+
+
+def _as_f32(img: NDArray) -> NDArray[np.float32]:
+    arr = np.asarray(img)
+    if arr.ndim != 2 or arr.size == 0:
+        raise ValueError(f"image must be a non-empty 2-D (H, W) array, got shape {arr.shape}")
+    if arr.dtype == np.float32:
+        return arr
+    if arr.dtype.kind not in "fiub":
+        raise ValueError(f"image must be real-valued, got dtype {arr.dtype}")
+    return arr.astype(np.float32)
+
+
+def edge_strength(img: NDArray, *, levels: int = 2) -> NDArray[np.float32]:
+    """Blurred gradient magnitude ``G`` at ``1 / 2^levels`` resolution (grey levels per px).
+
+    ``G = |(Sobel_x q, Sobel_y q)| / (8 * 2^levels)`` with ``q`` the image reduced
+    ``levels`` times by ``cv2.pyrDown``; the result has the reduced shape.
+
+    Examples
+    --------
+    >>> ramp = np.tile(np.arange(64, dtype=np.float32) * 0.5, (64, 1))   # 0.5 grey / px
+    >>> G = edge_strength(ramp, levels=2)
+    >>> G.shape, round(float(np.median(G)), 3)
+    ((16, 16), 0.5)
+    """
+    q = _as_f32(img)
+    for _ in range(levels):
+        q = cv2.pyrDown(q)
+    gx = cv2.Sobel(q, cv2.CV_32F, 1, 0, ksize=3, borderType=cv2.BORDER_REPLICATE)
+    gy = cv2.Sobel(q, cv2.CV_32F, 0, 1, ksize=3, borderType=cv2.BORDER_REPLICATE)
+    G = cv2.magnitude(gx, gy)
+    cv2.multiply(G, 1.0 / (8.0 * 2 ** levels), dst=G)
+    return G
+
+
+def edge_gate(img: NDArray, *, levels: int = 2, grad_thr_grey_px: float = 1.0,
+              gate_radius_px: int = 8) -> NDArray[np.float32]:
+    """Clear-sky mask ``m`` (1.0 = keep, 0.0 = clutter) at full resolution.
+
+    ``m = [dilate(G, square of half-side r) < g_0]`` with ``r = gate_radius_px /
+    2^levels`` rounded up, resized to the image by nearest neighbour.
+
+    Examples
+    --------
+    >>> img = np.full((64, 64), 150, np.uint8); img[:, 40:] = 220     # a cloud edge at x = 40
+    >>> m = edge_gate(img)
+    >>> float(m[32, 10]), float(m[32, 40]), float(m[32, 63])
+    (1.0, 0.0, 1.0)
+    """
+    arr = np.asarray(img)
+    H, W = arr.shape[:2]
+    G = edge_strength(arr, levels=levels)
+    r = int(np.ceil(gate_radius_px / 2 ** levels))
+    if r > 0:
+        G = cv2.dilate(G, np.ones((2 * r + 1, 2 * r + 1), np.uint8), borderType=cv2.BORDER_REPLICATE)
+    m = (G < grad_thr_grey_px).astype(np.float32)
+    return cv2.resize(m, (W, H), interpolation=cv2.INTER_NEAREST)
+
+
+def _ring_mean(f: NDArray[np.float32], window: int, guard: int) -> NDArray[np.float32]:
+    """Mean of ``f`` over the ``window`` square minus the ``guard`` square (zero padded)."""
+    kw = (window, window)
+    kg = (guard, guard)
+    sw = cv2.boxFilter(f, cv2.CV_32F, kw, normalize=False, borderType=cv2.BORDER_CONSTANT)
+    sg = cv2.boxFilter(f, cv2.CV_32F, kg, normalize=False, borderType=cv2.BORDER_CONSTANT)
+    return cv2.subtract(sw, sg)
+
+
+def cfar_normalise(Y: NDArray, mask: NDArray | None = None, *, window_px: int = 33,
+                   guard_px: int = 9, decimate: int = 2, floor_fraction: float = 0.5
+                   ) -> NDArray[np.float32]:
+    """Censored cell-averaging CFAR: ``z = m Y / max(s, s_floor)`` (module docstring, step 2).
+
+    Parameters
+    ----------
+    Y : (H, W) float
+        Morphology output (not modified).
+    mask : (H, W) float or None
+        Clear-sky mask ``m`` (1 keep, 0 clutter); None keeps every pixel.
+    window_px, guard_px : int
+        Odd window and guard sides (full-res pixels); ``window_px = 0``: one
+        global scale (the RMS of ``Y`` over the mask).
+    decimate : int
+        The ring sums are evaluated on area-reduced images (factor), then
+        resized back bilinearly.
+    floor_fraction : float
+        ``s_floor = floor_fraction * sqrt(sum m Y^2 / sum m)``.
+
+    Returns
+    -------
+    (H, W) float32, >= 0
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> Y = np.abs(rng.normal(0, 2.0, (128, 128))).astype(np.float32)
+    >>> z = cfar_normalise(Y, window_px=33, guard_px=9, decimate=1)
+    >>> round(float(np.sqrt(np.mean(z[40:88, 40:88] ** 2))), 1)         # unit RMS
+    1.0
+    """
+    Y = _as_f32(Y)
+    H, W = Y.shape
+    m = np.ones_like(Y) if mask is None else _as_f32(mask)
+    if m.shape != Y.shape:
+        raise ValueError(f"mask shape {m.shape} differs from Y shape {Y.shape}")
+    Y2 = cv2.multiply(Y, Y)
+    cv2.multiply(Y2, m, dst=Y2)
+    tot_m = float(cv2.sumElems(m)[0])
+    g_rms = float(np.sqrt(cv2.sumElems(Y2)[0] / tot_m)) if tot_m > 0 else 0.0
+    floor = max(floor_fraction * g_rms, 1e-6)
+    if window_px == 0:
+        s = np.float32(max(g_rms, floor))
+        z = cv2.multiply(Y, m, scale=1.0 / float(s))
+        return z
+    d = max(1, int(decimate))
+    if d > 1 and min(H, W) >= 4 * d:
+        size = (max(1, W // d), max(1, H // d))
+        y2s = cv2.resize(Y2, size, interpolation=cv2.INTER_AREA)
+        ms = cv2.resize(m, size, interpolation=cv2.INTER_AREA)
+        wd = max(3, (window_px // d) | 1)
+        gd = max(1, (guard_px // d) | 1)
+        if gd >= wd:
+            gd = wd - 2
+    else:
+        y2s, ms, wd, gd = Y2, m, window_px, guard_px
+    num = _ring_mean(y2s, wd, gd)
+    den = _ring_mean(ms, wd, gd)
+    cv2.max(den, 1e-3 * (wd * wd - gd * gd), dst=den)
+    var = cv2.divide(num, den)
+    cv2.max(var, floor * floor, dst=var)
+    inv = cv2.pow(var, -0.5)
+    if inv.shape != Y.shape:
+        inv = cv2.resize(inv, (W, H), interpolation=cv2.INTER_LINEAR)
+    z = cv2.multiply(Y, m)
+    cv2.multiply(z, inv, dst=z)
+    return z
+
+
+def clutter_measure(img: NDArray, Y: NDArray, cfg: ClutterConfig | None = None, *,
+                    se: str = "lines", size_px: int = 5) -> NDArray[np.float32]:
+    """The clutter-normalised output ``z`` of frame ``img`` with morphology output ``Y``.
+
+    Parameters
+    ----------
+    img : (H, W) uint8 or float
+        The (stabilised) frame the morphology was computed on.
+    Y : (H, W) float32
+        Its morphology output (bottom-hat / top-hat / CMO, >= 0).
+    cfg : ClutterConfig
+        Settings.
+    se, size_px : str, int
+        The enhancer's element (used by the multi-scale check only).
+
+    Returns
+    -------
+    (H, W) float32, >= 0 (a new array)
+
+    Notes
+    -----
+    ``z = B(p) m(p) Y'(p) / max(s(p), s_floor)`` with ``Y' = max(0, 2 Y - BH_large)``
+    when ``large_px > 0`` else ``Y``, ``m`` the edge gate, ``s`` the censored CFAR
+    scale and ``B`` the border guard (module docstring).
+    """
+    c = cfg or ClutterConfig()
+    Y = _as_f32(Y)
+    if np.asarray(img).shape[:2] != Y.shape:
+        raise ValueError(f"image shape {np.asarray(img).shape} differs from Y shape {Y.shape}")
+    if c.large_px:
+        from .enhance import bottom_hat  # enhance imports this module's config
+
+        big = bottom_hat(img, se=se, size_px=c.large_px)
+        Y = cv2.addWeighted(Y, 2.0, big, -1.0, 0.0)
+        cv2.max(Y, 0.0, dst=Y)
+    mask = None
+    if c.grad_thr_grey_px > 0:
+        mask = edge_gate(img, levels=c.levels, grad_thr_grey_px=c.grad_thr_grey_px,
+                         gate_radius_px=c.gate_radius_px)
+    if c.border_px:
+        if mask is None:
+            mask = np.ones(Y.shape, np.float32)
+        b = c.border_px
+        mask[:b] = 0.0
+        mask[-b:] = 0.0
+        mask[:, :b] = 0.0
+        mask[:, -b:] = 0.0
+    return cfar_normalise(Y, mask, window_px=c.cfar_window_px, guard_px=c.cfar_guard_px,
+                          decimate=c.cfar_decimate, floor_fraction=c.floor_fraction)
+
+
+class ClutterFilter:
+    """Stateless stage object: ``step(img, Y) -> z`` via :func:`clutter_measure`."""
+
+    def __init__(self, cfg: ClutterConfig | None = None, *, se: str = "lines", size_px: int = 5) -> None:
+        self.cfg = cfg or ClutterConfig()
+        self.se, self.size_px = se, size_px
+
+    def step(self, img: NDArray, Y: NDArray) -> NDArray[np.float32]:
+        return clutter_measure(img, Y, self.cfg, se=self.se, size_px=self.size_px)
+
+    def reset(self) -> None:
+        """Nothing to forget."""

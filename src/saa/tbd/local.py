@@ -1,0 +1,342 @@
+"""Tile-local HMM track-before-detect: a bank of local filters, one normaliser per tile.
+
+The chapter's HMM filter (Algorithm 10.1) normalises its belief over the whole
+image, so the single statistic ``gamma_k`` answers "is there one target
+somewhere?" and the belief follows the strongest persistent feature: one cloud
+corner captures all of it and an aircraft elsewhere in the image is never
+seen. Here the image is cut into ``T = t_y x t_x`` tiles of about
+``tile_px`` pixels; the belief is propagated over the whole image (so a
+target crosses tile boundaries: the prediction leaks mass between
+neighbouring tiles) but it is normalised, and tested, per tile ``t``::
+
+    0.  alpha_0(p) = 1 / A_t,   gamma_0^t = 0                 (A_t: pixels of tile t)
+    1.  abar_k(p)  = (1 - eps) sum_{a,b} T(a, b) alpha_{k-1}(p - (a, b)) + eps / A_t(p)
+    2a. u_k(p)     = b_k(p) abar_k(p)
+    2b. N_k^t      = sum_{p in t} u_k(p),        alpha_k(p) = u_k(p) / N_k^{t(p)}
+    3.  gamma_k^t  = beta gamma_{k-1}^t + (1 - beta) ln N_k^t
+
+Each tile's ``N_k^t`` is the predictive likelihood ratio of "one target in
+tile t" against "noise only", so a clutter point in one tile leaves the other
+tiles' statistics alone, and several targets in different tiles are declared
+at once: tile t declares when ``gamma_k^t > threshold`` (the location is the
+tile's belief peak; declarations closer than ``min_separation_px`` are merged,
+the strongest kept). The threshold is calibrated for the maximum over the
+``T`` tiles (:data:`saa.detect.DEFAULT_THRESHOLDS`).
+
+``local_patch = "hmm"`` uses the symmetric patch of :class:`~saa.tbd.hmm.HMMFilter`;
+``"bank"`` runs the four biased patches of :class:`~saa.tbd.bank.HMMFilterBank`
+side by side, each with its own tile normalisers, and takes per tile the
+maximum over branches.
+
+Measurement model: the input is expected to be standardised by the clutter
+front end (:mod:`saa.clutter`, zero in gated clutter); zeros of the
+morphology are ignored when the scale is estimated, so the share of gated or
+flat pixels does not change the model on the remaining clear sky::
+
+    (m+, s+) = sigma-clipped mean, std of {y > 0} (strided subsample)
+    b(p)     = exp(clip(mu (y(p) - m+) / s+ - mu^2 / 2, -c, c))
+
+Two tilings run side by side, the second offset by half a tile in x and y,
+so every target lies at least a quarter tile inside a tile of one of them
+(on a tile corner its evidence would otherwise be split four ways).
+
+Implementation: each tiling lives on a canvas padded to whole ``tile_px``
+tiles (padding has ``b = 1``: no evidence either way); tile sums are
+``np.add.reduceat`` (float64 accumulation), per-tile factors are expanded with
+``cv2.resize`` (nearest neighbour, exact for whole tiles) and the per-tile
+peaks come from one reshaped ``argmax``; no Python loop over pixels or tiles.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from ..types import Detections
+from ._buffers import aligned_empty
+from .base import (
+    TBDConfig, TBDFilter, TBDOutput, branch_kernels, check_frame, check_shape, gaussian_kernel,
+    warp_state,
+)
+
+__all__ = ["LocalHMMFilter", "LocalTBDOutput", "local_detections", "positive_scale"]
+
+
+def positive_scale(Y: NDArray[np.float32], *, stride_px: int = 2, clip_sigma: float = 4.0
+                   ) -> tuple[float, float]:
+    """Sigma-clipped mean and std of the positive values of ``Y[::s, ::s]``.
+
+    Returns ``(1, 1)`` when fewer than two values are positive.
+
+    Examples
+    --------
+    >>> Y = np.zeros((8, 8), np.float32); Y[::2, ::2] = 2.0; Y[1, ::2] = 4.0
+    >>> m, s = positive_scale(Y, stride_px=1)       # 16 twos, 4 fours; zeros ignored
+    >>> round(m, 6), round(s, 6)
+    (2.4, 0.8)
+    """
+    sub = np.ascontiguousarray(Y[::stride_px, ::stride_px])
+    mask = (sub > 0).view(np.uint8)
+    if cv2.countNonZero(mask) < 2:
+        return 1.0, 1.0
+    mean, sd = cv2.meanStdDev(sub, mask=mask)
+    m, s = float(mean[0, 0]), float(sd[0, 0])
+    for _ in range(2):
+        keep = cv2.inRange(sub, max(m - clip_sigma * s, 1e-30), m + clip_sigma * s)
+        if cv2.countNonZero(keep) < 2:
+            break
+        mean, sd = cv2.meanStdDev(sub, mask=keep)
+        m, s = float(mean[0, 0]), float(sd[0, 0])
+    return m, max(s, 1e-6 * max(1.0, abs(m)))
+
+
+@dataclass(frozen=True)
+class LocalTBDOutput(TBDOutput):
+    """:class:`TBDOutput` plus the per-tile statistics and peaks.
+
+    Attributes
+    ----------
+    tile_statistic : (T,) float64
+        ``gamma_k^t`` (maximum over branches) of every tile of both tilings.
+    tile_xy : (T, 2) float64
+        Peak pixel (x, y) of each tile's belief (best branch of the tile),
+        image coordinates.
+    tile_branch : (T,) int64
+        Best branch per tile.
+    """
+
+    tile_statistic: NDArray[np.float64] = None  # type: ignore[assignment]
+    tile_xy: NDArray[np.float64] = None  # type: ignore[assignment]
+    tile_branch: NDArray[np.int64] = None  # type: ignore[assignment]
+
+
+class _Grid:
+    """One tiling: the belief of each branch on a padded canvas of whole tiles.
+
+    Canvas pixel ``(i, j)`` is image pixel ``(i - oy, j - ox)``; canvas pixels
+    outside the image get ``b = 1`` (no evidence either way), so tiles that
+    overlap the image border are diluted, not biased.
+    """
+
+    def __init__(self, shape: tuple[int, int], tile: int, offset: int, nbranch: int) -> None:
+        H, W = shape
+        self.tile, self.off = tile, offset
+        self.ty = -(-(H + offset) // tile)
+        self.tx = -(-(W + offset) // tile)
+        self.cshape = (self.ty * tile, self.tx * tile)
+        self.pad = (offset, self.cshape[0] - H - offset, offset, self.cshape[1] - W - offset)
+        self.u = [aligned_empty(self.cshape) for _ in range(nbranch)]
+        self.spare = aligned_empty(self.cshape)
+        self.b = aligned_empty(self.cshape)
+        self.b[...] = 1.0
+        self.gamma = np.zeros((nbranch, self.ty, self.tx), np.float64)
+        self.log_norm = np.full((nbranch, self.ty, self.tx), np.nan)
+
+    def expand(self, t: NDArray) -> NDArray[np.float32]:
+        """Per-tile values (t_y, t_x) -> canvas image, constant on each tile (exact)."""
+        t = np.ascontiguousarray(t, dtype=np.float32)
+        return cv2.resize(t, (self.cshape[1], self.cshape[0]), interpolation=cv2.INTER_NEAREST)
+
+    def sums(self, u: NDArray[np.float32]) -> NDArray[np.float64]:
+        """Per-tile sums (float64 accumulation)."""
+        n = self.tile
+        rows = np.add.reduceat(u, np.arange(0, self.cshape[0], n), axis=0, dtype=np.float64)
+        return np.add.reduceat(rows, np.arange(0, self.cshape[1], n), axis=1)
+
+    def peaks(self, u: NDArray[np.float32]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+        """Argmax canvas pixel (x, y) of ``u`` in every tile, two (t_y, t_x) arrays."""
+        n = self.tile
+        blk = u.reshape(self.ty, n, self.tx, n).transpose(0, 2, 1, 3).reshape(self.ty, self.tx, n * n)
+        idx = np.argmax(blk, axis=2)
+        py = np.arange(self.ty)[:, None] * n + idx // n
+        px = np.arange(self.tx)[None, :] * n + idx % n
+        return px, py
+
+    def crop(self, img: NDArray[np.float32]) -> NDArray[np.float32]:
+        t, b, l, r = self.pad
+        return img[t:self.cshape[0] - b, l:self.cshape[1] - r]
+
+
+class LocalHMMFilter(TBDFilter):
+    """HMM filter(s) with tile-local normalisation and statistics; see module docstring.
+
+    Two tilings run side by side, the second offset by half a tile in x and y,
+    so every target is at least a quarter tile inside a tile of one of them
+    (a target on a tile corner would otherwise split its evidence four ways).
+
+    Parameters
+    ----------
+    cfg : TBDConfig
+        ``beta``, ``patch_px``, ``spread_px`` (``local_patch="hmm"``) or the bank
+        kernels (``"bank"``), ``mixing``, ``tile_px``, ``measurement.snr``,
+        ``measurement.clip`` and ``measurement.clip_sigma`` are used.
+    shape : (H, W)
+        Image shape.
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> f = LocalHMMFilter(TBDConfig(filter="local", tile_px=16), (32, 64))
+    >>> for k in range(15):
+    ...     Y = np.abs(rng.normal(0, 1, (32, 64))).astype(np.float32)
+    ...     Y[8, 5] += 6.0; Y[20, 50] += 6.0                # two targets, two tiles
+    ...     out = f.step(Y)
+    >>> det = local_detections(out, 5.0)
+    >>> sorted(map(tuple, np.round(det.xy).tolist()))
+    [(5.0, 8.0), (50.0, 20.0)]
+    """
+
+    def __init__(self, cfg: TBDConfig | None = None, shape: tuple[int, int] = (768, 1024)) -> None:
+        self.cfg = cfg or TBDConfig(filter="local")
+        self.shape = check_shape(shape)
+        c = self.cfg
+        n = int(min(c.tile_px, max(self.shape)))
+        if c.local_patch == "bank":
+            kernels = branch_kernels(c)
+        else:
+            k = gaussian_kernel(c.patch_px, 0.0, c.spread_px)
+            kernels = [(k, k)]
+        # correlation with the flipped kernels = convolution with T (as saa.tbd.hmm)
+        self._kv = [np.ascontiguousarray(kv[::-1], dtype=np.float32) for kv, _ in kernels]
+        self._kh = [np.ascontiguousarray(kh[::-1] * (1.0 - c.mixing), dtype=np.float32)
+                    for _, kh in kernels]
+        self.grids = [_Grid(self.shape, n, 0, len(kernels)), _Grid(self.shape, n, n // 2, len(kernels))]
+        self._birth = c.mixing / float(n * n)
+        self._b = aligned_empty(self.shape)
+        self.reset()
+
+    @property
+    def tiles(self) -> tuple[int, int]:
+        """Tiles of the first grid (t_y, t_x)."""
+        return self.grids[0].ty, self.grids[0].tx
+
+    def _measure(self, Y: NDArray[np.float32]) -> NDArray[np.float32]:
+        mc = self.cfg.measurement
+        m, s = positive_scale(Y, stride_px=max(1, mc.stride_px // 2), clip_sigma=mc.clip_sigma)
+        mu = float(mc.snr)
+        b = self._b
+        cv2.addWeighted(Y, mu / s, Y, 0.0, -mu * m / s - 0.5 * mu * mu, dst=b)
+        cv2.min(b, mc.clip, dst=b)
+        cv2.max(b, -mc.clip, dst=b)
+        cv2.exp(b, dst=b)
+        return b
+
+    # ------------------------------------------------------------------ interface
+    def reset(self) -> None:
+        for g in self.grids:
+            for u in g.u:
+                u[...] = 1.0 / (g.tile * g.tile)
+            g.gamma[...] = 0.0
+            g.log_norm[...] = np.nan
+
+    def shift(self, matrix_2x3: NDArray) -> None:
+        """Warp the belief (image part of each canvas); every tile is renormalised."""
+        M = np.asarray(matrix_2x3, dtype=np.float64)
+        for g in self.grids:
+            # canvas map: shift by the pad offset on both sides
+            # canvas c = p + off:  c' = A c + (t + off - A off)
+            Mc = M.copy()
+            Mc[:, 2] = M[:, 2] + g.off - M[:, :2] @ np.array([g.off, g.off], np.float64)
+            for u in g.u:
+                w = warp_state(u, Mc)
+                s = g.sums(w)
+                ok = (s > 0) & np.isfinite(s)
+                inv = np.where(ok, 1.0 / np.where(ok, s, 1.0), 0.0)
+                cv2.multiply(w, g.expand(inv), dst=w)
+                if not ok.all():
+                    w = np.where(g.expand((~ok).astype(np.float32)) > 0,
+                                 np.float32(1.0 / (g.tile * g.tile)), w)
+                u[...] = w
+
+    def step(self, Y: NDArray) -> LocalTBDOutput:
+        Y = check_frame(Y, self.shape)
+        if not np.isfinite(cv2.sumElems(Y)[0]):
+            raise ValueError("Y gives a non-finite likelihood (does it contain NaN or inf?)")
+        b = self._measure(Y)
+        beta = self.cfg.beta
+        H, W = self.shape
+        for g in self.grids:
+            o = g.off
+            g.b[o:o + H, o:o + W] = b
+            for r in range(len(g.u)):
+                out = g.spare
+                cv2.sepFilter2D(g.u[r], cv2.CV_32F, self._kh[r], self._kv[r], dst=out,
+                                delta=self._birth, borderType=cv2.BORDER_CONSTANT)
+                cv2.multiply(out, g.b, dst=out)
+                N = np.maximum(g.sums(out), 1e-300)
+                ln = np.log(N)
+                g.log_norm[r] = ln
+                g.gamma[r] = beta * g.gamma[r] + (1.0 - beta) * ln
+                cv2.multiply(out, g.expand(1.0 / N), dst=out)
+                g.spare, g.u[r] = g.u[r], out
+        stats, xys, brs, lns = [], [], [], []
+        gmax = max(float(g.gamma.max()) for g in self.grids)
+        post = None
+        for g in self.grids:
+            best_r = np.argmax(g.gamma, axis=0)
+            stat = np.take_along_axis(g.gamma, best_r[None], 0)[0]
+            px = np.zeros(stat.shape, np.int64)
+            py = np.zeros(stat.shape, np.int64)
+            for r, u in enumerate(g.u):
+                sel = best_r == r
+                if not sel.any():
+                    continue
+                qx, qy = g.peaks(u)
+                px[sel], py[sel] = qx[sel], qy[sel]
+                # display / candidate posterior: tile beliefs weighted by exp(gamma^t - max)
+                w = np.where(sel, np.exp(np.minimum(g.gamma[r] - gmax, 0.0)), 0.0)
+                part = g.crop(cv2.multiply(u, g.expand(w)))
+                post = part.copy() if post is None else cv2.max(post, part)
+            xy = np.stack([np.clip(px - g.off, 0, W - 1), np.clip(py - g.off, 0, H - 1)], -1)
+            stats.append(stat.ravel())
+            xys.append(xy.reshape(-1, 2).astype(np.float64))
+            brs.append(best_r.ravel().astype(np.int64))
+            lns.append(np.take_along_axis(g.log_norm, best_r[None], 0)[0].ravel())
+        tot = cv2.sumElems(post)[0]
+        if tot > 0:
+            cv2.multiply(post, 1.0 / tot, dst=post)
+        _, _, _, loc = cv2.minMaxLoc(post)
+        tile_stat = np.concatenate(stats)
+        i = int(np.argmax(tile_stat))
+        tile_br = np.concatenate(brs)
+        return LocalTBDOutput(
+            statistic=gmax, posterior=post, location_xy=(float(loc[0]), float(loc[1])),
+            branch=int(tile_br[i]), log_norm=float(np.concatenate(lns)[i]),
+            tile_statistic=tile_stat, tile_xy=np.concatenate(xys), tile_branch=tile_br,
+        )
+
+
+def local_detections(out: LocalTBDOutput, threshold: float, *, min_separation_px: float = 8.0,
+                     max_targets: int = 3, refine: str = "gaussian") -> Detections:
+    """Per-tile declarations of a :class:`LocalTBDOutput` (module docstring).
+
+    Tiles with ``gamma^t > threshold``, strongest first; a declaration within
+    ``min_separation_px`` (Chebyshev) of a stronger one is dropped; at most
+    ``max_targets``. Score = the tile statistic; positions refined on the
+    output posterior (:func:`saa.detect.refine_peak`).
+    """
+    from ..detect import refine_peak  # detect imports this module
+
+    stat = float(out.statistic)
+    ts = np.asarray(out.tile_statistic)
+    hit = np.flatnonzero(ts.ravel() > threshold)
+    if hit.size == 0:
+        return Detections.empty(stat)
+    order = hit[np.argsort(-ts.ravel()[hit], kind="stable")]
+    flat_xy = np.asarray(out.tile_xy).reshape(-1, 2)
+    flat_br = np.asarray(out.tile_branch).ravel()
+    keep: list[int] = []
+    for i in order:
+        p = flat_xy[i]
+        if all(np.max(np.abs(p - flat_xy[j])) >= min_separation_px for j in keep):
+            keep.append(int(i))
+            if len(keep) >= max_targets:
+                break
+    P = out.posterior
+    xy = np.array([refine_peak(P, int(flat_xy[i, 0]), int(flat_xy[i, 1]), method=refine)
+                   for i in keep], np.float64)
+    return Detections(xy, ts.ravel()[keep].astype(np.float64), stat, flat_br[keep].astype(np.int64))
