@@ -42,3 +42,17 @@ def test_vignetting() -> None:
     assert v[0, 0] == pytest.approx(math.cos(corner) ** 4, rel=1e-4)
     assert v[384, 512] == pytest.approx(1.0, abs=1e-6)
     assert vignetting_map(cam, 0.5)[0, 0] == pytest.approx(0.5 + 0.5 * math.cos(corner) ** 4, rel=1e-4)
+
+
+def test_normals_are_standard_and_reproducible() -> None:
+    cam = Camera.from_hfov(51.0, 512, 384)
+    a = Sensor(cam, 1.0, 0.0, 0.0, np.random.default_rng(5))
+    b = Sensor(cam, 1.0, 0.0, 0.0, np.random.default_rng(5))
+    z1 = a.draw_normals(np.empty(cam.shape, np.float32)).copy()
+    z2 = a.draw_normals(np.empty(cam.shape, np.float32)).copy()
+    assert np.array_equal(z1, b.draw_normals(np.empty(cam.shape, np.float32)))
+    assert not np.array_equal(z1, z2)
+    z = z1.astype(float).ravel()
+    assert abs(z.mean()) < 0.01 and z.std() == pytest.approx(1.0, abs=0.01)
+    assert np.mean(np.abs(z) > 3) == pytest.approx(2.7e-3, rel=0.15)  # Gaussian tails
+    assert abs(np.corrcoef(z1[:, :-1].ravel(), z1[:, 1:].ravel())[0, 1]) < 0.01  # white

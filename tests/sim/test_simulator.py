@@ -107,11 +107,13 @@ def test_snr_option_holds_the_peak_snr() -> None:
 
 def test_jitter_in_pixels_matches_the_attitude_record() -> None:
     scn = make_scenario("no-intruder", width=512, height=384, clouds=0.6, jitter_px=3.0, cloud_drift_dps=0.0,
+                        camera_pitch_deg=20.0,  # clouds fill the frame
                         imu_noise_deg=0.0, imu_bias_deg=0.5, read_noise_grey=0.5, shot_gain=0.0, duration_s=2.0)
     sim = Simulator(scn, seed=5)
     cam = sim.camera
     frames = [f for f, _ in sim.frames()]
-    R = [ned_from_body(f.attitude.roll, f.attitude.pitch, f.attitude.yaw) @ R_BODY_FROM_CAM for f in frames]
+    mount = rot_y(math.radians(20.0)) @ R_BODY_FROM_CAM
+    R = [ned_from_body(f.attitude.roll, f.attitude.pitch, f.attitude.yaw) @ mount for f in frames]
     ref = frames[0].image.astype(np.float32)
     win = cv2.createHanningWindow(ref.shape[::-1], cv2.CV_32F)
     errs, moves = [], []

@@ -65,6 +65,8 @@ class EncounterSet:
     ``snr`` is the simulator's peak target SNR (linear, peak contrast over noise
     sd; 2.5-5 is 8-14 dB). ``in_view_frac``: the approach angle is redrawn until the collision bearing
     lies within this fraction of the half field of view (None: no condition).
+    ``avoid_overrides``: ``AvoidConfig`` fields this platform sets on top of the
+    pipeline config (the set's own tuning wins over a ``--config`` file).
     """
 
     name: str
@@ -81,6 +83,7 @@ class EncounterSet:
     fps: float = 15.0
     wingspan_m: tuple[float, float] = (8.0, 11.0)
     in_view_frac: float | None = 0.8
+    avoid_overrides: tuple[tuple[str, Any], ...] = ()
     description: str = ""
 
 
@@ -96,6 +99,10 @@ ENCOUNTER_SETS: dict[str, EncounterSet] = {
         EncounterSet(
             "headon-converging-17", "narrow17", (95.0, 105.0), (45.0, 55.0), (30.0, 36.0),
             (0.0, 90.0), (-20.0, 20.0), (0.0, 30.0),
+            # At 3 km looming is unobservable with a point target, so the
+            # assessor's warning (which needs looming) comes late or never; this
+            # platform acts on the constant-bearing advisory of a confirmed track.
+            avoid_overrides=(("act_on", "advisory"),),
             description="17 deg lens, ~100 m/s closing, head-on to 30 deg converging, near-collision "
                         "(|hmd| <= 90 m, |vmd| <= 20 m)",
         ),
@@ -483,7 +490,12 @@ def fly_pipeline(spec: EncounterSpec, cfg: "PipelineConfig | None" = None) -> En
 
 def run_pair(spec: EncounterSpec, perception: str = "pipeline", cfg: "PipelineConfig | None" = None
              ) -> tuple[EncounterRun, EncounterRun]:
-    """The encounter without (open loop) and with avoidance."""
+    """The encounter without (open loop) and with avoidance (the set's avoid overrides applied)."""
+    from ..config import PipelineConfig
+
+    over = dict(ENCOUNTER_SETS[spec.set_name].avoid_overrides) if spec.set_name in ENCOUNTER_SETS else {}
+    if over:
+        cfg = (cfg or PipelineConfig()).with_stage("avoid", **over)
     without = fly(spec, None)
     if perception == "pipeline":
         with_ = fly_pipeline(spec, cfg)

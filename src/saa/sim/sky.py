@@ -50,25 +50,45 @@ EARTH_RADIUS_M = 6_371_000.0
 MAX_CANVAS_PX = 5_000_000
 
 
-def value_noise(rng: np.random.Generator, shape: tuple[int, int], cell_px: tuple[float, float],
-                octaves: int, persistence: float = 0.5) -> NDArray[np.float32]:
-    """Multi-octave value noise of ``shape`` (H, W), float32, zero mean roughly unit range.
+class PlaneNoise:
+    """Tileable multi-octave value noise on a horizontal plane (metres), band-limited per pixel.
 
-    ``cell_px`` is the (height, width) of the coarsest octave's cell in pixels.
+    Octave ``k`` has cells of ``cell_m / 2^k`` metres (random tileable grids,
+    bicubic interpolation, each octave turned and shifted at random) and
+    amplitude ``persistence^k``. Seen in perspective, an octave whose cells are
+    smaller than the pixel footprint would alias; its weight
+    ``clip(cell / footprint - 1, 0, 1)`` fades it out, so the clouds and the
+    ground grow smooth toward the horizon as real ones do.
     """
-    h, w = shape
-    out = np.zeros(shape, np.float32)
-    amp = 1.0
-    ch, cw = cell_px
-    for _ in range(octaves):
-        gh = max(2, int(math.ceil(h / ch)) + 1)
-        gw = max(2, int(math.ceil(w / cw)) + 1)
-        grid = rng.random((gh, gw), dtype=np.float32) - np.float32(0.5)
-        up = cv2.resize(grid, (w, h), interpolation=cv2.INTER_CUBIC)
-        cv2.scaleAdd(up, amp, out, dst=out)
-        amp *= persistence
-        ch, cw = max(ch / 2.0, 1.0), max(cw / 2.0, 1.0)
-    return out
+
+    def __init__(self, rng: np.random.Generator, cell_m: float, octaves: int, *,
+                 persistence: float = 0.5, grid: int = 128) -> None:
+        self.grid = grid
+        self.grids = [rng.random((grid, grid), dtype=np.float32) - np.float32(0.5) for _ in range(octaves)]
+        self.cells = [cell_m / 2.0**k for k in range(octaves)]
+        self.amps = [persistence**k for k in range(octaves)]
+        self.turn = rng.uniform(0, 2 * math.pi, octaves)
+        self.shift = rng.uniform(0, grid, (octaves, 2))
+
+    def sample(self, X: NDArray[np.float32], Y: NDArray[np.float32], footprint_m: NDArray[np.float32]) -> NDArray[np.float32]:
+        """Noise at plane points ``(X, Y)`` (metres, float32) seen with a pixel footprint (metres)."""
+        out = np.zeros(X.shape, np.float32)
+        n = np.float32(self.grid)
+        for G, c, a, th, sh in zip(self.grids, self.cells, self.amps, self.turn, self.shift):
+            w = cv2.subtract(cv2.divide(np.float32(c), footprint_m), 1.0)
+            np.clip(w, 0.0, 1.0, out=w)
+            if not w.any():
+                continue
+            u = cv2.addWeighted(X, math.cos(th) / c, Y, -math.sin(th) / c, float(sh[0]))
+            v = cv2.addWeighted(X, math.sin(th) / c, Y, math.cos(th) / c, float(sh[1]))
+            np.fmod(u, n, out=u)
+            np.fmod(v, n, out=v)
+            u += n  # fmod keeps the sign: shift into [0, 2n), BORDER_WRAP does the rest
+            v += n
+            val = cv2.remap(G, u, v, cv2.INTER_CUBIC, borderMode=cv2.BORDER_WRAP)
+            cv2.multiply(val, w, dst=val)
+            cv2.scaleAdd(val, a, out, dst=out)
+        return out
 
 
 def _smoothstep(x: NDArray[np.float32]) -> NDArray[np.float32]:
@@ -97,20 +117,38 @@ class SkyCanvas:
         self.rng = rng
         self.drift = math.radians(scn.cloud_drift_dps)
         f = camera.fx
-        self.half_w = min(math.radians(camera.hfov_deg / 2 + 30.0), math.radians(72.0))
-        self.half_h = min(math.radians(camera.vfov_deg / 2 + 18.0), math.radians(65.0))
+        self.half_w = min(math.radians(camera.hfov_deg / 2 + 25.0), math.radians(72.0))
+        self.half_h = min(math.radians(camera.vfov_deg / 2 + 15.0), math.radians(65.0))
         need_w = 2 * f * math.tan(self.half_w)
         need_h = 2 * f * math.tan(self.half_h)
         self.scale = max(1.0, math.sqrt(need_w * need_h / MAX_CANVAS_PX))
-        self.wc = int(math.ceil(need_w / self.scale))
-        self.hc = int(math.ceil(need_h / self.scale))
+        self.q = 2  # noise fields are computed at 1/q resolution (then up-sampled before thresholding)
+        self.wc = int(math.ceil(need_w / self.scale / self.q)) * self.q
+        self.hc = int(math.ceil(need_h / self.scale / self.q)) * self.q
         self.fc = f / self.scale
         self.K_c = np.array([[self.fc, 0, (self.wc - 1) / 2], [0, self.fc, (self.hc - 1) / 2], [0, 0, 1.0]])
         self.K_inv = np.linalg.inv(camera.K)
         self.regenerations = 0
+        # noise fields live on world planes, so a re-centred canvas shows the same clouds
+        self.cloud_noise = PlaneNoise(rng, 2400.0, 8)
+        self.edge_noise = PlaneNoise(rng, 5000.0, 2)
+        self.detail_noise = PlaneNoise(rng, 150.0, 3)
+        self.ground_noise = PlaneNoise(rng, 600.0, 7, persistence=0.6)
         self._build(yaw_ref)
 
     # ------------------------------------------------------------------ build
+    def _plane(self, el: NDArray[np.float32], az: NDArray[np.float32], height_m: float,
+               el_min: float, px_rad: float) -> tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.float32]]:
+        """Plane coordinates (m) seen at elevation ``el`` (or depression) from ``height_m``; footprint.
+
+        The footprint is the radial extent of a pixel of ``px_rad`` radians: ``h px / sin(e)^2``.
+        """
+        e = np.maximum(el, np.float32(el_min))
+        r = (height_m / np.tan(e)).astype(np.float32)
+        a = az + np.float32(self.yaw_ref)
+        fp = (np.float32(height_m * px_rad) / (np.sin(e) ** 2)).astype(np.float32)
+        return r * np.cos(a), r * np.sin(a), fp
+
     def _build(self, yaw_ref: float) -> None:
         scn = self.scn
         self.yaw_ref = float(yaw_ref)
@@ -118,36 +156,45 @@ class SkyCanvas:
         xn = ((np.arange(wc, dtype=np.float32) - self.K_c[0, 2]) / fc)[None, :]
         yn = ((np.arange(hc, dtype=np.float32) - self.K_c[1, 2]) / fc)[:, None]
         dip = math.acos(EARTH_RADIUS_M / (EARTH_RADIUS_M + scn.own_alt_m))
-        el = np.arctan(-yn / np.sqrt(1.0 + xn * xn)) + np.float32(dip)  # (hc, wc)
+        el = np.arctan(-yn / np.sqrt(1.0 + xn * xn)) + np.float32(dip)  # (hc, wc) above the visible horizon
+        # noise fields on a grid q times coarser, aligned with cv2.resize's pixel centres
+        q = self.q
+        xq = ((np.arange(wc // q, dtype=np.float32) * q + (q - 1) / 2 - self.K_c[0, 2]) / fc)[None, :]
+        yq = ((np.arange(hc // q, dtype=np.float32) * q + (q - 1) / 2 - self.K_c[1, 2]) / fc)[:, None]
+        elq = np.arctan(-yq / np.sqrt(1.0 + xq * xq)) + np.float32(dip)
+        azq = np.broadcast_to(np.arctan(xq), elq.shape).astype(np.float32)
+        px = q / fc
+
+        def up(a: NDArray[np.float32]) -> NDArray[np.float32]:
+            return cv2.resize(a, (wc, hc), interpolation=cv2.INTER_CUBIC)
         e0 = math.radians(10.0)
         lh, lz = scn.sky_horizon_grey, scn.sky_zenith_grey
         above = el >= 0
         sky = np.where(above, lz + (lh - lz) * np.exp(-np.maximum(el, 0) / e0),
                        lh - 0.3 * (lh - lz) * (1 - np.exp(np.minimum(el, 0) / e0))).astype(np.float32)
-        deg = fc * math.radians(1.0)  # canvas pixels per degree
-        if scn.horizon:
-            g = value_noise(self.rng, (hc, wc), (2.0 * deg, 4.0 * deg), 5)
-            ground = scn.ground_grey * (1.0 + 0.6 * g)
+        if scn.horizon and (~above).any():
+            X, Y, fp = self._plane(-elq, azq, max(scn.own_alt_m, 10.0), math.radians(0.05), px)
+            g = up(self.ground_noise.sample(X, Y, fp))
+            ground = scn.ground_grey * (1.0 + 0.9 * g)
             eg = math.radians(1.0)
             low = lh + (ground - lh) * (1 - np.exp(np.minimum(el, 0) / eg))
             sky = np.where(above, sky, low).astype(np.float32)
         alpha = np.zeros((hc, wc), np.float32)
-        if scn.clouds > 0:
-            n = value_noise(self.rng, (hc, wc), (5.0 * deg, 10.0 * deg), 7)
-            sel = n[above] if scn.horizon and above.any() else n
+        if scn.clouds > 0 and above.any():
+            X, Y, fp = self._plane(elq, azq, scn.cloud_base_m, math.radians(0.2), px)
+            n = up(self.cloud_noise.sample(X, Y, fp))
+            sel = n[above]
             sub = sel.ravel()[:: max(1, sel.size // 400_000)]
             sd = float(np.std(sub)) or 1.0
             t = float(np.quantile(sub, 1.0 - scn.clouds)) if scn.clouds < 1 else float(sub.min()) - sd
-            s = value_noise(self.rng, (hc, wc), (12.0 * deg, 24.0 * deg), 2)
-            s = np.clip(s / (2 * (float(np.std(s)) or 1.0)) + 0.5, 0, 1)
-            w = sd * (0.015 + 0.5 * s * s)
+            s = up(self.edge_noise.sample(X, Y, fp))
+            s = np.clip(s / (2.5 * (float(np.std(s)) or 1.0)) + 0.5, 0, 1)
+            w = sd * (0.01 + 0.8 * s**3)  # edge width: hard where s is small, soft and wispy where large
             alpha = _smoothstep(((n - t) / w + 0.5).astype(np.float32))
-            if scn.horizon:
-                alpha *= _smoothstep((el / math.radians(0.5)).astype(np.float32))
-            detail = value_noise(self.rng, (hc, wc), (0.4 * deg, 0.8 * deg), 3)
-            thick = np.clip((n - t) / (2.0 * sd), 0, 1)
+            alpha *= _smoothstep((el / math.radians(0.3)).astype(np.float32))
+            thick = np.clip((n - t) / (1.5 * sd), 0, 1)
             lc = min(250.0, lh + 35.0)
-            cloud = lc - 45.0 * thick + 40.0 * detail
+            cloud = lc - 55.0 * thick * (0.5 + s) + 25.0 * up(self.detail_noise.sample(X, Y, fp))
             sky = (sky + alpha * (cloud - sky)).astype(np.float32)
         self.luminance = np.ascontiguousarray(sky, dtype=np.float32)
         self.alpha = np.ascontiguousarray(alpha, dtype=np.float32)
@@ -165,7 +212,7 @@ class SkyCanvas:
         if off > self.half_w - math.radians(self.camera.hfov_deg / 2 + 3.0) or axis[2] <= 0:
             fwd = R_ned_from_cam[:, 2]
             self.regenerations += 1
-            self._build(math.atan2(fwd[1], fwd[0]) - self.drift * t)
+            self._build(math.atan2(fwd[1], fwd[0]) - self.drift * t)  # same world clouds, new centre
             return True
         return False
 
