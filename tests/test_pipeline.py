@@ -1,0 +1,95 @@
+"""Pipeline contract: raw-frame coordinates, reset, determinism, re-basing the belief."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from saa.camera import Camera
+from saa.config import PipelineConfig
+from saa.frame import Frame
+from saa.pipeline import Pipeline
+from saa.stabilise.base import warp_to_reference
+from saa.types import Transform
+
+
+def _frames(n: int, rng: np.random.Generator, shape=(96, 128), xy=(60.0, 40.0)) -> list[Frame]:
+    h, w = shape
+    yy, xx = np.mgrid[0:h, 0:w]
+    out = []
+    for k in range(n):
+        img = 150 + rng.normal(0, 2, shape) - 14 * np.exp(-((xx - xy[0]) ** 2 + (yy - xy[1]) ** 2) / (2 * 0.7 ** 2))
+        out.append(Frame(k, k / 15, np.clip(np.round(img), 0, 255).astype(np.uint8)))
+    return out
+
+
+class ShiftStabiliser:
+    """A stand-in stabiliser that reports a fixed raw -> reference translation."""
+
+    def __init__(self, dx: float, dy: float) -> None:
+        self.M = np.array([[1.0, 0.0, dx], [0.0, 1.0, dy]])
+        self.calls = 0
+
+    def step(self, frame: Frame) -> tuple[np.ndarray, Transform]:
+        self.calls += 1
+        rebase = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]) if self.calls == 10 else None
+        return warp_to_reference(frame.image, self.M), Transform(self.M, True, 1.0, "test", rebase)
+
+    def reset(self) -> None:
+        self.calls = 0
+
+
+def test_positions_are_reported_in_raw_frame_coordinates(rng: np.random.Generator) -> None:
+    cam = Camera.from_hfov(51.0, 128, 96)
+    p = Pipeline(PipelineConfig(), cam)
+    p.stabiliser = ShiftStabiliser(7.0, -5.0)  # type: ignore[assignment]
+    results = [p.step(f) for f in _frames(25, rng)]
+    det = [r for r in results if len(r.detections)]
+    assert det, "the SNR-7 dot must be declared"
+    xy = det[-1].detections.xy[0]
+    assert xy == pytest.approx([60.0, 40.0], abs=0.6)  # raw, not the shifted (67, 35)
+    cxy = det[-1].candidates.xy[0]
+    assert cxy == pytest.approx([60.0, 40.0], abs=0.6)
+
+
+def test_rebase_moves_the_belief_instead_of_restarting(rng: np.random.Generator) -> None:
+    cam = Camera.from_hfov(51.0, 128, 96)
+    p = Pipeline(PipelineConfig(), cam)
+    p.stabiliser = ShiftStabiliser(0.0, 0.0)  # type: ignore[assignment]
+    calls = []
+    frames = _frames(12, rng)
+    p.step(frames[0])
+    assert p.tbd is not None
+    orig = p.tbd.shift
+    p.tbd.shift = lambda m: (calls.append(m), orig(m))  # type: ignore[method-assign]
+    for f in frames[1:]:
+        p.step(f)
+    assert len(calls) == 1
+
+
+def test_reset_restores_initial_behaviour_and_is_deterministic(rng: np.random.Generator) -> None:
+    cam = Camera.from_hfov(51.0, 128, 96)
+    frames = _frames(15, rng)
+    p = Pipeline(PipelineConfig(), cam)
+    a = [p.step(f) for f in frames]
+    p.reset()
+    b = [p.step(f) for f in frames]
+    c = [Pipeline(PipelineConfig(), cam).step(f) for f in frames[:1]]
+    assert [r.statistic for r in a] == [r.statistic for r in b]
+    assert c[0].statistic == a[0].statistic
+    assert [len(r.tracks) for r in a] == [len(r.tracks) for r in b]
+
+
+def test_wrong_frame_size_is_a_clear_error() -> None:
+    p = Pipeline(PipelineConfig(), Camera.from_hfov(51.0, 128, 96))
+    with pytest.raises(ValueError, match="differs from the camera"):
+        p.step(Frame(0, 0.0, np.zeros((10, 10), np.uint8), name="x.png"))
+
+
+def test_timings_cover_every_stage(rng: np.random.Generator) -> None:
+    p = Pipeline(PipelineConfig(), Camera.from_hfov(51.0, 128, 96))
+    for f in _frames(3, rng):
+        p.step(f)
+    t = p.timings()
+    assert {"stabilise", "enhance", "tbd", "detect", "track", "assess", "avoid", "total"} <= set(t)
+    assert t["total"]["ms_per_frame"] > 0
