@@ -67,6 +67,8 @@ class EncounterSet:
     lies within this fraction of the half field of view (None: no condition).
     ``avoid_overrides``: ``AvoidConfig`` fields this platform sets on top of the
     pipeline config (the set's own tuning wins over a ``--config`` file).
+    ``pass_ahead``: the horizontal miss is on the side that makes the intruder
+    cross ahead of the own-ship (in view) rather than behind it.
     """
 
     name: str
@@ -84,6 +86,7 @@ class EncounterSet:
     wingspan_m: tuple[float, float] = (8.0, 11.0)
     in_view_frac: float | None = 0.8
     avoid_overrides: tuple[tuple[str, Any], ...] = ()
+    pass_ahead: bool = False
     description: str = ""
 
 
@@ -102,15 +105,15 @@ ENCOUNTER_SETS: dict[str, EncounterSet] = {
             # At 3 km looming is unobservable with a point target, so the
             # assessor's warning (which needs looming) comes late or never; this
             # platform acts on the constant-bearing advisory of a confirmed track.
-            avoid_overrides=(("act_on", "advisory"),),
+            avoid_overrides=(("act_on", "advisory"), ("hold_s", 15.0)),
             description="17 deg lens, ~100 m/s closing, head-on to 30 deg converging, near-collision "
                         "(|hmd| <= 90 m, |vmd| <= 20 m)",
         ),
         EncounterSet(
             "crossing", "wide51", (35.0, 60.0), (22.0, 28.0), (25.0, 32.0),
-            (700.0, 1500.0), (-60.0, 60.0), (60.0, 120.0),
-            in_view_frac=None,
-            description="51 deg lens, crossing traffic passing well clear (700-1500 m): "
+            (650.0, 1500.0), (-60.0, 60.0), (60.0, 120.0),
+            in_view_frac=None, pass_ahead=True,
+            description="51 deg lens, crossing traffic passing ahead, well clear (650-1500 m): "
                         "should not trigger avoidance",
         ),
     )
@@ -210,6 +213,8 @@ def sample_encounters(set_name: str, n: int, seed: int, *, fps: float | None = N
                     s.in_view_frac * math.radians(LENSES[s.lens][0]) / 2):
                 break
         hmd = (1.0 if rng.random() < 0.5 else -1.0) * u(s.miss_h_m)
+        if s.pass_ahead:  # from the right (a > 0) it must pass ahead-left, and vice versa
+            hmd = -math.copysign(abs(hmd), a)
         t_cpa = u(s.t_cpa_s)
         intr = IntruderSpec(tcpa_s=t_cpa, hmd_m=hmd, vmd_m=u(s.miss_v_m), approach_deg=180.0 + a,
                             speed_mps=vi, wingspan_m=u(s.wingspan_m))

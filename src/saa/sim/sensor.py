@@ -94,15 +94,11 @@ class Sensor:
             cv2.multiply(clean, self.vignette, dst=clean)
         if self.read_var == 0 and self.gain == 0:
             return cv2.add(clean, 0.0, dtype=cv2.CV_8U)
-        self.draw_normals(self._z)
-        sd = self._sd
-        if self.gain > 0:
-            cv2.max(clean, 0.0, dst=sd)
-            cv2.multiply(sd, self.gain, dst=sd)
-            cv2.add(sd, self.read_var, dst=sd)
+        z = self.draw_normals(self._z)
+        if self.gain > 0:  # sd = sqrt(read^2 + g I): the clean image is >= 0 (contrast >= -1)
+            sd = cv2.addWeighted(clean, self.gain, clean, 0.0, self.read_var, dst=self._sd)
             cv2.sqrt(sd, dst=sd)
-            cv2.multiply(self._z, sd, dst=self._z)
+            cv2.multiply(z, sd, dst=z)
         else:
-            cv2.multiply(self._z, math.sqrt(self.read_var), dst=self._z)
-        cv2.add(self._z, clean, dst=self._z)
-        return cv2.add(self._z, 0.0, dtype=cv2.CV_8U)
+            cv2.multiply(z, math.sqrt(self.read_var), dst=z)
+        return cv2.add(z, clean, dtype=cv2.CV_8U)

@@ -102,16 +102,18 @@ def project_bars(camera: Camera, R_cam_from_ned: NDArray[np.float64], cam_pos_ne
 
 def bar_coverage(bars: Bars, xs: NDArray[np.float64], ys: NDArray[np.float64], sigma_px: float) -> NDArray[np.float64]:
     """Union coverage ``1 - prod(1 - c_k)`` at sample points (any broadcastable shape)."""
-    s = math.sqrt(2.0) * sigma_px
-    keep = np.ones(np.broadcast(xs, ys).shape)
+    f = np.float32
+    s = f(1.0 / (math.sqrt(2.0) * sigma_px))
+    keep = np.ones(np.broadcast(xs, ys).shape, np.float32)
     for c, a, L, w in zip(bars.centre, bars.axis, bars.length, bars.width):
-        dx = xs - c[0]
-        dy = ys - c[1]
-        u = dx * a[0] + dy * a[1]
-        v = -dx * a[1] + dy * a[0]
-        ck = 0.25 * (erf((u + L / 2) / s) - erf((u - L / 2) / s)) * (erf((v + w / 2) / s) - erf((v - w / 2) / s))
-        keep *= 1.0 - ck
-    return 1.0 - keep
+        dx = (xs - c[0]).astype(np.float32)
+        dy = (ys - c[1]).astype(np.float32)
+        u = (dx * f(a[0]) + dy * f(a[1])) * s
+        v = (dy * f(a[0]) - dx * f(a[1])) * s
+        hl, hw = f(0.5 * L) * s, f(0.5 * w) * s
+        ck = (erf(u + hl) - erf(u - hl)) * (erf(v + hw) - erf(v - hw))
+        keep *= f(1.0) - f(0.25) * ck
+    return f(1.0) - keep
 
 
 def render_coverage(bars: Bars, x0: int, y0: int, w: int, h: int, sigma_px: float, subsamples: int | None = None) -> NDArray[np.float32]:
@@ -120,7 +122,7 @@ def render_coverage(bars: Bars, x0: int, y0: int, w: int, h: int, sigma_px: floa
     ``subsamples`` samples per pixel side (default: 3 for small patches, fewer for large).
     """
     if subsamples is None:
-        subsamples = 3 if w * h <= 48 * 48 else (2 if w * h <= 128 * 128 else 1)
+        subsamples = 3 if w * h <= 32 * 32 else (2 if w * h <= 128 * 128 else 1)
     n = subsamples
     off = (np.arange(n) + 0.5) / n - 0.5
     xs = (x0 + np.arange(w))[None, :, None, None] + off[None, None, None, :]
