@@ -54,7 +54,7 @@ class Camera:
     --------
     >>> cam = Camera.from_hfov(51.0, 1024, 768)
     >>> lam, dl = cam.pixel_to_los([cam.cx], [cam.cy])
-    >>> float(lam[0]), float(dl[0])
+    >>> abs(float(lam[0])), abs(float(dl[0]))
     (0.0, 0.0)
     >>> round(math.degrees(cam.pixel_to_los([-0.5], [cam.cy])[0][0]), 9)
     -25.5
