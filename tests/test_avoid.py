@@ -295,3 +295,31 @@ def test_command_row():
     row = command_row(1, 0.1, cmd)
     assert list(row)[:3] == ["frame", "time_s", "heading_cmd_deg"]
     assert row["active"] == 1 and row["gamma_deg"] == pytest.approx(30.0)
+
+
+def test_coasting_and_tentative_tracks_not_acted_on():
+    coast = Track(1, np.array([511.5, 383.5]), 0.0, 0.0, 0.0, 0.0, np.zeros(2), "coasting")
+    tent = Track(2, np.array([511.5, 383.5]), 0.0, 0.0, 0.0, 0.0, np.zeros(2), "tentative")
+    al = [warn(1), warn(2)]
+    assert select_threat([coast, tent], al, act_on="warning") is None
+    assert select_threat([coast, tent], al, act_on="warning", coasting=True)[0].track_id == 1
+    av = Avoider(AvoidConfig(), CAM)
+    run_frames(av, 10, 0.1, lambda k: [track(-3.0)], lambda k: [warn()])
+    h = av.heading_cmd
+    cmds = run_frames(av, 10, 0.1, lambda k: [coast], lambda k: [warn(1)], t0=1.0)
+    assert av.heading_cmd == h and "holding" in cmds[-1].reason  # held, not integrated
+    c = av.step(2.0, [track(-3.0)], [warn()])
+    assert c.active and "turn right" in c.reason and av.heading_cmd > h  # resumes
+
+
+def test_sense_memory_keeps_the_turn_direction():
+    cfg = AvoidConfig(hold_s=0.5, return_rate_dps=30.0, sense_memory_s=10.0)
+    av = Avoider(cfg, CAM)
+    run_frames(av, 5, 0.1, lambda k: [track(-4.0)], lambda k: [warn()])  # left target -> right turn
+    cmds = run_frames(av, 40, 0.1, lambda k: [], lambda k: [], t0=0.5)
+    assert not cmds[-1].active  # back on course, idle
+    c = run_frames(av, 5, 0.1, lambda k: [track(+4.0)], lambda k: [warn()], t0=5.0)  # seen again, other side
+    assert c[-1].heading_cmd_deg > 0  # still right: no reversal within the memory
+    run_frames(av, 40, 0.1, lambda k: [], lambda k: [], t0=5.5)
+    c = run_frames(av, 5, 0.1, lambda k: [track(+4.0)], lambda k: [warn()], t0=30.0)  # a new encounter
+    assert c[-1].heading_cmd_deg < 0

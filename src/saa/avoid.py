@@ -140,6 +140,11 @@ class AvoidConfig:
         Half-width of the "dead ahead" band around ``lambda_d`` (turn right there).
     act_on : str
         Lowest alert level acted on: 'warning' or 'advisory'.
+    act_on_coasting : bool
+        Also act on alerts of coasting tracks (no detection this frame). Off by
+        default: a coasting track brings no new bearing, and tracks born of
+        clutter while the image sweeps during a turn mostly coast; the conflict
+        is then "clear" and held, and resumes when the track is seen again.
     hold_s : float
         Time clear of conflict before returning to course.
     return_rate_dps : float
@@ -158,6 +163,10 @@ class AvoidConfig:
         a target that left the field of view is still there until it has passed.
     ttc_trust_s : float
         Predicted times to collision longer than this are ignored for the hold.
+    sense_memory_s : float
+        A conflict that starts within this time of the end of the previous one
+        keeps its turn and vertical senses (the same encounter, seen again after
+        the track was lost): no reversal towards the intruder on a false track.
     """
 
     phi_max_deg: float = 30.0
@@ -168,6 +177,7 @@ class AvoidConfig:
     heading_max_deg: float = 75.0
     dead_ahead_deg: float = 1.0
     act_on: str = "warning"
+    act_on_coasting: bool = False
     hold_s: float = 8.0
     return_rate_dps: float = 4.0
     climb_rate_mps: float = 4.0
@@ -175,6 +185,7 @@ class AvoidConfig:
     climb_when_level: bool = True
     max_dt_s: float = 0.5
     hold_past_ttc_s: float = 3.0
+    sense_memory_s: float = 20.0
     ttc_trust_s: float = 60.0
 
     def __post_init__(self) -> None:
@@ -186,6 +197,7 @@ class AvoidConfig:
         check_range("avoid.heading_max_deg", self.heading_max_deg, 0, 180, lo_open=True)
         check_range("avoid.dead_ahead_deg", self.dead_ahead_deg, 0, 90)
         check_choice("avoid.act_on", self.act_on, ("warning", "advisory"))
+        check_choice("avoid.act_on_coasting", self.act_on_coasting, (True, False))
         check_range("avoid.hold_s", self.hold_s, 0, None)
         check_range("avoid.return_rate_dps", self.return_rate_dps, 0, 360, lo_open=True)
         check_range("avoid.climb_rate_mps", self.climb_rate_mps, 0, 50)
@@ -194,6 +206,7 @@ class AvoidConfig:
         check_range("avoid.max_dt_s", self.max_dt_s, 0, None, lo_open=True)
         check_range("avoid.hold_past_ttc_s", self.hold_past_ttc_s, 0, None)
         check_range("avoid.ttc_trust_s", self.ttc_trust_s, 0, None)
+        check_range("avoid.sense_memory_s", self.sense_memory_s, 0, None)
 
 
 # --------------------------------------------------------------------------- pure functions
@@ -360,17 +373,21 @@ def waypoint_ne(
 
 
 def select_threat(
-    tracks: Sequence[Track], alerts: Sequence[Alert], *, act_on: str
+    tracks: Sequence[Track], alerts: Sequence[Alert], *, act_on: str, coasting: bool = False
 ) -> tuple[Track, Alert] | None:
     """The track to avoid: the highest alert level at or above ``act_on``, then the
-    shortest time to collision (NaN counts as infinite), then the smallest |bearing|."""
+    shortest time to collision (NaN counts as infinite), then the smallest |bearing|.
+
+    Tracks that are tentative, or coasting unless ``coasting``, are not acted on.
+    """
     floor = _LEVEL_RANK[act_on]
+    ok_status = ("confirmed", "coasting") if coasting else ("confirmed",)
     by_id = {t.track_id: t for t in tracks}
     best: tuple[tuple[float, float, float], Track, Alert] | None = None
     for a in alerts:
         rank = _LEVEL_RANK.get(a.level, 0)
         t = by_id.get(a.track_id)
-        if rank < floor or t is None or not math.isfinite(t.bearing):
+        if rank < floor or t is None or t.status not in ok_status or not math.isfinite(t.bearing):
             continue
         ttc = a.ttc_s if math.isfinite(a.ttc_s) else math.inf
         key = (-rank, ttc, abs(t.bearing))
@@ -419,22 +436,27 @@ class Avoider:
         self._last_t: float | None = None
         self._clear_since: float | None = None
         self._pass_time: float = -math.inf  # predicted time the threat has passed
+        self._idle_since: float = -math.inf  # end of the last conflict
+        self._last_senses = (0, 0)
 
     def step(self, time_s: float, tracks: Sequence[Track], alerts: Sequence[Alert]) -> Command:
         """One frame: update the conflict state and return the command."""
         cfg = self.cfg
         dt = 0.0 if self._last_t is None else min(max(time_s - self._last_t, 0.0), cfg.max_dt_s)
         self._last_t = time_s
-        threat = select_threat(tracks, alerts, act_on=cfg.act_on)
+        threat = select_threat(tracks, alerts, act_on=cfg.act_on, coasting=cfg.act_on_coasting)
         gamma = 0.0
         if threat is not None:
             trk, alert = threat
             if self.turn_sense == 0:  # a new conflict: choose and latch the senses
-                self.turn_sense = turn_sense(trk.bearing, lambda_d=self._lambda_d, dead_ahead=self._dead)
-                self.vert_sense = (
-                    vertical_sense(trk.elevation, threshold=self._vthr, climb_when_level=cfg.climb_when_level)
-                    if cfg.climb_rate_mps > 0 else 0
-                )
+                if self._last_senses[0] and time_s - self._idle_since <= cfg.sense_memory_s:
+                    self.turn_sense, self.vert_sense = self._last_senses
+                else:
+                    self.turn_sense = turn_sense(trk.bearing, lambda_d=self._lambda_d, dead_ahead=self._dead)
+                    self.vert_sense = (
+                        vertical_sense(trk.elevation, threshold=self._vthr, climb_when_level=cfg.climb_when_level)
+                        if cfg.climb_rate_mps > 0 else 0
+                    )
             self.phase = "avoiding"
             self.track_id = trk.track_id
             self._clear_since = None
@@ -470,6 +492,8 @@ class Avoider:
             self.heading_cmd = approach(self.heading_cmd, 0.0, self._ret_rate * dt)
             if self.heading_cmd == 0.0:
                 self.phase = "idle"
+                self._idle_since = time_s
+                self._last_senses = (self.turn_sense, self.vert_sense)
                 self.turn_sense = self.vert_sense = 0
                 self.track_id = -1
                 self._clear_since = None
