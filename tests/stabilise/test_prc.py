@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from saa.frame import Frame
-from saa.stabilise.prc import PRCEstimator, correlate_shift, detrend, projections, raised_cosine
+from saa.stabilise.prc import (PRCEstimator, correlate_shift, correlate_shifts, detrend, projections,
+                               raised_cosine, ref_spectrum)
 
 from _stab_helpers import render
 
@@ -50,7 +51,7 @@ def test_known_subpixel_shift_recovered(rng, s):
     x = band_limited(rng, n)
     ref, cur = detrend(x, 20.0), detrend(fourier_shift(x, s), 20.0)
     w = raised_cosine(n)
-    est, ncc = correlate_shift(ref * w, cur, w, max_shift_px=32)
+    est, ncc = correlate_shift(ref * w, cur, max_shift_px=32)
     assert abs(est - s) < 0.01
     assert ncc > 0.95
 
@@ -60,8 +61,8 @@ def test_second_pass_removes_window_bias(rng):
     x = band_limited(rng, n)
     w = raised_cosine(n)
     ref, cur = detrend(x, 20.0) * w, detrend(fourier_shift(x, s), 20.0)
-    one, _ = correlate_shift(ref, cur, w, max_shift_px=32, passes=1)
-    two, _ = correlate_shift(ref, cur, w, max_shift_px=32, passes=2)
+    one, _ = correlate_shift(ref, cur, max_shift_px=32, passes=1)
+    two, _ = correlate_shift(ref, cur, max_shift_px=32, passes=2)
     assert abs(two - s) < abs(one - s)
     assert abs(two - s) < 0.01
 
@@ -70,8 +71,24 @@ def test_shift_outside_search_range_is_nan(rng):
     n = 256
     x = band_limited(rng, n)
     w = raised_cosine(n)
-    est, ncc = correlate_shift(detrend(x, 10) * w, detrend(fourier_shift(x, 20.0), 10), w, max_shift_px=5)
+    est, ncc = correlate_shift(detrend(x, 10) * w, detrend(fourier_shift(x, 20.0), 10), max_shift_px=5)
     assert math.isnan(est) and ncc == 0.0
+
+
+def test_batched_correlation_equals_one_by_one(rng):
+    n = 300
+    xs = np.stack([band_limited(rng, n) for _ in range(4)])
+    shifts = np.array([-3.2, 0.4, 1.1, 7.9])
+    w = raised_cosine(n)
+    ref = detrend(xs, 15.0) * w
+    cur = detrend(np.stack([fourier_shift(x, s) for x, s in zip(xs, shifts)]), 15.0)
+    sh, q = correlate_shifts(ref_spectrum(ref, 32), cur, max_shift_px=32, s0=np.zeros(4))
+    for i in range(4):
+        one, qi = correlate_shift(ref[i], cur[i], max_shift_px=32)
+        assert sh[i] == pytest.approx(one, abs=1e-9) and q[i] == pytest.approx(qi, abs=1e-9)
+    np.testing.assert_allclose(sh, shifts, atol=0.02)
+    np.testing.assert_allclose(raised_cosine(n, np.array([0.0, 2.5]))[1], raised_cosine(n, 2.5))
+    np.testing.assert_allclose(detrend(xs, 15.0)[2], detrend(xs[2], 15.0))
 
 
 def test_projections_are_strip_means():
@@ -106,3 +123,18 @@ def test_image_rotation_recovered(texture):
     est0 = PRCEstimator(cam_c, rotation=False)
     est0.set_reference(Frame(0, 0.0, render(texture, 0, 0, 0, seed=1)))
     assert est0.measure(Frame(1, 0.1, render(texture, 0.8, -0.5, th, seed=2))).theta == 0.0
+
+
+def test_strip_normal_equations_match_lstsq(rng):
+    from saa.stabilise.prc import solve_strips
+    xk, yk = np.array([100.0, 300.0, 500.0]), np.array([80.0, 240.0, 400.0])
+    c = (300.0, 240.0)
+    dy = 0.7 + 0.002 * (xk - c[0]) + rng.normal(0, 0.05, 3)
+    dx = -1.2 - 0.002 * (yk - c[1]) + rng.normal(0, 0.05, 3)
+    wy, wx = rng.uniform(0.2, 1, 3), rng.uniform(0.2, 1, 3)
+    A = np.zeros((6, 3))
+    A[:3, 1], A[:3, 2] = 1.0, xk - c[0]
+    A[3:, 0], A[3:, 2] = 1.0, -(yk - c[1])
+    sw = np.sqrt(np.concatenate([wy, wx]))
+    ref, *_ = np.linalg.lstsq(A * sw[:, None], np.concatenate([dy, dx]) * sw, rcond=None)
+    np.testing.assert_allclose(solve_strips(dy, wy, xk, dx, wx, yk, c, True), ref, atol=1e-12)

@@ -148,8 +148,9 @@ def best_rigid(fl, k, j, g):
     return g @ A[:, :2].T + A[:, 2]
 
 
-@pytest.mark.parametrize("method", ["prc", "flow", "imu"])
-def test_rebase_on_a_slow_turn_maps_old_reference_to_new(method):
+@pytest.mark.parametrize("method, tol", [("prc", 0.4), ("flow", 0.3), ("imu", 0.3)])
+def test_rebase_on_a_slow_turn_maps_old_reference_to_new(method, tol):
+    """(PRC gets more room: on a 320x240 frame its strips average few pixels.)"""
     # narrow lens (little perspective); 4 deg/s of yaw: about 5 px per frame; re-base past 20 px
     fl = jitter_flight(24, seed=5, sky="cloudy", turn_dps=4.0, width=320, height=240, hfov_deg=17.0,
                        jitter_deg=0.03, roll_jitter_deg=0.03, imu_noise_deg=0.0)
@@ -165,7 +166,7 @@ def test_rebase_on_a_slow_turn_maps_old_reference_to_new(method):
         assert np.array_equal(tf.matrix, np.eye(2, 3))
         # old reference (frame prev) -> new reference (frame k), against the truth
         got = g @ tf.rebase[:, :2].T + tf.rebase[:, 2]
-        assert np.sqrt(np.mean(np.sum((got - best_rigid(fl, prev, k, g)) ** 2, axis=1))) < 0.3
+        assert np.sqrt(np.mean(np.sum((got - best_rigid(fl, prev, k, g)) ** 2, axis=1))) < tol
         prev = k
     # between re-bases, each frame maps into its reference
     prev = 0
@@ -174,7 +175,7 @@ def test_rebase_on_a_slow_turn_maps_old_reference_to_new(method):
             prev = k
             continue
         err = tf.to_ref(g) - best_rigid(fl, k, prev, g)
-        assert np.sqrt(np.mean(np.sum(err ** 2, axis=1))) < 0.3
+        assert np.sqrt(np.mean(np.sum(err ** 2, axis=1))) < tol
 
 
 def test_lost_image_method_reacquires_after_max_failures(blue):

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Iterator
+from typing import Any, Callable
 
 import cv2
 import numpy as np
@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 
 from ..camera import Camera
 from ..frame import Attitude, Frame
+from ..stabilise.imu import cam_from_ned, homography_between
 from . import BenchRow, time_ms
 
 
@@ -47,11 +48,6 @@ def cloud_sky(height: int, width: int, rng: np.random.Generator, *, coverage: fl
     return (sky + cloud_dn * dens).astype(np.float32)
 
 
-def cam_from_ned(att: Attitude) -> NDArray[np.float64]:
-    from ..stabilise.imu import cam_from_ned as _c
-    return _c(att)
-
-
 @dataclass
 class JitterFlight:
     """A jittered sky flight: frames, true and measured attitudes."""
@@ -64,7 +60,6 @@ class JitterFlight:
 
     def true_raw_to_frame(self, k: int, j: int) -> NDArray[np.float64]:
         """Homography raw frame ``k`` pixels -> frame ``j`` pixels."""
-        from ..stabilise.imu import homography_between
         return homography_between(self.camera, self.true_att[k], self.true_att[j])
 
 
@@ -160,6 +155,186 @@ def run(quick: bool) -> list[BenchRow]:
     return rows
 
 
-def frames_iter(fl: JitterFlight) -> Iterator[Frame]:
-    """The flight's frames (convenience)."""
-    return iter(fl.frames)
+# ---------------------------------------------------------------------- residual study
+@dataclass
+class TruthSequence:
+    """Frames with the true image motion between any two of them.
+
+    ``true_h(k, j)`` is the 3x3 homography taking raw frame ``k`` pixels to raw
+    frame ``j`` pixels for the sky background.
+    """
+
+    label: str
+    camera: Camera
+    frames: list[Frame]
+    true_h: Callable[[int, int], NDArray[np.float64]]
+    note: str = ""
+
+
+def sim_sequence(sky: str, n_frames: int, seed: int, *, imu_noise_deg: float | None = None,
+                 imu_bias_deg: float = 0.1, **overrides: Any) -> TruthSequence:
+    """A sky-only flight of :mod:`saa.sim` with its true background motion.
+
+    The truth is the simulator's own sky warp: raw frame ``k`` to frame ``j`` is
+    ``K R_cn,j Rz(drift (t_j - t_k)) R_nc,k K^-1`` (camera rotation plus the slow
+    cloud drift the simulator applies). ``imu_noise_deg`` replaces the
+    simulator's IMU record by the true attitude plus this white noise and a
+    constant bias (seeded), to model a better IMU on the same frames.
+    """
+    from ..sim import Simulator, make_scenario
+
+    fps = 15.0
+    scn = make_scenario("no-intruder", clouds=0.5 if sky == "cloudy" else 0.0,
+                        duration_s=(n_frames - 0.5) / fps, fps=fps, **overrides)
+    sim = Simulator(scn, seed=seed)
+    frames: list[Frame] = []
+    R: list[NDArray[np.float64]] = []
+    regen0 = sim.sky.regenerations
+    for frame, _ in sim.frames():
+        frames.append(frame)
+        R.append(sim.R_ned_from_cam.copy())
+    if sim.sky.regenerations != regen0:
+        raise RuntimeError("the simulated sky was rebuilt during the flight: no continuous truth")
+    t = np.array([f.time_s for f in frames])
+    K, Kinv, drift = sim.camera.K, np.linalg.inv(sim.camera.K), sim.sky.drift
+    from ..geometry import rot_z
+
+    def true_h(k: int, j: int) -> NDArray[np.float64]:
+        return K @ R[j].T @ rot_z(drift * (t[j] - t[k])) @ R[k] @ Kinv
+
+    note = f"saa.sim no-intruder, clouds {scn.clouds:g}, jitter {scn.jitter_px:g} px RMS"
+    if imu_noise_deg is not None:
+        rng = np.random.default_rng(seed + 7919)
+        bias = math.radians(imu_bias_deg) * rng.standard_normal(3)
+        out = []
+        for f, row in zip(frames, sim.state_rows):
+            e = math.radians(imu_noise_deg) * rng.standard_normal(3) + bias
+            out.append(Frame(f.index, f.time_s, f.image,
+                             Attitude(row[5] + e[0], row[6] + e[1], row[7] + e[2]), f.name))
+        frames = out
+        note += f", IMU noise {imu_noise_deg:g} deg"
+    else:
+        note += f", IMU noise {scn.imu_noise_deg:g} deg (simulator)"
+    return TruthSequence(sky, sim.camera, frames, true_h, note)
+
+
+def builtin_sequence(sky: str, n_frames: int, seed: int, **kw: Any) -> TruthSequence:
+    """The same from :func:`jitter_flight` (no simulator needed)."""
+    fl = jitter_flight(n_frames, seed=seed, sky=sky, **kw)
+    return TruthSequence(sky, fl.camera, fl.frames, fl.true_raw_to_frame, "built-in jitter_flight")
+
+
+def residuals(seq: TruthSequence, cfg: Any) -> dict[str, Any]:
+    """Residual image motion of one stabiliser on one sequence.
+
+    For frame ``k`` with reference ``r`` (the frame of the last re-base), the
+    error at grid point ``p`` is ``e_k(p) = M_k p - H_true(k -> r) p``. Reported
+    (pixels, RMS over an 8x8 grid and the frames after each reference):
+
+    - ``rms``: after removing, per reference, the mean error field (a constant
+      offset of the whole stabilised sequence is no motion; it comes from the
+      noise of the reference attitude for the IMU);
+    - ``abs``: without removing it;
+    - ``floor``: ``rms`` of the best rigid (2x3) fit of the true homography,
+      the limit of any affine correction (perspective of a wide lens).
+    """
+    from collections import Counter
+
+    from ..stabilise import Stabiliser
+    from ..stabilise.base import grid_points, rigid_raw_to_ref
+    from ..stabilise.flow import solve_rigid
+    from ..stabilise.imu import apply_homography
+    from ..types import Transform
+
+    cam = seq.camera
+    g = grid_points(cam.width, cam.height, 8)
+    c = (cam.cx, cam.cy)
+    st = Stabiliser(cfg, cam)
+    epochs: list[list[NDArray[np.float64]]] = []
+    floor: list[list[NDArray[np.float64]]] = []
+    methods: Counter[str] = Counter()
+    ok = n = 0
+    ref = 0
+    import time as _time
+    t_total = 0.0
+    for k, f in enumerate(seq.frames):
+        t0 = _time.perf_counter()
+        _, tf = st.step(f)
+        t_total += _time.perf_counter() - t0
+        if k == 0 or tf.rebase is not None:
+            ref = k
+            epochs.append([])
+            floor.append([])
+            continue
+        n += 1
+        ok += int(tf.ok)
+        methods[tf.method if tf.ok else "failed"] += 1
+        q = apply_homography(seq.true_h(k, ref), g)
+        epochs[-1].append(tf.to_ref(g) - q)
+        best = Transform(rigid_raw_to_ref(*solve_rigid(q, g, c), c))
+        floor[-1].append(best.to_ref(g) - q)
+    def demean(ep: list[list[NDArray[np.float64]]]) -> NDArray[np.float64]:
+        es = [np.array(e) for e in ep if e]
+        return np.concatenate([e - e.mean(axis=0, keepdims=True) for e in es]) if es else np.zeros((0, len(g), 2))
+
+    errs = [np.array(e) for e in epochs if e]
+    allerr = np.concatenate(errs) if errs else np.zeros((0, len(g), 2))
+    demeaned = demean(epochs)
+
+    def rms(E: NDArray[np.float64]) -> float:
+        return float(np.sqrt(np.mean(np.sum(E ** 2, axis=-1)))) if E.size else float("nan")
+
+    return {"rms_px": rms(demeaned), "abs_px": rms(allerr), "floor_px": rms(demean(floor)),
+            "ok_frac": ok / max(n, 1), "rebases": st.n_rebases, "methods": dict(methods),
+            "ms_per_frame": 1e3 * t_total / max(len(seq.frames), 1)}
+
+
+#: (method, goal px) rows of the study; goals from the issue.
+STUDY_METHODS = (("none", None), ("prc", 0.3), ("flow", 0.3), ("imu", 0.5), ("auto", None))
+
+
+def residual_study(n_frames: int = 90, seed: int = 0, *, source: str = "sim") -> list[dict[str, Any]]:
+    """The proof table: residual motion per method on cloudy and blue sky (see :func:`residuals`)."""
+    from ..stabilise import StabiliseConfig
+
+    make = sim_sequence if source == "sim" else builtin_sequence
+    rows: list[dict[str, Any]] = []
+    for sky in ("cloudy", "blue"):
+        seqs = [("", make(sky, n_frames, seed))]
+        if source == "sim":  # the same frames with a navigation-grade (FOG) IMU record
+            seqs.append(("imu 0.005deg", sim_sequence(sky, n_frames, seed, imu_noise_deg=0.005)))
+        for tag, seq in seqs:
+            for method, goal in STUDY_METHODS:
+                if tag and method not in ("imu", "auto"):
+                    continue
+                r = residuals(seq, StabiliseConfig(method=method))
+                g = goal if sky == "cloudy" or method == "imu" else None
+                if sky == "blue" and method == "auto":
+                    g = 0.5
+                if sky == "blue" and method in ("prc", "flow"):
+                    passed = r["ok_frac"] == 0.0  # must say it cannot
+                    goal_txt = "reports failure"
+                else:
+                    passed = None if g is None else bool(r["rms_px"] < g)
+                    goal_txt = "" if g is None else f"< {g:g} px"
+                if sky == "blue" and method == "auto":
+                    imu_share = r["methods"].get("imu", 0) / max(1, sum(r["methods"].values()))
+                    passed = bool(passed and imu_share == 1.0)
+                    goal_txt += ", chooses imu"
+                rows.append({"sky": sky, "method": method + (f" ({tag})" if tag else ""), "goal": goal_txt,
+                             "passed": passed, "note": seq.note, **r})
+    return rows
+
+
+def format_residual_table(rows: list[dict[str, Any]]) -> str:
+    """The study as a fixed-width table."""
+    head = (f"{'sky':<7} {'method':<20} {'rms px':>7} {'abs px':>7} {'floor':>6} {'ok':>5} {'rebase':>6} "
+            f"{'ms':>6}  {'chosen':<22} {'goal':<24} pass")
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        chosen = ", ".join(f"{k} {v}" for k, v in sorted(r["methods"].items(), key=lambda kv: -kv[1]))
+        p = "" if r["passed"] is None else ("yes" if r["passed"] else "NO")
+        lines.append(f"{r['sky']:<7} {r['method']:<20} {r['rms_px']:7.3f} {r['abs_px']:7.3f} {r['floor_px']:6.3f} "
+                     f"{r['ok_frac']:5.2f} {r['rebases']:6d} {r['ms_per_frame']:6.2f}  {chosen:<22} "
+                     f"{r['goal']:<24} {p}")
+    return "\n".join(lines)

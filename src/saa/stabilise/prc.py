@@ -8,7 +8,7 @@ is the peak of the cross-correlation of their projections.
 Per signal (length N, pixel k)::
 
     p(k)   = mean over the strip of I(k, .)                  projection
-    q(k)   = p(k) - (G_sigma * p)(k)                          detrend (high-pass)
+    q(k)   = p(k) - (S_sigma * p)(k)                          detrend (high-pass, see detrend)
     w(k)   = 1/2 (1 - cos(2 pi (k + 1/2) / N))                raised-cosine (Hann) window
     c(tau) = sum_k w(k) q_ref(k) * w(k - s) q_cur(k + tau)    cross-correlation
     s_hat  = argmax_tau c(tau)                                sub-pixel, see below
@@ -17,10 +17,10 @@ Per signal (length N, pixel k)::
 the current signal with the window moved by the previous estimate ``s`` makes
 the windowed current signal an exact shifted copy of the windowed reference,
 so the peak is not pulled toward zero by the window (two passes). The peak is
-found on the integer lags, then refined by Newton's method on the band-limited
-interpolant ``c(tau) = (1/n) sum_f X_f exp(2 pi i f tau / n)`` of the zero-padded
-FFT cross-spectrum ``X = conj(FFT w q_ref) FFT(w_s q_cur)``, whose maximum lies
-exactly at ``s`` for a band-limited shift (no parabola bias).
+found on the integer lags, then refined from the phase of the zero-padded FFT
+cross-spectrum ``X = conj(FFT w q_ref) FFT(w_s q_cur)``: for a shifted copy
+``X_f = |X_f| exp(-i w_f s)``, so ``s`` is the slope of a weighted least-squares
+line through the phase (exact for a band-limited shift, no parabola bias).
 
 Rotation (the modification the chapter cites, ref. [46]): the frame is cut into
 ``n`` vertical strips, each giving a row projection and hence a vertical shift
@@ -53,11 +53,16 @@ from ..frame import Frame
 from .base import Estimator, Motion, texture_snr
 
 
-def raised_cosine(n: int, shift: float = 0.0) -> NDArray[np.float64]:
+_TRIG: dict[int, tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]] = {}
+
+
+def raised_cosine(n: int, shift: float | NDArray[np.float64] = 0.0) -> NDArray[np.float64]:
     """Hann window of length ``n`` moved by ``shift`` samples (zero outside).
 
     ``w(k) = 1/2 (1 - cos(2 pi (k - shift + 1/2) / n))`` for
-    ``0 <= k - shift + 1/2 <= n``, else 0.
+    ``0 <= k - shift + 1/2 <= n``, else 0. An array of ``K`` shifts gives ``(K, n)``.
+    (Computed as ``1/2 (1 - cos a_k cos b - sin a_k sin b)`` from cached tables of
+    ``a_k = 2 pi (k + 1/2) / n``, ``b = 2 pi shift / n``.)
 
     Examples
     --------
@@ -65,129 +70,165 @@ def raised_cosine(n: int, shift: float = 0.0) -> NDArray[np.float64]:
     >>> np.round(w, 4)
     array([0.1464, 0.8536, 0.8536, 0.1464])
     """
-    k = np.arange(n, dtype=np.float64) - shift + 0.5
-    w = 0.5 * (1.0 - np.cos(2.0 * np.pi * k / n))
+    if n not in _TRIG:
+        a = 2.0 * np.pi * (np.arange(n, dtype=np.float64) + 0.5) / n
+        _TRIG[n] = (np.cos(a), np.sin(a), np.arange(n, dtype=np.float64) + 0.5)
+    ca, sa, kk = _TRIG[n]
+    sh = np.asarray(shift, dtype=np.float64)
+    b = (2.0 * np.pi / n) * sh[..., None]
+    w = 0.5 * (1.0 - (ca * np.cos(b) + sa * np.sin(b)))
+    k = kk - sh[..., None]
     w[(k < 0) | (k > n)] = 0.0
     return w
 
 
 def detrend(p: NDArray[np.floating], sigma_px: float) -> NDArray[np.float64]:
-    """High-pass a projection: remove its least-squares line ``l``, then ``q = (p - l) - G_sigma * (p - l)``.
+    """High-pass projections: remove the least-squares line ``l``, then ``q = (p - l) - S * (p - l)``.
 
-    Removes the mean, sky gradients and vignetting, which would otherwise leave
-    fixed patterns (not moving with the scene) that pull the correlation peak
-    toward zero shift. The line goes first so that the reflecting ends of the
-    Gaussian leave no bumps.
+    ``S`` is a box filter of odd width ``b`` applied twice (a triangle, the same
+    variance as a Gaussian of ``sigma_px``: ``b = round(sqrt(6 sigma^2 + 1))``),
+    with reflecting ends; O(N) whatever the width. Removes the mean, sky
+    gradients and vignetting, which would otherwise leave fixed patterns (not
+    moving with the scene) that pull the correlation peak toward zero shift. The
+    line goes first so that the reflecting ends leave no bumps. ``p`` is ``(N,)``
+    or ``(K, N)`` (each row on its own).
     """
     p = np.asarray(p, dtype=np.float64)
-    n = len(p)
+    one = p.ndim == 1
+    P = np.atleast_2d(p)
+    n = P.shape[1]
     k = np.arange(n, dtype=np.float64) - 0.5 * (n - 1)
-    p = p - p.mean() - k * (float(k @ p) / float(k @ k))  # straight line first: no end effects
-    if sigma_px <= 0:
-        return p
-    sm = cv2.GaussianBlur(p.reshape(1, -1), (0, 0), sigmaX=sigma_px, sigmaY=0.0,
-                          borderType=cv2.BORDER_REFLECT).ravel()
-    return p - sm
+    P = P - P.mean(axis=1, keepdims=True) - np.outer(P @ k / float(k @ k), k)  # line first: no end effects
+    if sigma_px > 0 and n > 2:
+        b = int(round(math.sqrt(6.0 * sigma_px * sigma_px + 1.0))) | 1
+        b = min(b, 2 * (n // 2) - 1)
+        P = P - cv2.blur(cv2.blur(P, (b, 1), borderType=cv2.BORDER_REFLECT), (b, 1), borderType=cv2.BORDER_REFLECT)
+    return P[0] if one else P
 
 
-def _next_pow2(n: int) -> int:
-    return 1 << (max(1, n) - 1).bit_length()
+def _fast_len(n: int) -> int:
+    """Smallest 2^a 3^b 5^c >= n (a fast FFT length)."""
+    best = 1 << (max(1, n) - 1).bit_length()
+    p5 = 1
+    while p5 < best:
+        p35 = p5
+        while p35 < best:
+            v = p35
+            while v < n:
+                v *= 2
+            best = min(best, v)
+            p35 *= 3
+        p5 *= 5
+    return best
 
 
-def _newton_peak(X: NDArray[np.complex128], n: int, tau0: float, iters: int = 4) -> float:
-    """Refine the maximum of ``c(tau) = irfft(X)(tau)`` near ``tau0`` (band-limited)."""
-    f = np.arange(len(X), dtype=np.float64)
-    wgt = np.full(len(X), 2.0)
-    wgt[0] = 1.0
-    if n % 2 == 0:
-        wgt[-1] = 1.0
-    Xw = X * wgt
-    om = 2.0 * np.pi * f / n
-    tau = tau0
+def _phase_peak(X: NDArray[np.complex128], n: int, tau0: NDArray[np.float64], iters: int = 1) -> NDArray[np.float64]:
+    """Sub-pixel peaks of ``c(tau) = irfft(X)(tau)`` near the lags ``tau0`` (one per row of ``X``).
+
+    For a shifted copy ``X_f = |X_f| exp(-i w_f s)`` (``w_f = 2 pi f / n``), so the
+    phase left after removing ``tau`` is ``phi_f = -w_f (s - tau)``; the weighted
+    least-squares line through it (weights ``|X_f|``, bins with ``w_f <= pi / 2`` so
+    that the phase never wraps) gives ``s`` exactly for a pure shift.
+    """
+    nb = max(2, X.shape[1] // 2)
+    om = 2.0 * np.pi * np.arange(1, nb) / n
+    Xs = X[:, 1:nb]
+    w = np.abs(Xs)
+    den = (w * (om * om)).sum(axis=1)
+    tau = np.asarray(tau0, dtype=np.float64).copy()
+    ok = den > 0
     for _ in range(iters):
-        e = np.exp(1j * om * tau)
-        d1 = -np.sum((Xw * e).imag * om)      # d/dtau Re(X e^{i om tau}) = -om Im(...)
-        d2 = -np.sum((Xw * e).real * om * om)
-        if d2 >= 0:  # not a maximum: keep the last estimate
-            break
-        step = -d1 / d2
-        if abs(step) > 1.0:
-            break
-        tau += step
-        if abs(step) < 1e-6:
-            break
+        phi = np.angle(Xs * np.exp(1j * om[None, :] * tau[:, None]))
+        step = (w * om * phi).sum(axis=1) / np.where(ok, den, 1.0)
+        tau = np.where(ok, tau - step, tau)
     return tau
 
 
-def correlate_shift(ref_w: NDArray[np.float64], cur: NDArray[np.float64], window: NDArray[np.float64],
-                    *, max_shift_px: float, passes: int = 2, s0: float = 0.0,
-                    w0: NDArray[np.float64] | None = None) -> tuple[float, float]:
-    """Shift ``s`` with ``cur(k) ~ ref(k - s)`` from windowed ``ref_w = w * ref``.
+def ref_spectrum(ref_w: NDArray[np.float64], max_shift_px: float) -> tuple[NDArray[np.complex128], int, NDArray[np.float64]]:
+    """``(conj(FFT ref_w), nfft, ||ref_w||^2)`` for :func:`correlate_shifts` (once per reference).
+
+    ``ref_w`` is ``(K, N)``: K windowed, detrended reference projections.
+    """
+    ref_w = np.atleast_2d(ref_w)
+    n = ref_w.shape[1]
+    m = int(min(max_shift_px, n - 1))
+    nfft = _fast_len(n + m + 2)  # linear (not circular) correlation for |lag| <= m
+    return np.conj(np.fft.rfft(ref_w, nfft, axis=1)), nfft, np.einsum("ij,ij->i", ref_w, ref_w)
+
+
+def correlate_shifts(spectrum: tuple[NDArray[np.complex128], int, NDArray[np.float64]], cur: NDArray[np.float64],
+                     *, max_shift_px: float, s0: NDArray[np.float64] | float = 0.0, passes: int = 2,
+                     tol_px: float = 0.05) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Shifts ``s_i`` with ``cur_i(k) ~ ref_i(k - s_i)``, K signals at once.
 
     Parameters
     ----------
-    ref_w : (N,) float64
-        Detrended, windowed reference projection.
-    cur : (N,) float64
-        Detrended current projection (not windowed).
-    window : (N,) float64
-        The window that made ``ref_w`` (centred).
+    spectrum : tuple
+        :func:`ref_spectrum` of the windowed references ``w * ref_i``.
+    cur : (K, N) float64
+        Detrended current projections (not windowed).
     max_shift_px : float
         Largest shift searched (pixels).
+    s0 : float or (K,) float64
+        Starting guesses; the first pass windows ``cur_i`` with the window moved by them.
     passes : int
-        Most correlation passes; each moves the window on ``cur`` by the previous
-        estimate; they stop once the estimate moves by less than 0.05 px.
-    s0 : float
-        Starting guess of the shift (the window of the first pass is moved by it).
-    w0 : (N,) float64, optional
-        ``raised_cosine(N, s0)`` when already at hand.
+        Most passes; each moves the windows by the last estimates; they stop once
+        no estimate moved by ``tol_px`` or more.
 
     Returns
     -------
-    shift : float
-        Sub-pixel shift (pixels); NaN when no peak lies inside the search range.
-    ncc : float
-        Normalised correlation at the peak (-1..1), the quality of the match.
+    shift : (K,) float64
+        Sub-pixel shifts (pixels); NaN where no peak lies inside the search range.
+    ncc : (K,) float64
+        Normalised correlation at the peak (-1..1), the quality of each match (0 for NaN).
     """
-    n = len(ref_w)
-    nfft = _next_pow2(2 * n)
-    R = np.conj(np.fft.rfft(ref_w, nfft))
+    R, nfft, e_ref = spectrum
+    cur = np.atleast_2d(cur)
+    k, n = cur.shape
     m = int(min(max_shift_px, n - 1))
-    s = float(s0)
-    ncc = 0.0
-    for it in range(max(1, passes)):
-        if it == 0:
-            w_s = window if s == 0.0 else (w0 if w0 is not None else raised_cosine(n, s))
-        else:
-            w_s = raised_cosine(n, s)
-        s_prev = s
-        g = cur * w_s
-        X = R * np.fft.rfft(g, nfft)
-        c = np.fft.irfft(X, nfft)
-        lags = np.concatenate([c[nfft - m:], c[: m + 1]])  # tau = -m .. m
-        i = int(np.argmax(lags))
-        if i == 0 or i == len(lags) - 1:
-            return float("nan"), 0.0
-        tau0 = i - m
-        ym, y0, yp = lags[i - 1], lags[i], lags[i + 1]
+    s = np.broadcast_to(np.asarray(s0, dtype=np.float64), (k,)).copy()
+    ncc = np.zeros(k)
+    bad = np.zeros(k, bool)
+    rows = np.arange(k)
+    for _ in range(max(1, passes)):
+        g = cur * raised_cosine(n, s)
+        X = R * np.fft.rfft(g, nfft, axis=1)
+        c = np.fft.irfft(X, nfft, axis=1)
+        lags = np.concatenate([c[:, nfft - m:], c[:, : m + 1]], axis=1)  # tau = -m .. m
+        i = np.argmax(lags, axis=1)
+        bad = (i == 0) | (i == 2 * m)
+        ic = np.clip(i, 1, 2 * m - 1)
+        ym, y0, yp = lags[rows, ic - 1], lags[rows, ic], lags[rows, ic + 1]
         den = ym - 2.0 * y0 + yp
-        frac = 0.5 * (ym - yp) / den if den < 0 else 0.0
-        s = _newton_peak(X, nfft, tau0 + frac)
-        norm = math.sqrt(float(np.dot(ref_w, ref_w)) * float(np.dot(g, g)))
-        ncc = y0 / norm if norm > 0 else 0.0
-        if abs(s) > max_shift_px:
-            return float("nan"), 0.0
-        if abs(s - s_prev) < 0.05:
+        frac = np.where(den < 0, 0.5 * (ym - yp) / np.where(den < 0, den, -1.0), 0.0)
+        s_new = _phase_peak(X, nfft, (ic - m) + frac)
+        norm = np.sqrt(e_ref * np.einsum("ij,ij->i", g, g))
+        ncc = np.where(norm > 0, y0 / np.where(norm > 0, norm, 1.0), 0.0)
+        bad |= ~np.isfinite(s_new) | (np.abs(s_new) > max_shift_px)
+        moved = np.abs(s_new - s)
+        s = np.where(bad, s, s_new)
+        if not np.any(moved[~bad] >= tol_px):
             break
-    return float(s), float(ncc)
+    return np.where(bad, np.nan, s), np.where(bad, 0.0, ncc)
+
+
+def correlate_shift(ref_w: NDArray[np.float64], cur: NDArray[np.float64], *, max_shift_px: float,
+                    passes: int = 2, s0: float = 0.0, tol_px: float = 0.05) -> tuple[float, float]:
+    """One signal: shift ``s`` with ``cur(k) ~ ref(k - s)`` from the windowed ``ref_w = w * ref``.
+
+    See :func:`correlate_shifts`; returns ``(shift, ncc)`` as floats.
+    """
+    sh, q = correlate_shifts(ref_spectrum(ref_w, max_shift_px), np.asarray(cur, float)[None, :],
+                             max_shift_px=max_shift_px, s0=s0, passes=passes, tol_px=tol_px)
+    return float(sh[0]), float(q[0])
 
 
 @dataclass(frozen=True)
 class _Proj:
-    rows: list[NDArray[np.float64]]  # per vertical strip: row projection (H,)
-    cols: list[NDArray[np.float64]]  # per horizontal strip: column projection (W,)
-    xk: NDArray[np.float64]          # vertical strip centres (x)
-    yk: NDArray[np.float64]          # horizontal strip centres (y)
+    rows: NDArray[np.float64]  # (n, H): row projection of each vertical strip
+    cols: NDArray[np.float64]  # (n, W): column projection of each horizontal strip
+    xk: NDArray[np.float64]    # vertical strip centres (x)
+    yk: NDArray[np.float64]    # horizontal strip centres (y)
 
 
 def _range_mean(image: NDArray[np.uint8], axis: int, a: float, b: float) -> NDArray[np.float32]:
@@ -228,8 +269,10 @@ def projections(image: NDArray[np.uint8], *, n_strips: int = 1, detrend_sigma_px
     ox, oy = offset_xy
     xe = np.linspace(margin_px, w - margin_px, n_strips + 1)
     ye = np.linspace(margin_px, h - margin_px, n_strips + 1)
-    rows = [detrend(_range_mean(image, 1, a + ox, b + ox), detrend_sigma_px) for a, b in zip(xe[:-1], xe[1:])]
-    cols = [detrend(_range_mean(image, 0, a + oy, b + oy), detrend_sigma_px) for a, b in zip(ye[:-1], ye[1:])]
+    rows = detrend(np.stack([_range_mean(image, 1, a + ox, b + ox) for a, b in zip(xe[:-1], xe[1:])]),
+                   detrend_sigma_px)
+    cols = detrend(np.stack([_range_mean(image, 0, a + oy, b + oy) for a, b in zip(ye[:-1], ye[1:])]),
+                   detrend_sigma_px)
     xk = 0.5 * (xe[:-1] + xe[1:]) - 0.5
     yk = 0.5 * (ye[:-1] + ye[1:]) - 0.5
     return _Proj(rows, cols, xk, yk)
@@ -238,18 +281,30 @@ def projections(image: NDArray[np.uint8], *, n_strips: int = 1, detrend_sigma_px
 def solve_strips(dy: NDArray[np.float64], wy: NDArray[np.float64], xk: NDArray[np.float64],
                  dx: NDArray[np.float64], wx: NDArray[np.float64], yk: NDArray[np.float64],
                  centre: tuple[float, float], rotation: bool) -> tuple[float, float, float]:
-    """Weighted least squares of ``dy_k = ty + theta (x_k - cx)``, ``dx_k = tx - theta (y_k - cy)``."""
+    """Weighted least squares of ``dy_k = ty + theta (x_k - cx)``, ``dx_k = tx - theta (y_k - cy)``.
+
+    The 3x3 normal equations with ``a_k = x_k - cx`` and ``b_k = -(y_k - cy)``,
+    unknowns ``(tx, ty, theta)``::
+
+        [sum wx      0         sum wx b           ] [tx]      [sum wx dx              ]
+        [0           sum wy    sum wy a           ] [ty]   =  [sum wy dy              ]
+        [sum wx b    sum wy a  sum wy a^2 + wx b^2] [th]      [sum wy a dy + wx b dx  ]
+    """
     cx, cy = centre
+    Wy, Wx = float(wy.sum()), float(wx.sum())
     if not rotation:
-        return (float(np.sum(wx * dx) / np.sum(wx)), float(np.sum(wy * dy) / np.sum(wy)), 0.0)
-    A = np.zeros((len(dy) + len(dx), 3))
-    b = np.concatenate([dy, dx])
-    A[: len(dy), 1] = 1.0
-    A[: len(dy), 2] = xk - cx
-    A[len(dy):, 0] = 1.0
-    A[len(dy):, 2] = -(yk - cy)
-    sw = np.sqrt(np.concatenate([wy, wx]))
-    sol, *_ = np.linalg.lstsq(A * sw[:, None], b * sw, rcond=None)
+        return float(wx @ dx) / Wx, float(wy @ dy) / Wy, 0.0
+    a = xk - cx
+    b = -(yk - cy)
+    # unknowns (tx, ty, theta); rows: dy = ty + theta a, dx = tx + theta b
+    N = np.array([[Wx, 0.0, float(wx @ b)],
+                  [0.0, Wy, float(wy @ a)],
+                  [float(wx @ b), float(wy @ a), float(wy @ (a * a)) + float(wx @ (b * b))]])
+    r = np.array([float(wx @ dx), float(wy @ dy), float(wy @ (a * dy)) + float(wx @ (b * dx))])
+    try:
+        sol = np.linalg.solve(N, r)
+    except np.linalg.LinAlgError:
+        return float(wx @ dx) / Wx, float(wy @ dy) / Wy, 0.0
     return float(sol[0]), float(sol[1]), float(sol[2])
 
 
@@ -288,15 +343,19 @@ class PRCEstimator(Estimator):
 
     Each frame starts from the previous frame's estimate (the strips and the
     correlation windows are moved by it) and is measured again from its own
-    estimate when that differs by more than ``refine_px``.
+    estimate when that differs by more than ``refine_px``; a strip's window is
+    moved again when its shift differs from the window's by ``window_tol_px``
+    (a window off by 1 px biases the peak by about 0.01 px at 1024x768). The
+    first frame after a reference is measured with tight tolerances (0.3 and
+    0.05 px) since nothing is known of its motion yet.
     """
 
     name = "prc"
 
     def __init__(self, centre: tuple[float, float], *, rotation: bool = True, n_strips: int = 3,
                  max_shift_px: float = 64.0, detrend_sigma_px: float = 24.0, margin_px: float = 24.0,
-                 min_ncc: float = 0.5, min_texture_snr: float = 2.0, refine_px: float = 0.3,
-                 consistency_px: float = 0.5) -> None:
+                 min_ncc: float = 0.5, min_texture_snr: float = 2.0, refine_px: float = 2.0,
+                 consistency_px: float = 0.5, window_tol_px: float = 1.0) -> None:
         self.centre = centre
         self.rotation = rotation
         self.n_strips = max(2, n_strips) if rotation else 1
@@ -307,13 +366,14 @@ class PRCEstimator(Estimator):
         self.min_texture_snr = min_texture_snr
         self.refine_px = refine_px
         self.consistency_px = consistency_px
+        self.window_tol_px = window_tol_px
         self.reset()
 
     def reset(self) -> None:
         self._ref: _Proj | None = None
-        self._ref_w: tuple[list[NDArray[np.float64]], list[NDArray[np.float64]]] | None = None
-        self._wins: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
+        self._spec: tuple[tuple[NDArray[np.complex128], int, NDArray[np.float64]], ...] | None = None
         self._last = (0.0, 0.0)
+        self._cold = True
         self.texture = 0.0
 
     @property
@@ -329,31 +389,22 @@ class PRCEstimator(Estimator):
         p = projections(img, n_strips=self.n_strips, detrend_sigma_px=self.detrend_sigma_px,
                         margin_px=self._margin(img))
         h, w = img.shape
-        wr, wc = raised_cosine(h), raised_cosine(w)
         self._ref = p
-        self._wins = (wr, wc)
-        self._ref_w = ([r * wr for r in p.rows], [c * wc for c in p.cols])
+        self._spec = (ref_spectrum(p.rows * raised_cosine(h), self.max_shift_px),
+                      ref_spectrum(p.cols * raised_cosine(w), self.max_shift_px))
         self._last = (0.0, 0.0)
+        self._cold = True
         return True
 
-    def _once(self, image: NDArray[np.uint8], off: tuple[float, float]) -> Motion:
-        assert self._ref is not None and self._ref_w is not None and self._wins is not None
+    def _once(self, image: NDArray[np.uint8], off: tuple[float, float], tol: float) -> Motion:
+        assert self._ref is not None and self._spec is not None
         cur = projections(image, n_strips=self.n_strips, detrend_sigma_px=self.detrend_sigma_px,
                           margin_px=self._margin(image), offset_xy=off)
-        wr, wc = self._wins
-        h, w = image.shape
-        wr_s, wc_s = raised_cosine(h, off[1]), raised_cosine(w, off[0])
-        dy, qy, dx, qx = [], [], [], []
-        for rw, r in zip(self._ref_w[0], cur.rows):
-            s, q = correlate_shift(rw, r, wr, max_shift_px=self.max_shift_px, s0=off[1], w0=wr_s)
-            dy.append(s)
-            qy.append(q)
-        for cw, c in zip(self._ref_w[1], cur.cols):
-            s, q = correlate_shift(cw, c, wc, max_shift_px=self.max_shift_px, s0=off[0], w0=wc_s)
-            dx.append(s)
-            qx.append(q)
-        dy_a, dx_a = np.asarray(dy), np.asarray(dx)
-        qy_a, qx_a = np.nan_to_num(np.asarray(qy)), np.nan_to_num(np.asarray(qx))
+        dy_a, qy = correlate_shifts(self._spec[0], cur.rows, max_shift_px=self.max_shift_px, s0=off[1],
+                                    tol_px=tol)
+        dx_a, qx = correlate_shifts(self._spec[1], cur.cols, max_shift_px=self.max_shift_px, s0=off[0],
+                                    tol_px=tol)
+        qy_a, qx_a = np.nan_to_num(qy), np.nan_to_num(qx)
         good_y = np.isfinite(dy_a) & (qy_a > self.min_ncc)
         good_x = np.isfinite(dx_a) & (qx_a > self.min_ncc)
         q = np.concatenate([qy_a, qx_a])
@@ -393,12 +444,15 @@ class PRCEstimator(Estimator):
         if self._ref is None:
             return Motion()
         off = self._last
-        m = self._once(frame.image, off)
-        if m.ok and max(abs(m.tx - off[0]), abs(m.ty - off[1])) > self.refine_px:
-            m2 = self._once(frame.image, (m.tx, m.ty))
+        cold = self._cold  # first frame after the reference: no motion known yet, be thorough
+        tol, refine = (0.05, 0.3) if cold else (self.window_tol_px, self.refine_px)
+        m = self._once(frame.image, off, tol)
+        if m.ok and max(abs(m.tx - off[0]), abs(m.ty - off[1])) > refine:
+            m2 = self._once(frame.image, (m.tx, m.ty), tol)
             m = m2 if m2.ok else m
         if not m.ok and off != (0.0, 0.0):
-            m = self._once(frame.image, (0.0, 0.0))
+            m = self._once(frame.image, (0.0, 0.0), tol)
         if m.ok:
             self._last = (m.tx, m.ty)
+            self._cold = False
         return m

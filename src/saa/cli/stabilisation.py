@@ -1,0 +1,53 @@
+"""``saa stabilisation``: residual image motion after correction, per method, on known jitter.
+
+Simulated sky-only flights (``saa.sim``, or ``--source builtin`` for the
+stabilisation module's own generator) with cloudy and with blue sky; each
+stabiliser's raw -> reference transform is compared with the true background
+motion. See :func:`saa.bench.stabilise.residuals` for the definitions.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from ..errors import InputError
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser("stabilisation", help="residual motion of each stabiliser on simulated jitter",
+                       description="Residual image motion (RMS px) after stabilisation, per method, "
+                                   "on simulated cloudy and blue-sky flights with known jitter.")
+    p.add_argument("--frames", type=int, default=90, help="frames per flight (default 90, 6 s at 15 fps)")
+    p.add_argument("--seed", type=int, default=0, help="random seed")
+    p.add_argument("--source", choices=("sim", "builtin"), default="sim",
+                   help="flights from saa.sim (default) or the built-in jitter generator")
+    p.add_argument("--out", metavar="DIR", help="also write residuals.csv and residuals.json here")
+    p.set_defaults(func=run_cli)
+
+
+def run_cli(args: argparse.Namespace) -> int:
+    from ..bench.stabilise import format_residual_table, residual_study
+
+    if args.frames < 3 or args.frames > 100000:
+        raise InputError(f"--frames: must be in [3, 100000], got {args.frames}")
+    out = Path(args.out) if args.out else None
+    if out is not None and out.exists() and not out.is_dir():
+        raise InputError(f"{out}: exists and is not a folder")
+    rows = residual_study(args.frames, args.seed, source=args.source)
+    print(f"residual image motion after correction, {args.frames} frames per flight, seed {args.seed}")
+    for note in dict.fromkeys(r["note"] for r in rows):
+        print(f"  flight: {note}")
+    print(format_residual_table(rows))
+    print("rms: RMS over an 8x8 grid of |estimated raw->ref - true raw->ref| with each reference's mean "
+          "offset removed; abs: without; floor: best rigid 2x3 fit of the true motion")
+    if out is not None:
+        from ..io.atomic import write_csv, write_json
+
+        out.mkdir(parents=True, exist_ok=True)
+        keys = ["sky", "method", "rms_px", "abs_px", "floor_px", "ok_frac", "rebases", "ms_per_frame", "goal",
+                "passed", "note"]
+        write_csv(out / "residuals.csv", keys, [[r[k] for k in keys] for r in rows])
+        write_json(out / "residuals.json", {"frames": args.frames, "seed": args.seed, "source": args.source,
+                                            "rows": rows})
+    return 0 if all(r["passed"] is not False for r in rows) else 1
