@@ -152,50 +152,60 @@ class SkyCanvas:
     def _build(self, yaw_ref: float) -> None:
         scn = self.scn
         self.yaw_ref = float(yaw_ref)
-        hc, wc, fc = self.hc, self.wc, self.fc
-        xn = ((np.arange(wc, dtype=np.float32) - self.K_c[0, 2]) / fc)[None, :]
-        yn = ((np.arange(hc, dtype=np.float32) - self.K_c[1, 2]) / fc)[:, None]
+        hc, wc, fc, q = self.hc, self.wc, self.fc, self.q
+        cx, cy = self.K_c[0, 2], self.K_c[1, 2]
         dip = math.acos(EARTH_RADIUS_M / (EARTH_RADIUS_M + scn.own_alt_m))
-        el = np.arctan(-yn / np.sqrt(1.0 + xn * xn)) + np.float32(dip)  # (hc, wc) above the visible horizon
-        # noise fields on a grid q times coarser, aligned with cv2.resize's pixel centres
-        q = self.q
-        xq = ((np.arange(wc // q, dtype=np.float32) * q + (q - 1) / 2 - self.K_c[0, 2]) / fc)[None, :]
-        yq = ((np.arange(hc // q, dtype=np.float32) * q + (q - 1) / 2 - self.K_c[1, 2]) / fc)[:, None]
+        # full resolution only for the sharp horizon: el = 0 on the row v_h(u) of each column
+        xn = (np.arange(wc) - cx) / fc
+        v_h = cy + fc * math.tan(dip) * np.sqrt(1.0 + xn * xn)
+        above = np.arange(hc, dtype=np.float32)[:, None] < v_h.astype(np.float32)[None, :]
+        # smooth fields on a grid q times coarser, aligned with cv2.resize's pixel centres
+        xq = ((np.arange(wc // q, dtype=np.float32) * q + (q - 1) / 2 - cx) / fc)[None, :]
+        yq = ((np.arange(hc // q, dtype=np.float32) * q + (q - 1) / 2 - cy) / fc)[:, None]
         elq = np.arctan(-yq / np.sqrt(1.0 + xq * xq)) + np.float32(dip)
         azq = np.broadcast_to(np.arctan(xq), elq.shape).astype(np.float32)
         px = q / fc
 
         def up(a: NDArray[np.float32]) -> NDArray[np.float32]:
-            return cv2.resize(a, (wc, hc), interpolation=cv2.INTER_CUBIC)
-        e0 = math.radians(10.0)
-        lh, lz = scn.sky_horizon_grey, scn.sky_zenith_grey
-        above = el >= 0
-        sky = np.where(above, lz + (lh - lz) * np.exp(-np.maximum(el, 0) / e0),
-                       lh - 0.3 * (lh - lz) * (1 - np.exp(np.minimum(el, 0) / e0))).astype(np.float32)
-        if scn.horizon and (~above).any():
+            return cv2.resize(np.asarray(a, np.float32), (wc, hc), interpolation=cv2.INTER_CUBIC)
+
+        e0 = np.float32(math.radians(10.0))
+        lh, lz = np.float32(scn.sky_horizon_grey), np.float32(scn.sky_zenith_grey)
+        el_hi = np.maximum(elq, 0)
+        el_lo = np.minimum(elq, 0)
+        sky = up(lz + (lh - lz) * np.exp(-el_hi / e0))
+        if scn.horizon:
             X, Y, fp = self._plane(-elq, azq, max(scn.own_alt_m, 10.0), math.radians(0.05), px)
-            g = up(self.ground_noise.sample(X, Y, fp))
-            ground = scn.ground_grey * (1.0 + 0.9 * g)
-            eg = math.radians(1.0)
-            low = lh + (ground - lh) * (1 - np.exp(np.minimum(el, 0) / eg))
-            sky = np.where(above, sky, low).astype(np.float32)
+            ground = np.float32(scn.ground_grey) * (1.0 + 0.9 * self.ground_noise.sample(X, Y, fp))
+            low = lh + (ground - lh) * (1 - np.exp(el_lo / np.float32(math.radians(1.0))))
+        else:
+            low = lh - 0.3 * (lh - lz) * (1 - np.exp(el_lo / e0))
+        np.copyto(sky, up(low), where=~above)
         alpha = np.zeros((hc, wc), np.float32)
         if scn.clouds > 0 and above.any():
             X, Y, fp = self._plane(elq, azq, scn.cloud_base_m, math.radians(0.2), px)
-            n = up(self.cloud_noise.sample(X, Y, fp))
-            sel = n[above]
+            nq = self.cloud_noise.sample(X, Y, fp)
+            sel = nq[elq >= 0]
             sub = sel.ravel()[:: max(1, sel.size // 400_000)]
             sd = float(np.std(sub)) or 1.0
             t = float(np.quantile(sub, 1.0 - scn.clouds)) if scn.clouds < 1 else float(sub.min()) - sd
-            s = up(self.edge_noise.sample(X, Y, fp))
-            s = np.clip(s / (2.5 * (float(np.std(s)) or 1.0)) + 0.5, 0, 1)
-            w = sd * (0.01 + 0.8 * s**3)  # edge width: hard where s is small, soft and wispy where large
-            alpha = _smoothstep(((n - t) / w + 0.5).astype(np.float32))
-            alpha *= _smoothstep((el / math.radians(0.3)).astype(np.float32))
-            thick = np.clip((n - t) / (1.5 * sd), 0, 1)
-            lc = min(250.0, lh + 35.0)
-            cloud = lc - 55.0 * thick * (0.5 + s) + 25.0 * up(self.detail_noise.sample(X, Y, fp))
-            sky = (sky + alpha * (cloud - sky)).astype(np.float32)
+            sq = self.edge_noise.sample(X, Y, fp)
+            sq = np.clip(sq / (2.5 * (float(np.std(sq)) or 1.0)) + 0.5, 0, 1)
+            inv_w = up(1.0 / (sd * (0.01 + 0.8 * sq**3)))  # edge width: hard where s is small, soft where large
+            thick = np.clip((nq - t) / (1.5 * sd), 0, 1)
+            lc = min(250.0, float(lh) + 35.0)
+            cloud = up(lc - 55.0 * thick * (0.5 + sq) + 25.0 * self.detail_noise.sample(X, Y, fp))
+            fade = up(_smoothstep((elq / np.float32(math.radians(0.3))).astype(np.float32)))
+            n = up(nq)
+            cv2.subtract(n, t, dst=n)
+            cv2.multiply(n, inv_w, dst=n)
+            cv2.add(n, 0.5, dst=n)
+            alpha = _smoothstep(n)
+            cv2.multiply(alpha, np.clip(fade, 0, 1), dst=alpha)
+            alpha[~above] = 0.0
+            cv2.subtract(cloud, sky, dst=cloud)
+            cv2.multiply(cloud, alpha, dst=cloud)
+            cv2.add(sky, cloud, dst=sky)
         self.luminance = np.ascontiguousarray(sky, dtype=np.float32)
         self.alpha = np.ascontiguousarray(alpha, dtype=np.float32)
 
