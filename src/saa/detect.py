@@ -23,10 +23,14 @@ the posterior (HMM belief, bank best branch's belief, or Viterbi ``max_r F``):
 Coordinates are those of the filter image (stabilised reference); the
 pipeline maps them to raw frame coordinates with ``Transform.to_raw``.
 
-Default thresholds (``DEFAULT_THRESHOLDS``) come from :mod:`saa.calibrate`
-(``saa calibrate --filter NAME``): target-free synthetic sky, a Gumbel fit of
-block maxima of the statistic, one false declaration per 10 flight hours at
-15 frames/s, for 1024x768 frames and the default configs.
+Default thresholds (``DEFAULT_THRESHOLDS``) come from :mod:`saa.calibrate`,
+``saa calibrate --filter NAME --frames 3000 --seed 0``: 3000 target-free
+synthetic 1024x768 sky frames (gradient + Gaussian noise, sigma 3 grey levels),
+default bottom-hat and filter configs, a Gumbel fit of the maxima of 98 blocks
+of 30 frames, for one false declaration per 10 flight hours at 15 frames/s
+(per-block exceedance 5.6e-5). Measured (2026-12-14): hmm 4.605 (target-free
+mean 2.49, largest seen 3.81), viterbi 5.421 (4.23, 5.06), bank 4.372 (2.47,
+3.43). Real sky has heavier tails: recalibrate on target-free footage.
 """
 
 from __future__ import annotations
@@ -45,7 +49,7 @@ from .validate import check_choice, check_range
 __all__ = ["DEFAULT_THRESHOLDS", "Detector", "DetectorConfig", "find_peaks", "refine_peak"]
 
 #: Calibrated thresholds per filter (see module docstring; ``saa calibrate``).
-DEFAULT_THRESHOLDS: dict[str, float] = {"hmm": 3.0, "viterbi": 5.0, "bank": 3.0,
+DEFAULT_THRESHOLDS: dict[str, float] = {"hmm": 4.60, "viterbi": 5.42, "bank": 4.37,
                                          "local": 3.0}  # local: per tile, docs/clutter.md
 
 REFINE = ("gaussian", "parabola", "centroid", "none")
