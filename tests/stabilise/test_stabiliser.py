@@ -209,3 +209,21 @@ def test_config_from_toml_table_rejects_unknown_keys():
     with pytest.raises(ConfigError, match="stabilise.colour"):
         from_mapping(StabiliseConfig, {"colour": 1}, "stabilise")
     assert dataclasses.replace(cfg, method="none").method == "none"
+
+
+def test_auto_rejects_an_image_match_the_imu_contradicts(cloudy):
+    """A confident but false image match (a stub that jumps 10 px on one frame) is gated out."""
+    from saa.stabilise.base import Motion
+
+    st = Stabiliser(StabiliseConfig(method="auto"), cloudy.camera)
+    real = st._img.measure
+
+    def fooled(frame):
+        m = real(frame)
+        return Motion(m.tx + 10.0, m.ty, m.theta, 0.9, True) if frame.index == 5 else m
+
+    st._img.measure = fooled
+    out = [st.step(f)[1] for f in cloudy.frames]
+    assert out[5].method == "imu" and out[5].ok and st.n_gated == 1
+    assert {tf.method for tf in out[1:5] + out[6:]} == {"prc+imu"}
+    assert residual_px(cloudy, out) < 0.5

@@ -161,7 +161,8 @@ class TruthSequence:
     """Frames with the true image motion between any two of them.
 
     ``true_h(k, j)`` is the 3x3 homography taking raw frame ``k`` pixels to raw
-    frame ``j`` pixels for the sky background.
+    frame ``j`` pixels for the sky background; ``attitude_h`` the same from the
+    camera rotation alone (they differ by the simulator's cloud drift).
     """
 
     label: str
@@ -169,6 +170,7 @@ class TruthSequence:
     frames: list[Frame]
     true_h: Callable[[int, int], NDArray[np.float64]]
     note: str = ""
+    attitude_h: Callable[[int, int], NDArray[np.float64]] | None = None
 
 
 def sim_sequence(sky: str, n_frames: int, seed: int, *, imu_noise_deg: float | None = None,
@@ -202,7 +204,11 @@ def sim_sequence(sky: str, n_frames: int, seed: int, *, imu_noise_deg: float | N
     def true_h(k: int, j: int) -> NDArray[np.float64]:
         return K @ R[j].T @ rot_z(drift * (t[j] - t[k])) @ R[k] @ Kinv
 
-    note = f"saa.sim no-intruder, clouds {scn.clouds:g}, jitter {scn.jitter_px:g} px RMS"
+    def attitude_h(k: int, j: int) -> NDArray[np.float64]:
+        return K @ R[j].T @ R[k] @ Kinv
+
+    note = (f"saa.sim no-intruder, clouds {scn.clouds:g}, jitter {scn.jitter_px:g} px RMS, "
+            f"cloud drift {scn.cloud_drift_dps:g} deg/s")
     if imu_noise_deg is not None:
         rng = np.random.default_rng(seed + 7919)
         bias = math.radians(imu_bias_deg) * rng.standard_normal(3)
@@ -215,13 +221,14 @@ def sim_sequence(sky: str, n_frames: int, seed: int, *, imu_noise_deg: float | N
         note += f", IMU noise {imu_noise_deg:g} deg"
     else:
         note += f", IMU noise {scn.imu_noise_deg:g} deg (simulator)"
-    return TruthSequence(sky, sim.camera, frames, true_h, note)
+    return TruthSequence(sky, sim.camera, frames, true_h, note, attitude_h)
 
 
 def builtin_sequence(sky: str, n_frames: int, seed: int, **kw: Any) -> TruthSequence:
     """The same from :func:`jitter_flight` (no simulator needed)."""
     fl = jitter_flight(n_frames, seed=seed, sky=sky, **kw)
-    return TruthSequence(sky, fl.camera, fl.frames, fl.true_raw_to_frame, "built-in jitter_flight")
+    return TruthSequence(sky, fl.camera, fl.frames, fl.true_raw_to_frame, "built-in jitter_flight (no cloud drift)",
+                         fl.true_raw_to_frame)
 
 
 def residuals(seq: TruthSequence, cfg: Any) -> dict[str, Any]:
@@ -236,7 +243,9 @@ def residuals(seq: TruthSequence, cfg: Any) -> dict[str, Any]:
       noise of the reference attitude for the IMU);
     - ``abs``: without removing it;
     - ``floor``: ``rms`` of the best rigid (2x3) fit of the true homography,
-      the limit of any affine correction (perspective of a wide lens).
+      the limit of any affine correction (perspective of a wide lens);
+    - ``rms_att``: ``rms`` against the camera rotation alone (``attitude_h``),
+      where the sequence has it (NaN otherwise).
     """
     from collections import Counter
 
@@ -251,6 +260,7 @@ def residuals(seq: TruthSequence, cfg: Any) -> dict[str, Any]:
     c = (cam.cx, cam.cy)
     st = Stabiliser(cfg, cam)
     epochs: list[list[NDArray[np.float64]]] = []
+    epochs_att: list[list[NDArray[np.float64]]] = []
     floor: list[list[NDArray[np.float64]]] = []
     methods: Counter[str] = Counter()
     ok = n = 0
@@ -264,6 +274,7 @@ def residuals(seq: TruthSequence, cfg: Any) -> dict[str, Any]:
         if k == 0 or tf.rebase is not None:
             ref = k
             epochs.append([])
+            epochs_att.append([])
             floor.append([])
             continue
         n += 1
@@ -271,6 +282,8 @@ def residuals(seq: TruthSequence, cfg: Any) -> dict[str, Any]:
         methods[tf.method if tf.ok else "failed"] += 1
         q = apply_homography(seq.true_h(k, ref), g)
         epochs[-1].append(tf.to_ref(g) - q)
+        if seq.attitude_h is not None:
+            epochs_att[-1].append(tf.to_ref(g) - apply_homography(seq.attitude_h(k, ref), g))
         best = Transform(rigid_raw_to_ref(*solve_rigid(q, g, c), c))
         floor[-1].append(best.to_ref(g) - q)
     def demean(ep: list[list[NDArray[np.float64]]]) -> NDArray[np.float64]:
@@ -285,6 +298,7 @@ def residuals(seq: TruthSequence, cfg: Any) -> dict[str, Any]:
         return float(np.sqrt(np.mean(np.sum(E ** 2, axis=-1)))) if E.size else float("nan")
 
     return {"rms_px": rms(demeaned), "abs_px": rms(allerr), "floor_px": rms(demean(floor)),
+            "rms_att_px": rms(demean(epochs_att)),
             "ok_frac": ok / max(n, 1), "rebases": st.n_rebases, "methods": dict(methods),
             "ms_per_frame": 1e3 * t_total / max(len(seq.frames), 1)}
 
@@ -328,13 +342,14 @@ def residual_study(n_frames: int = 90, seed: int = 0, *, source: str = "sim") ->
 
 def format_residual_table(rows: list[dict[str, Any]]) -> str:
     """The study as a fixed-width table."""
-    head = (f"{'sky':<7} {'method':<20} {'rms px':>7} {'abs px':>7} {'floor':>6} {'ok':>5} {'rebase':>6} "
-            f"{'ms':>6}  {'chosen':<22} {'goal':<24} pass")
+    head = (f"{'sky':<7} {'method':<20} {'rms px':>7} {'abs px':>7} {'vs att':>7} {'floor':>6} {'ok':>5} "
+            f"{'rebase':>6} {'ms':>6}  {'chosen':<22} {'goal':<24} pass")
     lines = [head, "-" * len(head)]
     for r in rows:
         chosen = ", ".join(f"{k} {v}" for k, v in sorted(r["methods"].items(), key=lambda kv: -kv[1]))
         p = "" if r["passed"] is None else ("yes" if r["passed"] else "NO")
-        lines.append(f"{r['sky']:<7} {r['method']:<20} {r['rms_px']:7.3f} {r['abs_px']:7.3f} {r['floor_px']:6.3f} "
+        lines.append(f"{r['sky']:<7} {r['method']:<20} {r['rms_px']:7.3f} {r['abs_px']:7.3f} {r['rms_att_px']:7.3f} "
+                     f"{r['floor_px']:6.3f} "
                      f"{r['ok_frac']:5.2f} {r['rebases']:6d} {r['ms_per_frame']:6.2f}  {chosen:<22} "
                      f"{r['goal']:<24} {p}")
     return "\n".join(lines)

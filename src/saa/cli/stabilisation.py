@@ -39,14 +39,15 @@ def run_cli(args: argparse.Namespace) -> int:
     for note in dict.fromkeys(r["note"] for r in rows):
         print(f"  flight: {note}")
     print(format_residual_table(rows))
-    print("rms: RMS over an 8x8 grid of |estimated raw->ref - true raw->ref| with each reference's mean "
-          "offset removed; abs: without; floor: best rigid 2x3 fit of the true motion")
+    print("rms: RMS over an 8x8 grid of |estimated raw->ref - true raw->ref| of the sky background, with each "
+          "reference's mean offset removed; abs: without; vs att: rms against the camera rotation alone "
+          "(no cloud drift); floor: rms of the best rigid 2x3 fit of the true motion; ms: wall time per frame")
     if out is not None:
         from ..io.atomic import write_csv, write_json
 
         out.mkdir(parents=True, exist_ok=True)
-        keys = ["sky", "method", "rms_px", "abs_px", "floor_px", "ok_frac", "rebases", "ms_per_frame", "goal",
-                "passed", "note"]
+        keys = ["sky", "method", "rms_px", "abs_px", "rms_att_px", "floor_px", "ok_frac", "rebases", "ms_per_frame",
+                "goal", "passed", "note"]
         write_csv(out / "residuals.csv", keys, [[r[k] for k in keys] for r in rows])
         write_json(out / "residuals.json", {"frames": args.frames, "seed": args.seed, "source": args.source,
                                             "rows": rows})

@@ -9,9 +9,14 @@ Selection (``method``):
 - ``"imu"``: the attitude relative to the reference attitude.
 - ``"auto"``: the image method ``auto_image`` when its confidence reaches
   ``min_confidence``; otherwise the inertial estimate (featureless blue sky,
-  cloud-free frames, a lost match). With ``combine`` and both available, the two
-  are fused by inverse-variance weights, ``w_img = conf / image_sigma_px^2`` and
-  ``w_imu = 1 / imu_sigma_px^2`` per parameter (tx, ty, theta).
+  cloud-free frames, a lost match). Where both exist, the image estimate must
+  agree with the inertial one: ``d = m_img - (m_imu + b)`` with ``b`` a slowly
+  learnt offset (``b += 0.1 (m_img - m_imu - b)`` on agreeing frames; it absorbs
+  IMU bias and cloud drift) and ``|d_t| <= auto_gate_px``, else the image match
+  is taken for a false one and the inertial estimate is used. With ``combine``
+  the two are fused by inverse-variance weights, ``w_img = conf /
+  image_sigma_px^2`` and ``w_imu = 1 / imu_sigma_px^2``, per parameter (tx, ty,
+  theta), the inertial one corrected by ``b``.
 - ``"none"``: identity.
 
 Reference update. All methods compare each frame with one shared reference
@@ -72,6 +77,7 @@ class StabiliseConfig:
     imu_offset_s: float = 0.0
     image_sigma_px: float = 0.1
     imu_sigma_px: float = 0.3
+    auto_gate_px: float = 2.0
     # reference update
     rebase_shift_px: float = 32.0
     rebase_angle_deg: float = 2.0
@@ -98,6 +104,7 @@ class StabiliseConfig:
         check_range(p + "imu_offset_s", self.imu_offset_s, -1, 1)
         check_range(p + "image_sigma_px", self.image_sigma_px, 0, None, lo_open=True)
         check_range(p + "imu_sigma_px", self.imu_sigma_px, 0, None, lo_open=True)
+        check_range(p + "auto_gate_px", self.auto_gate_px, 0, None, lo_open=True)
         check_range(p + "rebase_shift_px", self.rebase_shift_px, 0, None, lo_open=True)
         check_range(p + "rebase_angle_deg", self.rebase_angle_deg, 0, 180, lo_open=True)
         check_range(p + "rebase_confidence", self.rebase_confidence, 0, 1)
@@ -162,7 +169,9 @@ class Stabiliser:
         self._has_ref = False
         self._held = np.eye(2, 3)
         self._failures = 0
+        self._offset = np.zeros(3)
         self.n_rebases = 0
+        self.n_gated = 0
         self.n_failed = 0
         self.last_choice = "none"
 
@@ -177,6 +186,7 @@ class Stabiliser:
         self._has_ref = True
         self._held = np.eye(2, 3)
         self._failures = 0
+        self._offset = np.zeros(3)  # learnt image - inertial offset (tx, ty, theta)
 
     def _check(self, frame: Frame) -> None:
         img = frame.image
@@ -201,19 +211,30 @@ class Stabiliser:
         m_img = self._img.measure(frame) if self._img is not None else Motion()
         m_imu = self._imu.measure(frame) if self._imu is not None else Motion()
         img_ok = m_img.ok and m_img.confidence >= c.min_confidence
+        both = img_ok and c.method == "auto" and m_imu.ok
+        if both:  # gross-error check of the image match against the inertial estimate
+            d = np.array([m_img.tx - m_imu.tx, m_img.ty - m_imu.ty, m_img.theta - m_imu.theta]) - self._offset
+            if math.hypot(d[0], d[1]) > c.auto_gate_px:
+                img_ok = both = False
+                self.n_gated += 1
+            else:
+                self._offset += 0.1 * d
         chosen: tuple[float, float, float] | None = None
         conf = 0.0
         name = self._method_name()
         if img_ok:
             assert self._img is not None
             chosen, conf, name = (m_img.tx, m_img.ty, m_img.theta), m_img.confidence, self._img.name
-            if c.method == "auto" and c.combine and m_imu.ok:
+            if both and c.combine:
                 w_img = m_img.confidence / c.image_sigma_px ** 2
                 w_imu = 1.0 / c.imu_sigma_px ** 2
-                chosen = _fuse(m_img, w_img, m_imu, w_imu)
+                o = self._offset
+                imu_c = Motion(m_imu.tx + o[0], m_imu.ty + o[1], m_imu.theta + o[2], 1.0, True)
+                chosen = _fuse(m_img, w_img, imu_c, w_imu)
                 name = f"{self._img.name}+imu"
         elif m_imu.ok:
-            chosen, conf, name = (m_imu.tx, m_imu.ty, m_imu.theta), m_imu.confidence, "imu"
+            o = self._offset
+            chosen, conf, name = (m_imu.tx + o[0], m_imu.ty + o[1], m_imu.theta + o[2]), m_imu.confidence, "imu"
         self.last_choice = name if chosen is not None else "failed"
         if chosen is None:
             self._failures += 1
