@@ -124,10 +124,23 @@ def test_auto_polarity_does_not_double_false_alarms(rng: np.random.Generator) ->
 def test_conditioned_enhancer_reduces_to_enhancer(rng: np.random.Generator) -> None:
     img = blocky_sky(rng)
     e = EnhanceConfig(method="cmo")
-    same = ConditionedEnhancer(e, ArtefactConfig(grid=False, polarity="config"))
+    same = ConditionedEnhancer(e, ArtefactConfig(grid=False, polarity="config", noise_floor=0.0))
     np.testing.assert_array_equal(same.step(img), Enhancer(e).step(img))
     ce = ConditionedEnhancer(e, ArtefactConfig(polarity="auto"))
     a = ce.step(img)
     ce.step(blocky_sky(rng))
     ce.reset()
     np.testing.assert_array_equal(ce.step(img), a)
+
+
+def test_noise_floor_sets_the_measurement_scale(rng: np.random.Generator) -> None:
+    from saa.tbd.measurement import robust_scale
+
+    # a codec-smoothed sky: the morphology output is exactly 0 almost everywhere
+    img = np.full((64, 80), 150, np.uint8)
+    img[30:32, 40:42] = 120
+    Y0 = ConditionedEnhancer(EnhanceConfig(), ArtefactConfig(grid=False, noise_floor=0.0)).step(img)
+    assert robust_scale(Y0)[1] < 1e-3                       # the scale has collapsed
+    Y1 = ConditionedEnhancer(EnhanceConfig(), ArtefactConfig(grid=False, noise_floor=1.0)).step(img)
+    assert robust_scale(Y1, stride_px=1)[1] == pytest.approx(1.0, rel=0.05)   # U(0, sqrt(12)) has std 1
+    assert Y1.min() >= 0 and Y1[30:32, 40:42].min() > 20   # the target stands far above the floor

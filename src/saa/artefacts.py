@@ -39,6 +39,19 @@ shown the weaker peaks (:class:`PolarityBalancer`, ``minor_weight``) the noise o
 unused sign rarely wins, so two polarities do not double the false alarms (measured in
 ``tests/test_artefacts.py``: noise pixels above half the target's response, plain two-sign
 maximum 2.1x those of the right single sign, ``minor_weight = 0.7`` about 1.07x).
+
+**Noise floor.** On compressed video the morphology output of a smooth sky is exactly
+zero on most pixels (the codec has removed the sensor noise), so the sigma-clipped noise
+scale of the track-before-detect measurement model (:mod:`saa.tbd.measurement`)
+collapses to its 1e-6 floor, every non-zero pixel saturates the likelihood ratio at
+``e^40`` and the filter's belief sits on whichever weak speck is most persistent, not on
+the target (seen on V_DRONE_002: the target was the strongest response in every frame
+and the posterior peak stayed on a faint speck 270 px away). 8-bit video cannot resolve
+less than one grey level anyway, so :class:`ConditionedEnhancer` adds a seeded uniform
+dither of standard deviation ``noise_floor`` grey levels to ``Y`` (``U(0, sqrt(12)
+sigma_f)``, still >= 0). That sets the measurement scale to about ``sigma_f`` where the
+frame has no noise of its own and changes nothing where it has. (The cleaner fix is an
+absolute floor on ``sigma`` in the measurement model; this stage works without it.)
 """
 
 from __future__ import annotations
@@ -170,6 +183,11 @@ class ArtefactConfig:
         Weight of the polarity whose recent peaks are weaker (1 = plain balanced max).
     polarity_memory : float
         Exponential memory of the per-sign peaks.
+    noise_floor : float
+        Standard deviation (grey levels) of the dither that floors the noise scale
+        (module docstring); 0 = none.
+    seed : int
+        Seed of the dither (the sequence restarts on ``reset()``).
     """
 
     grid: bool = True
@@ -180,6 +198,8 @@ class ArtefactConfig:
     polarity: str = "config"
     minor_weight: float = 0.7
     polarity_memory: float = 0.95
+    noise_floor: float = 1.0
+    seed: int = 0
 
     def __post_init__(self) -> None:
         check_range("period_px", self.period_px, 1, 64, integer=True)
@@ -189,6 +209,8 @@ class ArtefactConfig:
         check_choice("polarity", self.polarity, POLARITIES)
         check_range("minor_weight", self.minor_weight, 0.0, 1.0)
         check_range("polarity_memory", self.polarity_memory, 0.0, 1.0, hi_open=True)
+        check_range("noise_floor", self.noise_floor, 0.0, 100.0)
+        check_range("seed", self.seed, 0, 2**32 - 1, integer=True)
 
 
 class ArtefactSuppressor:
@@ -241,10 +263,11 @@ class PolarityBalancer:
 
 
 class ConditionedEnhancer:
-    """Drop-in for :class:`saa.enhance.Enhancer` on real video: polarity, then grid phases.
+    """Drop-in for :class:`saa.enhance.Enhancer` on real video: polarity, grid phases, floor.
 
     ``step(image) -> Y`` float32 >= 0; ``reset()``. With ``ArtefactConfig(grid=False,
-    polarity="config")`` it returns exactly what ``Enhancer(enhance).step`` returns.
+    polarity="config", noise_floor=0)`` it returns exactly what ``Enhancer(enhance).step``
+    returns.
     The phase scales are measured on the whole frame (the pipeline masks the ground after
     this stage).
     """
@@ -255,13 +278,20 @@ class ConditionedEnhancer:
         self.base = Enhancer(self.enhance_cfg)
         self.polarity = PolarityBalancer(self.enhance_cfg, self.cfg) if self.cfg.polarity != "config" else None
         self.grid = ArtefactSuppressor(self.cfg)
+        self.rng = np.random.default_rng(self.cfg.seed)
 
     def reset(self) -> None:
         self.base.reset()
         if self.polarity is not None:
             self.polarity.reset()
         self.grid.reset()
+        self.rng = np.random.default_rng(self.cfg.seed)
 
     def step(self, image: NDArray) -> NDArray[np.float32]:
         Y = self.polarity.step(image) if self.polarity is not None else self.base.step(image)
-        return self.grid.step(Y) if self.cfg.grid else Y
+        if self.cfg.grid:
+            Y = self.grid.step(Y)
+        if self.cfg.noise_floor > 0:
+            a = np.float32(np.sqrt(12.0) * self.cfg.noise_floor)
+            Y = Y + self.rng.random(Y.shape, dtype=np.float32) * a
+        return Y
