@@ -2,12 +2,14 @@
 
 Writes ``DIR/study.csv`` and ``DIR/study.md`` (the table with 95 % intervals),
 ``DIR/claims.md`` and ``DIR/claims.json`` (the chapter's claims tested),
-``DIR/study.json`` (config and timings) and the plots under ``DIR/img`` (or ``--img``).
+``DIR/study.json`` (config and timings), the plots under ``DIR/img`` (or ``--img``) and
+``DIR/runs.pkl``, the flights' outputs, so ``--from-runs`` can re-analyse without flying.
 """
 
 from __future__ import annotations
 
 import argparse
+import pickle
 import time
 from pathlib import Path
 
@@ -43,6 +45,13 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--duration", type=float, default=12.0, help="flight length s (default 12)")
     p.add_argument("--fps", type=float, default=15.0)
     p.add_argument("--fa-per-frame", type=float, default=0.01, help="matched false-alarm operating point")
+    p.add_argument("--scenario", default="head-on", help="simulator scenario of target-present flights")
+    p.add_argument("--approach", type=_floats("approach"), default=(150.0, 210.0),
+                   help="approach angle range LO,HI deg drawn per flight (default 150,210)")
+    p.add_argument("--tcpa", type=_floats("tcpa"), default=(18.0, 24.0),
+                   help="time of closest approach range LO,HI s drawn per flight (default 18,24)")
+    p.add_argument("--from-runs", action="store_true",
+                   help="re-analyse the flights saved in OUT/runs.pkl by an earlier study instead of flying")
     p.add_argument("--img", help="folder for the plots (default OUT/img)")
     p.add_argument("--out", required=True, metavar="DIR")
     p.set_defaults(func=run_cli)
@@ -58,19 +67,38 @@ def run_cli(args: argparse.Namespace) -> int:
     except ValueError:
         raise InputError(f"--size: expected WxH, got {args.size!r}") from None
     try:
+        if len(args.approach) != 2 or len(args.tcpa) != 2:
+            raise ValueError("--approach and --tcpa take two values LO,HI")
         cfg = StudyConfig(filters=args.filters, snr=args.snr, clouds=args.clouds, jitter_px=args.jitter,
                           flights=args.flights, seed=args.seed, workers=args.workers, width=w, height=h,
-                          duration_s=args.duration, fps=args.fps, fa_per_frame=args.fa_per_frame)
+                          duration_s=args.duration, fps=args.fps, fa_per_frame=args.fa_per_frame,
+                          scenario=args.scenario, approach_deg=tuple(args.approach), tcpa_s=tuple(args.tcpa))
+        from ..sim.encounter import make_scenario
+
+        make_scenario(cfg.scenario)
     except (ConfigError, ValueError) as exc:
         raise InputError(f"study: {exc}") from None
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise InputError(f"{out}: exists and is not a folder")
-    n = len(jobs(cfg))
-    print(f"saa study: {n} flights ({w}x{h}, {cfg.duration_s:g} s at {cfg.fps:g} fps) x {len(cfg.filters)} filters, "
-          f"{cfg.workers} workers", flush=True)
     t0 = time.perf_counter()
-    runs = list(run_flights(cfg, progress=True))
+    cache = out / "runs.pkl"
+    if args.from_runs:
+        if not cache.is_file():
+            raise InputError(f"{cache}: no saved flights (run the study without --from-runs first)")
+        with open(cache, "rb") as fh:
+            saved = pickle.load(fh)
+        cfg, runs = saved["config"], saved["runs"]
+        n = len(runs)
+        print(f"saa study: re-analysing {n} saved flights from {cache}", flush=True)
+    else:
+        n = len(jobs(cfg))
+        print(f"saa study: {n} flights ({w}x{h}, {cfg.duration_s:g} s at {cfg.fps:g} fps) x {len(cfg.filters)} "
+              f"filters, {cfg.workers} workers", flush=True)
+        runs = list(run_flights(cfg, progress=True))
+        out.mkdir(parents=True, exist_ok=True)
+        with AtomicFile(cache, "wb") as fh:  # a cache for --from-runs (not an interchange format)
+            pickle.dump({"config": cfg, "runs": runs}, fh)
     cells = evaluate_runs(cfg, runs)
     rows = rep.rows(cfg, cells)
     c = rep.claims(cfg, cells)

@@ -79,7 +79,8 @@ def claims(cfg: StudyConfig, cells: list[CellResult]) -> dict[str, Any]:
     """The chapter's three claims tested on the study's cells (pooled and per SNR)."""
     fpf = cfg.fa_per_frame
     out: dict[str, Any] = {"fa_per_frame": fpf, "pd_match": cfg.pd_match}
-    groups: list[tuple[str, dict[str, Any]]] = [("all", {})] + [(f"snr {s:g}", {"snr": s}) for s in cfg.snr]
+    groups: list[tuple[str, dict[str, Any]]] = [("all", {})] + [
+        (f"clouds {c:g}, snr {s:g}", {"clouds": c, "snr": s}) for c in cfg.clouds for s in cfg.snr]
     if "bank" in cfg.filters and "hmm" in cfg.filters:
         c1 = {}
         for name, kw in groups:
