@@ -19,8 +19,12 @@ Sky luminance as a function of the elevation above the visible horizon
     L(e) = L_z + (L_h - L_z) exp(-e / e0)                 e >= 0, e0 = 10 deg
 
 Below the horizon, with ground, aerial perspective blends the ground texture
-``G`` into the horizon haze: ``L = L_h + (G - L_h) (1 - exp(e / e_g))``,
-``e_g = 1 deg``; without ground the haze continues, slightly darker.
+``G`` into the horizon haze, with a step of a quarter of the contrast at the
+horizon itself (a sharp horizon line)::
+
+    L = L_h + (G - L_h) (1/4 + 3/4 (1 - exp(e / e_g))),   e_g = 1 deg
+
+without ground the haze continues, slightly darker.
 
 Clouds: multi-octave value noise ``n`` (random grids up-sampled bicubically,
 amplitude halving per octave, cells twice as wide as tall). The threshold
@@ -129,6 +133,7 @@ class SkyCanvas:
         self.K_c = np.array([[self.fc, 0, (self.wc - 1) / 2], [0, self.fc, (self.hc - 1) / 2], [0, 0, 1.0]])
         self.K_inv = np.linalg.inv(camera.K)
         self.regenerations = 0
+        self._cloud_stats: tuple[float, float, float] | None = None
         # noise fields live on world planes, so a re-centred canvas shows the same clouds
         self.cloud_noise = PlaneNoise(rng, 2400.0, 8)
         self.edge_noise = PlaneNoise(rng, 5000.0, 2)
@@ -177,7 +182,7 @@ class SkyCanvas:
         if scn.horizon:
             X, Y, fp = self._plane(-elq, azq, max(scn.own_alt_m, 10.0), math.radians(0.05), px)
             ground = np.float32(scn.ground_grey) * (1.0 + 0.9 * self.ground_noise.sample(X, Y, fp))
-            low = lh + (ground - lh) * (1 - np.exp(el_lo / np.float32(math.radians(1.0))))
+            low = lh + (ground - lh) * (0.25 + 0.75 * (1 - np.exp(el_lo / np.float32(math.radians(1.0)))))
         else:
             low = lh - 0.3 * (lh - lz) * (1 - np.exp(el_lo / e0))
         np.copyto(sky, up(low), where=~above)
@@ -185,12 +190,15 @@ class SkyCanvas:
         if scn.clouds > 0 and above.any():
             X, Y, fp = self._plane(elq, azq, scn.cloud_base_m, math.radians(0.2), px)
             nq = self.cloud_noise.sample(X, Y, fp)
-            sel = nq[elq >= 0]
-            sub = sel.ravel()[:: max(1, sel.size // 400_000)]
-            sd = float(np.std(sub)) or 1.0
-            t = float(np.quantile(sub, 1.0 - scn.clouds)) if scn.clouds < 1 else float(sub.min()) - sd
             sq = self.edge_noise.sample(X, Y, fp)
-            sq = np.clip(sq / (2.5 * (float(np.std(sq)) or 1.0)) + 0.5, 0, 1)
+            if self._cloud_stats is None:  # fixed at the first build: a re-centred canvas keeps the clouds
+                sel = nq[elq >= 0]
+                sub = sel.ravel()[:: max(1, sel.size // 400_000)]
+                sd = float(np.std(sub)) or 1.0
+                t = float(np.quantile(sub, 1.0 - scn.clouds)) if scn.clouds < 1 else float(sub.min()) - sd
+                self._cloud_stats = (sd, t, float(np.std(sq)) or 1.0)
+            sd, t, s_sd = self._cloud_stats
+            sq = np.clip(sq / (2.5 * s_sd) + 0.5, 0, 1)
             inv_w = up(1.0 / (sd * (0.01 + 0.8 * sq**3)))  # edge width: hard where s is small, soft where large
             thick = np.clip((nq - t) / (1.5 * sd), 0, 1)
             lc = min(250.0, float(lh) + 35.0)
@@ -216,7 +224,7 @@ class SkyCanvas:
         return self.K_c @ (R_ned_from_ref.T @ R_ned_from_cam) @ self.K_inv
 
     def ensure_in_view(self, R_ned_from_cam: NDArray[np.float64], t: float) -> bool:
-        """Re-centre the canvas (new clouds) when the view has turned near its edge. True if rebuilt."""
+        """Re-centre the canvas when the view has turned near its edge (same clouds). True if rebuilt."""
         axis = (rot_z(self.yaw_ref + self.drift * t) @ R_BODY_FROM_CAM).T @ R_ned_from_cam[:, 2]
         off = abs(math.atan2(axis[0], axis[2]))
         if off > self.half_w - math.radians(self.camera.hfov_deg / 2 + 3.0) or axis[2] <= 0:
