@@ -406,6 +406,14 @@ class Avoider:
     turn and vertical senses are chosen when a conflict starts and kept until the
     own-ship is back on course.
 
+    The returned :class:`~saa.types.Command` carries ``heading_cmd_deg`` (the
+    limited heading command relative to the original course, positive right),
+    ``climb_cmd_mps`` (positive up), ``gamma`` (``Gamma`` of eq. 10.5 for the
+    threat this frame, in **radians**; 0 when none), ``waypoint_bearing_deg``
+    (bearing of the avoidance waypoint from the original course: the commanded
+    heading; NaN when inactive) and ``reason``. For ``commands.csv`` see
+    :func:`command_row` (``gamma_deg`` in degrees).
+
     Parameters
     ----------
     cfg : AvoidConfig
