@@ -75,7 +75,7 @@ def _cell(filt, t, flights, strength, rng, *, snr=4.0, jitter=0.0, free=False):
     return evs
 
 
-def test_paired_difference_and_claims_on_built_cells(rng):
+def test_paired_difference_and_claims_on_built_cells(rng, tmp_path):
     t = straight_truth(60)
     cfg = StudyConfig(filters=("hmm", "bank"), snr=(4.0,), clouds=(0.0,), jitter_px=(0.0, 1.0), flights=5,
                       fa_per_frame=0.05)
@@ -96,6 +96,12 @@ def test_paired_difference_and_claims_on_built_cells(rng):
     assert c["jitter"]["bank_minus"]["all vs hmm"]["verdict"].endswith("(claim holds)")
     text = claims_markdown(c)
     assert "Claim 1" in text and "Claim 3" in text
+    from saa.eval.studyreport import plots
+
+    for c_ in cells:  # the plots need both jitter levels of every filter: present above
+        c_.clouds = 0.0
+    files = plots(cfg, cells, tmp_path / "img")
+    assert len(files) == 5 and all(p.stat().st_size > 1000 for p in files)
     row = cell_row(cfg, cells[0])
     assert 0 <= row["pd_matched_fa"] <= 1 and row["fa_pf_matched"] <= 0.05
     assert "| bank |" in markdown_table([row], cfg)

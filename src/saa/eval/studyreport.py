@@ -175,7 +175,8 @@ def claims_markdown(c: dict[str, Any]) -> str:
 
 # --------------------------------------------------------------------------- plots
 def plots(cfg: StudyConfig, cells: list[CellResult], img: Path, prefix: str = "study") -> list[Path]:
-    """ROC and declaration-range curves per SNR, Pd vs SNR, Pd vs jitter, FA/h vs clouds."""
+    """ROC and declaration-range curves per cell, Pd vs SNR and vs jitter (clear sky),
+    false alarms per hour on target-free skies vs clouds."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -185,33 +186,41 @@ def plots(cfg: StudyConfig, cells: list[CellResult], img: Path, prefix: str = "s
 
     img.mkdir(parents=True, exist_ok=True)
     written = []
-    for what, ylabel in (("roc", "detection probability"), ("declaration", "mean declaration range (m; undeclared 0)")):
-        fig, axes = plt.subplots(1, len(cfg.snr), figsize=(4.2 * len(cfg.snr), 3.8), squeeze=False, sharey=True)
-        for ax, snr in zip(axes[0], cfg.snr):
-            hours = 1.0
-            for f in cfg.filters:
-                cs = _sel(cells, filter=f, snr=snr)
-                s = SweepCounts.pool([c.pooled_sweep() for c in cs])
-                hours = s.hours
-                floor = 0.5 / s.hours
-                y = s.pd if what == "roc" else s.mean_decl_range_m
-                ax.plot(np.maximum(s.fa_per_hour, floor), y, marker=".", ms=3, label=f)
-            ax.set_xscale("log")
-            ax.set_title(f"SNR {snr:g} ({20 * math.log10(snr):.1f} dB)")
-            ax.set_xlabel(f"false alarms per hour (0 at {0.5 / hours:.2g})")
-            ax.grid(True, which="both", alpha=0.3)
-        axes[0][0].set_ylabel(ylabel)
-        axes[0][0].legend(fontsize=8)
+    combos = [(c, j) for c in cfg.clouds for j in cfg.jitter_px]
+    for what, ylabel in (("roc", "Pd"), ("declaration", "mean decl. range m")):
+        fig, axes = plt.subplots(len(combos), len(cfg.snr), figsize=(3.6 * len(cfg.snr), 2.6 * len(combos)),
+                                 squeeze=False, sharey=True, sharex=True)
+        for row, (cl, jit) in enumerate(combos):
+            for col, snr in enumerate(cfg.snr):
+                ax = axes[row][col]
+                floor = 1.0
+                for f in cfg.filters:
+                    cs = _sel(cells, filter=f, snr=snr, clouds=cl, jitter_px=jit)
+                    if not cs:
+                        continue
+                    s = cs[0].pooled_sweep()
+                    floor = 0.5 / s.hours
+                    y = s.pd if what == "roc" else s.mean_decl_range_m
+                    ax.plot(np.maximum(s.fa_per_hour, floor), y, marker=".", ms=2, label=f)
+                ax.set_xscale("log")
+                ax.grid(True, which="both", alpha=0.3)
+                ax.set_title(f"SNR {snr:g} ({20 * math.log10(snr):.0f} dB), clouds {cl:g}, jitter {jit:g}", fontsize=8)
+                if col == 0:
+                    ax.set_ylabel(ylabel, fontsize=8)
+                if row == len(combos) - 1:
+                    ax.set_xlabel(f"FA per hour (0 at {floor:.2g})", fontsize=8)
+        axes[0][0].legend(fontsize=7)
         p = img / f"{prefix}_{what}.png"
         _save(fig, p)
         written.append(p)
 
-    def pd_series(group: str, values: tuple[float, ...]) -> dict[str, tuple[list[float], list[float], list[float]]]:
+    def pd_series(group: str, values: tuple[float, ...], **fixed: float
+                  ) -> dict[str, tuple[list[float], list[float], list[float]]]:
         series = {}
         for f in cfg.filters:
             v, lo, hi = [], [], []
             for x in values:
-                cs = _sel(cells, filter=f, **{group: x})
+                cs = _sel(cells, filter=f, **{group: x}, **fixed)
                 evs, hits = [], []
                 for c in cs:
                     i = operating_index(c.pooled_sweep(), fa_per_frame=cfg.fa_per_frame)
@@ -222,13 +231,17 @@ def plots(cfg: StudyConfig, cells: list[CellResult], img: Path, prefix: str = "s
             series[f] = (v, lo, hi)
         return series
 
+    c0, j0, s0 = min(cfg.clouds), min(cfg.jitter_px), max(cfg.snr)
     p = img / f"{prefix}_pd_vs_snr.png"
-    plot_bars([f"SNR {s:g} ({20 * math.log10(s):.1f} dB)" for s in cfg.snr], pd_series("snr", cfg.snr), p,
-              ylabel=f"Pd at FA <= {cfg.fa_per_frame:g}/frame", title="Detectability vs SNR (all clouds, jitter)")
+    plot_bars([f"SNR {s:g} ({20 * math.log10(s):.1f} dB)" for s in cfg.snr],
+              pd_series("snr", cfg.snr, clouds=c0, jitter_px=j0), p,
+              ylabel=f"Pd at FA <= {cfg.fa_per_frame:g}/frame",
+              title=f"Detectability vs SNR (clouds {c0:g}, jitter {j0:g} px)")
     written.append(p)
     p = img / f"{prefix}_pd_vs_jitter.png"
-    plot_bars([f"jitter {j:g} px" for j in cfg.jitter_px], pd_series("jitter_px", cfg.jitter_px), p,
-              ylabel=f"Pd at FA <= {cfg.fa_per_frame:g}/frame", title="Jitter sensitivity (all SNR, clouds)")
+    plot_bars([f"jitter {j:g} px" for j in cfg.jitter_px], pd_series("jitter_px", cfg.jitter_px, clouds=c0, snr=s0),
+              p, ylabel=f"Pd at FA <= {cfg.fa_per_frame:g}/frame",
+              title=f"Jitter sensitivity (clouds {c0:g}, SNR {s0:g})")
     written.append(p)
     series = {}
     for f in cfg.filters:
