@@ -200,3 +200,12 @@ def test_closed_loop_command_turns_the_ownship() -> None:
     while not sim.done:
         sim.step(Command(active=True, heading_cmd_deg=30.0))
     assert sim.done and sim.min_range_m[0] > 150.0  # the turn avoided the collision
+
+
+def test_reset_replays_the_same_flight() -> None:
+    sim = Simulator(make_scenario("turning-intruder", width=160, height=120, duration_s=0.4), seed=6)
+    first = [(f.image.copy(), t[0]) for f, t in sim.frames()]
+    sim.reset()
+    again = [(f.image, t[0]) for f, t in sim.frames()]
+    assert all(np.array_equal(a[0], b[0]) and a[1] == b[1] for a, b in zip(first, again))
+    assert sim.meta["seed"] == 6 and sim.meta["scenario"]["name"] == "turning-intruder"

@@ -142,7 +142,16 @@ class Simulator:
         self._cmd = (planned_heading_cmd(scn, 0.0), 0.0)
         self.R_ned_from_cam = np.eye(3)
 
+    def reset(self) -> None:
+        """Back to frame 0 with the same scenario and seed (the same flight again)."""
+        self.__init__(self.scenario, seed=self.seed)  # type: ignore[misc]
+
     # ------------------------------------------------------------------ access
+    @property
+    def meta(self) -> dict[str, Any]:
+        """What ``meta.json`` of this flight holds (fps, camera, scenario, seed, CPA states, IMU)."""
+        return flight_meta(self)
+
     @property
     def time_s(self) -> float:
         """Time of the next frame to render."""

@@ -34,7 +34,12 @@ amplitude halving per octave, cells twice as wide as tall). The threshold
 
 is 1/2 exactly at ``n = t`` (so the covered fraction, ``alpha > 1/2``, equals
 the coverage). The edge width ``w`` varies over the sky with another noise
-field, giving hard edges in some places and soft ones in others.
+field, giving hard edges in some places and soft ones in others. The layer lies
+``cloud_base_m`` above the own-ship and the noise lives on that plane, so clouds
+shrink toward the horizon; their contrast fades with the slant distance ``d``
+by Koschmieder's law, ``L = L_sky + alpha tau (L_cloud - L_sky)``,
+``tau = exp(-3.912 d / (8 V_met))`` (the slant path is taken to be eight times
+clearer than the horizontal one). ``alpha`` itself (the occlusion mask) is not faded.
 """
 
 from __future__ import annotations
@@ -50,6 +55,8 @@ from ..geometry import R_BODY_FROM_CAM, rot_z
 from .encounter import Scenario
 
 EARTH_RADIUS_M = 6_371_000.0
+#: Slant visibility toward the cloud base, in units of the (horizontal) meteorological visibility.
+SLANT_VIS = 8.0
 #: Largest canvas (pixels) before the canvas resolution is reduced.
 MAX_CANVAS_PX = 5_000_000
 
@@ -204,6 +211,9 @@ class SkyCanvas:
             lc = min(250.0, float(lh) + 35.0)
             cloud = up(lc - 55.0 * thick * (0.5 + sq) + 25.0 * self.detail_noise.sample(X, Y, fp))
             fade = up(_smoothstep((elq / np.float32(math.radians(0.3))).astype(np.float32)))
+            # aerial perspective: distant clouds fade into the haze (slant visibility SLANT_VIS x horizontal)
+            d = scn.cloud_base_m / np.sin(np.maximum(elq, np.float32(math.radians(0.2))))
+            tau = up(np.exp(-3.912 * d / (SLANT_VIS * scn.visibility_m)))
             n = up(nq)
             cv2.subtract(n, t, dst=n)
             cv2.multiply(n, inv_w, dst=n)
@@ -213,6 +223,7 @@ class SkyCanvas:
             alpha[~above] = 0.0
             cv2.subtract(cloud, sky, dst=cloud)
             cv2.multiply(cloud, alpha, dst=cloud)
+            cv2.multiply(cloud, tau, dst=cloud)
             cv2.add(sky, cloud, dst=sky)
         self.luminance = np.ascontiguousarray(sky, dtype=np.float32)
         self.alpha = np.ascontiguousarray(alpha, dtype=np.float32)
