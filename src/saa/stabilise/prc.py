@@ -254,11 +254,12 @@ def _range_mean(image: NDArray[np.uint8], axis: int, a: float, b: float) -> NDAr
 
 
 def projections(image: NDArray[np.uint8], *, n_strips: int = 1, detrend_sigma_px: float = 24.0,
-                margin_px: float = 0.0, offset_xy: tuple[float, float] = (0.0, 0.0)) -> _Proj:
+                margin_px: float = 0.0, offset_xy: tuple[float, float] = (0.0, 0.0),
+                n_strips_h: int | None = None) -> _Proj:
     """Detrended projections of a frame, strip by strip.
 
     Row projections (length H) of ``n_strips`` vertical strips and column
-    projections (length W) of ``n_strips`` horizontal strips, each the mean
+    projections (length W) of ``n_strips_h`` (default ``n_strips``) horizontal strips, each the mean
     across its strip. The strips leave ``margin_px`` at the outer edges and are
     moved across by ``offset_xy`` (the motion estimated so far), so that the
     same piece of scene is summed in the reference and the current frame:
@@ -268,7 +269,7 @@ def projections(image: NDArray[np.uint8], *, n_strips: int = 1, detrend_sigma_px
     h, w = image.shape
     ox, oy = offset_xy
     xe = np.linspace(margin_px, w - margin_px, n_strips + 1)
-    ye = np.linspace(margin_px, h - margin_px, n_strips + 1)
+    ye = np.linspace(margin_px, h - margin_px, (n_strips if n_strips_h is None else n_strips_h) + 1)
     rows = detrend(np.stack([_range_mean(image, 1, a + ox, b + ox) for a, b in zip(xe[:-1], xe[1:])]),
                    detrend_sigma_px)
     cols = detrend(np.stack([_range_mean(image, 0, a + oy, b + oy) for a, b in zip(ye[:-1], ye[1:])]),
@@ -276,6 +277,28 @@ def projections(image: NDArray[np.uint8], *, n_strips: int = 1, detrend_sigma_px
     xk = 0.5 * (xe[:-1] + xe[1:]) - 0.5
     yk = 0.5 * (ye[:-1] + ye[1:]) - 0.5
     return _Proj(rows, cols, xk, yk)
+
+
+def _solve_eqs(eqs: list[tuple[bool, float, float, float]], rotation: bool) -> tuple[float, float, float]:
+    """Weighted least squares of strip equations ``(is_y, d, w, lever)``:
+    ``d = ty + theta lever`` (row projections) or ``d = tx + theta lever`` (columns)."""
+    Wx = Wy = Sxb = Sya = Sa2 = Rx = Ry = Rt = 0.0
+    for is_y, d, w, lev in eqs:
+        if is_y:
+            Wy += w; Sya += w * lev; Ry += w * d
+        else:
+            Wx += w; Sxb += w * lev; Rx += w * d
+        Sa2 += w * lev * lev
+        Rt += w * lev * d
+    if not rotation:
+        return Rx / Wx, Ry / Wy, 0.0
+    # normal equations [[Wx, 0, Sxb], [0, Wy, Sya], [Sxb, Sya, Sa2]] (tx, ty, th) = (Rx, Ry, Rt):
+    # eliminate tx and ty
+    den = Sa2 - Sxb * Sxb / Wx - Sya * Sya / Wy
+    if abs(den) < 1e-12 * max(Sa2, 1e-300):
+        return Rx / Wx, Ry / Wy, 0.0
+    th = (Rt - Sxb * Rx / Wx - Sya * Ry / Wy) / den
+    return (Rx - Sxb * th) / Wx, (Ry - Sya * th) / Wy, th
 
 
 def solve_strips(dy: NDArray[np.float64], wy: NDArray[np.float64], xk: NDArray[np.float64],
@@ -289,23 +312,15 @@ def solve_strips(dy: NDArray[np.float64], wy: NDArray[np.float64], xk: NDArray[n
         [sum wx      0         sum wx b           ] [tx]      [sum wx dx              ]
         [0           sum wy    sum wy a           ] [ty]   =  [sum wy dy              ]
         [sum wx b    sum wy a  sum wy a^2 + wx b^2] [th]      [sum wy a dy + wx b dx  ]
+
+    solved by eliminating ``tx`` and ``ty`` (a handful of numbers: plain Python).
     """
     cx, cy = centre
-    Wy, Wx = float(wy.sum()), float(wx.sum())
-    if not rotation:
-        return float(wx @ dx) / Wx, float(wy @ dy) / Wy, 0.0
-    a = xk - cx
-    b = -(yk - cy)
-    # unknowns (tx, ty, theta); rows: dy = ty + theta a, dx = tx + theta b
-    N = np.array([[Wx, 0.0, float(wx @ b)],
-                  [0.0, Wy, float(wy @ a)],
-                  [float(wx @ b), float(wy @ a), float(wy @ (a * a)) + float(wx @ (b * b))]])
-    r = np.array([float(wx @ dx), float(wy @ dy), float(wy @ (a * dy)) + float(wx @ (b * dx))])
-    try:
-        sol = np.linalg.solve(N, r)
-    except np.linalg.LinAlgError:
-        return float(wx @ dx) / Wx, float(wy @ dy) / Wy, 0.0
-    return float(sol[0]), float(sol[1]), float(sol[2])
+    eqs = [(True, d, w, x - cx) for d, w, x in zip(np.asarray(dy, float).tolist(), np.asarray(wy, float).tolist(),
+                                                    np.asarray(xk, float).tolist())]
+    eqs += [(False, d, w, -(y - cy)) for d, w, y in zip(np.asarray(dx, float).tolist(),
+                                                        np.asarray(wx, float).tolist(), np.asarray(yk, float).tolist())]
+    return _solve_eqs(eqs, rotation)
 
 
 class PRCEstimator(Estimator):
@@ -353,12 +368,14 @@ class PRCEstimator(Estimator):
     name = "prc"
 
     def __init__(self, centre: tuple[float, float], *, rotation: bool = True, n_strips: int = 3,
+                 n_strips_h: int | None = None,
                  max_shift_px: float = 64.0, detrend_sigma_px: float = 24.0, margin_px: float = 24.0,
                  min_ncc: float = 0.5, min_texture_snr: float = 2.0, refine_px: float = 2.0,
                  consistency_px: float = 0.5, window_tol_px: float = 1.0) -> None:
         self.centre = centre
         self.rotation = rotation
         self.n_strips = max(2, n_strips) if rotation else 1
+        self.n_strips_h = self.n_strips if n_strips_h is None else (max(1, n_strips_h) if rotation else 1)
         self.max_shift_px = max_shift_px
         self.detrend_sigma_px = detrend_sigma_px
         self.margin_px = margin_px
@@ -386,7 +403,7 @@ class PRCEstimator(Estimator):
     def set_reference(self, frame: Frame) -> bool:
         img = frame.image
         self.texture = texture_snr(img)
-        p = projections(img, n_strips=self.n_strips, detrend_sigma_px=self.detrend_sigma_px,
+        p = projections(img, n_strips=self.n_strips, n_strips_h=self.n_strips_h, detrend_sigma_px=self.detrend_sigma_px,
                         margin_px=self._margin(img))
         h, w = img.shape
         self._ref = p
@@ -398,45 +415,48 @@ class PRCEstimator(Estimator):
 
     def _once(self, image: NDArray[np.uint8], off: tuple[float, float], tol: float) -> Motion:
         assert self._ref is not None and self._spec is not None
-        cur = projections(image, n_strips=self.n_strips, detrend_sigma_px=self.detrend_sigma_px,
+        cur = projections(image, n_strips=self.n_strips, n_strips_h=self.n_strips_h,
+                          detrend_sigma_px=self.detrend_sigma_px,
                           margin_px=self._margin(image), offset_xy=off)
         dy_a, qy = correlate_shifts(self._spec[0], cur.rows, max_shift_px=self.max_shift_px, s0=off[1],
                                     tol_px=tol)
         dx_a, qx = correlate_shifts(self._spec[1], cur.cols, max_shift_px=self.max_shift_px, s0=off[0],
                                     tol_px=tol)
-        qy_a, qx_a = np.nan_to_num(qy), np.nan_to_num(qx)
-        good_y = np.isfinite(dy_a) & (qy_a > self.min_ncc)
-        good_x = np.isfinite(dx_a) & (qx_a > self.min_ncc)
-        q = np.concatenate([qy_a, qx_a])
-        ncc_conf = float(np.mean(np.clip((q - self.min_ncc) / (1.0 - self.min_ncc), 0.0, 1.0)))
+        # a handful of numbers from here on: plain Python is faster than numpy
+        mn = self.min_ncc
+        cx, cy = self.centre
+        # equations: (is_y, shift, weight, lever) with dy = ty + theta a, dx = tx + theta b
+        eqs = []
+        qsum = 0.0
+        for is_y, ds, qs, pos, c0, sign in ((True, dy_a, qy, self._ref.xk, cx, 1.0),
+                                            (False, dx_a, qx, self._ref.yk, cy, -1.0)):
+            for d, q, x in zip(ds.tolist(), qs.tolist(), pos.tolist()):
+                q = q if q == q else 0.0  # NaN -> 0
+                qsum += min(1.0, max(0.0, (q - mn) / (1.0 - mn)))
+                if d == d and q > mn:
+                    eqs.append((is_y, d, (q - mn) ** 2, sign * (x - c0)))
+        ncc_conf = qsum / (len(dy_a) + len(dx_a))
         # drop the worst strip while the strips disagree and there is redundancy to spare
         while True:
-            ny, nx = int(good_y.sum()), int(good_x.sum())
+            ny = sum(1 for e in eqs if e[0])
+            nx = len(eqs) - ny
             if ny < 1 or nx < 1:
                 return Motion(confidence=0.0, ok=False)
             # rotation needs two strips on one axis and one on the other; else translation only
             rot = self.rotation and max(ny, nx) >= 2
-            wy = (qy_a[good_y] - self.min_ncc) ** 2
-            wx = (qx_a[good_x] - self.min_ncc) ** 2
-            tx, ty, th = solve_strips(dy_a[good_y], wy, self._ref.xk[good_y], dx_a[good_x], wx,
-                                      self._ref.yk[good_x], self.centre, rot)
-            ry = dy_a - (ty + th * (self._ref.xk - self.centre[0]))
-            rx = dx_a - (tx - th * (self._ref.yk - self.centre[1]))
-            res = np.abs(np.concatenate([np.where(good_y, ry, 0.0), np.where(good_x, rx, 0.0)]))
-            n_eq, n_par = ny + nx, (3 if rot else 2)
-            if res.max() <= self.consistency_px or n_eq <= n_par:
+            tx, ty, th = _solve_eqs(eqs, rot)
+            res = [abs(d - ((ty if y else tx) + th * lev)) for y, d, _, lev in eqs]
+            n_par = 3 if rot else 2
+            worst = max(range(len(res)), key=res.__getitem__)
+            if res[worst] <= self.consistency_px or len(eqs) <= n_par:
                 break
-            worst = int(np.argmax(res))
-            if worst < len(good_y):
-                good_y[worst] = False
-            else:
-                good_x[worst - len(good_y)] = False
+            del eqs[worst]
             ncc_conf *= 0.8
-        if self.rotation and n_eq <= n_par:  # nothing checks the estimate
+        if self.rotation and len(eqs) <= n_par:  # nothing checks the estimate
             ncc_conf *= 0.5
         if self.rotation and not rot:
             ncc_conf *= 0.5
-        tex_conf = float(np.clip((self.texture - self.min_texture_snr) / (2.0 * self.min_texture_snr), 0.0, 1.0))
+        tex_conf = min(1.0, max(0.0, (self.texture - self.min_texture_snr) / (2.0 * self.min_texture_snr)))
         conf = ncc_conf * tex_conf
         return Motion(tx, ty, th, conf, ok=bool(conf > 0.0))
 
