@@ -13,7 +13,7 @@ import pytest
 from saa.geometry import R_BODY_FROM_CAM, ned_from_body, rot_y
 from saa.io.flight import Truth
 from saa.io.source import StateLog, open_source
-from saa.sim import STATE_EXTRA, Simulator, make_scenario, write_flight
+from saa.sim import STATE_EXTRA, SimSource, Simulator, make_scenario, write_flight
 from saa.types import Command
 
 QUIET = dict(clouds=0.0, imu_noise_deg=0.0)
@@ -209,3 +209,15 @@ def test_reset_replays_the_same_flight() -> None:
     again = [(f.image, t[0]) for f, t in sim.frames()]
     assert all(np.array_equal(a[0], b[0]) and a[1] == b[1] for a, b in zip(first, again))
     assert sim.meta["seed"] == 6 and sim.meta["scenario"]["name"] == "turning-intruder"
+
+
+def test_sim_source_matches_the_flight_folder(tmp_path: Path) -> None:
+    scn = make_scenario("head-on", width=160, height=120, duration_s=0.4, clouds=0.2)
+    out = write_flight(scn, tmp_path / "f", seed=8)
+    disk, live = open_source(out), SimSource(scn, seed=8)
+    a, b = list(disk), list(live)
+    assert len(a) == len(b) == live.n_frames == 6
+    assert all(np.array_equal(x.image, y.image) for x, y in zip(a, b))
+    assert all(abs(x.attitude.yaw - y.attitude.yaw) < 1e-5 for x, y in zip(a, b))  # state.csv has 6 digits
+    assert live.camera() == disk.camera() and live.fps == disk.fps
+    assert len(live.sim.truth) == 6

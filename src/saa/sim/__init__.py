@@ -9,6 +9,7 @@ The public interface::
     for frame, truth in sim.frames():        # or frame, truth = sim.step(command) in closed loop
         ...
     write_flight(scn, "flights/head-on", seed=1)
+    src = SimSource(scn, seed=1)              # a saa.io.source.Source, rendered on the fly
 
 Modules: :mod:`~saa.sim.encounter` (scenarios, CPA geometry), :mod:`~saa.sim.ownship`
 (closed-loop own-ship dynamics), :mod:`~saa.sim.sky` (sky, clouds, ground),
@@ -20,10 +21,10 @@ vignetting, the SNR definition), :mod:`~saa.sim.platform` (jitter, IMU),
 from .encounter import SCENARIOS, IntruderSpec, IntruderTrajectory, Scenario, make_scenario, scenario_from_dict
 from .ownship import OwnShip, OwnShipLimits
 from .sensor import snr_db
-from .simulator import STATE_EXTRA, TRUTH_COLUMNS, TRUTH_EXTRA, Simulator, TargetTruth, write_flight
+from .simulator import STATE_EXTRA, TRUTH_COLUMNS, TRUTH_EXTRA, SimSource, Simulator, TargetTruth, write_flight
 
 __all__ = [
     "SCENARIOS", "IntruderSpec", "IntruderTrajectory", "Scenario", "make_scenario", "scenario_from_dict",
-    "OwnShip", "OwnShipLimits", "snr_db", "Simulator", "TargetTruth", "write_flight",
+    "OwnShip", "OwnShipLimits", "snr_db", "Simulator", "SimSource", "TargetTruth", "write_flight",
     "STATE_EXTRA", "TRUTH_COLUMNS", "TRUTH_EXTRA",
 ]

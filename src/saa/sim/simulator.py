@@ -39,6 +39,7 @@ from .. import __version__
 from ..camera import Camera
 from ..frame import Attitude, Frame
 from ..geometry import R_BODY_FROM_CAM, ned_from_body, rot_y, wrap_pi
+from ..io.source import Source
 from .encounter import IntruderTrajectory, Scenario, make_ownship, place_intruder, planned_heading_cmd
 from .ownship import OwnShip
 from .platform import Imu, Jitter
@@ -312,6 +313,32 @@ class Simulator:
             x_f = y_f = math.nan
         return TargetTruth(self.index, t, i + 1, x_f, y_f, rng, bearing, elevation, tcpa, cpa, snr,
                            snr_db(snr), visible, int(in_img), size_px, area, contrast, occ)
+
+
+class SimSource(Source):
+    """A :class:`saa.io.source.Source` that renders a scenario on the fly (no disk).
+
+    Iterating yields the frames of :meth:`Simulator.frames` (IMU attitude attached);
+    ``sim`` gives the truth (``sim.truth``) and state as they are produced. ``state`` is
+    None: the attitude travels with each frame, as the IMU record would.
+    """
+
+    def __init__(self, scenario: Scenario, *, seed: int = 0) -> None:
+        self.sim = Simulator(scenario, seed=seed)
+        self.path = Path(f"sim:{scenario.name}")
+        self.meta = flight_meta(self.sim)
+        self.state = None
+        self.fps = float(scenario.fps)
+        self.n_frames = self.sim.n_frames
+        self.skipped = []
+
+    def frame_size(self) -> tuple[int, int]:
+        return self.sim.camera.width, self.sim.camera.height
+
+    def __iter__(self) -> Iterator[Frame]:
+        self.sim.reset()
+        for frame, _ in self.sim.frames():
+            yield frame
 
 
 def flight_meta(sim: Simulator) -> dict[str, Any]:
