@@ -40,6 +40,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
                    help="config override, e.g. detect.max_targets=1 (TOML value syntax)")
     p.add_argument("--condition", choices=CONDITIONS, default="none",
                    help="real-footage conditioning (saa.artefacts): codec grid, polarity, both, none (default)")
+    p.add_argument("--declare", choices=("detections", "tracks"), default="detections",
+                   help="score the detector's detections (default) or the tracker's confirmed tracks")
     p.add_argument("--workers", type=int, default=1, metavar="N", help="processes (default 1)")
     p.add_argument("--label", metavar="NAME", help="name of this run in the docs table (default: DIR's name)")
     p.add_argument("--docs", metavar="FILE", help="update the Halmstad table in this markdown file")
@@ -98,14 +100,14 @@ def _select(clips: list[Any], args: argparse.Namespace) -> list[Any]:
     return sel
 
 
-def _work(job: tuple[Any, Any, Any, Any, int | None]) -> Any:
+def _work(job: tuple[Any, Any, Any, Any, int | None, str]) -> Any:
     import cv2
 
     from ..eval.dataset import run_clip
 
     cv2.setNumThreads(1)
-    clip, cfg, art, match, max_frames = job
-    return run_clip(clip, cfg, artefacts=art, match=match, max_frames=max_frames)
+    clip, cfg, art, match, max_frames, declare = job
+    return run_clip(clip, cfg, artefacts=art, match=match, max_frames=max_frames, declare=declare)
 
 
 def cmd_dataset(args: argparse.Namespace) -> int:
@@ -139,7 +141,7 @@ def cmd_dataset(args: argparse.Namespace) -> int:
         raise InputError(f"{out}: exists and is not a folder")
     label = args.label or out.name
 
-    jobs = [(c, cfg, art, match, args.max_frames) for c in clips]
+    jobs = [(c, cfg, art, match, args.max_frames, args.declare) for c in clips]
     runs = []
     if args.workers == 1:
         it = map(_work, jobs)
@@ -185,7 +187,7 @@ def cmd_dataset(args: argparse.Namespace) -> int:
     write_csv(out / "detections.csv", ["sequence", "frame", "x", "y", "score", "false", "terrain"], det_rows)
     write_json(out / "summary.json", {
         "label": label, "dataset": str(ds), "clips": len(clips), "rows": rows,
-        "condition": args.condition, "artefacts": to_mapping(art) if art else None,
+        "condition": args.condition, "declare": args.declare, "artefacts": to_mapping(art) if art else None,
         "config": cfg.to_dict(), "match": to_mapping(match), "max_frames": args.max_frames,
         "limit": args.limit, "sensors": args.sensor or ["V", "IR"], "frame_count_mismatches": mismatched,
         "ms_per_frame_mean": sum(r.ms_per_frame for r in runs) / len(runs),
@@ -218,6 +220,8 @@ def _argv_echo(args: argparse.Namespace) -> list[str]:
         parts += ["--set", v]
     if args.condition != "none":
         parts += ["--condition", args.condition]
+    if args.declare != "detections":
+        parts += ["--declare", args.declare]
     if args.workers != 1:
         parts += ["--workers", str(args.workers)]
     return parts

@@ -32,6 +32,7 @@ from numpy.typing import ArrayLike, NDArray
 from ..errors import InputError
 from ..io.flight import Truth
 from ..io.halmstad import is_label_csv, labels_for_video, read_labels
+from ..types import Detections
 from ..validate import check_range
 
 
@@ -355,13 +356,16 @@ class ClipRun:
 
 
 def run_clip(clip: "Clip", cfg: "PipelineConfig", *, artefacts: "ArtefactConfig | None" = None,
-             match: BoxMatchConfig = BoxMatchConfig(), max_frames: int | None = None) -> ClipRun:
+             match: BoxMatchConfig = BoxMatchConfig(), max_frames: int | None = None,
+             declare: str = "detections") -> ClipRun:
     """Run one Halmstad clip through :class:`saa.pipeline.Pipeline` (detection only) and score it.
 
     ``artefacts`` (optional) swaps the pipeline's enhancer for
     :class:`saa.artefacts.ConditionedEnhancer` (grid-phase normalisation, polarity).
     A detection is flagged *terrain* when it lies at or below the sky mask's boundary
     (the mask is computed even when detections below the horizon are allowed).
+    ``declare="tracks"`` scores the confirmed tracks of the tracker instead of the
+    detector's per-frame detections (score: the track's last detection score).
     """
     import time
 
@@ -369,7 +373,9 @@ def run_clip(clip: "Clip", cfg: "PipelineConfig", *, artefacts: "ArtefactConfig 
     from ..io.source import open_source
     from ..pipeline import Pipeline
 
-    cfg = cfg.replace(track_enabled=False, avoid_enabled=False, candidates_k=0)
+    if declare not in ("detections", "tracks"):
+        raise ValueError(f"declare must be 'detections' or 'tracks', got {declare!r}")
+    cfg = cfg.replace(track_enabled=declare == "tracks", avoid_enabled=False, candidates_k=0)
     src = open_source(clip.video)
     w, h = src.frame_size()
     pipe = Pipeline(cfg, cfg.camera_for(None, w, h))
@@ -388,6 +394,10 @@ def run_clip(clip: "Clip", cfg: "PipelineConfig", *, artefacts: "ArtefactConfig 
         r = pipe.step(frame)
         n += 1
         d = r.detections
+        if declare == "tracks":
+            conf = [t for t in r.tracks if t.status == "confirmed"]
+            d = Detections(np.array([t.xy for t in conf]).reshape(-1, 2),
+                           np.array([t.score for t in conf], float), r.statistic)
         if len(d):
             fr.extend([r.index] * len(d))
             xy.append(d.xy)
