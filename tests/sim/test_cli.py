@@ -35,6 +35,8 @@ def test_writes_a_flight(tmp_path: Path) -> None:
     (["--snr", "-1"], "scenario.snr"),
     (["--fps", "0"], "scenario.fps"),
     (["--seed", "abc"], "invalid int value"),
+    (["--seed", "-3"], "seed: must be"),
+    (["--imu-offset", "5"], "scenario.imu_offset_s"),
     (["--lens", "fisheye"], "invalid choice"),
 ])
 def test_bad_input_exits_2_with_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str], argv: list[str], msg: str) -> None:

@@ -62,8 +62,6 @@ def run_cli(args: argparse.Namespace) -> int:
         horizon=True if args.horizon else None, vignetting=args.vignetting, imu_noise_deg=args.imu_noise,
         imu_bias_deg=args.imu_bias, imu_offset_s=args.imu_offset,
     )
-    if scn.intruders == () and args.snr is not None:
-        pass  # no target: --snr has nothing to hold
     out = write_flight(scn, args.out, seed=args.seed, progress=sys.stderr.isatty())
     print(f"wrote {out} ({scn.n_frames} frames, scenario {scn.name}, seed {args.seed})")
     return 0

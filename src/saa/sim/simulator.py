@@ -40,6 +40,7 @@ from ..camera import Camera
 from ..frame import Attitude, Frame
 from ..geometry import R_BODY_FROM_CAM, ned_from_body, rot_y, wrap_pi
 from ..io.source import Source
+from ..validate import check_range
 from .encounter import IntruderTrajectory, Scenario, make_ownship, place_intruder, planned_heading_cmd
 from .ownship import OwnShip
 from .platform import Imu, Jitter
@@ -119,6 +120,7 @@ class Simulator:
     """
 
     def __init__(self, scenario: Scenario, *, seed: int = 0) -> None:
+        check_range("seed", seed, 0, 2**63 - 1, integer=True)
         self.scenario = scn = scenario
         self.seed = int(seed)
         self.camera: Camera = scn.camera()
