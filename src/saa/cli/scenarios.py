@@ -29,6 +29,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
                         "truth detections with noise and clutter")
     p.add_argument("--scenario", action="append", metavar="NAME", help="only these scenarios (repeatable)")
     p.add_argument("--duration", type=float, metavar="S", help="override each scenario's duration")
+    p.add_argument("--clouds", type=float, metavar="F", help="cloud cover 0..1 (override)")
     p.add_argument("--config", metavar="FILE", help="TOML pipeline configuration")
     p.add_argument("--quiet", action="store_true", help="no per-scenario progress lines")
     p.set_defaults(func=cmd_scenarios)
@@ -73,14 +74,16 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
             with CsvSink(tmp / name / "tracks.csv", TRACKS_HEADER) as ts, \
                     CsvSink(tmp / name / "alerts.csv", ALERTS_HEADER) as al:
                 res = run_scenario(name, lens=args.lens, seed=args.seed, mode=args.mode, config=cfg,
-                                   duration_s=args.duration, sink=_rows_writer(ts, al))
+                                   duration_s=args.duration, sink=_rows_writer(ts, al),
+                                   overrides={"clouds": args.clouds})
             res["wall_s"] = time.perf_counter() - t0
             results.append(res)
             if not args.quiet:
                 print(f"  {name}: {res['wall_s']:.1f} s", flush=True)
         table = format_scenario_table(results)
-        head = (f"saa scenarios: mode={args.mode} lens={args.lens} seed={args.seed}; times in s from the "
-                f"start; tCPA at first warning vs the 12.5 s a pilot needs")
+        clouds = "" if args.clouds is None else f" clouds={args.clouds:g}"
+        head = (f"saa scenarios: mode={args.mode} lens={args.lens} seed={args.seed}{clouds}; times in s from "
+                f"the start; tCPA at first warning vs the 12.5 s a pilot needs")
         with AtomicFile(tmp / "scenarios.txt") as f:
             f.write(head + "\n" + table + "\n")
         write_json(tmp / "scenarios.json", {"mode": args.mode, "lens": args.lens, "seed": args.seed,

@@ -9,7 +9,8 @@ between their eq. 10.4 camera angles, gated at ``gate_mrad``. From the matches:
 - **Continuity** (CLEAR MOT, Bernardin and Stiefelhagen, EURASIP JIVP 2008; and
   Li, Huang, Nevatia, CVPR 2009): an *ID switch* when a truth target is matched
   to a different track id than at its previous match; a *fragment* when a
-  target's matching resumes after a gap of at least one visible frame.
+  target's matching resumes after a gap of at least one visible frame
+  (``events`` lists each with its time, target and new track id).
 - **False tracks**: confirmed track ids matched to truth in less than half of
   their reported frames; ``false_tracks_per_h`` divides their count by the
   flight duration (the AOT challenge's HFAR counts unique false track ids per
@@ -92,6 +93,7 @@ class TrackingMetrics:
     first_warning_s: dict[int, float] = field(default_factory=dict)
     tcpa_at_warning_s: dict[int, float] = field(default_factory=dict)
     false_warnings: int = 0
+    events: list[tuple[float, str, int, int]] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
         from dataclasses import asdict
@@ -155,6 +157,7 @@ def evaluate_tracking(frames: Sequence[TrackFrame], *, gate_mrad: float = 10.0, 
     was_matched: dict[int, bool] = {}
     ever: set[int] = set()
     switches = fragments = truth_frames = 0
+    events: list[tuple[float, str, int, int]] = []
     track_frames: Counter[int] = Counter()
     track_owner: dict[int, Counter[int]] = defaultdict(Counter)
     warn_frames: dict[int, list[int]] = defaultdict(list)  # track id -> frame indices at warning
@@ -177,8 +180,10 @@ def evaluate_tracking(frames: Sequence[TrackFrame], *, gate_mrad: float = 10.0, 
             matched_now.add(gid)
             if gid in last_id and last_id[gid] != tid:
                 switches += 1
+                events.append((fr.time_s, "id_switch", gid, tid))
             if gid in ever and not was_matched.get(gid, False):
                 fragments += 1
+                events.append((fr.time_s, "fragment", gid, tid))
             last_id[gid] = tid
             ever.add(gid)
         for g in vis:
@@ -213,7 +218,7 @@ def evaluate_tracking(frames: Sequence[TrackFrame], *, gate_mrad: float = 10.0, 
         false_tracks=len(false_ids),
         false_tracks_per_h=len(false_ids) / (duration / 3600.0) if duration > 0 else float("nan"),
         ospa_mrad=ospa, gospa_mrad=gospa, first_warning_s=first, tcpa_at_warning_s=tcpa,
-        false_warnings=sum(1 for tid in warn_frames if tid not in owner),
+        false_warnings=sum(1 for tid in warn_frames if tid not in owner), events=events,
     )
 
 
@@ -250,7 +255,8 @@ def _is_threat(spec: Any) -> bool:
 
 def run_scenario(name: str, *, lens: str = "wide51", seed: int = 0, mode: str = "pipeline",
                  config: Any = None, truth_detector: TruthDetectorConfig = TruthDetectorConfig(),
-                 duration_s: float | None = None, sink: Any = None) -> dict[str, Any]:
+                 duration_s: float | None = None, sink: Any = None,
+                 overrides: dict[str, Any] | None = None) -> dict[str, Any]:
     """Simulate one named scenario, track and assess it, and score the result.
 
     Parameters
@@ -268,6 +274,8 @@ def run_scenario(name: str, *, lens: str = "wide51", seed: int = 0, mode: str = 
         Pipeline settings (tracker and assessor settings are used in both modes).
     sink : callable(frame_index, time_s, tracks, alerts), optional
         Receives every frame's output (e.g. to write tracks.csv).
+    overrides : dict, optional
+        Further scenario fields (``clouds``, ``snr``, ...) for ``saa.sim.make_scenario``.
 
     Returns
     -------
@@ -282,7 +290,7 @@ def run_scenario(name: str, *, lens: str = "wide51", seed: int = 0, mode: str = 
     from ..types import Detections
 
     cfg = config if config is not None else PipelineConfig()
-    scn = make_scenario(name, lens=lens, duration_s=duration_s)
+    scn = make_scenario(name, lens=lens, duration_s=duration_s, **(overrides or {}))
     sim = Simulator(scn, seed=seed)
     cam = sim.camera
     threats = {i + 1 for i, s in enumerate(scn.intruders) if _is_threat(s)}

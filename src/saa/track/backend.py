@@ -49,6 +49,7 @@ class StepOutput:
     x: F64  # (n, 4) posterior (predicted where missed)
     P: F64  # (n, 4, 4)
     assign: I64  # (n,) detection index or -1
+    distance: F64  # (n,) Mahalanobis distance of the assigned detection (NaN where missed)
 
 
 class LeanBackend:
@@ -61,12 +62,14 @@ class LeanBackend:
         self.R = np.eye(2) * sigma_px ** 2
 
     def step(self, x: F64, P: F64, dt: float, z: F64, camera: Camera,
-             r_ned_from_cam: F64 | None, groups: Sequence[I64], gate: float) -> StepOutput:
+             r_ned_from_cam: F64 | None, groups: Sequence[I64], gate: float,
+             q_scale: F64 | None = None) -> StepOutput:
         n = len(x)
         assign = np.full(n, -1, np.int64)
         if n == 0:
-            return StepOutput(x.copy(), P.copy(), assign)
-        xp, Pp = kalman.predict(x, P, dt, self.q)
+            return StepOutput(x.copy(), P.copy(), assign, np.zeros(0))
+        qs = np.ones(n) if q_scale is None else np.asarray(q_scale, dtype=float)
+        xp, Pp = kalman.predict(x, P, dt, self.q * qs)
         h = measure_fn(camera, r_ned_from_cam)
         zhat, H, S = kalman.innovation_stats(xp, Pp, self.R, h)
         dist = kalman.mahalanobis(zhat, S, z)
@@ -84,7 +87,9 @@ class LeanBackend:
             xu, Pu = kalman.update(xp[hit], Pp[hit], z[assign[hit]], zhat[hit], H[hit], S[hit])
             xp[hit] = xu
             Pp[hit] = Pu
-        return StepOutput(xp, Pp, assign)
+        dist_out = np.full(n, np.nan)
+        dist_out[hit] = dist[hit, assign[hit]]
+        return StepOutput(xp, Pp, assign, dist_out)
 
 
 # ----------------------------------------------------------------------------- Stone Soup
@@ -122,6 +127,16 @@ def _pixel_model_class():  # built lazily so that importing saa.track stays chea
     return PixelMeasurementModel
 
 
+class _PerTrackPredictor:
+    """Routes each Stone Soup track to the KalmanPredictor of its own process-noise level."""
+
+    def __init__(self, table: dict[int, object]) -> None:
+        self.table = table
+
+    def predict(self, prior, timestamp=None, **kwargs):  # type: ignore[no-untyped-def]
+        return self.table[id(prior)].predict(prior, timestamp=timestamp, **kwargs)  # type: ignore[attr-defined]
+
+
 class StoneSoupBackend:
     """The same pass built from Stone Soup components (slower per step; see ``saa bench``)."""
 
@@ -136,12 +151,20 @@ class StoneSoupBackend:
         self.q = q
         self.R = np.eye(2) * sigma_px ** 2
         self._model_cls = _pixel_model_class()
-        cv = CombinedLinearGaussianTransitionModel([ConstantVelocity(q), ConstantVelocity(q)])
-        self.predictor = KalmanPredictor(cv)
+        self._cv = lambda qq: CombinedLinearGaussianTransitionModel(
+            [ConstantVelocity(qq), ConstantVelocity(qq)])
+        self._predictor_cls = KalmanPredictor
+        self._predictors: dict[float, object] = {}
         self.updater = ExtendedKalmanUpdater(measurement_model=None)
 
+    def _predictor(self, qq: float):  # one KalmanPredictor per process-noise level
+        if qq not in self._predictors:
+            self._predictors[qq] = self._predictor_cls(self._cv(qq))
+        return self._predictors[qq]
+
     def step(self, x: F64, P: F64, dt: float, z: F64, camera: Camera,
-             r_ned_from_cam: F64 | None, groups: Sequence[I64], gate: float) -> StepOutput:
+             r_ned_from_cam: F64 | None, groups: Sequence[I64], gate: float,
+             q_scale: F64 | None = None) -> StepOutput:
         from stonesoup.dataassociator.neighbour import GNNWith2DAssignment
         from stonesoup.hypothesiser.distance import DistanceHypothesiser
         from stonesoup.measures import Mahalanobis
@@ -153,18 +176,22 @@ class StoneSoupBackend:
         assign = np.full(n, -1, np.int64)
         xo = x.copy()
         Po = P.copy()
+        dist_out = np.full(n, np.nan)
         if n == 0:
-            return StepOutput(xo, Po, assign)
+            return StepOutput(xo, Po, assign, dist_out)
+        qs = np.ones(n) if q_scale is None else np.asarray(q_scale, dtype=float)
         t0, t1 = _stamp(0.0), _stamp(dt)
         model = self._model_cls(ndim_state=4, mapping=(0, 2), noise_covar=self.R,
                                 camera=camera, r_ned_from_cam=r_ned_from_cam)
         self.updater.measurement_model = model
-        hyp = DistanceHypothesiser(self.predictor, self.updater, Mahalanobis(), missed_distance=gate)
-        assoc = GNNWith2DAssignment(hyp)
         tracks = [SSTrack([GaussianState(x[i].reshape(4, 1), P[i], timestamp=t0)]) for i in range(n)]
         dets = [Detection(z[j].reshape(2, 1), timestamp=t1, measurement_model=model) for j in range(len(z))]
         index = {id(d): j for j, d in enumerate(dets)}
         free = set(range(len(dets)))
+        per_track = {id(tracks[i]): self._predictor(self.q * float(qs[i])) for i in range(n)}
+        hyp = DistanceHypothesiser(_PerTrackPredictor(per_track), self.updater, Mahalanobis(),
+                                   missed_distance=gate)
+        assoc = GNNWith2DAssignment(hyp)
         for g in groups:
             if len(g) == 0:
                 continue
@@ -175,6 +202,7 @@ class StoneSoupBackend:
                 if h:  # a detection
                     j = index[id(h.measurement)]
                     assign[i] = j
+                    dist_out[i] = float(h.distance)
                     free.discard(j)
                     post = self.updater.update(h)
                 else:
@@ -186,10 +214,10 @@ class StoneSoupBackend:
         for g in groups:
             grouped[g] = True
         for i in np.flatnonzero(~grouped):
-            pred = self.predictor.predict(tracks[i], timestamp=t1)
+            pred = per_track[id(tracks[i])].predict(tracks[i], timestamp=t1)
             xo[i] = np.asarray(pred.state_vector, dtype=float).ravel()
             Po[i] = np.asarray(pred.covar, dtype=float)
-        return StepOutput(xo, Po, assign)
+        return StepOutput(xo, Po, assign, dist_out)
 
 
 def make_backend(name: str, q: float, sigma_px: float) -> LeanBackend | StoneSoupBackend:

@@ -42,10 +42,14 @@ def cv_matrices(dt: float, q: float) -> tuple[F64, F64]:
     return F, Q
 
 
-def predict(x: F64, P: F64, dt: float, q: float) -> tuple[F64, F64]:
-    """Predict states ``(n, 4)`` and covariances ``(n, 4, 4)`` by ``dt`` seconds."""
-    F, Q = cv_matrices(dt, q)
-    return x @ F.T, F @ P @ F.T + Q
+def predict(x: F64, P: F64, dt: float, q: float | F64) -> tuple[F64, F64]:
+    """Predict states ``(n, 4)`` and covariances ``(n, 4, 4)`` by ``dt`` seconds.
+
+    ``q`` is one spectral density for all, or one per target ``(n,)``.
+    """
+    F, Q = cv_matrices(dt, 1.0)
+    Qn = np.asarray(q, dtype=float).reshape(-1, 1, 1) * Q
+    return x @ F.T, F @ P @ F.T + Qn
 
 
 def jacobian(fun: Callable[[F64], F64], x: F64) -> F64:

@@ -13,6 +13,10 @@ Per frame (``Tracker.step``):
    tracks first, tentative ones on the detections left (so clutter-born
    tentatives cannot steal an established target's detection).
 3. Assigned tracks get the extended Kalman update (:mod:`saa.track.kalman`).
+   Manoeuvre adaptation: an innovation beyond ``manoeuvre_nis`` (or repeated
+   misses) raises that track's process noise, so the line-of-sight
+   acceleration of a target close to CPA (``2 d v^2 / r^3``: 16 mrad/s^2 for a
+   50 m miss at 250 m and 50 m/s) does not lose the track.
 4. Life cycle: a detection no track claims (and not within
    ``spawn_exclusion_px`` of a track that has one) starts a *tentative* track,
    position from the inverse measurement, velocity 0 with one-sigma
@@ -104,6 +108,16 @@ class TrackerConfig:
         No new track from a detection this close to a track updated this frame.
     max_tracks : int
         Upper bound on live tracks (new ones are not started beyond it).
+    manoeuvre_nis : float
+        A track whose normalised innovation squared exceeds this (5.99: the 95%
+        point of chi-square with 2 dof) has its process noise multiplied by 4
+        (up to ``max_q_scale``).
+    max_q_scale : float
+        Largest process-noise multiplier.
+    q_decay : float
+        Factor by which the multiplier falls back towards 1 per ordinary update.
+    miss_boost : float
+        Factor applied per frame from the second consecutive miss of a confirmed track.
     report_tentative : bool
         Also report tentative tracks (with negative provisional ids).
     frame : str
@@ -123,6 +137,10 @@ class TrackerConfig:
     max_angle_sigma_mrad: float = 20.0
     spawn_exclusion_px: float = 6.0
     max_tracks: int = 32
+    manoeuvre_nis: float = 5.99
+    max_q_scale: float = 400.0
+    q_decay: float = 0.85
+    miss_boost: float = 2.0
     report_tentative: bool = False
     frame: str = "auto"
     backend: str = "lean"
@@ -138,6 +156,10 @@ class TrackerConfig:
         check_range("track.max_angle_sigma_mrad", self.max_angle_sigma_mrad, 0, 1e4, lo_open=True)
         check_range("track.spawn_exclusion_px", self.spawn_exclusion_px, 0, 1e4)
         check_range("track.max_tracks", self.max_tracks, 1, 10000, integer=True)
+        check_range("track.manoeuvre_nis", self.manoeuvre_nis, 0, None, lo_open=True)
+        check_range("track.max_q_scale", self.max_q_scale, 1, 1e6)
+        check_range("track.q_decay", self.q_decay, 0, 1)
+        check_range("track.miss_boost", self.miss_boost, 1, 100)
         check_choice("track.report_tentative", self.report_tentative, (True, False))
         check_choice("track.frame", self.frame, ("auto", "level", "camera"))
         check_choice("track.backend", self.backend, ("lean", "stonesoup"))
@@ -156,6 +178,7 @@ class _Record:
     age: int = 1
     last_hit_s: float = 0.0
     score: float = float("nan")
+    q_scale: float = 1.0
     history: list[bool] = field(default_factory=lambda: [True])
 
     @property
@@ -291,7 +314,8 @@ class Tracker:
             P = np.zeros((0, 4, 4))
         est = np.array([i for i, r in enumerate(recs) if r.confirmed], np.int64)
         ten = np.array([i for i, r in enumerate(recs) if not r.confirmed], np.int64)
-        out = self._backend.step(x, P, dt, xy, self.camera, rot, (est, ten), self._gate)
+        qs = np.array([r.q_scale for r in recs])
+        out = self._backend.step(x, P, dt, xy, self.camera, rot, (est, ten), self._gate, qs)
 
         az0 = boresight_azimuth(rot)
         pix = measure_fn(self.camera, rot)(out.x) if n else np.zeros((0, 2))
@@ -310,9 +334,15 @@ class Tracker:
                 r.misses = 0
                 r.last_hit_s = t
                 r.score = float(score[j])
+                if out.distance[i] ** 2 > cfg.manoeuvre_nis:
+                    r.q_scale = min(cfg.max_q_scale, 4.0 * r.q_scale)
+                else:
+                    r.q_scale = max(1.0, cfg.q_decay * r.q_scale)
             else:
                 r.misses += 1
                 r.score = float("nan")
+                if r.confirmed and r.misses >= 2:
+                    r.q_scale = min(cfg.max_q_scale, cfg.miss_boost * r.q_scale)
             if not r.confirmed:
                 window = r.history[: cfg.confirm_n]
                 if sum(window) >= cfg.confirm_m:
