@@ -235,3 +235,15 @@ def test_manoeuvre_adaptation_keeps_a_near_miss_to_the_end():
     ids, last = run(TrackerConfig())
     assert ids == {1} and last > math.radians(20)  # followed to within ~100 m of CPA
     assert len(run(TrackerConfig(max_q_scale=1.0))[0]) > 1  # without it the track is lost and restarted
+
+
+def test_heading_through_south_wraps_cleanly(rng):
+    """Yaw crossing +pi -> -pi: the level-frame azimuth wraps, the track and its zero rate do not."""
+    u = ned_dir(math.pi - 0.01, 0.0)
+    trk = Tracker(TrackerConfig(), CAM)
+    for k in range(60):
+        t = k / FPS
+        att = Attitude(0.0, 0.0, float(np.angle(np.exp(1j * (math.pi - 0.1 + 0.05 * t)))))
+        out = trk.step(t, dets(pixel_of_ned(u, att) + rng.normal(0, 0.5, 2)), att)
+    assert [tr.track_id for tr in out] == [1]
+    assert abs(out[0].bearing_rate) < 4 * out[0].rate_std[0]
