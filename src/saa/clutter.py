@@ -76,6 +76,8 @@ __all__ = [
     "clutter_measure",
     "edge_gate",
     "edge_strength",
+    "texture_energy",
+    "texture_gate",
 ]
 
 
@@ -94,6 +96,11 @@ class ClutterConfig:
         0 switches the gate off.
     gate_radius_px : int
         Half-side of the square around a strong edge that is gated (full-res pixels).
+    texture_k : float
+        Texture gate: clutter where the local band-pass energy exceeds ``texture_k``
+        times its clear-sky reference (0 switches the gate off).
+    texture_window_px : int
+        Side of the texture window (full-res pixels).
     cfar_window_px, cfar_guard_px : int
         Odd side ``W`` of the CFAR window and ``G`` of its guard square (full-res pixels).
         ``cfar_window_px = 0`` switches the CFAR off (global RMS of clear sky instead).
@@ -111,6 +118,8 @@ class ClutterConfig:
     levels: int = 2
     grad_thr_grey_px: float = 1.0
     gate_radius_px: int = 8
+    texture_k: float = 1.3
+    texture_window_px: int = 31
     cfar_window_px: int = 33
     cfar_guard_px: int = 9
     cfar_decimate: int = 2
@@ -123,6 +132,8 @@ class ClutterConfig:
         check_range("levels", self.levels, 0, 5, integer=True)
         check_range("grad_thr_grey_px", self.grad_thr_grey_px, 0, 255)
         check_range("gate_radius_px", self.gate_radius_px, 0, 200, integer=True)
+        check_range("texture_k", self.texture_k, 0, 100)
+        check_range("texture_window_px", self.texture_window_px, 3, 501, integer=True)
         check_range("cfar_window_px", self.cfar_window_px, 0, 501, integer=True)
         check_range("cfar_guard_px", self.cfar_guard_px, 1, 499, integer=True)
         check_range("cfar_decimate", self.cfar_decimate, 1, 8, integer=True)
@@ -198,12 +209,66 @@ def edge_gate(img: NDArray, *, levels: int = 2, grad_thr_grey_px: float = 1.0,
     return cv2.resize(m, (W, H), interpolation=cv2.INTER_NEAREST)
 
 
-def _ring_mean(f: NDArray[np.float32], window: int, guard: int) -> NDArray[np.float32]:
-    """Mean of ``f`` over the ``window`` square minus the ``guard`` square (zero padded)."""
+def texture_energy(img: NDArray, *, window_px: int = 31, guard_px: int = 9) -> NDArray[np.float32]:
+    """Local RMS of the half-resolution Laplacian-pyramid band (a ring), at half resolution.
+
+    ``q_1 = pyrDown(img)``, ``L = q_1 - pyrUp(pyrDown(q_1))`` (features of 2-8
+    full-res pixels: cloud texture, edges; sensor noise is halved by the
+    reduction), ``T`` the root mean square of ``L`` over a ``window_px / 2``
+    half-res square minus a ``guard_px / 2`` guard square (the cell's own
+    feature, e.g. the target, does not count).
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> flat = (150 + rng.normal(0, 2, (64, 64))).astype(np.float32)
+    >>> tex = flat + 6 * (cv2.resize(rng.random((16, 16), dtype=np.float32), (64, 64)) - 0.5)
+    >>> bool(texture_energy(tex)[16, 16] > 1.3 * texture_energy(flat)[16, 16])
+    True
+    """
+    q1 = cv2.pyrDown(_as_f32(img))
+    q2 = cv2.pyrDown(q1)
+    L = cv2.subtract(q1, cv2.pyrUp(q2, dstsize=(q1.shape[1], q1.shape[0])))
+    cv2.multiply(L, L, dst=L)
+    k = max(3, (window_px // 2) | 1)
+    g = max(1, (guard_px // 2) | 1)
+    T = _ring_mean(L, k, g, border=cv2.BORDER_REFLECT)
+    cv2.max(T, 0.0, dst=T)
+    cv2.multiply(T, 1.0 / (k * k - g * g), dst=T)
+    cv2.sqrt(T, dst=T)
+    return T
+
+
+def texture_gate(img: NDArray, keep: NDArray | None = None, *, texture_k: float = 1.3,
+                 window_px: int = 31) -> NDArray[np.float32]:
+    """Clear-sky mask from texture: ``m_T = [T < k_T T_ref]`` at full resolution.
+
+    ``T_ref`` is the 25th percentile of ``T`` (:func:`texture_energy`) over the
+    pixels of ``keep`` (the edge gate's clear sky; all pixels when None): a
+    reference that holds while up to about three quarters of them are cloud.
+    """
+    arr = np.asarray(img)
+    H, W = arr.shape[:2]
+    T = texture_energy(arr, window_px=window_px)
+    vals = T
+    if keep is not None:
+        ks = cv2.resize(np.asarray(keep, np.float32), (T.shape[1], T.shape[0]),
+                        interpolation=cv2.INTER_NEAREST)
+        vals = T[ks > 0]
+        if vals.size < 16:
+            vals = T
+    ref = float(np.percentile(vals[::2] if vals.ndim == 1 else vals[::2, ::2], 25))
+    m = (T < texture_k * max(ref, 1e-6)).astype(np.float32)
+    return cv2.resize(m, (W, H), interpolation=cv2.INTER_NEAREST)
+
+
+def _ring_mean(f: NDArray[np.float32], window: int, guard: int,
+               border: int = cv2.BORDER_CONSTANT) -> NDArray[np.float32]:
+    """Sum of ``f`` over the ``window`` square minus the ``guard`` square (zero padded)."""
     kw = (window, window)
     kg = (guard, guard)
-    sw = cv2.boxFilter(f, cv2.CV_32F, kw, normalize=False, borderType=cv2.BORDER_CONSTANT)
-    sg = cv2.boxFilter(f, cv2.CV_32F, kg, normalize=False, borderType=cv2.BORDER_CONSTANT)
+    sw = cv2.boxFilter(f, cv2.CV_32F, kw, normalize=False, borderType=border)
+    sg = cv2.boxFilter(f, cv2.CV_32F, kg, normalize=False, borderType=border)
     return cv2.subtract(sw, sg)
 
 
@@ -244,14 +309,12 @@ def cfar_normalise(Y: NDArray, mask: NDArray | None = None, *, window_px: int = 
     m = np.ones_like(Y) if mask is None else _as_f32(mask)
     if m.shape != Y.shape:
         raise ValueError(f"mask shape {m.shape} differs from Y shape {Y.shape}")
-    Y2 = cv2.multiply(Y, Y)
-    cv2.multiply(Y2, m, dst=Y2)
-    tot_m = float(cv2.sumElems(m)[0])
-    g_rms = float(np.sqrt(cv2.sumElems(Y2)[0] / tot_m)) if tot_m > 0 else 0.0
-    floor = max(floor_fraction * g_rms, 1e-6)
+    z = cv2.multiply(Y, m)                    # m Y
+    Y2 = cv2.multiply(z, Y)                   # m Y^2 (m is 0/1 or a weight)
     if window_px == 0:
-        s = np.float32(max(g_rms, floor))
-        z = cv2.multiply(Y, m, scale=1.0 / float(s))
+        tot_m = float(cv2.sumElems(m)[0])
+        g_rms = float(np.sqrt(cv2.sumElems(Y2)[0] / tot_m)) if tot_m > 0 else 0.0
+        cv2.multiply(z, 1.0 / max(g_rms, 1e-6), dst=z)
         return z
     d = max(1, int(decimate))
     if d > 1 and min(H, W) >= 4 * d:
@@ -264,6 +327,9 @@ def cfar_normalise(Y: NDArray, mask: NDArray | None = None, *, window_px: int = 
             gd = wd - 2
     else:
         y2s, ms, wd, gd = Y2, m, window_px, guard_px
+    tot_m = float(cv2.sumElems(ms)[0])
+    g_rms = float(np.sqrt(cv2.sumElems(y2s)[0] / tot_m)) if tot_m > 0 else 0.0
+    floor = max(floor_fraction * g_rms, 1e-6)
     num = _ring_mean(y2s, wd, gd)
     den = _ring_mean(ms, wd, gd)
     cv2.max(den, 1e-3 * (wd * wd - gd * gd), dst=den)
@@ -272,7 +338,6 @@ def cfar_normalise(Y: NDArray, mask: NDArray | None = None, *, window_px: int = 
     inv = cv2.pow(var, -0.5)
     if inv.shape != Y.shape:
         inv = cv2.resize(inv, (W, H), interpolation=cv2.INTER_LINEAR)
-    z = cv2.multiply(Y, m)
     cv2.multiply(z, inv, dst=z)
     return z
 
@@ -316,6 +381,9 @@ def clutter_measure(img: NDArray, Y: NDArray, cfg: ClutterConfig | None = None, 
     if c.grad_thr_grey_px > 0:
         mask = edge_gate(img, levels=c.levels, grad_thr_grey_px=c.grad_thr_grey_px,
                          gate_radius_px=c.gate_radius_px)
+    if c.texture_k > 0:
+        mt = texture_gate(img, mask, texture_k=c.texture_k, window_px=c.texture_window_px)
+        mask = mt if mask is None else cv2.multiply(mask, mt)
     if c.border_px:
         if mask is None:
             mask = np.ones(Y.shape, np.float32)

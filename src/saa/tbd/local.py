@@ -63,6 +63,9 @@ from .base import (
     warp_state,
 )
 
+#: Strongest tiles per tiling reported in :class:`LocalTBDOutput` (with their peaks).
+TOP_TILES = 8
+
 __all__ = ["LocalHMMFilter", "LocalTBDOutput", "local_detections", "positive_scale"]
 
 
@@ -101,7 +104,8 @@ class LocalTBDOutput(TBDOutput):
     Attributes
     ----------
     tile_statistic : (T,) float64
-        ``gamma_k^t`` (maximum over branches) of every tile of both tilings.
+        ``gamma_k^t`` (maximum over branches) of the :data:`TOP_TILES` strongest
+        tiles of each tiling.
     tile_xy : (T, 2) float64
         Peak pixel (x, y) of each tile's belief (best branch of the tile),
         image coordinates.
@@ -142,19 +146,19 @@ class _Grid:
         return cv2.resize(t, (self.cshape[1], self.cshape[0]), interpolation=cv2.INTER_NEAREST)
 
     def sums(self, u: NDArray[np.float32]) -> NDArray[np.float64]:
-        """Per-tile sums (float64 accumulation)."""
-        n = self.tile
-        rows = np.add.reduceat(u, np.arange(0, self.cshape[0], n), axis=0, dtype=np.float64)
-        return np.add.reduceat(rows, np.arange(0, self.cshape[1], n), axis=1)
+        """Per-tile sums: area average over whole tiles (``cv2.resize`` INTER_AREA) times area."""
+        m = cv2.resize(u, (self.tx, self.ty), interpolation=cv2.INTER_AREA)
+        return m.astype(np.float64) * float(self.tile * self.tile)
 
-    def peaks(self, u: NDArray[np.float32]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-        """Argmax canvas pixel (x, y) of ``u`` in every tile, two (t_y, t_x) arrays."""
+    def peaks(self, u: NDArray[np.float32], tiles: NDArray[np.int64]) -> NDArray[np.float64]:
+        """Argmax image pixel (x, y) of ``u`` in each listed tile (flat indices), (K, 2)."""
         n = self.tile
-        blk = u.reshape(self.ty, n, self.tx, n).transpose(0, 2, 1, 3).reshape(self.ty, self.tx, n * n)
-        idx = np.argmax(blk, axis=2)
-        py = np.arange(self.ty)[:, None] * n + idx // n
-        px = np.arange(self.tx)[None, :] * n + idx % n
-        return px, py
+        out = np.empty((len(tiles), 2), np.float64)
+        for i, t in enumerate(tiles):          # the K strongest tiles only, not pixels
+            a, c = divmod(int(t), self.tx)
+            _, _, _, (lx, ly) = cv2.minMaxLoc(u[a * n:(a + 1) * n, c * n:(c + 1) * n])
+            out[i] = (c * n + lx - self.off, a * n + ly - self.off)
+        return out
 
     def crop(self, img: NDArray[np.float32]) -> NDArray[np.float32]:
         t, b, l, r = self.pad
@@ -273,29 +277,31 @@ class LocalHMMFilter(TBDFilter):
                 g.gamma[r] = beta * g.gamma[r] + (1.0 - beta) * ln
                 cv2.multiply(out, g.expand(1.0 / N), dst=out)
                 g.spare, g.u[r] = g.u[r], out
-        stats, xys, brs, lns = [], [], [], []
         gmax = max(float(g.gamma.max()) for g in self.grids)
+        stats, xys, brs, lns = [], [], [], []
         post = None
         for g in self.grids:
             best_r = np.argmax(g.gamma, axis=0)
-            stat = np.take_along_axis(g.gamma, best_r[None], 0)[0]
-            px = np.zeros(stat.shape, np.int64)
-            py = np.zeros(stat.shape, np.int64)
+            stat = np.take_along_axis(g.gamma, best_r[None], 0)[0].ravel()
+            top = np.argsort(-stat, kind="stable")[:TOP_TILES]
+            br = best_r.ravel()[top]
+            xy = np.empty((len(top), 2), np.float64)
             for r, u in enumerate(g.u):
-                sel = best_r == r
-                if not sel.any():
-                    continue
-                qx, qy = g.peaks(u)
-                px[sel], py[sel] = qx[sel], qy[sel]
-                # display / candidate posterior: tile beliefs weighted by exp(gamma^t - max)
-                w = np.where(sel, np.exp(np.minimum(g.gamma[r] - gmax, 0.0)), 0.0)
-                part = g.crop(cv2.multiply(u, g.expand(w)))
-                post = part.copy() if post is None else cv2.max(post, part)
-            xy = np.stack([np.clip(px - g.off, 0, W - 1), np.clip(py - g.off, 0, H - 1)], -1)
-            stats.append(stat.ravel())
-            xys.append(xy.reshape(-1, 2).astype(np.float64))
-            brs.append(best_r.ravel().astype(np.int64))
-            lns.append(np.take_along_axis(g.log_norm, best_r[None], 0)[0].ravel())
+                sel = br == r
+                if sel.any():
+                    xy[sel] = g.peaks(u, top[sel])
+            np.clip(xy[:, 0], 0, W - 1, out=xy[:, 0])
+            np.clip(xy[:, 1], 0, H - 1, out=xy[:, 1])
+            if post is None and float(stat[top[0]]) >= gmax:
+                # display / candidate posterior from the tiling holding the best tile:
+                # its tile beliefs (best branch) weighted by exp(gamma^t - max)
+                r0 = int(br[0])
+                w = np.exp(np.minimum(g.gamma[r0] - gmax, 0.0))
+                post = g.crop(cv2.multiply(g.u[r0], g.expand(w))).copy()
+            stats.append(stat[top])
+            xys.append(xy)
+            brs.append(br.astype(np.int64))
+            lns.append(np.take_along_axis(g.log_norm, best_r[None], 0)[0].ravel()[top])
         tot = cv2.sumElems(post)[0]
         if tot > 0:
             cv2.multiply(post, 1.0 / tot, dst=post)

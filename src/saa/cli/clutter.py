@@ -1,0 +1,219 @@
+"""``saa clutter-study``: the chapter chain against the clutter-aware chain on cloudy flights.
+
+Each simulated flight is run once through both chains in lockstep (same frames):
+
+* ``before``: the default pipeline of the chapter (bottom-hat, HMM filter bank);
+* ``after``:  bottom-hat + :mod:`saa.clutter` front end + tile-local HMM
+  (:mod:`saa.tbd.local`).
+
+The detector runs with no threshold and every frame's statistic and candidate
+detections are kept, so the figures are computed afterwards for any threshold
+(the per-tile statistic of ``after`` is each detection's score). Metrics, per
+flight and pooled per cloud cover:
+
+* ``Pd``: visible truth frames after ``--warmup`` frames with a detection
+  within 5 px; ``Pd_near``: the same over frames with a cloud edge (edge gate)
+  within 40 px of the target;
+* ``FA``: detections farther than 5 px from every visible target; ``FA/h`` per
+  hour of flight; on target-free flights every declared frame is false;
+* ``decl_s``: declaration time, the first frame detected from which >= 90 % of
+  the visible frames are detected (seconds from the start).
+
+Writes ``OUT/study.json`` (raw per-frame records included) and ``OUT/table.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError
+
+MATCH_PX = 5.0
+NEAR_PX = 40
+
+
+def _chains(skymask: bool = False) -> dict[str, Any]:
+    """The two pipeline configs (tracking off, no threshold, sky mask off unless asked)."""
+    from ..config import PipelineConfig
+
+    base = PipelineConfig().replace(track_enabled=False, avoid_enabled=False, candidates_k=0)
+    if not skymask:
+        base = base.with_stage("skymask", enabled=False)
+    base = base.with_stage("detect", threshold=-1e9)
+    after = base.with_stage("enhance", clutter=dataclasses.replace(base.enhance.clutter, enabled=True))
+    after = after.with_stage("tbd", filter="local")
+    return {"before": base, "after": after}
+
+
+def run_flight(scn: Any, seed: int, chains: tuple[str, ...] = ("before", "after"),
+               skymask: bool = False) -> dict[str, Any]:
+    """Run one flight through both chains; per-frame records for each."""
+    from ..clutter import edge_gate
+    from ..pipeline import Pipeline
+    from ..sim import Simulator
+
+    sim = Simulator(scn, seed=seed)
+    cfgs = _chains(skymask)
+    pipes = {k: Pipeline(c, sim.camera) for k, c in cfgs.items() if k in chains}
+    rec: dict[str, list] = {k: [] for k in pipes}
+    truth: list = []
+    ms = {k: 0.0 for k in pipes}
+    for frame, tt in sim.frames():
+        vis = [(t.x, t.y) for t in tt if t.visible and math.isfinite(t.x)]
+        near = []
+        if vis:
+            gate = edge_gate(frame.image)
+            H, W = gate.shape
+            for x, y in vis:
+                x0, x1 = max(0, int(x) - NEAR_PX), min(W, int(x) + NEAR_PX + 1)
+                y0, y1 = max(0, int(y) - NEAR_PX), min(H, int(y) + NEAR_PX + 1)
+                near.append(bool((gate[y0:y1, x0:x1] == 0).any()))
+        truth.append({"vis": vis, "near": near})
+        for k, p in pipes.items():
+            t0 = time.perf_counter()
+            r = p.step(frame)
+            ms[k] += (time.perf_counter() - t0) * 1e3
+            d = r.detections
+            rec[k].append({"stat": r.statistic, "xy": d.xy.round(2).tolist(),
+                           "score": np.round(d.score, 4).tolist()})
+    n = max(len(truth), 1)
+    return {"truth": truth, "rec": rec, "fps": scn.fps, "ms": {k: v / n for k, v in ms.items()}}
+
+
+def score_flight(fl: dict[str, Any], chain: str, threshold: float, warmup: int) -> dict[str, float]:
+    """Counts of one chain at one threshold (see module docstring)."""
+    tp = vis_n = near_tp = near_n = fa = fa_frames = 0
+    hits: list[bool] = []
+    per_tile = chain == "after"
+    for k, (tr, r) in enumerate(zip(fl["truth"], fl["rec"][chain])):
+        if per_tile:
+            dets = [xy for xy, s in zip(r["xy"], r["score"]) if s > threshold]
+        else:
+            dets = r["xy"] if r["stat"] > threshold else []
+        used = set()
+        det_hit = []
+        for (x, y) in tr["vis"]:
+            j = next((j for j, d in enumerate(dets) if j not in used
+                      and max(abs(d[0] - x), abs(d[1] - y)) <= MATCH_PX), None)
+            if j is not None:
+                used.add(j)
+            det_hit.append(j is not None)
+        fa += len(dets) - len(used)
+        fa_frames += len(dets) > len(used)
+        if tr["vis"]:
+            hits.append(det_hit[0])
+            if k >= warmup:
+                vis_n += len(det_hit)
+                tp += sum(det_hit)
+                for h, nr in zip(det_hit, tr["near"]):
+                    if nr:
+                        near_n += 1
+                        near_tp += h
+    decl = float("nan")
+    for i, h in enumerate(hits):
+        if h and np.mean(hits[i:]) >= 0.9:
+            decl = i / fl["fps"]
+            break
+    hours = len(fl["truth"]) / fl["fps"] / 3600.0
+    return {"tp": tp, "vis": vis_n, "near_tp": near_tp, "near": near_n, "fa": fa,
+            "frames_fa": fa_frames,
+            "hours": hours, "decl_s": decl}
+
+
+def _size(s: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in s.lower().split("x"))
+    except ValueError:
+        raise InputError(f"--size: expected WxH, got {s!r}") from None
+    return w, h
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("clutter-study", help="cloud clutter: chapter chain vs clutter-aware chain",
+                       description=__doc__.split("\n\n")[0])
+    p.add_argument("--out", required=True, help="folder for study.json and table.md")
+    p.add_argument("--covers", type=float, nargs="+", default=[0.0, 0.1, 0.3, 0.5])
+    p.add_argument("--jitter", type=float, nargs="+", default=[0.0, 1.0])
+    p.add_argument("--seeds", type=int, nargs="+", default=[1])
+    p.add_argument("--scenario", default="head-on")
+    p.add_argument("--snr", type=float, default=4.0)
+    p.add_argument("--duration", type=float, default=20.0, help="seconds per target flight")
+    p.add_argument("--size", default="1024x768")
+    p.add_argument("--free-duration", type=float, default=20.0, help="seconds per target-free flight")
+    p.add_argument("--warmup", type=int, default=30, help="frames ignored for Pd")
+    p.add_argument("--thresholds", type=float, nargs="+", default=None,
+                   help="thresholds (before after); default: the calibrated defaults")
+    p.add_argument("--skymask", action="store_true",
+                   help="keep the sky mask on (default off: the simulated skies have no ground)")
+    p.add_argument("--chains", nargs="+", default=["before", "after"], choices=["before", "after"])
+    p.set_defaults(func=_main)
+
+
+def _main(args: argparse.Namespace) -> int:
+    from ..detect import DEFAULT_THRESHOLDS
+    from ..sim import make_scenario
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    w, h = _size(args.size)
+    thr = {"before": DEFAULT_THRESHOLDS["bank"], "after": DEFAULT_THRESHOLDS["local"]}
+    if args.thresholds:
+        if len(args.thresholds) != 2:
+            raise InputError("--thresholds: give two values (before after)")
+        thr = dict(zip(("before", "after"), args.thresholds))
+    flights = []
+    for cover in args.covers:
+        for jit in args.jitter:
+            for seed in args.seeds:
+                for kind, name, dur in (("target", args.scenario, args.duration),
+                                        ("free", "no-intruder", args.free_duration)):
+                    if dur <= 0:
+                        continue
+                    kw = {"snr": args.snr} if kind == "target" else {}
+                    scn = make_scenario(name, clouds=cover, jitter_px=jit, duration_s=dur,
+                                        width=w, height=h, **kw)
+                    t0 = time.perf_counter()
+                    fl = run_flight(scn, seed, tuple(args.chains), args.skymask)
+                    fl.update(kind=kind, cover=cover, jitter=jit, seed=seed, scenario=name)
+                    flights.append(fl)
+                    print(f"{kind:6s} cover {cover:.2f} jitter {jit:.1f} seed {seed}: "
+                          f"{len(fl['truth'])} frames in {time.perf_counter() - t0:.0f} s", flush=True)
+    table = summarise(flights, thr, args.warmup)
+    (out / "table.md").write_text(table, encoding="utf-8")
+    (out / "study.json").write_text(json.dumps({"thresholds": thr, "size": [w, h], "flights": flights}),
+                                    encoding="utf-8")
+    print(table)
+    return 0
+
+
+def summarise(flights: list[dict], thr: dict[str, float], warmup: int) -> str:
+    """Markdown table pooled per (kind, cover, jitter) and chain."""
+    rows = ["| flights | cover | jitter | chain | thr | frames | Pd | Pd near clouds | FA | FA/h | "
+            "FA frames | decl s (median) | ms/frame |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    keys = sorted({(f["kind"], f["cover"], f["jitter"]) for f in flights})
+    for kind, cover, jit in keys:
+        group = [f for f in flights if (f["kind"], f["cover"], f["jitter"]) == (kind, cover, jit)]
+        for chain in ("before", "after"):
+            if any(chain not in f["rec"] for f in group):
+                continue
+            s = [score_flight(f, chain, thr[chain], warmup) for f in group]
+            tot = {k: sum(x[k] for x in s) for k in ("tp", "vis", "near_tp", "near", "fa", "frames_fa", "hours")}
+            pd = tot["tp"] / tot["vis"] if tot["vis"] else float("nan")
+            pdn = tot["near_tp"] / tot["near"] if tot["near"] else float("nan")
+            decl = [x["decl_s"] for x in s if math.isfinite(x["decl_s"])]
+            dec = f"{np.median(decl):.1f} ({len(decl)}/{len(s)})" if kind == "target" else "-"
+            frames = sum(len(f["truth"]) for f in group)
+            ms = np.mean([f["ms"][chain] for f in group])
+            rows.append(f"| {kind} x{len(group)} | {cover:.2f} | {jit:.1f} | {chain} | {thr[chain]:g} | "
+                        f"{frames} | {pd:.3f} | {pdn:.3f} ({tot['near']}) | {tot['fa']} | "
+                        f"{tot['fa'] / tot['hours']:.3g} | {tot['frames_fa']} | {dec} | {ms:.1f} |")
+    return "\n".join(rows) + "\n"
