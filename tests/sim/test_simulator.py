@@ -180,6 +180,13 @@ def test_clouds_occlude_intruders_beyond_them() -> None:
         assert h.visible == 0 and h.occlusion > 0.9 and h.snr < 0.5 and h.in_image == 1
         assert s.visible == 1 and s.occlusion == 0.0 and s.snr > 1.0
     assert math.isfinite(h.x)  # in the image, just hidden
+    # the default cloud layer hides intruders above it, not below
+    layer = dict(clouds=1.0, cloud_base_m=200.0, jitter_px=0.0, duration_s=0.2)
+    above = Simulator(make_scenario("head-on", vmd_m=300.0, **layer), seed=1).step()[1][0]
+    below = Simulator(make_scenario("head-on", vmd_m=100.0, **layer), seed=1).step()[1][0]
+    assert above.in_image == below.in_image == 1
+    assert above.visible == 0 and above.occlusion > 0.9
+    assert below.visible == 1 and below.occlusion == 0.0
 
 
 def test_closed_loop_command_turns_the_ownship() -> None:

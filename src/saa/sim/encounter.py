@@ -107,8 +107,11 @@ class Scenario:
     Camera: ``lens`` preset (``saa.camera.LENSES``) unless ``hfov_deg`` is given; looks along the
     nose, pitched up by ``camera_pitch_deg``.
     Sky: ``clouds`` coverage fraction 0..1 of the sky above the horizon, drawn as a cloud layer
-    ``cloud_base_m`` above the own-ship (perspective: clouds shrink toward the horizon); for
-    occlusion the clouds are at range ``cloud_range_m`` (intruders beyond it are hidden), ``horizon`` draws the ground below the horizon, ``visibility_m`` the
+    ``cloud_base_m`` above the own-ship (perspective: clouds shrink toward the horizon). An
+    intruder is behind the clouds (hidden where they are opaque) when it flies above the
+    layer, i.e. farther along its line of sight than the layer; ``cloud_range_m`` instead
+    puts every cloud at that range (controlled occlusion studies). ``horizon`` draws the ground
+    below the horizon, ``visibility_m`` is the
     meteorological visibility of the Koschmieder contrast law.
     Sensor: read noise and shot noise in grey levels, ``vignetting`` the strength of the
     cos^4 fall-off (0 = none, 1 = full), ``psf_sigma_px`` the optical blur.
@@ -134,7 +137,7 @@ class Scenario:
     hfov_deg: float | None = None
     camera_pitch_deg: float = 0.0
     clouds: float = 0.15
-    cloud_range_m: float = 2500.0
+    cloud_range_m: float | None = None
     cloud_base_m: float = 1500.0
     cloud_drift_dps: float = 0.01
     horizon: bool = False
@@ -172,7 +175,8 @@ class Scenario:
             check_range("scenario.hfov_deg", self.hfov_deg, 1, 120)
         check_range("scenario.camera_pitch_deg", self.camera_pitch_deg, -30, 30)
         check_range("scenario.clouds", self.clouds, 0, 1)
-        check_range("scenario.cloud_range_m", self.cloud_range_m, 0, None, lo_open=True)
+        if self.cloud_range_m is not None:
+            check_range("scenario.cloud_range_m", self.cloud_range_m, 0, None, lo_open=True)
         check_range("scenario.cloud_base_m", self.cloud_base_m, 10, 20000)
         check_range("scenario.cloud_drift_dps", self.cloud_drift_dps, -5, 5)
         check_range("scenario.visibility_m", self.visibility_m, 0, None, lo_open=True)

@@ -21,7 +21,7 @@ Apparent contrast follows Koschmieder's law of the atmosphere::
 (``V_met`` the meteorological visibility), and the target changes the
 background ``B`` by ``B C(R) c(x, y) (1 - alpha(x, y))`` with the coverage ``c``
 of :mod:`saa.sim.target` and the cloud opacity ``alpha`` when the intruder is
-beyond the clouds. With ``scenario.snr`` set, ``C`` is scaled every frame so
+behind the clouds (above the cloud layer, or beyond ``cloud_range_m`` when set). With ``scenario.snr`` set, ``C`` is scaled every frame so
 that the unoccluded peak SNR equals it.
 """
 
@@ -295,7 +295,11 @@ class Simulator:
                 pk = float(unocc.flat[j])
                 sd0 = float(self.sensor.noise_sd(float((B * V).flat[j]) if np.ndim(V) else float(B.flat[j])))
                 C = math.copysign(scn.snr * sd0 / pk, spec.contrast) if pk > 0 else 0.0
-            if rng > scn.cloud_range_m and scn.clouds > 0:
+            if scn.cloud_range_m is None:  # the layer: a line of sight meets it before the intruder
+                behind = -rel[2] > scn.cloud_base_m  # iff the intruder is above the cloud base
+            else:
+                behind = rng > scn.cloud_range_m
+            if behind and scn.clouds > 0:
                 alpha = self.sky.alpha_patch(self.R_ned_from_cam, t, x0, y0, w, h)
                 s = float(cov.sum())
                 occ = float((cov * alpha).sum() / s) if s > 0 else 0.0
