@@ -59,6 +59,31 @@ def sky_frames(shape: tuple[int, int], n: int, *, seed: int = 0, sigma_grey: flo
         yield np.clip(np.rint(img), 0, 255).astype(np.uint8)
 
 
+def pipeline_trace(filter: str, *, seconds: float, seed: int, clouds: float = 0.0,
+                   pipeline_cfg: object | None = None) -> NDArray[np.float64]:
+    """gamma_k of the whole front end on a simulated target-free flight.
+
+    The simulator's ``no-intruder`` scenario (PSF blur, read and shot noise,
+    attitude jitter, sky gradient; cloud coverage ``clouds``, default 0: clear
+    sky; :mod:`saa.sim`) runs through :class:`saa.pipeline.Pipeline` (stabilise,
+    sky mask, enhance, filter; tracking off) with ``tbd.filter = filter``.
+    Clouds are clutter, not noise: with clouds the statistic measures the
+    clutter handling (:mod:`saa.clutter`), and a threshold calibrated on them
+    is far higher.
+    """
+    from .config import PipelineConfig
+    from .pipeline import Pipeline
+    from .sim.encounter import make_scenario
+    from .sim.simulator import Simulator
+
+    scn = make_scenario("no-intruder", duration_s=float(seconds), clouds=float(clouds))
+    sim = Simulator(scn, seed=seed)
+    base = pipeline_cfg if isinstance(pipeline_cfg, PipelineConfig) else PipelineConfig()
+    cfg = base.replace(track_enabled=False).with_stage("tbd", filter=filter)
+    pipe = Pipeline(cfg, sim.camera)
+    return np.array([pipe.step(frame).statistic for frame, _ in sim.frames()], np.float64)
+
+
 def statistic_trace(frames: Iterator[NDArray[np.uint8]], shape: tuple[int, int], *,
                     tbd: TBDConfig, enhance: EnhanceConfig | None = None) -> NDArray[np.float64]:
     """gamma_k of the filter ``tbd.filter`` over ``frames`` (enhancement applied first)."""
@@ -88,14 +113,24 @@ class CalibrationResult:
     mean: float
     std: float
     enhance: dict = field(default_factory=dict)
+    sky: str = "gaussian"
+    flights: int = 1
+    clouds: float = 0.0
 
     def describe(self) -> str:
         """Several lines saying the threshold and how it was obtained."""
         H, W = self.shape
+        if self.sky == "sim":
+            src = (f"  simulated no-intruder flights through the pipeline, {W}x{H}, "
+                   f"{self.flights} flights of {self.frames // self.flights} frames (seeds "
+                   f"{self.seed}..{self.seed + self.flights - 1}), cloud cover {self.clouds:g}, "
+                   f"first {self.burn_in} of each dropped")
+        else:
+            src = (f"  target-free synthetic sky {W}x{H}, {self.frames} frames (seed {self.seed}), "
+                   f"first {self.burn_in} dropped; enhance {self.enhance}")
         return "\n".join([
             f"filter {self.filter}: threshold {self.threshold:.4f}",
-            f"  target-free synthetic sky {W}x{H}, {self.frames} frames (seed {self.seed}), "
-            f"first {self.burn_in} dropped; enhance {self.enhance}",
+            src,
             f"  statistic mean {self.mean:.4f}, std {self.std:.4f}, max observed {self.max_observed:.4f}",
             f"  Gumbel fit of {self.n_blocks} block maxima ({self.block_frames} frames each): "
             f"loc {self.gumbel_loc:.4f}, scale {self.gumbel_scale:.4f}",
@@ -108,8 +143,16 @@ def calibrate(filter: str = "bank", *, frames: int = 2000, seed: int = 0,
               shape: tuple[int, int] = (768, 1024), burn_in: int = 60, block_frames: int = 30,
               budget_hours: float = 10.0, fps: float = 15.0, sigma_grey: float = 3.0,
               tbd: TBDConfig | None = None,
-              enhance: EnhanceConfig | None = None) -> CalibrationResult:
+              enhance: EnhanceConfig | None = None, sky: str = "gaussian",
+              flights: int = 8, clouds: float = 0.0) -> CalibrationResult:
     """Threshold of ``filter`` for the false-alarm budget (see module docstring).
+
+    ``sky="gaussian"``: one long sequence of :func:`sky_frames` through the
+    enhancement and the filter. ``sky="sim"``: ``flights`` simulated
+    target-free flights of ``frames // flights`` frames each (seeds ``seed`` ..
+    ``seed + flights - 1``) through the whole pipeline front end
+    (:func:`pipeline_trace`, 1024x768 wide lens, ``shape`` ignored); the burn-in is
+    dropped from each flight and block maxima are pooled.
 
     Examples
     --------
@@ -123,15 +166,31 @@ def calibrate(filter: str = "bank", *, frames: int = 2000, seed: int = 0,
     check_range("block_frames", block_frames, 2, 100_000, integer=True)
     check_range("budget_hours", budget_hours, 0, 1e6, lo_open=True)
     check_range("fps", fps, 0, 1e4, lo_open=True)
-    n_blocks = (frames - burn_in) // block_frames
+    check_choice("sky", sky, ("gaussian", "sim"))
+    check_range("flights", flights, 1, 10_000, integer=True)
+    check_range("clouds", clouds, 0, 1)
+    if sky == "gaussian":
+        flights = 1
+    per = frames // flights
+    n_per = (per - burn_in) // block_frames
+    n_blocks = n_per * flights
     if n_blocks < 10:
-        raise ConfigError(f"frames: need at least burn_in + 10 blocks = "
-                          f"{burn_in + 10 * block_frames} frames, got {frames}")
+        raise ConfigError(f"frames: need at least {flights} x (burn_in + {-(-10 // flights)} blocks) = "
+                          f"{flights * (burn_in + -(-10 // flights) * block_frames)} frames, got {frames}")
     tcfg = dataclasses.replace(tbd or TBDConfig(), filter=filter)
     ecfg = enhance or EnhanceConfig()
-    g = statistic_trace(sky_frames(shape, frames, seed=seed, sigma_grey=sigma_grey), shape,
-                        tbd=tcfg, enhance=ecfg)
-    tail = g[burn_in:burn_in + n_blocks * block_frames]
+    tails = []
+    for i in range(flights):
+        if sky == "gaussian":
+            g = statistic_trace(sky_frames(shape, frames, seed=seed, sigma_grey=sigma_grey), shape,
+                                tbd=tcfg, enhance=ecfg)
+        else:
+            fps_sim = 15.0
+            g = pipeline_trace(filter, seconds=(per + 0.5) / fps_sim, seed=seed + i,
+                               clouds=clouds)
+            shape = (768, 1024)
+        tails.append(g[burn_in:burn_in + n_per * block_frames])
+    tail = np.concatenate(tails)
     maxima = tail.reshape(n_blocks, block_frames).max(axis=1)
     loc, scale = stats.gumbel_r.fit(maxima)
     p = block_frames / (budget_hours * 3600.0 * fps)
@@ -141,7 +200,8 @@ def calibrate(filter: str = "bank", *, frames: int = 2000, seed: int = 0,
         burn_in=burn_in, block_frames=block_frames, n_blocks=n_blocks,
         budget_hours=budget_hours, fps=fps, exceed_prob_per_block=p, gumbel_loc=float(loc),
         gumbel_scale=float(scale), max_observed=float(tail.max()), mean=float(tail.mean()),
-        std=float(tail.std()), enhance=asdict(ecfg))
+        std=float(tail.std()), enhance=asdict(ecfg), sky=sky, flights=flights,
+        clouds=clouds if sky == "sim" else 0.0)
 
 
 

@@ -9,15 +9,16 @@ import numpy as np
 from saa.tbd.measurement import robust_scale
 
 
-def loop_b(Y: np.ndarray, *, snr: float = 3.0, clip: float = 40.0, stride_px: int = 4) -> np.ndarray:
-    """b = exp(clip(mu (Y - m) / sigma - mu^2 / 2)), pixel by pixel."""
+def loop_b(Y: np.ndarray, *, snr: float = 3.0, clip: float = 40.0, llr_max: float = 9.0,
+           stride_px: int = 4) -> np.ndarray:
+    """b = exp(min(max(mu (Y - m) / sigma - mu^2 / 2, -clip), llr_max)), pixel by pixel."""
     m, s = robust_scale(Y, stride_px=stride_px)
     H, W = Y.shape
     b = np.empty((H, W))
     for i in range(H):
         for j in range(W):
             e = snr * (float(Y[i, j]) - m) / s - 0.5 * snr * snr
-            b[i, j] = math.exp(min(max(e, -clip), clip))
+            b[i, j] = math.exp(min(max(e, -clip), min(clip, llr_max)))
     return b
 
 

@@ -14,7 +14,7 @@ def test_gaussian_likelihood_ratio_closed_form(rng):
     Y = (5.0 + 2.0 * rng.standard_normal((64, 64))).astype(np.float32)
     m, s = robust_scale(Y)
     for mu in (1.0, 3.0):
-        b, sigma = likelihood_ratio(Y, snr=mu)
+        b, sigma = likelihood_ratio(Y, snr=mu, llr_max=40.0)
         assert sigma == s
         z = (Y.astype(np.float64) - m) / s
         want = stats.norm.pdf(z, loc=mu) / stats.norm.pdf(z, loc=0.0)
@@ -46,10 +46,22 @@ def test_clip_prevents_overflow_and_zeros(rng):
     Y = rng.random((64, 64)).astype(np.float32)
     Y[3, 3] = 1e30
     Y[4, 4] = -1e30
-    b, _ = likelihood_ratio(Y, snr=3.0, clip=40.0, stride_px=1)
+    b, _ = likelihood_ratio(Y, snr=3.0, clip=40.0, llr_max=40.0, stride_px=1)
     assert np.isfinite(b).all() and b.min() > 0
     assert b[3, 3] == pytest.approx(np.exp(40.0), rel=1e-5)
     assert b[4, 4] == pytest.approx(np.exp(-40.0), rel=1e-5)
+
+
+def test_llr_max_caps_single_pixel_evidence(rng):
+    """The robust cap: ln b = min(mu z - mu^2/2, llr_max), the rest untouched."""
+    Y = rng.standard_normal((64, 64)).astype(np.float32)
+    Y[10, 10] = 50.0
+    m, s = robust_scale(Y)
+    for cap in (9.0, 5.0):
+        b, _ = likelihood_ratio(Y, snr=3.0, llr_max=cap)
+        e = np.minimum(3.0 * (Y.astype(np.float64) - m) / s - 4.5, cap)
+        np.testing.assert_allclose(b, np.exp(e), rtol=2e-5)
+        assert b[10, 10] == pytest.approx(np.exp(cap), rel=1e-5)
 
 
 def test_local_scale_follows_the_background(rng):
@@ -75,7 +87,7 @@ def test_measurement_object_matches_function(rng):
 
 @pytest.mark.parametrize("kwargs", [{"model": "poisson"}, {"snr": 0.0}, {"scale": "tile"},
                                     {"tile_px": 4}, {"stride_px": 0}, {"clip": 100.0},
-                                    {"center": "yes"}])
+                                    {"center": "yes"}, {"llr_max": 0.0}])
 def test_bad_config_raises(kwargs):
     with pytest.raises(ConfigError):
         MeasurementConfig(**kwargs)

@@ -22,6 +22,12 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--burn-in", type=int, default=60)
     p.add_argument("--method", choices=("bottom_hat", "top_hat", "cmo"), default="bottom_hat",
                    help="morphology before the filter (default bottom_hat)")
+    p.add_argument("--sky", choices=("gaussian", "sim"), default="gaussian",
+                   help="gaussian: synthetic gradient + Gaussian noise; sim: simulated no-intruder "
+                        "flights through the whole pipeline front end")
+    p.add_argument("--flights", type=int, default=8, help="--sky sim: number of flights (default 8)")
+    p.add_argument("--clouds", type=float, default=0.0,
+                   help="--sky sim: cloud cover 0..1 (default 0: clear sky, noise only)")
     p.add_argument("--json", metavar="FILE", help="also write the result as JSON")
     p.add_argument("--compare", action="store_true",
                    help="instead: calibrate every filter on --size and compare detection of an "
@@ -60,7 +66,8 @@ def run_cli(args: argparse.Namespace) -> int:
     res = calibrate(args.filter, frames=args.frames, seed=args.seed, shape=shape,
                     burn_in=args.burn_in, block_frames=args.block_frames,
                     budget_hours=args.budget_hours, fps=args.fps,
-                    enhance=EnhanceConfig(method=args.method))
+                    enhance=EnhanceConfig(method=args.method), sky=args.sky,
+                    flights=args.flights, clouds=args.clouds)
     print(res.describe())
     if args.json:
         import dataclasses

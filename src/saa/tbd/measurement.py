@@ -27,10 +27,21 @@ clear half. The morphology output of Gaussian sky noise is not Gaussian (it is
 detection thresholds are calibrated on target-free frames
 (:mod:`saa.calibrate`) rather than taken from the model.
 
-The exponent is clipped to ``[-clip, +clip]`` (default 40): ``exp(40)`` is
-2.4e17 and ``exp(-40)`` 4e-18, so neither float32 overflow nor an exact zero
-can occur, and products with the belief (>= mixing / (H W)) stay far above the
-float32 normal range (1.2e-38).
+The exponent is clipped to ``[-clip, min(clip, llr_max)]``::
+
+    ln b = min(max(mu z - mu^2 / 2, -clip), llr_max)       (clip = 40, llr_max = 9)
+
+``clip`` is a numerical guard: ``exp(40)`` is 2.4e17 and ``exp(-40)`` 4e-18, so
+neither float32 overflow nor an exact zero can occur, and products with the
+belief (>= mixing / (H W)) stay far above the float32 normal range (1.2e-38).
+``llr_max`` makes the ratio robust (a censored likelihood ratio, after Huber):
+the morphology output of real or simulated sensor noise has a heavier right
+tail than a Gaussian, and a single 7-sigma noise pixel would otherwise claim
+``e^17`` for "target here" and dominate N_k. Capped at 9 (reached at z = 4.5
+for mu = 3), one pixel counts at most as much as a solid 4.5-sigma return; a
+real target wins by persisting over frames. On simulated clear sky this cut
+the target-free bank statistic from 5.1-6.2 (std 0.4-0.7) to 2.5-2.6 (std
+0.15-0.27), and it improved the separation of SNR 2 targets.
 
 This module also gives the standardised output ``Y / sigma`` used as the
 Viterbi filter's input (no location shift, so it stays >= 0).
@@ -72,7 +83,9 @@ class MeasurementConfig:
     stride_px : int
         Subsampling stride of the robust statistics (1 = every pixel).
     clip : float
-        Clip of the log likelihood ratio ``mu z - mu^2/2`` to ``[-clip, clip]``.
+        Numerical clip of the log likelihood ratio ``mu z - mu^2/2`` to ``[-clip, clip]``.
+    llr_max : float
+        Robust upper cap of the log likelihood ratio (module docstring).
     center : bool
         Subtract the robust location ``m`` (True) or use ``z = y / sigma``.
     clip_sigma : float
@@ -87,6 +100,7 @@ class MeasurementConfig:
     clip: float = 40.0
     center: bool = True
     clip_sigma: float = 4.0
+    llr_max: float = 9.0
 
     def __post_init__(self) -> None:
         check_choice("model", self.model, ("gaussian",))
@@ -97,6 +111,7 @@ class MeasurementConfig:
         check_range("clip", self.clip, 1, 80)
         check_choice("center", self.center, (True, False))
         check_range("clip_sigma", self.clip_sigma, 1.5, 100)
+        check_range("llr_max", self.llr_max, 0, 80, lo_open=True)
 
 
 def robust_scale(Y: NDArray, *, stride_px: int = 4, clip_sigma: float = 4.0,
@@ -159,9 +174,10 @@ def likelihood_ratio(
     clip: float = 40.0,
     center: bool = True,
     clip_sigma: float = 4.0,
+    llr_max: float = 9.0,
     out: NDArray[np.float32] | None = None,
 ) -> tuple[NDArray[np.float32], float]:
-    """Per-pixel likelihood ratio ``b = exp(clip(mu z - mu^2/2))`` of a morphology output.
+    """Per-pixel likelihood ratio ``b = exp(clip(mu z - mu^2/2, -clip, llr_max))``.
 
     Parameters
     ----------
@@ -171,7 +187,7 @@ def likelihood_ratio(
         ``mu``, the target amplitude in noise standard deviations.
     scale : {"global", "local"}
         Robust scale per frame or per tile (see module docstring).
-    tile_px, stride_px, clip, center, clip_sigma
+    tile_px, stride_px, clip, center, clip_sigma, llr_max
         As :class:`MeasurementConfig`.
     out : (H, W) float32, optional
         Buffer to write into.
@@ -205,7 +221,8 @@ def likelihood_ratio(
     if not (math.isfinite(ymin) and math.isfinite(ymax)):
         raise ValueError("Y contains NaN or inf")
     mu = float(snr)
-    need_clip = True
+    hi = min(float(clip), float(llr_max))
+    need_hi = need_lo = True
     if scale == "global":
         m, sigma = robust_scale(Y, stride_px=stride_px, clip_sigma=clip_sigma)
         if not center:
@@ -214,8 +231,9 @@ def likelihood_ratio(
         a = mu / sigma
         c = -mu * m / sigma - 0.5 * mu * mu
         cv2.addWeighted(Y, a, Y, 0.0, c, dst=out)
-        # the exponent is affine in Y: skip the two clipping passes when in range
-        need_clip = not (-clip <= a * ymin + c and a * ymax + c <= clip)
+        # the exponent is affine in Y: skip a clipping pass when it cannot bind
+        need_hi = a * ymax + c > hi
+        need_lo = a * ymin + c < -clip
     else:
         med_map, sig_map = _local_maps(Y, tile_px, stride_px, clip_sigma)
         if not center:
@@ -224,8 +242,9 @@ def likelihood_ratio(
         cv2.divide(out, sig_map, dst=out, scale=mu)
         cv2.subtract(out, 0.5 * mu * mu, dst=out)
         sigma = float(np.median(sig_map[::stride_px, ::stride_px]))
-    if need_clip:
-        cv2.min(out, clip, dst=out)
+    if need_hi:
+        cv2.min(out, hi, dst=out)
+    if need_lo:
         cv2.max(out, -clip, dst=out)
     cv2.exp(out, dst=out)
     return out, sigma
@@ -246,5 +265,6 @@ class Measurement:
         c = self.cfg
         b, self.sigma = likelihood_ratio(
             Y, snr=c.snr, scale=c.scale, tile_px=c.tile_px, stride_px=c.stride_px,
-            clip=c.clip, center=c.center, clip_sigma=c.clip_sigma, out=self._buf)
+            clip=c.clip, center=c.center, clip_sigma=c.clip_sigma, llr_max=c.llr_max,
+            out=self._buf)
         return b
