@@ -143,6 +143,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--covers", type=float, nargs="+", default=[0.0, 0.1, 0.3, 0.5])
     p.add_argument("--jitter", type=float, nargs="+", default=[0.0, 1.0])
     p.add_argument("--seeds", type=int, nargs="+", default=[1])
+    p.add_argument("--free-seeds", type=int, nargs="+", default=None,
+                   help="seeds of the target-free flights (default: --seeds)")
     p.add_argument("--scenario", default="head-on")
     p.add_argument("--snr", type=float, default=4.0)
     p.add_argument("--duration", type=float, default=20.0, help="seconds per target flight")
@@ -172,10 +174,11 @@ def _main(args: argparse.Namespace) -> int:
     flights = []
     for cover in args.covers:
         for jit in args.jitter:
-            for seed in args.seeds:
+            for seed in sorted(set(args.seeds) | set(args.free_seeds or args.seeds)):
                 for kind, name, dur in (("target", args.scenario, args.duration),
                                         ("free", "no-intruder", args.free_duration)):
-                    if dur <= 0:
+                    seeds = args.seeds if kind == "target" else (args.free_seeds or args.seeds)
+                    if dur <= 0 or seed not in seeds:
                         continue
                     kw = {"snr": args.snr} if kind == "target" else {}
                     scn = make_scenario(name, clouds=cover, jitter_px=jit, duration_s=dur,

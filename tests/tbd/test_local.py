@@ -1,0 +1,181 @@
+"""Tile-local HMM filter: loop reference of the recursion, clutter capture, multi-target, detector path."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from saa.detect import Detector, DetectorConfig
+from saa.errors import ConfigError
+from saa.tbd import HMMFilterBank, TBDConfig, make_filter
+from saa.tbd.base import gaussian_kernel
+from saa.tbd.local import LocalHMMFilter, local_detections, positive_scale
+
+
+def _noise(rng, shape):
+    return np.abs(rng.normal(0, 1, shape)).astype(np.float32)
+
+
+class _LoopLocal:
+    """Obvious per-tile loop reference of one tiling (offset o, tile n) of the module docstring."""
+
+    def __init__(self, cfg, shape, offset):
+        H, W = shape
+        n = cfg.tile_px
+        self.n, self.o = n, offset
+        self.ty = -(-(H + offset) // n)
+        self.tx = -(-(W + offset) // n)
+        self.CH, self.CW = self.ty * n, self.tx * n
+        self.k = gaussian_kernel(cfg.patch_px, 0.0, cfg.spread_px)
+        self.eps, self.beta, self.cfg = cfg.mixing, cfg.beta, cfg
+        self.alpha = np.full((self.CH, self.CW), 1.0 / (n * n))
+        self.gamma = np.zeros((self.ty, self.tx))
+
+    def step(self, Y):
+        H, W = Y.shape
+        mc = self.cfg.measurement
+        m, s = positive_scale(Y, stride_px=max(1, mc.stride_px // 2), clip_sigma=mc.clip_sigma)
+        mu = mc.snr
+        b = np.ones((self.CH, self.CW))
+        e = np.clip(mu * (Y.astype(np.float64) - m) / s - mu * mu / 2, -mc.clip, mc.clip)
+        b[self.o:self.o + H, self.o:self.o + W] = np.exp(e)
+        h = len(self.k) // 2
+        pred = np.zeros_like(self.alpha)
+        for i in range(self.CH):
+            for j in range(self.CW):
+                acc = 0.0
+                for a in range(-h, h + 1):
+                    for c in range(-h, h + 1):
+                        ii, jj = i - a, j - c
+                        if 0 <= ii < self.CH and 0 <= jj < self.CW:
+                            acc += self.k[a + h] * self.k[c + h] * self.alpha[ii, jj]
+                pred[i, j] = (1 - self.eps) * acc + self.eps / (self.n * self.n)
+        u = b * pred
+        n = self.n
+        for t in range(self.ty):
+            for c in range(self.tx):
+                blk = u[t * n:(t + 1) * n, c * n:(c + 1) * n]
+                N = blk.sum()
+                self.gamma[t, c] = self.beta * self.gamma[t, c] + (1 - self.beta) * np.log(N)
+                self.alpha[t * n:(t + 1) * n, c * n:(c + 1) * n] = blk / N
+
+
+def test_matches_loop_reference(rng):
+    cfg = TBDConfig(filter="local", tile_px=8)
+    shape = (12, 20)                                   # not whole tiles: padding is exercised
+    f = LocalHMMFilter(cfg, shape)
+    refs = [_LoopLocal(cfg, shape, 0), _LoopLocal(cfg, shape, 4)]
+    for k in range(6):
+        Y = _noise(rng, shape)
+        Y[5, 3 + k] += 4.0
+        f.step(Y)
+        for r in refs:
+            r.step(Y)
+    for g, r in zip(f.grids, refs):
+        np.testing.assert_allclose(g.gamma[0], r.gamma, rtol=1e-3, atol=1e-4)
+        np.testing.assert_allclose(g.u[0], r.alpha, rtol=2e-3, atol=1e-7)
+
+
+def test_every_tile_belief_sums_to_one(rng):
+    f = LocalHMMFilter(TBDConfig(filter="local", tile_px=16), (40, 56))
+    for _ in range(5):
+        f.step(_noise(rng, (40, 56)))
+    for g in f.grids:
+        s = g.sums(g.u[0])
+        np.testing.assert_allclose(s, 1.0, rtol=1e-4)
+
+
+def test_clutter_point_does_not_capture_the_belief(rng):
+    """A strong persistent point captures the global bank; the local filter still finds the target."""
+    shape = (64, 128)
+    cfg_b, cfg_l = TBDConfig(filter="bank"), TBDConfig(filter="local", tile_px=32)
+    bank, loc = HMMFilterBank(cfg_b, shape), LocalHMMFilter(cfg_l, shape)
+    for k in range(25):
+        Y = _noise(rng, shape)
+        Y[16, 20] += 15.0                                # clutter
+        Y[48, 100] += 3.5                                # dim target
+        ob, ol = bank.step(Y), loc.step(Y)
+    assert ob.location_xy == (20.0, 16.0)               # the chapter's bank follows the clutter
+    det = local_detections(ol, 2.0, max_targets=3)
+    xy = np.round(det.xy).tolist()
+    assert [20.0, 16.0] in xy and [100.0, 48.0] in xy   # both are reported, each in its tile
+
+
+def test_target_on_tile_corner_is_found_by_staggered_tiling(rng):
+    shape = (64, 64)
+    f = LocalHMMFilter(TBDConfig(filter="local", tile_px=32), shape)
+    for _ in range(20):
+        Y = _noise(rng, shape)
+        Y[31:33, 31:33] += 3.0                           # spread over the four-tile corner
+        out = f.step(Y)
+    g0, g1 = f.grids
+    # the staggered tiling holds the whole target in one tile: more evidence
+    assert g1.gamma.max() > g0.gamma.max()
+    det = local_detections(out, 1.0)
+    assert np.abs(det.xy[0] - 31.5).max() <= 1.0
+
+
+def test_target_free_statistic_stays_below_a_dim_target(rng):
+    shape = (96, 128)
+    free = LocalHMMFilter(TBDConfig(filter="local", tile_px=32), shape)
+    tgt = LocalHMMFilter(TBDConfig(filter="local", tile_px=32), shape)
+    s_free, s_tgt = [], []
+    for _ in range(40):
+        Y = _noise(rng, shape)
+        s_free.append(free.step(Y).statistic)
+        Y = Y.copy()
+        Y[40, 70] += 3.0
+        s_tgt.append(tgt.step(Y).statistic)
+    assert max(s_free) < 0.5 * min(s_tgt[20:])
+
+
+def test_detector_per_tile_path_and_threshold():
+    shape = (32, 64)
+    rng = np.random.default_rng(0)
+    f = make_filter(TBDConfig(filter="local", tile_px=16), shape)
+    for _ in range(15):
+        Y = np.abs(rng.normal(0, 1, shape)).astype(np.float32)
+        Y[8, 5] += 6.0
+        Y[20, 50] += 6.0
+        out = f.step(Y)
+    d = Detector(DetectorConfig(threshold=5.0), filter="local").step(out)
+    assert sorted(np.round(d.xy).tolist()) == [[5.0, 8.0], [50.0, 20.0]]
+    assert (d.score > 5.0).all() and d.statistic == out.statistic
+    d1 = Detector(DetectorConfig(threshold=5.0, max_targets=1), filter="local").step(out)
+    assert len(d1) == 1
+    none = Detector(DetectorConfig(threshold=1e6), filter="local").step(out)
+    assert len(none) == 0
+
+
+def test_shift_moves_the_belief(rng):
+    shape = (48, 64)
+    f = LocalHMMFilter(TBDConfig(filter="local", tile_px=16), shape)
+    for _ in range(12):
+        Y = _noise(rng, shape)
+        Y[20, 20] += 6.0
+        f.step(Y)
+    M = np.array([[1.0, 0.0, 3.0], [0.0, 1.0, 2.0]])
+    f.shift(M)
+    for g in f.grids:
+        s = g.sums(g.u[0])
+        np.testing.assert_allclose(s[s > 0], 1.0, rtol=1e-4)
+        n, cy, cx = g.tile, g.off + 22, g.off + 23
+        blk = g.u[0][cy // n * n:(cy // n + 1) * n, cx // n * n:(cx // n + 1) * n]
+        assert g.u[0][cy, cx] == pytest.approx(blk.max(), rel=1e-6)   # moved by (3, 2)
+
+
+def test_bank_patch_variant_runs(rng):
+    f = LocalHMMFilter(TBDConfig(filter="local", local_patch="bank", tile_px=16), (32, 48))
+    for k in range(10):
+        Y = _noise(rng, (32, 48))
+        Y[10, 5 + k // 2] += 5.0
+        out = f.step(Y)
+    det = local_detections(out, 1.0)
+    assert np.abs(det.xy[0] - [9.0, 10.0]).max() <= 1.5
+
+
+def test_bad_config():
+    with pytest.raises(ConfigError, match="tile_px"):
+        TBDConfig(filter="local", tile_px=4)
+    with pytest.raises(ConfigError, match="local_patch"):
+        TBDConfig(filter="local", local_patch="square")

@@ -1,0 +1,147 @@
+"""Clutter front end: edge gate, texture gate, censored CFAR vs loop references, behaviour on clouds."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from saa import clutter as C
+from saa.enhance import EnhanceConfig, Enhancer, bottom_hat
+from saa.errors import ConfigError
+
+
+def _sky(rng, shape=(96, 128), sigma=2.0, target=None, contrast=10.0, cloud=None):
+    """uint8 sky 150 + noise; optional dark dot at target=(x, y); optional bright cloud box."""
+    H, W = shape
+    img = 150.0 + rng.normal(0, sigma, shape)
+    if cloud is not None:
+        x0, y0, x1, y1 = cloud
+        img[y0:y1, x0:x1] += 70.0
+    if target is not None:
+        x, y = target
+        img[y, x] -= contrast
+    return np.clip(np.round(img), 0, 255).astype(np.uint8)
+
+
+def _ring_loop(Y, m, window, guard):
+    """Obvious loop reference of the censored ring mean of m Y^2 over m (zero outside)."""
+    H, W = Y.shape
+    hw, hg = window // 2, guard // 2
+    out = np.zeros((H, W))
+    for i in range(H):
+        for j in range(W):
+            num = den = 0.0
+            for a in range(i - hw, i + hw + 1):
+                for b in range(j - hw, j + hw + 1):
+                    if not (0 <= a < H and 0 <= b < W):
+                        continue
+                    if abs(a - i) <= hg and abs(b - j) <= hg:
+                        continue
+                    num += m[a, b] * Y[a, b] ** 2
+                    den += m[a, b]
+            out[i, j] = num / max(den, 1e-3 * (window * window - guard * guard))
+    return out
+
+
+def test_cfar_matches_loop_reference(rng):
+    Y = np.abs(rng.normal(0, 2.0, (20, 24))).astype(np.float32)
+    m = (rng.random((20, 24)) > 0.3).astype(np.float32)
+    z = C.cfar_normalise(Y, m, window_px=7, guard_px=3, decimate=1, floor_fraction=0.0)
+    var = _ring_loop(Y.astype(np.float64), m.astype(np.float64), 7, 3)
+    g_rms = np.sqrt((m * Y.astype(np.float64) ** 2).sum() / m.sum())
+    ref = m * Y / np.sqrt(np.maximum(var, (1e-6) ** 2 if g_rms == 0 else 1e-12))
+    np.testing.assert_allclose(z, ref, rtol=2e-4, atol=1e-5)
+
+
+def test_cfar_unit_rms_and_scale_invariant(rng):
+    Y = np.abs(rng.normal(0, 3.0, (128, 160))).astype(np.float32)
+    z1 = C.cfar_normalise(Y, window_px=33, guard_px=9, decimate=2)
+    z2 = C.cfar_normalise(7.0 * Y, window_px=33, guard_px=9, decimate=2)
+    np.testing.assert_allclose(z1, z2, rtol=1e-4, atol=1e-5)
+    inner = z1[32:-32, 32:-32]
+    assert np.sqrt(np.mean(inner ** 2)) == pytest.approx(1.0, abs=0.05)
+    assert Y.min() >= 0 and z1.min() >= 0
+
+
+def test_cfar_censoring_keeps_clear_sky_scale_next_to_clutter(rng):
+    """Gated clutter beside the cell must not inflate the cell's scale (censoring)."""
+    Y = np.abs(rng.normal(0, 1.0, (64, 64))).astype(np.float32)
+    Y[:, 40:] += 50.0                                   # clutter region
+    m = np.ones_like(Y)
+    m[:, 38:] = 0.0                                     # gated
+    z_c = C.cfar_normalise(Y, m, window_px=33, guard_px=9, decimate=1)
+    z_u = C.cfar_normalise(Y, None, window_px=33, guard_px=9, decimate=1)
+    cell = np.s_[20:44, 20:30]                          # clear sky within a window of the clutter
+    assert np.sqrt(np.mean(z_c[cell] ** 2)) == pytest.approx(1.0, abs=0.2)
+    assert np.sqrt(np.mean(z_u[cell] ** 2)) < 0.3       # uncensored: the clutter sets the scale
+    assert (z_c[:, 38:] == 0).all()
+
+
+def test_edge_strength_of_a_ramp_is_its_slope():
+    ramp = np.tile(np.arange(128, dtype=np.float32) * 0.75, (64, 1))
+    G = C.edge_strength(ramp, levels=2)
+    assert np.median(G[4:-4, 4:-4]) == pytest.approx(0.75, rel=1e-3)
+    G1 = C.edge_strength(ramp, levels=1)
+    assert np.median(G1[4:-4, 4:-4]) == pytest.approx(0.75, rel=1e-3)
+
+
+def test_edge_gate_removes_cloud_edge_keeps_clear_target(rng):
+    img = _sky(rng, target=(20, 48), cloud=(80, 0, 128, 96))
+    m = C.edge_gate(img)
+    assert m[48, 20] == 1.0                              # the target in clear sky
+    assert (m[:, 76:84] == 0).all()                      # the cloud edge and its neighbourhood
+    assert m.dtype == np.float32 and m.shape == img.shape
+
+
+def test_texture_gate_flags_textured_cloud_not_target(rng):
+    H, W = 96, 128
+    img = 150.0 + rng.normal(0, 2.0, (H, W))
+    import cv2
+
+    tex = cv2.resize(rng.random((24, 16), dtype=np.float32), (64, H), interpolation=cv2.INTER_CUBIC)
+    img[:, 64:] += 60.0 + 12.0 * (tex - 0.5)             # textured cloud on the right half
+    img[48, 20] -= 10.0                                  # SNR-5 target on the left
+    img = np.clip(np.round(img), 0, 255).astype(np.uint8)
+    m = C.texture_gate(img)
+    assert m[48, 20] == 1.0
+    assert m[20:80, 90:120].mean() < 0.1
+
+
+def test_clutter_measure_suppresses_corner_keeps_target(rng):
+    """A sky gap in a cloud beats the target in BH but not after the front end."""
+    img = _sky(rng, target=(24, 48), cloud=(70, 20, 128, 80))
+    img[24:26, 74:76] = 150                              # a 2x2 gap of sky near the cloud corner
+    B = bottom_hat(img)
+    assert B[22:28, 72:78].max() > 4 * B[46:51, 22:27].max()
+    z = C.clutter_measure(img, B)
+    assert z[22:28, 72:78].max() == 0.0
+    assert z[48, 24] > 3.0 and z[48, 24] >= np.quantile(z, 0.999)
+
+
+def test_border_guard_and_shapes(rng):
+    img = _sky(rng)
+    z = C.clutter_measure(img, bottom_hat(img), C.ClutterConfig(border_px=4))
+    assert z.dtype == np.float32 and z.shape == img.shape
+    assert (z[:4] == 0).all() and (z[:, -4:] == 0).all()
+    with pytest.raises(ValueError, match="shape"):
+        C.clutter_measure(img, np.zeros((10, 10), np.float32))
+
+
+def test_enhancer_applies_front_end_only_when_enabled(rng):
+    img = _sky(rng, target=(30, 30))
+    plain = Enhancer(EnhanceConfig()).step(img)
+    np.testing.assert_array_equal(plain, bottom_hat(img))
+    cfg = EnhanceConfig(clutter=C.ClutterConfig(enabled=True))
+    np.testing.assert_array_equal(Enhancer(cfg).step(img), C.clutter_measure(img, plain, cfg.clutter))
+
+
+@pytest.mark.parametrize("kw,match", [
+    ({"cfar_window_px": 32}, "cfar_window_px"),
+    ({"cfar_window_px": 9, "cfar_guard_px": 9}, "cfar_guard_px"),
+    ({"grad_thr_grey_px": -1.0}, "grad_thr_grey_px"),
+    ({"large_px": 8}, "large_px"),
+    ({"enabled": "yes"}, "enabled"),
+])
+def test_bad_config_names_the_field(kw, match):
+    with pytest.raises(ConfigError, match=match):
+        C.ClutterConfig(**kw)
