@@ -162,7 +162,7 @@ def test_dataset_command_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert row["terrain_sustained"] == 0
     assert (out / "clips.csv").is_file() and (out / "detections.csv").is_file()
     text = docs.read_text()
-    assert "keep me" in text and "| r1 | V | DRONE | 1 |" in text
+    assert "keep me" in text and "| r1 | V | 1 |" in text
     assert "--condition both" in text
     # running again replaces the table, does not duplicate it
     main(["dataset", str(d), "--out", str(out), "--quiet", "--docs", str(docs)])

@@ -45,6 +45,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--workers", type=int, default=1, metavar="N", help="processes (default 1)")
     p.add_argument("--label", metavar="NAME", help="name of this run in the docs table (default: DIR's name)")
     p.add_argument("--docs", metavar="FILE", help="update the Halmstad table in this markdown file")
+    p.add_argument("--table-only", action="store_true",
+                   help="run nothing: rebuild the --docs table from the runs beside --out")
     p.add_argument("--examples", type=int, default=0, metavar="N", help="write N example frames of failures")
     p.add_argument("--margin", type=float, default=8.0, metavar="PX", help="box enlargement for a match (px)")
     p.add_argument("--gate", type=float, default=15.0, metavar="PX", help="centre gate for a match (px)")
@@ -118,6 +120,12 @@ def cmd_dataset(args: argparse.Namespace) -> int:
     from ..io.halmstad import read_sequences
     from ..validate import to_mapping
 
+    if args.table_only:
+        if not args.docs:
+            raise InputError("--table-only needs --docs FILE")
+        update_docs(Path(args.docs), Path(args.out).parent)
+        print(f"updated {args.docs}")
+        return 0
     ds = Path(args.dataset) if args.dataset else DEFAULT_DATASET
     clips = _select(read_sequences(ds), args)
     if args.workers < 1:
@@ -231,6 +239,32 @@ TABLE_START = "<!-- halmstad-table:start (written by saa dataset --docs; do not 
 TABLE_END = "<!-- halmstad-table:end -->"
 
 
+def compact_table(runs: list[dict[str, Any]]) -> str:
+    """One row per run and sensor: Pd per class, then the pooled false-alarm figures."""
+    from ..eval.dataset import markdown_table
+    from ..io.halmstad import CLASSES
+
+    rows = []
+    for run in runs:
+        for sensor in ("V", "IR"):
+            by = {r["cls"]: r for r in run["rows"] if r["sensor"] == sensor}
+            if "ALL" not in by:
+                continue
+            a = by["ALL"]
+            row: dict[str, Any] = {"run": run["label"], "sensor": sensor, "clips": a["clips"], "minutes": a["eval_min"]}
+            for k in sorted(CLASSES, key=("AIRPLANE", "HELICOPTER", "DRONE", "BIRD").index):
+                row[f"Pd {k.lower()}"] = by[k]["pd"] if k in by else None
+            row["Pd all"] = a["pd"]
+            row["FA events/min"] = a["fa_per_min"]
+            row["false det./min"] = a["fd_per_min"]
+            row["sustained (terrain)"] = f"{a['sustained']} ({a.get('terrain_sustained', 0)})"
+            row["median delay s"] = a["delay_median_s"]
+            row["never declared"] = a["never_declared"]
+            rows.append(row)
+    cols = list(rows[0].keys()) if rows else []
+    return markdown_table(rows, cols)
+
+
 def update_docs(path: Path, root: Path) -> None:
     """Rewrite the table between the markers of the Halmstad section from every run under ``root``."""
     from ..eval.dataset import SECTION, markdown_table, write_docs_section
@@ -242,17 +276,17 @@ def update_docs(path: Path, root: Path) -> None:
             runs.append(json.loads(p.read_text(encoding="utf-8")))
         except (OSError, json.JSONDecodeError):
             continue
-    rows = [r for run in runs for r in run["rows"]]
     lines = [TABLE_START, ""]
-    if rows:
-        lines.append(markdown_table(rows, TABLE_COLUMNS))
+    if runs:
+        lines.append(compact_table(runs))
         lines.append("")
         lines.append("Runs (exact commands):")
         lines.append("")
         for run in runs:
-            full = "" if run.get("limit") is None else f" (subset: --limit {run['limit']})"
-            lines.append(f"- `{run['label']}`{full}: `{run.get('command', '')}`; "
-                         f"{run['clips']} clips, {run.get('ms_per_frame_mean', math.nan):.1f} ms/frame on this machine")
+            full = "all clips" if run.get("limit") is None else f"subset, --limit {run['limit']} per sensor and class"
+            lines.append(f"- `{run['label']}` ({full}, {run['clips']} clips, "
+                         f"{run.get('ms_per_frame_mean', math.nan):.0f} ms/frame on the shared 2-core machine): "
+                         f"`{run.get('command', '')}`")
     lines += ["", TABLE_END]
     table = "\n".join(lines)
     text = path.read_text(encoding="utf-8") if path.is_file() else ""

@@ -304,7 +304,7 @@ def markdown_table(rows: Sequence[dict[str, object]], columns: Sequence[str]) ->
         if isinstance(v, float):
             if math.isnan(v):
                 return "-"
-            if c == "pd":
+            if c == "pd" or c.startswith("Pd "):
                 return f"{100 * v:.1f}%"
             return f"{v:.3g}" if abs(v) < 1000 else f"{v:.0f}"
         return str(v)
