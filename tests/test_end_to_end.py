@@ -22,8 +22,9 @@ def _rows(p: Path) -> list[dict[str, str]]:
 
 @pytest.fixture(scope="module")
 def flight(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    # clear sky, a slow converging intruder, small frames to keep the test quick
-    scn = make_scenario("head-on", width=320, height=240, duration_s=6.0, clouds=0.0, snr=6.0, jitter_px=0.3)
+    # clear sky, head-on from 14 s before the collision (range 700 m -> 300 m, the image grows),
+    # physical contrast, small frames to keep the test quick
+    scn = make_scenario("head-on", width=320, height=240, duration_s=8.0, tcpa_s=14.0, clouds=0.0, jitter_px=0.3)
     return write_flight(scn, tmp_path_factory.mktemp("e2e") / "flight", seed=3)
 
 
@@ -39,14 +40,14 @@ def test_all_outputs_written(results: Path) -> None:
                  "run.json", "config.toml", "annotated.mp4", "report.png", "report.html"):
         assert (results / name).is_file(), name
     run = json.loads((results / "run.json").read_text())
-    assert run["frames"] == 90
+    assert run["frames"] == 120
     assert set(run["timings"]) >= {"stabilise", "enhance", "tbd", "detect", "track", "total"}
 
 
 def test_detections_match_truth(flight: Path, results: Path) -> None:
     truth = Truth.read(flight)
     det = _rows(results / "detections.csv")
-    assert len(det) > 45, "the SNR-6 target in clear sky should be declared in most frames"
+    assert len(det) > 80, "the target in clear sky should be declared in most frames"
     errs = []
     for r in det:
         m = truth.frame == int(r["frame"])

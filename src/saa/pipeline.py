@@ -3,7 +3,8 @@
 ::
 
     frame ─► Stabiliser ─► SkyMasker ─► Enhancer ─► TBD filter ─► Detector ─► Tracker ─► Assessor ─► Avoider
-             (raw→ref)     (sky only)   (morphology) (HMM/bank)    (ref→raw)   (angles)   (alerts)   (command)
+             (raw→ref)     (sky only)   (morphology) (HMM/bank)    (+contrast, (angles)   (alerts)   (command)
+                                                                    size; ref→raw)
 
 Everything the pipeline reports is in raw-frame pixel coordinates: detections
 are found in the stabilised (reference) image and mapped back through the
@@ -33,6 +34,7 @@ from .config import PipelineConfig
 from .detect import Detector
 from .enhance import Enhancer
 from .frame import Frame
+from .measure import blob_photometry
 from .skymask import SkyMasker
 from .stabilise import Stabiliser
 from .tbd import TBDFilter, make_filter
@@ -155,6 +157,8 @@ class Pipeline:
         t4 = t(); ms["tbd"] = (t4 - t3) * 1e3
 
         det_ref = self.detector.step(out)
+        if len(det_ref):
+            det_ref = det_ref.with_photometry(*blob_photometry(image, det_ref.xy))
         detections = det_ref.with_xy(transform.to_raw(det_ref.xy)) if len(det_ref) else det_ref
         if self.cfg.candidates_k:
             cxy, cscore = self.detector.candidates(out, self.cfg.candidates_k)

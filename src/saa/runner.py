@@ -10,7 +10,7 @@ Results folder (``../shared/DESIGN.md``)::
     frames.csv      frame,time_s,statistic,n_detections,stab_method,stab_ok,stab_confidence,dx_px,dy_px,sky_fraction,ms
     tracks.csv      frame,time_s,track_id,x,y,bearing_deg,elevation_deg,bearing_rate_dps,elevation_rate_dps,status,...
     alerts.csv      frame,time_s,track_id,level,reason,...
-    commands.csv    frame,time_s,heading_cmd_deg,climb_cmd_mps,active,track_id,gamma,waypoint_bearing_deg,reason
+    commands.csv    frame,time_s,heading_cmd_deg,climb_cmd_mps,active,track_id,gamma_deg,waypoint_bearing_deg,reason
     run.json        config, version, git commit, source, timings (fps per stage), counts
 
 Every file is written under a ``.partial`` name and renamed when the run ends
@@ -31,6 +31,7 @@ from typing import Any, Callable
 import numpy as np
 
 from . import __version__
+from .avoid import COMMAND_COLUMNS, command_row
 from .config import PipelineConfig, dump_toml
 from .errors import InputError
 from .io.atomic import AtomicFile, CsvSink, write_json
@@ -46,8 +47,7 @@ TRACKS_HEADER = ("frame", "time_s", "track_id", "x", "y", "bearing_deg", "elevat
                  "elevation_rate_std_dps", "hits", "misses", "age", "score")
 ALERTS_HEADER = ("frame", "time_s", "track_id", "level", "reason", "los_rate_dps", "los_rate_std_dps",
                  "looming", "ttc_s", "confidence")
-COMMANDS_HEADER = ("frame", "time_s", "heading_cmd_deg", "climb_cmd_mps", "active", "track_id", "gamma",
-                   "waypoint_bearing_deg", "reason")
+COMMANDS_HEADER = ("frame", "time_s") + COMMAND_COLUMNS
 
 
 @dataclass
@@ -128,9 +128,7 @@ class ResultSinks:
                 s["alerts.csv"].write((r.index, t, a.track_id, a.level, a.reason, _deg(a.los_rate),
                                        _deg(a.los_rate_std), a.looming, a.ttc_s, a.confidence))
         if "commands.csv" in s:
-            c = r.command
-            s["commands.csv"].write((r.index, t, c.heading_cmd_deg, c.climb_cmd_mps, int(c.active), c.track_id,
-                                     c.gamma, c.waypoint_bearing_deg, c.reason))
+            s["commands.csv"].write(list(command_row(r.index, t, r.command).values()))
 
     def close(self) -> list[str]:
         for s in self.sinks.values():

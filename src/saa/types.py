@@ -33,22 +33,34 @@ class Detections:
         The frame's test statistic gamma_k (max over branches for a bank).
     branch : (N,) int64
         Filter branch that produced each detection (0 for single filters).
+    amplitude : (N,) float64
+        Contrast of the feature in the image at the detection (grey levels; NaN unknown).
+    size_px : (N,) float64
+        Apparent size (equivalent width of the half-contrast area, pixels; NaN unknown).
     """
 
     xy: NDArray[np.float64]
     score: NDArray[np.float64]
     statistic: float = float("nan")
     branch: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
+    amplitude: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+    size_px: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "xy", _f64(self.xy, (2,)).reshape(-1, 2))
         object.__setattr__(self, "score", _f64(self.score).reshape(-1))
+        n = len(self.score)
         br = np.asarray(self.branch, dtype=np.int64).reshape(-1)
-        if br.size == 0 and len(self.score):
-            br = np.zeros(len(self.score), np.int64)
+        if br.size == 0 and n:
+            br = np.zeros(n, np.int64)
         object.__setattr__(self, "branch", br)
-        if not (len(self.xy) == len(self.score) == len(self.branch)):
-            raise ValueError("Detections: xy, score and branch must have the same length")
+        for name in ("amplitude", "size_px"):
+            v = _f64(getattr(self, name)).reshape(-1)
+            if v.size == 0 and n:
+                v = np.full(n, np.nan)
+            object.__setattr__(self, name, v)
+        if not (len(self.xy) == n == len(self.branch) == len(self.amplitude) == len(self.size_px)):
+            raise ValueError("Detections: xy, score, branch, amplitude and size_px must have the same length")
 
     def __len__(self) -> int:
         return len(self.score)
@@ -59,7 +71,12 @@ class Detections:
 
     def with_xy(self, xy: ArrayLike) -> "Detections":
         """A copy with new positions (e.g. mapped back to raw frame coordinates)."""
-        return Detections(np.asarray(xy, dtype=float), self.score, self.statistic, self.branch)
+        return Detections(np.asarray(xy, dtype=float), self.score, self.statistic, self.branch,
+                          self.amplitude, self.size_px)
+
+    def with_photometry(self, amplitude: ArrayLike, size_px: ArrayLike) -> "Detections":
+        """A copy with measured contrast and size."""
+        return Detections(self.xy, self.score, self.statistic, self.branch, amplitude, size_px)
 
 
 @dataclass(frozen=True)
