@@ -156,6 +156,11 @@ class Track:
         Frames with an associated detection, consecutive misses, frames since birth.
     score : float
         Last associated detection score (NaN when coasting).
+    angle_std : (2,) float64
+        One-sigma uncertainty of bearing and elevation (rad).
+    amplitude, size_px : float
+        Contrast (grey levels) and apparent size (px) of the last associated
+        detection (:mod:`saa.measure`); NaN when coasting or unknown.
     """
 
     track_id: int
@@ -171,6 +176,8 @@ class Track:
     age: int = 0
     score: float = float("nan")
     angle_std: NDArray[np.float64] = field(default_factory=lambda: np.full(2, np.nan))
+    amplitude: float = float("nan")
+    size_px: float = float("nan")
 
 
 @dataclass(frozen=True)
