@@ -54,7 +54,40 @@ METHODS = ("auto", "prc", "flow", "imu", "none")
 
 @dataclass(frozen=True)
 class StabiliseConfig:
-    """Configuration of :class:`Stabiliser` (units in the names; validated on construction)."""
+    """Configuration of :class:`Stabiliser` (units in the names; validated on construction).
+
+    Attributes
+    ----------
+    method : {"auto", "prc", "flow", "imu", "none"}
+        The estimator (see the module docstring).
+    auto_image : {"prc", "flow"}
+        The image method that ``"auto"`` uses.
+    combine : bool
+        In ``"auto"``, fuse the image and inertial estimates where both exist.
+    min_confidence : float
+        Image estimates below this confidence are not used (0..1).
+    min_texture_snr : float
+        Reference structure / noise (:func:`~saa.stabilise.base.texture_snr`) at or
+        below which a sky is featureless; about 1 on blue sky, tens with clouds.
+    prc_rotation, prc_strips, prc_min_ncc :
+        Projection correlation: estimate rotation from ``prc_strips`` strips per
+        axis; strips whose normalised correlation is at or below ``prc_min_ncc``
+        are unmatched.
+    max_shift_px, detrend_sigma_px :
+        Correlation search range; high-pass scale of the projections.
+    flow_level, flow_features, flow_win_px, flow_inlier_px, flow_min_inliers :
+        Optical flow: pyramid level tracked on, corners detected on the
+        reference, Lucas-Kanade window, consensus threshold (full-resolution
+        pixels), fewest consistent vectors for a valid estimate.
+    imu_offset_s :
+        IMU time minus camera time of the same instant.
+    image_sigma_px, imu_sigma_px, auto_gate_px :
+        Fusion weights of the two estimates; largest disagreement (after the
+        learnt offset) before an image match is rejected.
+    rebase_shift_px, rebase_angle_deg, rebase_confidence, max_failures :
+        Reference update: accumulated motion, image confidence and run of
+        failed frames that re-base the reference.
+    """
 
     method: str = "auto"
     auto_image: str = "prc"
