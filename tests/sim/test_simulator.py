@@ -228,3 +228,22 @@ def test_sim_source_matches_the_flight_folder(tmp_path: Path) -> None:
     assert all(abs(x.attitude.yaw - y.attitude.yaw) < 1e-5 for x, y in zip(a, b))  # state.csv has 6 digits
     assert live.camera() == disk.camera() and live.fps == disk.fps
     assert len(live.sim.truth) == 6
+
+
+def test_integrated_contrast_follows_projected_area() -> None:
+    scn = make_scenario("head-on", jitter_px=0.0, clouds=0.0, visibility_m=8000.0)
+    sim = Simulator(scn, seed=0)
+    traj = sim.intruders[0]
+    R = (ned_from_body(0.0, 0.0, 0.0) @ R_BODY_FROM_CAM).T
+    areas, ranges = [], []
+    for t in (0.0, 16.0):  # 1600 m and 800 m
+        own = np.array([25.0 * t, 0.0, -300.0])
+        bg = np.full(sim.camera.shape, 180.0, np.float32)
+        tt = sim._target(0, traj, t, bg, R, own)
+        C = -0.35 * math.exp(-3.912 * tt.range_m / 8000.0)
+        assert float(np.sum(bg - 180.0)) == pytest.approx(180.0 * C * tt.area_px, rel=1e-4)
+        areas.append(tt.area_px)
+        ranges.append(tt.range_m)
+    # a distant head-on aircraft: projected area ~ (b f / R)^2 x (union of the bars' shape)
+    # within 3 %: where thin parts share a fine cell, their union is taken as independent
+    assert areas[1] / areas[0] == pytest.approx((ranges[0] / ranges[1]) ** 2, rel=0.03)

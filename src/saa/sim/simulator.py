@@ -12,7 +12,10 @@ Truth per target per frame (``truth.csv``): pixel position in the raw frame
 of eq. 10.4 in the (true) camera frame, time to closest approach from the
 current relative state (``tcpa = -r.v / |v|^2``, straight-line), predicted
 miss distance, SNR as defined in :mod:`saa.sim.sensor`, visibility (in the
-image and less than half hidden by cloud), apparent wing span in pixels.
+image and less than half hidden by cloud), apparent wing span in pixels,
+projected area ``area_px`` (the integral of the rendered coverage, px^2), the
+signed peak contrast in grey levels and the cloud occlusion (coverage-weighted
+cloud opacity, when the intruder is behind the clouds).
 
 Apparent contrast follows Koschmieder's law of the atmosphere::
 
@@ -281,11 +284,10 @@ class Simulator:
         snr = contrast = occ = area = 0.0
         bars = project_bars(cam, R_cam_from_ned, cam_pos, ned_from_body(*att_i), pos, spec.wingspan_m)
         patch = patch_bounds(bars, scn.psf_sigma_px, cam.width, cam.height) if bars is not None else None
-        if bars is not None:
-            area = bars.area_px
         if patch is not None:
             x0, y0, w, h = patch
             cov = render_coverage(bars, x0, y0, w, h, scn.psf_sigma_px)  # type: ignore[arg-type]
+            area = float(cov.sum())  # projected area in px^2 (union of the bars, inside the image)
             B = bg[y0:y0 + h, x0:x0 + w]
             V = self.sensor.vignette_at(x0, y0, w, h)
             C = spec.contrast * math.exp(-KOSCHMIEDER * rng / scn.visibility_m)

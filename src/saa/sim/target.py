@@ -9,9 +9,13 @@ closed form, separable in the rectangle's own axes ``(u, v)``::
     c(u, v) = 1/4 [erf((u + L/2)/(sqrt(2) sigma)) - erf((u - L/2)/(sqrt(2) sigma))]
                   [erf((v + w/2)/(sqrt(2) sigma)) - erf((v - w/2)/(sqrt(2) sigma))]
 
-whose integral over the plane is the bar's projected area ``L w`` (px^2).
-Bars combine as a union, ``c = 1 - prod(1 - c_k)``, and the value of each
-pixel is the mean of ``n x n`` samples over its area (pixel integration).
+whose integral over the plane is the bar's projected area ``L w`` (px^2)
+(:func:`bar_coverage`, the closed-form reference). The renderer
+(:func:`render_coverage`) takes the union of the bars *before* the blur, on a
+grid ``s`` times finer than the pixels (exact 1-D box overlaps per bar,
+``1 - prod(1 - c_k)``), blurs it with the normalised Gaussian and averages
+it back to pixels, so the integrated coverage is the projected area of the
+union at every range (energy is conserved through blur and pixel integration).
 
 So a distant (unresolved) intruder is a PSF blob whose integrated contrast
 equals its projected area times its contrast, and a near one is a silhouette
@@ -25,6 +29,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 from scipy.special import erf
@@ -100,8 +105,8 @@ def project_bars(camera: Camera, R_cam_from_ned: NDArray[np.float64], cam_pos_ne
     return Bars(0.5 * (a + b), axis, lengths, widths)
 
 
-def bar_coverage(bars: Bars, xs: NDArray[np.float64], ys: NDArray[np.float64], sigma_px: float) -> NDArray[np.float64]:
-    """Union coverage ``1 - prod(1 - c_k)`` at sample points (any broadcastable shape)."""
+def bar_coverage(bars: Bars, xs: NDArray[np.float64], ys: NDArray[np.float64], sigma_px: float) -> NDArray[np.float32]:
+    """Closed-form blurred coverage at points, bars combined after the blur (reference for one bar)."""
     f = np.float32
     s = f(1.0 / (math.sqrt(2.0) * sigma_px))
     keep = np.ones(np.broadcast(xs, ys).shape, np.float32)
@@ -116,19 +121,50 @@ def bar_coverage(bars: Bars, xs: NDArray[np.float64], ys: NDArray[np.float64], s
     return f(1.0) - keep
 
 
-def render_coverage(bars: Bars, x0: int, y0: int, w: int, h: int, sigma_px: float, subsamples: int | None = None) -> NDArray[np.float32]:
-    """Pixel-integrated coverage (h, w) of the patch whose top-left pixel is (x0, y0).
+def silhouette(bars: Bars, xs: NDArray[np.float64], ys: NDArray[np.float64], cell_px: float) -> NDArray[np.float32]:
+    """Un-blurred union coverage of the bars over square cells of side ``cell_px`` centred at (xs, ys).
 
-    ``subsamples`` samples per pixel side (default: 3 for small patches, fewer for large).
+    Per bar, the exact 1-D box overlaps along its axis and across it, multiplied;
+    bars combine as ``1 - prod(1 - c_k)`` (exact where they overlap fully).
     """
-    if subsamples is None:
-        subsamples = 3 if w * h <= 32 * 32 else (2 if w * h <= 128 * 128 else 1)
-    n = subsamples
-    off = (np.arange(n) + 0.5) / n - 0.5
-    xs = (x0 + np.arange(w))[None, :, None, None] + off[None, None, None, :]
-    ys = (y0 + np.arange(h))[:, None, None, None] + off[None, None, :, None]
-    cov = bar_coverage(bars, xs, ys, sigma_px)
-    return cov.mean(axis=(2, 3)).astype(np.float32)
+    f = np.float32
+    half = f(0.5 * cell_px)
+    keep = np.ones(np.broadcast(xs, ys).shape, np.float32)
+    for c, a, L, w in zip(bars.centre, bars.axis, bars.length, bars.width):
+        dx = (xs - c[0]).astype(np.float32)
+        dy = (ys - c[1]).astype(np.float32)
+        cu = _box_overlap(np.abs(dx * f(a[0]) + dy * f(a[1])), f(0.5 * L), half)
+        cv = _box_overlap(np.abs(dy * f(a[0]) - dx * f(a[1])), f(0.5 * w), half)
+        keep *= f(1.0) - cu * cv
+    return f(1.0) - keep
+
+
+def _box_overlap(d: NDArray[np.float32], half_len: np.float32, half_cell: np.float32) -> NDArray[np.float32]:
+    """Fraction of a cell ``[d - h, d + h]`` inside ``[-half_len, half_len]`` (d >= 0)."""
+    hi = np.minimum(d + half_cell, half_len)
+    lo = np.maximum(d - half_cell, -half_len)
+    return np.clip((hi - lo) / (2 * half_cell), 0.0, 1.0)
+
+
+def render_coverage(bars: Bars, x0: int, y0: int, w: int, h: int, sigma_px: float,
+                    supersample: int | None = None) -> NDArray[np.float32]:
+    """Blurred, pixel-integrated coverage (h, w) of the patch whose top-left pixel is (x0, y0).
+
+    The union silhouette is sampled on cells ``1/s`` px wide, blurred by the PSF
+    (``cv2.GaussianBlur``, sigma ``s * sigma_px``, kernel normalised) and averaged back
+    to pixels (``INTER_AREA`` by the integer factor ``s``): the integral equals the
+    projected area of the union, whatever the size (to the union of partly covered
+    fine cells, which is taken as independent). ``s`` defaults to 8 for small
+    patches, falling to 1 for large ones (whose bars are wide).
+    """
+    s = supersample or max(1, min(8, 384 // max(w, h)))
+    xs = x0 - 0.5 + (np.arange(w * s) + 0.5) / s
+    ys = y0 - 0.5 + (np.arange(h * s) + 0.5) / s
+    fine = silhouette(bars, xs[None, :], ys[:, None], 1.0 / s)
+    cv2.GaussianBlur(fine, (0, 0), sigmaX=sigma_px * s, dst=fine, borderType=cv2.BORDER_CONSTANT)
+    if s == 1:
+        return fine
+    return cv2.resize(fine, (w, h), interpolation=cv2.INTER_AREA)
 
 
 def patch_bounds(bars: Bars, sigma_px: float, width: int, height: int) -> tuple[int, int, int, int] | None:
