@@ -194,16 +194,24 @@ def texture_snr(image: NDArray[np.generic], *, scale: int = 4, sigma_fine_px: fl
                 sigma_coarse_px: float = 6.0) -> float:
     """How much trackable structure a frame holds, in units of its own noise.
 
-    The frame is reduced ``scale`` times (area average), band-passed by a
-    difference of Gaussians (``sigma_fine_px``, ``sigma_coarse_px`` on the reduced
-    grid, so smooth gradients and vignetting vanish), and the RMS of the band is
+    The frame is reduced ``scale`` times (area average; less for frames under
+    256 px), its least-squares plane removed, band-passed by a difference of
+    Gaussians (``sigma_fine_px``, ``sigma_coarse_px`` on the reduced grid, so
+    smooth gradients and vignetting vanish), and the RMS of the band is
     divided by the RMS that white noise of the measured :func:`noise_sigma` would
     leave there. About 1 on featureless blue sky; tens with clouds or a horizon.
     """
     img = np.asarray(image)
     h, w = img.shape
+    scale = max(1, min(scale, min(h, w) // 64))  # small frames: less reduction
     sw, sh = max(8, w // scale), max(8, h // scale)
     small = cv2.resize(img.astype(np.float32), (sw, sh), interpolation=cv2.INTER_AREA)
+    # remove the least-squares plane (sky gradient) so that the borders leave no edges
+    yy, xx = np.mgrid[0:sh, 0:sw].astype(np.float32)
+    xx -= xx.mean()
+    yy -= yy.mean()
+    small = small - small.mean() - xx * (float((xx * small).sum()) / float((xx * xx).sum())) \
+        - yy * (float((yy * small).sum()) / float((yy * yy).sum()))
     band = _band(small, sigma_fine_px, sigma_coarse_px)
     m = int(3 * sigma_coarse_px)
     core = band[m:-m, m:-m] if (sh > 2 * m + 4 and sw > 2 * m + 4) else band
