@@ -145,3 +145,22 @@ def test_enhancer_applies_front_end_only_when_enabled(rng):
 def test_bad_config_names_the_field(kw, match):
     with pytest.raises(ConfigError, match=match):
         C.ClutterConfig(**kw)
+
+
+def test_half_resolution_path_equals_generic_path(rng):
+    """The fast path (masks at half resolution) gives the generic path's result."""
+    img = _sky(rng, shape=(96, 128), target=(30, 40), cloud=(70, 10, 128, 60))
+    B = bottom_hat(img)
+    cfg = C.ClutterConfig()
+    fast = C.clutter_measure(img, B, cfg)
+    C_ = C
+    mask = C_.edge_gate(img, levels=cfg.levels, grad_thr_grey_px=cfg.grad_thr_grey_px,
+                        gate_radius_px=cfg.gate_radius_px)
+    mask = mask * C_.texture_gate(img, mask, texture_k=cfg.texture_k, window_px=cfg.texture_window_px)
+    b = cfg.border_px
+    mask[:b] = mask[-b:] = 0.0
+    mask[:, :b] = 0.0
+    mask[:, -b:] = 0.0
+    slow = C_.cfar_normalise(B, mask, window_px=cfg.cfar_window_px, guard_px=cfg.cfar_guard_px,
+                             decimate=cfg.cfar_decimate, floor_fraction=cfg.floor_fraction)
+    np.testing.assert_allclose(fast, slow, rtol=1e-4, atol=1e-5)

@@ -122,9 +122,9 @@ class ClutterConfig:
     texture_window_px: int = 31
     cfar_window_px: int = 33
     cfar_guard_px: int = 9
-    cfar_decimate: int = 2
+    cfar_decimate: int = 4
     floor_fraction: float = 0.5
-    border_px: int = 3
+    border_px: int = 4
     large_px: int = 0
 
     def __post_init__(self) -> None:
@@ -226,7 +226,10 @@ def texture_energy(img: NDArray, *, window_px: int = 31, guard_px: int = 9) -> N
     >>> bool(texture_energy(tex)[16, 16] > 1.3 * texture_energy(flat)[16, 16])
     True
     """
-    q1 = cv2.pyrDown(_as_f32(img))
+    return _texture_from_half(cv2.pyrDown(_as_f32(img)), window_px, guard_px)
+
+
+def _texture_from_half(q1: NDArray[np.float32], window_px: int, guard_px: int) -> NDArray[np.float32]:
     q2 = cv2.pyrDown(q1)
     L = cv2.subtract(q1, cv2.pyrUp(q2, dstsize=(q1.shape[1], q1.shape[0])))
     cv2.multiply(L, L, dst=L)
@@ -257,7 +260,8 @@ def texture_gate(img: NDArray, keep: NDArray | None = None, *, texture_k: float 
         vals = T[ks > 0]
         if vals.size < 16:
             vals = T
-    ref = float(np.percentile(vals[::2] if vals.ndim == 1 else vals[::2, ::2], 25))
+    vals = vals.ravel()
+    ref = float(np.percentile(vals[::8] if vals.size >= 128 else vals, 25))
     m = (T < texture_k * max(ref, 1e-6)).astype(np.float32)
     return cv2.resize(m, (W, H), interpolation=cv2.INTER_NEAREST)
 
@@ -377,6 +381,11 @@ def clutter_measure(img: NDArray, Y: NDArray, cfg: ClutterConfig | None = None, 
         big = bottom_hat(img, se=se, size_px=c.large_px)
         Y = cv2.addWeighted(Y, 2.0, big, -1.0, 0.0)
         cv2.max(Y, 0.0, dst=Y)
+    H, W = Y.shape
+    q = max(2 ** c.levels, c.cfar_decimate)
+    if (c.cfar_decimate in (2, 4) and c.cfar_window_px and c.border_px % 2 == 0 and c.levels >= 1
+            and H % q == 0 and W % q == 0):
+        return _measure_half(img, Y, c)
     mask = None
     if c.grad_thr_grey_px > 0:
         mask = edge_gate(img, levels=c.levels, grad_thr_grey_px=c.grad_thr_grey_px,
@@ -394,6 +403,60 @@ def clutter_measure(img: NDArray, Y: NDArray, cfg: ClutterConfig | None = None, 
         mask[:, -b:] = 0.0
     return cfar_normalise(Y, mask, window_px=c.cfar_window_px, guard_px=c.cfar_guard_px,
                           decimate=c.cfar_decimate, floor_fraction=c.floor_fraction)
+
+
+def _measure_half(img: NDArray, Y: NDArray[np.float32], c: ClutterConfig) -> NDArray[np.float32]:
+    """:func:`clutter_measure` with the masks kept at half resolution (same result, fewer
+    full-resolution passes): valid when the gates' grids nest exactly in the half-res grid
+    (image sides divisible by ``2^levels`` and the CFAR factor, even border,
+    ``cfar_decimate`` 2 or 4)."""
+    H, W = Y.shape
+    h2, w2 = H // 2, W // 2
+    q1 = cv2.pyrDown(_as_f32(img))
+    m = np.ones((h2, w2), np.float32)
+    if c.grad_thr_grey_px > 0:
+        G = edge_strength(q1, levels=c.levels - 1)
+        cv2.multiply(G, 0.5, dst=G)          # grey levels per full-res pixel
+        r = int(np.ceil(c.gate_radius_px / 2 ** c.levels))
+        if r > 0:
+            G = cv2.dilate(G, np.ones((2 * r + 1, 2 * r + 1), np.uint8),
+                           borderType=cv2.BORDER_REPLICATE)
+        m = cv2.resize((G < c.grad_thr_grey_px).astype(np.float32), (w2, h2),
+                       interpolation=cv2.INTER_NEAREST)
+    if c.texture_k > 0:
+        T = _texture_from_half(q1, c.texture_window_px, 9)
+        vals = T[m > 0] if cv2.countNonZero(m) >= 16 else T.ravel()
+        ref = float(np.percentile(vals[::8], 25))
+        cv2.multiply(m, (T < c.texture_k * max(ref, 1e-6)).astype(np.float32), dst=m)
+    if c.border_px:
+        b = c.border_px // 2
+        m[:b] = 0.0
+        m[-b:] = 0.0
+        m[:, :b] = 0.0
+        m[:, -b:] = 0.0
+    Y2 = cv2.multiply(Y, Y)
+    y2s = cv2.resize(Y2, (w2, h2), interpolation=cv2.INTER_AREA)
+    cv2.multiply(y2s, m, dst=y2s)            # = area(m_full Y^2): m_full is constant on 2x2 blocks
+    ms = m
+    d = c.cfar_decimate
+    if d == 4:
+        y2s = cv2.resize(y2s, (W // 4, H // 4), interpolation=cv2.INTER_AREA)
+        ms = cv2.resize(m, (W // 4, H // 4), interpolation=cv2.INTER_AREA)
+    tot_m = float(cv2.sumElems(ms)[0])
+    g_rms = float(np.sqrt(cv2.sumElems(y2s)[0] / tot_m)) if tot_m > 0 else 0.0
+    floor = max(c.floor_fraction * g_rms, 1e-6)
+    wd = max(3, (c.cfar_window_px // d) | 1)
+    gd = max(1, (c.cfar_guard_px // d) | 1)
+    if gd >= wd:
+        gd = wd - 2
+    num = _ring_mean(y2s, wd, gd)
+    den = _ring_mean(ms, wd, gd)
+    cv2.max(den, 1e-3 * (wd * wd - gd * gd), dst=den)
+    var = cv2.divide(num, den)
+    cv2.max(var, floor * floor, dst=var)
+    inv = cv2.resize(cv2.pow(var, -0.5), (W, H), interpolation=cv2.INTER_LINEAR)
+    cv2.multiply(inv, cv2.resize(m, (W, H), interpolation=cv2.INTER_NEAREST), dst=inv)
+    return cv2.multiply(Y, inv)
 
 
 class ClutterFilter:
