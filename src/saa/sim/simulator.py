@@ -24,8 +24,10 @@ Apparent contrast follows Koschmieder's law of the atmosphere::
 (``V_met`` the meteorological visibility), and the target changes the
 background ``B`` by ``B C(R) c(x, y) (1 - alpha(x, y))`` with the coverage ``c``
 of :mod:`saa.sim.target` and the cloud opacity ``alpha`` when the intruder is
-behind the clouds (above the cloud layer, or beyond ``cloud_range_m`` when set). With ``scenario.snr`` set, ``C`` is scaled every frame so
-that the unoccluded peak SNR equals it.
+behind the clouds (above the cloud layer, or beyond ``cloud_range_m`` when set).
+With ``scenario.snr`` set, ``C`` is scaled every frame so that the unoccluded
+peak SNR equals it (a dark target's ``C`` stops at -1: one too small to reach
+that SNR even when black gets less, and the truth says what it got).
 """
 
 from __future__ import annotations
@@ -297,6 +299,7 @@ class Simulator:
                 pk = float(unocc.flat[j])
                 sd0 = float(self.sensor.noise_sd(float((B * V).flat[j]) if np.ndim(V) else float(B.flat[j])))
                 C = math.copysign(scn.snr * sd0 / pk, spec.contrast) if pk > 0 else 0.0
+                C = max(C, -1.0)  # nothing is darker than black: a tiny dark target may fall short
             if scn.cloud_range_m is None:  # the layer: a line of sight meets it before the intruder
                 behind = -rel[2] > scn.cloud_base_m  # iff the intruder is above the cloud base
             else:
