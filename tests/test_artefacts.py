@@ -65,6 +65,10 @@ def test_phase_scale_against_loop(rng: np.random.Generator) -> None:
     z = phase_scale(Z, period_px=4, mask=mask)
     np.testing.assert_allclose(z, 1.0, rtol=1e-5)   # every phase has the same mean afterwards
     assert Z.dtype == np.float32 and Z is not Y
+    # sizes that are not a multiple of P use the tiled path: same definition
+    Y2 = rng.random((37, 42)).astype(np.float32)
+    ref2 = Y2 / np.maximum(np.tile(s, (10, 11))[:37, :42], 0.25)
+    np.testing.assert_allclose(normalise_phase(Y2, s), ref2, rtol=1e-6)
 
 
 def test_flat_and_empty_inputs() -> None:

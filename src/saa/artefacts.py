@@ -49,7 +49,7 @@ the target (seen on V_DRONE_002: the target was the strongest response in every 
 and the posterior peak stayed on a faint speck 270 px away). 8-bit video cannot resolve
 less than one grey level anyway, so :class:`ConditionedEnhancer` adds a seeded uniform
 dither of standard deviation ``noise_floor`` grey levels to ``Y`` (``U(0, sqrt(12)
-sigma_f)``, still >= 0). That sets the measurement scale to about ``sigma_f`` where the
+sigma_f)``, still >= 0; eight precomputed fields used in turn, so it costs one addition). That sets the measurement scale to about ``sigma_f`` where the
 frame has no noise of its own and changes nothing where it has. (The cleaner fix is an
 absolute floor on ``sigma`` in the measurement model; this stage works without it.)
 """
@@ -58,6 +58,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 
@@ -102,14 +103,15 @@ def phase_scale(Y: NDArray[np.float32], *, period_px: int = 16,
     h, w = (H // P) * P, (W // P) * P
     if h == 0 or w == 0:
         return np.ones((P, P))
-    y = np.asarray(Y[:h, :w], dtype=np.float64).reshape(h // P, P, w // P, P)
+    y = np.asarray(Y[:h, :w], dtype=np.float32)
     if mask is None:
-        s = y.mean(axis=(0, 2))
+        s = y.reshape(h // P, P, w // P, P).sum(axis=(0, 2), dtype=np.float64) / ((h // P) * (w // P))
         n = np.full((P, P), (h // P) * (w // P), float)
     else:
-        m = np.asarray(mask[:h, :w], dtype=np.float64).reshape(h // P, P, w // P, P)
-        n = m.sum(axis=(0, 2))
-        s = np.divide((y * m).sum(axis=(0, 2)), n, out=np.zeros((P, P)), where=n > 0)
+        m = np.asarray(mask[:h, :w], dtype=np.float32)
+        n = m.reshape(h // P, P, w // P, P).sum(axis=(0, 2), dtype=np.float64)
+        tot = (y * m).reshape(h // P, P, w // P, P).sum(axis=(0, 2), dtype=np.float64)
+        s = np.divide(tot, n, out=np.zeros((P, P)), where=n > 0)
     ok = n > 0
     if not ok.any() or s[ok].mean() <= 0:
         return np.ones((P, P))
@@ -124,8 +126,14 @@ def normalise_phase(Y: NDArray[np.float32], scale: NDArray[np.float64], *, floor
         raise ValueError(f"normalise_phase: scale must be square (P, P), got {scale.shape}")
     H, W = Y.shape
     inv = (1.0 / np.maximum(scale, floor)).astype(np.float32)
-    tile = np.tile(inv, (H // P + 1, W // P + 1))[:H, :W]
-    return (np.asarray(Y, dtype=np.float32) * tile).astype(np.float32, copy=False)
+    Yf = np.asarray(Y, dtype=np.float32)
+    h, w = (H // P) * P, (W // P) * P
+    if (h, w) != (H, W) or h == 0 or w == 0:
+        tile = np.tile(inv, (H // P + 1, W // P + 1))[:H, :W]
+        return cv2.multiply(Yf, np.ascontiguousarray(tile))
+    out = np.empty((H, W), np.float32)
+    np.multiply(Yf.reshape(H // P, P, W // P, P), inv[None, :, None, :], out=out.reshape(H // P, P, W // P, P))
+    return out
 
 
 def balanced_polarity(
@@ -152,10 +160,10 @@ def balanced_polarity(
     s_t = robust_scale(th)[1]
     s_b = robust_scale(bh)[1]
     ref = max(s_t, s_b)
-    a = th * np.float32(weights[0] * ref / s_t)
-    b = bh * np.float32(weights[1] * ref / s_b)
-    Y = np.maximum(a, b)
-    peaks = (float(th.max()) / s_t, float(bh.max()) / s_b)
+    a = cv2.multiply(th, weights[0] * ref / s_t)
+    b = cv2.multiply(bh, weights[1] * ref / s_b)
+    Y = cv2.max(a, b)
+    peaks = (cv2.minMaxLoc(th)[1] / s_t, cv2.minMaxLoc(bh)[1] / s_b)
     return Y, (s_t, s_b), peaks
 
 
@@ -278,20 +286,30 @@ class ConditionedEnhancer:
         self.base = Enhancer(self.enhance_cfg)
         self.polarity = PolarityBalancer(self.enhance_cfg, self.cfg) if self.cfg.polarity != "config" else None
         self.grid = ArtefactSuppressor(self.cfg)
-        self.rng = np.random.default_rng(self.cfg.seed)
+        self._dither: list[NDArray[np.float32]] = []
+        self._k = 0
 
     def reset(self) -> None:
         self.base.reset()
         if self.polarity is not None:
             self.polarity.reset()
         self.grid.reset()
-        self.rng = np.random.default_rng(self.cfg.seed)
+        self._k = 0
+
+    def _dither_frame(self, shape: tuple[int, ...]) -> NDArray[np.float32]:
+        """One of 8 precomputed seeded dither fields ``U(0, sqrt(12) sigma_f)``, in turn."""
+        if not self._dither or self._dither[0].shape != shape:
+            rng = np.random.default_rng(self.cfg.seed)
+            a = np.float32(np.sqrt(12.0) * self.cfg.noise_floor)
+            self._dither = [rng.random(shape, dtype=np.float32) * a for _ in range(8)]
+        d = self._dither[self._k % len(self._dither)]
+        self._k += 1
+        return d
 
     def step(self, image: NDArray) -> NDArray[np.float32]:
         Y = self.polarity.step(image) if self.polarity is not None else self.base.step(image)
         if self.cfg.grid:
             Y = self.grid.step(Y)
         if self.cfg.noise_floor > 0:
-            a = np.float32(np.sqrt(12.0) * self.cfg.noise_floor)
-            Y = Y + self.rng.random(Y.shape, dtype=np.float32) * a
+            Y = cv2.add(np.asarray(Y, dtype=np.float32), self._dither_frame(Y.shape))
         return Y
