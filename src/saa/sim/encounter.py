@@ -302,12 +302,17 @@ def _scn(name: str, description: str, *intruders: IntruderSpec, **kw: Any) -> Sc
     return Scenario(name=name, description=description, intruders=tuple(intruders), **kw)
 
 
-#: Named scenarios. Collision courses (hmd = vmd = 0) unless stated; all in view of the 51 deg lens.
+#: Named scenarios. Collision courses (hmd = vmd = 0) unless stated; all in view of the 51 deg lens
+#: (head-on-far uses the 17 deg lens).
 SCENARIOS: dict[str, Scenario] = {
     s.name: s
     for s in (
         _scn("head-on", "head-on collision course, 25 + 25 m/s (closing 50 m/s), 10 m span, CPA at 32 s",
              IntruderSpec(tcpa_s=32.0, approach_deg=180.0, speed_mps=25.0)),
+        _scn("head-on-far", "head-on collision course seen with the 17 deg lens from 5 km "
+             "(25 + 25 m/s, CPA at 100 s, 95 s long)",
+             IntruderSpec(tcpa_s=100.0, approach_deg=180.0, speed_mps=25.0),
+             lens="narrow17", duration_s=95.0),
         _scn("converging-45", "tracks cross 45 deg off head-on (relative heading 135): intruder from "
              "22.5 deg left at constant bearing, 25 + 25 m/s, CPA at 32 s",
              IntruderSpec(tcpa_s=32.0, approach_deg=135.0, speed_mps=25.0)),
