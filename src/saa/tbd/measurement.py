@@ -19,7 +19,7 @@ computed on a strided subsample of the frame (every ``stride_px``-th row and
 column). The median/MAD pair is not usable here: a bottom-hat with the line
 elements is exactly 0 on more than half of a noise-only frame, so its median
 and MAD are both 0. Clipping removes the target and other bright outliers
-(stars of clutter) from the scale. With ``scale="local"`` the pair is taken per
+(specks of clutter) from the scale. With ``scale="local"`` the pair is taken per
 tile of about ``tile_px x tile_px`` pixels and bilinearly interpolated over
 the frame, so a cloudy half of the image does not share the noise scale of the
 clear half. The morphology output of Gaussian sky noise is not Gaussian (it is
@@ -196,14 +196,14 @@ def likelihood_ratio(
     -------
     b : (H, W) float32, > 0
         Likelihood ratio per pixel.
+    sigma : float
+        The frame's global robust scale (median of the local ones for "local").
 
     Raises
     ------
     ValueError
         When ``Y`` contains inf. A NaN pixel gives NaN in ``b`` (the filters
         detect it in ``N_k`` and raise).
-    sigma : float
-        The frame's global robust scale (median of the local ones for "local").
 
     Examples
     --------
