@@ -111,12 +111,14 @@ class Scenario:
     intruder is behind the clouds (hidden where they are opaque) when it flies above the
     layer, i.e. farther along its line of sight than the layer; ``cloud_range_m`` instead
     puts every cloud at that range (controlled occlusion studies). ``horizon`` draws the ground
-    below the horizon, ``visibility_m`` is the
-    meteorological visibility of the Koschmieder contrast law.
+    below the horizon, ``visibility_m`` is the meteorological visibility of the Koschmieder
+    contrast law, ``cloud_drift_dps`` turns the clouds slowly about the vertical (image motion
+    the IMU does not see; 0 for none).
     Sensor: read noise and shot noise in grey levels, ``vignetting`` the strength of the
     cos^4 fall-off (0 = none, 1 = full), ``psf_sigma_px`` the optical blur.
     Platform: ``jitter_px`` RMS image motion of the attitude jitter (pixels at the principal
-    point), IMU noise, bias and time offset of the attitude record.
+    point), IMU white noise and bias (standard deviations, degrees) and time offset of the
+    attitude record (``imu_offset_s > 0``: the record lags the image).
     Rendering: ``snr`` holds every target's peak SNR (see :mod:`saa.sim.sensor`) at this value;
     ``None`` uses physical contrast.
     """
