@@ -347,7 +347,8 @@ def cfar_normalise(Y: NDArray, mask: NDArray | None = None, *, window_px: int = 
 
 
 def clutter_measure(img: NDArray, Y: NDArray, cfg: ClutterConfig | None = None, *,
-                    se: str = "lines", size_px: int = 5) -> NDArray[np.float32]:
+                    se: str = "lines", size_px: int = 5,
+                    _buf: dict[str, NDArray[np.float32]] | None = None) -> NDArray[np.float32]:
     """The clutter-normalised output ``z`` of frame ``img`` with morphology output ``Y``.
 
     Parameters
@@ -385,7 +386,7 @@ def clutter_measure(img: NDArray, Y: NDArray, cfg: ClutterConfig | None = None, 
     q = max(2 ** c.levels, c.cfar_decimate)
     if (c.cfar_decimate in (2, 4) and c.cfar_window_px and c.border_px % 2 == 0 and c.levels >= 1
             and H % q == 0 and W % q == 0):
-        return _measure_half(img, Y, c)
+        return _measure_half(img, Y, c, _buf)
     mask = None
     if c.grad_thr_grey_px > 0:
         mask = edge_gate(img, levels=c.levels, grad_thr_grey_px=c.grad_thr_grey_px,
@@ -405,7 +406,8 @@ def clutter_measure(img: NDArray, Y: NDArray, cfg: ClutterConfig | None = None, 
                           decimate=c.cfar_decimate, floor_fraction=c.floor_fraction)
 
 
-def _measure_half(img: NDArray, Y: NDArray[np.float32], c: ClutterConfig) -> NDArray[np.float32]:
+def _measure_half(img: NDArray, Y: NDArray[np.float32], c: ClutterConfig,
+                  buf: dict[str, NDArray[np.float32]] | None = None) -> NDArray[np.float32]:
     """:func:`clutter_measure` with the masks kept at half resolution (same result, fewer
     full-resolution passes): valid when the gates' grids nest exactly in the half-res grid
     (image sides divisible by ``2^levels`` and the CFAR factor, even border,
@@ -434,7 +436,12 @@ def _measure_half(img: NDArray, Y: NDArray[np.float32], c: ClutterConfig) -> NDA
         m[-b:] = 0.0
         m[:, :b] = 0.0
         m[:, -b:] = 0.0
-    Y2 = cv2.multiply(Y, Y)
+    if buf is None:
+        buf = {}
+    for name in ("y2", "inv", "mfull"):
+        if name not in buf or buf[name].shape != Y.shape:
+            buf[name] = np.empty(Y.shape, np.float32)
+    Y2 = cv2.multiply(Y, Y, dst=buf["y2"])
     y2s = cv2.resize(Y2, (w2, h2), interpolation=cv2.INTER_AREA)
     cv2.multiply(y2s, m, dst=y2s)            # = area(m_full Y^2): m_full is constant on 2x2 blocks
     ms = m
@@ -454,20 +461,23 @@ def _measure_half(img: NDArray, Y: NDArray[np.float32], c: ClutterConfig) -> NDA
     cv2.max(den, 1e-3 * (wd * wd - gd * gd), dst=den)
     var = cv2.divide(num, den)
     cv2.max(var, floor * floor, dst=var)
-    inv = cv2.resize(cv2.pow(var, -0.5), (W, H), interpolation=cv2.INTER_LINEAR)
-    cv2.multiply(inv, cv2.resize(m, (W, H), interpolation=cv2.INTER_NEAREST), dst=inv)
+    inv = cv2.resize(cv2.pow(var, -0.5), (W, H), dst=buf["inv"], interpolation=cv2.INTER_LINEAR)
+    mfull = cv2.resize(m, (W, H), dst=buf["mfull"], interpolation=cv2.INTER_NEAREST)
+    cv2.multiply(inv, mfull, dst=inv)
     return cv2.multiply(Y, inv)
 
 
 class ClutterFilter:
-    """Stateless stage object: ``step(img, Y) -> z`` via :func:`clutter_measure`."""
+    """Stage object: ``step(img, Y) -> z`` via :func:`clutter_measure`, reusing scratch buffers."""
 
     def __init__(self, cfg: ClutterConfig | None = None, *, se: str = "lines", size_px: int = 5) -> None:
         self.cfg = cfg or ClutterConfig()
         self.se, self.size_px = se, size_px
+        self._buf: dict[str, NDArray[np.float32]] = {}
 
     def step(self, img: NDArray, Y: NDArray) -> NDArray[np.float32]:
-        return clutter_measure(img, Y, self.cfg, se=self.se, size_px=self.size_px)
+        """The clutter-normalised output (a new array) of one frame."""
+        return clutter_measure(img, Y, self.cfg, se=self.se, size_px=self.size_px, _buf=self._buf)
 
     def reset(self) -> None:
         """Nothing to forget."""

@@ -45,7 +45,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from .clutter import ClutterConfig, clutter_measure
+from .clutter import ClutterConfig, ClutterFilter
 from .errors import ConfigError
 from .validate import check_choice, check_range
 
@@ -224,13 +224,15 @@ class Enhancer:
 
     def __init__(self, cfg: EnhanceConfig | None = None) -> None:
         self.cfg = cfg or EnhanceConfig()
+        c = self.cfg
+        self._clutter = ClutterFilter(c.clutter, se=c.se, size_px=c.size_px) if c.clutter.enabled else None
 
     def step(self, img: NDArray) -> NDArray[np.float32]:
         """Enhance one frame (H, W) uint8/float -> (H, W) float32 >= 0."""
         c = self.cfg
         Y = _FUNCS[c.method](img, se=c.se, size_px=c.size_px)
-        if c.clutter.enabled:
-            Y = clutter_measure(img, Y, c.clutter, se=c.se, size_px=c.size_px)
+        if self._clutter is not None:
+            Y = self._clutter.step(img, Y)
         return Y
 
     def reset(self) -> None:

@@ -2,7 +2,7 @@
 
 Rows (the baseline of each is the chapter's corresponding work in the same run):
 
-* ``front end``: :func:`saa.clutter.clutter_measure` (edge gate, texture gate,
+* ``front end``: :class:`saa.clutter.ClutterFilter` (edge gate, texture gate,
   censored CFAR, border) on a bottom-hat; baseline: the bottom-hat itself;
 * ``local filter``: :class:`saa.tbd.local.LocalHMMFilter` step; baseline: the
   chapter's HMM filter bank step;
@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import BenchRow, time_ms
-from ..clutter import ClutterConfig, clutter_measure
+from ..clutter import ClutterConfig, ClutterFilter
 from ..detect import Detector
 from ..enhance import bottom_hat
 from ..tbd import TBDConfig, make_filter
@@ -40,7 +40,7 @@ def _frames(n: int) -> list[np.ndarray]:
 def run(quick: bool = False) -> list[BenchRow]:
     frames = _frames(4 if quick else 8)
     rep = 5 if quick else 20
-    cfg = ClutterConfig(enabled=True)
+    front = ClutterFilter(ClutterConfig(enabled=True))
     B = [bottom_hat(f) for f in frames]
     it = {"k": 0}
 
@@ -49,8 +49,8 @@ def run(quick: bool = False) -> list[BenchRow]:
         return it["k"]
 
     t_bh = time_ms(lambda: bottom_hat(frames[nxt()]), repeat=rep)
-    t_front = time_ms(lambda: clutter_measure(frames[(k := nxt())], B[k], cfg), repeat=rep)
-    Z = [clutter_measure(f, b, cfg) for f, b in zip(frames, B)]
+    t_front = time_ms(lambda: front.step(frames[(k := nxt())], B[k]), repeat=rep)
+    Z = [front.step(f, b) for f, b in zip(frames, B)]
     bank = make_filter(TBDConfig(filter="bank"), frames[0].shape)
     local = make_filter(TBDConfig(filter="local"), frames[0].shape)
     t_bank = time_ms(lambda: bank.step(B[nxt()]), repeat=rep)
@@ -62,7 +62,7 @@ def run(quick: bool = False) -> list[BenchRow]:
 
     def clutter_chain() -> None:
         k = nxt()
-        det_l.step(local.step(clutter_measure(frames[k], bottom_hat(frames[k]), cfg)))
+        det_l.step(local.step(front.step(frames[k], bottom_hat(frames[k]))))
 
     t_chap = time_ms(chapter, repeat=rep)
     t_new = time_ms(clutter_chain, repeat=rep)

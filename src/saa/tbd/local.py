@@ -137,13 +137,15 @@ class _Grid:
         self.spare = aligned_empty(self.cshape)
         self.b = aligned_empty(self.cshape)
         self.b[...] = 1.0
+        self.fac = aligned_empty(self.cshape)     # per-tile factors expanded (scratch)
         self.gamma = np.zeros((nbranch, self.ty, self.tx), np.float64)
         self.log_norm = np.full((nbranch, self.ty, self.tx), np.nan)
 
-    def expand(self, t: NDArray) -> NDArray[np.float32]:
+    def expand(self, t: NDArray, dst: NDArray[np.float32] | None = None) -> NDArray[np.float32]:
         """Per-tile values (t_y, t_x) -> canvas image, constant on each tile (exact)."""
         t = np.ascontiguousarray(t, dtype=np.float32)
-        return cv2.resize(t, (self.cshape[1], self.cshape[0]), interpolation=cv2.INTER_NEAREST)
+        return cv2.resize(t, (self.cshape[1], self.cshape[0]), dst=dst,
+                          interpolation=cv2.INTER_NEAREST)
 
     def sums(self, u: NDArray[np.float32]) -> NDArray[np.float64]:
         """Per-tile sums: area average over whole tiles (``cv2.resize`` INTER_AREA) times area."""
@@ -275,7 +277,7 @@ class LocalHMMFilter(TBDFilter):
                 ln = np.log(N)
                 g.log_norm[r] = ln
                 g.gamma[r] = beta * g.gamma[r] + (1.0 - beta) * ln
-                cv2.multiply(out, g.expand(1.0 / N), dst=out)
+                cv2.multiply(out, g.expand(1.0 / N, g.fac), dst=out)
                 g.spare, g.u[r] = g.u[r], out
         gmax = max(float(g.gamma.max()) for g in self.grids)
         stats, xys, brs, lns = [], [], [], []
@@ -297,7 +299,8 @@ class LocalHMMFilter(TBDFilter):
                 # its tile beliefs (best branch) weighted by exp(gamma^t - max)
                 r0 = int(br[0])
                 w = np.exp(np.minimum(g.gamma[r0] - gmax, 0.0))
-                post = g.crop(cv2.multiply(g.u[r0], g.expand(w))).copy()
+                cv2.multiply(g.u[r0], g.expand(w, g.fac), dst=g.fac)
+                post = g.crop(g.fac).copy()
             stats.append(stat[top])
             xys.append(xy)
             brs.append(br.astype(np.int64))
