@@ -37,7 +37,7 @@ def test_los_rate_by_hand():
 
 
 def test_hysteresis_no_flicker_and_persistence_counts():
-    a = Assessor(AssessConfig(up_frames=5, down_frames=10, require_looming=False))
+    a = Assessor(AssessConfig(up_frames=5, down_frames=10, warn_persist_s=0.0))
     flicker = levels(a, [0.5, 40.0] * 10)
     assert set(flicker) == {"none"}
     a.reset()
@@ -48,8 +48,18 @@ def test_hysteresis_no_flicker_and_persistence_counts():
     assert first_none == 14 + 9  # the 10th consecutive crossing frame lowers it
 
 
+def test_warning_needs_persistence():
+    a = Assessor(AssessConfig(up_frames=3, warn_persist_s=1.0))
+    seq = levels(a, [0.5] * 30)
+    assert seq[:2] == ["none"] * 2 and seq[2] == "advisory"  # advisory after 3 frames
+    assert seq.index("warning") == 15  # 1 s of uninterrupted candidates at 15 fps
+    b = Assessor(AssessConfig(up_frames=3, warn_persist_s=1.0))
+    broken = levels(b, ([0.5] * 10 + [40.0]) * 3)  # a crossing-like frame every 11 breaks the streak
+    assert "warning" not in broken
+
+
 def test_raise_goes_to_the_lowest_level_of_the_streak():
-    a = Assessor(AssessConfig(up_frames=4, require_looming=False))
+    a = Assessor(AssessConfig(up_frames=4, warn_persist_s=0.0))
     seq = levels(a, [10.0, 0.5, 0.5, 0.5])  # advisory, then warnings
     assert seq[-1] == "advisory"
 
@@ -61,20 +71,23 @@ def test_uncertain_rate_cannot_warn():
 
 
 def test_receding_on_constant_bearing_is_not_a_warning():
-    a = Assessor(AssessConfig(up_frames=1))
+    a = Assessor(AssessConfig(up_frames=1, looming="veto"))
     out = [a.step(k / FPS, [track(0.3, score=10.0 * math.exp(-0.5 * k / FPS))])[0] for k in range(60)]
     assert out[-1].level == "advisory" and "receding" in out[-1].reason
     assert out[-1].looming == pytest.approx(-0.5, rel=1e-6)
 
 
-def test_require_looming():
-    a = Assessor(AssessConfig(up_frames=1))
+def test_looming_modes():
+    a = Assessor(AssessConfig(up_frames=1, looming="require", warn_persist_s=0.0))
     assert levels(a, [0.3] * 20)[-1] == "advisory"  # a stationary feature: constant bearing, no growth
-    b = Assessor(AssessConfig(up_frames=1))
+    b = Assessor(AssessConfig(up_frames=1, looming="require", warn_persist_s=0.0))
     out = [b.step(k / FPS, [track(0.3, score=math.exp(0.3 * k / FPS))])[0] for k in range(60)]
-    assert out[-1].level == "warning"
-    c = Assessor(AssessConfig(up_frames=1, require_looming=False))
+    assert out[-1].level == "warning" and "looming" in out[-1].reason
+    c = Assessor(AssessConfig(up_frames=1, warn_persist_s=0.0))  # default 'off': the cue is reported only
     assert levels(c, [0.3] * 20)[-1] == "warning"
+    d = Assessor(AssessConfig(up_frames=1, warn_persist_s=0.0))
+    out = [d.step(k / FPS, [track(0.3, score=10.0 * math.exp(-0.5 * k / FPS))])[0] for k in range(60)]
+    assert out[-1].level == "warning" and out[-1].looming == pytest.approx(-0.5, rel=1e-6)
 
 
 def test_time_to_collision_from_expansion():
@@ -90,7 +103,7 @@ def test_time_to_collision_from_expansion():
 
 
 def test_contract_reset_empty_tentative_and_forgetting():
-    a = Assessor(AssessConfig(up_frames=2, require_looming=False))
+    a = Assessor(AssessConfig(up_frames=2, warn_persist_s=0.0))
     assert a.step(0.0, []) == []
     assert a.step(0.1, [track(0.3, status="tentative")]) == []
     first = levels(a, [0.3] * 5)
@@ -105,11 +118,11 @@ def test_contract_reset_empty_tentative_and_forgetting():
 
 
 # ----------------------------------------------------------------------------- geometry
-def _encounter(p_rel0, v_rel, n_frames, seed, wobble=0.02):
+def _encounter(p_rel0, v_rel, n_frames, seed, wobble=0.02, looming="require"):
     """Own-ship heading north with a yaw/pitch wobble; intruder relative position p_rel0 + v_rel t (NED)."""
     rng = np.random.default_rng(seed)
     trk = Tracker(TrackerConfig(), CAM)
-    asr = Assessor(AssessConfig())
+    asr = Assessor(AssessConfig(looming=looming))
     out = []
     for k in range(n_frames):
         t = k / FPS
@@ -135,9 +148,10 @@ def _first(out, level):
 def test_collision_course_warns_early(bearing_deg):
     b = math.radians(bearing_deg)
     p0 = 2000.0 * np.array([math.cos(b), math.sin(b), -0.02])
-    out = _encounter(p0, -p0 / 20.0, int(12 * FPS), seed=2)  # CPA (d = 0) at t = 20 s
-    tw = _first(out, "warning")
-    assert tw is not None and 20.0 - tw > 12.5
+    for looming in ("off", "require"):
+        out = _encounter(p0, -p0 / 20.0, int(12 * FPS), seed=2, looming=looming)  # CPA (d = 0) at t = 20 s
+        tw = _first(out, "warning")
+        assert tw is not None and 20.0 - tw > 12.5
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -145,14 +159,15 @@ def test_crossing_traffic_never_warns(seed):
     v_rel = np.array([-50.0, 40.0, 0.0])
     perp = np.array([40.0, 50.0, 0.0]) / math.hypot(40.0, 50.0)
     p0 = 500.0 * perp - v_rel * 20.0  # miss distance 500 m at t = 20 s
-    out = _encounter(p0, v_rel, int(16 * FPS), seed=seed)
+    out = _encounter(p0, v_rel, int(16 * FPS), seed=seed, looming="off")  # the angles alone decide
     assert _first(out, "warning") is None
     assert any(alerts for _, alerts in out)  # it was tracked and assessed
 
 
-def test_stationary_feature_at_infinity_is_advisory_not_warning():
+def test_stationary_feature_at_infinity_needs_the_looming_requirement():
     """A cloud edge: constant line of sight like a collision course, but it does not grow."""
     p0 = np.array([1e7, 2e6, -3e5])  # effectively at infinity: no parallax, score ~ constant
-    out = _encounter(p0, np.zeros(3), int(10 * FPS), seed=4)
+    out = _encounter(p0, np.zeros(3), int(10 * FPS), seed=4, looming="require")
     assert _first(out, "warning") is None
     assert _first(out, "advisory") is not None
+    assert _first(_encounter(p0, np.zeros(3), int(10 * FPS), seed=4, looming="off"), "warning") is not None

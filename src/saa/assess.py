@@ -22,26 +22,45 @@ the local level frame (own rotation removed, :mod:`saa.track.tracker`), and::
     omega = sqrt((cos(elevation) * bearing_rate)^2 + elevation_rate^2)
     sigma_omega = max(cos(elevation) * rate_std[0], rate_std[1])    (conservative)
 
-**Thresholds (defaults).** ``warn_rate_mradps = 5``: at the 12.5 s a pilot needs
-(the chapter, after [62]) plus a few seconds, a 50 m/s closure is at
-``r ~ 750-1000 m`` where ``omega = 5 mrad/s`` means ``d = omega r^2 / v ~ 55-100 m``:
-well inside the near-mid-air-collision cylinder (152 m horizontal); at 100 m/s
-closure (``r ~ 1.5-2 km``) it means 110-200 m. ``advisory_rate_mradps = 15``:
-``d`` up to ~170-300 m at those ranges, the traffic worth watching. Crossing
-traffic at ``v_perp`` 20-60 m/s and 1-3 km has ``omega`` ~ 7-60 mrad/s and
-(for non-conflicting geometry) a rate that *grows* as it nears.
+**Thresholds (defaults).** With ``tau = r / v`` the time to go, the rate of a
+miss by ``d`` is ``omega = d / (v tau^2)``. The warning must come by
+``tau ~ 12.5 s`` (the pilot's response time, the chapter after [62]) plus a
+margin: at ``tau = 20 s`` and 50 m/s closure, the near-mid-air-collision radius
+``d = 152 m`` (500 ft) gives ``omega = 7.6 mrad/s``; at ``tau = 15 s`` and 90 m/s
+it gives 7.5 mrad/s. Hence ``warn_rate_mradps = 8``: tracks whose line of sight
+is confidently slower than that are inside the NMAC cylinder at the time a
+warning is due. The price: earlier (larger ``tau``) the same threshold admits
+larger misses (``d = omega v tau^2``: 340 m at ``tau = 30 s``, 50 m/s), which
+only the later rate growth reveals; hysteresis then lowers the level.
+``advisory_rate_mradps = 20``: misses up to ~400 m at
+``tau = 20 s``, the traffic worth watching. The library's crossing encounter
+(400 m miss, 35 m/s relative speed, CPA at 30 s) starts at ``omega ~ 11``
+mrad/s and only grows; crossing traffic at ``v_perp`` 20-60 m/s and 1-3 km
+has ``omega`` ~ 7-60 mrad/s, and (unlike a collision course) does not also loom
+steadily while its rate stays low. A turning intruder on a collision course
+breaks the constant-bearing premise (its line of sight curves): the test can
+miss it until late.
 
 **Test.** Per confirmed track, with ``k = k_sigma``:
 
 - *warning* candidate when the upper bound ``omega + k sigma_omega < warn`` and
-  ``sigma_omega <= max_rate_sigma_mradps`` (confidently constant bearing), and the
-  target is not significantly shrinking (a receding target on a constant bearing
-  is leaving); with ``require_looming`` (the default) it must also be
-  significantly growing. Angles alone cannot tell a collision course from a
-  feature at infinity (a cloud edge, a star, a distant landmark): both have a
-  constant line of sight once own rotation is removed; only the target grows.
-  Consequence: when the score does not grow with closure (a simulator holding
-  SNR constant, a saturating detector), constant bearing yields advisories only.
+  ``sigma_omega <= max_rate_sigma_mradps`` (confidently constant bearing), and
+  the looming condition of ``looming`` holds:
+
+  - ``'off'`` (default): none; looming is measured and reported only.
+  - ``'veto'``: the target must not be significantly shrinking (a receding
+    target on a constant bearing is leaving).
+  - ``'require'``: it must be significantly growing (and not shrinking).
+
+  Angles alone cannot tell a collision course from a feature at infinity (a
+  cloud edge, a distant landmark): both have a constant line of sight once own
+  rotation is removed; only the target grows. ``'require'`` therefore rejects
+  stationary clutter, but only works when the detection score grows with the
+  target's contrast or size. The project's detector score (the temporal
+  filter's local evidence) *falls* as the target closes and grows beyond the
+  morphology's scale, which would read as receding: hence the default ``'off'``,
+  with stationary clutter left to the detector. Choose ``'require'`` with a
+  detector whose score follows contrast (``saa scenarios --mode truth`` shows both).
 - *advisory* candidate when ``omega - k sigma_omega < advisory`` (collision course
   cannot be excluded), or a warning candidate that fails the looming condition.
 - else *none*.
@@ -68,9 +87,10 @@ score noisy; a shorter window would see it only inside ~600 m.
 fitted over the same window; NaN when no size is available or it is not growing.
 
 **Hysteresis.** The reported level moves up to a higher candidate only after
-``up_frames`` consecutive frames of candidates at least that high, and down only
-after ``down_frames`` consecutive frames of lower candidates, so it does not
-flicker. A coasting track keeps its level (no new evidence).
+``up_frames`` consecutive frames of candidates at least that high (a warning
+only after ``warn_persist_s`` of uninterrupted warning candidates), and down
+only after ``down_frames`` consecutive frames of lower candidates, so it does
+not flicker. A coasting track keeps its level (no new evidence).
 """
 
 from __future__ import annotations
@@ -103,6 +123,12 @@ class AssessConfig:
         A track's rate must be known this well before it can warn.
     up_frames, down_frames : int
         Hysteresis: consecutive frames needed to raise / lower the level.
+    warn_persist_s : float
+        A warning also needs this long of uninterrupted warning candidates (the
+        track shows an advisory meanwhile). False tracks from clutter are short
+        and intermittent (1.5-4 s on the simulator's 50%-cloud flights), real
+        intruders are tracked for tens of seconds: 3 s costs a threat 3 s of
+        warning time and removes most clutter warnings.
     looming_window_s : float
         Longest history used by the looming and expansion fits (s).
     looming_min_span_s : float
@@ -114,23 +140,23 @@ class AssessConfig:
         Growth and shrinking are significant beyond this many standard errors
         (one-sided false-cue rate ~3e-5 per independent window for Gaussian
         score noise).
-    require_looming : bool
-        Warnings also need significant growth of score (or size): without it a
-        stationary cloud feature, whose line of sight is as constant as a
-        collision course's, would warn.
+    looming : str
+        How the looming cue gates warnings: ``'off'``, ``'veto'`` or ``'require'``
+        (see the module Notes).
     """
 
-    warn_rate_mradps: float = 5.0
-    advisory_rate_mradps: float = 15.0
+    warn_rate_mradps: float = 8.0
+    advisory_rate_mradps: float = 20.0
     k_sigma: float = 2.0
     max_rate_sigma_mradps: float = 2.0
     up_frames: int = 5
     down_frames: int = 15
+    warn_persist_s: float = 3.0
     looming_window_s: float = 10.0
     looming_min_span_s: float = 2.0
     min_looming_per_s: float = 0.02
     looming_sigma: float = 4.0
-    require_looming: bool = True
+    looming: str = "off"
 
     def __post_init__(self) -> None:
         check_range("assess.warn_rate_mradps", self.warn_rate_mradps, 0, 1e4, lo_open=True)
@@ -139,11 +165,12 @@ class AssessConfig:
         check_range("assess.max_rate_sigma_mradps", self.max_rate_sigma_mradps, 0, 1e4, lo_open=True)
         check_range("assess.up_frames", self.up_frames, 1, 1000, integer=True)
         check_range("assess.down_frames", self.down_frames, 1, 1000, integer=True)
+        check_range("assess.warn_persist_s", self.warn_persist_s, 0, 60)
         check_range("assess.looming_window_s", self.looming_window_s, 0, 60, lo_open=True)
         check_range("assess.looming_min_span_s", self.looming_min_span_s, 0, self.looming_window_s)
         check_range("assess.min_looming_per_s", self.min_looming_per_s, 0, 100)
         check_range("assess.looming_sigma", self.looming_sigma, 0, 100)
-        check_choice("assess.require_looming", self.require_looming, (True, False))
+        check_choice("assess.looming", self.looming, ("off", "veto", "require"))
 
 
 def los_rate(track: Track) -> tuple[float, float]:
@@ -202,6 +229,7 @@ class _State:
     up: int = 0
     down: int = 0
     bound: int = 0
+    warn_since: float | None = None
     times: deque = field(default_factory=deque)
     scores: deque = field(default_factory=deque)
     sizes: deque = field(default_factory=deque)
@@ -215,7 +243,7 @@ class Assessor:
 
     Examples
     --------
-    >>> a = Assessor(AssessConfig(up_frames=2, require_looming=False))
+    >>> a = Assessor(AssessConfig(up_frames=2, warn_persist_s=0.0))
     >>> trk = Track(1, np.zeros(2), 0.0, 0.0, 1e-4, 0.0, np.array([2e-4, 2e-4]), "confirmed")
     >>> [a.step(k / 15, [trk])[0].level for k in range(3)]
     ['none', 'warning', 'warning']
@@ -253,7 +281,7 @@ class Assessor:
         for tr in sorted(live, key=lambda x: x.track_id):
             st = self._states.setdefault(tr.track_id, _State())
             self._remember(st, t, tr, None if sizes is None else sizes.get(tr.track_id))
-            alerts.append(self._assess(st, tr))
+            alerts.append(self._assess(st, tr, t))
         return alerts
 
     def _remember(self, st: _State, t: float, tr: Track, size: float | None) -> None:
@@ -267,7 +295,7 @@ class Assessor:
             st.scores.popleft()
             st.sizes.popleft()
 
-    def _assess(self, st: _State, tr: Track) -> Alert:
+    def _assess(self, st: _State, tr: Track, t: float) -> Alert:
         cfg = self.config
         k = cfg.k_sigma
         w, s = los_rate(tr)
@@ -284,8 +312,9 @@ class Assessor:
         conf = _phi((warn - w) / s) if s > 0 else float(w < warn)
         known = s <= 1e-3 * cfg.max_rate_sigma_mradps
 
-        if known and w + k * s < warn and not shrinking and (growing or not cfg.require_looming):
-            cand, why = "warning", "constant bearing"
+        loom_ok = (cfg.looming == "off" or (not shrinking and (growing or cfg.looming == "veto")))
+        if known and w + k * s < warn and loom_ok:
+            cand, why = "warning", "constant bearing" + (" and looming" if growing else "")
         elif known and w + k * s < warn:
             cand, why = "advisory", "constant bearing but " + ("receding" if shrinking else "no looming")
         elif w - k * s < adv:
@@ -295,7 +324,7 @@ class Assessor:
 
         if tr.status == "coasting":
             cand, why = st.level, "coasting: level held"
-        self._hysteresis(st, cand)
+        self._hysteresis(st, cand, t)
 
         loom_s = f"{loom:+.2f}/s" if math.isfinite(loom) else "n/a"
         ttc_s = f"{ttc:.1f} s" if math.isfinite(ttc) else "n/a"
@@ -305,17 +334,29 @@ class Assessor:
         return Alert(track_id=tr.track_id, level=st.level, reason=reason, los_rate=w,
                      los_rate_std=s, looming=loom, ttc_s=ttc, confidence=conf)
 
-    def _hysteresis(self, st: _State, cand: str) -> None:
+    def _hysteresis(self, st: _State, cand: str, t: float) -> None:
         """Move the level after a streak of higher (lower) candidates, to the streak's
-        lowest (highest) candidate, so one odd frame never decides."""
+        lowest (highest) candidate, so one odd frame never decides. A warning also
+        needs ``warn_persist_s`` of uninterrupted warning candidates."""
         cfg = self.config
         rc, rl = _RANK[cand], _RANK[st.level]
+        if cand == "warning":
+            if st.warn_since is None:
+                st.warn_since = t
+        else:
+            st.warn_since = None
         if rc > rl:
             st.down = 0
             st.up += 1
             st.bound = rc if st.up == 1 else min(st.bound, rc)
             if st.up >= cfg.up_frames:
-                st.level, st.up = LEVELS[st.bound], 0
+                new = st.bound
+                if new == _RANK["warning"] and (st.warn_since is None or t - st.warn_since < cfg.warn_persist_s - 1e-9):
+                    new = _RANK["advisory"]  # not yet persistent enough: advisory meanwhile
+                if new > rl:
+                    st.level = LEVELS[new]
+                if st.level == LEVELS[st.bound]:
+                    st.up = 0
         elif rc < rl:
             st.up = 0
             st.down += 1
