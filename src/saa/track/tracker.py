@@ -56,11 +56,11 @@ Written here because Stone Soup lacks them: the camera measurement model (pixel
 from angles through :class:`saa.camera.Camera` with attitude), the M-of-N track
 file manager with tentative/confirmed/coasting states and stable ids, and the
 batched numpy path (``backend='lean'``, the default) that does the same
-arithmetic 10-14 times faster: ~1.4 ms/frame for 3 targets + 5 clutter
-detections against ~13 ms with Stone Soup, ~4 ms against ~55 ms for 10 + 20
-(``saa bench --only tracking``; Stone Soup's hypothesiser re-predicts each
-track once per detection and builds objects per pair, too slow for 30 fps with
-clutter).
+arithmetic 10-30 times faster: 1.4-2.7 ms/frame for 3 targets + 5 clutter
+detections against 13-40 ms with Stone Soup, 3.6-4 ms against 55-100 ms for
+10 + 20 (``saa bench --only tracking`` on a shared 2-core machine; Stone Soup's
+hypothesiser re-predicts each track once per detection and builds objects per
+pair: too slow for 30 fps once there is clutter).
 """
 
 from __future__ import annotations
