@@ -22,7 +22,7 @@ from __future__ import annotations
 import time
 from collections import defaultdict
 from dataclasses import dataclass, field
-from typing import Iterable, Iterator
+from typing import Any, Iterable, Iterator
 
 import numpy as np
 from numpy.typing import NDArray
@@ -90,6 +90,9 @@ class Pipeline:
         All stage settings.
     camera : Camera
         The camera model (from the source and/or the config).
+    state : StateLog-like, optional
+        The platform's attitude log (``state.csv``), for the inertial stabiliser's
+        time alignment; without it the stabiliser uses each frame's attitude.
 
     Examples
     --------
@@ -102,10 +105,10 @@ class Pipeline:
     0
     """
 
-    def __init__(self, cfg: PipelineConfig, camera: Camera) -> None:
+    def __init__(self, cfg: PipelineConfig, camera: Camera, state: Any | None = None) -> None:
         self.cfg = cfg
         self.camera = camera
-        self.stabiliser = Stabiliser(cfg.stabilise, camera)
+        self.stabiliser = Stabiliser(cfg.stabilise, camera, state=state)
         self.skymasker = SkyMasker(cfg.skymask)
         self.enhancer = Enhancer(cfg.enhance)
         self.detector = Detector(cfg.detect, filter=cfg.tbd.filter)

@@ -190,7 +190,7 @@ def run(
     if out.exists() and not out.is_dir():
         raise InputError(f"{out}: exists and is not a folder")
     out.mkdir(parents=True, exist_ok=True)
-    pipeline = Pipeline(cfg, camera)
+    pipeline = Pipeline(cfg, camera, state=src.state)
     summary = RunSummary(out=out)
     sinks = ResultSinks(out, tracking=cfg.track_enabled, avoidance=cfg.track_enabled and cfg.avoid_enabled)
     writer = None
