@@ -91,3 +91,18 @@ def test_cli_scenarios_bad_input(tmp_path, capsys):
     assert main(["scenarios", "--scenario", "nope", "--out", str(tmp_path / "x")]) == 2
     assert "unknown nope" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
+
+
+@pytest.mark.slow
+def test_scenarios_truth_mode_meet_the_pilot_time():
+    """Scenario figures (``saa scenarios --mode truth``, seed 0) within stated tolerances:
+    head-on warned with >= 12.5 s to CPA (measured 22-28 s), angles < 1 mrad RMS (0.6),
+    no ID switch; the crossing intruder is never warned."""
+    from saa.eval.tracking import run_scenario
+
+    head = run_scenario("head-on", mode="truth", duration_s=16.0)
+    assert head["warned_in_time"] == [True] and head["tcpa_at_first_warning_s"][0] >= 12.5
+    m = head["metrics"]
+    assert m["angle_rms_mrad"] < 1.0 and m["id_switches"] == 0 and m["coverage"] > 0.9
+    cross = run_scenario("crossing", mode="truth", duration_s=20.0)
+    assert cross["non_threat_warned"] == [] and cross["metrics"]["first_warning_s"] == {}
