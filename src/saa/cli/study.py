@@ -108,7 +108,9 @@ def run_cli(args: argparse.Namespace) -> int:
         f.write(rep.claims_markdown(c) + "\n")
     write_json(out / "claims.json", c)
     imgs = rep.plots(cfg, cells, Path(args.img) if args.img else out / "img")
-    write_json(out / "study.json", {"config": vars(cfg), "flights": n, "wall_s": time.perf_counter() - t0,
+    from ..runner import git_commit
+
+    write_json(out / "study.json", {"config": vars(cfg), "flights": n, "git_commit": git_commit(), "wall_s": time.perf_counter() - t0,
                                     "flight_seconds": sum(r.seconds for r in runs),
                                     "plots": [str(p) for p in imgs]})
     print(rep.markdown_table(rows, cfg))
