@@ -9,9 +9,8 @@ from typing import Any
 import numpy as np
 
 from ..io.atomic import AtomicFile, write_csv
-from .curves import SweepCounts
 from .study import (
-    CellResult, StudyConfig, _cluster_pd, cell_row, drop_difference, jitter_drop, operating_index,
+    CellResult, StudyConfig, cell_row, drop_difference, jitter_drop, operating_index,
     paired_pd_difference, pd_index,
 )
 from .stats import poisson_rate
@@ -279,4 +278,4 @@ def rows(cfg: StudyConfig, cells: list[CellResult]) -> list[dict[str, Any]]:
     return [cell_row(cfg, c) for c in cells]
 
 
-__all__ = ["claims", "claims_markdown", "markdown_table", "plots", "rows", "write_table", "_cluster_pd"]
+__all__ = ["claims", "claims_markdown", "markdown_table", "plots", "rows", "write_table"]
