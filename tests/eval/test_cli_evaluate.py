@@ -103,3 +103,26 @@ def test_sweep_inputs_replays_the_detector_rule():
     assert sel["x"].tolist() == [0, 1, 5] and v.tolist() == [2, 2, 3]
     sel, v = sweep_inputs(c, "score")
     assert len(sel) == 6 and v.tolist() == c["score"].tolist()
+
+
+def test_alerts_and_presence_roc(tmp_path):
+    """Target visible in frames 0-19 only: the frame-level presence ROC is reported, and an
+    alerts file is summarised (first alert, time to CPA there)."""
+    from saa.eval.evaluate import evaluate_dir
+
+    with FlightWriter(tmp_path / "f", meta={"fps": 10.0}, with_truth=True, truth_extra=("tcpa_s",)) as fw:
+        for k in range(40):
+            fw.add_frame(np.zeros((8, 8), np.uint8))
+            x = 10.0 + k if k < 20 else ""
+            fw.add_truth([k, k / 10, 1, x, 20.0 if k < 20 else "", 1000.0 - 10 * k, 30.0 - k / 10])
+    out = tmp_path / "out"
+    out.mkdir()
+    _results(out, delay=0)
+    write_csv(out / "alerts.csv", ["frame", "time_s", "track_id", "level"], [[12, 1.2, 1, "warning"]])
+    ev = evaluate_dir(out, tmp_path / "f")
+    assert ev.alerts == {"n_alerts": 1, "n_tracks_alerted": 1, "first_alert_frame": 12,
+                         "first_alert_time_s": 1.2, "tcpa_at_first_alert_s": pytest.approx(28.8)}
+    assert ev.presence is not None
+    pd, pfa = np.array(ev.presence["pd"]), np.array(ev.presence["pfa"])
+    assert pd[0] == 1.0 and pfa[0] == 1.0 and pd[-1] == 0.0
+    assert ev.frame.n_truth == 20
