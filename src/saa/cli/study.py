@@ -9,6 +9,7 @@ Writes ``DIR/study.csv`` and ``DIR/study.md`` (the table with 95 % intervals),
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import pickle
 import time
 from pathlib import Path
@@ -50,6 +51,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
                    help="approach angle range LO,HI deg drawn per flight (default 150,210)")
     p.add_argument("--tcpa", type=_floats("tcpa"), default=(18.0, 24.0),
                    help="time of closest approach range LO,HI s drawn per flight (default 18,24)")
+    p.add_argument("--max-targets", type=int, default=3,
+                   help="peaks a declared frame reports when replaying thresholds (detector default 3)")
     p.add_argument("--from-runs", action="store_true",
                    help="re-analyse the flights saved in OUT/runs.pkl by an earlier study instead of flying")
     p.add_argument("--img", help="folder for the plots (default OUT/img)")
@@ -72,7 +75,8 @@ def run_cli(args: argparse.Namespace) -> int:
         cfg = StudyConfig(filters=args.filters, snr=args.snr, clouds=args.clouds, jitter_px=args.jitter,
                           flights=args.flights, seed=args.seed, workers=args.workers, width=w, height=h,
                           duration_s=args.duration, fps=args.fps, fa_per_frame=args.fa_per_frame,
-                          scenario=args.scenario, approach_deg=tuple(args.approach), tcpa_s=tuple(args.tcpa))
+                          scenario=args.scenario, approach_deg=tuple(args.approach), tcpa_s=tuple(args.tcpa),
+                          max_targets=args.max_targets)
         from ..sim.encounter import make_scenario
 
         make_scenario(cfg.scenario)
@@ -89,6 +93,7 @@ def run_cli(args: argparse.Namespace) -> int:
         with open(cache, "rb") as fh:
             saved = pickle.load(fh)
         cfg, runs = saved["config"], saved["runs"]
+        cfg = dataclasses.replace(cfg, max_targets=args.max_targets)
         n = len(runs)
         print(f"saa study: re-analysing {n} saved flights from {cache}", flush=True)
     else:

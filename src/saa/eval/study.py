@@ -70,6 +70,9 @@ class StudyConfig:
         Scale of the AOT challenge's encounter ranges (our flights stay farther than 700 m).
     workers : int
         Processes.
+    max_targets : int
+        Peaks a declared frame reports in the threshold replay (the detector's
+        ``max_targets``, default 3; 1 = the best peak only).
     skymask : bool
         Run the pipeline's sky mask. Off by default: the study's skies have no horizon
         (``horizon=False``), and the sky mask took bright cloud fields in the lower half of
@@ -95,6 +98,7 @@ class StudyConfig:
     aot_range_scale: float = 3.0
     workers: int = 2
     skymask: bool = False
+    max_targets: int = 3
 
     def __post_init__(self) -> None:
         for f in self.filters:
@@ -115,6 +119,7 @@ class StudyConfig:
         check_range("fa_per_frame", self.fa_per_frame, 0, None)
         check_range("pd_match", self.pd_match, 0, 1, lo_open=True)
         check_range("workers", self.workers, 1, 64, integer=True)
+        check_range("max_targets", self.max_targets, 1, 100, integer=True)
 
 
 @dataclass(frozen=True)
@@ -267,14 +272,15 @@ def evaluate_runs(cfg: StudyConfig, runs: list[FlightRun]) -> list[CellResult]:
     ecfg = EvalConfig(gate_px=cfg.gate_px, aot_range_scale=cfg.aot_range_scale, n_thresholds=120)
     grids = {}
     for f in cfg.filters:
-        vals = [sweep_inputs(r.outputs[f]["candidates"])[1] for r in runs]
+        vals = [sweep_inputs(r.outputs[f]["candidates"], max_targets=cfg.max_targets)[1] for r in runs]
         grids[f] = thresholds_from_scores(np.concatenate(vals) if vals else np.zeros(0), ecfg.n_thresholds)
     ev: dict[tuple[str, int], Evaluation] = {}
     for k, r in enumerate(runs):
         for f in cfg.filters:
             o = r.outputs[f]
             ev[(f, k)] = evaluate(r.flight, o["detections"], candidates=o["candidates"], tracks=o["tracks"],
-                                  cfg=ecfg, name=r.flight.name, filter_name=f, thresholds=grids[f])
+                                  cfg=ecfg, name=r.flight.name, filter_name=f, thresholds=grids[f],
+                                  max_targets=cfg.max_targets)
     cells = []
     for f in cfg.filters:
         for snr in cfg.snr:
