@@ -33,7 +33,7 @@ def _errors(mask: np.ndarray, truth: np.ndarray) -> tuple[float, float]:
 @pytest.mark.parametrize("slope", [0.0, 0.15, -0.3])
 def test_tilted_horizon(rng: np.random.Generator, slope: float) -> None:
     img, truth = scene(rng, slope=slope)
-    m = SkyMasker(SkyMaskConfig(margin_px=4.0))
+    m = SkyMasker(SkyMaskConfig(margin_px=4.0, border_px=0))
     mask = m.step(img)
     assert mask.shape == img.shape and mask.dtype == bool
     ground_as_sky, sky_as_ground = _errors(mask, truth)
@@ -79,7 +79,10 @@ def test_large_target_above_horizon_is_not_masked(rng: np.random.Generator) -> N
 
 def test_open_sky_and_all_ground(rng: np.random.Generator) -> None:
     img, _ = scene(rng, row0=1000)        # no ground in view
-    assert sky_mask(img).all()
+    m = sky_mask(img)
+    assert m[8:-8, 8:-8].all()            # all sky but the 8 px border strip
+    assert not m[:8].any() and not m[:, -8:].any()
+    assert SkyMasker(SkyMaskConfig(border_px=0)).step(img).all()
     # the camera pans down from a sky/ground view to ground only: the running sky texture
     # keeps the terrain masked (a single all-terrain frame has no sky reference)
     m = SkyMasker()
@@ -93,7 +96,7 @@ def test_open_sky_and_all_ground(rng: np.random.Generator) -> None:
 def test_disabled_and_detect_below_horizon(rng: np.random.Generator) -> None:
     img, truth = scene(rng)
     assert SkyMasker(SkyMaskConfig(enabled=False)).step(img).all()
-    m = SkyMasker(SkyMaskConfig(detect_below_horizon=True))
+    m = SkyMasker(SkyMaskConfig(detect_below_horizon=True, border_px=0))
     assert m.step(img).all()
     assert m.boundary_px is not None and abs(float(np.median(m.boundary_px)) - 160) < 12
 

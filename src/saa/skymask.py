@@ -85,6 +85,10 @@ class SkyMaskConfig:
         terrain narrower than this is lost too. 1 = none.
     margin_px : float
         The mask ends this far above the found boundary (tree tops, codec smear).
+    border_px : int
+        A strip this wide along the image edges is never sky (the morphology and the
+        stabiliser's warp are unreliable there; on the Halmstad clips most persistent false
+        alarms sat within a few pixels of an edge). Applies with ``detect_below_horizon`` too.
     temporal_alpha : float
         EMA weight of the newest frame's groundness (1 = no memory).
     update_every : int
@@ -102,6 +106,7 @@ class SkyMaskConfig:
     smooth_cols: int = 3
     spike_cols: int = 5
     margin_px: float = 4.0
+    border_px: int = 8
     temporal_alpha: float = 0.5
     update_every: int = 1
 
@@ -119,6 +124,7 @@ class SkyMaskConfig:
             raise ValueError(f"smooth_cols must be odd, got {self.smooth_cols}")
         check_range("spike_cols", self.spike_cols, 1, 99, integer=True)
         check_range("margin_px", self.margin_px, 0.0, 1e4)
+        check_range("border_px", self.border_px, 0, 10_000, integer=True)
         check_range("temporal_alpha", self.temporal_alpha, 0.0, 1.0, lo_open=True)
         check_range("update_every", self.update_every, 1, 10_000, integer=True)
 
@@ -251,8 +257,8 @@ def sky_mask(image: NDArray[np.uint8], *, cfg: "SkyMaskConfig | None" = None) ->
     >>> img = np.full((64, 64), 180, np.uint8)
     >>> img[40:] = np.random.default_rng(0).integers(0, 120, (24, 64))  # textured ground
     >>> m = sky_mask(img)
-    >>> bool(m[:20].all()), bool(m[40:].any())
-    (True, False)
+    >>> bool(m[8:20, 8:-8].all()), bool(m[40:].any()), bool(m[:8].any())
+    (True, False, False)
     """
     return SkyMasker(cfg or SkyMaskConfig()).step(image)
 
@@ -318,9 +324,14 @@ class SkyMasker:
 
     def _mask_out(self) -> NDArray[np.bool_]:
         assert self._mask is not None
-        if self.cfg.detect_below_horizon:
-            return np.ones_like(self._mask)
-        return self._mask.copy()
+        out = np.ones_like(self._mask) if self.cfg.detect_below_horizon else self._mask.copy()
+        b = self.cfg.border_px
+        if b:
+            out[:b] = False
+            out[-b:] = False
+            out[:, :b] = False
+            out[:, -b:] = False
+        return out
 
 
 def _median1d(b: NDArray[np.float32], k: int) -> NDArray[np.float32]:
