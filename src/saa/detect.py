@@ -24,13 +24,21 @@ Coordinates are those of the filter image (stabilised reference); the
 pipeline maps them to raw frame coordinates with ``Transform.to_raw``.
 
 Default thresholds (``DEFAULT_THRESHOLDS``) come from :mod:`saa.calibrate`,
-``saa calibrate --filter NAME --frames 3000 --seed 0``: 3000 target-free
-synthetic 1024x768 sky frames (gradient + Gaussian noise, sigma 3 grey levels),
-default bottom-hat and filter configs, a Gumbel fit of the maxima of 98 blocks
-of 30 frames, for one false declaration per 10 flight hours at 15 frames/s
-(per-block exceedance 5.6e-5). Measured (2026-12-14): hmm 4.605 (target-free
-mean 2.49, largest seen 3.81), viterbi 5.421 (4.23, 5.06), bank 4.372 (2.47,
-3.43). Real sky has heavier tails: recalibrate on target-free footage.
+for one false declaration per 10 flight hours at 15 frames/s: a Gumbel law
+fitted to block maxima (30 frames) of the statistic on target-free 1024x768
+frames, thresholded at the per-block exceedance 5.6e-5. Each default is the
+larger of two calibrations (measured 2026-12-14, default configs)::
+
+    sky                                   hmm     viterbi   bank
+    synthetic (gradient + N(0, 3 grey))   3.463   5.421     3.518
+      saa calibrate --filter F --frames 3000 --seed 0
+    simulated clear sky, whole front end  4.760   6.949     4.808
+      saa calibrate --filter F --sky sim --flights 8 --frames 2400 --seed 0
+
+(target-free mean / largest seen: synthetic 1.90/2.77, 4.23/5.06, 1.89/2.79;
+simulated 2.56/3.53, 4.60/5.84, 2.54/3.48). Clouds are clutter and are not
+in these numbers; real sky has heavier tails: recalibrate on target-free
+footage of the actual camera.
 """
 
 from __future__ import annotations
@@ -49,7 +57,7 @@ from .validate import check_choice, check_range
 __all__ = ["DEFAULT_THRESHOLDS", "Detector", "DetectorConfig", "find_peaks", "refine_peak"]
 
 #: Calibrated thresholds per filter (see module docstring; ``saa calibrate``).
-DEFAULT_THRESHOLDS: dict[str, float] = {"hmm": 4.60, "viterbi": 5.42, "bank": 4.37,
+DEFAULT_THRESHOLDS: dict[str, float] = {"hmm": 4.76, "viterbi": 6.95, "bank": 4.81,
                                          "local": 3.0}  # local: per tile, docs/clutter.md
 
 REFINE = ("gaussian", "parabola", "centroid", "none")
