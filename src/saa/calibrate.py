@@ -2,7 +2,7 @@
 
 Method
 ------
-1. Render ``frames`` target-free uint8 frames of ``shape``: a smooth sky
+1. Render ``frames`` target-free uint8 frames of ``shape`` (``sky="gaussian"``): a smooth sky
    gradient (brighter toward the bottom, as toward the horizon, plus a weak
    horizontal slope) with Gaussian sensor noise of ``sigma_grey`` grey levels,
    rounded and clipped to 8 bits; seeded.
@@ -18,6 +18,12 @@ Method
    hours at ``fps`` frames/s allows, per block, the exceedance probability
    ``p = block_frames / (budget_hours * 3600 * fps)``; the threshold is the
    Gumbel quantile ``t = loc - scale * ln(-ln(1 - p))``.
+
+With ``sky="sim"`` step 1-2 are instead ``flights`` simulated target-free
+flights (:mod:`saa.sim`, scenario ``no-intruder``, clear sky by default)
+through the whole front end of :class:`saa.pipeline.Pipeline`, and the block
+maxima of all flights are pooled. The detector's defaults are the larger of
+the two calibrations (:mod:`saa.detect`).
 
 The default budget, one false declaration per 10 h at 15 frames/s, is below
 the < 1.7 false alarms per hour reported for the chapter's system (Lai et al.,
