@@ -4,7 +4,8 @@ Every row has a baseline: the same work done the obvious way with
 ``scipy.ndimage`` and numpy (float64 where scipy chooses it), timed in the same
 run on the same frames. The filter rows include the measurement model B
 (``step(Y)`` computes it). The note gives the process CPU time per frame
-too: on a shared machine the wall time includes waiting for a core.
+and the best single call too: on a shared machine the median wall time
+includes waiting for a core.
 """
 
 from __future__ import annotations
@@ -116,12 +117,19 @@ def _sp_detect(P: np.ndarray, k: int = 5, sep: int = 8) -> list[tuple[float, flo
     return out
 
 
-def _cpu_ms(fn, repeat: int) -> float:
-    """Process CPU time per call (all threads): insensitive to other processes' load."""
+def _cpu_best_ms(fn, repeat: int) -> tuple[float, float]:
+    """Process CPU time per call (all threads) and the best wall time of one call.
+
+    On a shared machine the median wall time includes waiting for a core; the
+    CPU time and the best call show what the code itself costs.
+    """
     t0 = time.process_time()
+    best = float("inf")
     for _ in range(repeat):
+        w0 = time.perf_counter()
         fn()
-    return (time.process_time() - t0) * 1000.0 / repeat
+        best = min(best, time.perf_counter() - w0)
+    return (time.process_time() - t0) * 1000.0 / repeat, best * 1000.0
 
 
 # ----------------------------------------------------------------- the benchmark
@@ -141,9 +149,9 @@ def run(quick: bool = False) -> list[BenchRow]:
 
     def row(name: str, fast, slow, note: str = "") -> float:
         ms = time_ms(fast, repeat=rep)
-        cpu = _cpu_ms(fast, rep)
+        cpu, best = _cpu_best_ms(fast, rep)
         base = time_ms(slow, repeat=brep, warmup=1)
-        note = f"cpu {cpu:.2f} ms" + (f"; {note}" if note else "")
+        note = f"cpu {cpu:.2f}, best {best:.2f} ms" + (f"; {note}" if note else "")
         rows.append(BenchRow(GROUP, name, ms, base, note))
         return ms
 
