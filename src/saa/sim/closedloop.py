@@ -62,8 +62,11 @@ class EncounterSet:
     reciprocal of the own-ship's (0 = head-on, 90 = crossing), drawn with a
     random side; the intruder speed follows from the sampled closing speed.
     ``miss_h_m`` is drawn as a magnitude with a random side, ``miss_v_m`` signed.
-    ``snr`` is the simulator's peak target SNR (linear, peak contrast over noise
-    sd; 2.5-5 is 8-14 dB). ``in_view_frac``: the approach angle is redrawn until the collision bearing
+    ``snr`` (optional) holds the simulator's peak target SNR constant (linear,
+    peak contrast over noise sd; 2.5-5 is 8-14 dB); the default ``None`` renders
+    physical contrast instead, drawn from ``contrast`` (inherent contrast at zero
+    range, Koschmieder attenuation), so the SNR grows as the intruder closes: a
+    constant SNR hides looming, and the assessor then gives advisories only. ``in_view_frac``: the approach angle is redrawn until the collision bearing
     lies within this fraction of the half field of view (None: no condition).
     ``avoid_overrides``: ``AvoidConfig`` fields this platform sets on top of the
     pipeline config (the set's own tuning wins over a ``--config`` file).
@@ -79,7 +82,8 @@ class EncounterSet:
     miss_h_m: tuple[float, float]
     miss_v_m: tuple[float, float]
     off_headon_deg: tuple[float, float]
-    snr: tuple[float, float] = (2.5, 5.0)
+    snr: tuple[float, float] | None = None
+    contrast: tuple[float, float] = (-0.35, -0.2)
     clouds: tuple[float, float] = (0.0, 0.3)
     after_cpa_s: float = 4.0
     fps: float = 15.0
@@ -144,6 +148,7 @@ class EncounterSpec:
             "hmd_m": it.hmd_m, "vmd_m": it.vmd_m, "approach_deg": it.approach_deg,
             "own_speed_mps": self.scenario.own_speed_mps, "intruder_speed_mps": it.speed_mps,
             "closing_mps": self.closing_mps, "snr": self.scenario.snr, "clouds": self.scenario.clouds,
+            "contrast": it.contrast,
             "wingspan_m": it.wingspan_m,
         }
 
@@ -217,11 +222,12 @@ def sample_encounters(set_name: str, n: int, seed: int, *, fps: float | None = N
             hmd = -math.copysign(abs(hmd), a)
         t_cpa = u(s.t_cpa_s)
         intr = IntruderSpec(tcpa_s=t_cpa, hmd_m=hmd, vmd_m=u(s.miss_v_m), approach_deg=180.0 + a,
-                            speed_mps=vi, wingspan_m=u(s.wingspan_m))
+                            speed_mps=vi, wingspan_m=u(s.wingspan_m), contrast=u(s.contrast))
         scn = Scenario(
             name=f"{set_name}-{i}", description=s.description, intruders=(intr,), own_speed_mps=own,
             duration_s=t_cpa + (s.after_cpa_s if after_cpa_s is None else after_cpa_s),
-            fps=s.fps if fps is None else fps, lens=s.lens, clouds=u(s.clouds), snr=u(s.snr),
+            fps=s.fps if fps is None else fps, lens=s.lens, clouds=u(s.clouds),
+            snr=None if s.snr is None else u(s.snr),
         )
         out.append(EncounterSpec(set_name, i, int(rng.integers(0, 2**31 - 1)), scn, closing))
     return out
