@@ -179,3 +179,16 @@ def test_bad_config():
         TBDConfig(filter="local", tile_px=4)
     with pytest.raises(ConfigError, match="local_patch"):
         TBDConfig(filter="local", local_patch="square")
+
+
+def test_declarations_closer_than_a_tile_merge():
+    from saa.tbd.local import LocalTBDOutput
+
+    P = np.zeros((64, 128), np.float32)
+    out = LocalTBDOutput(statistic=9.0, posterior=P, location_xy=(10.0, 10.0), tile_px=32,
+                         tile_statistic=np.array([9.0, 8.0, 7.0]),
+                         tile_xy=np.array([[10.0, 10.0], [40.0, 12.0], [100.0, 50.0]]),
+                         tile_branch=np.zeros(3, np.int64))
+    d = local_detections(out, 5.0, min_separation_px=8.0, refine="none")
+    assert d.xy.tolist() == [[10.0, 10.0], [100.0, 50.0]]        # 30 px < one tile: merged
+    assert d.score.tolist() == [9.0, 7.0]

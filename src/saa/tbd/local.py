@@ -111,8 +111,11 @@ class LocalTBDOutput(TBDOutput):
         image coordinates.
     tile_branch : (T,) int64
         Best branch per tile.
+    tile_px : int
+        Tile side (the separation of two declarations, :func:`local_detections`).
     """
 
+    tile_px: int = 64
     tile_statistic: NDArray[np.float64] = None  # type: ignore[assignment]
     tile_xy: NDArray[np.float64] = None  # type: ignore[assignment]
     tile_branch: NDArray[np.int64] = None  # type: ignore[assignment]
@@ -315,7 +318,8 @@ class LocalHMMFilter(TBDFilter):
         return LocalTBDOutput(
             statistic=gmax, posterior=post, location_xy=(float(loc[0]), float(loc[1])),
             branch=int(tile_br[i]), log_norm=float(np.concatenate(lns)[i]),
-            tile_statistic=tile_stat, tile_xy=np.concatenate(xys), tile_branch=tile_br,
+            tile_px=self.grids[0].tile, tile_statistic=tile_stat, tile_xy=np.concatenate(xys),
+            tile_branch=tile_br,
         )
 
 
@@ -324,9 +328,12 @@ def local_detections(out: LocalTBDOutput, threshold: float, *, min_separation_px
     """Per-tile declarations of a :class:`LocalTBDOutput` (module docstring).
 
     Tiles with ``gamma^t > threshold``, strongest first; a declaration within
-    ``min_separation_px`` (Chebyshev) of a stronger one is dropped; at most
-    ``max_targets``. Score = the tile statistic; positions refined on the
-    output posterior (:func:`saa.detect.refine_peak`).
+    ``max(min_separation_px, tile_px)`` (Chebyshev) of a stronger one is dropped
+    (a target's evidence leaks into the neighbouring tiles and, through the
+    statistic's memory, keeps them high for a few frames after the belief there
+    has moved on: measured 12-60 px from the target); at most ``max_targets``.
+    Score = the tile statistic; positions refined on the output posterior
+    (:func:`saa.detect.refine_peak`).
     """
     from ..detect import refine_peak  # detect imports this module
 
@@ -338,10 +345,11 @@ def local_detections(out: LocalTBDOutput, threshold: float, *, min_separation_px
     order = hit[np.argsort(-ts.ravel()[hit], kind="stable")]
     flat_xy = np.asarray(out.tile_xy).reshape(-1, 2)
     flat_br = np.asarray(out.tile_branch).ravel()
+    sep = max(float(min_separation_px), float(out.tile_px))
     keep: list[int] = []
     for i in order:
         p = flat_xy[i]
-        if all(np.max(np.abs(p - flat_xy[j])) >= min_separation_px for j in keep):
+        if all(np.max(np.abs(p - flat_xy[j])) >= sep for j in keep):
             keep.append(int(i))
             if len(keep) >= max_targets:
                 break
