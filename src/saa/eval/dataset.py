@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Iterable, Sequence
+from typing import TYPE_CHECKING, Any, Iterable, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -34,6 +34,11 @@ from ..io.flight import Truth
 from ..io.halmstad import is_label_csv, labels_for_video, read_labels
 from ..types import Detections
 from ..validate import check_range
+
+if TYPE_CHECKING:  # pragma: no cover
+    from ..artefacts import ArtefactConfig
+    from ..config import PipelineConfig
+    from ..io.halmstad import Clip
 
 
 def load_truth(path: str | Path, *, fps: float = 30.0) -> Truth:
@@ -132,7 +137,7 @@ class ClipScore:
     fa_events: int = 0
     sustained_events: int = 0
     declaration_delay_s: float = math.nan
-    extra: dict[str, float] = field(default_factory=dict)
+    extra: dict[str, Any] = field(default_factory=dict)
 
     @property
     def pd(self) -> float:
@@ -202,7 +207,7 @@ def score_clip(
     name: str = "",
     sensor: str = "",
     cls: str = "",
-    extra: dict[str, float] | None = None,
+    extra: dict[str, Any] | None = None,
 ) -> ClipScore:
     """Score one clip's detections against its boxes (definitions in the module docstring).
 
@@ -424,7 +429,7 @@ def run_clip(clip: "Clip", cfg: "PipelineConfig", *, artefacts: "ArtefactConfig 
     t_events = false_alarm_events(det_frame[tf], det_xy[tf], gate_px=match.gate_px, gap_frames=match.event_gap_frames)
     t_sus = sum(1 for a, b, _, _ in t_events if (b - a + 1) >= match.sustained_s * clip.fps)
     extra = {"terrain_fd": float(tf.sum()), "terrain_sustained": float(t_sus), "decoded_frames": float(n),
-             "ms_per_frame": ms, "distance_bin": clip.distance_bin}  # type: ignore[dict-item]
+             "ms_per_frame": ms, "distance_bin": clip.distance_bin}
     score = ClipScore(**{**asdict(score), "extra": extra})
     return ClipRun(score, det_frame, det_xy, det_score, false, det_terrain, n, ms)
 
@@ -515,12 +520,3 @@ def write_examples(runs: Sequence[ClipRun], clips: Sequence["Clip"], out: str | 
                 fh.write(buf.tobytes())
             written.append(p)
     return written
-
-
-# imports for annotations only (kept at the bottom to keep the metric part light)
-from typing import TYPE_CHECKING  # noqa: E402
-
-if TYPE_CHECKING:  # pragma: no cover
-    from ..artefacts import ArtefactConfig
-    from ..config import PipelineConfig
-    from ..io.halmstad import Clip
