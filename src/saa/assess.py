@@ -74,7 +74,9 @@ unresolved target the integrated contrast grows as ``1/r^2`` so ``L = 2 v / r``;
 for a resolved one the size grows as ``1/r`` (the simulator's peak SNR grows
 roughly as ``1/r`` between 1.5 km and 0.5 km: the target is resolved in span).
 "Significant" means ``L > looming_sigma * se`` and ``L > min_looming_per_s``
-over a history spanning at least ``looming_min_span_s``. With ln-score noise
+over a history spanning at least ``looming_min_span_s``; once seen, growth is
+held for the track until it is significantly shrinking (so the 4-sigma test
+flickering near its threshold does not break the warning's persistence). With ln-score noise
 ``s_n`` per frame at ``f`` fps over a history ``W``,
 ``se ~ s_n / (sqrt(f W) * W / sqrt(12))``: 0.0085/s for ``s_n = 0.3``, 15 fps,
 ``W = 10 s``, so a closure at ``v`` with ``L ~ v / r`` is looming below
@@ -230,6 +232,7 @@ class _State:
     down: int = 0
     bound: int = 0
     warn_since: float | None = None
+    loomed: bool = False
     times: deque = field(default_factory=deque)
     scores: deque = field(default_factory=deque)
     sizes: deque = field(default_factory=deque)
@@ -309,6 +312,9 @@ class Assessor:
         ttc = time_to_collision(st.times, st.sizes)
         if math.isfinite(ttc):
             growing = True
+        # an approach does not stop: once seen, growth holds until the target shrinks
+        st.loomed = (st.loomed or growing) and not shrinking
+        growing = st.loomed
         conf = _phi((warn - w) / s) if s > 0 else float(w < warn)
         known = s <= 1e-3 * cfg.max_rate_sigma_mradps
 

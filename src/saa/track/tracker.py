@@ -13,8 +13,8 @@ Per frame (``Tracker.step``):
    tracks first, tentative ones on the detections left (so clutter-born
    tentatives cannot steal an established target's detection).
 3. Assigned tracks get the extended Kalman update (:mod:`saa.track.kalman`).
-   Manoeuvre adaptation: an innovation beyond ``manoeuvre_nis`` (or repeated
-   misses) raises that track's process noise, so the line-of-sight
+   Manoeuvre adaptation: a persistently large normalised innovation (see
+   ``manoeuvre_nis``) raises that track's process noise, so the line-of-sight
    acceleration of a target close to CPA (``2 d v^2 / r^3``: 16 mrad/s^2 for a
    50 m miss at 250 m and 50 m/s) does not lose the track.
 4. Life cycle: a detection no track claims (and not within
@@ -90,7 +90,8 @@ class TrackerConfig:
     Parameters
     ----------
     sigma_px : float
-        One-sigma detection position noise (pixels).
+        One-sigma detection position noise (pixels), IMU attitude noise included
+        (the simulator's 0.02 deg is 0.4 px on the wide lens).
     accel_noise_mradps2 : float
         Square root of the white-noise angular-acceleration spectral density
         ``q`` (mrad/s^2 per sqrt(Hz)): ``q = (1e-3 * accel_noise_mradps2)^2`` rad^2/s^3.
@@ -109,15 +110,20 @@ class TrackerConfig:
     max_tracks : int
         Upper bound on live tracks (new ones are not started beyond it).
     manoeuvre_nis : float
-        A track whose normalised innovation squared exceeds this (5.99: the 95%
-        point of chi-square with 2 dof) has its process noise multiplied by 4
-        (up to ``max_q_scale``).
+        A track whose normalised innovation squared, averaged with weight 0.3 on
+        the newest frame (mean 2, sd 0.84 for a consistent filter), exceeds this
+        (4.5: 3 sd), or whose single NIS exceeds 9.21 (the 99% point of
+        chi-square with 2 dof), has its process noise multiplied by 4 (up to
+        ``max_q_scale``). The average reacts to a persistent bias (a manoeuvre),
+        not to one noisy frame.
     max_q_scale : float
         Largest process-noise multiplier.
     q_decay : float
         Factor by which the multiplier falls back towards 1 per ordinary update.
     miss_boost : float
-        Factor applied per frame from the second consecutive miss of a confirmed track.
+        Factor applied per frame from the second consecutive miss of a confirmed
+        track (1: off; misses at a detection probability below 1 are normal, and
+        doubling on them made the rates noisy).
     report_tentative : bool
         Also report tentative tracks (with negative provisional ids).
     frame : str
@@ -127,7 +133,7 @@ class TrackerConfig:
         ``'lean'`` (numpy) or ``'stonesoup'``.
     """
 
-    sigma_px: float = 0.7
+    sigma_px: float = 0.8
     accel_noise_mradps2: float = 1.0
     init_rate_sigma_mradps: float = 50.0
     gate_prob: float = 0.999
@@ -137,10 +143,10 @@ class TrackerConfig:
     max_angle_sigma_mrad: float = 20.0
     spawn_exclusion_px: float = 6.0
     max_tracks: int = 32
-    manoeuvre_nis: float = 5.99
+    manoeuvre_nis: float = 4.5
     max_q_scale: float = 400.0
     q_decay: float = 0.85
-    miss_boost: float = 2.0
+    miss_boost: float = 1.0
     report_tentative: bool = False
     frame: str = "auto"
     backend: str = "lean"
@@ -179,6 +185,7 @@ class _Record:
     last_hit_s: float = 0.0
     score: float = float("nan")
     q_scale: float = 1.0
+    nis_avg: float = 2.0
     history: list[bool] = field(default_factory=lambda: [True])
 
     @property
@@ -334,7 +341,9 @@ class Tracker:
                 r.misses = 0
                 r.last_hit_s = t
                 r.score = float(score[j])
-                if out.distance[i] ** 2 > cfg.manoeuvre_nis:
+                nis = float(out.distance[i]) ** 2
+                r.nis_avg = 0.7 * r.nis_avg + 0.3 * nis
+                if r.nis_avg > cfg.manoeuvre_nis or nis > 9.21:
                     r.q_scale = min(cfg.max_q_scale, 4.0 * r.q_scale)
                 else:
                     r.q_scale = max(1.0, cfg.q_decay * r.q_scale)
