@@ -29,7 +29,7 @@ module turns the morphology output ``Y`` into a clutter-normalised output ``z``
 
        S_W(f)  = sum of f over the W x W window          (box filter)
        s^2(p)  = (S_W(m Y^2) - S_G(m Y^2)) / (S_W(m) - S_G(m))
-       s(p)    = max(s(p), s_floor),   s_floor = floor_fraction * median-free global RMS
+       s(p)    = max(s(p), s_floor),   s_floor = floor_fraction * (global clear-sky RMS)
        z(p)    = m(p) Y(p) / s(p)
 
    On clear sky ``z`` has unit root mean square whatever the noise level, so a
@@ -107,7 +107,10 @@ class ClutterConfig:
     cfar_decimate : int
         The CFAR windows are evaluated on ``Y`` area-reduced by this factor.
     floor_fraction : float
-        Floor of the local scale as a fraction of the global clear-sky RMS.
+        Floor of the local scale as a fraction of the global clear-sky RMS. 1 (default):
+        the CFAR can raise the scale above the clear-sky noise but never lower it
+        (a small island of clear sky between gated clouds has few ring samples,
+        and a lower floor let their scale fall and raised false alarms).
     border_px : int
         Zeroed border width (pixels).
     large_px : int
@@ -123,7 +126,7 @@ class ClutterConfig:
     cfar_window_px: int = 33
     cfar_guard_px: int = 9
     cfar_decimate: int = 4
-    floor_fraction: float = 0.5
+    floor_fraction: float = 1.0
     border_px: int = 4
     large_px: int = 0
 
