@@ -171,3 +171,12 @@ def test_stationary_feature_at_infinity_needs_the_looming_requirement():
     assert _first(out, "warning") is None
     assert _first(out, "advisory") is not None
     assert _first(_encounter(p0, np.zeros(3), int(10 * FPS), seed=4, looming="off"), "warning") is not None
+
+
+def test_coasting_frames_do_not_break_the_warning_streak():
+    a = Assessor(AssessConfig(up_frames=3, warn_persist_s=1.0))
+    out = []
+    for k in range(30):
+        status = "coasting" if k % 4 == 3 else "confirmed"
+        out.append(a.step(k / FPS, [track(0.5, status=status)])[0].level)
+    assert out.index("warning") <= 16

@@ -92,7 +92,8 @@ fitted over the same window; NaN when no size is available or it is not growing.
 ``up_frames`` consecutive frames of candidates at least that high (a warning
 only after ``warn_persist_s`` of uninterrupted warning candidates), and down
 only after ``down_frames`` consecutive frames of lower candidates, so it does
-not flicker. A coasting track keeps its level (no new evidence).
+not flicker. A coasting track keeps its level and its streaks (no new
+evidence either way: a missed detection neither confirms nor breaks a streak).
 """
 
 from __future__ import annotations
@@ -328,9 +329,10 @@ class Assessor:
         else:
             cand, why = "none", "bearing moving (crossing)"
 
-        if tr.status == "coasting":
+        if tr.status == "coasting":  # no new evidence: hold the level, keep the streaks as they are
             cand, why = st.level, "coasting: level held"
-        self._hysteresis(st, cand, t)
+        else:
+            self._hysteresis(st, cand, t)
 
         loom_s = f"{loom:+.2f}/s" if math.isfinite(loom) else "n/a"
         ttc_s = f"{ttc:.1f} s" if math.isfinite(ttc) else "n/a"
