@@ -283,7 +283,9 @@ def update_docs(path: Path, root: Path) -> None:
         lines.append("Runs (exact commands):")
         lines.append("")
         for run in runs:
-            full = "all clips" if run.get("limit") is None else f"subset, --limit {run['limit']} per sensor and class"
+            sens = "+".join(run.get("sensors") or ["V", "IR"])
+            full = (f"every {sens} clip" if run.get("limit") is None
+                    else f"subset, --limit {run['limit']} per sensor and class")
             lines.append(f"- `{run['label']}` ({full}, {run['clips']} clips, "
                          f"{run.get('ms_per_frame_mean', math.nan):.0f} ms/frame on the shared 2-core machine): "
                          f"`{run.get('command', '')}`")
