@@ -290,10 +290,13 @@ class Assessor:
 
     def _remember(self, st: _State, t: float, tr: Track, size: float | None) -> None:
         w = self.config.looming_window_s
-        if tr.status == "confirmed" and math.isfinite(tr.score):
+        # the looming signal: the measured contrast of the feature when the pipeline
+        # supplies it (saa.measure), else the detection score
+        sig = tr.amplitude if math.isfinite(tr.amplitude) else tr.score
+        if tr.status == "confirmed" and math.isfinite(sig):
             st.times.append(t)
-            st.scores.append(float(tr.score))
-            st.sizes.append(float("nan") if size is None else float(size))
+            st.scores.append(float(sig))
+            st.sizes.append(float(tr.size_px) if size is None else float(size))
         while st.times and st.times[0] < t - w:
             st.times.popleft()
             st.scores.popleft()
@@ -310,8 +313,11 @@ class Assessor:
         full = bool(st.times) and st.times[-1] - st.times[0] >= cfg.looming_min_span_s
         growing = full and math.isfinite(loom) and loom > kl * loom_se and loom > cfg.min_looming_per_s
         shrinking = full and math.isfinite(loom) and loom < -kl * loom_se and loom < -cfg.min_looming_per_s
-        ttc = time_to_collision(st.times, st.sizes)
-        if math.isfinite(ttc):
+        g_size, g_se = log_slope(st.times, st.sizes)
+        expanding = (full and math.isfinite(g_size) and g_size > kl * g_se
+                     and g_size > cfg.min_looming_per_s)
+        ttc = 1.0 / g_size if expanding else float("nan")
+        if expanding:
             growing = True
         # an approach does not stop: once seen, growth holds until the target shrinks
         st.loomed = (st.loomed or growing) and not shrinking

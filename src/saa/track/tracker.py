@@ -184,6 +184,8 @@ class _Record:
     age: int = 1
     last_hit_s: float = 0.0
     score: float = float("nan")
+    amplitude: float = float("nan")
+    size_px: float = float("nan")
     q_scale: float = 1.0
     nis_avg: float = 2.0
     history: list[bool] = field(default_factory=lambda: [True])
@@ -310,6 +312,8 @@ class Tracker:
         score = np.asarray(detections.score, dtype=float).reshape(-1)
         ok = np.all(np.isfinite(xy), axis=1)
         xy, score = xy[ok], score[ok]
+        amp = np.asarray(detections.amplitude, dtype=float).reshape(-1)[ok]
+        size = np.asarray(detections.size_px, dtype=float).reshape(-1)[ok]
 
         recs = self._records
         n = len(recs)
@@ -341,6 +345,7 @@ class Tracker:
                 r.misses = 0
                 r.last_hit_s = t
                 r.score = float(score[j])
+                r.amplitude, r.size_px = float(amp[j]), float(size[j])
                 nis = float(out.distance[i]) ** 2
                 r.nis_avg = 0.7 * r.nis_avg + 0.3 * nis
                 if r.nis_avg > cfg.manoeuvre_nis or nis > 9.21:
@@ -349,7 +354,7 @@ class Tracker:
                     r.q_scale = max(1.0, cfg.q_decay * r.q_scale)
             else:
                 r.misses += 1
-                r.score = float("nan")
+                r.score = r.amplitude = r.size_px = float("nan")
                 if r.confirmed and r.misses >= 2:
                     r.q_scale = min(cfg.max_q_scale, cfg.miss_boost * r.q_scale)
             if not r.confirmed:
@@ -421,6 +426,8 @@ class Tracker:
                 age=r.age,
                 score=r.score,
                 angle_std=astd[k].copy(),
+                amplitude=r.amplitude,
+                size_px=r.size_px,
             ))
         tracks.sort(key=lambda tr: (tr.track_id < 0, abs(tr.track_id)))
         return tracks
