@@ -58,7 +58,7 @@ __all__ = ["DEFAULT_THRESHOLDS", "Detector", "DetectorConfig", "find_peaks", "re
 
 #: Calibrated thresholds per filter (see module docstring; ``saa calibrate``).
 DEFAULT_THRESHOLDS: dict[str, float] = {"hmm": 4.76, "viterbi": 6.95, "bank": 4.81,
-                                         "local": 3.0}  # local: per tile, docs/clutter.md
+                                         "local": 5.0}  # local: per tile, docs/clutter.md
 
 REFINE = ("gaussian", "parabola", "centroid", "none")
 
