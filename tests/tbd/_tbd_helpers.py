@@ -10,9 +10,11 @@ from saa.tbd.measurement import robust_scale
 
 
 def loop_b(Y: np.ndarray, *, snr: float = 3.0, clip: float = 40.0, llr_max: float = 9.0,
-           stride_px: int = 4) -> np.ndarray:
-    """b = exp(min(max(mu (Y - m) / sigma - mu^2 / 2, -clip), llr_max)), pixel by pixel."""
+           stride_px: int = 4, sigma_floor: float = 0.5) -> np.ndarray:
+    """b = exp(min(max(mu (Y - m) / sigma - mu^2 / 2, -clip), llr_max)), pixel by pixel,
+    with sigma = max(robust scale, sigma_floor)."""
     m, s = robust_scale(Y, stride_px=stride_px)
+    s = max(s, sigma_floor)
     H, W = Y.shape
     b = np.empty((H, W))
     for i in range(H):

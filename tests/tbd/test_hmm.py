@@ -43,7 +43,7 @@ def test_posterior_follows_noise_free_moving_dot():
     for k in range(30):
         Y = np.zeros(shape, np.float32)
         x, y = 5 + k, 30 - k // 2
-        Y[y, x] = 1.0
+        Y[y, x] = 10.0  # grey levels: well above the noise-scale floor
         out = f.step(Y)
         assert out.location_xy == (float(x), float(y))
         assert out.posterior[y, x] > 0.9

@@ -81,7 +81,7 @@ def test_measurement_object_matches_function(rng):
     Y = rng.random((20, 30)).astype(np.float32)
     cfg = MeasurementConfig(snr=2.0, stride_px=2)
     got = Measurement(cfg)(Y).copy()
-    want, _ = likelihood_ratio(Y, snr=2.0, stride_px=2)
+    want, _ = likelihood_ratio(Y, snr=2.0, stride_px=2, sigma_floor=cfg.sigma_floor)
     np.testing.assert_array_equal(got, want)
 
 
@@ -91,3 +91,16 @@ def test_measurement_object_matches_function(rng):
 def test_bad_config_raises(kwargs):
     with pytest.raises(ConfigError):
         MeasurementConfig(**kwargs)
+
+
+def test_noise_scale_floor_stops_a_collapse_on_smooth_video():
+    """Codec-smoothed sky: the morphology output is 0 almost everywhere; a 1-grey-level
+    speck must not become a many-sigma event (``sigma_floor``)."""
+    Y = np.zeros((64, 64), np.float32)
+    Y[::9, ::7] = 0.02  # a few rounding crumbs
+    Y[30, 30] = 1.0
+    b_floor, s_floor = likelihood_ratio(Y, snr=3.0, stride_px=1, sigma_floor=0.5)
+    b_none, s_none = likelihood_ratio(Y, snr=3.0, stride_px=1, sigma_floor=0.0)
+    assert s_floor == 0.5 and s_none < 0.05
+    assert np.log(b_floor[30, 30]) == pytest.approx(3.0 * 1.0 / 0.5 - 4.5, abs=1e-4)  # z = 2: weak evidence
+    assert np.log(b_none[30, 30]) == pytest.approx(9.0)  # capped at llr_max: "certain"

@@ -90,6 +90,12 @@ class MeasurementConfig:
         Subtract the robust location ``m`` (True) or use ``z = y / sigma``.
     clip_sigma : float
         Outlier clip ``c`` of the robust scale (in sigmas).
+    sigma_floor : float
+        Absolute floor on the noise scale, in the units of ``Y`` (grey levels for
+        8-bit frames). Compressed video smooths the sky until the morphology output
+        is exactly 0 on most pixels; without a floor the scale collapses and the
+        faintest speck becomes a many-sigma event. 0.5 grey levels is above the
+        quantisation noise of 8-bit frames (1/sqrt(12) = 0.29).
     """
 
     model: str = "gaussian"
@@ -101,6 +107,7 @@ class MeasurementConfig:
     center: bool = True
     clip_sigma: float = 4.0
     llr_max: float = 9.0
+    sigma_floor: float = 0.5
 
     def __post_init__(self) -> None:
         check_choice("model", self.model, ("gaussian",))
@@ -112,6 +119,7 @@ class MeasurementConfig:
         check_choice("center", self.center, (True, False))
         check_range("clip_sigma", self.clip_sigma, 1.5, 100)
         check_range("llr_max", self.llr_max, 0, 80, lo_open=True)
+        check_range("sigma_floor", self.sigma_floor, 0, 1e6)
 
 
 def robust_scale(Y: NDArray, *, stride_px: int = 4, clip_sigma: float = 4.0,
@@ -175,6 +183,7 @@ def likelihood_ratio(
     center: bool = True,
     clip_sigma: float = 4.0,
     llr_max: float = 9.0,
+    sigma_floor: float = 0.0,
     out: NDArray[np.float32] | None = None,
 ) -> tuple[NDArray[np.float32], float]:
     """Per-pixel likelihood ratio ``b = exp(clip(mu z - mu^2/2, -clip, llr_max))``.
@@ -187,7 +196,7 @@ def likelihood_ratio(
         ``mu``, the target amplitude in noise standard deviations.
     scale : {"global", "local"}
         Robust scale per frame or per tile (see module docstring).
-    tile_px, stride_px, clip, center, clip_sigma, llr_max
+    tile_px, stride_px, clip, center, clip_sigma, llr_max, sigma_floor
         As :class:`MeasurementConfig`.
     out : (H, W) float32, optional
         Buffer to write into.
@@ -225,6 +234,7 @@ def likelihood_ratio(
     need_hi = need_lo = True
     if scale == "global":
         m, sigma = robust_scale(Y, stride_px=stride_px, clip_sigma=clip_sigma)
+        sigma = max(sigma, float(sigma_floor))
         if not center:
             m = 0.0
         # mu*z - mu^2/2 = (mu/sigma) * Y + (-mu*m/sigma - mu^2/2)
@@ -236,6 +246,8 @@ def likelihood_ratio(
         need_lo = a * ymin + c < -clip
     else:
         med_map, sig_map = _local_maps(Y, tile_px, stride_px, clip_sigma)
+        if sigma_floor > 0:
+            cv2.max(sig_map, float(sigma_floor), dst=sig_map)
         if not center:
             med_map[...] = 0.0
         cv2.subtract(Y, med_map, dst=out)
@@ -266,5 +278,5 @@ class Measurement:
         b, self.sigma = likelihood_ratio(
             Y, snr=c.snr, scale=c.scale, tile_px=c.tile_px, stride_px=c.stride_px,
             clip=c.clip, center=c.center, clip_sigma=c.clip_sigma, llr_max=c.llr_max,
-            out=self._buf)
+            sigma_floor=c.sigma_floor, out=self._buf)
         return b
