@@ -19,7 +19,7 @@ demo: $(STAMP)
 	$(BIN)/saa demo --out demo_out
 
 test: $(STAMP)
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -q
 
 bench: $(STAMP)
 	$(BIN)/saa bench

@@ -37,7 +37,7 @@ def test_los_rate_by_hand():
 
 
 def test_hysteresis_no_flicker_and_persistence_counts():
-    a = Assessor(AssessConfig(up_frames=5, down_frames=10, warn_persist_s=0.0))
+    a = Assessor(AssessConfig(looming="off", up_frames=5, down_frames=10, warn_persist_s=0.0))
     flicker = levels(a, [0.5, 40.0] * 10)
     assert set(flicker) == {"none"}
     a.reset()
@@ -49,23 +49,23 @@ def test_hysteresis_no_flicker_and_persistence_counts():
 
 
 def test_warning_needs_persistence():
-    a = Assessor(AssessConfig(up_frames=3, warn_persist_s=1.0))
+    a = Assessor(AssessConfig(looming="off", up_frames=3, warn_persist_s=1.0))
     seq = levels(a, [0.5] * 30)
     assert seq[:2] == ["none"] * 2 and seq[2] == "advisory"  # advisory after 3 frames
     assert seq.index("warning") == 15  # 1 s of uninterrupted candidates at 15 fps
-    b = Assessor(AssessConfig(up_frames=3, warn_persist_s=1.0))
+    b = Assessor(AssessConfig(looming="off", up_frames=3, warn_persist_s=1.0))
     broken = levels(b, ([0.5] * 10 + [40.0]) * 3)  # a crossing-like frame every 11 breaks the streak
     assert "warning" not in broken
 
 
 def test_raise_goes_to_the_lowest_level_of_the_streak():
-    a = Assessor(AssessConfig(up_frames=4, warn_persist_s=0.0))
+    a = Assessor(AssessConfig(looming="off", up_frames=4, warn_persist_s=0.0))
     seq = levels(a, [10.0, 0.5, 0.5, 0.5])  # advisory, then warnings
     assert seq[-1] == "advisory"
 
 
 def test_uncertain_rate_cannot_warn():
-    a = Assessor(AssessConfig(up_frames=1))
+    a = Assessor(AssessConfig(looming="off", up_frames=1))
     assert levels(a, [0.5], std_mradps=5.0) == ["advisory"]  # rate not yet known
     assert "not yet known" in a.step(1.0, [track(0.5, std_mradps=5.0)])[0].reason
 
@@ -83,16 +83,16 @@ def test_looming_modes():
     b = Assessor(AssessConfig(up_frames=1, looming="require", warn_persist_s=0.0))
     out = [b.step(k / FPS, [track(0.3, score=math.exp(0.3 * k / FPS))])[0] for k in range(60)]
     assert out[-1].level == "warning" and "looming" in out[-1].reason
-    c = Assessor(AssessConfig(up_frames=1, warn_persist_s=0.0))  # default 'off': the cue is reported only
+    c = Assessor(AssessConfig(looming="off", up_frames=1, warn_persist_s=0.0))  # looming off: the cue is reported only
     assert levels(c, [0.3] * 20)[-1] == "warning"
-    d = Assessor(AssessConfig(up_frames=1, warn_persist_s=0.0))
+    d = Assessor(AssessConfig(looming="off", up_frames=1, warn_persist_s=0.0))
     out = [d.step(k / FPS, [track(0.3, score=10.0 * math.exp(-0.5 * k / FPS))])[0] for k in range(60)]
     assert out[-1].level == "warning" and out[-1].looming == pytest.approx(-0.5, rel=1e-6)
 
 
 def test_time_to_collision_from_expansion():
     v, span = 60.0, 11.0
-    a = Assessor(AssessConfig(looming_window_s=1.0, looming_min_span_s=0.5))
+    a = Assessor(AssessConfig(looming="off", looming_window_s=1.0, looming_min_span_s=0.5))
     for k in range(40):
         t = k / FPS
         r = 1200.0 - v * t
@@ -103,7 +103,7 @@ def test_time_to_collision_from_expansion():
 
 
 def test_contract_reset_empty_tentative_and_forgetting():
-    a = Assessor(AssessConfig(up_frames=2, warn_persist_s=0.0))
+    a = Assessor(AssessConfig(looming="off", up_frames=2, warn_persist_s=0.0))
     assert a.step(0.0, []) == []
     assert a.step(0.1, [track(0.3, status="tentative")]) == []
     first = levels(a, [0.3] * 5)
@@ -114,7 +114,7 @@ def test_contract_reset_empty_tentative_and_forgetting():
     al = a.step(10.2, [track(0.3), track(50.0, tid=2)])
     assert [x.track_id for x in al] == [1, 2] and all(x.reason for x in al)
     with pytest.raises(ConfigError, match="assess.advisory_rate_mradps"):
-        AssessConfig(warn_rate_mradps=5.0, advisory_rate_mradps=2.0)
+        AssessConfig(looming="off", warn_rate_mradps=5.0, advisory_rate_mradps=2.0)
 
 
 # ----------------------------------------------------------------------------- geometry
@@ -174,7 +174,7 @@ def test_stationary_feature_at_infinity_needs_the_looming_requirement():
 
 
 def test_coasting_frames_do_not_break_the_warning_streak():
-    a = Assessor(AssessConfig(up_frames=3, warn_persist_s=1.0))
+    a = Assessor(AssessConfig(looming="off", up_frames=3, warn_persist_s=1.0))
     out = []
     for k in range(30):
         status = "coasting" if k % 4 == 3 else "confirmed"

@@ -47,20 +47,23 @@ def test_detect_finds_the_dot(flight: Path, tmp_path: Path, capsys: pytest.Captu
     assert abs(float(last["x"]) - (80 + 0.2 * k)) < 1.5
     assert abs(float(last["y"]) - (50 + 0.05 * k)) < 1.5
     run = json.loads((out / "run.json").read_text())
-    assert run["frames"] == 30 and run["config"]["tbd"]["filter"] == "bank"
+    assert run["frames"] == 30 and run["config"]["tbd"]["filter"] == "local"
+    assert run["config"]["enhance"]["clutter"]["enabled"] is True
     assert "total" in run["timings"] and run["git_commit"]
     tracks = _rows(out / "tracks.csv")
     assert tracks and {r["status"] for r in tracks} <= {"tentative", "confirmed", "coasting"}
     assert "frames" in capsys.readouterr().out
 
 
-@pytest.mark.parametrize("filt", ["hmm", "viterbi", "bank"])
+@pytest.mark.parametrize("filt", ["hmm", "viterbi", "bank", "local"])
 def test_every_filter_runs(flight: Path, tmp_path: Path, filt: str) -> None:
     out = tmp_path / filt
     assert main(["detect", str(flight), "--out", str(out), "--filter", filt, "--no-track", "--quiet"]) == 0
     assert not (out / "tracks.csv").exists()
     run = json.loads((out / "run.json").read_text())
     assert run["config"]["tbd"]["filter"] == filt
+    # the chapter's filters run on the plain morphology output, unchanged
+    assert run["config"]["enhance"]["clutter"]["enabled"] is (filt == "local")
 
 
 def test_run_writes_video_and_report(flight: Path, tmp_path: Path) -> None:

@@ -13,7 +13,14 @@ from saa.errors import ConfigError, InputError
 def test_defaults_are_valid() -> None:
     cfg = load_config()
     assert cfg == PipelineConfig()
-    assert cfg.tbd.filter == "bank"
+    assert cfg.tbd.filter == "local" and cfg.enhance.clutter.enabled
+
+
+def test_a_partial_table_keeps_the_pipeline_defaults(tmp_path: Path) -> None:
+    p = tmp_path / "c.toml"
+    p.write_text("[tbd]\nbeta = 0.8\n")
+    cfg = load_config(p)
+    assert cfg.tbd.beta == 0.8 and cfg.tbd.filter == "local" and cfg.enhance.clutter.enabled
 
 
 def test_toml_round_trip(tmp_path: Path) -> None:

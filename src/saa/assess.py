@@ -47,20 +47,21 @@ miss it until late.
   ``sigma_omega <= max_rate_sigma_mradps`` (confidently constant bearing), and
   the looming condition of ``looming`` holds:
 
-  - ``'off'`` (default): none; looming is measured and reported only.
+  - ``'off'``: none; looming is measured and reported only.
   - ``'veto'``: the target must not be significantly shrinking (a receding
     target on a constant bearing is leaving).
-  - ``'require'``: it must be significantly growing (and not shrinking).
+  - ``'require'`` (default): it must be significantly growing (and not shrinking).
 
   Angles alone cannot tell a collision course from a feature at infinity (a
   cloud edge, a distant landmark): both have a constant line of sight once own
   rotation is removed; only the target grows. ``'require'`` therefore rejects
-  stationary clutter, but only works when the detection score grows with the
-  target's contrast or size. The project's detector score (the temporal
-  filter's local evidence) *falls* as the target closes and grows beyond the
-  morphology's scale, which would read as receding: hence the default ``'off'``,
-  with stationary clutter left to the detector. Choose ``'require'`` with a
-  detector whose score follows contrast (``saa scenarios --mode truth`` shows both).
+  stationary clutter. It needs a signal that follows the target's contrast or
+  size: the pipeline measures both for every detection (:mod:`saa.measure`) and
+  the tracks carry them; the temporal filter's score alone would not do (it
+  *falls* as the target closes and outgrows the morphology's scale). Measured on
+  ``saa scenarios --mode pipeline`` (51 deg lens): every collision course except
+  the turning intruder warned 22-24.5 s before CPA with ``'require'`` (27-28 s
+  with ``'off'``), crossing never warned, no false warnings.
 - *advisory* candidate when ``omega - k sigma_omega < advisory`` (collision course
   cannot be excluded), or a warning candidate that fails the looming condition.
 - else *none*.
@@ -68,7 +69,8 @@ miss it until late.
 ``confidence = Phi((warn - omega) / sigma_omega)``: the probability, under the
 Gaussian approximation, that the rate is below the warning threshold.
 
-**Looming.** Least-squares slope ``L`` (1/s) of ``ln(score)`` over the last
+**Looming.** Least-squares slope ``L`` (1/s) of ``ln(A)`` of the measured contrast ``A``
+(the detection score when no contrast is measured) over the last
 ``looming_window_s`` of associated detections, with its standard error ``se``. For an
 unresolved target the integrated contrast grows as ``1/r^2`` so ``L = 2 v / r``;
 for a resolved one the size grows as ``1/r`` (the simulator's peak SNR grows
@@ -159,7 +161,7 @@ class AssessConfig:
     looming_min_span_s: float = 2.0
     min_looming_per_s: float = 0.02
     looming_sigma: float = 4.0
-    looming: str = "off"
+    looming: str = "require"
 
     def __post_init__(self) -> None:
         check_range("assess.warn_rate_mradps", self.warn_rate_mradps, 0, 1e4, lo_open=True)
@@ -247,7 +249,7 @@ class Assessor:
 
     Examples
     --------
-    >>> a = Assessor(AssessConfig(up_frames=2, warn_persist_s=0.0))
+    >>> a = Assessor(AssessConfig(up_frames=2, warn_persist_s=0.0, looming="off"))
     >>> trk = Track(1, np.zeros(2), 0.0, 0.0, 1e-4, 0.0, np.array([2e-4, 2e-4]), "confirmed")
     >>> [a.step(k / 15, [trk])[0].level for k in range(3)]
     ['none', 'warning', 'warning']

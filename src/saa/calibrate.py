@@ -85,7 +85,7 @@ def pipeline_trace(filter: str, *, seconds: float, seed: int, clouds: float = 0.
     scn = make_scenario("no-intruder", duration_s=float(seconds), clouds=float(clouds))
     sim = Simulator(scn, seed=seed)
     base = pipeline_cfg if isinstance(pipeline_cfg, PipelineConfig) else PipelineConfig()
-    cfg = base.replace(track_enabled=False).with_stage("tbd", filter=filter)
+    cfg = base.replace(track_enabled=False).with_filter(filter)
     pipe = Pipeline(cfg, sim.camera)
     return np.array([pipe.step(frame).statistic for frame, _ in sim.frames()], np.float64)
 

@@ -28,6 +28,7 @@ from typing import Any
 from .assess import AssessConfig
 from .avoid import AvoidConfig
 from .camera import LENSES, Camera
+from .clutter import ClutterConfig
 from .detect import DetectorConfig
 from .enhance import EnhanceConfig
 from .errors import ConfigError, InputError
@@ -67,15 +68,36 @@ class CameraConfig:
         return None
 
 
+#: The track-before-detect chains: the chapter's three (bottom-hat + filter, unchanged for
+#: comparison) and the clutter-aware default (bottom-hat + clutter gates and CFAR +
+#: tile-local HMM bank; ``docs/clutter.md``).
+CHAPTER_FILTERS = ("hmm", "viterbi", "bank")
+FILTER_CHOICES = CHAPTER_FILTERS + ("local",)
+
+
+def _default_enhance() -> EnhanceConfig:
+    return EnhanceConfig(clutter=ClutterConfig(enabled=True))
+
+
+def _default_tbd() -> TBDConfig:
+    return TBDConfig(filter="local")
+
+
 @dataclass(frozen=True)
 class PipelineConfig:
-    """All stages. ``track_enabled``/``avoid_enabled`` switch the later stages off."""
+    """All stages. ``track_enabled``/``avoid_enabled`` switch the later stages off.
+
+    The default detection chain is the clutter-aware one (``tbd.filter = "local"`` with
+    ``enhance.clutter.enabled = true``): on simulated cloudy and target-free skies it
+    removes the chapter chain's persistent cloud false alarms (``docs/clutter.md``).
+    :meth:`with_filter` switches between it and the chapter's chains.
+    """
 
     camera: CameraConfig = field(default_factory=CameraConfig)
     stabilise: StabiliseConfig = field(default_factory=StabiliseConfig)
     skymask: SkyMaskConfig = field(default_factory=SkyMaskConfig)
-    enhance: EnhanceConfig = field(default_factory=EnhanceConfig)
-    tbd: TBDConfig = field(default_factory=TBDConfig)
+    enhance: EnhanceConfig = field(default_factory=_default_enhance)
+    tbd: TBDConfig = field(default_factory=_default_tbd)
     detect: DetectorConfig = field(default_factory=DetectorConfig)
     track: TrackerConfig = field(default_factory=TrackerConfig)
     assess: AssessConfig = field(default_factory=AssessConfig)
@@ -109,6 +131,20 @@ class PipelineConfig:
         except ConfigError as exc:
             raise ConfigError(f"{stage}.{exc}") from None
         return dataclasses.replace(self, **{stage: new})
+
+    def with_filter(self, name: str) -> "PipelineConfig":
+        """The chain of filter ``name``: a chapter filter (hmm, viterbi, bank) runs on the
+        plain morphology output, as in the chapter; ``local`` runs behind the clutter front end.
+
+        Examples
+        --------
+        >>> cfg = PipelineConfig().with_filter("bank")
+        >>> cfg.tbd.filter, cfg.enhance.clutter.enabled
+        ('bank', False)
+        """
+        check_choice("tbd.filter", name, FILTER_CHOICES)
+        clutter = dataclasses.replace(self.enhance.clutter, enabled=(name == "local"))
+        return self.with_stage("tbd", filter=name).with_stage("enhance", clutter=clutter)
 
     def to_dict(self) -> dict[str, Any]:
         return to_mapping(self)

@@ -91,6 +91,10 @@ class SkyMaskConfig:
         alarms sat within a few pixels of an edge). Applies with ``detect_below_horizon`` too.
     temporal_alpha : float
         EMA weight of the newest frame's groundness (1 = no memory).
+    min_ground_fraction : float
+        A column's boundary stands only if at least this fraction of its cells below the
+        boundary are ground-like (``g > 1``) and its bottom cell is: terrain fills the image
+        below the horizon, whereas the underside of a cloud has clear sky beneath it (step 4b).
     update_every : int
         Recompute every N frames (the mask is reused in between).
     """
@@ -109,6 +113,7 @@ class SkyMaskConfig:
     border_px: int = 8
     temporal_alpha: float = 0.5
     update_every: int = 1
+    min_ground_fraction: float = 0.6
 
     def __post_init__(self) -> None:
         check_range("block_px", self.block_px, 4, 256, integer=True)
@@ -118,6 +123,7 @@ class SkyMaskConfig:
         check_range("texture_min", self.texture_min, 0.0, 255.0)
         check_range("brightness_k", self.brightness_k, 0.0, 100.0)
         check_range("brightness_min", self.brightness_min, 0.0, 255.0, lo_open=True)
+        check_range("min_ground_fraction", self.min_ground_fraction, 0.0, 1.0)
         check_range("sky_weight", self.sky_weight, 0.0, 100.0, lo_open=True)
         check_range("smooth_cols", self.smooth_cols, 1, 99, integer=True)
         if self.smooth_cols % 2 == 0:
@@ -242,6 +248,29 @@ def groundness(
     return np.maximum(T / t_thr, A / a_thr).astype(np.float32), t_sky
 
 
+def ground_supported(g: NDArray[np.float32], b: NDArray[np.float32], min_fraction: float) -> NDArray[np.float32]:
+    """Step 4b: keep a column's boundary only where the cells below it are mostly ground.
+
+    A column whose "ground" is mostly sky-like cells, or whose bottom cell is sky-like,
+    is the underside of a cloud (or a target, or a cloud edge) above clear sky, not
+    terrain: its boundary is removed (``b = rows``, all sky).
+
+    Examples
+    --------
+    >>> g = np.zeros((6, 2), np.float32); g[4:, 0] = 2.0; g[1:3, 1] = 2.0   # ground | cloud
+    >>> ground_supported(g, np.array([4.0, 1.0], np.float32), 0.6).tolist()
+    [4.0, 6.0]
+    """
+    rows = g.shape[0]
+    bi = np.clip(np.round(b).astype(int), 0, rows)
+    below = np.arange(rows)[:, None] >= bi[None, :]
+    n_below = below.sum(axis=0)
+    ground = g > 1.0
+    frac = (below & ground).sum(axis=0) / np.maximum(n_below, 1)
+    ok = (n_below > 0) & (frac >= min_fraction) & ground[-1]
+    return np.where(ok, b, np.float32(rows)).astype(np.float32)
+
+
 def boundary_to_mask(boundary_px: NDArray[np.float64], shape: tuple[int, int], *, margin_px: float = 0.0) -> NDArray[np.bool_]:
     """``mask[y, x] = y < B(x) - margin`` from per-pixel-column boundary rows ``B`` (W,)."""
     h, w = shape
@@ -302,6 +331,7 @@ class SkyMasker:
         else:
             self._g = (c.temporal_alpha * g + (1.0 - c.temporal_alpha) * self._g).astype(np.float32)
         b = _column_boundary(self._g, c.sky_weight).astype(np.float32)
+        b = ground_supported(self._g, b, c.min_ground_fraction)
         if c.smooth_cols > 1 and b.size >= c.smooth_cols:
             b = cv2.medianBlur(b.reshape(1, -1), c.smooth_cols).reshape(-1) if c.smooth_cols <= 5 else \
                 _median1d(b, c.smooth_cols)

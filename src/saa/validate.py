@@ -61,51 +61,39 @@ def check_choice(name: str, value: Any, choices: Iterable[Any]) -> None:
         raise ConfigError(f"{name}: must be one of {allowed}, got {value!r}")
 
 
-def from_mapping(cls: type, data: dict[str, Any], prefix: str) -> Any:
+def from_mapping(cls: type, data: dict[str, Any], prefix: str, base: Any | None = None) -> Any:
     """Build the frozen config dataclass ``cls`` from a TOML table.
 
-    Unknown keys are an error naming the key; nested dataclass fields are built
-    recursively; each dataclass validates itself in ``__post_init__``.
+    The table's values replace those of ``base`` (default: ``cls()``), recursively for
+    nested config dataclasses, so a file that sets one key of a stage keeps every other
+    default of the pipeline. Unknown keys are an error naming the key; each dataclass
+    validates itself in ``__post_init__``.
     """
     if not isinstance(data, dict):
         raise ConfigError(f"{prefix}: must be a table, got {data!r}")
-    fields = {f.name: f for f in dataclasses.fields(cls)}
+    if base is None:
+        base = cls()
+    fields = {f.name for f in dataclasses.fields(cls)}
     kwargs: dict[str, Any] = {}
     for key, value in data.items():
         full = f"{prefix}.{key}" if prefix else key
         if key not in fields:
             known = ", ".join(sorted(fields))
             raise ConfigError(f"{full}: unknown key (known: {known})")
-        ftype = fields[key].type
-        sub = _dataclass_type(cls, key)
-        if sub is not None:
-            kwargs[key] = from_mapping(sub, value, full)
+        current = getattr(base, key)
+        if dataclasses.is_dataclass(current) and not isinstance(current, type):
+            kwargs[key] = from_mapping(type(current), value, full, current)
         else:
-            if isinstance(value, list):
-                value = tuple(value)
-            kwargs[key] = value
-        del ftype
+            kwargs[key] = tuple(value) if isinstance(value, list) else value
     try:
-        return cls(**kwargs)
+        return dataclasses.replace(base, **kwargs)
     except ConfigError as exc:
         msg = str(exc)
         if prefix and not msg.startswith(prefix):
             msg = f"{prefix}.{msg}"
         raise ConfigError(msg) from None
-    except TypeError as exc:  # wrong type reaching a comparison
+    except (TypeError, ValueError) as exc:  # wrong type reaching a comparison
         raise ConfigError(f"{prefix}: {exc}") from None
-
-
-def _dataclass_type(cls: type, key: str) -> type | None:
-    """The dataclass type of field ``key`` of ``cls``, if it is one."""
-    default = next(f for f in dataclasses.fields(cls) if f.name == key)
-    if default.default_factory is not dataclasses.MISSING:  # type: ignore[misc]
-        value = default.default_factory()  # type: ignore[misc]
-        if dataclasses.is_dataclass(value):
-            return type(value)
-    if dataclasses.is_dataclass(default.default) and not isinstance(default.default, type):
-        return type(default.default)
-    return None
 
 
 def to_mapping(cfg: Any) -> dict[str, Any]:

@@ -14,7 +14,7 @@ from typing import Callable
 import numpy as np
 
 #: Modules listed by ``saa bench``, in order.
-MODULES = ("core", "stabilise", "sim", "tracking", "pipeline")
+MODULES = ("core", "clutter", "stabilise", "sim", "tracking", "pipeline")
 
 
 @dataclass(frozen=True)

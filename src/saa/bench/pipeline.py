@@ -13,6 +13,7 @@ import cv2
 import numpy as np
 
 from ..camera import Camera
+from ..clutter import ClutterConfig
 from ..config import PipelineConfig
 from ..frame import Frame
 from ..pipeline import STAGES, Pipeline
@@ -51,6 +52,8 @@ def run(quick: bool) -> list[BenchRow]:
     for label, cfg in (
         ("pipeline, default (auto stabilise, bank)", PipelineConfig()),
         ("pipeline, stabilise=none", PipelineConfig().with_stage("stabilise", method="none")),
+        ("pipeline, chapter chain (bottom-hat + bank)", PipelineConfig().with_stage("tbd", filter="bank")
+         .with_stage("enhance", clutter=ClutterConfig(enabled=False))),
     ):
         p = Pipeline(cfg, cam)
         for f in frames[:5]:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from ..config import FILTER_CHOICES
 from ..errors import InputError
 
 
@@ -12,7 +13,9 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("source", metavar="SOURCE", help="flight folder, image folder, video file, or camera:N")
     p.add_argument("--out", required=True, metavar="OUT", help="results folder")
     p.add_argument("--config", metavar="FILE", help="TOML configuration (see docs/architecture.md)")
-    p.add_argument("--filter", choices=("hmm", "viterbi", "bank"), help="track-before-detect filter")
+    p.add_argument("--filter", choices=FILTER_CHOICES,
+                   help="detection chain: local (default; clutter gates + tile-local HMM bank) or one of the "
+                        "chapter's filters on the plain morphology output (hmm, viterbi, bank)")
     p.add_argument("--threshold", type=float, help="detection threshold on the test statistic")
     p.add_argument("--stabilise", choices=("auto", "prc", "flow", "imu", "none"), help="image stabilisation method")
     p.add_argument("--hfov", type=float, metavar="DEG", help="horizontal field of view (overrides meta.json)")
@@ -48,8 +51,6 @@ def build_config(args: argparse.Namespace, **extra: Any):  # type: ignore[no-unt
     from ..validate import check_range
 
     o: dict[str, dict[str, Any]] = {}
-    if args.filter:
-        o.setdefault("tbd", {})["filter"] = args.filter
     if args.threshold is not None:
         check_range("--threshold", args.threshold, None, None)
         o.setdefault("detect", {})["threshold"] = args.threshold
@@ -68,7 +69,8 @@ def build_config(args: argparse.Namespace, **extra: Any):  # type: ignore[no-unt
         check_range("--max-frames", args.max_frames, 1, None, integer=True)
     for k, v in extra.items():
         o[k] = v  # type: ignore[assignment]
-    return load_config(args.config, o)
+    cfg = load_config(args.config, o)
+    return cfg.with_filter(args.filter) if args.filter else cfg
 
 
 def _print_summary(summary: Any) -> None:

@@ -194,7 +194,7 @@ def run_flight(cfg: StudyConfig, job: FlightJob) -> FlightRun:
     run = FlightRun(job, flight)
     camera = scn.camera()
     for filt in cfg.filters:
-        pcfg = PipelineConfig(avoid_enabled=False).with_stage("tbd", filter=filt)
+        pcfg = PipelineConfig(avoid_enabled=False).with_filter(filt)
         if not cfg.skymask:
             pcfg = pcfg.with_stage("skymask", enabled=False)
         pipe = Pipeline(pcfg, camera)
