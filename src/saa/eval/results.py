@@ -14,7 +14,6 @@ strings) and raises :class:`saa.errors.InputError` naming the file on bad input.
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 from dataclasses import dataclass, field
@@ -25,6 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import InputError
+from ..io.table import read_columns
 from ..io.flight import Truth
 
 DETECTION_COLUMNS = ("frame", "time_s", "x", "y", "score")
@@ -84,27 +84,7 @@ class Table:
 def read_table(path: str | Path, required: tuple[str, ...]) -> Table:
     """Read a CSV with a header; ``required`` columns must be present and numeric."""
     path = Path(path)
-    try:
-        with open(path, newline="", encoding="utf-8") as fh:
-            rows = list(csv.reader(fh))
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read ({exc.strerror})") from None
-    except UnicodeDecodeError:
-        raise InputError(f"{path}: not a text CSV file") from None
-    if not rows:
-        raise InputError(f"{path}: empty file (no header)")
-    header = [h.strip() for h in rows[0]]
-    missing = [c for c in required if c not in header]
-    if missing:
-        raise InputError(f"{path}: missing column(s) {', '.join(missing)}")
-    cols: dict[str, list[str]] = {h: [] for h in header}
-    for ln, row in enumerate(rows[1:], start=2):
-        if not row:
-            continue
-        if len(row) != len(header):
-            raise InputError(f"{path}: line {ln}: expected {len(header)} fields, got {len(row)}")
-        for h, c in zip(header, row):
-            cols[h].append(c.strip())
+    cols = read_columns(path, required)
     num: dict[str, NDArray[np.float64]] = {}
     text: dict[str, NDArray[np.str_]] = {}
     for h, vals in cols.items():

@@ -11,7 +11,6 @@
 
 from __future__ import annotations
 
-import csv
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,6 +22,7 @@ from numpy.typing import NDArray
 
 from ..errors import InputError
 from .atomic import CsvSink, StagedDir, write_json
+from .table import read_columns
 
 TRUTH_REQUIRED = ("frame", "time_s", "target_id", "x", "y", "range_m")
 STATE_HEADER = ("frame", "time_s", "roll_rad", "pitch_rad", "yaw_rad")
@@ -70,28 +70,18 @@ class Truth:
             path = path / "truth.csv"
         if not path.is_file():
             raise InputError(f"{path}: no truth file")
-        with open(path, newline="", encoding="utf-8") as fh:
-            rows = list(csv.reader(fh))
-        if not rows:
-            raise InputError(f"{path}: empty truth file")
-        header = [h.strip() for h in rows[0]]
-        missing = [c for c in TRUTH_REQUIRED if c not in header]
-        if missing:
-            raise InputError(f"{path}: missing column(s) {', '.join(missing)}")
-        data: dict[str, list[float]] = {h: [] for h in header}
-        for ln, row in enumerate(rows[1:], start=2):
-            if not row:
-                continue
-            if len(row) != len(header):
-                raise InputError(f"{path}: line {ln}: expected {len(header)} fields, got {len(row)}")
-            for h, c in zip(header, row):
-                c = c.strip()
+        raw = read_columns(path, TRUTH_REQUIRED, what="truth file")
+        data: dict[str, list[float]] = {}
+        for h, vals in raw.items():
+            out = []
+            for i, c in enumerate(vals):
                 try:
-                    data[h].append(float(c) if c not in ("", "nan", "NaN") else math.nan)
+                    out.append(float(c) if c not in ("", "nan", "NaN") else math.nan)
                 except ValueError:
                     if h in TRUTH_REQUIRED:
-                        raise InputError(f"{path}: line {ln}: column {h}: not a number: {c!r}") from None
-                    data[h].append(math.nan)
+                        raise InputError(f"{path}: line {i + 2}: column {h}: not a number: {c!r}") from None
+                    out.append(math.nan)
+            data[h] = out
         arr = {h: np.asarray(v, dtype=float) for h, v in data.items()}
         extra = {h: v for h, v in arr.items() if h not in TRUTH_REQUIRED}
         return cls(arr["frame"].astype(np.int64), arr["time_s"], arr["target_id"].astype(np.int64),

@@ -8,7 +8,6 @@ one-line message naming the file and the problem.
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 import queue
@@ -26,6 +25,7 @@ from numpy.typing import NDArray
 from ..camera import Camera
 from ..errors import InputError
 from ..frame import Attitude, Frame
+from .table import read_columns
 
 IMAGE_EXTS = {".png", ".tif", ".tiff", ".bmp", ".pgm", ".ppm", ".jpg", ".jpeg"}
 VIDEO_EXTS = {".mp4", ".avi", ".mkv", ".mov", ".m4v", ".webm", ".mpg", ".mpeg", ".ts"}
@@ -75,31 +75,19 @@ class StateLog:
     def read(cls, path: str | Path) -> "StateLog":
         """Read and validate a state log; NaN, gaps in columns or bad numbers are errors."""
         path = Path(path)
-        try:
-            with open(path, newline="", encoding="utf-8") as fh:
-                rows = list(csv.reader(fh))
-        except OSError as exc:
-            raise InputError(f"{path}: cannot read ({exc.strerror})") from None
-        if not rows:
-            raise InputError(f"{path}: empty state log")
-        header = [h.strip() for h in rows[0]]
-        missing = [c for c in STATE_REQUIRED if c not in header]
-        if missing:
-            raise InputError(f"{path}: missing column(s) {', '.join(missing)}")
-        cols: dict[str, list[float]] = {h: [] for h in header}
-        for ln, row in enumerate(rows[1:], start=2):
-            if not row or all(not c.strip() for c in row):
-                continue
-            if len(row) != len(header):
-                raise InputError(f"{path}: line {ln}: expected {len(header)} fields, got {len(row)}")
-            for h, c in zip(header, row):
+        raw = read_columns(path, STATE_REQUIRED, what="state log")
+        cols: dict[str, list[float]] = {}
+        for h, vals in raw.items():
+            out = []
+            for i, c in enumerate(vals):
                 try:
                     v = float(c)
                 except ValueError:
-                    raise InputError(f"{path}: line {ln}: column {h}: not a number: {c!r}") from None
-                if not math.isfinite(v) and (h in STATE_REQUIRED):
-                    raise InputError(f"{path}: line {ln}: column {h}: {c.strip()} is not a finite number")
-                cols[h].append(v)
+                    raise InputError(f"{path}: line {i + 2}: column {h}: not a number: {c!r}") from None
+                if not math.isfinite(v) and h in STATE_REQUIRED:
+                    raise InputError(f"{path}: line {i + 2}: column {h}: {c} is not a finite number")
+                out.append(v)
+            cols[h] = out
         if not cols["frame"]:
             raise InputError(f"{path}: no rows")
         fr = np.asarray(cols["frame"], dtype=np.int64)

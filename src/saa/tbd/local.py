@@ -111,6 +111,9 @@ class LocalTBDOutput(TBDOutput):
         image coordinates.
     tile_branch : (T,) int64
         Best branch per tile.
+    tile_peak : (T,) float64
+        The tile belief at its peak pixel (posterior probability, the tile's beliefs
+        sum to 1): near 1/A_t when the belief is diffuse, large when it holds a target.
     tile_px : int
         Tile side (the separation of two declarations, :func:`local_detections`).
     """
@@ -119,6 +122,8 @@ class LocalTBDOutput(TBDOutput):
     tile_statistic: NDArray[np.float64] = None  # type: ignore[assignment]
     tile_xy: NDArray[np.float64] = None  # type: ignore[assignment]
     tile_branch: NDArray[np.int64] = None  # type: ignore[assignment]
+    tile_peak: NDArray[np.float64] = None  # type: ignore[assignment]
+    tile_recent: NDArray[np.float64] = None  # type: ignore[assignment]
 
 
 class _Grid:
@@ -143,6 +148,7 @@ class _Grid:
         self.fac = aligned_empty(self.cshape)     # per-tile factors expanded (scratch)
         self.gamma = np.zeros((nbranch, self.ty, self.tx), np.float64)
         self.log_norm = np.full((nbranch, self.ty, self.tx), np.nan)
+        self.ln_avg = np.zeros((nbranch, self.ty, self.tx), np.float64)
 
     def expand(self, t: NDArray, dst: NDArray[np.float32] | None = None) -> NDArray[np.float32]:
         """Per-tile values (t_y, t_x) -> canvas image, constant on each tile (exact)."""
@@ -155,15 +161,19 @@ class _Grid:
         m = cv2.resize(u, (self.tx, self.ty), interpolation=cv2.INTER_AREA)
         return m.astype(np.float64) * float(self.tile * self.tile)
 
-    def peaks(self, u: NDArray[np.float32], tiles: NDArray[np.int64]) -> NDArray[np.float64]:
-        """Argmax image pixel (x, y) of ``u`` in each listed tile (flat indices), (K, 2)."""
+    def peaks(self, u: NDArray[np.float32], tiles: NDArray[np.int64]
+              ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Argmax image pixel (x, y) of ``u`` in each listed tile (flat indices), (K, 2),
+        and the tile belief there (the posterior probability of the peak pixel), (K,)."""
         n = self.tile
         out = np.empty((len(tiles), 2), np.float64)
+        val = np.empty(len(tiles), np.float64)
         for i, t in enumerate(tiles):          # the K strongest tiles only, not pixels
             a, c = divmod(int(t), self.tx)
-            _, _, _, (lx, ly) = cv2.minMaxLoc(u[a * n:(a + 1) * n, c * n:(c + 1) * n])
+            _, vmax, _, (lx, ly) = cv2.minMaxLoc(u[a * n:(a + 1) * n, c * n:(c + 1) * n])
             out[i] = (c * n + lx - self.off, a * n + ly - self.off)
-        return out
+            val[i] = vmax
+        return out, val
 
     def crop(self, img: NDArray[np.float32]) -> NDArray[np.float32]:
         t, b, l, r = self.pad
@@ -229,7 +239,7 @@ class LocalHMMFilter(TBDFilter):
         mu = float(mc.snr)
         b = self._b
         cv2.addWeighted(Y, mu / s, Y, 0.0, -mu * m / s - 0.5 * mu * mu, dst=b)
-        cv2.min(b, mc.clip, dst=b)
+        cv2.min(b, min(mc.clip, mc.llr_max), dst=b)  # robust cap, as for the chapter filters
         cv2.max(b, -mc.clip, dst=b)
         cv2.exp(b, dst=b)
         return b
@@ -241,6 +251,7 @@ class LocalHMMFilter(TBDFilter):
                 u[...] = 1.0 / (g.tile * g.tile)
             g.gamma[...] = 0.0
             g.log_norm[...] = np.nan
+            g.ln_avg[...] = 0.0
 
     def shift(self, matrix_2x3: NDArray) -> None:
         """Warp the belief (image part of each canvas); every tile is renormalised."""
@@ -280,10 +291,11 @@ class LocalHMMFilter(TBDFilter):
                 ln = np.log(N)
                 g.log_norm[r] = ln
                 g.gamma[r] = beta * g.gamma[r] + (1.0 - beta) * ln
+                g.ln_avg[r] = 0.5 * g.ln_avg[r] + 0.5 * ln
                 cv2.multiply(out, g.expand(1.0 / N, g.fac), dst=out)
                 g.spare, g.u[r] = g.u[r], out
         gmax = max(float(g.gamma.max()) for g in self.grids)
-        stats, xys, brs, lns = [], [], [], []
+        stats, xys, brs, lns, pks, lnavg = [], [], [], [], [], []
         post = None
         for g in self.grids:
             best_r = np.argmax(g.gamma, axis=0)
@@ -291,10 +303,11 @@ class LocalHMMFilter(TBDFilter):
             top = np.argsort(-stat, kind="stable")[:TOP_TILES]
             br = best_r.ravel()[top]
             xy = np.empty((len(top), 2), np.float64)
+            pk = np.empty(len(top), np.float64)
             for r, u in enumerate(g.u):
                 sel = br == r
                 if sel.any():
-                    xy[sel] = g.peaks(u, top[sel])
+                    xy[sel], pk[sel] = g.peaks(u, top[sel])
             np.clip(xy[:, 0], 0, W - 1, out=xy[:, 0])
             np.clip(xy[:, 1], 0, H - 1, out=xy[:, 1])
             if post is None and float(stat[top[0]]) >= gmax:
@@ -306,8 +319,10 @@ class LocalHMMFilter(TBDFilter):
                 post = g.crop(g.fac).copy()
             stats.append(stat[top])
             xys.append(xy)
+            pks.append(pk)
             brs.append(br.astype(np.int64))
             lns.append(np.take_along_axis(g.log_norm, best_r[None], 0)[0].ravel()[top])
+            lnavg.append(np.take_along_axis(g.ln_avg, best_r[None], 0)[0].ravel()[top])
         tot = cv2.sumElems(post)[0]
         if tot > 0:
             cv2.multiply(post, 1.0 / tot, dst=post)
@@ -319,7 +334,7 @@ class LocalHMMFilter(TBDFilter):
             statistic=gmax, posterior=post, location_xy=(float(loc[0]), float(loc[1])),
             branch=int(tile_br[i]), log_norm=float(np.concatenate(lns)[i]),
             tile_px=self.grids[0].tile, tile_statistic=tile_stat, tile_xy=np.concatenate(xys),
-            tile_branch=tile_br,
+            tile_branch=tile_br, tile_peak=np.concatenate(pks), tile_recent=np.concatenate(lnavg),
         )
 
 
