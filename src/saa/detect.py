@@ -39,6 +39,18 @@ larger of two calibrations (measured 2026-12-14, default configs)::
 simulated 2.56/3.53, 4.60/5.84, 2.54/3.48). Clouds are clutter and are not
 in these numbers; real sky has heavier tails: recalibrate on target-free
 footage of the actual camera.
+
+The tile-local filter (``local``, the default chain behind the clutter front
+end) is thresholded per tile at 4.0. Measured on target-free simulated flights at
+320x240 (no-intruder, seed 7, 60 s each, clouds 0.1/0.3/0.5, jitter 0/1 px; 5,400
+frames): the largest tile statistic after 2 s was 1.98 (``saa simulate --scenario
+no-intruder --seed 7 --clouds C --jitter J --duration 60 --size 320x240``, then
+``saa detect``, then the maximum of ``frames.csv``'s statistic). An earlier
+target-free hour, before the robust cap on the log likelihood ratio, peaked at
+3.55 (``docs/clutter.md``). 4.0 leaves a margin of about 2 above what was seen.
+On target flights, lower thresholds also declare now and then in tiles next to a
+strong target: 3.0 / 4.0 / 5.0 gave Pd 0.81 / 0.70 / 0.42 with 11 / 7 / 0 such
+false detections on a clear 8 s head-on flight (the end-to-end test's).
 """
 
 from __future__ import annotations
@@ -58,7 +70,7 @@ __all__ = ["DEFAULT_THRESHOLDS", "Detector", "DetectorConfig", "find_peaks", "re
 
 #: Calibrated thresholds per filter (see module docstring; ``saa calibrate``).
 DEFAULT_THRESHOLDS: dict[str, float] = {"hmm": 4.76, "viterbi": 6.95, "bank": 4.81,
-                                         "local": 5.0}  # local: per tile, docs/clutter.md
+                                         "local": 4.0}  # local: per tile (above)
 
 REFINE = ("gaussian", "parabola", "centroid", "none")
 

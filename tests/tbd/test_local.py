@@ -37,7 +37,7 @@ class _LoopLocal:
         m, s = positive_scale(Y, stride_px=max(1, mc.stride_px // 2), clip_sigma=mc.clip_sigma)
         mu = mc.snr
         b = np.ones((self.CH, self.CW))
-        e = np.clip(mu * (Y.astype(np.float64) - m) / s - mu * mu / 2, -mc.clip, mc.clip)
+        e = np.clip(mu * (Y.astype(np.float64) - m) / s - mu * mu / 2, -mc.clip, min(mc.clip, mc.llr_max))
         b[self.o:self.o + H, self.o:self.o + W] = np.exp(e)
         h = len(self.k) // 2
         pred = np.zeros_like(self.alpha)

@@ -34,7 +34,8 @@ morphology are ignored when the scale is estimated, so the share of gated or
 flat pixels does not change the model on the remaining clear sky::
 
     (m+, s+) = sigma-clipped mean, std of {y > 0} (strided subsample)
-    b(p)     = exp(clip(mu (y(p) - m+) / s+ - mu^2 / 2, -c, c))
+    b(p)     = exp(clip(mu (y(p) - m+) / s+ - mu^2 / 2, -c, min(c, llr_max)))   (llr_max: the
+               chapter filters' robust cap: one noise spike cannot capture a tile)
 
 Two tilings run side by side, the second offset by half a tile in x and y,
 so every target lies at least a quarter tile inside a tile of one of them
