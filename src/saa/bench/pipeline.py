@@ -50,7 +50,7 @@ def run(quick: bool) -> list[BenchRow]:
     cam = Camera.from_hfov(51.0, 1024, 768)
     rows = []
     for label, cfg in (
-        ("pipeline, default (auto stabilise, bank)", PipelineConfig()),
+        ("pipeline, default (auto stabilise, clutter front end + local)", PipelineConfig()),
         ("pipeline, stabilise=none", PipelineConfig().with_stage("stabilise", method="none")),
         ("pipeline, chapter chain (bottom-hat + bank)", PipelineConfig().with_stage("tbd", filter="bank")
          .with_stage("enhance", clutter=ClutterConfig(enabled=False))),
