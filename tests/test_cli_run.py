@@ -96,6 +96,11 @@ def test_video_input(tmp_path: Path) -> None:
     assert main(["detect", str(path), "--out", str(out), "--quiet"]) == 0
     run = json.loads((out / "run.json").read_text())
     assert run["frames"] == 20 and run["fps_source"] == pytest.approx(30.0)
+    # compressed real video: conditioning (polarity, block grid, noise floor) on request
+    out2 = tmp_path / "out2"
+    assert main(["detect", str(path), "--out", str(out2), "--quiet", "--video-conditioning"]) == 0
+    run2 = json.loads((out2 / "run.json").read_text())
+    assert run2["config"]["video_conditioning"] is True and run2["config"]["artefacts"]["polarity"] == "auto"
 
 
 def _err(capsys: pytest.CaptureFixture[str]) -> str:

@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from .artefacts import ArtefactConfig
 from .assess import AssessConfig
 from .avoid import AvoidConfig
 from .camera import LENSES, Camera
@@ -87,6 +88,11 @@ def _default_tbd() -> TBDConfig:
 class PipelineConfig:
     """All stages. ``track_enabled``/``avoid_enabled`` switch the later stages off.
 
+    ``video_conditioning`` (off by default; on for compressed real footage) replaces the
+    enhancer by :class:`saa.artefacts.ConditionedEnhancer` with ``artefacts``: both
+    contrast polarities balanced (``polarity = "auto"``), the codec block grid divided out,
+    a noise-floor dither (``docs/evaluation.md``, real footage).
+
     The default detection chain is the clutter-aware one (``tbd.filter = "local"`` with
     ``enhance.clutter.enabled = true``): on simulated cloudy and target-free skies it
     removes the chapter chain's persistent cloud false alarms (``docs/clutter.md``).
@@ -102,12 +108,14 @@ class PipelineConfig:
     track: TrackerConfig = field(default_factory=TrackerConfig)
     assess: AssessConfig = field(default_factory=AssessConfig)
     avoid: AvoidConfig = field(default_factory=AvoidConfig)
+    artefacts: ArtefactConfig = field(default_factory=lambda: ArtefactConfig(polarity="auto"))
     track_enabled: bool = True
     avoid_enabled: bool = True
+    video_conditioning: bool = False
     candidates_k: int = 5
 
     def __post_init__(self) -> None:
-        for name in ("track_enabled", "avoid_enabled"):
+        for name in ("track_enabled", "avoid_enabled", "video_conditioning"):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(f"{name}: must be true or false, got {getattr(self, name)!r}")
         check_range("candidates_k", self.candidates_k, 0, 100, integer=True)

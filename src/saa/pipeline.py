@@ -27,6 +27,7 @@ from typing import Any, Iterable, Iterator
 import numpy as np
 from numpy.typing import NDArray
 
+from .artefacts import ConditionedEnhancer
 from .assess import Assessor
 from .avoid import Avoider
 from .camera import Camera
@@ -110,7 +111,8 @@ class Pipeline:
         self.camera = camera
         self.stabiliser = Stabiliser(cfg.stabilise, camera, state=state)
         self.skymasker = SkyMasker(cfg.skymask)
-        self.enhancer = Enhancer(cfg.enhance)
+        self.enhancer: Enhancer | ConditionedEnhancer = (
+            ConditionedEnhancer(cfg.enhance, cfg.artefacts) if cfg.video_conditioning else Enhancer(cfg.enhance))
         self.detector = Detector(cfg.detect, filter=cfg.tbd.filter)
         self.tracker = Tracker(cfg.track, camera) if cfg.track_enabled else None
         self.assessor = Assessor(cfg.assess) if cfg.track_enabled else None

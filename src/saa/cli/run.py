@@ -21,6 +21,8 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--hfov", type=float, metavar="DEG", help="horizontal field of view (overrides meta.json)")
     p.add_argument("--lens", choices=("wide51", "narrow17"), help="the chapter's lens presets")
     p.add_argument("--fps", type=float, metavar="N", help="frame rate (overrides meta.json / the video)")
+    p.add_argument("--video-conditioning", action="store_true",
+                   help="for compressed real video: both contrast polarities, codec block grid removed, noise floor")
     p.add_argument("--detect-below-horizon", action="store_true", help="allow detections on terrain below the horizon")
     p.add_argument("--skip-bad-frames", action="store_true",
                    help="skip corrupt frames with a warning (counted in run.json) instead of failing")
@@ -70,6 +72,8 @@ def build_config(args: argparse.Namespace, **extra: Any):  # type: ignore[no-unt
     for k, v in extra.items():
         o[k] = v  # type: ignore[assignment]
     cfg = load_config(args.config, o)
+    if args.video_conditioning:
+        cfg = cfg.replace(video_conditioning=True)
     return cfg.with_filter(args.filter) if args.filter else cfg
 
 
