@@ -15,6 +15,7 @@ import math
 from pathlib import Path
 from typing import Any
 
+from ..config import FILTER_CHOICES
 from ..errors import InputError
 
 DEFAULT_DATASET = Path("../shared/data/real/halmstad_drone_detection")
@@ -34,7 +35,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--bins", metavar="LIST", help="comma-separated distance bins (default all present)")
     p.add_argument("--limit", type=int, metavar="N", help="at most N clips per sensor and class, spread evenly")
     p.add_argument("--max-frames", type=int, metavar="N", help="at most N frames per clip")
-    p.add_argument("--filter", choices=("hmm", "viterbi", "bank"), help="track-before-detect filter")
+    p.add_argument("--filter", choices=FILTER_CHOICES,
+                   help="detection chain: local (default, clutter-aware) or a chapter filter (hmm, viterbi, bank)")
     p.add_argument("--config", metavar="FILE", help="pipeline TOML configuration")
     p.add_argument("--set", action="append", default=[], metavar="STAGE.KEY=VALUE",
                    help="config override, e.g. detect.max_targets=1 (TOML value syntax)")
@@ -133,9 +135,9 @@ def cmd_dataset(args: argparse.Namespace) -> int:
     if args.max_frames is not None and args.max_frames < 1:
         raise InputError(f"--max-frames: must be >= 1, got {args.max_frames}")
     overrides = _parse_sets(args.set)
-    if args.filter:
-        overrides.setdefault("tbd", {})["filter"] = args.filter
     cfg = load_config(args.config, overrides)
+    if args.filter:
+        cfg = cfg.with_filter(args.filter)
     art = None
     if args.condition != "none":
         art = ArtefactConfig(grid=args.condition in ("grid", "both"),
