@@ -96,6 +96,12 @@ def test_video_input(tmp_path: Path) -> None:
     assert main(["detect", str(path), "--out", str(out), "--quiet"]) == 0
     run = json.loads((out / "run.json").read_text())
     assert run["frames"] == 20 and run["fps_source"] == pytest.approx(30.0)
+    # a video file gets the compressed-video profile unless a chain is asked for
+    assert run["config"]["video_conditioning"] is True and run["config"]["tbd"]["filter"] == "bank"
+    out3 = tmp_path / "out3"
+    assert main(["detect", str(path), "--out", str(out3), "--quiet", "--filter", "local"]) == 0
+    run3 = json.loads((out3 / "run.json").read_text())
+    assert run3["config"]["video_conditioning"] is False and run3["config"]["tbd"]["filter"] == "local"
     # compressed real video: conditioning (polarity, block grid, noise floor) on request
     out2 = tmp_path / "out2"
     assert main(["detect", str(path), "--out", str(out2), "--quiet", "--video-conditioning"]) == 0

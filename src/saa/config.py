@@ -154,6 +154,17 @@ class PipelineConfig:
         clutter = dataclasses.replace(self.enhance.clutter, enabled=(name == "local"))
         return self.with_stage("tbd", filter=name).with_stage("enhance", clutter=clutter)
 
+    def for_compressed_video(self) -> "PipelineConfig":
+        """The profile for lossy (H.264 and the like) video: the chapter's bank on the
+        conditioned morphology output (both polarities, codec grid removed, noise floor).
+
+        Measured on 8 visible Halmstad clips (``saa dataset --sensor V --limit 2``): this
+        profile 73-77 % of labelled frames detected, the flight default (tile-local chain,
+        tuned on lossless simulated frames) 0 %: codec smoothing leaves its measurement
+        model almost no noise to scale by.
+        """
+        return self.with_filter("bank").replace(video_conditioning=True)
+
     def to_dict(self) -> dict[str, Any]:
         return to_mapping(self)
 

@@ -138,6 +138,8 @@ def cmd_dataset(args: argparse.Namespace) -> int:
     cfg = load_config(args.config, overrides)
     if args.filter:
         cfg = cfg.with_filter(args.filter)
+    elif args.config is None and args.condition == "none":
+        cfg = cfg.for_compressed_video()  # the clips are H.264: the compressed-video profile
     art = None
     if args.condition != "none":
         art = ArtefactConfig(grid=args.condition in ("grid", "both"),

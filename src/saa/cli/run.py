@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 from typing import Any
 
 from ..config import FILTER_CHOICES
 from ..errors import InputError
+from ..io.source import VIDEO_EXTS
 
 
 def _common(p: argparse.ArgumentParser) -> None:
@@ -21,6 +23,10 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--hfov", type=float, metavar="DEG", help="horizontal field of view (overrides meta.json)")
     p.add_argument("--lens", choices=("wide51", "narrow17"), help="the chapter's lens presets")
     p.add_argument("--fps", type=float, metavar="N", help="frame rate (overrides meta.json / the video)")
+    p.add_argument("--profile", choices=("auto", "flight", "video"), default="auto",
+                   help="flight: the default chain for lossless frames; video: the compressed-video profile "
+                        "(chapter bank + conditioning); auto (default): video for video files unless "
+                        "--filter or --config is given")
     p.add_argument("--video-conditioning", action="store_true",
                    help="for compressed real video: both contrast polarities, codec block grid removed, noise floor")
     p.add_argument("--detect-below-horizon", action="store_true", help="allow detections on terrain below the horizon")
@@ -72,6 +78,9 @@ def build_config(args: argparse.Namespace, **extra: Any):  # type: ignore[no-unt
     for k, v in extra.items():
         o[k] = v  # type: ignore[assignment]
     cfg = load_config(args.config, o)
+    video_file = Path(str(args.source)).suffix.lower() in VIDEO_EXTS
+    if args.profile == "video" or (args.profile == "auto" and video_file and not args.filter and not args.config):
+        cfg = cfg.for_compressed_video()
     if args.video_conditioning:
         cfg = cfg.replace(video_conditioning=True)
     return cfg.with_filter(args.filter) if args.filter else cfg
