@@ -24,6 +24,7 @@ from collections import defaultdict
 from dataclasses import dataclass, field
 from typing import Any, Iterable, Iterator
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 
@@ -118,6 +119,7 @@ class Pipeline:
         self.assessor = Assessor(cfg.assess) if cfg.track_enabled else None
         self.avoider = Avoider(cfg.avoid, camera) if (cfg.track_enabled and cfg.avoid_enabled) else None
         self.tbd: TBDFilter | None = None
+        self._masked: NDArray[np.float32] | None = None
         self.total_ms: dict[str, float] = defaultdict(float)
         self.frames = 0
 
@@ -150,8 +152,15 @@ class Pipeline:
         t2 = t(); ms["skymask"] = (t2 - t1) * 1e3
 
         Y = self.enhancer.step(image)
-        if mask is not None and not mask.all():
-            Y = np.where(mask, Y, np.float32(0.0))
+        m8 = mask.view(np.uint8)
+        n_sky = cv2.countNonZero(m8)
+        if n_sky < mask.size:
+            # zero the ground into a buffer the pipeline owns (no per-frame allocation)
+            if self._masked is None or self._masked.shape != Y.shape:
+                self._masked = np.empty(Y.shape, np.float32)
+            self._masked.fill(0.0)
+            cv2.copyTo(Y, m8, self._masked)
+            Y = self._masked
         t3 = t(); ms["enhance"] = (t3 - t2) * 1e3
 
         if self.tbd is None:
@@ -188,7 +197,7 @@ class Pipeline:
         for k, v in ms.items():
             self.total_ms[k] += v
         self.frames += 1
-        sky = float(mask.mean()) if mask is not None else 1.0
+        sky = n_sky / mask.size
         return FrameResult(frame.index, frame.time_s, transform, float(out.statistic), detections,
                            candidates, tracks, alerts, command, ms, sky)
 
