@@ -397,33 +397,48 @@ def fly(spec: EncounterSpec, perceive: PerceiveFn | None) -> EncounterRun:
     ``perceive=None`` is the open loop (no avoidance, course held). Otherwise the
     command returned for frame ``k`` is applied over the interval to frame ``k+1``.
     """
-    t0 = time.perf_counter()
     scn = spec.scenario
     world = World(scn)
-    n = scn.n_frames
     dt = 1.0 / scn.fps
-    ts = np.zeros(n)
-    own = np.zeros((n, 3))
-    intr = np.zeros((n, 3))
-    hcmd = np.zeros(n)
-    active = np.zeros(n, bool)
-    first = math.nan
-    for k in range(n):
+    trace = _Trace(scn.n_frames)
+    for k in range(scn.n_frames):
         t = k * dt
         world.time_s = t
-        ts[k] = t
-        own[k] = world.ship.position
-        intr[k] = world.intruder_states()[0][0] if world.intruders else np.nan
         cmd = perceive(t, k, world) if perceive is not None else None
-        if cmd is not None:
-            hcmd[k] = cmd.heading_cmd_deg
-            active[k] = cmd.active
-            if cmd.active and not math.isfinite(first):
-                first = t
+        trace.record(k, t, world.ship.position,
+                     world.intruder_states()[0][0] if world.intruders else np.nan, cmd)
         world.advance(dt, cmd)
-    sep = separation(ts, own, intr)
-    return EncounterRun(spec, perceive is not None, ts, own, intr, hcmd, active, sep, first,
-                        time.perf_counter() - t0, n)
+    return trace.run(spec, perceive is not None)
+
+
+class _Trace:
+    """The per-frame record of one flown encounter (positions, commands, first command)."""
+
+    def __init__(self, n: int) -> None:
+        self.t0 = time.perf_counter()
+        self.n = n
+        self.ts = np.zeros(n)
+        self.own = np.zeros((n, 3))
+        self.intr = np.zeros((n, 3))
+        self.hcmd = np.zeros(n)
+        self.active = np.zeros(n, bool)
+        self.first = math.nan
+
+    def record(self, k: int, t: float, own: NDArray[np.float64], intr: NDArray[np.float64] | float,
+               cmd: Command | None) -> None:
+        self.ts[k] = t
+        self.own[k] = own
+        self.intr[k] = intr
+        if cmd is not None:
+            self.hcmd[k] = cmd.heading_cmd_deg
+            self.active[k] = cmd.active
+            if cmd.active and not math.isfinite(self.first):
+                self.first = t
+
+    def run(self, spec: EncounterSpec, avoid: bool) -> "EncounterRun":
+        sep = separation(self.ts, self.own, self.intr)
+        return EncounterRun(spec, avoid, self.ts, self.own, self.intr, self.hcmd, self.active, sep,
+                            self.first, time.perf_counter() - self.t0, self.n)
 
 
 # --------------------------------------------------------------------------- results
@@ -474,29 +489,15 @@ def fly_pipeline(spec: EncounterSpec, cfg: "PipelineConfig | None" = None) -> En
     from ..pipeline import Pipeline
     from .simulator import Simulator
 
-    t0 = time.perf_counter()
     sim = Simulator(spec.scenario, seed=spec.seed)
     pipe = Pipeline(cfg or PipelineConfig(), sim.camera)
-    n = sim.n_frames
-    ts = np.zeros(n)
-    own = np.zeros((n, 3))
-    intr = np.zeros((n, 3))
-    hcmd = np.zeros(n)
-    active = np.zeros(n, bool)
-    first = math.nan
+    trace = _Trace(sim.n_frames)
     cmd: Command | None = None
-    for k in range(n):
+    for k in range(sim.n_frames):
         frame, _truth = sim.step(cmd)
-        ts[k] = frame.time_s
-        own[k] = sim.ownship.position
-        intr[k] = sim.intruder_positions(frame.time_s)[0]
         cmd = pipe.step(frame).command
-        hcmd[k] = cmd.heading_cmd_deg
-        active[k] = cmd.active
-        if cmd.active and not math.isfinite(first):
-            first = frame.time_s
-    sep = separation(ts, own, intr)
-    return EncounterRun(spec, True, ts, own, intr, hcmd, active, sep, first, time.perf_counter() - t0, n)
+        trace.record(k, frame.time_s, sim.ownship.position, sim.intruder_positions(frame.time_s)[0], cmd)
+    return trace.run(spec, True)
 
 
 def run_pair(spec: EncounterSpec, perception: str = "pipeline", cfg: "PipelineConfig | None" = None
