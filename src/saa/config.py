@@ -30,6 +30,7 @@ from .assess import AssessConfig
 from .avoid import AvoidConfig
 from .camera import LENSES, Camera
 from .clutter import ClutterConfig
+from .declare import DeclareConfig
 from .detect import DetectorConfig
 from .enhance import EnhanceConfig
 from .errors import ConfigError, InputError
@@ -109,6 +110,7 @@ class PipelineConfig:
     assess: AssessConfig = field(default_factory=AssessConfig)
     avoid: AvoidConfig = field(default_factory=AvoidConfig)
     artefacts: ArtefactConfig = field(default_factory=lambda: ArtefactConfig(polarity="auto"))
+    declare: DeclareConfig = field(default_factory=DeclareConfig)
     track_enabled: bool = True
     avoid_enabled: bool = True
     video_conditioning: bool = False
@@ -156,14 +158,17 @@ class PipelineConfig:
 
     def for_compressed_video(self) -> "PipelineConfig":
         """The profile for lossy (H.264 and the like) video: the chapter's bank on the
-        conditioned morphology output (both polarities, codec grid removed, noise floor).
+        conditioned morphology output (both polarities, codec grid removed, noise floor),
+        declared through the image gate of :mod:`saa.declare` (isolated, contrasted peaks
+        only; scene structures removed from the filter's input).
 
         Measured on 8 visible Halmstad clips (``saa dataset --sensor V --limit 2``): this
         profile 73-77 % of labelled frames detected, the flight default (tile-local chain,
         tuned on lossless simulated frames) 0 %: codec smoothing leaves its measurement
         model almost no noise to scale by.
         """
-        return self.with_filter("bank").replace(video_conditioning=True)
+        cfg = self.with_filter("bank").replace(video_conditioning=True)
+        return cfg.with_stage("declare", enabled=True)
 
     def to_dict(self) -> dict[str, Any]:
         return to_mapping(self)

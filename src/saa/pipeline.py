@@ -33,6 +33,7 @@ from .assess import Assessor
 from .avoid import Avoider
 from .camera import Camera
 from .config import PipelineConfig
+from .declare import DeclarationGate
 from .detect import Detector
 from .enhance import Enhancer
 from .frame import Frame
@@ -115,6 +116,7 @@ class Pipeline:
         self.enhancer: Enhancer | ConditionedEnhancer = (
             ConditionedEnhancer(cfg.enhance, cfg.artefacts) if cfg.video_conditioning else Enhancer(cfg.enhance))
         self.detector = Detector(cfg.detect, filter=cfg.tbd.filter)
+        self.gate = DeclarationGate(cfg.declare) if cfg.declare.enabled else None
         self.tracker = Tracker(cfg.track, camera) if cfg.track_enabled else None
         self.assessor = Assessor(cfg.assess) if cfg.track_enabled else None
         self.avoider = Avoider(cfg.avoid, camera) if (cfg.track_enabled and cfg.avoid_enabled) else None
@@ -126,7 +128,7 @@ class Pipeline:
     # ------------------------------------------------------------------ live use
     def reset(self) -> None:
         """Forget everything learnt from earlier frames."""
-        for stage in (self.stabiliser, self.skymasker, self.enhancer, self.detector,
+        for stage in (self.stabiliser, self.skymasker, self.enhancer, self.detector, self.gate,
                       self.tracker, self.assessor, self.avoider, self.tbd):
             if stage is not None and hasattr(stage, "reset"):
                 stage.reset()
@@ -163,6 +165,16 @@ class Pipeline:
             Y = self._masked
         t3 = t(); ms["enhance"] = (t3 - t2) * 1e3
 
+        if self.gate is not None:
+            if transform.rebase is not None:
+                self.gate.forget()
+            if self.gate.active:  # remove the structures the gate rejected (owned buffer)
+                if Y is not self._masked:
+                    if self._masked is None or self._masked.shape != Y.shape:
+                        self._masked = np.empty(Y.shape, np.float32)
+                    np.copyto(self._masked, Y)
+                    Y = self._masked
+                self.gate.suppress(Y)
         if self.tbd is None:
             self.tbd = make_filter(self.cfg.tbd, Y.shape)
         elif transform.rebase is not None:
@@ -171,6 +183,8 @@ class Pipeline:
         t4 = t(); ms["tbd"] = (t4 - t3) * 1e3
 
         det_ref = self.detector.step(out)
+        if self.gate is not None:
+            det_ref = self.gate.step(out, image, self.detector, det_ref)
         if len(det_ref):
             det_ref = det_ref.with_photometry(*blob_photometry(image, det_ref.xy))
         detections = det_ref.with_xy(transform.to_raw(det_ref.xy)) if len(det_ref) else det_ref

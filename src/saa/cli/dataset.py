@@ -140,6 +140,10 @@ def cmd_dataset(args: argparse.Namespace) -> int:
         cfg = cfg.with_filter(args.filter)
     elif args.config is None and args.condition == "none":
         cfg = cfg.for_compressed_video()  # the clips are H.264: the compressed-video profile
+        if overrides:  # --set wins over the profile (e.g. declare.enabled=false)
+            from ..config import _merge
+
+            cfg = load_config(None, _merge(cfg.to_dict(), overrides))
     art = None
     if args.condition != "none":
         art = ArtefactConfig(grid=args.condition in ("grid", "both"),

@@ -1,0 +1,280 @@
+"""Declaration gate for real scenes: a declared point must look like a target in the image.
+
+On real footage the temporal filter's belief often settles on a *scene structure* rather
+than on the target: the top of a lamp post or a mast, a branch tip, a tree top at the
+horizon, a cloud edge. These are persistent, so a track-before-detect filter likes them
+more than a moving target (Halmstad visible clips: 16 of 16 sustained false-alarm events
+of the compressed-video profile were such structures, `docs/evaluation.md`). They differ
+from a target in the image itself, not in time: a target is a small blob surrounded by
+sky on every side; a structure's tip continues into its structure. The gate tests every
+candidate peak of a declared frame in the (stabilised) image and declares only those that
+pass, best first; rejected structures are also removed from the filter's input for a
+while (:meth:`DeclarationGate.suppress`), so the belief can move on to the target.
+
+**Measurement** (:func:`peak_isolation`). Around a peak at pixel ``(x0, y0)``, a square
+window of side ``w`` (cropped at the image edges) with border ring ``R``:
+
+* background: the least-squares plane ``b(x, y) = a0 + a1 x + a2 y`` through the ring's
+  pixels (removes the sky's brightness gradient), residual ``r = I - b``;
+* noise: ``sigma = 1.4826 median(|r_R - median(r_R)|)`` over the ring (MAD);
+* polarity ``s = sign(mean r)`` over the ``5 x 5`` centre; contrast image ``c = s r``;
+* amplitude ``A = max c`` over the ``5 x 5`` centre (grey levels);
+* ring excess ``E = max_R |r|``: the strongest feature, of either sign, on the ring;
+* extent: the 8-connected component of ``{c >= f_ext A}`` that holds the centre's maximum
+  reaches the window's border (at the image edge, the edge counts as border).
+
+**Test**. A peak is declared when ``A >= a_min``, ``A >= k sigma``, ``E < f_ring A`` and
+its component does not reach the border: it stands out from the codec noise floor, from
+the texture around it, and nothing of comparable contrast continues from it to ``w/2``
+px away. Peaks that pass the first two tests and fail one of the last two are *structures*.
+
+Defaults (``w = 41``, ``a_min = 5`` grey levels, ``k = 5``, ``f_ring = 1/3``,
+``f_ext = 1/4``) were chosen on 16 visible Halmstad MEDIUM clips (4 per class, none tuned
+alone; table in ``docs/evaluation.md``); ``w/2 = 20`` px is about twice the largest
+target there. Limits: a target within ``w/2`` of a structure of comparable contrast
+(a tree line, a cloud edge) is not declared; a target larger than about ``w/2`` is taken
+for a structure.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .errors import ConfigError
+from .tbd.base import TBDOutput
+from .types import Detections
+from .validate import check_range
+
+__all__ = ["DeclarationGate", "DeclareConfig", "peak_isolation"]
+
+
+@dataclass(frozen=True)
+class DeclareConfig:
+    """Settings of the declaration gate (module docstring); off by default.
+
+    Attributes
+    ----------
+    enabled : bool
+        Apply the gate (the compressed-video profile turns it on).
+    window_px : int
+        Odd side ``w`` of the measurement window (px).
+    min_contrast_grey : float
+        ``a_min``: least amplitude (grey levels).
+    min_snr : float
+        ``k``: least amplitude in units of the ring's noise.
+    ring_fraction : float
+        ``f_ring``: the ring's strongest feature must be below this fraction of ``A``.
+    extent_fraction : float
+        ``f_ext``: level of the connected-extent test, as a fraction of ``A``.
+    n_candidates : int
+        Candidate peaks tested per declared frame (best first).
+    suppress_frames : int
+        Frames for which a rejected structure is removed from the filter's input (0: never).
+    suppress_px : int
+        Half-side of the square removed around a structure (px).
+    """
+
+    enabled: bool = False
+    window_px: int = 41
+    min_contrast_grey: float = 5.0
+    min_snr: float = 5.0
+    ring_fraction: float = 1.0 / 3.0
+    extent_fraction: float = 0.25
+    n_candidates: int = 5
+    suppress_frames: int = 0
+    suppress_px: int = 6
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.enabled, bool):
+            raise ConfigError(f"enabled: must be true or false, got {self.enabled!r}")
+        check_range("window_px", self.window_px, 7, 401, integer=True)
+        if self.window_px % 2 == 0:
+            raise ConfigError(f"window_px: must be odd, got {self.window_px}")
+        check_range("min_contrast_grey", self.min_contrast_grey, 0, 255)
+        check_range("min_snr", self.min_snr, 0, 1000)
+        check_range("ring_fraction", self.ring_fraction, 0, 10, lo_open=True)
+        check_range("extent_fraction", self.extent_fraction, 0, 1, lo_open=True)
+        check_range("n_candidates", self.n_candidates, 1, 100, integer=True)
+        check_range("suppress_frames", self.suppress_frames, 0, 100_000, integer=True)
+        check_range("suppress_px", self.suppress_px, 0, 200, integer=True)
+
+
+def peak_isolation(image: NDArray, xy: ArrayLike, *, window_px: int = 41, extent_fraction: float = 0.25
+                   ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+    """Amplitude, ring noise, ring excess and extent of the features at ``xy`` (module docstring).
+
+    Parameters
+    ----------
+    image : (H, W) array
+        Grey image the positions refer to.
+    xy : (N, 2) float
+        Positions (x right, y down); a non-finite position gives NaN / True.
+    window_px : int
+        Odd window side ``w``.
+    extent_fraction : float
+        ``f_ext``.
+
+    Returns
+    -------
+    amplitude, noise, ring_excess : (N,) float64
+        ``A``, ``sigma``, ``E`` in grey levels.
+    extended : (N,) bool
+        The ``f_ext A`` component reaches the window border.
+
+    Examples
+    --------
+    >>> img = np.full((60, 90), 100, np.uint8)
+    >>> img[29:32, 19:22] = 60                  # a 3x3 dark blob: isolated
+    >>> img[10:, 65] = 60                       # a vertical pole ...
+    >>> img[10:13, 64:67] = 55                  # ... with a dark tip at (65, 11)
+    >>> A, s, E, ext = peak_isolation(img, [[20, 30], [65, 11]])
+    >>> np.round(A).tolist(), (E < A / 3).tolist(), ext.tolist()
+    ([40.0, 45.0], [True, False], [False, True])
+    """
+    img = np.asarray(image)
+    if img.ndim != 2:
+        raise ValueError(f"peak_isolation: image must be 2-D, got shape {img.shape}")
+    pts = np.asarray(xy, dtype=float).reshape(-1, 2)
+    H, W = img.shape
+    r = int(window_px) // 2
+    n = len(pts)
+    amp = np.full(n, np.nan)
+    noise = np.full(n, np.nan)
+    excess = np.full(n, np.nan)
+    ext = np.ones(n, bool)
+    for i, (x, y) in enumerate(pts):
+        if not (math.isfinite(x) and math.isfinite(y)):
+            continue
+        cx, cy = int(round(x)), int(round(y))
+        if not (0 <= cx < W and 0 <= cy < H):
+            continue
+        x0, x1, y0, y1 = max(cx - r, 0), min(cx + r + 1, W), max(cy - r, 0), min(cy + r + 1, H)
+        win = img[y0:y1, x0:x1].astype(np.float32)
+        h, w = win.shape
+        if h < 3 or w < 3:
+            continue
+        ring = np.zeros((h, w), bool)
+        ring[0, :] = ring[-1, :] = ring[:, 0] = ring[:, -1] = True
+        ry, rx = np.nonzero(ring)
+        M = np.column_stack([np.ones(len(rx)), rx, ry])
+        coef = np.linalg.lstsq(M, win[ring].astype(np.float64), rcond=None)[0]
+        gy, gx = np.mgrid[0:h, 0:w]
+        res = win - (coef[0] + coef[1] * gx + coef[2] * gy).astype(np.float32)
+        rr = res[ring]
+        noise[i] = 1.4826 * float(np.median(np.abs(rr - np.median(rr))))
+        excess[i] = float(np.abs(rr).max())
+        px, py = cx - x0, cy - y0
+        a0, a1, b0, b1 = max(py - 2, 0), min(py + 3, h), max(px - 2, 0), min(px + 3, w)
+        cen = res[a0:a1, b0:b1]
+        c = res if float(cen.mean()) >= 0.0 else -res
+        cc = c[a0:a1, b0:b1]
+        k = int(np.argmax(cc))
+        A = float(cc.flat[k])
+        amp[i] = A
+        if A <= 0.0:
+            continue
+        sy, sx = a0 + k // cc.shape[1], b0 + k % cc.shape[1]
+        mask = (c >= extent_fraction * A).astype(np.uint8)
+        _, lab, st, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+        bx, by, bw, bh = st[lab[sy, sx], :4]
+        ext[i] = bool(bx == 0 or by == 0 or bx + bw == w or by + bh == h)
+    return amp, noise, excess, ext
+
+
+class DeclarationGate:
+    """Declare the candidate peaks that pass the image tests; remember rejected structures.
+
+    Parameters
+    ----------
+    cfg : DeclareConfig
+        Settings.
+    """
+
+    def __init__(self, cfg: DeclareConfig | None = None) -> None:
+        self.cfg = cfg or DeclareConfig()
+        self._structures: list[tuple[int, int, int]] = []  # (x, y, frames left), filter image px
+        self.rejected = 0
+
+    def reset(self) -> None:
+        """Forget the remembered structures."""
+        self._structures.clear()
+        self.rejected = 0
+
+    def passes(self, image: NDArray, xy: ArrayLike) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+        """``(declare, structure)`` flags of the peaks at ``xy`` (module docstring)."""
+        c = self.cfg
+        A, sigma, E, ext = peak_isolation(image, xy, window_px=c.window_px, extent_fraction=c.extent_fraction)
+        A0 = np.nan_to_num(A, nan=-1.0)
+        bright = (A0 >= c.min_contrast_grey) & (A0 >= c.min_snr * np.nan_to_num(sigma, nan=np.inf))
+        isolated = (np.nan_to_num(E, nan=np.inf) < c.ring_fraction * A0) & ~ext
+        structure = bright & ~isolated
+        return bright & isolated, structure
+
+    def step(self, out: TBDOutput, image: NDArray, detector: object, declared: Detections) -> Detections:
+        """The gated detections of one frame (filter image coordinates).
+
+        ``declared`` is the detector's answer for ``out``; when it is empty, so is the
+        gate's. Otherwise the detector's first ``n_candidates`` peaks are tested, best
+        first; the passing peaks are declared under the detector's own rules relative to
+        the best *passing* peak (``score >= relative_score * score_best``, at most
+        ``max_targets``). For the tile-local filter (per-tile detections) the declared
+        points themselves are tested.
+        """
+        if len(declared) == 0:
+            return declared
+        dcfg = detector.cfg  # type: ignore[attr-defined]
+        if getattr(out, "tile_statistic", None) is not None:
+            ok, structure = self.passes(image, declared.xy)
+            self._remember(declared.xy[structure])
+            return Detections(declared.xy[ok], declared.score[ok], declared.statistic, declared.branch[ok])
+        xy, score = detector.candidates(out, max(self.cfg.n_candidates, dcfg.max_targets))  # type: ignore[attr-defined]
+        if len(score) == 0:
+            return declared
+        ok, structure = self.passes(image, xy)
+        self._remember(xy[structure])
+        idx = np.flatnonzero(ok)
+        if len(idx) == 0:
+            return Detections.empty(declared.statistic)
+        idx = idx[score[idx] >= dcfg.relative_score * score[idx[0]]][:dcfg.max_targets]
+        return Detections(xy[idx], score[idx], declared.statistic, np.full(len(idx), out.branch, np.int64))
+
+    def _remember(self, xy: NDArray[np.float64]) -> None:
+        if self.cfg.suppress_frames <= 0 or len(xy) == 0:
+            return
+        self.rejected += len(xy)
+        s, n = self.cfg.suppress_px, self.cfg.suppress_frames
+        for x, y in xy:
+            ix, iy = int(round(x)), int(round(y))
+            # a structure seen again near a remembered one refreshes it
+            self._structures = [e for e in self._structures if max(abs(e[0] - ix), abs(e[1] - iy)) > s]
+            self._structures.append((ix, iy, n))
+
+    @property
+    def active(self) -> int:
+        """Number of structures currently removed from the filter's input."""
+        return len(self._structures)
+
+    def suppress(self, Y: NDArray[np.float32]) -> None:
+        """Zero ``Y`` (in place) around the remembered structures and age them by one frame.
+
+        ``Y`` is the filter's input for the coming frame, in filter image coordinates.
+        """
+        if not self._structures:
+            return
+        H, W = Y.shape
+        s = self.cfg.suppress_px
+        keep = []
+        for x, y, left in self._structures:
+            Y[max(y - s, 0):min(y + s + 1, H), max(x - s, 0):min(x + s + 1, W)] = 0.0
+            if left > 1:
+                keep.append((x, y, left - 1))
+        self._structures = keep
+
+    def forget(self) -> None:
+        """Drop the remembered structures (the image coordinates changed: a re-based reference)."""
+        self._structures.clear()

@@ -1,0 +1,124 @@
+"""The declaration gate of real scenes: isolated blobs pass, structure tips and edges do not."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from saa.config import PipelineConfig
+from saa.declare import DeclarationGate, DeclareConfig, peak_isolation
+from saa.detect import Detector, DetectorConfig
+from saa.errors import ConfigError
+from saa.tbd.base import TBDOutput
+from saa.types import Detections
+
+
+def sky(shape: tuple[int, int] = (120, 160), *, gx: float = 0.0, gy: float = 0.0,
+        noise: float = 0.0, seed: int = 0) -> np.ndarray:
+    h, w = shape
+    yy, xx = np.mgrid[0:h, 0:w]
+    img = 150.0 + gx * xx + gy * yy + np.random.default_rng(seed).normal(0.0, noise, shape)
+    return img
+
+
+def as_u8(img: np.ndarray) -> np.ndarray:
+    return np.clip(np.round(img), 0, 255).astype(np.uint8)
+
+
+def test_isolated_blob_on_a_gradient_reads_its_own_contrast() -> None:
+    # a plane through the ring removes the gradient exactly: A is the blob's contrast
+    img = sky(gx=0.4, gy=-0.3)
+    img[59:62, 79:82] -= 30.0
+    A, sigma, E, ext = peak_isolation(img.astype(np.float32), [[80, 60]])
+    assert A[0] == pytest.approx(30.0, abs=1e-3)
+    assert sigma[0] == pytest.approx(0.0, abs=1e-3) and E[0] == pytest.approx(0.0, abs=1e-3)
+    assert not ext[0]
+
+
+def test_polarity_does_not_matter() -> None:
+    dark, bright = sky(), sky()
+    dark[50:53, 50:53] -= 25.0
+    bright[50:53, 50:53] += 25.0
+    a1 = peak_isolation(as_u8(dark), [[51, 51]])
+    a2 = peak_isolation(as_u8(bright), [[51, 51]])
+    for u, v in zip(a1, a2):
+        np.testing.assert_allclose(u, v)
+
+
+def test_a_mast_top_and_a_branch_from_the_image_edge_are_structures() -> None:
+    img = sky()
+    img[30:, 100] -= 35.0                     # a mast from the bottom edge, tip at (100, 31)
+    img[29:33, 99:102] -= 10.0
+    img[70, :25] -= 40.0                      # a branch entering from the left edge, tip at (24, 70)
+    img[60, 60] -= 40.0                       # an isolated one-pixel target far from both
+    gate = DeclarationGate(DeclareConfig(enabled=True))
+    ok, structure = gate.passes(as_u8(img), [[100, 31], [24, 70], [60, 60]])
+    assert ok.tolist() == [False, False, True]
+    assert structure.tolist() == [True, True, False]
+
+
+def test_faint_and_noisy_peaks_are_not_declared_and_not_structures() -> None:
+    faint = sky()
+    faint[40, 40] -= 3.0                      # below a_min = 5 grey levels
+    noisy = sky(noise=4.0, seed=3)
+    noisy[40, 40] -= 12.0                     # 3 sigma: below k = 5
+    gate = DeclarationGate(DeclareConfig(enabled=True))
+    for img in (faint, noisy):
+        ok, structure = gate.passes(as_u8(img), [[40, 40]])
+        assert not ok[0] and not structure[0]
+    loud = sky(noise=4.0, seed=3)
+    loud[39:42, 39:42] -= 40.0
+    assert gate.passes(as_u8(loud), [[40, 40]])[0][0]
+
+
+def test_non_finite_or_outside_positions_are_rejected() -> None:
+    A, _, _, ext = peak_isolation(as_u8(sky()), [[np.nan, 3.0], [500.0, 10.0]])
+    assert np.isnan(A).all() and ext.all()
+
+
+def _posterior(shape: tuple[int, int], peaks: list[tuple[int, int, float]]) -> np.ndarray:
+    P = np.zeros(shape, np.float32)
+    for x, y, v in peaks:
+        P[y, x] = v
+    return P
+
+
+def test_gate_declares_the_target_behind_a_stronger_structure_and_remembers_it() -> None:
+    img = sky()
+    img[30:, 100] -= 35.0
+    img[29:33, 99:102] -= 10.0                # mast tip at (100, 31): the belief's favourite
+    img[79:82, 39:42] -= 30.0                 # the target at (40, 80), a small share of the belief
+    P = _posterior(img.shape, [(100, 31, 0.9), (40, 80, 0.02)])
+    out = TBDOutput(9.0, P, (100.0, 31.0))
+    det = Detector(DetectorConfig(threshold=5.0), filter="bank")
+    declared = det.step(out)
+    assert declared.xy.tolist() == [[100.0, 31.0]]        # the plain rule declares the mast
+    gate = DeclarationGate(DeclareConfig(enabled=True, suppress_frames=2, suppress_px=3))
+    d = gate.step(out, as_u8(img), det, declared)
+    np.testing.assert_allclose(d.xy, [[40.0, 80.0]], atol=0.5)
+    assert gate.active == 1
+    Y = np.ones(img.shape, np.float32)
+    gate.suppress(Y)
+    assert Y[28:35, 97:104].max() == 0.0 and Y.sum() == Y.size - 49
+    gate.suppress(Y := np.ones(img.shape, np.float32))
+    assert gate.active == 0                   # expired after suppress_frames
+    gate.suppress(Y := np.ones(img.shape, np.float32))
+    assert Y.min() == 1.0
+
+
+def test_gate_keeps_an_undeclared_frame_undeclared() -> None:
+    img = sky()
+    img[79:82, 39:42] -= 30.0
+    out = TBDOutput(1.0, _posterior(img.shape, [(40, 80, 0.5)]), (40.0, 80.0))
+    det = Detector(DetectorConfig(threshold=5.0), filter="bank")
+    d = DeclarationGate(DeclareConfig(enabled=True)).step(out, as_u8(img), det, det.step(out))
+    assert len(d) == 0 and isinstance(d, Detections)
+
+
+def test_config_and_profiles() -> None:
+    assert not PipelineConfig().declare.enabled               # flight default unchanged
+    assert PipelineConfig().for_compressed_video().declare.enabled
+    with pytest.raises(ConfigError):
+        DeclareConfig(window_px=40)
+    with pytest.raises(ConfigError):
+        DeclareConfig(extent_fraction=0.0)
