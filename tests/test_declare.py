@@ -93,7 +93,7 @@ def test_gate_declares_the_target_behind_a_stronger_structure_and_remembers_it()
     det = Detector(DetectorConfig(threshold=5.0), filter="bank")
     declared = det.step(out)
     assert declared.xy.tolist() == [[100.0, 31.0]]        # the plain rule declares the mast
-    gate = DeclarationGate(DeclareConfig(enabled=True, suppress_frames=2, suppress_px=3))
+    gate = DeclarationGate(DeclareConfig(enabled=True, suppress_frames=2, suppress_px=3, suppress_after=1))
     d = gate.step(out, as_u8(img), det, declared)
     np.testing.assert_allclose(d.xy, [[40.0, 80.0]], atol=0.5)
     assert gate.active == 1
@@ -104,6 +104,26 @@ def test_gate_declares_the_target_behind_a_stronger_structure_and_remembers_it()
     assert gate.active == 0                   # expired after suppress_frames
     gate.suppress(Y := np.ones(img.shape, np.float32))
     assert Y.min() == 1.0
+
+
+def test_a_structure_is_removed_only_when_seen_in_place_and_away_from_a_target() -> None:
+    img = sky()
+    img[30:, 100] -= 35.0
+    img[29:33, 99:102] -= 10.0                # mast tip at (100, 31)
+    out = TBDOutput(9.0, _posterior(img.shape, [(100, 31, 0.9)]), (100.0, 31.0))
+    det = Detector(DetectorConfig(threshold=5.0), filter="bank")
+    gate = DeclarationGate(DeclareConfig(enabled=True, suppress_after=3))
+    for k in range(3):
+        assert gate.active == 0
+        assert len(gate.step(out, as_u8(img), det, det.step(out))) == 0
+    assert gate.active == 1
+    # the same mast beside a target 15 px away: a side lobe of the target, never counted
+    img2 = img.copy()
+    img2[29:32, 84:87] -= 30.0                # target at (85, 30)
+    out2 = TBDOutput(9.0, _posterior(img.shape, [(100, 31, 0.9), (85, 30, 0.1)]), (100.0, 31.0))
+    gate2 = DeclarationGate(DeclareConfig(enabled=True, suppress_after=1, ring_fraction=10.0))
+    d = gate2.step(out2, as_u8(img2), det, det.step(out2))
+    assert gate2.active == 0 and len(d) == 1
 
 
 def test_gate_keeps_an_undeclared_frame_undeclared() -> None:

@@ -50,7 +50,10 @@ from .tbd.base import TBDOutput
 from .types import Detections
 from .validate import check_range
 
-__all__ = ["DeclarationGate", "DeclareConfig", "peak_isolation"]
+__all__ = ["DeclarationGate", "DeclareConfig", "SIGHTING_GAP_FRAMES", "peak_isolation"]
+
+#: Most frames between two sightings of one structure (:meth:`DeclarationGate._remember`).
+SIGHTING_GAP_FRAMES = 5
 
 
 @dataclass(frozen=True)
@@ -77,6 +80,9 @@ class DeclareConfig:
         Frames for which a rejected structure is removed from the filter's input (0: never).
     suppress_px : int
         Half-side of the square removed around a structure (px).
+    suppress_after : int
+        Sightings of a structure in place (within ``suppress_px``, at most
+        :data:`SIGHTING_GAP_FRAMES` apart) before it is removed.
     """
 
     enabled: bool = False
@@ -86,8 +92,9 @@ class DeclareConfig:
     ring_fraction: float = 1.0 / 3.0
     extent_fraction: float = 0.25
     n_candidates: int = 5
-    suppress_frames: int = 0
+    suppress_frames: int = 30
     suppress_px: int = 6
+    suppress_after: int = 3
 
     def __post_init__(self) -> None:
         if not isinstance(self.enabled, bool):
@@ -102,6 +109,7 @@ class DeclareConfig:
         check_range("n_candidates", self.n_candidates, 1, 100, integer=True)
         check_range("suppress_frames", self.suppress_frames, 0, 100_000, integer=True)
         check_range("suppress_px", self.suppress_px, 0, 200, integer=True)
+        check_range("suppress_after", self.suppress_after, 1, 1000, integer=True)
 
 
 def peak_isolation(image: NDArray, xy: ArrayLike, *, window_px: int = 41, extent_fraction: float = 0.25
@@ -198,11 +206,17 @@ class DeclarationGate:
     def __init__(self, cfg: DeclareConfig | None = None) -> None:
         self.cfg = cfg or DeclareConfig()
         self._structures: list[tuple[int, int, int]] = []  # (x, y, frames left), filter image px
+        self._pending: list[list[int]] = []                 # [x, y, sightings, last frame]
+        self._recent: list[tuple[float, float, int]] = []   # declared peaks (x, y, frame)
+        self._frame = 0
         self.rejected = 0
 
     def reset(self) -> None:
         """Forget the remembered structures."""
         self._structures.clear()
+        self._pending.clear()
+        self._recent.clear()
+        self._frame = 0
         self.rejected = 0
 
     def passes(self, image: NDArray, xy: ArrayLike) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
@@ -225,34 +239,60 @@ class DeclarationGate:
         ``max_targets``). For the tile-local filter (per-tile detections) the declared
         points themselves are tested.
         """
+        self._frame += 1
         if len(declared) == 0:
             return declared
         dcfg = detector.cfg  # type: ignore[attr-defined]
         if getattr(out, "tile_statistic", None) is not None:
             ok, structure = self.passes(image, declared.xy)
-            self._remember(declared.xy[structure])
+            self._remember(declared.xy[structure], declared.xy[ok])
             return Detections(declared.xy[ok], declared.score[ok], declared.statistic, declared.branch[ok])
         xy, score = detector.candidates(out, max(self.cfg.n_candidates, dcfg.max_targets))  # type: ignore[attr-defined]
         if len(score) == 0:
             return declared
         ok, structure = self.passes(image, xy)
-        self._remember(xy[structure])
+        self._remember(xy[structure], xy[ok])
         idx = np.flatnonzero(ok)
         if len(idx) == 0:
             return Detections.empty(declared.statistic)
         idx = idx[score[idx] >= dcfg.relative_score * score[idx[0]]][:dcfg.max_targets]
         return Detections(xy[idx], score[idx], declared.statistic, np.full(len(idx), out.branch, np.int64))
 
-    def _remember(self, xy: NDArray[np.float64]) -> None:
-        if self.cfg.suppress_frames <= 0 or len(xy) == 0:
+    def _remember(self, structure_xy: NDArray[np.float64], passing_xy: NDArray[np.float64]) -> None:
+        """Count structure sightings; one seen ``suppress_after`` times in place becomes active.
+
+        A sighting within ``window_px / 2`` of a peak declared in this frame or in the last
+        ``suppress_frames`` frames is not counted: it is a side lobe of the target's belief
+        (the target on its ring), or the target itself where it is briefly not isolated
+        (passing a tree line). Sightings of one structure are within ``suppress_px`` of each
+        other and at most ``SIGHTING_GAP_FRAMES`` frames apart.
+        """
+        c = self.cfg
+        if c.suppress_frames <= 0:
             return
-        self.rejected += len(xy)
-        s, n = self.cfg.suppress_px, self.cfg.suppress_frames
-        for x, y in xy:
+        f = self._frame
+        self._pending = [e for e in self._pending if f - e[3] <= SIGHTING_GAP_FRAMES]
+        self._recent = [e for e in self._recent if f - e[2] < c.suppress_frames]
+        self._recent += [(float(x), float(y), f) for x, y in passing_xy]
+        if len(structure_xy) == 0:
+            return
+        half = c.window_px // 2
+        near_xy = np.array([e[:2] for e in self._recent]).reshape(-1, 2)
+        for x, y in structure_xy:
+            if len(near_xy) and np.abs(near_xy - (x, y)).max(axis=1).min() <= half:
+                continue
             ix, iy = int(round(x)), int(round(y))
-            # a structure seen again near a remembered one refreshes it
-            self._structures = [e for e in self._structures if max(abs(e[0] - ix), abs(e[1] - iy)) > s]
-            self._structures.append((ix, iy, n))
+            near = [e for e in self._pending if max(abs(e[0] - ix), abs(e[1] - iy)) <= c.suppress_px and e[3] < f]
+            if near:
+                e = near[0]
+                e[0], e[1], e[2], e[3] = ix, iy, e[2] + 1, f
+            else:
+                e = [ix, iy, 1, f]
+                self._pending.append(e)
+            if e[2] >= c.suppress_after:
+                self._pending.remove(e)
+                self._structures.append((ix, iy, c.suppress_frames))
+                self.rejected += 1
 
     @property
     def active(self) -> int:
@@ -278,3 +318,5 @@ class DeclarationGate:
     def forget(self) -> None:
         """Drop the remembered structures (the image coordinates changed: a re-based reference)."""
         self._structures.clear()
+        self._pending.clear()
+        self._recent.clear()
