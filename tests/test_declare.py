@@ -142,3 +142,48 @@ def test_config_and_profiles() -> None:
         DeclareConfig(window_px=40)
     with pytest.raises(ConfigError):
         DeclareConfig(extent_fraction=0.0)
+
+
+def _reference_isolation(img: np.ndarray, x: float, y: float, w: int = 41, f: float = 0.25
+                         ) -> tuple[float, float, float, bool]:
+    """Slow, obvious version of peak_isolation for one point (lstsq plane, scipy labels)."""
+    from scipy import ndimage
+
+    H, W = img.shape
+    r = w // 2
+    cx, cy = int(round(x)), int(round(y))
+    x0, x1, y0, y1 = max(cx - r, 0), min(cx + r + 1, W), max(cy - r, 0), min(cy + r + 1, H)
+    win = img[y0:y1, x0:x1].astype(float)
+    h, ww = win.shape
+    pts = [(i, j) for i in range(h) for j in range(ww) if i in (0, h - 1) or j in (0, ww - 1)]
+    M = np.array([[1.0, j, i] for i, j in pts])
+    v = np.array([win[i, j] for i, j in pts])
+    coef = np.linalg.lstsq(M, v, rcond=None)[0]
+    res = np.array([[win[i, j] - (coef[0] + coef[1] * j + coef[2] * i) for j in range(ww)] for i in range(h)])
+    rr = np.array([res[i, j] for i, j in pts])
+    sigma = 1.4826 * np.median(np.abs(rr - np.median(rr)))
+    py, px = cy - y0, cx - x0
+    cen = res[max(py - 2, 0):py + 3, max(px - 2, 0):px + 3]
+    c = res if cen.mean() >= 0 else -res
+    cc = c[max(py - 2, 0):py + 3, max(px - 2, 0):px + 3]
+    A = cc.max()
+    iy, ix = np.unravel_index(np.argmax(cc), cc.shape)
+    lab, _ = ndimage.label(c >= max(f * A, 1.0), structure=np.ones((3, 3)))
+    ys, xs = np.nonzero(lab == lab[max(py - 2, 0) + iy, max(px - 2, 0) + ix])
+    ext = ys.min() == 0 or xs.min() == 0 or ys.max() == h - 1 or xs.max() == ww - 1
+    return float(A), float(sigma), float(np.abs(rr).max()), bool(ext)
+
+
+def test_matches_a_slow_reference_on_random_scenes() -> None:
+    rng = np.random.default_rng(5)
+    img = sky((100, 140), gx=0.2, gy=0.1, noise=2.0, seed=5)
+    for _ in range(6):                        # blobs and bars of random size and contrast
+        x, y = rng.integers(0, 140), rng.integers(0, 100)
+        img[y:y + rng.integers(1, 30), x:x + rng.integers(1, 4)] += rng.uniform(-40, 40)
+    img = as_u8(img)
+    xy = np.column_stack([rng.uniform(0, 139, 12), rng.uniform(0, 99, 12)])
+    A, s, E, ext = peak_isolation(img, xy)
+    for k, (x, y) in enumerate(xy):
+        ra, rs, re, rext = _reference_isolation(img, x, y)
+        assert A[k] == pytest.approx(ra, abs=1e-3) and s[k] == pytest.approx(rs, abs=1e-3)
+        assert E[k] == pytest.approx(re, abs=1e-3) and ext[k] == rext

@@ -3,8 +3,10 @@
 On real footage the temporal filter's belief often settles on a *scene structure* rather
 than on the target: the top of a lamp post or a mast, a branch tip, a tree top at the
 horizon, a cloud edge. These are persistent, so a track-before-detect filter likes them
-more than a moving target (Halmstad visible clips: 16 of 16 sustained false-alarm events
-of the compressed-video profile were such structures, `docs/evaluation.md`). They differ
+more than a moving target (16 visible Halmstad clips, compressed-video profile without
+this gate: 20 of the 21 sustained false-alarm events, and 89 % of the false detections,
+were on such structures or in textured surroundings, the rest mostly faint codec specks;
+``docs/evaluation.md``). They differ
 from a target in the image itself, not in time: a target is a small blob surrounded by
 sky on every side; a structure's tip continues into its structure. The gate tests every
 candidate peak of a declared frame in the (stabilised) image and declares only those that
@@ -20,7 +22,7 @@ window of side ``w`` (cropped at the image edges) with border ring ``R``:
 * polarity ``s = sign(mean r)`` over the ``5 x 5`` centre; contrast image ``c = s r``;
 * amplitude ``A = max c`` over the ``5 x 5`` centre (grey levels);
 * ring excess ``E = max_R |r|``: the strongest feature, of either sign, on the ring;
-* extent: the 8-connected component of ``{c >= f_ext A}`` that holds the centre's maximum
+* extent: the 8-connected component of ``{c >= max(f_ext A, 1)}`` that holds the centre's maximum
   reaches the window's border (at the image edge, the edge counts as border).
 
 **Test**. A peak is declared when ``A >= a_min``, ``A >= k sigma``, ``E < f_ring A`` and
@@ -40,6 +42,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import cv2
 import numpy as np
@@ -132,7 +135,7 @@ def peak_isolation(image: NDArray, xy: ArrayLike, *, window_px: int = 41, extent
     amplitude, noise, ring_excess : (N,) float64
         ``A``, ``sigma``, ``E`` in grey levels.
     extended : (N,) bool
-        The ``f_ext A`` component reaches the window border.
+        The component at ``max(f_ext A, 1 grey level)`` reaches the window border.
 
     Examples
     --------
@@ -166,13 +169,9 @@ def peak_isolation(image: NDArray, xy: ArrayLike, *, window_px: int = 41, extent
         h, w = win.shape
         if h < 3 or w < 3:
             continue
-        ring = np.zeros((h, w), bool)
-        ring[0, :] = ring[-1, :] = ring[:, 0] = ring[:, -1] = True
-        ry, rx = np.nonzero(ring)
-        M = np.column_stack([np.ones(len(rx)), rx, ry])
-        coef = np.linalg.lstsq(M, win[ring].astype(np.float64), rcond=None)[0]
-        gy, gx = np.mgrid[0:h, 0:w]
-        res = win - (coef[0] + coef[1] * gx + coef[2] * gy).astype(np.float32)
+        ring, pinv, gx, gy = _window_geometry(h, w)
+        coef = pinv @ win[ring].astype(np.float64)
+        res = win - (np.float32(coef[0]) + np.float32(coef[1]) * gx + np.float32(coef[2]) * gy)
         rr = res[ring]
         noise[i] = 1.4826 * float(np.median(np.abs(rr - np.median(rr))))
         excess[i] = float(np.abs(rr).max())
@@ -187,11 +186,27 @@ def peak_isolation(image: NDArray, xy: ArrayLike, *, window_px: int = 41, extent
         if A <= 0.0:
             continue
         sy, sx = a0 + k // cc.shape[1], b0 + k % cc.shape[1]
-        mask = (c >= extent_fraction * A).astype(np.uint8)
+        mask = (c >= max(extent_fraction * A, 1.0)).astype(np.uint8)
         _, lab, st, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
         bx, by, bw, bh = st[lab[sy, sx], :4]
         ext[i] = bool(bx == 0 or by == 0 or bx + bw == w or by + bh == h)
     return amp, noise, excess, ext
+
+
+@lru_cache(maxsize=16)
+def _window_geometry(h: int, w: int) -> tuple[NDArray[np.bool_], NDArray[np.float64], NDArray[np.float32],
+                                             NDArray[np.float32]]:
+    """Border-ring mask, least-squares plane operator ``(M^T M)^-1 M^T`` over the ring, and
+    the column / row grids of an ``h x w`` window (shared, read-only)."""
+    ring = np.zeros((h, w), bool)
+    ring[0, :] = ring[-1, :] = ring[:, 0] = ring[:, -1] = True
+    ry, rx = np.nonzero(ring)
+    M = np.column_stack([np.ones(len(rx)), rx, ry]).astype(np.float64)
+    pinv = np.linalg.pinv(M)
+    gy, gx = np.mgrid[0:h, 0:w].astype(np.float32)
+    for a in (ring, pinv, gx, gy):
+        a.flags.writeable = False
+    return ring, pinv, gx, gy
 
 
 class DeclarationGate:
