@@ -89,6 +89,9 @@ def _default_tbd() -> TBDConfig:
 class PipelineConfig:
     """All stages. ``track_enabled``/``avoid_enabled`` switch the later stages off.
 
+    ``declare`` (off by default; on for compressed real footage) is the image gate of
+    :mod:`saa.declare` on the declared peaks.
+
     ``video_conditioning`` (off by default; on for compressed real footage) replaces the
     enhancer by :class:`saa.artefacts.ConditionedEnhancer` with ``artefacts``: both
     contrast polarities balanced (``polarity = "auto"``), the codec block grid divided out,
@@ -165,7 +168,8 @@ class PipelineConfig:
         Measured on 8 visible Halmstad clips (``saa dataset --sensor V --limit 2``): this
         profile 73-77 % of labelled frames detected, the flight default (tile-local chain,
         tuned on lossless simulated frames) 0 %: codec smoothing leaves its measurement
-        model almost no noise to scale by.
+        model almost no noise to scale by. The declaration gate then took the same clips
+        from 81 % and 43 false-alarm events per minute to 92 % and 0.8 (``docs/evaluation.md``).
         """
         cfg = self.with_filter("bank").replace(video_conditioning=True)
         return cfg.with_stage("declare", enabled=True)

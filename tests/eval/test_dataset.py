@@ -192,3 +192,21 @@ def test_dataset_command_missing_folder(tmp_path: Path, capsys: pytest.CaptureFi
 
     assert main(["dataset", str(tmp_path / "nope"), "--out", str(tmp_path / "o")]) == 2
     assert "sequences.csv" in capsys.readouterr().err
+
+
+def test_dataset_config_profile_and_set_overrides() -> None:
+    import argparse
+
+    from saa.cli.dataset import build_config
+
+    def ns(**kw: object) -> argparse.Namespace:
+        base = dict(set=[], config=None, filter=None, condition="none")
+        base.update(kw)
+        return argparse.Namespace(**base)
+
+    cfg = build_config(ns())
+    assert cfg.tbd.filter == "bank" and cfg.video_conditioning and cfg.declare.enabled
+    off = build_config(ns(set=["declare.enabled=false", "declare.min_snr=3.0"]))
+    assert not off.declare.enabled and off.declare.min_snr == 3.0 and off.video_conditioning
+    chapter = build_config(ns(filter="hmm"))
+    assert chapter.tbd.filter == "hmm" and not chapter.declare.enabled

@@ -104,6 +104,26 @@ def _select(clips: list[Any], args: argparse.Namespace) -> list[Any]:
     return sel
 
 
+def build_config(args: argparse.Namespace) -> Any:
+    """The pipeline config of a run: ``--config`` and ``--set``, then the chain.
+
+    ``--filter`` picks a chain; otherwise, without ``--config`` or ``--condition``, the clips
+    (H.264) get :meth:`PipelineConfig.for_compressed_video`, and ``--set`` values win over
+    the profile (``--set declare.enabled=false`` gives the profile without its gate).
+    """
+    from ..config import _merge, load_config
+
+    overrides = _parse_sets(args.set)
+    cfg = load_config(args.config, overrides)
+    if args.filter:
+        cfg = cfg.with_filter(args.filter)
+    elif args.config is None and args.condition == "none":
+        cfg = cfg.for_compressed_video()
+        if overrides:
+            cfg = load_config(None, _merge(cfg.to_dict(), overrides))
+    return cfg
+
+
 def _work(job: tuple[Any, Any, Any, Any, int | None, str]) -> Any:
     import cv2
 
@@ -116,7 +136,6 @@ def _work(job: tuple[Any, Any, Any, Any, int | None, str]) -> Any:
 
 def cmd_dataset(args: argparse.Namespace) -> int:
     from ..artefacts import ArtefactConfig
-    from ..config import load_config
     from ..eval.dataset import BoxMatchConfig, markdown_table, summarise
     from ..io.atomic import write_csv, write_json
     from ..io.halmstad import read_sequences
@@ -134,16 +153,7 @@ def cmd_dataset(args: argparse.Namespace) -> int:
         raise InputError(f"--workers: must be >= 1, got {args.workers}")
     if args.max_frames is not None and args.max_frames < 1:
         raise InputError(f"--max-frames: must be >= 1, got {args.max_frames}")
-    overrides = _parse_sets(args.set)
-    cfg = load_config(args.config, overrides)
-    if args.filter:
-        cfg = cfg.with_filter(args.filter)
-    elif args.config is None and args.condition == "none":
-        cfg = cfg.for_compressed_video()  # the clips are H.264: the compressed-video profile
-        if overrides:  # --set wins over the profile (e.g. declare.enabled=false)
-            from ..config import _merge
-
-            cfg = load_config(None, _merge(cfg.to_dict(), overrides))
+    cfg = build_config(args)
     art = None
     if args.condition != "none":
         art = ArtefactConfig(grid=args.condition in ("grid", "both"),
