@@ -187,3 +187,39 @@ def test_matches_a_slow_reference_on_random_scenes() -> None:
         ra, rs, re, rext = _reference_isolation(img, x, y)
         assert A[k] == pytest.approx(ra, abs=1e-3) and s[k] == pytest.approx(rs, abs=1e-3)
         assert E[k] == pytest.approx(re, abs=1e-3) and ext[k] == rext
+
+
+def _mast_scene(gate: bool) -> tuple[int, int]:
+    """60 frames of a static mast (dark 3x3 head) and, from frame 20, a fainter moving target
+    through the compressed-video profile; returns (declarations on the mast, on the target)."""
+    from saa.camera import Camera
+    from saa.frame import Frame
+    from saa.pipeline import Pipeline
+
+    cfg = (PipelineConfig().for_compressed_video().with_stage("declare", enabled=gate)
+           .replace(track_enabled=False, avoid_enabled=False))
+    H, W = 120, 160
+    pipe = Pipeline(cfg, Camera.from_hfov(51.0, W, H))
+    rng = np.random.default_rng(0)
+    base = np.full((H, W), 160.0)
+    base[100:, :] = 60.0                      # ground
+    base[40:100, 120] = 110.0                 # mast
+    base[39:42, 119:122] = 60.0               # its head at (120, 40)
+    on_mast = on_target = 0
+    for k in range(60):
+        img = base.copy()
+        tx, ty = 30 + 0.5 * k, 50.0
+        if k >= 20:
+            img[int(ty) - 1:int(ty) + 2, int(tx) - 1:int(tx) + 2] -= 25.0
+        img = np.clip(img + rng.normal(0, 1.0, img.shape), 0, 255).astype(np.uint8)
+        for x, y in pipe.step(Frame(k, k / 30.0, img)).detections.xy:
+            on_mast += abs(x - 120) < 6 and abs(y - 40) < 6
+            on_target += k >= 20 and abs(x - tx) < 6 and abs(y - ty) < 6
+    return on_mast, on_target
+
+
+def test_pipeline_with_the_gate_declares_the_target_not_the_mast() -> None:
+    mast, target = _mast_scene(gate=False)
+    assert mast > 30 and target == 0          # the scene defeats the profile without the gate
+    mast, target = _mast_scene(gate=True)
+    assert mast == 0 and target >= 30         # of 40 frames with the target
