@@ -107,6 +107,15 @@ def test_video_input(tmp_path: Path) -> None:
     assert main(["detect", str(path), "--out", str(out2), "--quiet", "--video-conditioning"]) == 0
     run2 = json.loads((out2 / "run.json").read_text())
     assert run2["config"]["video_conditioning"] is True and run2["config"]["artefacts"]["polarity"] == "auto"
+    # the config file and the command line win over the profile
+    toml = tmp_path / "nogate.toml"
+    toml.write_text("[declare]\nenabled = false\n")
+    out4 = tmp_path / "out4"
+    assert main(["detect", str(path), "--out", str(out4), "--quiet", "--profile", "video",
+                 "--config", str(toml), "--threshold", "6.5"]) == 0
+    c4 = json.loads((out4 / "run.json").read_text())["config"]
+    assert c4["declare"]["enabled"] is False and c4["tbd"]["filter"] == "bank"
+    assert c4["detect"]["threshold"] == 6.5 and c4["video_conditioning"] is True
 
 
 def _err(capsys: pytest.CaptureFixture[str]) -> str:

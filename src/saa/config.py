@@ -187,8 +187,13 @@ class PipelineConfig:
         return Camera.from_hfov(LENSES["wide51"][0], width, height)
 
 
-def load_config(path: str | Path | None = None, overrides: dict[str, Any] | None = None) -> PipelineConfig:
+def load_config(path: str | Path | None = None, overrides: dict[str, Any] | None = None, *,
+                base: PipelineConfig | None = None) -> PipelineConfig:
     """Load a TOML config file (None: defaults) and apply ``overrides`` (a nested dict).
+
+    ``base`` (default: :class:`PipelineConfig`'s defaults) is what the file and the
+    overrides apply to, in that order: a profile such as :meth:`PipelineConfig.for_compressed_video`
+    as the base, so that the user's file and command line win over the profile.
 
     Raises
     ------
@@ -212,6 +217,8 @@ def load_config(path: str | Path | None = None, overrides: dict[str, Any] | None
             raise InputError(f"{p}: cannot read ({exc.strerror})") from None
     if overrides:
         data = _merge(data, overrides)
+    if base is not None:
+        data = _merge(base.to_dict(), data)
     try:
         return from_mapping(PipelineConfig, data, "")
     except ConfigError as exc:

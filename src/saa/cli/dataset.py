@@ -111,17 +111,13 @@ def build_config(args: argparse.Namespace) -> Any:
     (H.264) get :meth:`PipelineConfig.for_compressed_video`, and ``--set`` values win over
     the profile (``--set declare.enabled=false`` gives the profile without its gate).
     """
-    from ..config import _merge, load_config
+    from ..config import PipelineConfig, load_config
 
     overrides = _parse_sets(args.set)
+    if args.filter is None and args.config is None and args.condition == "none":
+        return load_config(None, overrides, base=PipelineConfig().for_compressed_video())
     cfg = load_config(args.config, overrides)
-    if args.filter:
-        cfg = cfg.with_filter(args.filter)
-    elif args.config is None and args.condition == "none":
-        cfg = cfg.for_compressed_video()
-        if overrides:
-            cfg = load_config(None, _merge(cfg.to_dict(), overrides))
-    return cfg
+    return cfg.with_filter(args.filter) if args.filter else cfg
 
 
 def _work(job: tuple[Any, Any, Any, Any, int | None, str]) -> Any:

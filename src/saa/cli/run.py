@@ -55,7 +55,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 def build_config(args: argparse.Namespace, **extra: Any):  # type: ignore[no-untyped-def]
     """The pipeline config from ``--config`` plus command-line overrides (validated)."""
-    from ..config import load_config
+    from ..config import PipelineConfig, load_config
     from ..validate import check_range
 
     o: dict[str, dict[str, Any]] = {}
@@ -77,10 +77,11 @@ def build_config(args: argparse.Namespace, **extra: Any):  # type: ignore[no-unt
         check_range("--max-frames", args.max_frames, 1, None, integer=True)
     for k, v in extra.items():
         o[k] = v  # type: ignore[assignment]
-    cfg = load_config(args.config, o)
     video_file = Path(str(args.source)).suffix.lower() in VIDEO_EXTS
-    if args.profile == "video" or (args.profile == "auto" and video_file and not args.filter and not args.config):
-        cfg = cfg.for_compressed_video()
+    profile = args.profile == "video" or (args.profile == "auto" and video_file and not args.filter
+                                          and not args.config)
+    # the config file and the command line apply on top of the profile (they win over it)
+    cfg = load_config(args.config, o, base=PipelineConfig().for_compressed_video() if profile else None)
     if args.video_conditioning:
         cfg = cfg.replace(video_conditioning=True)
     return cfg.with_filter(args.filter) if args.filter else cfg
