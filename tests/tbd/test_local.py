@@ -192,3 +192,29 @@ def test_declarations_closer_than_a_tile_merge():
     d = local_detections(out, 5.0, min_separation_px=8.0, refine="none")
     assert d.xy.tolist() == [[10.0, 10.0], [100.0, 50.0]]        # 30 px < one tile: merged
     assert d.score.tolist() == [9.0, 7.0]
+
+
+def _positive_scale_ref(Y, stride_px, clip_sigma):
+    """Obvious sigma clipping of the positive values in float64 (boolean masks, np.mean/std)."""
+    v = Y[::stride_px, ::stride_px].astype(np.float64).ravel()
+    sel = v[v > 0]
+    if sel.size < 2:
+        return 1.0, 1.0
+    m, s = sel.mean(), sel.std()
+    for _ in range(2):
+        keep = v[(v > max(m - clip_sigma * s, 1e-30)) & (v <= m + clip_sigma * s)]
+        if keep.size < 2:
+            break
+        m, s = keep.mean(), keep.std()
+    return m, max(s, 1e-6 * max(1.0, abs(m)))
+
+
+@pytest.mark.parametrize("stride", [1, 2, 3])
+def test_positive_scale_matches_reference(rng, stride):
+    Y = np.abs(rng.normal(1.0, 2.0, (97, 131))).astype(np.float32)
+    Y[rng.random(Y.shape) < 0.3] = 0.0                  # gated pixels
+    Y[rng.random(Y.shape) < 0.05] *= -1.0               # negative values are ignored too
+    Y[10, 10] = 400.0                                   # an outlier the clipping removes
+    got = positive_scale(Y, stride_px=stride, clip_sigma=3.0)
+    np.testing.assert_allclose(got, _positive_scale_ref(Y, stride, 3.0), rtol=1e-9)
+    assert positive_scale(np.zeros((8, 8), np.float32)) == (1.0, 1.0)

@@ -70,11 +70,20 @@ TOP_TILES = 8
 __all__ = ["LocalHMMFilter", "LocalTBDOutput", "local_detections", "positive_scale"]
 
 
-def positive_scale(Y: NDArray[np.float32], *, stride_px: int = 2, clip_sigma: float = 4.0
-                   ) -> tuple[float, float]:
+def positive_scale(Y: NDArray[np.float32], *, stride_px: int = 2, clip_sigma: float = 4.0,
+                   _buf: dict[str, NDArray[np.float32]] | None = None) -> tuple[float, float]:
     """Sigma-clipped mean and std of the positive values of ``Y[::s, ::s]``.
 
     Returns ``(1, 1)`` when fewer than two values are positive.
+
+    Notes
+    -----
+    First pass over ``{y > 0}``, then two passes over ``{max(m - c s, 1e-30) < y <= m + c s}``
+    (``c`` = ``clip_sigma``). Each pass zeroes the values outside its range
+    (``cv2.threshold``, to-zero and inverse to-zero) and takes the count ``n``, the
+    sum ``S`` and the sum of squares ``Q`` of the rest from one unmasked
+    ``cv2.meanStdDev`` (zeros add nothing): ``m = S / n``, ``s^2 = Q / n - m^2``.
+    The same statistics as a masked ``meanStdDev``, several times faster.
 
     Examples
     --------
@@ -83,18 +92,35 @@ def positive_scale(Y: NDArray[np.float32], *, stride_px: int = 2, clip_sigma: fl
     >>> round(m, 6), round(s, 6)
     (2.4, 0.8)
     """
-    sub = np.ascontiguousarray(Y[::stride_px, ::stride_px])
-    mask = (sub > 0).view(np.uint8)
-    if cv2.countNonZero(mask) < 2:
+    view = Y[::stride_px, ::stride_px]
+    buf = {} if _buf is None else _buf
+    if "sub" not in buf or buf["sub"].shape != view.shape:
+        buf["sub"] = aligned_empty(view.shape)
+        buf["kept"] = aligned_empty(view.shape)
+    sub, kept = buf["sub"], buf["kept"]
+    np.copyto(sub, view)
+    size = float(sub.size)
+
+    def stats(lo: float, hi: float | None) -> tuple[int, float, float]:
+        cv2.threshold(sub, lo, 0.0, cv2.THRESH_TOZERO, dst=kept)          # keep y > lo
+        if hi is not None:
+            cv2.threshold(kept, hi, 0.0, cv2.THRESH_TOZERO_INV, dst=kept)  # keep y <= hi
+        n = cv2.countNonZero(kept)
+        if n < 2:
+            return n, 0.0, 0.0
+        mean, sd = cv2.meanStdDev(kept)
+        a, d = float(mean[0, 0]), float(sd[0, 0])
+        m = a * size / n
+        return n, m, math.sqrt(max((d * d + a * a) * size / n - m * m, 0.0))
+
+    n, m, s = stats(0.0, None)
+    if n < 2:
         return 1.0, 1.0
-    mean, sd = cv2.meanStdDev(sub, mask=mask)
-    m, s = float(mean[0, 0]), float(sd[0, 0])
     for _ in range(2):
-        keep = cv2.inRange(sub, max(m - clip_sigma * s, 1e-30), m + clip_sigma * s)
-        if cv2.countNonZero(keep) < 2:
+        n2, m2, s2 = stats(max(m - clip_sigma * s, 1e-30), m + clip_sigma * s)
+        if n2 < 2:
             break
-        mean, sd = cv2.meanStdDev(sub, mask=keep)
-        m, s = float(mean[0, 0]), float(sd[0, 0])
+        m, s = m2, s2
     return m, max(s, 1e-6 * max(1.0, abs(m)))
 
 
@@ -227,6 +253,7 @@ class LocalHMMFilter(TBDFilter):
         self.grids = [_Grid(self.shape, n, 0, len(kernels)), _Grid(self.shape, n, n // 2, len(kernels))]
         self._birth = c.mixing / float(n * n)
         self._b = aligned_empty(self.shape)
+        self._scale_buf: dict[str, NDArray[np.float32]] = {}
         self.reset()
 
     @property
@@ -236,7 +263,8 @@ class LocalHMMFilter(TBDFilter):
 
     def _measure(self, Y: NDArray[np.float32]) -> NDArray[np.float32]:
         mc = self.cfg.measurement
-        m, s = positive_scale(Y, stride_px=max(1, mc.stride_px // 2), clip_sigma=mc.clip_sigma)
+        m, s = positive_scale(Y, stride_px=max(1, mc.stride_px // 2), clip_sigma=mc.clip_sigma,
+                              _buf=self._scale_buf)
         mu = float(mc.snr)
         b = self._b
         cv2.addWeighted(Y, mu / s, Y, 0.0, -mu * m / s - 0.5 * mu * mu, dst=b)
