@@ -170,8 +170,6 @@ class _Grid:
         self.pad = (offset, self.cshape[0] - H - offset, offset, self.cshape[1] - W - offset)
         self.u = [aligned_empty(self.cshape) for _ in range(nbranch)]
         self.spare = aligned_empty(self.cshape)
-        self.b = aligned_empty(self.cshape)
-        self.b[...] = 1.0
         self.fac = aligned_empty(self.cshape)     # per-tile factors expanded (scratch)
         self.gamma = np.zeros((nbranch, self.ty, self.tx), np.float64)
         self.log_norm = np.full((nbranch, self.ty, self.tx), np.nan)
@@ -182,6 +180,14 @@ class _Grid:
         t = np.ascontiguousarray(t, dtype=np.float32)
         return cv2.resize(t, (self.cshape[1], self.cshape[0]), dst=dst,
                           interpolation=cv2.INTER_NEAREST)
+
+    def scale_tiles(self, u: NDArray[np.float32], t: NDArray) -> None:
+        """``u *= t`` per tile, in place (``t`` (t_y, t_x) cast to float32; the same products
+        as ``u * expand(t)`` without the expanded image)."""
+        n = self.tile
+        f = np.ascontiguousarray(t, dtype=np.float32)
+        u4 = u.reshape(self.ty, n, self.tx, n)
+        np.multiply(u4, f[:, None, :, None], out=u4)
 
     def sums(self, u: NDArray[np.float32]) -> NDArray[np.float64]:
         """Per-tile sums: area average over whole tiles (``cv2.resize`` INTER_AREA) times area."""
@@ -310,18 +316,19 @@ class LocalHMMFilter(TBDFilter):
         H, W = self.shape
         for g in self.grids:
             o = g.off
-            g.b[o:o + H, o:o + W] = b
             for r in range(len(g.u)):
                 out = g.spare
                 cv2.sepFilter2D(g.u[r], cv2.CV_32F, self._kh[r], self._kv[r], dst=out,
                                 delta=self._birth, borderType=cv2.BORDER_CONSTANT)
-                cv2.multiply(out, g.b, dst=out)
+                # b = 1 on the padding: multiply the image part only, in place
+                img = out[o:o + H, o:o + W]
+                cv2.multiply(img, b, dst=img)
                 N = np.maximum(g.sums(out), 1e-300)
                 ln = np.log(N)
                 g.log_norm[r] = ln
                 g.gamma[r] = beta * g.gamma[r] + (1.0 - beta) * ln
                 g.ln_avg[r] = 0.5 * g.ln_avg[r] + 0.5 * ln
-                cv2.multiply(out, g.expand(1.0 / N, g.fac), dst=out)
+                g.scale_tiles(out, 1.0 / N)
                 g.spare, g.u[r] = g.u[r], out
         gmax = max(float(g.gamma.max()) for g in self.grids)
         stats, xys, brs, lns, pks, lnavg = [], [], [], [], [], []
@@ -344,8 +351,8 @@ class LocalHMMFilter(TBDFilter):
                 # its tile beliefs (best branch) weighted by exp(gamma^t - max)
                 r0 = int(br[0])
                 w = np.exp(np.minimum(g.gamma[r0] - gmax, 0.0))
-                cv2.multiply(g.u[r0], g.expand(w, g.fac), dst=g.fac)
-                post = g.crop(g.fac).copy()
+                g.expand(w, g.fac)
+                post = cv2.multiply(g.crop(g.u[r0]), g.crop(g.fac))
             stats.append(stat[top])
             xys.append(xy)
             pks.append(pk)
