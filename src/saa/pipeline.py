@@ -119,7 +119,8 @@ class Pipeline:
         self.assessor = Assessor(cfg.assess) if cfg.track_enabled else None
         self.avoider = Avoider(cfg.avoid, camera) if (cfg.track_enabled and cfg.avoid_enabled) else None
         self.tbd: TBDFilter | None = None
-        self._masked: NDArray[np.float32] | None = None
+        self._zeros: NDArray[np.float32] | None = None
+        self._ground: NDArray[np.uint8] | None = None
         self.total_ms: dict[str, float] = defaultdict(float)
         self.frames = 0
 
@@ -155,12 +156,7 @@ class Pipeline:
         m8 = mask.view(np.uint8)
         n_sky = cv2.countNonZero(m8)
         if n_sky < mask.size:
-            # zero the ground into a buffer the pipeline owns (no per-frame allocation)
-            if self._masked is None or self._masked.shape != Y.shape:
-                self._masked = np.empty(Y.shape, np.float32)
-            self._masked.fill(0.0)
-            cv2.copyTo(Y, m8, self._masked)
-            Y = self._masked
+            Y = self._zero_ground(Y, m8)
         t3 = t(); ms["enhance"] = (t3 - t2) * 1e3
 
         if self.tbd is None:
@@ -200,6 +196,18 @@ class Pipeline:
         sky = n_sky / mask.size
         return FrameResult(frame.index, frame.time_s, transform, float(out.statistic), detections,
                            candidates, tracks, alerts, command, ms, sky)
+
+    def _zero_ground(self, Y: NDArray[np.float32], m8: NDArray[np.uint8]) -> NDArray[np.float32]:
+        """``Y`` with the pixels outside the sky mask zeroed, in place: the enhancer returns a
+        new array every frame, owned here (no per-frame allocation; only the ground is written)."""
+        if self._zeros is None or self._zeros.shape != Y.shape:
+            self._zeros = np.zeros(Y.shape, np.float32)
+            self._ground = np.empty(Y.shape, np.uint8)
+        if not (Y.dtype == np.float32 and Y.flags.writeable and Y.flags.c_contiguous):
+            Y = np.array(Y, np.float32)
+        cv2.compare(m8, 0, cv2.CMP_EQ, dst=self._ground)    # 255 on the ground
+        cv2.copyTo(self._zeros, self._ground, Y)
+        return Y
 
     def run(self, frames: Iterable[Frame]) -> Iterator[FrameResult]:
         """Process frames in order, yielding one result per frame."""

@@ -306,6 +306,7 @@ class SkyMasker:
     def reset(self) -> None:
         self._g: NDArray[np.float32] | None = None
         self._mask: NDArray[np.bool_] | None = None
+        self._out: NDArray[np.bool_] | None = None
         self._n = 0
         self._t_sky: float | None = None
         self.boundary_px: NDArray[np.float32] | None = None
@@ -347,21 +348,29 @@ class SkyMasker:
         xs = np.arange(w, dtype=np.float32)
         lin = np.interp(xs, xc, bnd)
         nearest = bnd[np.clip(np.floor(xs / cell_w).astype(int), 0, gc - 1)]
-        self.boundary_px = np.minimum(lin, nearest).astype(np.float32)
-        self._mask = boundary_to_mask(self.boundary_px, (h, w), margin_px=c.margin_px)
+        new_b = np.minimum(lin, nearest).astype(np.float32)
+        if (self._mask is None or self._mask.shape != (h, w) or self.boundary_px is None
+                or not np.array_equal(new_b, self.boundary_px)):
+            # the boundary moves by whole cells: most frames reuse the last mask
+            self._mask = boundary_to_mask(new_b, (h, w), margin_px=c.margin_px)
+            self._out = None
+        self.boundary_px = new_b
         self._n += 1
         return self._mask_out()
 
     def _mask_out(self) -> NDArray[np.bool_]:
+        """A new copy of the mask with the border strip cleared (built once per mask)."""
         assert self._mask is not None
-        out = np.ones_like(self._mask) if self.cfg.detect_below_horizon else self._mask.copy()
-        b = self.cfg.border_px
-        if b:
-            out[:b] = False
-            out[-b:] = False
-            out[:, :b] = False
-            out[:, -b:] = False
-        return out
+        if self._out is None:
+            out = np.ones_like(self._mask) if self.cfg.detect_below_horizon else self._mask.copy()
+            b = self.cfg.border_px
+            if b:
+                out[:b] = False
+                out[-b:] = False
+                out[:, :b] = False
+                out[:, -b:] = False
+            self._out = out
+        return self._out.copy()
 
 
 def _median1d(b: NDArray[np.float32], k: int) -> NDArray[np.float32]:
