@@ -147,11 +147,12 @@ def test_bad_config_names_the_field(kw, match):
         C.ClutterConfig(**kw)
 
 
-def test_half_resolution_path_equals_generic_path(rng):
+@pytest.mark.parametrize("levels", [1, 2, 3])
+def test_half_resolution_path_equals_generic_path(rng, levels):
     """The fast path (masks at half resolution) gives the generic path's result."""
     img = _sky(rng, shape=(96, 128), target=(30, 40), cloud=(70, 10, 128, 60))
     B = bottom_hat(img)
-    cfg = C.ClutterConfig()
+    cfg = C.ClutterConfig(levels=levels)
     fast = C.clutter_measure(img, B, cfg)
     C_ = C
     mask = C_.edge_gate(img, levels=cfg.levels, grad_thr_grey_px=cfg.grad_thr_grey_px,
@@ -164,3 +165,4 @@ def test_half_resolution_path_equals_generic_path(rng):
     slow = C_.cfar_normalise(B, mask, window_px=cfg.cfar_window_px, guard_px=cfg.cfar_guard_px,
                              decimate=cfg.cfar_decimate, floor_fraction=cfg.floor_fraction)
     np.testing.assert_allclose(fast, slow, rtol=1e-4, atol=1e-5)
+    assert (fast == 0).sum() == (slow == 0).sum()                # the same pixels gated

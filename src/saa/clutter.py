@@ -232,8 +232,10 @@ def texture_energy(img: NDArray, *, window_px: int = 31, guard_px: int = 9) -> N
     return _texture_from_half(cv2.pyrDown(_as_f32(img)), window_px, guard_px)
 
 
-def _texture_from_half(q1: NDArray[np.float32], window_px: int, guard_px: int) -> NDArray[np.float32]:
-    q2 = cv2.pyrDown(q1)
+def _texture_from_half(q1: NDArray[np.float32], window_px: int, guard_px: int,
+                       q2: NDArray[np.float32] | None = None) -> NDArray[np.float32]:
+    if q2 is None:
+        q2 = cv2.pyrDown(q1)
     L = cv2.subtract(q1, cv2.pyrUp(q2, dstsize=(q1.shape[1], q1.shape[0])))
     cv2.multiply(L, L, dst=L)
     k = max(3, (window_px // 2) | 1)
@@ -418,10 +420,17 @@ def _measure_half(img: NDArray, Y: NDArray[np.float32], c: ClutterConfig,
     H, W = Y.shape
     h2, w2 = H // 2, W // 2
     q1 = cv2.pyrDown(_as_f32(img))
+    q2 = cv2.pyrDown(q1)                     # shared by the edge gate and the texture band
     m = np.ones((h2, w2), np.float32)
     if c.grad_thr_grey_px > 0:
-        G = edge_strength(q1, levels=c.levels - 1)
-        cv2.multiply(G, 0.5, dst=G)          # grey levels per full-res pixel
+        # = edge_strength(q1, levels - 1) / 2 (grey levels per full-res pixel); the scalings
+        # are powers of two, so the result is the same to the bit
+        if c.levels >= 2:
+            G = edge_strength(q2, levels=c.levels - 2)
+            cv2.multiply(G, 0.25, dst=G)
+        else:
+            G = edge_strength(q1, levels=0)
+            cv2.multiply(G, 0.5, dst=G)
         r = int(np.ceil(c.gate_radius_px / 2 ** c.levels))
         if r > 0:
             G = cv2.dilate(G, np.ones((2 * r + 1, 2 * r + 1), np.uint8),
@@ -429,7 +438,7 @@ def _measure_half(img: NDArray, Y: NDArray[np.float32], c: ClutterConfig,
         m = cv2.resize((G < c.grad_thr_grey_px).astype(np.float32), (w2, h2),
                        interpolation=cv2.INTER_NEAREST)
     if c.texture_k > 0:
-        T = _texture_from_half(q1, c.texture_window_px, 9)
+        T = _texture_from_half(q1, c.texture_window_px, 9, q2)
         vals = T[m > 0] if cv2.countNonZero(m) >= 16 else T.ravel()
         ref = float(np.percentile(vals[::8], 25))
         cv2.multiply(m, (T < c.texture_k * max(ref, 1e-6)).astype(np.float32), dst=m)
@@ -441,7 +450,7 @@ def _measure_half(img: NDArray, Y: NDArray[np.float32], c: ClutterConfig,
         m[:, -b:] = 0.0
     if buf is None:
         buf = {}
-    for name in ("y2", "inv", "mfull"):
+    for name in ("y2", "inv"):
         if name not in buf or buf[name].shape != Y.shape:
             buf[name] = np.empty(Y.shape, np.float32)
     Y2 = cv2.multiply(Y, Y, dst=buf["y2"])
@@ -465,8 +474,11 @@ def _measure_half(img: NDArray, Y: NDArray[np.float32], c: ClutterConfig,
     var = cv2.divide(num, den)
     cv2.max(var, floor * floor, dst=var)
     inv = cv2.resize(cv2.pow(var, -0.5), (W, H), dst=buf["inv"], interpolation=cv2.INTER_LINEAR)
-    mfull = cv2.resize(m, (W, H), dst=buf["mfull"], interpolation=cv2.INTER_NEAREST)
-    cv2.multiply(inv, mfull, dst=inv)
+    # inv *= m_full: m is constant on 2x2 blocks, so widen it only (h2, W) and broadcast it
+    # over each row pair (the same products as with the full-resolution mask, one pass less)
+    mh = cv2.resize(m, (W, h2), interpolation=cv2.INTER_NEAREST)
+    inv3 = inv.reshape(h2, 2, W)
+    np.multiply(inv3, mh[:, None, :], out=inv3)
     return cv2.multiply(Y, inv)
 
 
