@@ -218,3 +218,15 @@ def test_positive_scale_matches_reference(rng, stride):
     got = positive_scale(Y, stride_px=stride, clip_sigma=3.0)
     np.testing.assert_allclose(got, _positive_scale_ref(Y, stride, 3.0), rtol=1e-9)
     assert positive_scale(np.zeros((8, 8), np.float32)) == (1.0, 1.0)
+
+
+def test_tile_broadcasts_equal_the_expanded_factor_image(rng):
+    f = LocalHMMFilter(TBDConfig(filter="local", tile_px=8), (20, 28))
+    g = f.grids[1]                                       # offset tiling: a padded canvas
+    u = rng.random(g.cshape, dtype=np.float32)
+    t = rng.random((g.ty, g.tx))
+    ref = u * np.kron(t.astype(np.float32), np.ones((8, 8), np.float32))   # obvious expansion
+    np.testing.assert_array_equal(g.tile_product(u, t), ref)
+    np.testing.assert_array_equal(g.tile_product(u, t), u * g.expand(t))
+    g.scale_tiles(u, t)
+    np.testing.assert_array_equal(u, ref)

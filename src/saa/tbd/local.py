@@ -42,10 +42,15 @@ so every target lies at least a quarter tile inside a tile of one of them
 (on a tile corner its evidence would otherwise be split four ways).
 
 Implementation: each tiling lives on a canvas padded to whole ``tile_px``
-tiles (padding has ``b = 1``: no evidence either way); tile sums are
-``np.add.reduceat`` (float64 accumulation), per-tile factors are expanded with
-``cv2.resize`` (nearest neighbour, exact for whole tiles) and the per-tile
-peaks come from one reshaped ``argmax``; no Python loop over pixels or tiles.
+tiles (padding has ``b = 1``: no evidence either way, so only the image part of
+the prediction is multiplied by ``b``, in place); ``b`` is computed once per
+frame for both tilings. Tile sums are ``cv2.resize`` area averages times the
+tile area; per-tile factors (``1 / N_k^t``, the posterior weights) are applied
+by a broadcast multiply over the canvas viewed as ``(t_y, n, t_x, n)``; the
+peaks of the few strongest tiles come from ``cv2.minMaxLoc``. The positive
+scale takes one unmasked ``cv2.meanStdDev`` per clipping pass
+(:func:`positive_scale`). No Python loop over pixels; no full-size allocation
+per frame except the returned posterior.
 """
 
 from __future__ import annotations
@@ -170,7 +175,6 @@ class _Grid:
         self.pad = (offset, self.cshape[0] - H - offset, offset, self.cshape[1] - W - offset)
         self.u = [aligned_empty(self.cshape) for _ in range(nbranch)]
         self.spare = aligned_empty(self.cshape)
-        self.fac = aligned_empty(self.cshape)     # per-tile factors expanded (scratch)
         self.gamma = np.zeros((nbranch, self.ty, self.tx), np.float64)
         self.log_norm = np.full((nbranch, self.ty, self.tx), np.nan)
         self.ln_avg = np.zeros((nbranch, self.ty, self.tx), np.float64)
@@ -188,6 +192,15 @@ class _Grid:
         f = np.ascontiguousarray(t, dtype=np.float32)
         u4 = u.reshape(self.ty, n, self.tx, n)
         np.multiply(u4, f[:, None, :, None], out=u4)
+
+    def tile_product(self, u: NDArray[np.float32], t: NDArray) -> NDArray[np.float32]:
+        """A new canvas ``u * expand(t)`` (the same products, by a broadcast multiply)."""
+        n = self.tile
+        f = np.ascontiguousarray(t, dtype=np.float32)
+        out = np.empty(self.cshape, np.float32)
+        np.multiply(u.reshape(self.ty, n, self.tx, n), f[:, None, :, None],
+                    out=out.reshape(self.ty, n, self.tx, n))
+        return out
 
     def sums(self, u: NDArray[np.float32]) -> NDArray[np.float64]:
         """Per-tile sums: area average over whole tiles (``cv2.resize`` INTER_AREA) times area."""
@@ -274,8 +287,7 @@ class LocalHMMFilter(TBDFilter):
         mu = float(mc.snr)
         b = self._b
         cv2.addWeighted(Y, mu / s, Y, 0.0, -mu * m / s - 0.5 * mu * mu, dst=b)
-        cv2.min(b, min(mc.clip, mc.llr_max), dst=b)  # robust cap, as for the chapter filters
-        cv2.max(b, -mc.clip, dst=b)
+        np.clip(b, -mc.clip, min(mc.clip, mc.llr_max), out=b)  # robust cap, as for the chapter filters
         cv2.exp(b, dst=b)
         return b
 
@@ -351,8 +363,7 @@ class LocalHMMFilter(TBDFilter):
                 # its tile beliefs (best branch) weighted by exp(gamma^t - max)
                 r0 = int(br[0])
                 w = np.exp(np.minimum(g.gamma[r0] - gmax, 0.0))
-                g.expand(w, g.fac)
-                post = cv2.multiply(g.crop(g.u[r0]), g.crop(g.fac))
+                post = g.crop(g.tile_product(g.u[r0], w))
             stats.append(stat[top])
             xys.append(xy)
             pks.append(pk)
