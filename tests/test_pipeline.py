@@ -93,3 +93,20 @@ def test_timings_cover_every_stage(rng: np.random.Generator) -> None:
     t = p.timings()
     assert {"stabilise", "enhance", "tbd", "detect", "track", "assess", "avoid", "total"} <= set(t)
     assert t["total"]["ms_per_frame"] > 0
+
+
+def test_overlapped_sky_mask_gives_the_sequential_results(rng: np.random.Generator) -> None:
+    """The sky mask on a worker thread (default) changes nothing but the timing."""
+    cam = Camera.from_hfov(51.0, 128, 96)
+    frames = _frames(12, rng)
+    for f in frames:                                   # textured ground below row 70: a real mask
+        f.image[70:] = rng.integers(0, 120, (26, 128), dtype=np.uint8)
+    seq = Pipeline(PipelineConfig(), cam, overlap=False)
+    par = Pipeline(PipelineConfig(), cam)
+    assert par.overlap and not seq.overlap
+    for f in frames:
+        a, b = seq.step(f), par.step(f)
+        assert a.statistic == b.statistic and a.sky_fraction == b.sky_fraction < 0.8
+        np.testing.assert_array_equal(a.detections.xy, b.detections.xy)
+        np.testing.assert_array_equal(a.candidates.score, b.candidates.score)
+    assert {"skymask", "enhance"} <= set(par.timings())

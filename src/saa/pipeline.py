@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import time
 from collections import defaultdict
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any, Iterable, Iterator
 
@@ -95,6 +96,10 @@ class Pipeline:
     state : StateLog-like, optional
         The platform's attitude log (``state.csv``), for the inertial stabiliser's
         time alignment; without it the stabiliser uses each frame's attitude.
+    overlap : bool
+        Run the sky mask on a worker thread while the enhancer runs (default; both only
+        read the stabilised image, so the results are the same as sequentially). The
+        ``skymask`` timing is then the wait for the mask after the enhancer, not its cost.
 
     Examples
     --------
@@ -107,8 +112,11 @@ class Pipeline:
     0
     """
 
-    def __init__(self, cfg: PipelineConfig, camera: Camera, state: Any | None = None) -> None:
+    def __init__(self, cfg: PipelineConfig, camera: Camera, state: Any | None = None, *,
+                 overlap: bool = True) -> None:
         self.cfg = cfg
+        self.overlap = bool(overlap and cfg.skymask.enabled)
+        self._pool: ThreadPoolExecutor | None = None
         self.camera = camera
         self.stabiliser = Stabiliser(cfg.stabilise, camera, state=state)
         self.skymasker = SkyMasker(cfg.skymask)
@@ -149,15 +157,26 @@ class Pipeline:
         image, transform = self.stabiliser.step(frame)
         t1 = t(); ms["stabilise"] = (t1 - t0) * 1e3
 
-        mask = self.skymasker.step(image)
-        t2 = t(); ms["skymask"] = (t2 - t1) * 1e3
-
-        Y = self.enhancer.step(image)
+        if self.overlap:
+            # the sky mask and the enhancer both only read the stabilised image: the mask runs
+            # on a worker thread while the enhancer runs here (OpenCV and NumPy release the GIL)
+            if self._pool is None:
+                self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="saa-skymask")
+            job = self._pool.submit(self.skymasker.step, image)
+            ms["skymask"] = 0.0
+            Y = self.enhancer.step(image)
+            ta = t(); ms["enhance"] = (ta - t1) * 1e3
+            mask = job.result()
+            t2 = t(); ms["skymask"] = (t2 - ta) * 1e3       # the wait for the mask only
+        else:
+            mask = self.skymasker.step(image)
+            t2 = t(); ms["skymask"] = (t2 - t1) * 1e3
+            Y = self.enhancer.step(image)
         m8 = mask.view(np.uint8)
         n_sky = cv2.countNonZero(m8)
         if n_sky < mask.size:
             Y = self._zero_ground(Y, m8)
-        t3 = t(); ms["enhance"] = (t3 - t2) * 1e3
+        t3 = t(); ms["enhance"] = ms.get("enhance", 0.0) + (t3 - t2) * 1e3
 
         if self.tbd is None:
             self.tbd = make_filter(self.cfg.tbd, Y.shape)
