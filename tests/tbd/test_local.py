@@ -230,3 +230,18 @@ def test_tile_broadcasts_equal_the_expanded_factor_image(rng):
     np.testing.assert_array_equal(g.tile_product(u, t), u * g.expand(t))
     g.scale_tiles(u, t)
     np.testing.assert_array_equal(u, ref)
+
+
+def test_worker_thread_tiling_gives_the_sequential_results(rng):
+    cfg = TBDConfig(filter="local", tile_px=16)
+    seq = LocalHMMFilter(cfg, (48, 80), parallel=False)
+    par = LocalHMMFilter(cfg, (48, 80), parallel=True)
+    assert not LocalHMMFilter(cfg, (48, 80)).parallel and LocalHMMFilter(cfg, (256, 256)).parallel
+    for k in range(8):
+        Y = _noise(rng, (48, 80))
+        Y[20, 10 + k] += 5.0
+        a, b = seq.step(Y), par.step(Y)
+        np.testing.assert_array_equal(a.tile_statistic, b.tile_statistic)
+        np.testing.assert_array_equal(a.posterior, b.posterior)
+    for ga, gb in zip(seq.grids, par.grids):
+        np.testing.assert_array_equal(ga.u[0], gb.u[0])

@@ -56,6 +56,7 @@ per frame except the returned posterior.
 from __future__ import annotations
 
 import math
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import cv2
@@ -241,6 +242,9 @@ class LocalHMMFilter(TBDFilter):
         ``measurement.clip`` and ``measurement.clip_sigma`` are used.
     shape : (H, W)
         Image shape.
+    parallel : bool, optional
+        Advance the second tiling on a worker thread (the same results; default: for
+        images of 256 x 256 pixels or more).
 
     Examples
     --------
@@ -255,9 +259,13 @@ class LocalHMMFilter(TBDFilter):
     [(5.0, 8.0), (50.0, 20.0)]
     """
 
-    def __init__(self, cfg: TBDConfig | None = None, shape: tuple[int, int] = (768, 1024)) -> None:
+    def __init__(self, cfg: TBDConfig | None = None, shape: tuple[int, int] = (768, 1024), *,
+                 parallel: bool | None = None) -> None:
         self.cfg = cfg or TBDConfig(filter="local")
         self.shape = check_shape(shape)
+        # None: a worker thread for the second tiling on images of 256 x 256 pixels or more
+        self.parallel = (self.shape[0] * self.shape[1] >= 1 << 16) if parallel is None else bool(parallel)
+        self._pool: ThreadPoolExecutor | None = None
         c = self.cfg
         n = int(min(c.tile_px, max(self.shape)))
         if c.local_patch == "bank":
@@ -319,29 +327,44 @@ class LocalHMMFilter(TBDFilter):
                                  np.float32(1.0 / (g.tile * g.tile)), w)
                 u[...] = w
 
+    def _advance(self, g: _Grid, b: NDArray[np.float32]) -> None:
+        """Steps 1-3 of the module docstring for every branch of tiling ``g``."""
+        beta = self.cfg.beta
+        H, W = self.shape
+        o = g.off
+        for r in range(len(g.u)):
+            out = g.spare
+            cv2.sepFilter2D(g.u[r], cv2.CV_32F, self._kh[r], self._kv[r], dst=out,
+                            delta=self._birth, borderType=cv2.BORDER_CONSTANT)
+            # b = 1 on the padding: multiply the image part only, in place
+            img = out[o:o + H, o:o + W]
+            cv2.multiply(img, b, dst=img)
+            N = np.maximum(g.sums(out), 1e-300)
+            ln = np.log(N)
+            g.log_norm[r] = ln
+            g.gamma[r] = beta * g.gamma[r] + (1.0 - beta) * ln
+            g.ln_avg[r] = 0.5 * g.ln_avg[r] + 0.5 * ln
+            g.scale_tiles(out, 1.0 / N)
+            g.spare, g.u[r] = g.u[r], out
+
     def step(self, Y: NDArray) -> LocalTBDOutput:
         Y = check_frame(Y, self.shape)
         if not np.isfinite(cv2.sumElems(Y)[0]):
             raise ValueError("Y gives a non-finite likelihood (does it contain NaN or inf?)")
         b = self._measure(Y)
-        beta = self.cfg.beta
+        if self.parallel:
+            # the two tilings are independent given b: the second advances on a worker thread
+            # (OpenCV and NumPy release the GIL; each tiling writes only its own buffers)
+            if self._pool is None:
+                self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="saa-local")
+            jobs = [self._pool.submit(self._advance, g, b) for g in self.grids[1:]]
+            self._advance(self.grids[0], b)
+            for job in jobs:
+                job.result()
+        else:
+            for g in self.grids:
+                self._advance(g, b)
         H, W = self.shape
-        for g in self.grids:
-            o = g.off
-            for r in range(len(g.u)):
-                out = g.spare
-                cv2.sepFilter2D(g.u[r], cv2.CV_32F, self._kh[r], self._kv[r], dst=out,
-                                delta=self._birth, borderType=cv2.BORDER_CONSTANT)
-                # b = 1 on the padding: multiply the image part only, in place
-                img = out[o:o + H, o:o + W]
-                cv2.multiply(img, b, dst=img)
-                N = np.maximum(g.sums(out), 1e-300)
-                ln = np.log(N)
-                g.log_norm[r] = ln
-                g.gamma[r] = beta * g.gamma[r] + (1.0 - beta) * ln
-                g.ln_avg[r] = 0.5 * g.ln_avg[r] + 0.5 * ln
-                g.scale_tiles(out, 1.0 / N)
-                g.spare, g.u[r] = g.u[r], out
         gmax = max(float(g.gamma.max()) for g in self.grids)
         stats, xys, brs, lns, pks, lnavg = [], [], [], [], [], []
         post = None
