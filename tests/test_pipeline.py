@@ -95,18 +95,19 @@ def test_timings_cover_every_stage(rng: np.random.Generator) -> None:
     assert t["total"]["ms_per_frame"] > 0
 
 
-def test_overlapped_sky_mask_gives_the_sequential_results(rng: np.random.Generator) -> None:
-    """The sky mask on a worker thread (default) changes nothing but the timing."""
-    cam = Camera.from_hfov(51.0, 128, 96)
-    frames = _frames(12, rng)
-    for f in frames:                                   # textured ground below row 70: a real mask
-        f.image[70:] = rng.integers(0, 120, (26, 128), dtype=np.uint8)
-    seq = Pipeline(PipelineConfig(), cam, overlap=False)
+def test_worker_threads_give_the_sequential_results(rng: np.random.Generator) -> None:
+    """Worker threads (default: sky mask, second tiling) change nothing but the timing."""
+    cam = Camera.from_hfov(51.0, 320, 256)
+    frames = _frames(12, rng, shape=(256, 320), xy=(150.0, 60.0))
+    for f in frames:                                   # textured ground below row 200: a real mask
+        f.image[200:] = rng.integers(0, 120, (56, 320), dtype=np.uint8)
+    seq = Pipeline(PipelineConfig(), cam, threads=False)
     par = Pipeline(PipelineConfig(), cam)
     assert par.overlap and not seq.overlap
     for f in frames:
         a, b = seq.step(f), par.step(f)
-        assert a.statistic == b.statistic and a.sky_fraction == b.sky_fraction < 0.8
+        assert a.statistic == b.statistic and a.sky_fraction == b.sky_fraction < 0.85
         np.testing.assert_array_equal(a.detections.xy, b.detections.xy)
         np.testing.assert_array_equal(a.candidates.score, b.candidates.score)
     assert {"skymask", "enhance"} <= set(par.timings())
+    assert par.tbd.parallel and not seq.tbd.parallel    # type: ignore[union-attr]

@@ -96,10 +96,12 @@ class Pipeline:
     state : StateLog-like, optional
         The platform's attitude log (``state.csv``), for the inertial stabiliser's
         time alignment; without it the stabiliser uses each frame's attitude.
-    overlap : bool
-        Run the sky mask on a worker thread while the enhancer runs (default; both only
-        read the stabilised image, so the results are the same as sequentially). The
-        ``skymask`` timing is then the wait for the mask after the enhancer, not its cost.
+    threads : bool
+        Use worker threads (default): the sky mask runs on one while the enhancer runs
+        (both only read the stabilised image), and the tile-local filter advances its
+        second tiling on one (:class:`saa.tbd.local.LocalHMMFilter`). The results are the
+        same as sequentially; the ``skymask`` timing is then the wait for the mask after
+        the enhancer, not its cost. False: everything on the calling thread.
 
     Examples
     --------
@@ -113,9 +115,10 @@ class Pipeline:
     """
 
     def __init__(self, cfg: PipelineConfig, camera: Camera, state: Any | None = None, *,
-                 overlap: bool = True) -> None:
+                 threads: bool = True) -> None:
         self.cfg = cfg
-        self.overlap = bool(overlap and cfg.skymask.enabled)
+        self.threads = bool(threads)
+        self.overlap = self.threads and cfg.skymask.enabled
         self._pool: ThreadPoolExecutor | None = None
         self.camera = camera
         self.stabiliser = Stabiliser(cfg.stabilise, camera, state=state)
@@ -180,6 +183,8 @@ class Pipeline:
 
         if self.tbd is None:
             self.tbd = make_filter(self.cfg.tbd, Y.shape)
+            if not self.threads and hasattr(self.tbd, "parallel"):
+                self.tbd.parallel = False
         elif transform.rebase is not None:
             self.tbd.shift(transform.rebase)
         out = self.tbd.step(Y)

@@ -49,13 +49,14 @@ def run(quick: bool) -> list[BenchRow]:
     frames = synthetic_frames(n)
     cam = Camera.from_hfov(51.0, 1024, 768)
     rows = []
-    for label, cfg in (
-        ("pipeline, default (auto stabilise, clutter front end + local)", PipelineConfig()),
-        ("pipeline, stabilise=none", PipelineConfig().with_stage("stabilise", method="none")),
+    for label, cfg, threads in (
+        ("pipeline, default (auto stabilise, clutter front end + local)", PipelineConfig(), True),
+        ("pipeline, default, no worker threads", PipelineConfig(), False),
+        ("pipeline, stabilise=none", PipelineConfig().with_stage("stabilise", method="none"), True),
         ("pipeline, chapter chain (bottom-hat + bank)", PipelineConfig().with_stage("tbd", filter="bank")
-         .with_stage("enhance", clutter=ClutterConfig(enabled=False))),
+         .with_stage("enhance", clutter=ClutterConfig(enabled=False)), True),
     ):
-        p = Pipeline(cfg, cam)
+        p = Pipeline(cfg, cam, threads=threads)
         for f in frames[:5]:
             p.step(f)
         p.reset()
