@@ -159,6 +159,14 @@ class LocalTBDOutput(TBDOutput):
     tile_recent: NDArray[np.float64] = None  # type: ignore[assignment]
 
 
+def _affine_exp(Y: NDArray[np.float32], b: NDArray[np.float32], scale: float, offset: float,
+                lo: float, hi: float) -> None:
+    """``b = exp(clip(scale Y + offset, lo, hi))`` into ``b`` (the likelihood ratio)."""
+    cv2.addWeighted(Y, scale, Y, 0.0, offset, dst=b)
+    np.clip(b, lo, hi, out=b)
+    cv2.exp(b, dst=b)
+
+
 class _Grid:
     """One tiling: the belief of each branch on a padded canvas of whole tiles.
 
@@ -294,10 +302,23 @@ class LocalHMMFilter(TBDFilter):
                               _buf=self._scale_buf)
         mu = float(mc.snr)
         b = self._b
-        cv2.addWeighted(Y, mu / s, Y, 0.0, -mu * m / s - 0.5 * mu * mu, dst=b)
-        np.clip(b, -mc.clip, min(mc.clip, mc.llr_max), out=b)  # robust cap, as for the chapter filters
-        cv2.exp(b, dst=b)
+        # robust cap, as for the chapter filters
+        args = (mu / s, -mu * m / s - 0.5 * mu * mu, -mc.clip, min(mc.clip, mc.llr_max))
+        H, W = self.shape
+        if self.parallel and W % 16 == 0 and H >= 2:
+            # element-wise: the lower half of the rows on the worker thread (the same values)
+            h = H // 2
+            job = self._worker().submit(_affine_exp, Y[h:], b[h:], *args)
+            _affine_exp(Y[:h], b[:h], *args)
+            job.result()
+        else:
+            _affine_exp(Y, b, *args)
         return b
+
+    def _worker(self) -> ThreadPoolExecutor:
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="saa-local")
+        return self._pool
 
     # ------------------------------------------------------------------ interface
     def reset(self) -> None:
@@ -355,9 +376,7 @@ class LocalHMMFilter(TBDFilter):
         if self.parallel:
             # the two tilings are independent given b: the second advances on a worker thread
             # (OpenCV and NumPy release the GIL; each tiling writes only its own buffers)
-            if self._pool is None:
-                self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="saa-local")
-            jobs = [self._pool.submit(self._advance, g, b) for g in self.grids[1:]]
+            jobs = [self._worker().submit(self._advance, g, b) for g in self.grids[1:]]
             self._advance(self.grids[0], b)
             for job in jobs:
                 job.result()
