@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 import pytest
 
@@ -228,6 +230,8 @@ def test_tile_broadcasts_equal_the_expanded_factor_image(rng):
     ref = u * np.kron(t.astype(np.float32), np.ones((8, 8), np.float32))   # obvious expansion
     np.testing.assert_array_equal(g.tile_product(u, t), ref)
     np.testing.assert_array_equal(g.tile_product(u, t), u * g.expand(t))
+    with ThreadPoolExecutor(max_workers=1) as pool:                # lower tile rows on a thread
+        np.testing.assert_array_equal(g.tile_product(u, t, pool), ref)
     g.scale_tiles(u, t)
     np.testing.assert_array_equal(u, ref)
 

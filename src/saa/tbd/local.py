@@ -202,13 +202,20 @@ class _Grid:
         u4 = u.reshape(self.ty, n, self.tx, n)
         np.multiply(u4, f[:, None, :, None], out=u4)
 
-    def tile_product(self, u: NDArray[np.float32], t: NDArray) -> NDArray[np.float32]:
-        """A new canvas ``u * expand(t)`` (the same products, by a broadcast multiply)."""
+    def tile_product(self, u: NDArray[np.float32], t: NDArray,
+                     pool: ThreadPoolExecutor | None = None) -> NDArray[np.float32]:
+        """A new canvas ``u * expand(t)`` (the same products, by a broadcast multiply);
+        with ``pool``, the lower tile rows on its worker thread."""
         n = self.tile
-        f = np.ascontiguousarray(t, dtype=np.float32)
+        f = np.ascontiguousarray(t, dtype=np.float32)[:, None, :, None]
         out = np.empty(self.cshape, np.float32)
-        np.multiply(u.reshape(self.ty, n, self.tx, n), f[:, None, :, None],
-                    out=out.reshape(self.ty, n, self.tx, n))
+        u4 = u.reshape(self.ty, n, self.tx, n)
+        o4 = out.reshape(self.ty, n, self.tx, n)
+        h = self.ty // 2 if pool is not None else 0
+        job = pool.submit(np.multiply, u4[h:], f[h:], out=o4[h:]) if h else None
+        np.multiply(u4[:h] if h else u4, f[:h] if h else f, out=o4[:h] if h else o4)
+        if job is not None:
+            job.result()
         return out
 
     def sums(self, u: NDArray[np.float32]) -> NDArray[np.float64]:
@@ -405,7 +412,7 @@ class LocalHMMFilter(TBDFilter):
                 # its tile beliefs (best branch) weighted by exp(gamma^t - max)
                 r0 = int(br[0])
                 w = np.exp(np.minimum(g.gamma[r0] - gmax, 0.0))
-                post = g.crop(g.tile_product(g.u[r0], w))
+                post = g.crop(g.tile_product(g.u[r0], w, self._worker() if self.parallel else None))
             stats.append(stat[top])
             xys.append(xy)
             pks.append(pk)
@@ -414,7 +421,13 @@ class LocalHMMFilter(TBDFilter):
             lnavg.append(np.take_along_axis(g.ln_avg, best_r[None], 0)[0].ravel()[top])
         tot = cv2.sumElems(post)[0]
         if tot > 0:
-            cv2.multiply(post, 1.0 / tot, dst=post)
+            if self.parallel and H >= 2:       # element-wise: half the rows on the worker
+                h = H // 2
+                job = self._worker().submit(cv2.multiply, post[h:], 1.0 / tot, dst=post[h:])
+                cv2.multiply(post[:h], 1.0 / tot, dst=post[:h])
+                job.result()
+            else:
+                cv2.multiply(post, 1.0 / tot, dst=post)
         _, _, _, loc = cv2.minMaxLoc(post)
         tile_stat = np.concatenate(stats)
         i = int(np.argmax(tile_stat))
