@@ -166,3 +166,14 @@ def test_half_resolution_path_equals_generic_path(rng, levels):
                              decimate=cfg.cfar_decimate, floor_fraction=cfg.floor_fraction)
     np.testing.assert_allclose(fast, slow, rtol=1e-4, atol=1e-5)
     assert (fast == 0).sum() == (slow == 0).sum()                # the same pixels gated
+
+
+def test_row_bands_on_a_worker_thread_give_the_same_result(rng):
+    img = _sky(rng, shape=(256, 320), target=(100, 140), cloud=(180, 10, 320, 120))
+    B = bottom_hat(img)
+    cfg = C.ClutterConfig(enabled=True)
+    par = C.ClutterFilter(cfg)                           # default: parallel at this size
+    a = par.step(img, B)
+    assert par._pool is not None
+    np.testing.assert_array_equal(a, C.ClutterFilter(cfg, parallel=False).step(img, B))
+    np.testing.assert_array_equal(a, C.clutter_measure(img, B, cfg))

@@ -111,3 +111,4 @@ def test_worker_threads_give_the_sequential_results(rng: np.random.Generator) ->
         np.testing.assert_array_equal(a.candidates.score, b.candidates.score)
     assert {"skymask", "enhance"} <= set(par.timings())
     assert par.tbd.parallel and not seq.tbd.parallel    # type: ignore[union-attr]
+    assert par.enhancer._clutter._pool is not None and seq.enhancer._clutter._pool is None  # type: ignore

@@ -60,7 +60,9 @@ clutter as the dominant false-alarm source).
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from typing import Callable
 
 import cv2
 import numpy as np
@@ -353,7 +355,8 @@ def cfar_normalise(Y: NDArray, mask: NDArray | None = None, *, window_px: int = 
 
 def clutter_measure(img: NDArray, Y: NDArray, cfg: ClutterConfig | None = None, *,
                     se: str = "lines", size_px: int = 5,
-                    _buf: dict[str, NDArray[np.float32]] | None = None) -> NDArray[np.float32]:
+                    _buf: dict[str, NDArray[np.float32]] | None = None,
+                    _pool: ThreadPoolExecutor | None = None) -> NDArray[np.float32]:
     """The clutter-normalised output ``z`` of frame ``img`` with morphology output ``Y``.
 
     Parameters
@@ -391,7 +394,7 @@ def clutter_measure(img: NDArray, Y: NDArray, cfg: ClutterConfig | None = None, 
     q = max(2 ** c.levels, c.cfar_decimate)
     if (c.cfar_decimate in (2, 4) and c.cfar_window_px and c.border_px % 2 == 0 and c.levels >= 1
             and H % q == 0 and W % q == 0):
-        return _measure_half(img, Y, c, _buf)
+        return _measure_half(img, Y, c, _buf, _pool)
     mask = None
     if c.grad_thr_grey_px > 0:
         mask = edge_gate(img, levels=c.levels, grad_thr_grey_px=c.grad_thr_grey_px,
@@ -412,7 +415,8 @@ def clutter_measure(img: NDArray, Y: NDArray, cfg: ClutterConfig | None = None, 
 
 
 def _measure_half(img: NDArray, Y: NDArray[np.float32], c: ClutterConfig,
-                  buf: dict[str, NDArray[np.float32]] | None = None) -> NDArray[np.float32]:
+                  buf: dict[str, NDArray[np.float32]] | None = None,
+                  pool: ThreadPoolExecutor | None = None) -> NDArray[np.float32]:
     """:func:`clutter_measure` with the masks kept at half resolution (same result, fewer
     full-resolution passes): valid when the gates' grids nest exactly in the half-res grid
     (image sides divisible by ``2^levels`` and the CFAR factor, even border,
@@ -453,7 +457,8 @@ def _measure_half(img: NDArray, Y: NDArray[np.float32], c: ClutterConfig,
     for name in ("y2", "inv"):
         if name not in buf or buf[name].shape != Y.shape:
             buf[name] = np.empty(Y.shape, np.float32)
-    Y2 = cv2.multiply(Y, Y, dst=buf["y2"])
+    Y2 = buf["y2"]
+    _by_rows(pool, H, lambda a, e: cv2.multiply(Y[a:e], Y[a:e], dst=Y2[a:e]))
     y2s = cv2.resize(Y2, (w2, h2), interpolation=cv2.INTER_AREA)
     cv2.multiply(y2s, m, dst=y2s)            # = area(m_full Y^2): m_full is constant on 2x2 blocks
     ms = m
@@ -477,22 +482,52 @@ def _measure_half(img: NDArray, Y: NDArray[np.float32], c: ClutterConfig,
     # inv *= m_full: m is constant on 2x2 blocks, so widen it only (h2, W) and broadcast it
     # over each row pair (the same products as with the full-resolution mask, one pass less)
     mh = cv2.resize(m, (W, h2), interpolation=cv2.INTER_NEAREST)
-    inv3 = inv.reshape(h2, 2, W)
-    np.multiply(inv3, mh[:, None, :], out=inv3)
-    return cv2.multiply(Y, inv)
+    z = np.empty(Y.shape, np.float32)
+
+    def tail(a: int, e: int) -> None:        # rows a..e-1 (a, e even): z = Y inv m_full
+        i3 = inv[a:e].reshape(-1, 2, W)
+        np.multiply(i3, mh[a // 2:e // 2, None, :], out=i3)
+        cv2.multiply(Y[a:e], inv[a:e], dst=z[a:e])
+
+    _by_rows(pool, H, tail)
+    return z
+
+
+def _by_rows(pool: ThreadPoolExecutor | None, H: int, fn: Callable[[int, int], object]) -> None:
+    """``fn(0, H)``, or with ``pool`` ``fn`` on two even-aligned row bands, the lower one on
+    the pool's thread (for element-wise work: the same values either way)."""
+    h = (H // 4) * 2
+    if pool is None or h == 0:
+        fn(0, H)
+        return
+    job = pool.submit(fn, h, H)
+    fn(0, h)
+    job.result()
 
 
 class ClutterFilter:
-    """Stage object: ``step(img, Y) -> z`` via :func:`clutter_measure`, reusing scratch buffers."""
+    """Stage object: ``step(img, Y) -> z`` via :func:`clutter_measure`, reusing scratch buffers.
 
-    def __init__(self, cfg: ClutterConfig | None = None, *, se: str = "lines", size_px: int = 5) -> None:
+    ``parallel`` (default: for images of 256 x 256 pixels or more) runs half the rows of the
+    full-resolution element-wise passes on a worker thread (the same result).
+    """
+
+    def __init__(self, cfg: ClutterConfig | None = None, *, se: str = "lines", size_px: int = 5,
+                 parallel: bool | None = None) -> None:
         self.cfg = cfg or ClutterConfig()
         self.se, self.size_px = se, size_px
+        self.parallel = parallel
         self._buf: dict[str, NDArray[np.float32]] = {}
+        self._pool: ThreadPoolExecutor | None = None
 
     def step(self, img: NDArray, Y: NDArray) -> NDArray[np.float32]:
         """The clutter-normalised output (a new array) of one frame."""
-        return clutter_measure(img, Y, self.cfg, se=self.se, size_px=self.size_px, _buf=self._buf)
+        Y = np.asarray(Y)
+        par = (Y.size >= 1 << 16) if self.parallel is None else self.parallel
+        if par and self._pool is None:
+            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="saa-clutter")
+        return clutter_measure(img, Y, self.cfg, se=self.se, size_px=self.size_px, _buf=self._buf,
+                               _pool=self._pool if par else None)
 
     def reset(self) -> None:
         """Nothing to forget."""

@@ -98,10 +98,12 @@ class Pipeline:
         time alignment; without it the stabiliser uses each frame's attitude.
     threads : bool
         Use worker threads (default): the sky mask runs on one while the enhancer runs
-        (both only read the stabilised image), and the tile-local filter advances its
-        second tiling on one (:class:`saa.tbd.local.LocalHMMFilter`). The results are the
-        same as sequentially; the ``skymask`` timing is then the wait for the mask after
-        the enhancer, not its cost. False: everything on the calling thread.
+        (both only read the stabilised image); the clutter front end and the tile-local
+        filter split their element-wise passes over two threads, and the filter advances
+        its second tiling on one (:class:`saa.clutter.ClutterFilter`,
+        :class:`saa.tbd.local.LocalHMMFilter`). The results are the same as sequentially;
+        the ``skymask`` timing is then the wait for the mask after the enhancer, not its
+        cost. False: everything on the calling thread.
 
     Examples
     --------
@@ -129,6 +131,11 @@ class Pipeline:
         self.tracker = Tracker(cfg.track, camera) if cfg.track_enabled else None
         self.assessor = Assessor(cfg.assess) if cfg.track_enabled else None
         self.avoider = Avoider(cfg.avoid, camera) if (cfg.track_enabled and cfg.avoid_enabled) else None
+        if not self.threads:
+            # the clutter front end's row bands (saa.clutter.ClutterFilter.parallel)
+            base = getattr(self.enhancer, "base", self.enhancer)
+            if getattr(base, "_clutter", None) is not None:
+                base._clutter.parallel = False
         self.tbd: TBDFilter | None = None
         self._zeros: NDArray[np.float32] | None = None
         self._ground: NDArray[np.uint8] | None = None
