@@ -96,19 +96,28 @@ def test_timings_cover_every_stage(rng: np.random.Generator) -> None:
 
 
 def test_worker_threads_give_the_sequential_results(rng: np.random.Generator) -> None:
-    """Worker threads (default: sky mask, second tiling) change nothing but the timing."""
+    """Worker threads (sky mask, row bands, second tiling) change nothing but the timing;
+    ``threads="auto"`` settles on one of the two after 18 frames."""
     cam = Camera.from_hfov(51.0, 320, 256)
-    frames = _frames(12, rng, shape=(256, 320), xy=(150.0, 60.0))
+    frames = _frames(20, rng, shape=(256, 320), xy=(150.0, 60.0))
     for f in frames:                                   # textured ground below row 200: a real mask
         f.image[200:] = rng.integers(0, 120, (56, 320), dtype=np.uint8)
     seq = Pipeline(PipelineConfig(), cam, threads=False)
-    par = Pipeline(PipelineConfig(), cam)
-    assert par.overlap and not seq.overlap
+    par = Pipeline(PipelineConfig(), cam, threads=True)
+    auto = Pipeline(PipelineConfig(), cam)
+    assert par.threads_on and not seq.threads_on and not auto.threads_on
+    modes = []
     for f in frames:
-        a, b = seq.step(f), par.step(f)
-        assert a.statistic == b.statistic and a.sky_fraction == b.sky_fraction < 0.85
-        np.testing.assert_array_equal(a.detections.xy, b.detections.xy)
-        np.testing.assert_array_equal(a.candidates.score, b.candidates.score)
+        a, b, c = seq.step(f), par.step(f), auto.step(f)
+        modes.append(auto.threads_on)
+        for r in (b, c):
+            assert r.statistic == a.statistic and r.sky_fraction == a.sky_fraction < 0.85
+            np.testing.assert_array_equal(r.detections.xy, a.detections.xy)
+            np.testing.assert_array_equal(r.candidates.score, a.candidates.score)
+    assert modes[1:17:2] == [True] * 8 and modes[2:17:2] == [False] * 8   # the trial frames
+    assert auto._tune is None and len(set(modes[17:])) == 1               # then one mode stays
     assert {"skymask", "enhance"} <= set(par.timings())
     assert par.tbd.parallel and not seq.tbd.parallel    # type: ignore[union-attr]
     assert par.enhancer._clutter._pool is not None and seq.enhancer._clutter._pool is None  # type: ignore
+    with pytest.raises(ValueError, match="threads"):
+        Pipeline(PipelineConfig(), cam, threads="yes")  # type: ignore[arg-type]

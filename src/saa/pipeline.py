@@ -96,14 +96,16 @@ class Pipeline:
     state : StateLog-like, optional
         The platform's attitude log (``state.csv``), for the inertial stabiliser's
         time alignment; without it the stabiliser uses each frame's attitude.
-    threads : bool
-        Use worker threads (default): the sky mask runs on one while the enhancer runs
-        (both only read the stabilised image); the clutter front end and the tile-local
-        filter split their element-wise passes over two threads, and the filter advances
-        its second tiling on one (:class:`saa.clutter.ClutterFilter`,
-        :class:`saa.tbd.local.LocalHMMFilter`). The results are the same as sequentially;
-        the ``skymask`` timing is then the wait for the mask after the enhancer, not its
-        cost. False: everything on the calling thread.
+    threads : bool or "auto"
+        Worker threads: the sky mask runs on one while the enhancer runs (both only read
+        the stabilised image); the clutter front end and the tile-local filter split their
+        element-wise passes over two threads, and the filter advances its second tiling on
+        one (:class:`saa.clutter.ClutterFilter`, :class:`saa.tbd.local.LocalHMMFilter`).
+        The results are the same either way; only the time differs, and which is faster
+        depends on the machine and its load. ``"auto"`` (default): sequential for images
+        under 256 x 256 pixels; otherwise frames 2-17 alternate between the two and the
+        faster (median step time) is kept. With the threads the ``skymask`` timing is the
+        wait for the mask after the enhancer, not its cost.
 
     Examples
     --------
@@ -117,10 +119,15 @@ class Pipeline:
     """
 
     def __init__(self, cfg: PipelineConfig, camera: Camera, state: Any | None = None, *,
-                 threads: bool = True) -> None:
+                 threads: bool | str = "auto") -> None:
+        if threads not in (True, False, "auto"):
+            raise ValueError(f"threads: must be true, false or 'auto', got {threads!r}")
         self.cfg = cfg
-        self.threads = bool(threads)
-        self.overlap = self.threads and cfg.skymask.enabled
+        self.threads: bool | str = threads
+        self._threads_on = threads is True
+        self.overlap = self._threads_on and cfg.skymask.enabled
+        self._tune: dict[bool, list[float]] | None = {True: [], False: []} if threads == "auto" else None
+        self._tuned_frames = 0
         self._pool: ThreadPoolExecutor | None = None
         self.camera = camera
         self.stabiliser = Stabiliser(cfg.stabilise, camera, state=state)
@@ -131,12 +138,9 @@ class Pipeline:
         self.tracker = Tracker(cfg.track, camera) if cfg.track_enabled else None
         self.assessor = Assessor(cfg.assess) if cfg.track_enabled else None
         self.avoider = Avoider(cfg.avoid, camera) if (cfg.track_enabled and cfg.avoid_enabled) else None
-        if not self.threads:
-            # the clutter front end's row bands (saa.clutter.ClutterFilter.parallel)
-            base = getattr(self.enhancer, "base", self.enhancer)
-            if getattr(base, "_clutter", None) is not None:
-                base._clutter.parallel = False
         self.tbd: TBDFilter | None = None
+        if threads is not True:
+            self._use_threads(False)
         self._zeros: NDArray[np.float32] | None = None
         self._ground: NDArray[np.uint8] | None = None
         self.total_ms: dict[str, float] = defaultdict(float)
@@ -190,7 +194,7 @@ class Pipeline:
 
         if self.tbd is None:
             self.tbd = make_filter(self.cfg.tbd, Y.shape)
-            if not self.threads and hasattr(self.tbd, "parallel"):
+            if hasattr(self.tbd, "parallel") and self.threads is not True:
                 self.tbd.parallel = False
         elif transform.rebase is not None:
             self.tbd.shift(transform.rebase)
@@ -224,9 +228,47 @@ class Pipeline:
         for k, v in ms.items():
             self.total_ms[k] += v
         self.frames += 1
+        if self._tune is not None:
+            self._tune_threads(t() - t0)
         sky = n_sky / mask.size
         return FrameResult(frame.index, frame.time_s, transform, float(out.statistic), detections,
                            candidates, tracks, alerts, command, ms, sky)
+
+    def _use_threads(self, on: bool) -> None:
+        """Switch every worker thread on (each stage's own default) or off."""
+        self._threads_on = on
+        self.overlap = on and self.cfg.skymask.enabled
+        base = getattr(self.enhancer, "base", self.enhancer)        # ConditionedEnhancer wraps one
+        clutter = getattr(base, "_clutter", None)                   # saa.clutter.ClutterFilter
+        if clutter is not None:
+            clutter.parallel = None if on else False
+        if self.tbd is not None and hasattr(self.tbd, "parallel"):
+            h, w = self.camera.shape
+            self.tbd.parallel = on and h * w >= 1 << 16
+
+    def _tune_threads(self, step_s: float) -> None:
+        """``threads="auto"``: frames 2-17 alternate between threads on and off, then the
+        faster (median step time) stays."""
+        assert self._tune is not None
+        k = self._tuned_frames
+        self._tuned_frames += 1
+        h, w = self.camera.shape
+        if h * w < 1 << 16:
+            self._tune = None                                       # small images: sequential
+            return
+        if k >= 2:
+            self._tune[self._threads_on].append(step_s)
+        if k + 1 >= 18:
+            med = {m: float(np.median(v)) for m, v in self._tune.items()}
+            self._use_threads(med[True] < med[False])
+            self._tune = None
+        else:
+            self._use_threads((k + 1) % 2 == 0)
+
+    @property
+    def threads_on(self) -> bool:
+        """Whether the worker threads are in use now."""
+        return self._threads_on
 
     def _zero_ground(self, Y: NDArray[np.float32], m8: NDArray[np.uint8]) -> NDArray[np.float32]:
         """``Y`` with the pixels outside the sky mask zeroed, in place: the enhancer returns a

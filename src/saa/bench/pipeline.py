@@ -50,14 +50,15 @@ def run(quick: bool) -> list[BenchRow]:
     cam = Camera.from_hfov(51.0, 1024, 768)
     rows = []
     for label, cfg, threads in (
-        ("pipeline, default (auto stabilise, clutter front end + local)", PipelineConfig(), True),
+        ("pipeline, default (auto stabilise, clutter front end + local)", PipelineConfig(), "auto"),
+        ("pipeline, default, worker threads on", PipelineConfig(), True),
         ("pipeline, default, no worker threads", PipelineConfig(), False),
-        ("pipeline, stabilise=none", PipelineConfig().with_stage("stabilise", method="none"), True),
+        ("pipeline, stabilise=none", PipelineConfig().with_stage("stabilise", method="none"), "auto"),
         ("pipeline, chapter chain (bottom-hat + bank)", PipelineConfig().with_stage("tbd", filter="bank")
-         .with_stage("enhance", clutter=ClutterConfig(enabled=False)), True),
+         .with_stage("enhance", clutter=ClutterConfig(enabled=False)), "auto"),
     ):
         p = Pipeline(cfg, cam, threads=threads)
-        for f in frames[:5]:
+        for f in frames[:20]:          # warm-up; threads="auto" settles within 18 frames
             p.step(f)
         p.reset()
         t0 = time.perf_counter()
@@ -66,5 +67,6 @@ def run(quick: bool) -> list[BenchRow]:
         wall = (time.perf_counter() - t0) * 1e3 / len(frames)
         tim = p.timings()
         parts = ", ".join(f"{s} {tim[s]['ms_per_frame']:.2f}" for s in STAGES if s in tim)
-        rows.append(BenchRow("pipeline", label, wall, note=f"ms/stage: {parts}"))
+        mode = "threads on" if p.threads_on else "threads off"
+        rows.append(BenchRow("pipeline", label, wall, note=f"{mode}; ms/stage: {parts}"))
     return rows
