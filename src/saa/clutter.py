@@ -501,8 +501,10 @@ def _by_rows(pool: ThreadPoolExecutor | None, H: int, fn: Callable[[int, int], o
         fn(0, H)
         return
     job = pool.submit(fn, h, H)
-    fn(0, h)
-    job.result()
+    try:
+        fn(0, h)
+    finally:
+        job.result()
 
 
 class ClutterFilter:

@@ -178,9 +178,12 @@ class Pipeline:
                 self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="saa-skymask")
             job = self._pool.submit(self.skymasker.step, image)
             ms["skymask"] = 0.0
-            Y = self.enhancer.step(image)
-            ta = t(); ms["enhance"] = (ta - t1) * 1e3
-            mask = job.result()
+            try:
+                Y = self.enhancer.step(image)
+            finally:                                   # never leave the mask job running
+                ta = t()
+                mask = job.result()
+            ms["enhance"] = (ta - t1) * 1e3
             t2 = t(); ms["skymask"] = (t2 - ta) * 1e3       # the wait for the mask only
         else:
             mask = self.skymasker.step(image)

@@ -213,9 +213,11 @@ class _Grid:
         o4 = out.reshape(self.ty, n, self.tx, n)
         h = self.ty // 2 if pool is not None else 0
         job = pool.submit(np.multiply, u4[h:], f[h:], out=o4[h:]) if h else None
-        np.multiply(u4[:h] if h else u4, f[:h] if h else f, out=o4[:h] if h else o4)
-        if job is not None:
-            job.result()
+        try:
+            np.multiply(u4[:h] if h else u4, f[:h] if h else f, out=o4[:h] if h else o4)
+        finally:
+            if job is not None:
+                job.result()
         return out
 
     def sums(self, u: NDArray[np.float32]) -> NDArray[np.float64]:
@@ -316,8 +318,10 @@ class LocalHMMFilter(TBDFilter):
             # element-wise: the lower half of the rows on the worker thread (the same values)
             h = H // 2
             job = self._worker().submit(_affine_exp, Y[h:], b[h:], *args)
-            _affine_exp(Y[:h], b[:h], *args)
-            job.result()
+            try:
+                _affine_exp(Y[:h], b[:h], *args)
+            finally:
+                job.result()
         else:
             _affine_exp(Y, b, *args)
         return b
@@ -384,9 +388,11 @@ class LocalHMMFilter(TBDFilter):
             # the two tilings are independent given b: the second advances on a worker thread
             # (OpenCV and NumPy release the GIL; each tiling writes only its own buffers)
             jobs = [self._worker().submit(self._advance, g, b) for g in self.grids[1:]]
-            self._advance(self.grids[0], b)
-            for job in jobs:
-                job.result()
+            try:
+                self._advance(self.grids[0], b)
+            finally:
+                for job in jobs:
+                    job.result()
         else:
             for g in self.grids:
                 self._advance(g, b)
@@ -424,8 +430,10 @@ class LocalHMMFilter(TBDFilter):
             if self.parallel and H >= 2:       # element-wise: half the rows on the worker
                 h = H // 2
                 job = self._worker().submit(cv2.multiply, post[h:], 1.0 / tot, dst=post[h:])
-                cv2.multiply(post[:h], 1.0 / tot, dst=post[:h])
-                job.result()
+                try:
+                    cv2.multiply(post[:h], 1.0 / tot, dst=post[:h])
+                finally:
+                    job.result()
             else:
                 cv2.multiply(post, 1.0 / tot, dst=post)
         _, _, _, loc = cv2.minMaxLoc(post)
