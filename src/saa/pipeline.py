@@ -98,7 +98,7 @@ class Pipeline:
         time alignment; without it the stabiliser uses each frame's attitude.
     threads : bool or "auto"
         Worker threads: the sky mask runs on one while the enhancer runs (both only read
-        the stabilised image); the clutter front end and the tile-local filter split their
+        the stabilised image), the detection candidates while tracking runs; the clutter front end and the tile-local filter split their
         element-wise passes over two threads, and the filter advances its second tiling on
         one (:class:`saa.clutter.ClutterFilter`, :class:`saa.tbd.local.LocalHMMFilter`).
         The results are the same either way; only the time differs, and which is faster
@@ -174,9 +174,7 @@ class Pipeline:
         if self.overlap:
             # the sky mask and the enhancer both only read the stabilised image: the mask runs
             # on a worker thread while the enhancer runs here (OpenCV and NumPy release the GIL)
-            if self._pool is None:
-                self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="saa-skymask")
-            job = self._pool.submit(self.skymasker.step, image)
+            job = self._worker().submit(self.skymasker.step, image)
             ms["skymask"] = 0.0
             try:
                 Y = self.enhancer.step(image)
@@ -208,25 +206,35 @@ class Pipeline:
         if len(det_ref):
             det_ref = det_ref.with_photometry(*blob_photometry(image, det_ref.xy))
         detections = det_ref.with_xy(transform.to_raw(det_ref.xy)) if len(det_ref) else det_ref
-        if self.cfg.candidates_k:
-            cxy, cscore = self.detector.candidates(out, self.cfg.candidates_k)
-            candidates = Detections(transform.to_raw(cxy) if len(cscore) else cxy, cscore, out.statistic)
-        else:
-            candidates = Detections.empty(out.statistic)
+        k_cand = self.cfg.candidates_k
+        job = None
+        if k_cand and self._threads_on:
+            # the candidates (a search of the whole posterior) on the worker while tracking runs
+            job = self._worker().submit(self.detector.candidates, out, k_cand)
         t5 = t(); ms["detect"] = (t5 - t4) * 1e3
 
         tracks: list[Track] = []
         alerts: list[Alert] = []
         command = Command()
-        if self.tracker is not None:
-            tracks = self.tracker.step(frame.time_s, detections, frame.attitude)
-        t6 = t(); ms["track"] = (t6 - t5) * 1e3
-        if self.assessor is not None:
-            alerts = self.assessor.step(frame.time_s, tracks)
-        t7 = t(); ms["assess"] = (t7 - t6) * 1e3
-        if self.avoider is not None:
-            command = self.avoider.step(frame.time_s, tracks, alerts)
-        t8 = t(); ms["avoid"] = (t8 - t7) * 1e3
+        t8 = t5
+        try:
+            if self.tracker is not None:
+                tracks = self.tracker.step(frame.time_s, detections, frame.attitude)
+            t6 = t(); ms["track"] = (t6 - t5) * 1e3
+            if self.assessor is not None:
+                alerts = self.assessor.step(frame.time_s, tracks)
+            t7 = t(); ms["assess"] = (t7 - t6) * 1e3
+            if self.avoider is not None:
+                command = self.avoider.step(frame.time_s, tracks, alerts)
+            t8 = t(); ms["avoid"] = (t8 - t7) * 1e3
+        finally:
+            cand = job.result() if job is not None else None
+        if k_cand:
+            cxy, cscore = cand if cand is not None else self.detector.candidates(out, k_cand)
+            candidates = Detections(transform.to_raw(cxy) if len(cscore) else cxy, cscore, out.statistic)
+        else:
+            candidates = Detections.empty(out.statistic)
+        ms["detect"] += (t() - t8) * 1e3               # the candidates (or the wait for them)
 
         for k, v in ms.items():
             self.total_ms[k] += v
@@ -236,6 +244,11 @@ class Pipeline:
         sky = n_sky / mask.size
         return FrameResult(frame.index, frame.time_s, transform, float(out.statistic), detections,
                            candidates, tracks, alerts, command, ms, sky)
+
+    def _worker(self) -> ThreadPoolExecutor:
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="saa-pipeline")
+        return self._pool
 
     def _use_threads(self, on: bool) -> None:
         """Switch every worker thread on (each stage's own default) or off."""
