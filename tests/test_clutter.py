@@ -172,7 +172,7 @@ def test_row_bands_on_a_worker_thread_give_the_same_result(rng):
     img = _sky(rng, shape=(256, 320), target=(100, 140), cloud=(180, 10, 320, 120))
     B = bottom_hat(img)
     cfg = C.ClutterConfig(enabled=True)
-    par = C.ClutterFilter(cfg)                           # default: parallel at this size
+    par = C.ClutterFilter(cfg, parallel=True)
     a = par.step(img, B)
     assert par._pool is not None
     np.testing.assert_array_equal(a, C.ClutterFilter(cfg, parallel=False).step(img, B))

@@ -510,12 +510,12 @@ def _by_rows(pool: ThreadPoolExecutor | None, H: int, fn: Callable[[int, int], o
 class ClutterFilter:
     """Stage object: ``step(img, Y) -> z`` via :func:`clutter_measure`, reusing scratch buffers.
 
-    ``parallel`` (default: for images of 256 x 256 pixels or more) runs half the rows of the
-    full-resolution element-wise passes on a worker thread (the same result).
+    ``parallel = True`` runs half the rows of the full-resolution element-wise passes on a
+    worker thread (the same result; :class:`saa.pipeline.Pipeline` decides, default False).
     """
 
     def __init__(self, cfg: ClutterConfig | None = None, *, se: str = "lines", size_px: int = 5,
-                 parallel: bool | None = None) -> None:
+                 parallel: bool = False) -> None:
         self.cfg = cfg or ClutterConfig()
         self.se, self.size_px = se, size_px
         self.parallel = parallel
@@ -525,7 +525,7 @@ class ClutterFilter:
     def step(self, img: NDArray, Y: NDArray) -> NDArray[np.float32]:
         """The clutter-normalised output (a new array) of one frame."""
         Y = np.asarray(Y)
-        par = (Y.size >= 1 << 16) if self.parallel is None else self.parallel
+        par = bool(self.parallel)
         if par and self._pool is None:
             self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="saa-clutter")
         return clutter_measure(img, Y, self.cfg, se=self.se, size_px=self.size_px, _buf=self._buf,

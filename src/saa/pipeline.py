@@ -139,8 +139,7 @@ class Pipeline:
         self.assessor = Assessor(cfg.assess) if cfg.track_enabled else None
         self.avoider = Avoider(cfg.avoid, camera) if (cfg.track_enabled and cfg.avoid_enabled) else None
         self.tbd: TBDFilter | None = None
-        if threads is not True:
-            self._use_threads(False)
+        self._use_threads(self._threads_on)
         self._zeros: NDArray[np.float32] | None = None
         self._ground: NDArray[np.uint8] | None = None
         self.total_ms: dict[str, float] = defaultdict(float)
@@ -195,8 +194,7 @@ class Pipeline:
 
         if self.tbd is None:
             self.tbd = make_filter(self.cfg.tbd, Y.shape)
-            if hasattr(self.tbd, "parallel") and self.threads is not True:
-                self.tbd.parallel = False
+            self._use_threads(self._threads_on)
         elif transform.rebase is not None:
             self.tbd.shift(transform.rebase)
         out = self.tbd.step(Y)
@@ -251,13 +249,13 @@ class Pipeline:
         return self._pool
 
     def _use_threads(self, on: bool) -> None:
-        """Switch every worker thread on (each stage's own default) or off."""
+        """Switch every worker thread on or off (the filter's only from 256 x 256 pixels)."""
         self._threads_on = on
         self.overlap = on and self.cfg.skymask.enabled
         base = getattr(self.enhancer, "base", self.enhancer)        # ConditionedEnhancer wraps one
         clutter = getattr(base, "_clutter", None)                   # saa.clutter.ClutterFilter
         if clutter is not None:
-            clutter.parallel = None if on else False
+            clutter.parallel = on
         if self.tbd is not None and hasattr(self.tbd, "parallel"):
             h, w = self.camera.shape
             self.tbd.parallel = on and h * w >= 1 << 16

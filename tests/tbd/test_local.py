@@ -240,7 +240,7 @@ def test_worker_thread_tiling_gives_the_sequential_results(rng):
     cfg = TBDConfig(filter="local", tile_px=16)
     seq = LocalHMMFilter(cfg, (48, 80), parallel=False)
     par = LocalHMMFilter(cfg, (48, 80), parallel=True)
-    assert not LocalHMMFilter(cfg, (48, 80)).parallel and LocalHMMFilter(cfg, (256, 256)).parallel
+    assert not LocalHMMFilter(cfg, (256, 256)).parallel              # sequential unless asked
     for k in range(8):
         Y = _noise(rng, (48, 80))
         Y[20, 10 + k] += 5.0

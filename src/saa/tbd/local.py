@@ -259,9 +259,9 @@ class LocalHMMFilter(TBDFilter):
         ``measurement.clip`` and ``measurement.clip_sigma`` are used.
     shape : (H, W)
         Image shape.
-    parallel : bool, optional
-        Advance the second tiling on a worker thread (the same results; default: for
-        images of 256 x 256 pixels or more).
+    parallel : bool
+        Advance the second tiling, and split the element-wise passes, on a worker thread
+        (the same results; :class:`saa.pipeline.Pipeline` decides; default False).
 
     Examples
     --------
@@ -277,11 +277,10 @@ class LocalHMMFilter(TBDFilter):
     """
 
     def __init__(self, cfg: TBDConfig | None = None, shape: tuple[int, int] = (768, 1024), *,
-                 parallel: bool | None = None) -> None:
+                 parallel: bool = False) -> None:
         self.cfg = cfg or TBDConfig(filter="local")
         self.shape = check_shape(shape)
-        # None: a worker thread for the second tiling on images of 256 x 256 pixels or more
-        self.parallel = (self.shape[0] * self.shape[1] >= 1 << 16) if parallel is None else bool(parallel)
+        self.parallel = bool(parallel)
         self._pool: ThreadPoolExecutor | None = None
         c = self.cfg
         n = int(min(c.tile_px, max(self.shape)))
