@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import time
 from collections import defaultdict
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any, Iterable, Iterator
 
@@ -96,6 +97,16 @@ class Pipeline:
     state : StateLog-like, optional
         The platform's attitude log (``state.csv``), for the inertial stabiliser's
         time alignment; without it the stabiliser uses each frame's attitude.
+    threads : bool or "auto"
+        Worker threads: the sky mask runs on one while the enhancer runs (both only read
+        the stabilised image), the detection candidates while tracking runs; the clutter front end and the tile-local filter split their
+        element-wise passes over two threads, and the filter advances its second tiling on
+        one (:class:`saa.clutter.ClutterFilter`, :class:`saa.tbd.local.LocalHMMFilter`).
+        The results are the same either way; only the time differs, and which is faster
+        depends on the machine and its load. ``"auto"`` (default): sequential for images
+        under 256 x 256 pixels; otherwise frames 2-17 alternate between the two and the
+        faster (median step time) is kept. With the threads the ``skymask`` timing is the
+        wait for the mask after the enhancer, not its cost.
 
     Examples
     --------
@@ -108,8 +119,17 @@ class Pipeline:
     0
     """
 
-    def __init__(self, cfg: PipelineConfig, camera: Camera, state: Any | None = None) -> None:
+    def __init__(self, cfg: PipelineConfig, camera: Camera, state: Any | None = None, *,
+                 threads: bool | str = "auto") -> None:
+        if threads not in (True, False, "auto"):
+            raise ValueError(f"threads: must be true, false or 'auto', got {threads!r}")
         self.cfg = cfg
+        self.threads: bool | str = threads
+        self._threads_on = threads is True
+        self.overlap = self._threads_on and cfg.skymask.enabled
+        self._tune: dict[bool, list[float]] | None = {True: [], False: []} if threads == "auto" else None
+        self._tuned_frames = 0
+        self._pool: ThreadPoolExecutor | None = None
         self.camera = camera
         self.stabiliser = Stabiliser(cfg.stabilise, camera, state=state)
         self.skymasker = SkyMasker(cfg.skymask)
@@ -121,7 +141,9 @@ class Pipeline:
         self.assessor = Assessor(cfg.assess) if cfg.track_enabled else None
         self.avoider = Avoider(cfg.avoid, camera) if (cfg.track_enabled and cfg.avoid_enabled) else None
         self.tbd: TBDFilter | None = None
-        self._masked: NDArray[np.float32] | None = None
+        self._use_threads(self._threads_on)
+        self._zeros: NDArray[np.float32] | None = None
+        self._ground: NDArray[np.uint8] | None = None
         self.total_ms: dict[str, float] = defaultdict(float)
         self.frames = 0
 
@@ -150,20 +172,27 @@ class Pipeline:
         image, transform = self.stabiliser.step(frame)
         t1 = t(); ms["stabilise"] = (t1 - t0) * 1e3
 
-        mask = self.skymasker.step(image)
-        t2 = t(); ms["skymask"] = (t2 - t1) * 1e3
-
-        Y = self.enhancer.step(image)
+        if self.overlap:
+            # the sky mask and the enhancer both only read the stabilised image: the mask runs
+            # on a worker thread while the enhancer runs here (OpenCV and NumPy release the GIL)
+            job = self._worker().submit(self.skymasker.step, image)
+            ms["skymask"] = 0.0
+            try:
+                Y = self.enhancer.step(image)
+            finally:                                   # never leave the mask job running
+                ta = t()
+                mask = job.result()
+            ms["enhance"] = (ta - t1) * 1e3
+            t2 = t(); ms["skymask"] = (t2 - ta) * 1e3       # the wait for the mask only
+        else:
+            mask = self.skymasker.step(image)
+            t2 = t(); ms["skymask"] = (t2 - t1) * 1e3
+            Y = self.enhancer.step(image)
         m8 = mask.view(np.uint8)
         n_sky = cv2.countNonZero(m8)
         if n_sky < mask.size:
-            # zero the ground into a buffer the pipeline owns (no per-frame allocation)
-            if self._masked is None or self._masked.shape != Y.shape:
-                self._masked = np.empty(Y.shape, np.float32)
-            self._masked.fill(0.0)
-            cv2.copyTo(Y, m8, self._masked)
-            Y = self._masked
-        t3 = t(); ms["enhance"] = (t3 - t2) * 1e3
+            Y = self._zero_ground(Y, m8)
+        t3 = t(); ms["enhance"] = ms.get("enhance", 0.0) + (t3 - t2) * 1e3
 
         if self.gate is not None:
             if transform.rebase is not None:
@@ -177,6 +206,7 @@ class Pipeline:
                 self.gate.suppress(Y)
         if self.tbd is None:
             self.tbd = make_filter(self.cfg.tbd, Y.shape)
+            self._use_threads(self._threads_on)
         elif transform.rebase is not None:
             self.tbd.shift(transform.rebase)
         out = self.tbd.step(Y)
@@ -188,32 +218,97 @@ class Pipeline:
         if len(det_ref):
             det_ref = det_ref.with_photometry(*blob_photometry(image, det_ref.xy))
         detections = det_ref.with_xy(transform.to_raw(det_ref.xy)) if len(det_ref) else det_ref
-        if self.cfg.candidates_k:
-            cxy, cscore = self.detector.candidates(out, self.cfg.candidates_k)
-            candidates = Detections(transform.to_raw(cxy) if len(cscore) else cxy, cscore, out.statistic)
-        else:
-            candidates = Detections.empty(out.statistic)
+        k_cand = self.cfg.candidates_k
+        job = None
+        if k_cand and self._threads_on:
+            # the candidates (a search of the whole posterior) on the worker while tracking runs
+            job = self._worker().submit(self.detector.candidates, out, k_cand)
         t5 = t(); ms["detect"] = (t5 - t4) * 1e3
 
         tracks: list[Track] = []
         alerts: list[Alert] = []
         command = Command()
-        if self.tracker is not None:
-            tracks = self.tracker.step(frame.time_s, detections, frame.attitude)
-        t6 = t(); ms["track"] = (t6 - t5) * 1e3
-        if self.assessor is not None:
-            alerts = self.assessor.step(frame.time_s, tracks)
-        t7 = t(); ms["assess"] = (t7 - t6) * 1e3
-        if self.avoider is not None:
-            command = self.avoider.step(frame.time_s, tracks, alerts)
-        t8 = t(); ms["avoid"] = (t8 - t7) * 1e3
+        t8 = t5
+        try:
+            if self.tracker is not None:
+                tracks = self.tracker.step(frame.time_s, detections, frame.attitude)
+            t6 = t(); ms["track"] = (t6 - t5) * 1e3
+            if self.assessor is not None:
+                alerts = self.assessor.step(frame.time_s, tracks)
+            t7 = t(); ms["assess"] = (t7 - t6) * 1e3
+            if self.avoider is not None:
+                command = self.avoider.step(frame.time_s, tracks, alerts)
+            t8 = t(); ms["avoid"] = (t8 - t7) * 1e3
+        finally:
+            cand = job.result() if job is not None else None
+        if k_cand:
+            cxy, cscore = cand if cand is not None else self.detector.candidates(out, k_cand)
+            candidates = Detections(transform.to_raw(cxy) if len(cscore) else cxy, cscore, out.statistic)
+        else:
+            candidates = Detections.empty(out.statistic)
+        ms["detect"] += (t() - t8) * 1e3               # the candidates (or the wait for them)
 
         for k, v in ms.items():
             self.total_ms[k] += v
         self.frames += 1
+        if self._tune is not None:
+            self._tune_threads(t() - t0)
         sky = n_sky / mask.size
         return FrameResult(frame.index, frame.time_s, transform, float(out.statistic), detections,
                            candidates, tracks, alerts, command, ms, sky)
+
+    def _worker(self) -> ThreadPoolExecutor:
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="saa-pipeline")
+        return self._pool
+
+    def _use_threads(self, on: bool) -> None:
+        """Switch every worker thread on or off (the filter's only from 256 x 256 pixels)."""
+        self._threads_on = on
+        self.overlap = on and self.cfg.skymask.enabled
+        base = getattr(self.enhancer, "base", self.enhancer)        # ConditionedEnhancer wraps one
+        clutter = getattr(base, "_clutter", None)                   # saa.clutter.ClutterFilter
+        if clutter is not None:
+            clutter.parallel = on
+        if self.tbd is not None and hasattr(self.tbd, "parallel"):
+            h, w = self.camera.shape
+            self.tbd.parallel = on and h * w >= 1 << 16
+
+    def _tune_threads(self, step_s: float) -> None:
+        """``threads="auto"``: frames 2-17 alternate between threads on and off, then the
+        faster (median step time) stays."""
+        assert self._tune is not None
+        k = self._tuned_frames
+        self._tuned_frames += 1
+        h, w = self.camera.shape
+        if h * w < 1 << 16:
+            self._tune = None                                       # small images: sequential
+            return
+        if k >= 2:
+            self._tune[self._threads_on].append(step_s)
+        if k + 1 >= 18:
+            med = {m: float(np.median(v)) for m, v in self._tune.items()}
+            self._use_threads(med[True] < med[False])
+            self._tune = None
+        else:
+            self._use_threads((k + 1) % 2 == 0)
+
+    @property
+    def threads_on(self) -> bool:
+        """Whether the worker threads are in use now."""
+        return self._threads_on
+
+    def _zero_ground(self, Y: NDArray[np.float32], m8: NDArray[np.uint8]) -> NDArray[np.float32]:
+        """``Y`` with the pixels outside the sky mask zeroed, in place: the enhancer returns a
+        new array every frame, owned here (no per-frame allocation; only the ground is written)."""
+        if self._zeros is None or self._zeros.shape != Y.shape:
+            self._zeros = np.zeros(Y.shape, np.float32)
+            self._ground = np.empty(Y.shape, np.uint8)
+        if not (Y.dtype == np.float32 and Y.flags.writeable and Y.flags.c_contiguous):
+            Y = np.array(Y, np.float32)
+        cv2.compare(m8, 0, cv2.CMP_EQ, dst=self._ground)    # 255 on the ground
+        cv2.copyTo(self._zeros, self._ground, Y)
+        return Y
 
     def run(self, frames: Iterable[Frame]) -> Iterator[FrameResult]:
         """Process frames in order, yielding one result per frame."""

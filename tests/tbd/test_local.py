@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 import pytest
 
@@ -192,3 +194,58 @@ def test_declarations_closer_than_a_tile_merge():
     d = local_detections(out, 5.0, min_separation_px=8.0, refine="none")
     assert d.xy.tolist() == [[10.0, 10.0], [100.0, 50.0]]        # 30 px < one tile: merged
     assert d.score.tolist() == [9.0, 7.0]
+
+
+def _positive_scale_ref(Y, stride_px, clip_sigma):
+    """Obvious sigma clipping of the positive values in float64 (boolean masks, np.mean/std)."""
+    v = Y[::stride_px, ::stride_px].astype(np.float64).ravel()
+    sel = v[v > 0]
+    if sel.size < 2:
+        return 1.0, 1.0
+    m, s = sel.mean(), sel.std()
+    for _ in range(2):
+        keep = v[(v > max(m - clip_sigma * s, 1e-30)) & (v <= m + clip_sigma * s)]
+        if keep.size < 2:
+            break
+        m, s = keep.mean(), keep.std()
+    return m, max(s, 1e-6 * max(1.0, abs(m)))
+
+
+@pytest.mark.parametrize("stride", [1, 2, 3])
+def test_positive_scale_matches_reference(rng, stride):
+    Y = np.abs(rng.normal(1.0, 2.0, (97, 131))).astype(np.float32)
+    Y[rng.random(Y.shape) < 0.3] = 0.0                  # gated pixels
+    Y[rng.random(Y.shape) < 0.05] *= -1.0               # negative values are ignored too
+    Y[10, 10] = 400.0                                   # an outlier the clipping removes
+    got = positive_scale(Y, stride_px=stride, clip_sigma=3.0)
+    np.testing.assert_allclose(got, _positive_scale_ref(Y, stride, 3.0), rtol=1e-9)
+    assert positive_scale(np.zeros((8, 8), np.float32)) == (1.0, 1.0)
+
+
+def test_tile_broadcasts_equal_the_expanded_factor_image(rng):
+    f = LocalHMMFilter(TBDConfig(filter="local", tile_px=8), (20, 28))
+    g = f.grids[1]                                       # offset tiling: a padded canvas
+    u = rng.random(g.cshape, dtype=np.float32)
+    t = rng.random((g.ty, g.tx))
+    ref = u * np.kron(t.astype(np.float32), np.ones((8, 8), np.float32))   # obvious expansion
+    np.testing.assert_array_equal(g.tile_product(u, t), ref)
+    np.testing.assert_array_equal(g.tile_product(u, t), u * g.expand(t))
+    with ThreadPoolExecutor(max_workers=1) as pool:                # lower tile rows on a thread
+        np.testing.assert_array_equal(g.tile_product(u, t, pool), ref)
+    g.scale_tiles(u, t)
+    np.testing.assert_array_equal(u, ref)
+
+
+def test_worker_thread_tiling_gives_the_sequential_results(rng):
+    cfg = TBDConfig(filter="local", tile_px=16)
+    seq = LocalHMMFilter(cfg, (48, 80), parallel=False)
+    par = LocalHMMFilter(cfg, (48, 80), parallel=True)
+    assert not LocalHMMFilter(cfg, (256, 256)).parallel              # sequential unless asked
+    for k in range(8):
+        Y = _noise(rng, (48, 80))
+        Y[20, 10 + k] += 5.0
+        a, b = seq.step(Y), par.step(Y)
+        np.testing.assert_array_equal(a.tile_statistic, b.tile_statistic)
+        np.testing.assert_array_equal(a.posterior, b.posterior)
+    for ga, gb in zip(seq.grids, par.grids):
+        np.testing.assert_array_equal(ga.u[0], gb.u[0])

@@ -42,15 +42,21 @@ so every target lies at least a quarter tile inside a tile of one of them
 (on a tile corner its evidence would otherwise be split four ways).
 
 Implementation: each tiling lives on a canvas padded to whole ``tile_px``
-tiles (padding has ``b = 1``: no evidence either way); tile sums are
-``np.add.reduceat`` (float64 accumulation), per-tile factors are expanded with
-``cv2.resize`` (nearest neighbour, exact for whole tiles) and the per-tile
-peaks come from one reshaped ``argmax``; no Python loop over pixels or tiles.
+tiles (padding has ``b = 1``: no evidence either way, so only the image part of
+the prediction is multiplied by ``b``, in place); ``b`` is computed once per
+frame for both tilings. Tile sums are ``cv2.resize`` area averages times the
+tile area; per-tile factors (``1 / N_k^t``, the posterior weights) are applied
+by a broadcast multiply over the canvas viewed as ``(t_y, n, t_x, n)``; the
+peaks of the few strongest tiles come from ``cv2.minMaxLoc``. The positive
+scale takes one unmasked ``cv2.meanStdDev`` per clipping pass
+(:func:`positive_scale`). No Python loop over pixels; no full-size allocation
+per frame except the returned posterior.
 """
 
 from __future__ import annotations
 
 import math
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import cv2
@@ -70,11 +76,20 @@ TOP_TILES = 8
 __all__ = ["LocalHMMFilter", "LocalTBDOutput", "local_detections", "positive_scale"]
 
 
-def positive_scale(Y: NDArray[np.float32], *, stride_px: int = 2, clip_sigma: float = 4.0
-                   ) -> tuple[float, float]:
+def positive_scale(Y: NDArray[np.float32], *, stride_px: int = 2, clip_sigma: float = 4.0,
+                   _buf: dict[str, NDArray[np.float32]] | None = None) -> tuple[float, float]:
     """Sigma-clipped mean and std of the positive values of ``Y[::s, ::s]``.
 
     Returns ``(1, 1)`` when fewer than two values are positive.
+
+    Notes
+    -----
+    First pass over ``{y > 0}``, then two passes over ``{max(m - c s, 1e-30) < y <= m + c s}``
+    (``c`` = ``clip_sigma``). Each pass zeroes the values outside its range
+    (``cv2.threshold``, to-zero and inverse to-zero) and takes the count ``n``, the
+    sum ``S`` and the sum of squares ``Q`` of the rest from one unmasked
+    ``cv2.meanStdDev`` (zeros add nothing): ``m = S / n``, ``s^2 = Q / n - m^2``.
+    The same statistics as a masked ``meanStdDev``, several times faster.
 
     Examples
     --------
@@ -83,18 +98,35 @@ def positive_scale(Y: NDArray[np.float32], *, stride_px: int = 2, clip_sigma: fl
     >>> round(m, 6), round(s, 6)
     (2.4, 0.8)
     """
-    sub = np.ascontiguousarray(Y[::stride_px, ::stride_px])
-    mask = (sub > 0).view(np.uint8)
-    if cv2.countNonZero(mask) < 2:
+    view = Y[::stride_px, ::stride_px]
+    buf = {} if _buf is None else _buf
+    if "sub" not in buf or buf["sub"].shape != view.shape:
+        buf["sub"] = aligned_empty(view.shape)
+        buf["kept"] = aligned_empty(view.shape)
+    sub, kept = buf["sub"], buf["kept"]
+    np.copyto(sub, view)
+    size = float(sub.size)
+
+    def stats(lo: float, hi: float | None) -> tuple[int, float, float]:
+        cv2.threshold(sub, lo, 0.0, cv2.THRESH_TOZERO, dst=kept)          # keep y > lo
+        if hi is not None:
+            cv2.threshold(kept, hi, 0.0, cv2.THRESH_TOZERO_INV, dst=kept)  # keep y <= hi
+        n = cv2.countNonZero(kept)
+        if n < 2:
+            return n, 0.0, 0.0
+        mean, sd = cv2.meanStdDev(kept)
+        a, d = float(mean[0, 0]), float(sd[0, 0])
+        m = a * size / n
+        return n, m, math.sqrt(max((d * d + a * a) * size / n - m * m, 0.0))
+
+    n, m, s = stats(0.0, None)
+    if n < 2:
         return 1.0, 1.0
-    mean, sd = cv2.meanStdDev(sub, mask=mask)
-    m, s = float(mean[0, 0]), float(sd[0, 0])
     for _ in range(2):
-        keep = cv2.inRange(sub, max(m - clip_sigma * s, 1e-30), m + clip_sigma * s)
-        if cv2.countNonZero(keep) < 2:
+        n2, m2, s2 = stats(max(m - clip_sigma * s, 1e-30), m + clip_sigma * s)
+        if n2 < 2:
             break
-        mean, sd = cv2.meanStdDev(sub, mask=keep)
-        m, s = float(mean[0, 0]), float(sd[0, 0])
+        m, s = m2, s2
     return m, max(s, 1e-6 * max(1.0, abs(m)))
 
 
@@ -127,6 +159,14 @@ class LocalTBDOutput(TBDOutput):
     tile_recent: NDArray[np.float64] = None  # type: ignore[assignment]
 
 
+def _affine_exp(Y: NDArray[np.float32], b: NDArray[np.float32], scale: float, offset: float,
+                lo: float, hi: float) -> None:
+    """``b = exp(clip(scale Y + offset, lo, hi))`` into ``b`` (the likelihood ratio)."""
+    cv2.addWeighted(Y, scale, Y, 0.0, offset, dst=b)
+    np.clip(b, lo, hi, out=b)
+    cv2.exp(b, dst=b)
+
+
 class _Grid:
     """One tiling: the belief of each branch on a padded canvas of whole tiles.
 
@@ -144,9 +184,6 @@ class _Grid:
         self.pad = (offset, self.cshape[0] - H - offset, offset, self.cshape[1] - W - offset)
         self.u = [aligned_empty(self.cshape) for _ in range(nbranch)]
         self.spare = aligned_empty(self.cshape)
-        self.b = aligned_empty(self.cshape)
-        self.b[...] = 1.0
-        self.fac = aligned_empty(self.cshape)     # per-tile factors expanded (scratch)
         self.gamma = np.zeros((nbranch, self.ty, self.tx), np.float64)
         self.log_norm = np.full((nbranch, self.ty, self.tx), np.nan)
         self.ln_avg = np.zeros((nbranch, self.ty, self.tx), np.float64)
@@ -156,6 +193,32 @@ class _Grid:
         t = np.ascontiguousarray(t, dtype=np.float32)
         return cv2.resize(t, (self.cshape[1], self.cshape[0]), dst=dst,
                           interpolation=cv2.INTER_NEAREST)
+
+    def scale_tiles(self, u: NDArray[np.float32], t: NDArray) -> None:
+        """``u *= t`` per tile, in place (``t`` (t_y, t_x) cast to float32; the same products
+        as ``u * expand(t)`` without the expanded image)."""
+        n = self.tile
+        f = np.ascontiguousarray(t, dtype=np.float32)
+        u4 = u.reshape(self.ty, n, self.tx, n)
+        np.multiply(u4, f[:, None, :, None], out=u4)
+
+    def tile_product(self, u: NDArray[np.float32], t: NDArray,
+                     pool: ThreadPoolExecutor | None = None) -> NDArray[np.float32]:
+        """A new canvas ``u * expand(t)`` (the same products, by a broadcast multiply);
+        with ``pool``, the lower tile rows on its worker thread."""
+        n = self.tile
+        f = np.ascontiguousarray(t, dtype=np.float32)[:, None, :, None]
+        out = np.empty(self.cshape, np.float32)
+        u4 = u.reshape(self.ty, n, self.tx, n)
+        o4 = out.reshape(self.ty, n, self.tx, n)
+        h = self.ty // 2 if pool is not None else 0
+        job = pool.submit(np.multiply, u4[h:], f[h:], out=o4[h:]) if h else None
+        try:
+            np.multiply(u4[:h] if h else u4, f[:h] if h else f, out=o4[:h] if h else o4)
+        finally:
+            if job is not None:
+                job.result()
+        return out
 
     def sums(self, u: NDArray[np.float32]) -> NDArray[np.float64]:
         """Per-tile sums: area average over whole tiles (``cv2.resize`` INTER_AREA) times area."""
@@ -196,6 +259,9 @@ class LocalHMMFilter(TBDFilter):
         ``measurement.clip`` and ``measurement.clip_sigma`` are used.
     shape : (H, W)
         Image shape.
+    parallel : bool
+        Advance the second tiling, and split the element-wise passes, on a worker thread
+        (the same results; :class:`saa.pipeline.Pipeline` decides; default False).
 
     Examples
     --------
@@ -210,9 +276,12 @@ class LocalHMMFilter(TBDFilter):
     [(5.0, 8.0), (50.0, 20.0)]
     """
 
-    def __init__(self, cfg: TBDConfig | None = None, shape: tuple[int, int] = (768, 1024)) -> None:
+    def __init__(self, cfg: TBDConfig | None = None, shape: tuple[int, int] = (768, 1024), *,
+                 parallel: bool = False) -> None:
         self.cfg = cfg or TBDConfig(filter="local")
         self.shape = check_shape(shape)
+        self.parallel = bool(parallel)
+        self._pool: ThreadPoolExecutor | None = None
         c = self.cfg
         n = int(min(c.tile_px, max(self.shape)))
         if c.local_patch == "bank":
@@ -227,6 +296,7 @@ class LocalHMMFilter(TBDFilter):
         self.grids = [_Grid(self.shape, n, 0, len(kernels)), _Grid(self.shape, n, n // 2, len(kernels))]
         self._birth = c.mixing / float(n * n)
         self._b = aligned_empty(self.shape)
+        self._scale_buf: dict[str, NDArray[np.float32]] = {}
         self.reset()
 
     @property
@@ -236,14 +306,29 @@ class LocalHMMFilter(TBDFilter):
 
     def _measure(self, Y: NDArray[np.float32]) -> NDArray[np.float32]:
         mc = self.cfg.measurement
-        m, s = positive_scale(Y, stride_px=max(1, mc.stride_px // 2), clip_sigma=mc.clip_sigma)
+        m, s = positive_scale(Y, stride_px=max(1, mc.stride_px // 2), clip_sigma=mc.clip_sigma,
+                              _buf=self._scale_buf)
         mu = float(mc.snr)
         b = self._b
-        cv2.addWeighted(Y, mu / s, Y, 0.0, -mu * m / s - 0.5 * mu * mu, dst=b)
-        cv2.min(b, min(mc.clip, mc.llr_max), dst=b)  # robust cap, as for the chapter filters
-        cv2.max(b, -mc.clip, dst=b)
-        cv2.exp(b, dst=b)
+        # robust cap, as for the chapter filters
+        args = (mu / s, -mu * m / s - 0.5 * mu * mu, -mc.clip, min(mc.clip, mc.llr_max))
+        H, W = self.shape
+        if self.parallel and W % 16 == 0 and H >= 2:
+            # element-wise: the lower half of the rows on the worker thread (the same values)
+            h = H // 2
+            job = self._worker().submit(_affine_exp, Y[h:], b[h:], *args)
+            try:
+                _affine_exp(Y[:h], b[:h], *args)
+            finally:
+                job.result()
+        else:
+            _affine_exp(Y, b, *args)
         return b
+
+    def _worker(self) -> ThreadPoolExecutor:
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="saa-local")
+        return self._pool
 
     # ------------------------------------------------------------------ interface
     def reset(self) -> None:
@@ -273,28 +358,44 @@ class LocalHMMFilter(TBDFilter):
                                  np.float32(1.0 / (g.tile * g.tile)), w)
                 u[...] = w
 
+    def _advance(self, g: _Grid, b: NDArray[np.float32]) -> None:
+        """Steps 1-3 of the module docstring for every branch of tiling ``g``."""
+        beta = self.cfg.beta
+        H, W = self.shape
+        o = g.off
+        for r in range(len(g.u)):
+            out = g.spare
+            cv2.sepFilter2D(g.u[r], cv2.CV_32F, self._kh[r], self._kv[r], dst=out,
+                            delta=self._birth, borderType=cv2.BORDER_CONSTANT)
+            # b = 1 on the padding: multiply the image part only, in place
+            img = out[o:o + H, o:o + W]
+            cv2.multiply(img, b, dst=img)
+            N = np.maximum(g.sums(out), 1e-300)
+            ln = np.log(N)
+            g.log_norm[r] = ln
+            g.gamma[r] = beta * g.gamma[r] + (1.0 - beta) * ln
+            g.ln_avg[r] = 0.5 * g.ln_avg[r] + 0.5 * ln
+            g.scale_tiles(out, 1.0 / N)
+            g.spare, g.u[r] = g.u[r], out
+
     def step(self, Y: NDArray) -> LocalTBDOutput:
         Y = check_frame(Y, self.shape)
         if not np.isfinite(cv2.sumElems(Y)[0]):
             raise ValueError("Y gives a non-finite likelihood (does it contain NaN or inf?)")
         b = self._measure(Y)
-        beta = self.cfg.beta
+        if self.parallel:
+            # the two tilings are independent given b: the second advances on a worker thread
+            # (OpenCV and NumPy release the GIL; each tiling writes only its own buffers)
+            jobs = [self._worker().submit(self._advance, g, b) for g in self.grids[1:]]
+            try:
+                self._advance(self.grids[0], b)
+            finally:
+                for job in jobs:
+                    job.result()
+        else:
+            for g in self.grids:
+                self._advance(g, b)
         H, W = self.shape
-        for g in self.grids:
-            o = g.off
-            g.b[o:o + H, o:o + W] = b
-            for r in range(len(g.u)):
-                out = g.spare
-                cv2.sepFilter2D(g.u[r], cv2.CV_32F, self._kh[r], self._kv[r], dst=out,
-                                delta=self._birth, borderType=cv2.BORDER_CONSTANT)
-                cv2.multiply(out, g.b, dst=out)
-                N = np.maximum(g.sums(out), 1e-300)
-                ln = np.log(N)
-                g.log_norm[r] = ln
-                g.gamma[r] = beta * g.gamma[r] + (1.0 - beta) * ln
-                g.ln_avg[r] = 0.5 * g.ln_avg[r] + 0.5 * ln
-                cv2.multiply(out, g.expand(1.0 / N, g.fac), dst=out)
-                g.spare, g.u[r] = g.u[r], out
         gmax = max(float(g.gamma.max()) for g in self.grids)
         stats, xys, brs, lns, pks, lnavg = [], [], [], [], [], []
         post = None
@@ -316,8 +417,7 @@ class LocalHMMFilter(TBDFilter):
                 # its tile beliefs (best branch) weighted by exp(gamma^t - max)
                 r0 = int(br[0])
                 w = np.exp(np.minimum(g.gamma[r0] - gmax, 0.0))
-                cv2.multiply(g.u[r0], g.expand(w, g.fac), dst=g.fac)
-                post = g.crop(g.fac).copy()
+                post = g.crop(g.tile_product(g.u[r0], w, self._worker() if self.parallel else None))
             stats.append(stat[top])
             xys.append(xy)
             pks.append(pk)
@@ -326,7 +426,15 @@ class LocalHMMFilter(TBDFilter):
             lnavg.append(np.take_along_axis(g.ln_avg, best_r[None], 0)[0].ravel()[top])
         tot = cv2.sumElems(post)[0]
         if tot > 0:
-            cv2.multiply(post, 1.0 / tot, dst=post)
+            if self.parallel and H >= 2:       # element-wise: half the rows on the worker
+                h = H // 2
+                job = self._worker().submit(cv2.multiply, post[h:], 1.0 / tot, dst=post[h:])
+                try:
+                    cv2.multiply(post[:h], 1.0 / tot, dst=post[:h])
+                finally:
+                    job.result()
+            else:
+                cv2.multiply(post, 1.0 / tot, dst=post)
         _, _, _, loc = cv2.minMaxLoc(post)
         tile_stat = np.concatenate(stats)
         i = int(np.argmax(tile_stat))
