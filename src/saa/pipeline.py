@@ -197,12 +197,7 @@ class Pipeline:
         if self.gate is not None:
             if transform.rebase is not None:
                 self.gate.forget()
-            if self.gate.active:  # remove the structures the gate rejected (owned buffer)
-                if Y is not self._masked:
-                    if self._masked is None or self._masked.shape != Y.shape:
-                        self._masked = np.empty(Y.shape, np.float32)
-                    np.copyto(self._masked, Y)
-                    Y = self._masked
+            if self.gate.active:  # remove the structures the gate rejected (Y is owned here)
                 self.gate.suppress(Y)
         if self.tbd is None:
             self.tbd = make_filter(self.cfg.tbd, Y.shape)
