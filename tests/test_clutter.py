@@ -151,7 +151,7 @@ def test_half_resolution_path_equals_generic_path(rng):
     """The fast path (masks at half resolution) gives the generic path's result."""
     img = _sky(rng, shape=(96, 128), target=(30, 40), cloud=(70, 10, 128, 60))
     B = bottom_hat(img)
-    cfg = C.ClutterConfig()
+    cfg = C.ClutterConfig(scales=0)
     fast = C.clutter_measure(img, B, cfg)
     C_ = C
     mask = C_.edge_gate(img, levels=cfg.levels, grad_thr_grey_px=cfg.grad_thr_grey_px,
@@ -164,3 +164,134 @@ def test_half_resolution_path_equals_generic_path(rng):
     slow = C_.cfar_normalise(B, mask, window_px=cfg.cfar_window_px, guard_px=cfg.cfar_guard_px,
                              decimate=cfg.cfar_decimate, floor_fraction=cfg.floor_fraction)
     np.testing.assert_allclose(fast, slow, rtol=1e-4, atol=1e-5)
+
+
+# --- resolved-object channels: edge gate guard, pyramid levels --------------------------------
+
+
+def _ring_max_loop(G, r, g):
+    """Obvious loop reference: max of G over offsets |d| <= r (Chebyshev) with |d| > g (g = 0: all),
+    borders replicated."""
+    H, W = G.shape
+    out = np.empty_like(G)
+    for i in range(H):
+        for j in range(W):
+            best = -np.inf
+            for a in range(-r, r + 1):
+                for b in range(-r, r + 1):
+                    if g > 0 and max(abs(a), abs(b)) <= g:
+                        continue
+                    best = max(best, G[min(max(i + a, 0), H - 1), min(max(j + b, 0), W - 1)])
+            out[i, j] = best
+    return out
+
+
+@pytest.mark.parametrize("radius, guard", [(8, 0), (8, 4), (12, 8), (12, 4), (4, 0)])
+def test_gate_max_matches_loop_reference(rng, radius, guard):
+    G = rng.random((13, 17)).astype(np.float32)
+    r = int(np.ceil(radius / 4))
+    g = min(int(np.ceil(guard / 4)), r - 1) if guard else 0
+    np.testing.assert_array_equal(C._gate_max(G, radius, guard, 2), _ring_max_loop(G, r, g))
+
+
+def _blob_sky(rng, shape=(128, 160), blob=None, contrast=40.0, cloud=None):
+    H, W = shape
+    img = 150.0 + rng.normal(0, 2.0, shape)
+    if cloud is not None:
+        x0, y0, x1, y1 = cloud
+        img[y0:y1, x0:x1] += 60.0
+    if blob is not None:
+        x0, y0, x1, y1 = blob
+        img[y0:y1, x0:x1] -= contrast
+    return np.clip(np.round(img), 0, 255).astype(np.uint8)
+
+
+def test_edge_gate_guard_spares_compact_object_not_cloud_edge(rng):
+    """A 10x3 dark object gates itself without a guard, not with one; a long edge gates both ways."""
+    img = _blob_sky(rng, blob=(40, 60, 50, 63), cloud=(110, 0, 160, 128))
+    plain = C.edge_gate(img, gate_radius_px=12)
+    guarded = C.edge_gate(img, gate_radius_px=12, guard_px=8)
+    assert plain[61, 45] == 0.0 and guarded[61, 45] == 1.0
+    assert (plain[:, 106:114] == 0).all() and (guarded[:, 106:114] == 0).all()
+
+
+def _multiscale_reference(img, cfg):
+    """Slow obvious reference of clutter_measure with scales: every level through the generic
+    (full-resolution masks) path with scipy's grey closing, upsampled level by level."""
+    import cv2
+    from scipy import ndimage
+
+    def bh(q):
+        q = q.astype(np.float64)
+        h = ndimage.grey_closing(q, size=(1, 5), mode="nearest") - q
+        v = ndimage.grey_closing(q, size=(5, 1), mode="nearest") - q
+        return np.minimum(h, v).astype(np.float32)
+
+    def level(q, c):
+        m = C.edge_gate(q, levels=c.levels, grad_thr_grey_px=c.grad_thr_grey_px,
+                        gate_radius_px=c.gate_radius_px, guard_px=c.gate_guard_px)
+        m = m * C.texture_gate(q, m, texture_k=c.texture_k, window_px=c.texture_window_px,
+                               guard_px=c.texture_guard_px)
+        b = c.border_px
+        m[:b] = m[-b:] = 0.0
+        m[:, :b] = 0.0
+        m[:, -b:] = 0.0
+        return C.cfar_normalise(bh(q), m, window_px=c.cfar_window_px, guard_px=c.cfar_guard_px,
+                                decimate=c.cfar_decimate, floor_fraction=c.floor_fraction)
+
+    pyr = [img]
+    for _ in range(cfg.scales):
+        pyr.append(cv2.pyrDown(pyr[-1]))
+    acc = level(pyr[-1], cfg.level_config())
+    for q in pyr[-2:0:-1]:
+        zl = level(q, cfg.level_config())
+        acc = np.maximum(zl, cv2.resize(acc, (zl.shape[1], zl.shape[0]), interpolation=cv2.INTER_LINEAR))
+    g = ndimage.gaussian_filter(acc.astype(np.float64), 1.0, mode="nearest", truncate=2.0)
+    peaks = np.where(g >= ndimage.maximum_filter(g, size=5, mode="nearest"), g, 0.0).astype(np.float32)
+    up = cv2.resize(peaks, (img.shape[1], img.shape[0]), interpolation=cv2.INTER_NEAREST)
+    return np.maximum(level(img, cfg), up - cfg.scale_offset)
+
+
+def test_multiscale_matches_slow_reference(rng):
+    img = _blob_sky(rng, shape=(256, 320), blob=(100, 120, 112, 124), cloud=(220, 0, 320, 90))
+    img[40, 60] = 130                                     # a point target too
+    cfg = C.ClutterConfig(scales=2)
+    fast = C.ClutterFilter(cfg).step(img, bottom_hat(img))
+    np.testing.assert_allclose(fast, _multiscale_reference(img, cfg), rtol=1e-4, atol=1e-4)
+
+
+def test_multiscale_keeps_point_target_and_finds_resolved_one(rng):
+    """Point target and clear-sky noise unchanged by the levels; a 12x4 object that the 5 px line
+    pair removes is strong in the combined output; the cloud edge stays gated."""
+    img = _blob_sky(rng, shape=(256, 320), blob=(100, 120, 112, 124), cloud=(220, 0, 320, 256))
+    img[60, 60] = np.uint8(img[60, 60] - 10)
+    B = bottom_hat(img)
+    z0 = C.clutter_measure(img, B, C.ClutterConfig(scales=0))
+    z = C.clutter_measure(img, B, C.ClutterConfig(scales=2))
+    assert (z >= z0).all()
+    assert z[60, 60] == z0[60, 60] and z0[60, 60] > 3.0
+    sky = np.s_[10:50, 10:200]                            # clear sky away from both objects
+    assert np.mean(z[sky] != z0[sky]) < 0.01
+    assert z0[118:126, 98:114].max() < 3.0 < 6.0 < z[118:126, 98:114].max()
+    assert z[:, 212:228].max() == 0.0                     # the cloud edge and its neighbourhood
+
+
+def test_multiscale_uses_the_enhancers_morphology(rng):
+    """The levels run the enhancer's own transform (here the top-hat: a bright object)."""
+    img = _blob_sky(rng, shape=(256, 320), blob=(100, 120, 112, 124), contrast=-40.0)
+    cfg = EnhanceConfig(method="top_hat", clutter=C.ClutterConfig(enabled=True, scales=2))
+    z = Enhancer(cfg).step(img)
+    assert z[118:126, 98:114].max() > 6.0
+
+
+@pytest.mark.parametrize("kw, match", [
+    ({"gate_guard_px": 8}, "gate_guard_px"),
+    ({"scale_gate_guard_px": 12}, "gate_guard_px"),
+    ({"scales": 5}, "scales"),
+    ({"scale_offset": -1.0}, "scale_offset"),
+    ({"texture_guard_px": 31}, "texture_guard_px"),
+    ({"scale_texture_k": -1.0}, "scale_texture_k"),
+])
+def test_bad_scale_config_names_the_field(kw, match):
+    with pytest.raises(ConfigError, match=match):
+        C.ClutterConfig(**kw)

@@ -1,11 +1,11 @@
-"""Clutter-aware measurement front end: edge gate, censored CFAR, border guard.
+"""Clutter-aware measurement front end: edge gate, censored CFAR, border guard, resolved-object levels.
 
 The chapter's chain (bottom-hat with the 1x5 / 5x1 line pair, then an HMM
 filter with one global normaliser) passes cloud corners and narrow sky gaps
 between clouds: they are dark, smaller than the element in both directions,
 persistent and 3-4 times brighter in ``Y`` than an SNR-4 aircraft. This
 module turns the morphology output ``Y`` into a clutter-normalised output ``z``
-(still >= 0, target bright) in three steps.
+(still >= 0, target bright) in four steps.
 
 1. **Edge gate** (large-scale structure). A point target hardly changes the
    *low-pass* image, while a cloud edge is a 30-80 grey step. With ``q`` the
@@ -41,6 +41,31 @@ module turns the morphology output ``Y`` into a clutter-normalised output ``z``
    replicated border of the morphology makes cloud edges that cross the image
    border look like points there).
 
+4. **Resolved-object channels** (``scales = L``, default 2). The 1x5 / 5x1 line pair
+   keeps only what is smaller than 5 px in *both* directions, and the gates measure
+   their statistics around the pixel, so an aircraft resolved wider than ~5 px (an 8 m
+   span at 1 km is 9 x 2 px through the 51 deg lens) is removed by the morphology and,
+   growing, gates itself (its own gradient and band-pass energy fill the gate windows).
+   The frame is therefore also reduced ``l = 1 .. L`` times by ``cv2.pyrDown`` (level
+   ``l`` sees the line pair at ``5 * 2^l`` px), and steps 1-3 run on each level ``q_l``
+   with its own morphology ``Y_l`` and CFAR, and with guards (CFAR guard cells): the
+   edge gate leaves out edges within ``scale_gate_guard_px`` level pixels, so a compact
+   object does not gate itself while an edge that reaches beyond the guard (a cloud edge
+   or corner) still gates; the texture ring's guard is ``scale_texture_guard_px``; the
+   texture threshold is ``scale_texture_k`` (the reduction averages sensor noise away,
+   so the clear-sky reference is the sky's faint structure). With ``up`` the bilinear
+   resize to the next finer level::
+
+       a_L = z_L,   a_l = max(z_l, up(a_{l+1})),   z = max(z_0, up_0(P(a_1)) - delta)
+
+   ``P`` keeps the local maxima (5x5) of the Gaussian-blurred ``a_1``, one peak near the
+   centre of each resolved object (a plateau the object's size, saturating the filter's
+   likelihood cap, let the belief trail a moving object and neighbouring tiles declare
+   on its edges); ``up_0`` is the nearest-neighbour resize to the frame. ``delta = scale_offset`` (3, in units of the levels' clear-sky RMS) keeps a point
+   target and clear-sky noise at ``z_0``: the levels only add where a resolved object
+   stands well above their own noise. Lindeberg's scale selection and multi-scale
+   CFAR detection of extended targets are the models (references).
+
 An optional multi-scale check (``large_px > 0``) replaces ``Y`` by
 ``max(0, 2 BH_small - BH_large)`` before the gate: a point target has
 ``BH_large ~ BH_small``, a corner grows with the element. Measured, it
@@ -55,11 +80,16 @@ sampled clutter-level estimates", RCA Review 1968 (cell-averaging CFAR);
 Rohling, "Radar CFAR thresholding in clutter and multiple target situations",
 IEEE TAES 1983 (censoring). James, Ford, Molloy, "Learning to detect aircraft
 for long-range vision-based sense-and-avoid systems", IEEE RA-L 2018 (cloud
-clutter as the dominant false-alarm source).
+clutter as the dominant false-alarm source). Lindeberg, "Feature detection with
+automatic scale selection", IJCV 1998 (scale-space detection of blobs of any size);
+Rohling 1983 above for guard cells around the cell under test.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import functools
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import cv2
@@ -115,6 +145,26 @@ class ClutterConfig:
         Zeroed border width (pixels).
     large_px : int
         Larger element of the multi-scale check (0 = off; odd, > the enhancer's element).
+    gate_guard_px : int
+        Guard of the edge gate: strong edges closer than this (half-side, pixels) do
+        not gate, so a compact object does not gate itself; an edge that extends
+        beyond the guard still does (0: no guard, a plain square).
+    texture_guard_px : int
+        Side of the texture ring's guard square (full-res pixels).
+    scales : int
+        Resolved-object channels: pyramid levels ``l = 1 .. scales`` (the frame
+        reduced ``l`` times by ``cv2.pyrDown``), each with the enhancer's morphology
+        and this front end run at that level (windows, guards and border in that
+        level's pixels, edge gate guard ``scale_gate_guard_px``), combined as
+        ``z = max(z_0, up(z_l) - scale_offset)`` (module docstring). 0 = off.
+    scale_offset : float
+        Offset ``delta`` subtracted from each level's normalised output: a point
+        target (whose larger levels are weak) and clear-sky noise keep ``z_0``.
+    scale_gate_radius_px, scale_gate_guard_px, scale_texture_k, scale_texture_guard_px
+        ``gate_radius_px``, ``gate_guard_px``, ``texture_k`` and ``texture_guard_px`` of the
+        levels ``l >= 1`` (in that level's pixels). The texture threshold is higher there:
+        the reduction averages the sensor noise away, so the clear-sky reference ``T_ref``
+        is set by the sky's own faint structure and ``1.3 T_ref`` would gate half the sky.
     """
 
     enabled: bool = False
@@ -129,6 +179,14 @@ class ClutterConfig:
     floor_fraction: float = 1.0
     border_px: int = 4
     large_px: int = 0
+    gate_guard_px: int = 0
+    texture_guard_px: int = 9
+    scales: int = 2
+    scale_offset: float = 3.0
+    scale_gate_radius_px: int = 12
+    scale_gate_guard_px: int = 8
+    scale_texture_k: float = 4.0
+    scale_texture_guard_px: int = 13
 
     def __post_init__(self) -> None:
         check_choice("enabled", self.enabled, (True, False))
@@ -143,6 +201,22 @@ class ClutterConfig:
         check_range("floor_fraction", self.floor_fraction, 0, 10)
         check_range("border_px", self.border_px, 0, 100, integer=True)
         check_range("large_px", self.large_px, 0, 101, integer=True)
+        check_range("gate_guard_px", self.gate_guard_px, 0, 199, integer=True)
+        check_range("texture_guard_px", self.texture_guard_px, 1, 499, integer=True)
+        check_range("scales", self.scales, 0, 4, integer=True)
+        check_range("scale_offset", self.scale_offset, 0, 100)
+        check_range("scale_gate_radius_px", self.scale_gate_radius_px, 0, 200, integer=True)
+        check_range("scale_gate_guard_px", self.scale_gate_guard_px, 0, 199, integer=True)
+        check_range("scale_texture_k", self.scale_texture_k, 0, 100)
+        check_range("scale_texture_guard_px", self.scale_texture_guard_px, 1, 499, integer=True)
+        if self.gate_guard_px and self.gate_guard_px >= self.gate_radius_px:
+            raise ConfigError(f"gate_guard_px: must be smaller than gate_radius_px "
+                              f"({self.gate_radius_px}), got {self.gate_guard_px}")
+        if self.scales:
+            self.level_config()   # validates the levels' settings
+        if self.texture_guard_px >= self.texture_window_px:
+            raise ConfigError(f"texture_guard_px: must be smaller than texture_window_px "
+                              f"({self.texture_window_px}), got {self.texture_guard_px}")
         if self.cfar_window_px:
             for name in ("cfar_window_px", "cfar_guard_px"):
                 if getattr(self, name) % 2 == 0:
@@ -152,6 +226,14 @@ class ClutterConfig:
                                   f"({self.cfar_window_px}), got {self.cfar_guard_px}")
         if self.large_px and self.large_px % 2 == 0:
             raise ConfigError(f"large_px: must be 0 or an odd integer, got {self.large_px}")
+
+
+    def level_config(self) -> "ClutterConfig":
+        """The settings of the resolved-object levels ``l >= 1`` (``scales = 0``)."""
+        return dataclasses.replace(
+            self, scales=0, gate_radius_px=self.scale_gate_radius_px,
+            gate_guard_px=self.scale_gate_guard_px, texture_k=self.scale_texture_k,
+            texture_guard_px=self.scale_texture_guard_px)
 
 
 def _as_f32(img: NDArray) -> NDArray[np.float32]:
@@ -188,12 +270,34 @@ def edge_strength(img: NDArray, *, levels: int = 2) -> NDArray[np.float32]:
     return G
 
 
+def _ring_kernel(r: int, g: int) -> NDArray[np.uint8]:
+    """``(2 r + 1)^2`` square of ones with a zero ``(2 g + 1)^2`` guard square in the middle
+    (``g = 0``: no guard): the offsets ``d`` with ``max(|d_x|, |d_y|) > g`` (all when ``g = 0``)."""
+    k = np.ones((2 * r + 1, 2 * r + 1), np.uint8)
+    if g > 0:
+        k[r - g:r + g + 1, r - g:r + g + 1] = 0
+    return k
+
+
+def _gate_max(G: NDArray[np.float32], radius_px: int, guard_px: int, levels: int) -> NDArray[np.float32]:
+    """Max of ``G`` (at ``1 / 2^levels`` resolution) over the gate's square minus its guard."""
+    r = int(np.ceil(radius_px / 2 ** levels))
+    g = int(np.ceil(guard_px / 2 ** levels)) if guard_px > 0 else 0
+    if r <= 0:
+        return G
+    return cv2.dilate(G, _ring_kernel(r, min(g, r - 1)), borderType=cv2.BORDER_REPLICATE)
+
+
 def edge_gate(img: NDArray, *, levels: int = 2, grad_thr_grey_px: float = 1.0,
-              gate_radius_px: int = 8) -> NDArray[np.float32]:
+              gate_radius_px: int = 8, guard_px: int = 0) -> NDArray[np.float32]:
     """Clear-sky mask ``m`` (1.0 = keep, 0.0 = clutter) at full resolution.
 
-    ``m = [dilate(G, square of half-side r) < g_0]`` with ``r = gate_radius_px /
-    2^levels`` rounded up, resized to the image by nearest neighbour.
+    ``m = [max(G over the square of half-side r minus the guard) < g_0]`` with ``r =
+    gate_radius_px / 2^levels`` and the guard half-side ``g = guard_px / 2^levels``
+    rounded up (cells ``d`` with ``max(|d_x|, |d_y|) <= g`` are left out; ``guard_px = 0``:
+    the plain square), resized to the image by nearest neighbour. With a guard, a
+    compact object (its own gradient within ``g`` cells) does not gate itself, while an
+    edge that reaches beyond the guard (a cloud edge, a corner of a cloud) still gates.
 
     Examples
     --------
@@ -204,10 +308,7 @@ def edge_gate(img: NDArray, *, levels: int = 2, grad_thr_grey_px: float = 1.0,
     """
     arr = np.asarray(img)
     H, W = arr.shape[:2]
-    G = edge_strength(arr, levels=levels)
-    r = int(np.ceil(gate_radius_px / 2 ** levels))
-    if r > 0:
-        G = cv2.dilate(G, np.ones((2 * r + 1, 2 * r + 1), np.uint8), borderType=cv2.BORDER_REPLICATE)
+    G = _gate_max(edge_strength(arr, levels=levels), gate_radius_px, guard_px, levels)
     m = (G < grad_thr_grey_px).astype(np.float32)
     return cv2.resize(m, (W, H), interpolation=cv2.INTER_NEAREST)
 
@@ -246,7 +347,7 @@ def _texture_from_half(q1: NDArray[np.float32], window_px: int, guard_px: int) -
 
 
 def texture_gate(img: NDArray, keep: NDArray | None = None, *, texture_k: float = 1.3,
-                 window_px: int = 31) -> NDArray[np.float32]:
+                 window_px: int = 31, guard_px: int = 9) -> NDArray[np.float32]:
     """Clear-sky mask from texture: ``m_T = [T < k_T T_ref]`` at full resolution.
 
     ``T_ref`` is the 25th percentile of ``T`` (:func:`texture_energy`) over the
@@ -255,7 +356,7 @@ def texture_gate(img: NDArray, keep: NDArray | None = None, *, texture_k: float 
     """
     arr = np.asarray(img)
     H, W = arr.shape[:2]
-    T = texture_energy(arr, window_px=window_px)
+    T = texture_energy(arr, window_px=window_px, guard_px=guard_px)
     vals = T
     if keep is not None:
         ks = cv2.resize(np.asarray(keep, np.float32), (T.shape[1], T.shape[0]),
@@ -351,7 +452,8 @@ def cfar_normalise(Y: NDArray, mask: NDArray | None = None, *, window_px: int = 
 
 def clutter_measure(img: NDArray, Y: NDArray, cfg: ClutterConfig | None = None, *,
                     se: str = "lines", size_px: int = 5,
-                    _buf: dict[str, NDArray[np.float32]] | None = None) -> NDArray[np.float32]:
+                    morph: Callable[[NDArray], NDArray[np.float32]] | None = None,
+                    _buf: dict | None = None) -> NDArray[np.float32]:
     """The clutter-normalised output ``z`` of frame ``img`` with morphology output ``Y``.
 
     Parameters
@@ -363,7 +465,10 @@ def clutter_measure(img: NDArray, Y: NDArray, cfg: ClutterConfig | None = None, 
     cfg : ClutterConfig
         Settings.
     se, size_px : str, int
-        The enhancer's element (used by the multi-scale check only).
+        The enhancer's element (used by the multi-scale check and, when ``morph`` is
+        None, by the resolved-object channels as a bottom-hat).
+    morph : callable, optional
+        The enhancer's morphology ``img -> Y`` (for the channels ``l >= 1``).
 
     Returns
     -------
@@ -373,9 +478,68 @@ def clutter_measure(img: NDArray, Y: NDArray, cfg: ClutterConfig | None = None, 
     -----
     ``z = B(p) m(p) Y'(p) / max(s(p), s_floor)`` with ``Y' = max(0, 2 Y - BH_large)``
     when ``large_px > 0`` else ``Y``, ``m`` the edge gate, ``s`` the censored CFAR
-    scale and ``B`` the border guard (module docstring).
+    scale and ``B`` the border guard (module docstring). With ``scales = L > 0`` the
+    result is ``max(z_0, up_0(P(a_1)) - delta)`` with ``a_L = z_L`` and ``a_l = max(z_l,
+    up(a_{l+1}))`` (``P``: :func:`_peaks`; ``up_0``: nearest-neighbour resize), where ``z_l`` is this function with :meth:`ClutterConfig.level_config`
+    applied to ``q_l``, the frame reduced ``l`` times by ``cv2.pyrDown`` (uint8 frames
+    stay uint8), and its morphology ``morph(q_l)``; ``up`` is the bilinear resize to the
+    next finer level (levels are skipped once a side would fall below 16 px).
     """
     c = cfg or ClutterConfig()
+    z = _measure_level(img, Y, c, se, size_px, _buf)
+    if not c.scales:
+        return z
+    if morph is None:
+        from .enhance import bottom_hat  # enhance imports this module's config
+
+        morph = functools.partial(bottom_hat, se=se, size_px=size_px)
+    H, W = z.shape
+    cl = c.level_config()
+    pyr = [np.asarray(img)]
+    if pyr[0].dtype != np.uint8:
+        pyr[0] = _as_f32(pyr[0])
+    while len(pyr) <= c.scales and min(pyr[-1].shape) >= 32:
+        pyr.append(cv2.pyrDown(pyr[-1]))           # uint8 stays uint8 (rounded)
+    acc = None                                      # max over the levels >= l, at level l
+    for level in range(len(pyr) - 1, 0, -1):
+        q = pyr[level]
+        sub = None if _buf is None else _buf.setdefault(f"level{level}", {})
+        zl = _measure_level(q, morph(q), cl, se, size_px, sub)
+        if acc is not None:
+            cv2.max(zl, cv2.resize(acc, (zl.shape[1], zl.shape[0]), interpolation=cv2.INTER_LINEAR), dst=zl)
+        acc = zl
+    if acc is None:
+        return z
+    up = None
+    if _buf is not None:
+        up = _buf.get("up")
+        if up is None or up.shape != z.shape:
+            up = _buf["up"] = np.empty(z.shape, np.float32)
+    acc = _peaks(acc)
+    up = cv2.resize(acc, (W, H), dst=up, interpolation=cv2.INTER_NEAREST)
+    cv2.subtract(up, c.scale_offset, dst=up)
+    cv2.max(z, up, dst=z)
+    return z
+
+
+def _peaks(a: NDArray[np.float32]) -> NDArray[np.float32]:
+    """``p = g * [g = max_{5x5} g]`` with ``g`` the 5x5 Gaussian (sigma 1) blur of ``a``: the
+    resolved object's response as one peak near its centre (zero elsewhere).
+
+    The level outputs are plateaus the size of the object; saturated by the filter's
+    likelihood cap, a plateau lets the belief settle on the part covered longest (the
+    trailing part of a moving object) and lets neighbouring tiles declare on its edges.
+    """
+    g = cv2.GaussianBlur(a, (5, 5), 1.0, borderType=cv2.BORDER_REPLICATE)
+    keep = cv2.compare(g, cv2.dilate(g, np.ones((5, 5), np.uint8), borderType=cv2.BORDER_REPLICATE),
+                       cv2.CMP_GE)
+    g[keep == 0] = 0.0
+    return g
+
+
+def _measure_level(img: NDArray, Y: NDArray, c: ClutterConfig, se: str, size_px: int,
+                   _buf: dict | None) -> NDArray[np.float32]:
+    """:func:`clutter_measure` of one pyramid level (``scales`` ignored)."""
     Y = _as_f32(Y)
     if np.asarray(img).shape[:2] != Y.shape:
         raise ValueError(f"image shape {np.asarray(img).shape} differs from Y shape {Y.shape}")
@@ -393,9 +557,10 @@ def clutter_measure(img: NDArray, Y: NDArray, cfg: ClutterConfig | None = None, 
     mask = None
     if c.grad_thr_grey_px > 0:
         mask = edge_gate(img, levels=c.levels, grad_thr_grey_px=c.grad_thr_grey_px,
-                         gate_radius_px=c.gate_radius_px)
+                         gate_radius_px=c.gate_radius_px, guard_px=c.gate_guard_px)
     if c.texture_k > 0:
-        mt = texture_gate(img, mask, texture_k=c.texture_k, window_px=c.texture_window_px)
+        mt = texture_gate(img, mask, texture_k=c.texture_k, window_px=c.texture_window_px,
+                          guard_px=c.texture_guard_px)
         mask = mt if mask is None else cv2.multiply(mask, mt)
     if c.border_px:
         if mask is None:
@@ -422,14 +587,11 @@ def _measure_half(img: NDArray, Y: NDArray[np.float32], c: ClutterConfig,
     if c.grad_thr_grey_px > 0:
         G = edge_strength(q1, levels=c.levels - 1)
         cv2.multiply(G, 0.5, dst=G)          # grey levels per full-res pixel
-        r = int(np.ceil(c.gate_radius_px / 2 ** c.levels))
-        if r > 0:
-            G = cv2.dilate(G, np.ones((2 * r + 1, 2 * r + 1), np.uint8),
-                           borderType=cv2.BORDER_REPLICATE)
+        G = _gate_max(G, c.gate_radius_px, c.gate_guard_px, c.levels)
         m = cv2.resize((G < c.grad_thr_grey_px).astype(np.float32), (w2, h2),
                        interpolation=cv2.INTER_NEAREST)
     if c.texture_k > 0:
-        T = _texture_from_half(q1, c.texture_window_px, 9)
+        T = _texture_from_half(q1, c.texture_window_px, c.texture_guard_px)
         vals = T[m > 0] if cv2.countNonZero(m) >= 16 else T.ravel()
         ref = float(np.percentile(vals[::8], 25))
         cv2.multiply(m, (T < c.texture_k * max(ref, 1e-6)).astype(np.float32), dst=m)
@@ -473,14 +635,16 @@ def _measure_half(img: NDArray, Y: NDArray[np.float32], c: ClutterConfig,
 class ClutterFilter:
     """Stage object: ``step(img, Y) -> z`` via :func:`clutter_measure`, reusing scratch buffers."""
 
-    def __init__(self, cfg: ClutterConfig | None = None, *, se: str = "lines", size_px: int = 5) -> None:
+    def __init__(self, cfg: ClutterConfig | None = None, *, se: str = "lines", size_px: int = 5,
+                 morph: Callable[[NDArray], NDArray[np.float32]] | None = None) -> None:
         self.cfg = cfg or ClutterConfig()
-        self.se, self.size_px = se, size_px
-        self._buf: dict[str, NDArray[np.float32]] = {}
+        self.se, self.size_px, self.morph = se, size_px, morph
+        self._buf: dict = {}
 
     def step(self, img: NDArray, Y: NDArray) -> NDArray[np.float32]:
         """The clutter-normalised output (a new array) of one frame."""
-        return clutter_measure(img, Y, self.cfg, se=self.se, size_px=self.size_px, _buf=self._buf)
+        return clutter_measure(img, Y, self.cfg, se=self.se, size_px=self.size_px, morph=self.morph,
+                               _buf=self._buf)
 
     def reset(self) -> None:
         """Nothing to forget."""

@@ -39,6 +39,7 @@ fusion for ATR", IEEE TIP 1997 (CMO).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import cv2
@@ -225,7 +226,9 @@ class Enhancer:
     def __init__(self, cfg: EnhanceConfig | None = None) -> None:
         self.cfg = cfg or EnhanceConfig()
         c = self.cfg
-        self._clutter = ClutterFilter(c.clutter, se=c.se, size_px=c.size_px) if c.clutter.enabled else None
+        morph = functools.partial(_FUNCS[c.method], se=c.se, size_px=c.size_px)
+        self._clutter = (ClutterFilter(c.clutter, se=c.se, size_px=c.size_px, morph=morph)
+                         if c.clutter.enabled else None)
 
     def step(self, img: NDArray) -> NDArray[np.float32]:
         """Enhance one frame (H, W) uint8/float -> (H, W) float32 >= 0."""
