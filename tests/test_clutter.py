@@ -252,12 +252,15 @@ def _multiscale_reference(img, cfg):
     return np.maximum(level(img, cfg), up - cfg.scale_offset)
 
 
-def test_multiscale_matches_slow_reference(rng):
-    img = _blob_sky(rng, shape=(256, 320), blob=(100, 120, 112, 124), cloud=(220, 0, 320, 90))
+@pytest.mark.parametrize("shape", [(256, 320), (251, 319)])   # exact 2x pyramid, and odd sides
+def test_multiscale_matches_slow_reference(rng, shape):
+    img = _blob_sky(rng, shape=shape, blob=(100, 120, 112, 124), cloud=(220, 0, 320, 90))
     img[40, 60] = 130                                     # a point target too
     cfg = C.ClutterConfig(scales=2)
     fast = C.ClutterFilter(cfg).step(img, bottom_hat(img))
-    np.testing.assert_allclose(fast, _multiscale_reference(img, cfg), rtol=1e-4, atol=1e-4)
+    ref = _multiscale_reference(img, cfg)
+    assert (ref > C.clutter_measure(img, bottom_hat(img), C.ClutterConfig(scales=0)) + 1).any()
+    np.testing.assert_allclose(fast, ref, rtol=1e-4, atol=1e-4)
 
 
 def test_multiscale_keeps_point_target_and_finds_resolved_one(rng):

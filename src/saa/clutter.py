@@ -510,13 +510,19 @@ def clutter_measure(img: NDArray, Y: NDArray, cfg: ClutterConfig | None = None, 
         acc = zl
     if acc is None:
         return z
-    up = None
-    if _buf is not None:
-        up = _buf.get("up")
-        if up is None or up.shape != z.shape:
-            up = _buf["up"] = np.empty(z.shape, np.float32)
     acc = _peaks(acc)
-    up = cv2.resize(acc, (W, H), dst=up, interpolation=cv2.INTER_NEAREST)
+    h1, w1 = acc.shape
+    if H == 2 * h1 and W == 2 * w1:
+        # up_0 is the 2x2 block copy: only the few peaks above delta can change z
+        ys, xs = np.nonzero(acc > c.scale_offset)
+        if ys.size:
+            v = acc[ys, xs] - np.float32(c.scale_offset)
+            for dy in (0, 1):
+                for dx in (0, 1):
+                    yy, xx = 2 * ys + dy, 2 * xs + dx
+                    z[yy, xx] = np.maximum(z[yy, xx], v)
+        return z
+    up = cv2.resize(acc, (W, H), interpolation=cv2.INTER_NEAREST)
     cv2.subtract(up, c.scale_offset, dst=up)
     cv2.max(z, up, dst=z)
     return z
