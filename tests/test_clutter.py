@@ -247,7 +247,8 @@ def _multiscale_reference(img, cfg):
         zl = level(q, cfg.level_config())
         acc = np.maximum(zl, cv2.resize(acc, (zl.shape[1], zl.shape[0]), interpolation=cv2.INTER_LINEAR))
     g = ndimage.gaussian_filter(acc.astype(np.float64), 1.0, mode="nearest", truncate=2.0)
-    peaks = np.where(g >= ndimage.maximum_filter(g, size=5, mode="nearest"), g, 0.0).astype(np.float32)
+    peaks = np.where(g >= ndimage.maximum_filter(g, size=5, mode="nearest"),
+                     ndimage.maximum_filter(acc, size=3, mode="nearest"), 0.0).astype(np.float32)
     up = cv2.resize(peaks, (img.shape[1], img.shape[0]), interpolation=cv2.INTER_NEAREST)
     return np.maximum(level(img, cfg), up - cfg.scale_offset)
 

@@ -58,13 +58,15 @@ module turns the morphology output ``Y`` into a clutter-normalised output ``z``
 
        a_L = z_L,   a_l = max(z_l, up(a_{l+1})),   z = max(z_0, up_0(P(a_1)) - delta)
 
-   ``P`` keeps the local maxima (5x5) of the Gaussian-blurred ``a_1``, one peak near the
-   centre of each resolved object (a plateau the object's size, saturating the filter's
-   likelihood cap, let the belief trail a moving object and neighbouring tiles declare
-   on its edges); ``up_0`` is the nearest-neighbour resize to the frame. ``delta = scale_offset`` (3, in units of the levels' clear-sky RMS) keeps a point
-   target and clear-sky noise at ``z_0``: the levels only add where a resolved object
-   stands well above their own noise. Lindeberg's scale selection and multi-scale
-   CFAR detection of extended targets are the models (references).
+   ``P`` keeps one peak per resolved object, where the Gaussian-blurred ``a_1`` has a
+   5x5 local maximum, valued by the 3x3 maximum of ``a_1`` there (a plateau the
+   object's size saturated the filter's likelihood cap, and the belief trailed a moving
+   object while neighbouring tiles declared on its edges); ``up_0`` is the
+   nearest-neighbour resize to the frame. ``delta = scale_offset`` (3, in units of the
+   levels' clear-sky RMS) keeps a point target and clear-sky noise at ``z_0``: the
+   levels only add where a resolved object stands well above their own noise.
+   Lindeberg's scale-space blob detection and CFAR guard cells are the models
+   (references).
 
 An optional multi-scale check (``large_px > 0``) replaces ``Y`` by
 ``max(0, 2 BH_small - BH_large)`` before the gate: a point target has
@@ -479,11 +481,12 @@ def clutter_measure(img: NDArray, Y: NDArray, cfg: ClutterConfig | None = None, 
     ``z = B(p) m(p) Y'(p) / max(s(p), s_floor)`` with ``Y' = max(0, 2 Y - BH_large)``
     when ``large_px > 0`` else ``Y``, ``m`` the edge gate, ``s`` the censored CFAR
     scale and ``B`` the border guard (module docstring). With ``scales = L > 0`` the
-    result is ``max(z_0, up_0(P(a_1)) - delta)`` with ``a_L = z_L`` and ``a_l = max(z_l,
-    up(a_{l+1}))`` (``P``: :func:`_peaks`; ``up_0``: nearest-neighbour resize), where ``z_l`` is this function with :meth:`ClutterConfig.level_config`
-    applied to ``q_l``, the frame reduced ``l`` times by ``cv2.pyrDown`` (uint8 frames
-    stay uint8), and its morphology ``morph(q_l)``; ``up`` is the bilinear resize to the
-    next finer level (levels are skipped once a side would fall below 16 px).
+    result is ``max(z_0, up_0(P(a_1)) - delta)`` with ``a_L = z_L`` and
+    ``a_l = max(z_l, up(a_{l+1}))`` (``P``: :func:`_peaks`; ``up``: bilinear, ``up_0``:
+    nearest-neighbour resize), where ``z_l`` is this function with
+    :meth:`ClutterConfig.level_config` applied to ``q_l``, the frame reduced ``l`` times
+    by ``cv2.pyrDown`` (uint8 frames stay uint8), and its morphology ``morph(q_l)``
+    (levels stop before a side would fall below 16 px).
     """
     c = cfg or ClutterConfig()
     z = _measure_level(img, Y, c, se, size_px, _buf)
@@ -506,7 +509,8 @@ def clutter_measure(img: NDArray, Y: NDArray, cfg: ClutterConfig | None = None, 
         sub = None if _buf is None else _buf.setdefault(f"level{level}", {})
         zl = _measure_level(q, morph(q), cl, se, size_px, sub)
         if acc is not None:
-            cv2.max(zl, cv2.resize(acc, (zl.shape[1], zl.shape[0]), interpolation=cv2.INTER_LINEAR), dst=zl)
+            finer = cv2.resize(acc, (zl.shape[1], zl.shape[0]), interpolation=cv2.INTER_LINEAR)
+            cv2.max(zl, finer, dst=zl)
         acc = zl
     if acc is None:
         return z
@@ -529,8 +533,10 @@ def clutter_measure(img: NDArray, Y: NDArray, cfg: ClutterConfig | None = None, 
 
 
 def _peaks(a: NDArray[np.float32]) -> NDArray[np.float32]:
-    """``p = g * [g = max_{5x5} g]`` with ``g`` the 5x5 Gaussian (sigma 1) blur of ``a``: the
-    resolved object's response as one peak near its centre (zero elsewhere).
+    """``p = max_{3x3}(a) * [g = max_{5x5} g]`` with ``g`` the 5x5 Gaussian (sigma 1) blur of
+    ``a``: the resolved object's response as one peak near its centre (zero elsewhere); the
+    blur only locates the peak (the centre of a plateau), its value is ``a``'s own (a blur
+    would lower a small object's peak by a factor 2-4).
 
     The level outputs are plateaus the size of the object; saturated by the filter's
     likelihood cap, a plateau lets the belief settle on the part covered longest (the
@@ -539,8 +545,9 @@ def _peaks(a: NDArray[np.float32]) -> NDArray[np.float32]:
     g = cv2.GaussianBlur(a, (5, 5), 1.0, borderType=cv2.BORDER_REPLICATE)
     keep = cv2.compare(g, cv2.dilate(g, np.ones((5, 5), np.uint8), borderType=cv2.BORDER_REPLICATE),
                        cv2.CMP_GE)
-    g[keep == 0] = 0.0
-    return g
+    p = cv2.dilate(a, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_REPLICATE)
+    p[keep == 0] = 0.0
+    return p
 
 
 def _measure_level(img: NDArray, Y: NDArray, c: ClutterConfig, se: str, size_px: int,
