@@ -118,11 +118,11 @@ def test_contract_reset_empty_tentative_and_forgetting():
 
 
 # ----------------------------------------------------------------------------- geometry
-def _encounter(p_rel0, v_rel, n_frames, seed, wobble=0.02, looming="require"):
+def _encounter(p_rel0, v_rel, n_frames, seed, wobble=0.02, looming="require", **cfg):
     """Own-ship heading north with a yaw/pitch wobble; intruder relative position p_rel0 + v_rel t (NED)."""
     rng = np.random.default_rng(seed)
     trk = Tracker(TrackerConfig(), CAM)
-    asr = Assessor(AssessConfig(looming=looming))
+    asr = Assessor(AssessConfig(looming=looming, **cfg))
     out = []
     for k in range(n_frames):
         t = k / FPS
@@ -180,3 +180,49 @@ def test_coasting_frames_do_not_break_the_warning_streak():
         status = "coasting" if k % 4 == 3 else "confirmed"
         out.append(a.step(k / FPS, [track(0.5, status=status)])[0].level)
     assert out.index("warning") <= 16
+
+
+def _near_miss(miss_m, r0_m, v_mps=50.0, side_deg=10.0):
+    """Relative start position and velocity: range r0, closing at v, passing miss_m to the side."""
+    b = math.radians(side_deg)
+    u = np.array([math.cos(b), math.sin(b), 0.0])  # line of sight at the start
+    perp = np.array([-math.sin(b), math.cos(b), 0.0])
+    along = math.sqrt(r0_m ** 2 - miss_m ** 2)
+    p0 = along * u + miss_m * perp  # CPA at miss_m * perp after along / v seconds
+    return p0, -v_mps * u, along / v_mps
+
+
+def test_miss_ratio_by_hand():
+    """omega * tau_L: 10 mrad/s with L = 0.1/s (n = 2, tau 20 s) is a predicted miss of 0.2 of range."""
+    a = Assessor(AssessConfig(looming="require", up_frames=1, warn_persist_s=0.0, looming_min_span_s=1.0))
+    for k in range(40):
+        t = k / FPS
+        tr = Track(1, np.zeros(2), 0.0, 0.0, 10e-3, 0.0, np.full(2, 1e-4), "confirmed",
+                   score=math.exp(0.1 * t), amplitude=math.exp(0.1 * t))
+        al = a.step(t, [tr])[0]
+    assert "miss ratio 0.20" in al.reason and al.level == "warning"  # (10 + 2 * 0.1) mrad/s * 20 s = 0.204
+    assert "predicted miss" in al.reason  # 10 mrad/s is above the 8 mrad/s threshold: the ratio warned
+    assert al.ttc_s == pytest.approx(20.0, rel=1e-6)  # no sizes: the looming time to go 2 / L
+    a.reset()
+    with_faster = [a.step(k / FPS, [Track(1, np.zeros(2), 0.0, 0.0, 14e-3, 0.0, np.full(2, 1e-4), "confirmed",
+                                          amplitude=math.exp(0.1 * k / FPS))])[0] for k in range(40)]
+    assert with_faster[-1].level == "advisory"  # 0.284 of range: not a warning
+
+
+def test_near_miss_warns_in_time_through_the_miss_ratio():
+    """A 100 m miss (an NMAC) first seen at 1 km, 20 s out: its rate (5 mrad/s at 1 km, 7.8 at
+    800 m) outgrows the 8 mrad/s constant-bearing threshold (plus 2 sigma) about when looming
+    becomes significant, so that test alone never warns; the ratio (0.1-0.2) does."""
+    p0, v, tcpa = _near_miss(100.0, 1000.0)
+    n = int(14 * FPS)
+    assert _first(_encounter(p0, v, n, seed=3, miss_ratio_max=0.0), "warning") is None
+    tw = _first(_encounter(p0, v, n, seed=3), "warning")
+    assert tw is not None and tcpa - tw > 12.5
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_crossing_traffic_passing_650m_ahead_never_warns_with_looming(seed):
+    p0, v, _ = _near_miss(650.0, 1300.0, v_mps=45.0, side_deg=-20.0)
+    out = _encounter(p0, v, int(16 * FPS), seed=seed)
+    assert _first(out, "warning") is None
+    assert any(alerts for _, alerts in out)

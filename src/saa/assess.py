@@ -62,6 +62,11 @@ miss it until late.
   ``saa scenarios --mode pipeline`` (51 deg lens): every collision course except
   the turning intruder warned 22-24.5 s before CPA with ``'require'`` (27-28 s
   with ``'off'``), crossing never warned, no false warnings.
+- *warning* candidate also when the track is looming and its **predicted miss
+  ratio** is small (see below): ``(omega + k sigma_omega) * tau_L < miss_ratio_max``,
+  with the rate known as above and the same looming condition. This catches the
+  near misses whose line-of-sight rate has already outgrown the fixed
+  ``warn_rate_mradps`` by the time looming is significant.
 - *advisory* candidate when ``omega - k sigma_omega < advisory`` (collision course
   cannot be excluded), or a warning candidate that fails the looming condition.
 - else *none*.
@@ -86,9 +91,36 @@ flickering near its threshold does not break the warning's persistence). With ln
 sensitive: the growth is slow (``v / r`` ~ 0.03-0.1/s at 0.5-1.5 km) and the
 score noisy; a shorter window would see it only inside ~600 m.
 
+**Predicted miss ratio** (range-free zero-effort miss). For straight-line relative
+motion the miss distance at closest approach is ``d = r^2 omega / v`` (the
+angular momentum ``|r x v| = d v = r^2 omega``), so with the time to go
+``tau = r / v``::
+
+    d / r = omega * tau
+
+the sine of the angle between the line of sight and the relative velocity: no
+range and no speed are needed, only the time to go, which the looming rate
+gives. A signal that grows as ``r^-n`` has ``L = n v / r``, so
+``tau_L = looming_exponent / L``; we take ``n = 2`` (the inverse-square law of an
+unresolved target's integrated contrast). A resolved target grows more slowly
+(``n`` between 1 and 2, measured ~1.6 in the closed-loop encounters), so
+``tau_L`` overestimates the time to go and the ratio errs towards "miss" (fewer
+warnings); Koschmieder attenuation adds ``3.912 r / V`` to ``n`` (0.4 at 1 km in
+10 km visibility), the other way. The rate enters with its upper bound
+``omega + k sigma_omega``. Threshold ``miss_ratio_max = 0.25``: a miss within
+twice the NMAC radius (300 m) at 1.2 km, about where the 51-degree lens first
+tracks a small aircraft (``d / r`` of a 152 m miss is 0.15-0.2 at the
+750-1000 m where a warning 15-20 s ahead of a 50 m/s closure is due). Crossing
+traffic that passes 650 m or more ahead has ``d / r >= 0.5`` inside 1.3 km; a
+feature at infinity does not loom and never gets a ratio.
+
 **Time to collision from image expansion** (resolved targets, sizes supplied):
 ``s ~ b / r`` so ``tau = r / v = s / (ds/dt) = 1 / (d ln s / dt)`` (Lee's tau),
-fitted over the same window; NaN when no size is available or it is not growing.
+fitted over the same window. Without significant expansion, a track whose looming
+signal is significantly growing this frame gets the looming time to go
+``tau_L = looming_exponent / L`` instead (an overestimate for a resolved target, see
+the miss ratio); NaN otherwise. The avoider holds its escape until that time has
+passed.
 
 **Hysteresis.** The reported level moves up to a higher candidate only after
 ``up_frames`` consecutive frames of candidates at least that high (a warning
@@ -148,6 +180,11 @@ class AssessConfig:
     looming : str
         How the looming cue gates warnings: ``'off'``, ``'veto'`` or ``'require'``
         (see the module Notes).
+    miss_ratio_max : float
+        A looming track whose predicted miss over range ``(omega + k sigma) tau_L``
+        is below this is a warning candidate (0 disables the test).
+    looming_exponent : float
+        ``n`` of a looming signal growing as ``r^-n``: the time to go is ``n / L``.
     """
 
     warn_rate_mradps: float = 8.0
@@ -162,6 +199,8 @@ class AssessConfig:
     min_looming_per_s: float = 0.02
     looming_sigma: float = 4.0
     looming: str = "require"
+    miss_ratio_max: float = 0.25
+    looming_exponent: float = 2.0
 
     def __post_init__(self) -> None:
         check_range("assess.warn_rate_mradps", self.warn_rate_mradps, 0, 1e4, lo_open=True)
@@ -176,6 +215,8 @@ class AssessConfig:
         check_range("assess.min_looming_per_s", self.min_looming_per_s, 0, 100)
         check_range("assess.looming_sigma", self.looming_sigma, 0, 100)
         check_choice("assess.looming", self.looming, ("off", "veto", "require"))
+        check_range("assess.miss_ratio_max", self.miss_ratio_max, 0, 1)
+        check_range("assess.looming_exponent", self.looming_exponent, 0, 10, lo_open=True)
 
 
 def los_rate(track: Track) -> tuple[float, float]:
@@ -321,15 +362,24 @@ class Assessor:
         ttc = 1.0 / g_size if expanding else float("nan")
         if expanding:
             growing = True
+        elif growing:  # no expansion measured: the time to go of the looming signal (r^-n)
+            ttc = cfg.looming_exponent / loom
         # an approach does not stop: once seen, growth holds until the target shrinks
         st.loomed = (st.loomed or growing) and not shrinking
         growing = st.loomed
         conf = _phi((warn - w) / s) if s > 0 else float(w < warn)
         known = s <= 1e-3 * cfg.max_rate_sigma_mradps
 
+        # predicted miss over range, omega * tau, with the time to go from the looming rate
+        tau_l = cfg.looming_exponent / loom if growing and math.isfinite(loom) and loom > 0 else math.inf
+        ratio = (w + k * s) * tau_l
+        near_miss = known and ratio < cfg.miss_ratio_max
+
         loom_ok = (cfg.looming == "off" or (not shrinking and (growing or cfg.looming == "veto")))
         if known and w + k * s < warn and loom_ok:
             cand, why = "warning", "constant bearing" + (" and looming" if growing else "")
+        elif near_miss and loom_ok:
+            cand, why = "warning", f"looming, predicted miss {ratio:.2f} of range"
         elif known and w + k * s < warn:
             cand, why = "advisory", "constant bearing but " + ("receding" if shrinking else "no looming")
         elif w - k * s < adv:
@@ -346,7 +396,8 @@ class Assessor:
         ttc_s = f"{ttc:.1f} s" if math.isfinite(ttc) else "n/a"
         reason = (f"{why}: LOS rate {1e3 * w:.2f} +/- {1e3 * s:.2f} mrad/s "
                   f"(warn < {cfg.warn_rate_mradps:g}, advisory < {cfg.advisory_rate_mradps:g}); "
-                  f"p(rate<warn)={conf:.2f}; looming {loom_s}; ttc {ttc_s}; candidate {cand}")
+                  f"p(rate<warn)={conf:.2f}; looming {loom_s}; miss ratio "
+                  f"{f'{ratio:.2f}' if math.isfinite(ratio) else 'n/a'}; ttc {ttc_s}; candidate {cand}")
         return Alert(track_id=tr.track_id, level=st.level, reason=reason, los_rate=w,
                      los_rate_std=s, looming=loom, ttc_s=ttc, confidence=conf)
 
