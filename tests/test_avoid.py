@@ -303,13 +303,19 @@ def test_coasting_and_tentative_tracks_not_acted_on():
     al = [warn(1), warn(2)]
     assert select_threat([coast, tent], al, act_on="warning") is None
     assert select_threat([coast, tent], al, act_on="warning", coasting=True)[0].track_id == 1
+    assert select_threat([coast, tent], al, act_on="warning", keep_id=1)[0].track_id == 1
+    assert select_threat([coast, tent], al, act_on="warning", keep_id=2) is None  # tentative: never
     av = Avoider(AvoidConfig(), CAM)
-    run_frames(av, 10, 0.1, lambda k: [track(-3.0)], lambda k: [warn()])
+    run_frames(av, 10, 0.1, lambda k: [track(-3.0, tid=7)], lambda k: [warn(7)])
     h = av.heading_cmd
     cmds = run_frames(av, 10, 0.1, lambda k: [coast], lambda k: [warn(1)], t0=1.0)
-    assert av.heading_cmd == h and "holding" in cmds[-1].reason  # held, not integrated
-    c = av.step(2.0, [track(-3.0)], [warn()])
+    assert av.heading_cmd == h and "holding" in cmds[-1].reason  # another coasting track: held, not integrated
+    c = av.step(2.0, [track(-3.0, tid=7)], [warn(7)])
     assert c.active and "turn right" in c.reason and av.heading_cmd > h  # resumes
+    h = av.heading_cmd
+    coast7 = Track(7, np.array([511.5, 383.5]), -3.0 * DEG, 0.0, 0.0, 0.0, np.zeros(2), "coasting")
+    cmds = run_frames(av, 5, 0.1, lambda k: [coast7], lambda k: [warn(7)], t0=2.1)
+    assert all(c.active and "turn right" in c.reason for c in cmds) and av.heading_cmd > h  # its own threat coasting: still acting
 
 
 def test_sense_memory_keeps_the_turn_direction():
@@ -323,3 +329,34 @@ def test_sense_memory_keeps_the_turn_direction():
     run_frames(av, 40, 0.1, lambda k: [], lambda k: [], t0=5.5)
     c = run_frames(av, 5, 0.1, lambda k: [track(+4.0)], lambda k: [warn()], t0=30.0)  # a new encounter
     assert c[-1].heading_cmd_deg < 0
+
+
+def _miss_after_turn(sense: int, p0_ne, v_intr_ne, *, own_speed=25.0, rate_dps=6.0, turn_deg=30.0,
+                     t_end=30.0, dt=0.05) -> float:
+    """Closest horizontal approach when the own-ship (north at own_speed) turns by turn_deg at t=0."""
+    psi, own, intr, best = 0.0, np.zeros(2), np.asarray(p0_ne, float), math.inf
+    for _ in range(int(t_end / dt)):
+        psi = min(psi + math.radians(rate_dps) * dt, math.radians(turn_deg))
+        own = own + own_speed * dt * np.array([math.cos(sense * psi), math.sin(sense * psi)])
+        intr = intr + dt * np.asarray(v_intr_ne, float)
+        best = min(best, float(np.hypot(*(intr - own))))
+    return best
+
+
+def test_turn_against_the_drift_widens_the_miss():
+    """Intruder 3 deg left but drifting right, passing 60 m to the right in 20 s: turning away
+    from its side (right) crosses its path; the drift rule turns left and widens the miss."""
+    v_intr = np.array([-25.0, 5.6])  # relative velocity (-50, 5.6) with the own-ship at 25 m/s north
+    p0 = np.array([1000.0, 60.0 - 20.0 * 5.6])  # CPA at (0, +60) relative, t = 20 s
+    bearing = math.atan2(p0[1], p0[0])
+    r0 = float(np.hypot(*p0))
+    drift = (5.6 * p0[0] + 50.0 * p0[1]) / r0 ** 2  # (p x v_rel) / r^2, positive right
+    assert bearing < -2 * DEG and drift > 0
+    s = turn_sense(bearing, drift=drift, drift_std=drift / 5, pass_sigma=2.0)
+    assert s == -1 and turn_sense(bearing) == 1  # the drift overrides the side rule
+    no_turn = _miss_after_turn(s, p0, v_intr, turn_deg=0.0)
+    assert no_turn == pytest.approx(60.0, abs=1.0)
+    for turn in (5.0, 10.0, 20.0, 45.0):
+        assert _miss_after_turn(s, p0, v_intr, turn_deg=turn) > max(no_turn, _miss_after_turn(-s, p0, v_intr, turn_deg=turn))
+    assert _miss_after_turn(-s, p0, v_intr, turn_deg=10.0) < 0.5 * no_turn  # the side rule's small turn is worse
+    assert turn_sense(bearing, drift=drift, drift_std=drift, pass_sigma=2.0) == 1  # too uncertain: side rule

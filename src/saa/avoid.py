@@ -80,10 +80,17 @@ their own: the turn stops once the target is near the image edge.
 
 Turn and vertical sense
 -----------------------
-- Turn away from the target's side of ``lambda_d``; a target within
-  ``dead_ahead_deg`` of it is "dead ahead" and we turn right (rules of the air:
-  aircraft approaching head-on both alter course to the right). The sense is
-  latched for the whole conflict (no reversals), like TCAS.
+- Turn against the side on which the intruder will pass, when its line-of-sight
+  rate says which: a target drifting right (level-frame bearing rate
+  significantly positive, ``|cos(e) a_dot| > pass_side_sigma`` times its
+  one-sigma) passes on the right, since for straight-line motion the miss vector
+  at closest approach is ``v_perp * tau``, along the drift; turning left then
+  widens the miss, whereas turning away from its present side could cross its
+  path. Otherwise (a rate too small to tell, a true collision course) turn away
+  from the target's side of ``lambda_d``; a target within ``dead_ahead_deg`` of
+  it is "dead ahead" and we turn right (rules of the air: aircraft approaching
+  head-on both alter course to the right). The sense is latched for the whole
+  conflict (no reversals), like TCAS.
 - Vertical: a target clearly above the horizon (elevation > ``vertical_deg``)
   makes a descent the better escape, one clearly below a climb; near co-altitude
   the avoider climbs when ``climb_when_level`` (the chapter's law is horizontal
@@ -144,7 +151,10 @@ class AvoidConfig:
         Also act on alerts of coasting tracks (no detection this frame). Off by
         default: a coasting track brings no new bearing, and tracks born of
         clutter while the image sweeps during a turn mostly coast; the conflict
-        is then "clear" and held, and resumes when the track is seen again.
+        is then "clear" and held, and resumes when the track is seen again. The
+        threat of the conflict in progress is the exception: while it coasts
+        (the escape itself sweeps the image and costs detections) the law keeps
+        acting on its predicted line of sight, until the tracker drops it.
     hold_s : float
         Time clear of conflict before returning to course.
     return_rate_dps : float
@@ -167,6 +177,9 @@ class AvoidConfig:
         A conflict that starts within this time of the end of the previous one
         keeps its turn and vertical senses (the same encounter, seen again after
         the track was lost): no reversal towards the intruder on a false track.
+    pass_side_sigma : float
+        The turn is against the intruder's bearing drift when the drift exceeds
+        this many of its one-sigma (0 disables: always away from its side).
     """
 
     phi_max_deg: float = 30.0
@@ -187,6 +200,7 @@ class AvoidConfig:
     hold_past_ttc_s: float = 3.0
     sense_memory_s: float = 20.0
     ttc_trust_s: float = 60.0
+    pass_side_sigma: float = 2.0
 
     def __post_init__(self) -> None:
         check_range("avoid.phi_max_deg", self.phi_max_deg, 0, 90, lo_open=True)
@@ -207,6 +221,7 @@ class AvoidConfig:
         check_range("avoid.hold_past_ttc_s", self.hold_past_ttc_s, 0, None)
         check_range("avoid.ttc_trust_s", self.ttc_trust_s, 0, None)
         check_range("avoid.sense_memory_s", self.sense_memory_s, 0, None)
+        check_range("avoid.pass_side_sigma", self.pass_side_sigma, 0, 100)
 
 
 # --------------------------------------------------------------------------- pure functions
@@ -307,17 +322,29 @@ def yaw_rate_command(
     return float(-eta * (L_pinv @ e)[0])
 
 
-def turn_sense(bearing: float, *, lambda_d: float = 0.0, dead_ahead: float = 0.0) -> int:
-    """+1 (turn right) or -1 (turn left): away from the target's side of ``lambda_d``.
+def turn_sense(bearing: float, *, lambda_d: float = 0.0, dead_ahead: float = 0.0,
+               drift: float = 0.0, drift_std: float = 0.0, pass_sigma: float = 0.0) -> int:
+    """+1 (turn right) or -1 (turn left): against the side the target will pass on, else
+    away from the target's side of ``lambda_d``.
 
-    A target within ``dead_ahead`` radians of ``lambda_d`` gives a right turn
-    (rules of the air, head-on: both alter course to the right).
+    With ``pass_sigma > 0`` and a horizontal line-of-sight drift ``drift``
+    (``cos(e) * a_dot``, rad/s, positive right) beyond ``pass_sigma * drift_std``,
+    the target passes on the side it drifts to: turn the other way. Otherwise a
+    target within ``dead_ahead`` radians of ``lambda_d`` gives a right turn (rules
+    of the air, head-on: both alter course to the right), and any other target a
+    turn away from its side.
 
     Examples
     --------
     >>> turn_sense(0.2), turn_sense(-0.2), turn_sense(0.001, dead_ahead=0.01)
     (-1, 1, 1)
+    >>> turn_sense(-0.05, drift=3e-3, drift_std=1e-3, pass_sigma=2.0)  # left, drifting right: pass right
+    -1
+    >>> turn_sense(-0.05, drift=1e-3, drift_std=1e-3, pass_sigma=2.0)  # drift too small to tell
+    1
     """
+    if pass_sigma > 0 and math.isfinite(drift) and abs(drift) > pass_sigma * drift_std:
+        return -1 if drift > 0 else 1
     off = bearing - lambda_d
     if abs(off) <= dead_ahead:
         return 1
@@ -373,21 +400,24 @@ def waypoint_ne(
 
 
 def select_threat(
-    tracks: Sequence[Track], alerts: Sequence[Alert], *, act_on: str, coasting: bool = False
+    tracks: Sequence[Track], alerts: Sequence[Alert], *, act_on: str, coasting: bool = False,
+    keep_id: int | None = None,
 ) -> tuple[Track, Alert] | None:
     """The track to avoid: the highest alert level at or above ``act_on``, then the
     shortest time to collision (NaN counts as infinite), then the smallest |bearing|.
 
-    Tracks that are tentative, or coasting unless ``coasting``, are not acted on.
+    Tracks that are tentative, or coasting unless ``coasting`` or their id is
+    ``keep_id`` (the threat of the conflict in progress), are not acted on.
     """
     floor = _LEVEL_RANK[act_on]
-    ok_status = ("confirmed", "coasting") if coasting else ("confirmed",)
     by_id = {t.track_id: t for t in tracks}
     best: tuple[tuple[float, float, float], Track, Alert] | None = None
     for a in alerts:
         rank = _LEVEL_RANK.get(a.level, 0)
         t = by_id.get(a.track_id)
-        if rank < floor or t is None or t.status not in ok_status or not math.isfinite(t.bearing):
+        if rank < floor or t is None or not math.isfinite(t.bearing):
+            continue
+        if not (t.status == "confirmed" or (t.status == "coasting" and (coasting or t.track_id == keep_id))):
             continue
         ttc = a.ttc_s if math.isfinite(a.ttc_s) else math.inf
         key = (-rank, ttc, abs(t.bearing))
@@ -452,7 +482,8 @@ class Avoider:
         cfg = self.cfg
         dt = 0.0 if self._last_t is None else min(max(time_s - self._last_t, 0.0), cfg.max_dt_s)
         self._last_t = time_s
-        threat = select_threat(tracks, alerts, act_on=cfg.act_on, coasting=cfg.act_on_coasting)
+        threat = select_threat(tracks, alerts, act_on=cfg.act_on, coasting=cfg.act_on_coasting,
+                               keep_id=self.track_id if self.phase == "avoiding" else None)
         gamma = 0.0
         if threat is not None:
             trk, alert = threat
@@ -460,7 +491,11 @@ class Avoider:
                 if self._last_senses[0] and time_s - self._idle_since <= cfg.sense_memory_s:
                     self.turn_sense, self.vert_sense = self._last_senses
                 else:
-                    self.turn_sense = turn_sense(trk.bearing, lambda_d=self._lambda_d, dead_ahead=self._dead)
+                    ce = math.cos(trk.elevation) if math.isfinite(trk.elevation) else 1.0
+                    self.turn_sense = turn_sense(trk.bearing, lambda_d=self._lambda_d, dead_ahead=self._dead,
+                                                 drift=ce * trk.bearing_rate,
+                                                 drift_std=ce * float(np.asarray(trk.rate_std).reshape(-1)[0]),
+                                                 pass_sigma=cfg.pass_side_sigma)
                     self.vert_sense = (
                         vertical_sense(trk.elevation, threshold=self._vthr, climb_when_level=cfg.climb_when_level)
                         if cfg.climb_rate_mps > 0 else 0
