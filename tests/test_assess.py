@@ -226,3 +226,23 @@ def test_crossing_traffic_passing_650m_ahead_never_warns_with_looming(seed):
     out = _encounter(p0, v, int(16 * FPS), seed=seed)
     assert _first(out, "warning") is None
     assert any(alerts for _, alerts in out)
+
+
+def test_persistence_counts_the_steady_bearing_before_looming():
+    """A track on a constant bearing for 4 s that only then looms warns as soon as the looming
+    is significant; one whose bearing was moving until then still needs warn_persist_s."""
+    def run(rate_before):
+        a = Assessor(AssessConfig(up_frames=3, warn_persist_s=3.0))
+        out = []
+        for k in range(int(12 * FPS)):
+            t = k / FPS
+            amp = 1.0 if t < 4.0 else math.exp(0.3 * (t - 4.0))
+            out.append(a.step(t, [Track(1, np.zeros(2), 0.0, 0.0, 1e-3 * (rate_before if t < 4.0 else 0.3), 0.0,
+                                        np.full(2, 3e-4), "confirmed", amplitude=amp)])[0])
+        onset = next(i for i, al in enumerate(out) if "candidate warning" in al.reason) / FPS
+        warned = next(i for i, al in enumerate(out) if al.level == "warning") / FPS
+        return onset, warned
+    onset, warned = run(0.3)
+    assert onset > 4.0 and warned - onset <= 3 / FPS + 1e-9
+    onset, warned = run(40.0)
+    assert warned - 4.0 >= 3.0 - 1e-9

@@ -124,7 +124,8 @@ passed.
 
 **Hysteresis.** The reported level moves up to a higher candidate only after
 ``up_frames`` consecutive frames of candidates at least that high (a warning
-only after ``warn_persist_s`` of uninterrupted warning candidates), and down
+only after ``warn_persist_s`` of an uninterrupted steady line of sight, looming or
+not), and down
 only after ``down_frames`` consecutive frames of lower candidates, so it does
 not flicker. A coasting track keeps its level and its streaks (no new
 evidence either way: a missed detection neither confirms nor breaks a streak).
@@ -161,11 +162,16 @@ class AssessConfig:
     up_frames, down_frames : int
         Hysteresis: consecutive frames needed to raise / lower the level.
     warn_persist_s : float
-        A warning also needs this long of uninterrupted warning candidates (the
-        track shows an advisory meanwhile). False tracks from clutter are short
-        and intermittent (1.5-4 s on the simulator's 50%-cloud flights), real
-        intruders are tracked for tens of seconds: 3 s costs a threat 3 s of
-        warning time and removes most clutter warnings.
+        A warning also needs this long of an uninterrupted steady line of sight:
+        frames on which the angles alone make the track a warning candidate
+        (constant bearing or a small miss ratio), looming or not (the track shows
+        an advisory meanwhile). False tracks from clutter are short and
+        intermittent (1.5-4 s on the simulator's 50%-cloud flights), real
+        intruders are tracked for tens of seconds: 3 s costs a threat up to 3 s
+        of warning time and removes most clutter warnings. The streak does not
+        wait for looming: a track steady for 3 s warns as soon as it looms,
+        since looming is significant late at the 51-degree lens's ranges and
+        the track is often lost soon after.
     looming_window_s : float
         Longest history used by the looming and expansion fits (s).
     looming_min_span_s : float
@@ -390,7 +396,7 @@ class Assessor:
         if tr.status == "coasting":  # no new evidence: hold the level, keep the streaks as they are
             cand, why = st.level, "coasting: level held"
         else:
-            self._hysteresis(st, cand, t)
+            self._hysteresis(st, cand, t, steady=known and (w + k * s < warn or near_miss))
 
         loom_s = f"{loom:+.2f}/s" if math.isfinite(loom) else "n/a"
         ttc_s = f"{ttc:.1f} s" if math.isfinite(ttc) else "n/a"
@@ -401,13 +407,14 @@ class Assessor:
         return Alert(track_id=tr.track_id, level=st.level, reason=reason, los_rate=w,
                      los_rate_std=s, looming=loom, ttc_s=ttc, confidence=conf)
 
-    def _hysteresis(self, st: _State, cand: str, t: float) -> None:
+    def _hysteresis(self, st: _State, cand: str, t: float, *, steady: bool) -> None:
         """Move the level after a streak of higher (lower) candidates, to the streak's
         lowest (highest) candidate, so one odd frame never decides. A warning also
-        needs ``warn_persist_s`` of uninterrupted warning candidates."""
+        needs ``warn_persist_s`` of an uninterrupted steady line of sight (``steady``:
+        the angles alone make it a warning candidate, looming or not)."""
         cfg = self.config
         rc, rl = _RANK[cand], _RANK[st.level]
-        if cand == "warning":
+        if steady:
             if st.warn_since is None:
                 st.warn_since = t
         else:
