@@ -59,9 +59,10 @@ miss it until late.
   size: the pipeline measures both for every detection (:mod:`saa.measure`) and
   the tracks carry them; the temporal filter's score alone would not do (it
   *falls* as the target closes and outgrows the morphology's scale). Measured on
-  ``saa scenarios --mode pipeline`` (51 deg lens): every collision course except
-  the turning intruder warned 22-24.5 s before CPA with ``'require'`` (27-28 s
-  with ``'off'``), crossing never warned, no false warnings.
+  ``saa scenarios --mode pipeline`` (51 deg lens): every tracked collision course
+  on a constant bearing warned 24-31 s before CPA with ``'require'`` and the
+  miss ratio and steady-bearing persistence below (22-28 s before them; 27-28 s
+  with ``'off'`` and neither), crossing never warned, no false warnings.
 - *warning* candidate also when the track is looming and its **predicted miss
   ratio** is small (see below): ``(omega + k sigma_omega) * tau_L < miss_ratio_max``,
   with the rate known as above and the same looming condition. This catches the
