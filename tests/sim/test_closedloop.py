@@ -180,3 +180,17 @@ def test_cli_closedloop_bad_input(tmp_path, capsys):
     assert "unknown encounter set" in capsys.readouterr().err
     assert main(["closedloop", "--n", "0", "--out", str(tmp_path / "x")]) == 2
     assert not (tmp_path / "x").exists()
+
+
+def test_table_says_dash_when_no_command_was_given():
+    import math
+
+    from saa.sim.closedloop import format_table
+
+    r = {"risk_ratio": math.nan, "tcpa_at_first_cmd_s": {}, "miss_h_m": {"with": {"median": 1261.0}},
+         "encounters": 10, "nmac_without": 0.0, "nmac_with": 0.0, "lowc_without": 0.0,
+         "lowc_with": 0.0, "commanded_fraction": 0.0}
+    lines = format_table({"crossing": r, "headon": dict(r, risk_ratio=0.0,
+                                                         tcpa_at_first_cmd_s={"median": 22.83})}).splitlines()
+    assert "nan" not in lines[2] and " - " in lines[2] and "n/a" in lines[2]
+    assert "22.8s" in lines[3] and "0.000" in lines[3]

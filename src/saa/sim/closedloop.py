@@ -616,7 +616,8 @@ def format_table(results: dict[str, dict[str, Any]]) -> str:
         lines.append(
             f"{name:<24}{r['encounters']:>4}{r['nmac_without']:>10.2f}{r['nmac_with']:>11.2f}"
             f"{('n/a' if not math.isfinite(rr) else f'{rr:.3f}'):>12}{r['lowc_without']:>10.2f}"
-            f"{r['lowc_with']:>11.2f}{r['commanded_fraction']:>6.2f}{t:>9.1f}s{h:>9.0f}m"
+            f"{r['lowc_with']:>11.2f}{r['commanded_fraction']:>6.2f}"
+            f"{(f'{t:.1f}s' if math.isfinite(t) else '-'):>10}{h:>9.0f}m"
         )
     return "\n".join(lines)
 
