@@ -14,6 +14,10 @@ declared detection in the stabilised image:
 - size: the equivalent width ``sqrt(n)`` of the ``n`` window pixels with
   ``c >= A / 2`` connected to the centre (a resolved silhouette's half-contrast
   area; ~1-2 px for an unresolved point spread function).
+
+:func:`blob_measure` adds the position: a resolved silhouette's detection is
+moved to the blob's contrast-weighted centroid (the filter's peak lies
+anywhere on it), a point target's is kept.
 """
 
 from __future__ import annotations
@@ -21,6 +25,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from .validate import check_range
 
 
 def blob_photometry(image: NDArray[np.uint8], xy: ArrayLike, *, window_px: int = 31
@@ -50,28 +56,126 @@ def blob_photometry(image: NDArray[np.uint8], xy: ArrayLike, *, window_px: int =
     (50.0, 35)
     """
     pts = np.asarray(xy, dtype=float).reshape(-1, 2)
+    amp = np.full(len(pts), np.nan)
+    size = np.full(len(pts), np.nan)
+    for i, (x, y) in enumerate(pts):
+        m = _photometry_one(image, int(round(x)), int(round(y)), window_px // 2)
+        if m is not None:
+            amp[i], size[i] = m[0], m[1]
+    return amp, size
+
+
+def blob_measure(image: NDArray[np.uint8], xy: ArrayLike, *, window_px: int = 31,
+                 centroid_window_px: int = 95, min_size_px: float = 4.0
+                 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Photometry of the features at ``xy`` and, for resolved ones, the blob's centroid.
+
+    A peak of the temporal filter on a resolved silhouette (10-40 px) lies
+    anywhere on it (coarse pyramid levels keep one peak per object on a 2 px
+    grid), several pixels from the airframe's centre. Where the half-contrast
+    size ``size_px`` (:func:`blob_photometry`) is at least ``min_size_px`` the
+    position is moved to the contrast-weighted centroid of the blob; a point
+    target keeps its (sub-pixel) position exactly.
+
+    Parameters
+    ----------
+    image : (H, W) uint8
+        The image the positions refer to.
+    xy : (N, 2) float
+        Feature positions (x right, y down; pixel ``i`` has its centre at ``i``).
+    window_px : int
+        Odd side of the photometry window (background ring, contrast, size).
+    centroid_window_px : int
+        Odd side of the window searched for the blob (>= ``window_px``; clipped
+        at the image border).
+    min_size_px : float
+        Size (equivalent width, px) from which a feature counts as resolved.
+
+    Returns
+    -------
+    xy_out : (N, 2) float64
+        Refined positions (a copy; rows of unresolved or unmeasured features
+        are the input's, bit for bit).
+    amplitude, size_px : (N,) float64
+        As :func:`blob_photometry`.
+
+    Notes
+    -----
+    With the background ``b``, sign ``s`` and amplitude ``A`` of
+    :func:`blob_photometry`, the blob is the 8-connected set ``B`` of pixels of
+    the centroid window with ``c = s (I - b) >= A / 2`` that touches the 3x3
+    centre, and
+
+    .. math:: \\hat x = \\frac{\\sum_{p \\in B} c_p x_p}{\\sum_{p \\in B} c_p},
+              \\qquad \\hat y = \\frac{\\sum_{p \\in B} c_p y_p}{\\sum_{p \\in B} c_p}.
+
+    The position is kept when ``B`` touches the border of the (clipped)
+    centroid window: the blob is then cut by the image border or merged with
+    a larger structure (a cloud edge of the same polarity), and its centroid
+    would be dragged towards it. The contrast-weighted centroid of a
+    thresholded blob is the usual star/target centroid (e.g. Stone 1989,
+    "A comparison of digital centering algorithms", AJ 97).
+
+    Examples
+    --------
+    >>> img = np.full((40, 40), 150, np.uint8)
+    >>> img[19:21, 16:25] = 100           # a 9 x 2 dark bar, centre (20, 19.5)
+    >>> xy, a, s = blob_measure(img, [[16.0, 20.0]], window_px=21, min_size_px=3)
+    >>> xy.tolist()
+    [[20.0, 19.5]]
+    """
+    check_range("window_px", window_px, 3, integer=True)
+    check_range("centroid_window_px", centroid_window_px, window_px, integer=True)
+    check_range("min_size_px", min_size_px, 0, lo_open=True)
+    pts = np.asarray(xy, dtype=float).reshape(-1, 2)
+    out = pts.copy()
     h, w = image.shape
-    r = window_px // 2
+    r, rc = window_px // 2, centroid_window_px // 2
     amp = np.full(len(pts), np.nan)
     size = np.full(len(pts), np.nan)
     for i, (x, y) in enumerate(pts):
         cx, cy = int(round(x)), int(round(y))
-        if not (r <= cx < w - r and r <= cy < h - r):
+        m = _photometry_one(image, cx, cy, r)
+        if m is None:
             continue
-        win = image[cy - r:cy + r + 1, cx - r:cx + r + 1].astype(np.float32)
-        ring = np.concatenate([win[0], win[-1], win[1:-1, 0], win[1:-1, -1]])
-        b = float(np.median(ring))
-        centre = win[r - 1:r + 2, r - 1:r + 2]
-        s = -1.0 if float(centre.mean()) < b else 1.0
-        c = s * (win - b)
-        a = float(c[r - 1:r + 2, r - 1:r + 2].max())
-        if a <= 0:
-            amp[i], size[i] = 0.0, 0.0
+        amp[i], size[i], b, s = m
+        if not size[i] >= min_size_px:
             continue
-        mask = (c >= a / 2).astype(np.uint8)
-        n, labels = cv2.connectedComponents(mask, connectivity=8)
-        lab = labels[r - 1:r + 2, r - 1:r + 2]
+        x0, x1 = max(cx - rc, 0), min(cx + rc + 1, w)
+        y0, y1 = max(cy - rc, 0), min(cy + rc + 1, h)
+        c = s * (image[y0:y1, x0:x1].astype(np.float32) - np.float32(b))
+        _, labels = cv2.connectedComponents((c >= amp[i] / 2).astype(np.uint8), connectivity=8)
+        lab = labels[cy - y0 - 1:cy - y0 + 2, cx - x0 - 1:cx - x0 + 2]
         lab = lab[lab > 0]
-        area = int(np.count_nonzero(labels == np.bincount(lab).argmax())) if lab.size else 0
-        amp[i], size[i] = a, float(np.sqrt(area))
-    return amp, size
+        if not lab.size:
+            continue
+        blob = labels == np.bincount(lab).argmax()
+        if blob[0].any() or blob[-1].any() or blob[:, 0].any() or blob[:, -1].any():
+            continue                                   # cut by the border or merged: keep
+        ys, xs = np.nonzero(blob)
+        wgt = c[ys, xs].astype(np.float64)
+        out[i] = x0 + float(wgt @ xs) / wgt.sum(), y0 + float(wgt @ ys) / wgt.sum()
+    return out, amp, size
+
+
+def _photometry_one(image: NDArray[np.uint8], cx: int, cy: int, r: int
+                    ) -> tuple[float, float, float, float] | None:
+    """(amplitude, size, background, sign) at pixel (cx, cy); None if the window does not fit."""
+    h, w = image.shape
+    if not (r <= cx < w - r and r <= cy < h - r):
+        return None
+    win = image[cy - r:cy + r + 1, cx - r:cx + r + 1].astype(np.float32)
+    ring = np.concatenate([win[0], win[-1], win[1:-1, 0], win[1:-1, -1]])
+    b = float(np.median(ring))
+    centre = win[r - 1:r + 2, r - 1:r + 2]
+    s = -1.0 if float(centre.mean()) < b else 1.0
+    c = s * (win - b)
+    a = float(c[r - 1:r + 2, r - 1:r + 2].max())
+    if a <= 0:
+        return 0.0, 0.0, b, s
+    mask = (c >= a / 2).astype(np.uint8)
+    _, labels = cv2.connectedComponents(mask, connectivity=8)
+    lab = labels[r - 1:r + 2, r - 1:r + 2]
+    lab = lab[lab > 0]
+    area = int(np.count_nonzero(labels == np.bincount(lab).argmax())) if lab.size else 0
+    return a, float(np.sqrt(area)), b, s
