@@ -38,7 +38,7 @@ from .declare import DeclarationGate
 from .detect import Detector
 from .enhance import Enhancer
 from .frame import Frame
-from .measure import blob_photometry
+from .measure import blob_measure
 from .skymask import SkyMasker
 from .stabilise import Stabiliser
 from .tbd import TBDFilter, make_filter
@@ -211,7 +211,8 @@ class Pipeline:
         if self.gate is not None:
             det_ref = self.gate.step(out, image, self.detector, det_ref)
         if len(det_ref):
-            det_ref = det_ref.with_photometry(*blob_photometry(image, det_ref.xy))
+            xy_ref, amp, size = blob_measure(image, det_ref.xy)  # resolved blobs: their centroid
+            det_ref = det_ref.with_xy(xy_ref).with_photometry(amp, size)
         detections = det_ref.with_xy(transform.to_raw(det_ref.xy)) if len(det_ref) else det_ref
         k_cand = self.cfg.candidates_k
         job = None
