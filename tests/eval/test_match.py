@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from saa.errors import ConfigError
-from saa.eval.match import match_flight, match_frame, nearest_truth_distance, visible_mask
+from saa.eval.match import (match_flight, match_frame, nearest_truth_distance, target_gates,
+                            visible_mask)
 from saa.io.flight import Truth
 
 from _eval_helpers import straight_truth
@@ -74,7 +75,8 @@ def _brute_frame(p, t, gate):
         for pi in itertools.permutations(range(n), k):
             for ti in itertools.permutations(range(m), k):
                 d = [np.hypot(*(p[i] - t[j])) for i, j in zip(pi, ti)]
-                if all(x <= gate for x in d):
+                g = np.broadcast_to(np.asarray(gate, float), (m,))
+                if all(x <= g[j] for x, j in zip(d, ti)):
                     s = sum(d)
                     if k > best[0] or (k == best[0] and s < best[1] - 1e-12):
                         best = (k, s, dict(zip(pi, ti)))
@@ -125,3 +127,58 @@ def test_nearest_truth_distance_agrees_with_loop(rng):
             dd = [np.hypot(pxy[i, 0] - t.x[j], pxy[i, 1] - t.y[j]) for j in rows]
             assert d[i] == pytest.approx(min(dd))
             assert r[i] == rows[int(np.argmin(dd))]
+
+
+# ---------------------------------------------------------------- size-aware gates (rule 2)
+def test_reports_on_a_resolved_silhouette_are_hits_or_duplicates():
+    t = np.array([[100.0, 50.0]])
+    p = np.array([[110.0, 52.0], [121.0, 50.0], [100.0, 73.0], [124.0, 50.0]])
+    a, fa = match_frame(p, t, gate_px=5.0, truth_size_px=[43.0])   # gate 21.5 + 2 = 23.5
+    assert a.tolist() == [0, -1, -1, -1]
+    assert fa.tolist() == [False, False, False, True]
+    a, fa = match_frame(p, t, gate_px=5.0)                          # the old point rule
+    assert fa.tolist() == [True, True, True, True]
+
+
+def test_point_and_unknown_sizes_keep_the_point_gate():
+    t = np.array([[0.0, 0.0], [50.0, 0.0], [100.0, 0.0]])
+    p = np.array([[5.0, 0.0], [5.01, 0.0], [55.0, 0.0], [55.01, 0.0], [105.0, 0.0], [105.01, 0.0]])
+    sizes = [1.5, 6.0, np.nan]                                      # point, small, unknown
+    for ti in range(3):
+        pi = [2 * ti, 2 * ti + 1]
+        new = match_frame(p[pi], t[ti:ti + 1], gate_px=5.0, truth_size_px=sizes[ti:ti + 1])
+        old = match_frame(p[pi], t[ti:ti + 1], gate_px=5.0)
+        assert new[0].tolist() == old[0].tolist() == [0, -1]
+        assert new[1].tolist() == old[1].tolist() == [False, True]
+    assert target_gates(5.0, sizes).tolist() == [5.0, 5.0, 5.0]
+    assert target_gates(5.0, [8.0]).tolist() == [6.0]                # grows continuously past 6 px
+    with pytest.raises(ValueError):
+        match_frame(p, t, truth_size_px=[1.0])
+
+
+def test_size_aware_match_flight_agrees_with_brute_force(rng):
+    n_frames = 25
+    rows = []
+    for f in range(n_frames):
+        for tid in range(rng.integers(0, 3)):
+            rows.append((f, tid, rng.uniform(0, 60), rng.uniform(0, 60), rng.choice([1.0, 12.0, 40.0])))
+    col = lambda k, dt=float: np.array([r[k] for r in rows], dt)
+    t = Truth(col(0, np.int64), col(0) / 10, col(1, np.int64), col(2), col(3), np.full(len(rows), 500.0),
+              {"size_px": col(4)})
+    pf = rng.integers(0, n_frames, 80)
+    pxy = rng.uniform(0, 60, (80, 2))
+    m = match_flight(pf, pxy, t, gate_px=4.0)
+    m_old = match_flight(pf, pxy, t, gate_px=4.0, size_aware=False)
+    assert m.point_false_alarm.sum() < m_old.point_false_alarm.sum()   # wider gates exercised
+    for f in range(n_frames):
+        pi = np.flatnonzero(pf == f)
+        ti = np.flatnonzero(t.frame == f)
+        g = np.maximum(4.0, t.extra["size_px"][ti] / 2 + 2.0)
+        k, s, _ = _brute_frame(pxy[pi], np.column_stack([t.x[ti], t.y[ti]]), g)
+        got = [(i, m.point_truth_row[i]) for i in pi if m.point_truth_row[i] >= 0]
+        assert len(got) == max(k, 0)
+        if k > 0:
+            assert sum(np.hypot(pxy[i, 0] - t.x[r], pxy[i, 1] - t.y[r]) for i, r in got) == pytest.approx(s)
+        for i in pi:
+            d = np.hypot(pxy[i, 0] - t.x[ti], pxy[i, 1] - t.y[ti])
+            assert m.point_false_alarm[i] == (not np.any(d <= g))
