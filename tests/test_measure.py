@@ -45,7 +45,7 @@ def test_edges_and_flat_sky() -> None:
 
 # ---------------------------------------------------------------- blob centroid (blob_measure)
 def _reference_centroid(img: np.ndarray, x: float, y: float, r: int = 15, rc: int = 47,
-                        min_size: float = 4.0) -> tuple[float, float]:
+                        lo: float = 3.0, hi: float = 4.0) -> tuple[float, float]:
     """Slow obvious reference: photometry by loops, flood fill, weighted mean."""
     h, w = img.shape
     cx, cy = int(round(x)), int(round(y))
@@ -77,15 +77,18 @@ def _reference_centroid(img: np.ndarray, x: float, y: float, r: int = 15, rc: in
     seeds = [(cx + i, cy + j) for j in (-1, 0, 1) for i in (-1, 0, 1)]
     # photometry's component: the largest one among those touching the centre (one is enough here)
     small = fill(cx - r, cx + r + 1, cy - r, cy + r + 1, seeds)
-    if np.sqrt(len(small)) < min_size:
+    size = np.sqrt(len(small))
+    if size <= lo:
         return x, y
     x0, x1, y0, y1 = max(cx - rc, 0), min(cx + rc + 1, w), max(cy - rc, 0), min(cy + rc + 1, h)
     blob = fill(x0, x1, y0, y1, seeds)
     if any(i in (x0, x1 - 1) or j in (y0, y1 - 1) for i, j in blob):
         return x, y
     wsum = sum(s * (float(img[j, i]) - b) for i, j in blob)
-    return (sum(s * (float(img[j, i]) - b) * i for i, j in blob) / wsum,
-            sum(s * (float(img[j, i]) - b) * j for i, j in blob) / wsum)
+    xc = sum(s * (float(img[j, i]) - b) * i for i, j in blob) / wsum
+    yc = sum(s * (float(img[j, i]) - b) * j for i, j in blob) / wsum
+    w = min((size - lo) / (hi - lo), 1.0)
+    return x + w * (xc - x), y + w * (yc - y)
 
 
 def test_bar_moves_to_its_centre_point_keeps_its_position() -> None:
@@ -98,7 +101,18 @@ def test_bar_moves_to_its_centre_point_keeps_its_position() -> None:
     assert xy[1].tobytes() == xy0[1].tobytes()     # sub-pixel TBD position kept bit for bit
     a0, s0 = blob_photometry(img, xy0)             # photometry unchanged
     assert np.array_equal(a, a0) and np.array_equal(s, s0)
-    assert s[1] < 4.0 <= s[0]
+    assert s[1] < 3.0 and s[0] > 4.0
+
+
+def test_sizes_between_the_ramp_ends_move_part_of_the_way() -> None:
+    img = np.full((64, 64), 150, np.uint8)
+    img[30:33, 28:32] = 100                        # 4 x 3: size sqrt(12) = 3.46, centre (29.5, 31)
+    xy, _, s = blob_measure(img, [[28.0, 32.0]])
+    w = (np.sqrt(12) - 3.0) / (4.0 - 3.0)
+    assert s[0] == pytest.approx(np.sqrt(12))
+    assert xy[0] == pytest.approx([28.0 + w * 1.5, 32.0 - w * 1.0], abs=1e-9)
+    xy, _, _ = blob_measure(img, [[28.0, 32.0]], min_size_px=1.0, full_size_px=3.0)
+    assert xy[0] == pytest.approx([29.5, 31.0], abs=1e-9)
 
 
 @pytest.mark.parametrize("sign", [-1, 1])
@@ -169,5 +183,7 @@ def test_bad_arguments() -> None:
         blob_measure(img, [[20.0, 20.0]], centroid_window_px=21)
     with pytest.raises(ConfigError):
         blob_measure(img, [[20.0, 20.0]], min_size_px=0)
+    with pytest.raises(ConfigError):
+        blob_measure(img, [[20.0, 20.0]], min_size_px=4, full_size_px=4)
     xy, a, s = blob_measure(img, np.zeros((0, 2)))
     assert xy.shape == (0, 2) and a.shape == s.shape == (0,)

@@ -66,16 +66,18 @@ def blob_photometry(image: NDArray[np.uint8], xy: ArrayLike, *, window_px: int =
 
 
 def blob_measure(image: NDArray[np.uint8], xy: ArrayLike, *, window_px: int = 31,
-                 centroid_window_px: int = 95, min_size_px: float = 4.0
+                 centroid_window_px: int = 95, min_size_px: float = 3.0,
+                 full_size_px: float = 4.0
                  ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """Photometry of the features at ``xy`` and, for resolved ones, the blob's centroid.
 
     A peak of the temporal filter on a resolved silhouette (10-40 px) lies
     anywhere on it (coarse pyramid levels keep one peak per object on a 2 px
     grid), several pixels from the airframe's centre. Where the half-contrast
-    size ``size_px`` (:func:`blob_photometry`) is at least ``min_size_px`` the
-    position is moved to the contrast-weighted centroid of the blob; a point
-    target keeps its (sub-pixel) position exactly.
+    size ``size_px`` (:func:`blob_photometry`) exceeds ``min_size_px`` the
+    position moves towards the contrast-weighted centroid of the blob, all the
+    way from ``full_size_px`` on; a point target keeps its (sub-pixel) position
+    exactly.
 
     Parameters
     ----------
@@ -88,8 +90,12 @@ def blob_measure(image: NDArray[np.uint8], xy: ArrayLike, *, window_px: int = 31
     centroid_window_px : int
         Odd side of the window searched for the blob (>= ``window_px``; clipped
         at the image border).
-    min_size_px : float
-        Size (equivalent width, px) from which a feature counts as resolved.
+    min_size_px, full_size_px : float
+        Sizes (equivalent width, px) between which the position is blended from
+        the input to the centroid (``0 < min_size_px < full_size_px``). The ramp
+        keeps a blob whose measured size wavers about a single threshold from
+        jumping between the two positions (measured on converging-90: ~2 px jumps
+        at a single 4 px threshold, the size wavering 3.9-5 px).
 
     Returns
     -------
@@ -107,7 +113,10 @@ def blob_measure(image: NDArray[np.uint8], xy: ArrayLike, *, window_px: int = 31
     centre, and
 
     .. math:: \\hat x = \\frac{\\sum_{p \\in B} c_p x_p}{\\sum_{p \\in B} c_p},
-              \\qquad \\hat y = \\frac{\\sum_{p \\in B} c_p y_p}{\\sum_{p \\in B} c_p}.
+              \\qquad \\hat y = \\frac{\\sum_{p \\in B} c_p y_p}{\\sum_{p \\in B} c_p},
+
+    and the output is ``x + w (\\hat x - x)`` (same for y) with the ramp
+    ``w = clip((size - min_size_px) / (full_size_px - min_size_px), 0, 1)``.
 
     The position is kept when ``B`` touches the border of the (clipped)
     centroid window: the blob is then cut by the image border or merged with
@@ -120,13 +129,14 @@ def blob_measure(image: NDArray[np.uint8], xy: ArrayLike, *, window_px: int = 31
     --------
     >>> img = np.full((40, 40), 150, np.uint8)
     >>> img[19:21, 16:25] = 100           # a 9 x 2 dark bar, centre (20, 19.5)
-    >>> xy, a, s = blob_measure(img, [[16.0, 20.0]], window_px=21, min_size_px=3)
+    >>> xy, a, s = blob_measure(img, [[16.0, 20.0]], window_px=21)
     >>> xy.tolist()
     [[20.0, 19.5]]
     """
     check_range("window_px", window_px, 3, integer=True)
     check_range("centroid_window_px", centroid_window_px, window_px, integer=True)
     check_range("min_size_px", min_size_px, 0, lo_open=True)
+    check_range("full_size_px", full_size_px, min_size_px, lo_open=True)
     pts = np.asarray(xy, dtype=float).reshape(-1, 2)
     out = pts.copy()
     h, w = image.shape
@@ -139,7 +149,7 @@ def blob_measure(image: NDArray[np.uint8], xy: ArrayLike, *, window_px: int = 31
         if m is None:
             continue
         amp[i], size[i], b, s = m
-        if not size[i] >= min_size_px:
+        if not size[i] > min_size_px:
             continue
         x0, x1 = max(cx - rc, 0), min(cx + rc + 1, w)
         y0, y1 = max(cy - rc, 0), min(cy + rc + 1, h)
@@ -154,7 +164,9 @@ def blob_measure(image: NDArray[np.uint8], xy: ArrayLike, *, window_px: int = 31
             continue                                   # cut by the border or merged: keep
         ys, xs = np.nonzero(blob)
         wgt = c[ys, xs].astype(np.float64)
-        out[i] = x0 + float(wgt @ xs) / wgt.sum(), y0 + float(wgt @ ys) / wgt.sum()
+        ramp = min((size[i] - min_size_px) / (full_size_px - min_size_px), 1.0)
+        out[i] += ramp * (np.array([x0 + float(wgt @ xs) / wgt.sum(),
+                                    y0 + float(wgt @ ys) / wgt.sum()]) - out[i])
     return out, amp, size
 
 
