@@ -493,37 +493,33 @@ def clutter_measure(img: NDArray, Y: NDArray, cfg: ClutterConfig | None = None, 
     (levels stop before a side would fall below 16 px).
     """
     c = cfg or ClutterConfig()
-    z = _measure_level(img, Y, c, se, size_px, _buf, _pool)
     if not c.scales:
-        return z
+        return _measure_level(img, Y, c, se, size_px, _buf, _pool)
     if morph is None:
         from .enhance import bottom_hat  # enhance imports this module's config
 
         morph = functools.partial(bottom_hat, se=se, size_px=size_px)
+    if _pool is None:
+        z = _measure_level(img, Y, c, se, size_px, _buf, None)
+        acc = _coarse_levels(img, c, morph, se, size_px, _buf)
+    else:
+        # the coarse levels (their own scratch buffers) on the worker while the full level
+        # runs here: independent until the combination below, so the same result
+        job = _pool.submit(_coarse_levels, img, c, morph, se, size_px, _buf)
+        try:
+            z = _measure_level(img, Y, c, se, size_px, _buf, None)
+        finally:
+            acc = job.result()
     H, W = z.shape
-    cl = c.level_config()
-    pyr = [np.asarray(img)]
-    if pyr[0].dtype != np.uint8:
-        pyr[0] = _as_f32(pyr[0])
-    while len(pyr) <= c.scales and min(pyr[-1].shape) >= 32:
-        pyr.append(cv2.pyrDown(pyr[-1]))           # uint8 stays uint8 (rounded)
-    acc = None                                      # max over the levels >= l, at level l
-    for level in range(len(pyr) - 1, 0, -1):
-        q = pyr[level]
-        sub = None if _buf is None else _buf.setdefault(f"level{level}", {})
-        zl = _measure_level(q, morph(q), cl, se, size_px, sub, _pool)
-        if acc is not None:
-            finer = cv2.resize(acc, (zl.shape[1], zl.shape[0]), interpolation=cv2.INTER_LINEAR)
-            cv2.max(zl, finer, dst=zl)
-        acc = zl
     if acc is None:
         return z
     acc = _peaks(acc)
     h1, w1 = acc.shape
     if H == 2 * h1 and W == 2 * w1:
         # up_0 is the 2x2 block copy: only the few peaks above delta can change z
-        ys, xs = np.nonzero(acc > c.scale_offset)
-        if ys.size:
+        above = cv2.compare(acc, float(c.scale_offset), cv2.CMP_GT)
+        if cv2.countNonZero(above):
+            xs, ys = cv2.findNonZero(above).reshape(-1, 2).T
             v = acc[ys, xs] - np.float32(c.scale_offset)
             for dy in (0, 1):
                 for dx in (0, 1):
@@ -534,6 +530,28 @@ def clutter_measure(img: NDArray, Y: NDArray, cfg: ClutterConfig | None = None, 
     cv2.subtract(up, c.scale_offset, dst=up)
     cv2.max(z, up, dst=z)
     return z
+
+
+def _coarse_levels(img: NDArray, c: ClutterConfig, morph: Callable[[NDArray], NDArray[np.float32]],
+                   se: str, size_px: int, _buf: dict | None) -> NDArray[np.float32] | None:
+    """``a_1`` of :func:`clutter_measure` (None when the frame is too small for a level):
+    the levels ``l >= 1``, each with its own scratch buffers in ``_buf["level<l>"]``."""
+    cl = c.level_config()
+    pyr = [np.asarray(img)]
+    if pyr[0].dtype != np.uint8:
+        pyr[0] = _as_f32(pyr[0])
+    while len(pyr) <= c.scales and min(pyr[-1].shape) >= 32:
+        pyr.append(cv2.pyrDown(pyr[-1]))           # uint8 stays uint8 (rounded)
+    acc = None                                      # max over the levels >= l, at level l
+    for level in range(len(pyr) - 1, 0, -1):
+        q = pyr[level]
+        sub = None if _buf is None else _buf.setdefault(f"level{level}", {})
+        zl = _measure_level(q, morph(q), cl, se, size_px, sub, None)
+        if acc is not None:
+            finer = cv2.resize(acc, (zl.shape[1], zl.shape[0]), interpolation=cv2.INTER_LINEAR)
+            cv2.max(zl, finer, dst=zl)
+        acc = zl
+    return acc
 
 
 def _peaks(a: NDArray[np.float32]) -> NDArray[np.float32]:
@@ -549,8 +567,8 @@ def _peaks(a: NDArray[np.float32]) -> NDArray[np.float32]:
     g = cv2.GaussianBlur(a, (5, 5), 1.0, borderType=cv2.BORDER_REPLICATE)
     keep = cv2.compare(g, cv2.dilate(g, np.ones((5, 5), np.uint8), borderType=cv2.BORDER_REPLICATE),
                        cv2.CMP_GE)
-    p = cv2.dilate(a, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_REPLICATE)
-    p[keep == 0] = 0.0
+    p = np.zeros_like(a)
+    cv2.copyTo(cv2.dilate(a, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_REPLICATE), keep, p)
     return p
 
 
