@@ -249,3 +249,13 @@ def test_worker_thread_tiling_gives_the_sequential_results(rng):
         np.testing.assert_array_equal(a.posterior, b.posterior)
     for ga, gb in zip(seq.grids, par.grids):
         np.testing.assert_array_equal(ga.u[0], gb.u[0])
+
+
+def test_tile_sums_equal_an_explicit_loop(rng):
+    f = LocalHMMFilter(TBDConfig(filter="local", tile_px=16), (40, 56))
+    for g in f.grids:
+        u = rng.random(g.cshape).astype(np.float32)
+        ref = np.array([[u[a * g.tile:(a + 1) * g.tile, c * g.tile:(c + 1) * g.tile].astype(np.float64).sum()
+                         for c in range(g.tx)] for a in range(g.ty)])
+        np.testing.assert_allclose(g.sums(u), ref, rtol=1e-12)
+        np.testing.assert_allclose(g.sums(u[:, ::-1]), g.sums(u[:, ::-1].copy()), rtol=1e-12)
