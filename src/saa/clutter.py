@@ -247,6 +247,8 @@ def _as_f32(img: NDArray) -> NDArray[np.float32]:
         return arr
     if arr.dtype.kind not in "fiub":
         raise ValueError(f"image must be real-valued, got dtype {arr.dtype}")
+    if arr.dtype == np.uint8:                 # exact, and half the time of astype
+        return cv2.add(arr, 0.0, dtype=cv2.CV_32F)
     return arr.astype(np.float32)
 
 

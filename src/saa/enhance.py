@@ -112,7 +112,9 @@ def _morph(img: NDArray, se: str, size_px: int, want: str) -> NDArray[np.float32
         part = cv2.subtract(hi, lo)
         out = part if out is None else cv2.min(out, part, dst=out)
     assert out is not None
-    if out.dtype != np.float32:
+    if out.dtype == np.uint8:                 # exact, and half the time of astype
+        out = cv2.add(out, 0.0, dtype=cv2.CV_32F)
+    elif out.dtype != np.float32:
         out = out.astype(np.float32)
     return out
 
