@@ -100,6 +100,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import ConfigError
+from .threads import in_two
 from .validate import check_choice, check_range
 
 __all__ = [
@@ -652,7 +653,7 @@ def _measure_half(img: NDArray, Y: NDArray[np.float32], c: ClutterConfig,
         if name not in buf or buf[name].shape != Y.shape:
             buf[name] = np.empty(Y.shape, np.float32)
     Y2 = buf["y2"]
-    _by_rows(pool, H, lambda a, e: cv2.multiply(Y[a:e], Y[a:e], dst=Y2[a:e]))
+    in_two(pool, H, lambda a, e: cv2.multiply(Y[a:e], Y[a:e], dst=Y2[a:e]), align=2)
     y2s = cv2.resize(Y2, (w2, h2), interpolation=cv2.INTER_AREA)
     cv2.multiply(y2s, m, dst=y2s)            # = area(m_full Y^2): m_full is constant on 2x2 blocks
     ms = m
@@ -683,22 +684,8 @@ def _measure_half(img: NDArray, Y: NDArray[np.float32], c: ClutterConfig,
         np.multiply(i3, mh[a // 2:e // 2, None, :], out=i3)
         cv2.multiply(Y[a:e], inv[a:e], dst=z[a:e])
 
-    _by_rows(pool, H, tail)
+    in_two(pool, H, tail, align=2)
     return z
-
-
-def _by_rows(pool: ThreadPoolExecutor | None, H: int, fn: Callable[[int, int], object]) -> None:
-    """``fn(0, H)``, or with ``pool`` ``fn`` on two even-aligned row bands, the lower one on
-    the pool's thread (for element-wise work: the same values either way)."""
-    h = (H // 4) * 2
-    if pool is None or h == 0:
-        fn(0, H)
-        return
-    job = pool.submit(fn, h, H)
-    try:
-        fn(0, h)
-    finally:
-        job.result()
 
 
 class ClutterFilter:

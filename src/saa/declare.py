@@ -227,10 +227,8 @@ class DeclarationGate:
         self.rejected = 0
 
     def reset(self) -> None:
-        """Forget the remembered structures."""
-        self._structures.clear()
-        self._pending.clear()
-        self._recent.clear()
+        """Forget the remembered structures and the frame count."""
+        self.forget()
         self._frame = 0
         self.rejected = 0
 

@@ -63,6 +63,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from ..threads import in_two
 from ..types import Detections
 from ._buffers import aligned_empty
 from .base import (
@@ -211,13 +212,7 @@ class _Grid:
         out = np.empty(self.cshape, np.float32)
         u4 = u.reshape(self.ty, n, self.tx, n)
         o4 = out.reshape(self.ty, n, self.tx, n)
-        h = self.ty // 2 if pool is not None else 0
-        job = pool.submit(np.multiply, u4[h:], f[h:], out=o4[h:]) if h else None
-        try:
-            np.multiply(u4[:h] if h else u4, f[:h] if h else f, out=o4[:h] if h else o4)
-        finally:
-            if job is not None:
-                job.result()
+        in_two(pool, self.ty, lambda a, e: np.multiply(u4[a:e], f[a:e], out=o4[a:e]))
         return out
 
     def sums(self, u: NDArray[np.float32]) -> NDArray[np.float64]:
@@ -318,16 +313,9 @@ class LocalHMMFilter(TBDFilter):
         # robust cap, as for the chapter filters
         args = (mu / s, -mu * m / s - 0.5 * mu * mu, -mc.clip, min(mc.clip, mc.llr_max))
         H, W = self.shape
-        if self.parallel and W % 16 == 0 and H >= 2:
-            # element-wise: the lower half of the rows on the worker thread (the same values)
-            h = H // 2
-            job = self._worker().submit(_affine_exp, Y[h:], b[h:], *args)
-            try:
-                _affine_exp(Y[:h], b[:h], *args)
-            finally:
-                job.result()
-        else:
-            _affine_exp(Y, b, *args)
+        # element-wise: the lower half of the rows on the worker thread (the same values)
+        pool = self._worker() if self.parallel and W % 16 == 0 else None
+        in_two(pool, H, lambda a, e: _affine_exp(Y[a:e], b[a:e], *args))
         return b
 
     def _worker(self) -> ThreadPoolExecutor:
