@@ -121,3 +121,65 @@ def test_worker_threads_give_the_sequential_results(rng: np.random.Generator) ->
     assert par.enhancer._clutter._pool is not None and seq.enhancer._clutter._pool is None  # type: ignore
     with pytest.raises(ValueError, match="threads"):
         Pipeline(PipelineConfig(), cam, threads="yes")  # type: ignore[arg-type]
+
+
+def _key(r) -> tuple:
+    return (r.index, r.statistic, r.detections.xy.tolist(), r.candidates.score.tolist(),
+            [(t.track_id, tuple(t.xy), t.status) for t in r.tracks], repr(r.command), r.sky_fraction)
+
+
+def test_iterate_runs_the_front_ahead_with_the_step_results(rng: np.random.Generator) -> None:
+    """``run`` / ``iterate`` start frame k + 1's front stages on a worker while frame k's back
+    stages run: the same results, in order, as ``step`` frame by frame (a rebase included)."""
+    cam = Camera.from_hfov(51.0, 320, 256)
+    frames = _frames(24, rng, shape=(256, 320), xy=(150.0, 60.0))
+    for f in frames:
+        f.image[200:] = rng.integers(0, 120, (56, 320), dtype=np.uint8)
+    seq = Pipeline(PipelineConfig(), cam, threads=False)
+    seq.stabiliser = ShiftStabiliser(2.0, -1.0)  # type: ignore[assignment]
+    want = [_key(seq.step(f)) for f in frames]
+    for threads in (True, "auto"):
+        p = Pipeline(PipelineConfig(), cam, threads=threads)
+        p.stabiliser = ShiftStabiliser(2.0, -1.0)  # type: ignore[assignment]
+        seen, got = [], []
+        for frame, r in p.iterate(frames):
+            assert frame.index == r.index
+            seen.append(p.pipelined)
+            got.append(_key(r))
+        assert got == want
+        assert p.frames == len(frames) and p.timings()["tbd"]["ms_per_frame"] > 0
+        assert seen[-1] is p.threads_on                     # once settled, ahead if threads on
+    p = Pipeline(PipelineConfig(), cam, threads=True)
+    p.stabiliser = ShiftStabiliser(2.0, -1.0)  # type: ignore[assignment]
+    assert p.pipelined and [_key(r) for r in p.run(frames[:5])] == want[:5]
+    assert not Pipeline(PipelineConfig(), Camera.from_hfov(51.0, 128, 96), threads=True).pipelined
+
+
+def test_iterate_raises_a_frame_error_in_its_turn(rng: np.random.Generator) -> None:
+    """A bad frame (or a source error) is raised after the frames before it were yielded,
+    and stopping early leaves no front job running."""
+    cam = Camera.from_hfov(51.0, 320, 256)
+    frames = _frames(6, rng, shape=(256, 320))
+    bad = frames[:3] + [Frame(3, 0.2, np.zeros((10, 10), np.uint8), name="bad.png")] + frames[4:]
+    p = Pipeline(PipelineConfig(), cam, threads=True)
+    got = []
+    with pytest.raises(ValueError, match="bad.png"):
+        for _, r in p.iterate(bad):
+            got.append(r.index)
+    assert got == [0, 1, 2]
+
+    def source():
+        yield from frames[:2]
+        raise OSError("decode failed")
+
+    p = Pipeline(PipelineConfig(), cam, threads=True)
+    got = []
+    with pytest.raises(OSError, match="decode failed"):
+        for _, r in p.iterate(source()):
+            got.append(r.index)
+    assert got == [0, 1]
+    p = Pipeline(PipelineConfig(), cam, threads=True)
+    it = p.iterate(frames)
+    next(it)
+    it.close()                                          # the look-ahead frame's job is waited for
+    assert p._front_pool is not None and p._front_pool._work_queue.empty()

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import time
 from collections import defaultdict
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any, Iterable, Iterator
 
@@ -85,6 +85,17 @@ class FrameResult:
     sky_fraction: float = 1.0
 
 
+@dataclass
+class _Front:
+    """What :meth:`Pipeline._front` hands to :meth:`Pipeline._back` for one frame."""
+
+    image: NDArray[np.uint8]
+    transform: Transform
+    Y: NDArray[np.float32]
+    sky_fraction: float
+    ms: dict[str, float]
+
+
 class Pipeline:
     """Chain the stages of :mod:`saa` for one camera.
 
@@ -130,6 +141,8 @@ class Pipeline:
         self._tune: dict[bool, list[float]] | None = {True: [], False: []} if threads == "auto" else None
         self._tuned_frames = 0
         self._pool: ThreadPoolExecutor | None = None
+        self._mask_pool: ThreadPoolExecutor | None = None
+        self._front_pool: ThreadPoolExecutor | None = None
         self.camera = camera
         self.stabiliser = Stabiliser(cfg.stabilise, camera, state=state)
         self.skymasker = SkyMasker(cfg.skymask)
@@ -159,6 +172,13 @@ class Pipeline:
 
     def step(self, frame: Frame) -> FrameResult:
         """Process one frame."""
+        t0 = time.perf_counter()
+        return self._back(frame, self._front(frame), t0)
+
+    def _front(self, frame: Frame) -> _Front:
+        """Stabilise, sky mask and enhance one frame: the stages that depend on earlier frames
+        only through their own state (never on the temporal filter, the declaration gate or
+        the tracker), so :meth:`iterate` can run them one frame ahead."""
         if frame.image.shape != self.camera.shape:
             h, w = frame.image.shape[:2]
             raise ValueError(
@@ -175,7 +195,7 @@ class Pipeline:
         if self.overlap:
             # the sky mask and the enhancer both only read the stabilised image: the mask runs
             # on a worker thread while the enhancer runs here (OpenCV and NumPy release the GIL)
-            job = self._worker().submit(self.skymasker.step, image)
+            job = self._mask_worker().submit(self.skymasker.step, image)
             ms["skymask"] = 0.0
             try:
                 Y = self.enhancer.step(image)
@@ -193,7 +213,14 @@ class Pipeline:
         if n_sky < mask.size:
             Y = self._zero_ground(Y, m8)
         t3 = t(); ms["enhance"] = ms.get("enhance", 0.0) + (t3 - t2) * 1e3
+        return _Front(image, transform, Y, n_sky / mask.size, ms)
 
+    def _back(self, frame: Frame, front: _Front, t0: float) -> FrameResult:
+        """The temporal filter, detection, tracking, assessment and avoidance of one frame whose
+        :meth:`_front` is done (``t0``: when its processing started, for ``threads="auto"``)."""
+        image, transform, Y, ms = front.image, front.transform, front.Y, front.ms
+        t = time.perf_counter
+        t3 = t()
         if self.gate is not None:
             if transform.rebase is not None:
                 self.gate.forget()
@@ -249,14 +276,23 @@ class Pipeline:
         self.frames += 1
         if self._tune is not None:
             self._tune_threads(t() - t0)
-        sky = n_sky / mask.size
         return FrameResult(frame.index, frame.time_s, transform, float(out.statistic), detections,
-                           candidates, tracks, alerts, command, ms, sky)
+                           candidates, tracks, alerts, command, ms, front.sky_fraction)
 
     def _worker(self) -> ThreadPoolExecutor:
         if self._pool is None:
             self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="saa-pipeline")
         return self._pool
+
+    def _mask_worker(self) -> ThreadPoolExecutor:
+        if self._mask_pool is None:
+            self._mask_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="saa-skymask")
+        return self._mask_pool
+
+    def _front_worker(self) -> ThreadPoolExecutor:
+        if self._front_pool is None:
+            self._front_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="saa-front")
+        return self._front_pool
 
     def _use_threads(self, on: bool) -> None:
         """Switch every worker thread on or off (the filter's only from 256 x 256 pixels)."""
@@ -307,9 +343,60 @@ class Pipeline:
         return Y
 
     def run(self, frames: Iterable[Frame]) -> Iterator[FrameResult]:
-        """Process frames in order, yielding one result per frame."""
-        for frame in frames:
-            yield self.step(frame)
+        """Process frames in order, yielding one result per frame (:meth:`iterate`)."""
+        for _, result in self.iterate(frames):
+            yield result
+
+    def iterate(self, frames: Iterable[Frame]) -> Iterator[tuple[Frame, FrameResult]]:
+        """Process frames in order, yielding ``(frame, result)``; the same results as
+        :meth:`step` on each frame in turn.
+
+        With the worker threads on (and ``threads="auto"`` settled), frame ``k + 1``'s
+        :meth:`_front` (stabilise, sky mask, enhance) runs on a worker thread while frame
+        ``k``'s temporal filter, detection, tracking and the caller's use of the result run
+        here: a two-stage software pipeline, one frame of look-ahead, so the frames per
+        second approach ``1 / max(front, back)`` instead of ``1 / (front + back)``. The
+        front stages never read what the back stages write, so the order of the results
+        and the results themselves are unchanged; an error in a frame is raised when that
+        frame's turn comes.
+        """
+        it = iter(frames)
+        ahead: tuple[Frame, Future[_Front], float] | None = None
+        try:
+            while True:
+                if ahead is None:
+                    frame = next(it, None)
+                    if frame is None:
+                        return
+                    if not self.pipelined:
+                        yield frame, self.step(frame)
+                        continue
+                    ahead = (frame, self._front_worker().submit(self._front, frame), time.perf_counter())
+                frame, job, t0 = ahead
+                ahead = None
+                front = job.result()
+                failed: BaseException | None = None
+                try:
+                    nxt = next(it, None)             # read the next frame meanwhile
+                except Exception as exc:             # raised in its turn, after this frame
+                    nxt, failed = None, exc
+                if nxt is not None:
+                    ahead = (nxt, self._front_worker().submit(self._front, nxt), time.perf_counter())
+                yield frame, self._back(frame, front, t0)
+                if failed is not None:
+                    raise failed
+                if nxt is None:
+                    return
+        finally:
+            if ahead is not None:                    # never leave a front job running
+                ahead[1].cancel() or ahead[1].exception()
+
+    @property
+    def pipelined(self) -> bool:
+        """Whether :meth:`iterate` runs the front stages one frame ahead now (worker threads
+        on, ``threads="auto"`` settled, images of 256 x 256 pixels or more)."""
+        h, w = self.camera.shape
+        return self._threads_on and self._tune is None and h * w >= 1 << 16
 
     # ------------------------------------------------------------------ reporting
     def timings(self) -> dict[str, dict[str, float]]:

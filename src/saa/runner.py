@@ -207,8 +207,7 @@ def run(
                    unit="frame", desc="saa", dynamic_ncols=True)
     t_start = time.perf_counter()
     try:
-        for frame in src:
-            r = pipeline.step(frame)
+        for frame, r in pipeline.iterate(src):
             sinks.write(r, camera)
             if writer is not None:
                 writer.write(frame.image, r)

@@ -2,7 +2,12 @@
 
 The frames are made in memory (sky gradient, soft clouds, sensor noise, a dim
 dark target drifting, small platform jitter), so the figure excludes decoding
-and disk I/O, as the issue asks ("from decoded frames").
+and disk I/O, as the issue asks ("from decoded frames"). The ``run()`` rows go
+through :meth:`saa.pipeline.Pipeline.run` (what ``saa run`` uses: the front
+stages of the next frame on a worker thread while this frame's back stages
+run); the ``step()`` rows call :meth:`~saa.pipeline.Pipeline.step` frame by
+frame (live use, closed loop). With the front ahead, the per-stage figures are
+each thread's own wall time, so they add up to more than the frame time.
 """
 
 from __future__ import annotations
@@ -49,24 +54,30 @@ def run(quick: bool) -> list[BenchRow]:
     frames = synthetic_frames(n)
     cam = Camera.from_hfov(51.0, 1024, 768)
     rows = []
-    for label, cfg, threads in (
-        ("pipeline, default (auto stabilise, clutter front end + local)", PipelineConfig(), "auto"),
-        ("pipeline, default, worker threads on", PipelineConfig(), True),
-        ("pipeline, default, no worker threads", PipelineConfig(), False),
-        ("pipeline, stabilise=none", PipelineConfig().with_stage("stabilise", method="none"), "auto"),
-        ("pipeline, chapter chain (bottom-hat + bank)", PipelineConfig().with_stage("tbd", filter="bank")
-         .with_stage("enhance", clutter=ClutterConfig(enabled=False)), "auto"),
+    chapter = (PipelineConfig().with_stage("tbd", filter="bank")
+               .with_stage("enhance", clutter=ClutterConfig(enabled=False)))
+    for label, cfg, threads, ahead in (
+        ("pipeline, default (auto stabilise, clutter front end + local), run()", PipelineConfig(), "auto", True),
+        ("pipeline, default, step() frame by frame", PipelineConfig(), "auto", False),
+        ("pipeline, default, step(), worker threads on", PipelineConfig(), True, False),
+        ("pipeline, default, step(), no worker threads", PipelineConfig(), False, False),
+        ("pipeline, stabilise=none, run()", PipelineConfig().with_stage("stabilise", method="none"), "auto", True),
+        ("pipeline, chapter chain (bottom-hat + bank), run()", chapter, "auto", True),
     ):
         p = Pipeline(cfg, cam, threads=threads)
         for f in frames[:20]:          # warm-up; threads="auto" settles within 18 frames
             p.step(f)
         p.reset()
         t0 = time.perf_counter()
-        for f in frames:
-            p.step(f)
+        if ahead:                      # Pipeline.run: the front stages one frame ahead
+            for _ in p.run(frames):
+                pass
+        else:
+            for f in frames:
+                p.step(f)
         wall = (time.perf_counter() - t0) * 1e3 / len(frames)
         tim = p.timings()
         parts = ", ".join(f"{s} {tim[s]['ms_per_frame']:.2f}" for s in STAGES if s in tim)
-        mode = "threads on" if p.threads_on else "threads off"
+        mode = ("front ahead, " if ahead and p.pipelined else "") + ("threads on" if p.threads_on else "threads off")
         rows.append(BenchRow("pipeline", label, wall, note=f"{mode}; ms/stage: {parts}"))
     return rows
