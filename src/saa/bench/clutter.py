@@ -7,7 +7,10 @@ Rows (the baseline of each is the chapter's corresponding work in the same run):
 * ``local filter``: :class:`saa.tbd.local.LocalHMMFilter` step; baseline: the
   chapter's HMM filter bank step;
 * ``chain``: bottom-hat + front end + local filter + detection; baseline:
-  bottom-hat + bank + detection (the detection core's 150 fps goal).
+  bottom-hat + bank + detection (the detection core's 150 fps goal);
+* ``chain, worker threads``: the same with the stages' worker threads on (the
+  front end's coarse levels and row bands, the filter's second tiling), as the
+  pipeline runs it on this 2-core machine.
 
 Frames: a simulated 30 %-cloud sky (``saa.sim``), 1024x768.
 """
@@ -66,9 +69,22 @@ def run(quick: bool = False) -> list[BenchRow]:
 
     t_chap = time_ms(chapter, repeat=rep)
     t_new = time_ms(clutter_chain, repeat=rep)
+    # the same chain with the stages' worker threads (what the pipeline uses on 2 cores)
+    front_p = ClutterFilter(ClutterConfig(enabled=True), parallel=True)
+    local_p = make_filter(TBDConfig(filter="local"), frames[0].shape)
+    local_p.parallel = True  # type: ignore[attr-defined]
+    det_p = Detector(filter="local")
+
+    def clutter_chain_threads() -> None:
+        k = nxt()
+        det_p.step(local_p.step(front_p.step(frames[k], bottom_hat(frames[k]))))
+
+    t_par = time_ms(clutter_chain_threads, repeat=rep)
     return [
         BenchRow(GROUP, "front end (gates + CFAR)", t_front, t_bh, "baseline: the bottom-hat alone"),
         BenchRow(GROUP, "tile-local HMM step", t_local, t_bank, "baseline: chapter bank step"),
         BenchRow(GROUP, "BH + front + local + detect", t_new, t_chap,
                  "baseline: BH + bank + detect; goal 6.7 ms (150 fps)"),
+        BenchRow(GROUP, "BH + front + local + detect, worker threads", t_par, t_chap,
+                 "coarse levels, row bands and 2nd tiling on workers; baseline as above"),
     ]

@@ -8,6 +8,7 @@ stages of the next frame on a worker thread while this frame's back stages
 run); the ``step()`` rows call :meth:`~saa.pipeline.Pipeline.step` frame by
 frame (live use, closed loop). With the front ahead, the per-stage figures are
 each thread's own wall time, so they add up to more than the frame time.
+Each row is the median of :data:`PASSES` passes over the frames (one with ``--quick``).
 """
 
 from __future__ import annotations
@@ -23,6 +24,10 @@ from ..config import PipelineConfig
 from ..frame import Frame
 from ..pipeline import STAGES, Pipeline
 from . import BenchRow
+
+#: Passes over the frames per row; the median pass is reported (this 2-core VM's run-to-run
+#: spread is about 10 %).
+PASSES = 3
 
 
 def synthetic_frames(n: int, shape: tuple[int, int] = (768, 1024), *, seed: int = 0,
@@ -67,16 +72,19 @@ def run(quick: bool) -> list[BenchRow]:
         p = Pipeline(cfg, cam, threads=threads)
         for f in frames[:20]:          # warm-up; threads="auto" settles within 18 frames
             p.step(f)
-        p.reset()
-        t0 = time.perf_counter()
-        if ahead:                      # Pipeline.run: the front stages one frame ahead
-            for _ in p.run(frames):
-                pass
-        else:
-            for f in frames:
-                p.step(f)
-        wall = (time.perf_counter() - t0) * 1e3 / len(frames)
-        tim = p.timings()
+        passes = []
+        for _ in range(1 if quick else PASSES):
+            p.reset()
+            t0 = time.perf_counter()
+            if ahead:                  # Pipeline.run: the front stages one frame ahead
+                for _ in p.run(frames):
+                    pass
+            else:
+                for f in frames:
+                    p.step(f)
+            passes.append(((time.perf_counter() - t0) * 1e3 / len(frames), p.timings()))
+        passes.sort(key=lambda x: x[0])
+        wall, tim = passes[len(passes) // 2]          # the median pass
         parts = ", ".join(f"{s} {tim[s]['ms_per_frame']:.2f}" for s in STAGES if s in tim)
         mode = ("front ahead, " if ahead and p.pipelined else "") + ("threads on" if p.threads_on else "threads off")
         rows.append(BenchRow("pipeline", label, wall, note=f"{mode}; ms/stage: {parts}"))
