@@ -91,8 +91,9 @@ def test_timings_cover_every_stage(rng: np.random.Generator) -> None:
     for f in _frames(3, rng):
         p.step(f)
     t = p.timings()
-    assert {"stabilise", "enhance", "tbd", "detect", "track", "assess", "avoid", "total"} <= set(t)
+    assert {"stabilise", "enhance", "tbd", "detect", "track", "assess", "avoid", "total", "wall"} <= set(t)
     assert t["total"]["ms_per_frame"] > 0
+    assert t["wall"]["ms_per_frame"] >= t["total"]["ms_per_frame"]   # step(): the stages in turn
 
 
 def test_worker_threads_give_the_sequential_results(rng: np.random.Generator) -> None:
@@ -147,7 +148,9 @@ def test_iterate_runs_the_front_ahead_with_the_step_results(rng: np.random.Gener
             seen.append(p.pipelined)
             got.append(_key(r))
         assert got == want
-        assert p.frames == len(frames) and p.timings()["tbd"]["ms_per_frame"] > 0
+        tim = p.timings()
+        assert p.frames == len(frames) and tim["tbd"]["ms_per_frame"] > 0
+        assert 0 < tim["wall"]["ms_per_frame"] <= tim["total"]["ms_per_frame"] * 1.05
         assert seen[-1] is p.threads_on                     # once settled, ahead if threads on
     p = Pipeline(PipelineConfig(), cam, threads=True)
     p.stabiliser = ShiftStabiliser(2.0, -1.0)  # type: ignore[assignment]

@@ -158,6 +158,7 @@ class Pipeline:
         self._zeros: NDArray[np.float32] | None = None
         self._ground: NDArray[np.uint8] | None = None
         self.total_ms: dict[str, float] = defaultdict(float)
+        self.wall_ms = 0.0
         self.frames = 0
 
     # ------------------------------------------------------------------ live use
@@ -168,12 +169,15 @@ class Pipeline:
             if stage is not None and hasattr(stage, "reset"):
                 stage.reset()
         self.total_ms.clear()
+        self.wall_ms = 0.0
         self.frames = 0
 
     def step(self, frame: Frame) -> FrameResult:
         """Process one frame."""
         t0 = time.perf_counter()
-        return self._back(frame, self._front(frame), t0)
+        result = self._back(frame, self._front(frame), t0)
+        self.wall_ms += (time.perf_counter() - t0) * 1e3
+        return result
 
     def _front(self, frame: Frame) -> _Front:
         """Stabilise, sky mask and enhance one frame: the stages that depend on earlier frames
@@ -362,6 +366,7 @@ class Pipeline:
         """
         it = iter(frames)
         ahead: tuple[Frame, Future[_Front], float] | None = None
+        clock = time.perf_counter
         try:
             while True:
                 if ahead is None:
@@ -371,18 +376,23 @@ class Pipeline:
                     if not self.pipelined:
                         yield frame, self.step(frame)
                         continue
-                    ahead = (frame, self._front_worker().submit(self._front, frame), time.perf_counter())
+                    ahead = (frame, self._front_worker().submit(self._front, frame), clock())
+                t_in = clock()                       # from here to the yield: the pipeline's time
                 frame, job, t0 = ahead
                 ahead = None
                 front = job.result()
                 failed: BaseException | None = None
+                t_src = clock()
                 try:
                     nxt = next(it, None)             # read the next frame meanwhile
                 except Exception as exc:             # raised in its turn, after this frame
                     nxt, failed = None, exc
+                t_read = clock() - t_src             # the source's time, not the pipeline's
                 if nxt is not None:
-                    ahead = (nxt, self._front_worker().submit(self._front, nxt), time.perf_counter())
-                yield frame, self._back(frame, front, t0)
+                    ahead = (nxt, self._front_worker().submit(self._front, nxt), clock())
+                result = self._back(frame, front, t0)
+                self.wall_ms += (clock() - t_in - t_read) * 1e3
+                yield frame, result
                 if failed is not None:
                     raise failed
                 if nxt is None:
@@ -400,12 +410,18 @@ class Pipeline:
 
     # ------------------------------------------------------------------ reporting
     def timings(self) -> dict[str, dict[str, float]]:
-        """Mean milliseconds per frame and the implied fps, per stage and in total."""
+        """Mean milliseconds per frame and the implied fps, per stage, their sum (``total``)
+        and the pipeline's own wall time (``wall``: the time spent in :meth:`step` or inside
+        :meth:`iterate`, not the caller's time between frames). With the front stages one
+        frame ahead (:meth:`iterate`) the stages overlap, so ``wall`` is below ``total``."""
         n = max(self.frames, 1)
-        out = {k: {"ms_per_frame": v / n, "fps": (n * 1e3 / v) if v > 0 else float("inf")}
-               for k, v in self.total_ms.items()}
-        total = sum(self.total_ms.values())
-        out["total"] = {"ms_per_frame": total / n, "fps": (n * 1e3 / total) if total > 0 else float("inf")}
+
+        def entry(ms: float) -> dict[str, float]:
+            return {"ms_per_frame": ms / n, "fps": (n * 1e3 / ms) if ms > 0 else float("inf")}
+
+        out = {k: entry(v) for k, v in self.total_ms.items()}
+        out["total"] = entry(sum(self.total_ms.values()))
+        out["wall"] = entry(self.wall_ms)
         return out
 
     @property

@@ -42,7 +42,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     truth = Truth.read(flight / "truth.csv")
     print()
     print(f"== saa demo: {scn.name} ==")
-    pipe_fps = summary.timings.get("total", {}).get("fps", math.nan)
+    pipe_fps = summary.timings.get("wall", {}).get("fps", math.nan)
     print(f"frames: {summary.frames}; pipeline {pipe_fps:.0f} fps (stages only), {summary.fps:.0f} fps end to end "
           f"including decoding and writing")
 
