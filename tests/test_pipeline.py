@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 
@@ -182,7 +184,19 @@ def test_iterate_raises_a_frame_error_in_its_turn(rng: np.random.Generator) -> N
             got.append(r.index)
     assert got == [0, 1]
     p = Pipeline(PipelineConfig(), cam, threads=True)
+    calls = {"start": 0, "end": 0}
+    front = p._front
+
+    def slow_front(frame):
+        calls["start"] += 1
+        time.sleep(0.05)
+        try:
+            return front(frame)
+        finally:
+            calls["end"] += 1
+
+    p._front = slow_front  # type: ignore[method-assign]
     it = p.iterate(frames)
     next(it)
-    it.close()                                          # the look-ahead frame's job is waited for
-    assert p._front_pool is not None and p._front_pool._work_queue.empty()
+    it.close()                       # the look-ahead frame's job is cancelled or waited for
+    assert calls["start"] == calls["end"] >= 1
