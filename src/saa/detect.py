@@ -94,6 +94,15 @@ class DetectorConfig:
         Sub-pixel refinement.
     n_candidates : int
         How many candidate peaks :meth:`Detector.candidates` returns.
+    recent_llr_min : float
+        Tile-local filter only (:func:`saa.tbd.local.local_detections`): a tile declares only
+        while its recent evidence ``r_k^t = (r_{k-1}^t + ln N_k^t) / 2`` is at least this
+        (log likelihood ratio per frame). The statistic ``gamma_k^t`` remembers about
+        ``1 / (1 - beta)`` frames, so it outlives the evidence when a target leaves its tile
+        or is lost (a resolved aircraft gated near closest approach), and the tile then
+        declares the peak of a belief resting on noise, tens of pixels off. Measured on six
+        simulated flights (``docs/evaluation.md``): 1.0 removes 14 of 23 false declarations
+        and 4 of 2,206 true ones. ``-inf`` switches the test off.
     """
 
     threshold: float | None = None
@@ -102,6 +111,7 @@ class DetectorConfig:
     relative_score: float = 0.5
     refine: str = "gaussian"
     n_candidates: int = 5
+    recent_llr_min: float = 1.0
 
     def __post_init__(self) -> None:
         if self.threshold is not None:
@@ -111,6 +121,7 @@ class DetectorConfig:
         check_range("relative_score", self.relative_score, 0, 1)
         check_choice("refine", self.refine, REFINE)
         check_range("n_candidates", self.n_candidates, 1, 1000, integer=True)
+        check_range("recent_llr_min", self.recent_llr_min, -math.inf, 1e3)
 
 
 def refine_peak(P: NDArray, x: int, y: int, *, method: str = "gaussian") -> tuple[float, float]:
@@ -280,7 +291,8 @@ class Detector:
             from .tbd.local import local_detections
 
             return local_detections(out, self.threshold, min_separation_px=c.min_separation_px,
-                                    max_targets=c.max_targets, refine=c.refine)
+                                    max_targets=c.max_targets, refine=c.refine,
+                                    recent_min=c.recent_llr_min)
         xy, score = self._peaks(out, c.max_targets)
         if len(score) == 0:
             return Detections.empty(stat)

@@ -149,6 +149,34 @@ def test_detector_per_tile_path_and_threshold():
     assert len(none) == 0
 
 
+def test_a_lost_target_is_not_declared_on_the_statistic_memory_alone(rng):
+    """When a target vanishes its tile's statistic stays above the threshold for several
+    frames (memory 1 / (1 - beta)); the recent-evidence test (``DetectorConfig.recent_llr_min``)
+    stops the declarations within a few frames (r halves each frame once the evidence is
+    gone), while the target was declared on every frame before."""
+    shape = (64, 128)
+    f = make_filter(TBDConfig(filter="local", tile_px=32), shape)
+    on = Detector(DetectorConfig(threshold=4.0), filter="local")
+    off = Detector(DetectorConfig(threshold=4.0, recent_llr_min=-np.inf), filter="local")
+    n_on, n_off = [], []
+    for k in range(40):
+        Y = _noise(rng, shape)
+        if k < 30:
+            Y[20, 40] += 6.0
+        out = f.step(Y)
+        a, b = on.step(out), off.step(out)
+        if 12 <= k < 30:
+            assert len(a) == len(b) == 1 and np.allclose(a.xy, [[40.0, 20.0]], atol=1.0)
+        if k >= 30:
+            n_on.append(len(a))
+            n_off.append(len(b))
+    # r halves each frame once the evidence is gone: at most log2(r_30 / 1) frames more
+    assert sum(n_on[4:]) == 0, n_on
+    assert sum(n_off) >= sum(n_on) + 3, (n_off, n_on)   # the memory alone keeps declaring
+    with pytest.raises(ConfigError, match="recent_llr_min"):
+        DetectorConfig(recent_llr_min=float("nan"))
+
+
 def test_shift_moves_the_belief(rng):
     shape = (48, 64)
     f = LocalHMMFilter(TBDConfig(filter="local", tile_px=16), shape)

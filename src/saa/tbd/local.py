@@ -14,13 +14,16 @@ neighbouring tiles) but it is normalised, and tested, per tile ``t``::
     2a. u_k(p)     = b_k(p) abar_k(p)
     2b. N_k^t      = sum_{p in t} u_k(p),        alpha_k(p) = u_k(p) / N_k^{t(p)}
     3.  gamma_k^t  = beta gamma_{k-1}^t + (1 - beta) ln N_k^t
+        r_k^t      = (r_{k-1}^t + ln N_k^t) / 2                  (recent evidence)
 
 Each tile's ``N_k^t`` is the predictive likelihood ratio of "one target in
 tile t" against "noise only", so a clutter point in one tile leaves the other
 tiles' statistics alone, and several targets in different tiles are declared
-at once: tile t declares when ``gamma_k^t > threshold`` (the location is the
-tile's belief peak; declarations closer than ``min_separation_px`` are merged,
-the strongest kept). The threshold is calibrated for the maximum over the
+at once: tile t declares when ``gamma_k^t > threshold`` and ``r_k^t >= r_min``
+(the statistic's memory outlives a target that left the tile:
+:attr:`saa.detect.DetectorConfig.recent_llr_min`); the location is the tile's
+belief peak; declarations closer than ``min_separation_px`` are merged, the
+strongest kept. The threshold is calibrated for the maximum over the
 ``T`` tiles (:data:`saa.detect.DEFAULT_THRESHOLDS`).
 
 ``local_patch = "hmm"`` uses the symmetric patch of :class:`~saa.tbd.hmm.HMMFilter`;
@@ -445,10 +448,14 @@ class LocalHMMFilter(TBDFilter):
 
 
 def local_detections(out: LocalTBDOutput, threshold: float, *, min_separation_px: float = 8.0,
-                     max_targets: int = 3, refine: str = "gaussian") -> Detections:
+                     max_targets: int = 3, refine: str = "gaussian",
+                     recent_min: float = -math.inf) -> Detections:
     """Per-tile declarations of a :class:`LocalTBDOutput` (module docstring).
 
-    Tiles with ``gamma^t > threshold``, strongest first; a declaration within
+    Tiles with ``gamma^t > threshold`` and recent evidence ``r^t >= recent_min``
+    (``tile_recent``: ``r_k = (r_{k-1} + ln N_k) / 2``; the statistic outlives a target
+    that left the tile or was lost, :class:`saa.detect.DetectorConfig`), strongest first;
+    a declaration within
     ``max(min_separation_px, tile_px)`` (Chebyshev) of a stronger one is dropped
     (a target's evidence leaks into the neighbouring tiles and, through the
     statistic's memory, keeps them high for a few frames after the belief there
@@ -460,7 +467,10 @@ def local_detections(out: LocalTBDOutput, threshold: float, *, min_separation_px
 
     stat = float(out.statistic)
     ts = np.asarray(out.tile_statistic)
-    hit = np.flatnonzero(ts.ravel() > threshold)
+    ok = ts.ravel() > threshold
+    if recent_min > -math.inf and out.tile_recent is not None:
+        ok &= np.asarray(out.tile_recent).ravel() >= recent_min
+    hit = np.flatnonzero(ok)
     if hit.size == 0:
         return Detections.empty(stat)
     order = hit[np.argsort(-ts.ravel()[hit], kind="stable")]
