@@ -93,3 +93,24 @@ def test_sweep_target_free(rng):
     s = sweep(np.arange(10), rng.random((10, 2)), np.linspace(0, 1, 10), t, np.array([0.0, 0.5, 2.0]),
               n_frames=10, fps=FPS)
     assert s.n_truth == 0 and np.isnan(s.pd).all() and s.false_alarms.tolist() == [10, 5, 0]
+
+
+def test_sweep_is_size_aware_like_the_frame_metrics(rng):
+    """A growing resolved target (truth ``size_px`` 4 -> 44 px): reports on its silhouette
+    are hits, not false alarms, in the sweep as in :func:`frame_metrics` (same gate rule)."""
+    n = 60
+    size = np.linspace(4.0, 44.0, n)
+    t = straight_truth(n, extra={"size_px": size})
+    f = np.concatenate([t.frame, t.frame])
+    off = 0.4 * size                                    # on the wing: beyond 5 px once size > 12
+    xy = np.vstack([np.column_stack([t.x + off, t.y]), rng.uniform(200, 400, (n, 2))])
+    score = np.concatenate([np.linspace(0.5, 1.0, n), rng.random(n) * 0.9])
+    th = thresholds_from_scores(score, 15)
+    s = sweep(f, xy, score, t, th, n_frames=n, fps=FPS)
+    plain = sweep(f, xy, score, t, th, n_frames=n, fps=FPS, size_aware=False)
+    for i, h in enumerate(th):
+        keep = score >= h
+        m = frame_metrics(f[keep], xy[keep], t, n_frames=n, fps=FPS)
+        assert s.hits[i] == m.n_hits and s.false_alarms[i] == m.n_false_alarms
+    assert s.hits[0] == n and plain.hits[0] < n // 2     # the point gate misses the wing reports
+    assert plain.false_alarms[0] > s.false_alarms[0]

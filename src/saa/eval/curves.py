@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..io.flight import Truth
-from .match import DEFAULT_GATE_PX, nearest_truth_distance, visible_mask
+from .match import DEFAULT_GATE_PX, nearest_truth_distance, target_gates, visible_mask
 from .metrics import declaration_index
 from .stats import wilson
 
@@ -120,6 +120,7 @@ def sweep(
     fps: float,
     gate_px: float = DEFAULT_GATE_PX,
     hold_fraction: float = 0.9,
+    size_aware: bool = True,
 ) -> SweepCounts:
     """Counts of one flight's candidates at every threshold.
 
@@ -131,6 +132,8 @@ def sweep(
     n_frames, fps : the flight's length and frame rate.
     gate_px : match gate.
     hold_fraction : the declaration rule of :class:`saa.eval.metrics.DeclarationConfig`.
+    size_aware : widen each target's gate to its silhouette where truth has ``size_px``
+        (:func:`saa.eval.match.target_gates`, as :func:`saa.eval.match.match_flight`).
 
     Notes
     -----
@@ -142,8 +145,13 @@ def sweep(
     """
     th = np.asarray(thresholds, dtype=float)
     score = np.asarray(score, dtype=float).reshape(-1)
-    dist, row = nearest_truth_distance(frame, xy, truth)
-    near = dist <= gate_px
+    size = truth.extra.get("size_px") if size_aware else None
+    if size is None:
+        dist, row = nearest_truth_distance(frame, xy, truth)
+        near = dist <= gate_px
+    else:
+        excess, row = nearest_truth_distance(frame, xy, truth, gates=target_gates(gate_px, size))
+        near = excess <= 0.0
     vis = visible_mask(truth)
     best = np.full(len(truth), -np.inf)
     if near.any():

@@ -189,18 +189,25 @@ def match_flight(
 
 
 def nearest_truth_distance(
-    frame: NDArray[np.int64], xy: NDArray[np.float64], truth: Truth
+    frame: NDArray[np.int64], xy: NDArray[np.float64], truth: Truth,
+    gates: ArrayLike | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
     """For each point, the distance to the nearest visible truth target of its frame and its row.
 
     ``inf`` and -1 where the frame has no visible target. Used by threshold sweeps, where
     the gate test is ``distance <= gate_px`` (the one-to-one step of the rule is relaxed
-    there: exact whenever targets are more than two gates apart).
+    there: exact whenever targets are more than two gates apart). With ``gates`` (one per
+    truth row, e.g. :func:`target_gates`) the distance is the excess over the target's gate,
+    ``d - g``, and the nearest target is the one with the smallest excess (the test is then
+    ``excess <= 0``).
     """
     frame = np.asarray(frame, dtype=np.int64).reshape(-1)
     xy = np.asarray(xy, dtype=float).reshape(-1, 2)
     dist = np.full(len(frame), np.inf)
     row = np.full(len(frame), -1, np.int64)
+    g = None if gates is None else np.asarray(gates, dtype=float).reshape(-1)
+    if g is not None and len(g) != len(truth):
+        raise ValueError(f"gates: {len(g)} values for {len(truth)} truth rows")
     vis_rows = np.flatnonzero(visible_mask(truth))
     if len(vis_rows) == 0 or len(frame) == 0:
         return dist, row
@@ -216,6 +223,8 @@ def nearest_truth_distance(
             continue
         r = vis_rows[order_t[np.minimum(lo + k, len(ft) - 1)]]
         d = np.hypot(xy[:, 0] - truth.x[r], xy[:, 1] - truth.y[r])
+        if g is not None:
+            d = d - g[r]
         better = has & (d < dist)
         dist[better] = d[better]
         row[better] = r[better]
