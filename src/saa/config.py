@@ -34,6 +34,7 @@ from .declare import DeclareConfig
 from .detect import DetectorConfig
 from .enhance import EnhanceConfig
 from .errors import ConfigError, InputError
+from .hold import HoldConfig
 from .skymask import SkyMaskConfig
 from .stabilise import StabiliseConfig
 from .tbd import TBDConfig
@@ -91,6 +92,9 @@ class PipelineConfig:
 
     ``declare`` (off by default; on for compressed real footage) is the image gate of
     :mod:`saa.declare` on the declared peaks.
+    ``hold`` (:mod:`saa.hold`) keeps measuring a high-contrast confirmed target on its blob
+    when the temporal filter drops it (a resolved aircraft near closest approach); off for
+    compressed real footage, where a held structure would bypass the declaration gate.
 
     ``video_conditioning`` (off by default; on for compressed real footage) replaces the
     enhancer by :class:`saa.artefacts.ConditionedEnhancer` with ``artefacts``: both
@@ -114,6 +118,7 @@ class PipelineConfig:
     avoid: AvoidConfig = field(default_factory=AvoidConfig)
     artefacts: ArtefactConfig = field(default_factory=lambda: ArtefactConfig(polarity="auto"))
     declare: DeclareConfig = field(default_factory=DeclareConfig)
+    hold: HoldConfig = field(default_factory=HoldConfig)
     track_enabled: bool = True
     avoid_enabled: bool = True
     video_conditioning: bool = False
@@ -172,7 +177,7 @@ class PipelineConfig:
         from 81 % and 43 false-alarm events per minute to 92 % and 0.8 (``docs/evaluation.md``).
         """
         cfg = self.with_filter("bank").replace(video_conditioning=True)
-        return cfg.with_stage("declare", enabled=True)
+        return cfg.with_stage("declare", enabled=True).with_stage("hold", min_contrast_grey=0.0)
 
     def to_dict(self) -> dict[str, Any]:
         return to_mapping(self)

@@ -38,6 +38,7 @@ from .declare import DeclarationGate
 from .detect import Detector
 from .enhance import Enhancer
 from .frame import Frame
+from .hold import ResolvedHold
 from .measure import blob_measure
 from .skymask import SkyMasker
 from .stabilise import Stabiliser
@@ -150,6 +151,7 @@ class Pipeline:
             ConditionedEnhancer(cfg.enhance, cfg.artefacts) if cfg.video_conditioning else Enhancer(cfg.enhance))
         self.detector = Detector(cfg.detect, filter=cfg.tbd.filter)
         self.gate = DeclarationGate(cfg.declare) if cfg.declare.enabled else None
+        self.holder = ResolvedHold(cfg.hold) if (cfg.hold.enabled and cfg.track_enabled) else None
         self.tracker = Tracker(cfg.track, camera) if cfg.track_enabled else None
         self.assessor = Assessor(cfg.assess) if cfg.track_enabled else None
         self.avoider = Avoider(cfg.avoid, camera) if (cfg.track_enabled and cfg.avoid_enabled) else None
@@ -165,7 +167,7 @@ class Pipeline:
     def reset(self) -> None:
         """Forget everything learnt from earlier frames."""
         for stage in (self.stabiliser, self.skymasker, self.enhancer, self.detector, self.gate,
-                      self.tracker, self.assessor, self.avoider, self.tbd):
+                      self.holder, self.tracker, self.assessor, self.avoider, self.tbd):
             if stage is not None and hasattr(stage, "reset"):
                 stage.reset()
         self.total_ms.clear()
@@ -245,6 +247,8 @@ class Pipeline:
             xy_ref, amp, size = blob_measure(image, det_ref.xy)  # resolved blobs: their centroid
             det_ref = det_ref.with_xy(xy_ref).with_photometry(amp, size)
         detections = det_ref.with_xy(transform.to_raw(det_ref.xy)) if len(det_ref) else det_ref
+        if self.holder is not None:           # high-contrast tracks the filter dropped: their blobs
+            detections = self.holder.step(image, transform, detections, self.detector.threshold)
         k_cand = self.cfg.candidates_k
         job = None
         if k_cand and self._threads_on:
@@ -259,6 +263,8 @@ class Pipeline:
         try:
             if self.tracker is not None:
                 tracks = self.tracker.step(frame.time_s, detections, frame.attitude)
+                if self.holder is not None:
+                    self.holder.update(tracks)
             t6 = t(); ms["track"] = (t6 - t5) * 1e3
             if self.assessor is not None:
                 alerts = self.assessor.step(frame.time_s, tracks)
