@@ -43,6 +43,41 @@ def _slow_reference(img, pred, g):
     return at
 
 
+def _slow_core_centroid(img, anchor, frac, half=15):
+    """The core centroid written out: flood fill of c >= frac A from the anchor's 3x3."""
+    x0, y0 = anchor
+    win = img[y0 - half:y0 + half + 1, x0 - half:x0 + half + 1].astype(float)
+    ring = np.concatenate([win[0], win[-1], win[1:-1, 0], win[1:-1, -1]])
+    b = np.median(ring)
+    sgn = -1.0 if win[half - 1:half + 2, half - 1:half + 2].mean() < b else 1.0
+    c = sgn * (win - b)
+    a = c[half - 1:half + 2, half - 1:half + 2].max()
+    seeds = [(half + dy, half + dx) for dy in (-1, 0, 1) for dx in (-1, 0, 1)
+             if c[half + dy, half + dx] >= frac * a]
+    # the component of the strongest seed (as the fast code: the most common label of the 3x3)
+    comps = []
+    seen = np.zeros(c.shape, bool)
+    for sd in seeds:
+        if seen[sd]:
+            continue
+        stack, comp = [sd], []
+        seen[sd] = True
+        while stack:
+            y, x = stack.pop()
+            comp.append((y, x))
+            for dy in (-1, 0, 1):
+                for dx in (-1, 0, 1):
+                    yy, xx = y + dy, x + dx
+                    if 0 <= yy < c.shape[0] and 0 <= xx < c.shape[1] and not seen[yy, xx] \
+                            and c[yy, xx] >= frac * a:
+                        seen[yy, xx] = True
+                        stack.append((yy, xx))
+        comps.append(comp)
+    comp = max(comps, key=lambda cm: sum(1 for p in cm if abs(p[0] - half) <= 1 and abs(p[1] - half) <= 1))
+    wsum = sum(c[p] for p in comp)
+    return (x0 - half + sum(c[p] * p[1] for p in comp) / wsum, y0 - half + sum(c[p] * p[0] for p in comp) / wsum)
+
+
 def test_a_dropped_bright_track_is_measured_on_its_blob(rng):
     h = ResolvedHold()
     h.update([_track([60.0, 40.0], 40.0)])
@@ -50,7 +85,8 @@ def test_a_dropped_bright_track_is_measured_on_its_blob(rng):
     out = h.step(img, Transform.identity(), Detections.empty(3.0), 4.0)
     assert len(out) == 1 and out.branch.tolist() == [HELD_BRANCH] and out.score.tolist() == [4.0]
     assert out.xy[0] == pytest.approx([62.0, 41.0], abs=0.6)
-    assert out.xy[0].tolist() == list(map(float, _slow_reference(img, (60.0, 40.0), 8)))
+    anchor = _slow_reference(img, (60.0, 40.0), 8)
+    assert out.xy[0] == pytest.approx(_slow_core_centroid(img, anchor, 0.7), abs=1e-9)
     assert out.amplitude[0] == pytest.approx(64.0, abs=4.0) and out.statistic == 3.0   # fuselage + wing
 
 

@@ -21,7 +21,12 @@ blob centroid wanders several pixels along a wing; the 3x3 mean peaks on the fus
 ``W`` is the search window; slow targets are not extrapolated, the estimate's own
 jitter would dominate), and kept as a detection when its contrast
 (:func:`saa.measure.blob_photometry`) is ``A >= max(f A_prev, A_min / 2)`` with
-``f = keep_fraction``. The chain breaks on the first frame the test fails (the track
+``f = keep_fraction``. The position reported is the contrast-weighted centroid of the
+silhouette's core, the 8-connected pixels of contrast ``c >= k A`` (``k = core_fraction``,
+0.7) that touch the anchor ``\hat p`` (the anchor itself when the core reaches the edge of
+its 31 px window or the centroid leaves the gate): the anchor alone sat 4-11 px towards
+the tail of a crossing intruder, the half-contrast blob of :func:`saa.measure.blob_measure`
+took in part of a wing and jumped 4 px on a head-on one. The chain breaks on the first frame the test fails (the track
 then coasts as before), so a target that leaves the image, enters a cloud or fades is
 not held; dim targets (below ``min_contrast_grey``) are never held, so the filter's
 false-alarm behaviour on target-free skies is unchanged (no track, nothing to hold).
@@ -65,16 +70,21 @@ class HoldConfig:
         ``f``: the blob is kept while its contrast is at least this fraction of the last.
     gate_px : float
         ``g``: largest distance of the blob's centroid from the predicted position (px).
+    core_fraction : float
+        ``k``: the reported position is the contrast-weighted centroid of the silhouette's
+        core, the pixels of contrast ``>= k A`` connected to the anchor (module docstring).
     """
 
     min_contrast_grey: float = 20.0
     keep_fraction: float = 0.5
     gate_px: float = 8.0
+    core_fraction: float = 0.7
 
     def __post_init__(self) -> None:
         check_range("min_contrast_grey", self.min_contrast_grey, 0.0, 255.0)
         check_range("keep_fraction", self.keep_fraction, 0.0, 1.0)
         check_range("gate_px", self.gate_px, 0.5, 200.0)
+        check_range("core_fraction", self.core_fraction, 0.0, 1.0, lo_open=True)
 
     @property
     def enabled(self) -> bool:
@@ -113,7 +123,10 @@ class ResolvedHold:
             a, s = blob_photometry(image, q)
             if not (np.isfinite(a[0]) and a[0] >= max(c.keep_fraction * amp, 0.5 * c.min_contrast_grey)):
                 continue
-            xy_new.append(transform.to_raw(q)[0])
+            m = _core_centroid(image, q[0], c.core_fraction)[None]
+            if float(np.hypot(*(m[0] - p_ref[0]))) > c.gate_px:
+                m = q                                # centroid out of the gate: keep the anchor
+            xy_new.append(transform.to_raw(m)[0])
             amp_new.append(float(a[0]))
             size_new.append(float(s[0]))
         if not xy_new:
@@ -156,3 +169,32 @@ def _extremum(image: np.ndarray, p: np.ndarray, radius: float) -> np.ndarray:
     dev = np.abs(cv2.blur(win, (3, 3)) - np.float32(np.median(win)))
     iy, ix = np.unravel_index(int(np.argmax(dev)), dev.shape)
     return np.array([x0 - g + ix, y0 - g + iy], dtype=float)
+
+
+def _core_centroid(image: np.ndarray, p: np.ndarray, frac: float, half: int = 15) -> np.ndarray:
+    """Contrast-weighted centroid of the pixels with ``c >= frac A`` 8-connected to the 3x3
+    around ``p`` (``c = s (I - b)``: ``b`` the window border's median, ``s`` the polarity of
+    the 3x3 mean, ``A`` the largest ``c`` of the 3x3); ``p`` when the window leaves the image
+    or the core touches the window's edge."""
+    h, w = image.shape
+    x0, y0 = int(round(float(p[0]))), int(round(float(p[1])))
+    if not (half <= x0 < w - half and half <= y0 < h - half):
+        return np.asarray(p, dtype=float)
+    win = image[y0 - half:y0 + half + 1, x0 - half:x0 + half + 1].astype(np.float32)
+    b = float(np.median(np.concatenate([win[0], win[-1], win[1:-1, 0], win[1:-1, -1]])))
+    centre = win[half - 1:half + 2, half - 1:half + 2]
+    c = (win - b) * (-1.0 if float(centre.mean()) < b else 1.0)
+    a = float(c[half - 1:half + 2, half - 1:half + 2].max())
+    if not a > 0:
+        return np.asarray(p, dtype=float)
+    _, labels = cv2.connectedComponents((c >= frac * a).astype(np.uint8), connectivity=8)
+    lab = labels[half - 1:half + 2, half - 1:half + 2]
+    lab = lab[lab > 0]
+    if not lab.size:
+        return np.asarray(p, dtype=float)
+    core = labels == np.bincount(lab).argmax()
+    if core[0].any() or core[-1].any() or core[:, 0].any() or core[:, -1].any():
+        return np.asarray(p, dtype=float)
+    ys, xs = np.nonzero(core)
+    wgt = c[ys, xs].astype(np.float64)
+    return np.array([x0 - half + float(wgt @ xs) / wgt.sum(), y0 - half + float(wgt @ ys) / wgt.sum()])

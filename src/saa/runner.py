@@ -6,6 +6,7 @@ study and the closed loop reuse. Outside the flight core (it does I/O).
 Results folder (``../shared/DESIGN.md``)::
 
     detections.csv  frame,time_s,x,y,score,statistic,branch,bearing_deg,elevation_deg
+                    (branch -1: a high-contrast track's blob held by saa.hold)
     candidates.csv  frame,time_s,rank,x,y,score,statistic      (top-K peaks, any threshold)
     frames.csv      frame,time_s,statistic,n_detections,stab_method,stab_ok,stab_confidence,dx_px,dy_px,sky_fraction,ms
     tracks.csv      frame,time_s,track_id,x,y,bearing_deg,elevation_deg,bearing_rate_dps,elevation_rate_dps,status,...
