@@ -26,7 +26,8 @@ silhouette's core, the 8-connected pixels of contrast ``c >= k A`` (``k = core_f
 0.7) that touch the anchor ``\hat p`` (the anchor itself when the core reaches the edge of
 its 31 px window or the centroid leaves the gate): the anchor alone sat 4-11 px towards
 the tail of a crossing intruder, the half-contrast blob of :func:`saa.measure.blob_measure`
-took in part of a wing and jumped 4 px on a head-on one. The chain breaks on the first frame the test fails (the track
+took in part of a wing and jumped 4 px on a head-on one
+(:func:`saa.measure.core_centroid`). The chain breaks on the first frame the test fails (the track
 then coasts as before), so a target that leaves the image, enters a cloud or fades is
 not held; dim targets (below ``min_contrast_grey``) are never held, so the filter's
 false-alarm behaviour on target-free skies is unchanged (no track, nothing to hold).
@@ -46,7 +47,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from .measure import blob_photometry
+from .measure import blob_photometry, core_centroid
 from .types import Detections, Track, Transform
 from .validate import check_range
 
@@ -123,7 +124,7 @@ class ResolvedHold:
             a, s = blob_photometry(image, q)
             if not (np.isfinite(a[0]) and a[0] >= max(c.keep_fraction * amp, 0.5 * c.min_contrast_grey)):
                 continue
-            m = _core_centroid(image, q[0], c.core_fraction)[None]
+            m = core_centroid(image, q, fraction=c.core_fraction)
             if float(np.hypot(*(m[0] - p_ref[0]))) > c.gate_px:
                 m = q                                # centroid out of the gate: keep the anchor
             xy_new.append(transform.to_raw(m)[0])
@@ -170,31 +171,3 @@ def _extremum(image: np.ndarray, p: np.ndarray, radius: float) -> np.ndarray:
     iy, ix = np.unravel_index(int(np.argmax(dev)), dev.shape)
     return np.array([x0 - g + ix, y0 - g + iy], dtype=float)
 
-
-def _core_centroid(image: np.ndarray, p: np.ndarray, frac: float, half: int = 15) -> np.ndarray:
-    """Contrast-weighted centroid of the pixels with ``c >= frac A`` 8-connected to the 3x3
-    around ``p`` (``c = s (I - b)``: ``b`` the window border's median, ``s`` the polarity of
-    the 3x3 mean, ``A`` the largest ``c`` of the 3x3); ``p`` when the window leaves the image
-    or the core touches the window's edge."""
-    h, w = image.shape
-    x0, y0 = int(round(float(p[0]))), int(round(float(p[1])))
-    if not (half <= x0 < w - half and half <= y0 < h - half):
-        return np.asarray(p, dtype=float)
-    win = image[y0 - half:y0 + half + 1, x0 - half:x0 + half + 1].astype(np.float32)
-    b = float(np.median(np.concatenate([win[0], win[-1], win[1:-1, 0], win[1:-1, -1]])))
-    centre = win[half - 1:half + 2, half - 1:half + 2]
-    c = (win - b) * (-1.0 if float(centre.mean()) < b else 1.0)
-    a = float(c[half - 1:half + 2, half - 1:half + 2].max())
-    if not a > 0:
-        return np.asarray(p, dtype=float)
-    _, labels = cv2.connectedComponents((c >= frac * a).astype(np.uint8), connectivity=8)
-    lab = labels[half - 1:half + 2, half - 1:half + 2]
-    lab = lab[lab > 0]
-    if not lab.size:
-        return np.asarray(p, dtype=float)
-    core = labels == np.bincount(lab).argmax()
-    if core[0].any() or core[-1].any() or core[:, 0].any() or core[:, -1].any():
-        return np.asarray(p, dtype=float)
-    ys, xs = np.nonzero(core)
-    wgt = c[ys, xs].astype(np.float64)
-    return np.array([x0 - half + float(wgt @ xs) / wgt.sum(), y0 - half + float(wgt @ ys) / wgt.sum()])

@@ -170,9 +170,11 @@ def blob_measure(image: NDArray[np.uint8], xy: ArrayLike, *, window_px: int = 31
     return out, amp, size
 
 
-def _photometry_one(image: NDArray[np.uint8], cx: int, cy: int, r: int
-                    ) -> tuple[float, float, float, float] | None:
-    """(amplitude, size, background, sign) at pixel (cx, cy); None if the window does not fit."""
+def _signed_contrast(image: NDArray[np.uint8], cx: int, cy: int, r: int
+                     ) -> tuple[NDArray[np.float32], float, float, float] | None:
+    """``(c, A, b, s)`` of the ``2r + 1`` window at pixel (cx, cy) (module docstring:
+    background ``b`` the border's median, sign ``s`` of the 3x3 mean, ``c = s (I - b)``,
+    amplitude ``A`` the 3x3 maximum of ``c``); None if the window does not fit."""
     h, w = image.shape
     if not (r <= cx < w - r and r <= cy < h - r):
         return None
@@ -182,12 +184,64 @@ def _photometry_one(image: NDArray[np.uint8], cx: int, cy: int, r: int
     centre = win[r - 1:r + 2, r - 1:r + 2]
     s = -1.0 if float(centre.mean()) < b else 1.0
     c = s * (win - b)
-    a = float(c[r - 1:r + 2, r - 1:r + 2].max())
-    if a <= 0:
-        return 0.0, 0.0, b, s
-    mask = (c >= a / 2).astype(np.uint8)
-    _, labels = cv2.connectedComponents(mask, connectivity=8)
+    return c, float(c[r - 1:r + 2, r - 1:r + 2].max()), b, s
+
+
+def _centre_component(c: NDArray[np.float32], level: float, r: int) -> NDArray[np.bool_] | None:
+    """The 8-connected region ``c >= level`` that most of the centre 3x3 belongs to (None
+    when the 3x3 has no pixel of it)."""
+    _, labels = cv2.connectedComponents((c >= level).astype(np.uint8), connectivity=8)
     lab = labels[r - 1:r + 2, r - 1:r + 2]
     lab = lab[lab > 0]
-    area = int(np.count_nonzero(labels == np.bincount(lab).argmax())) if lab.size else 0
+    return labels == np.bincount(lab).argmax() if lab.size else None
+
+
+def core_centroid(image: NDArray[np.uint8], xy: ArrayLike, *, fraction: float = 0.7,
+                  window_px: int = 31) -> NDArray[np.float64]:
+    """Contrast-weighted centroid of a silhouette's core around each point.
+
+    The core is the 8-connected set of window pixels with ``c >= fraction * A`` that touches
+    the 3x3 around the (rounded) point (``c``, ``A`` as in :func:`blob_photometry`); the
+    point is returned unchanged when the window does not fit in the image, ``A <= 0``, or the
+    core touches the window's edge (a structure larger than the window). Used by
+    :mod:`saa.hold`: a higher level than :func:`blob_measure`'s half contrast keeps the
+    fuselage of a thin airframe and leaves its wings out.
+
+    Examples
+    --------
+    >>> img = np.full((40, 40), 150, np.uint8)
+    >>> img[20, 8:33] = 120; img[19:22, 19:24] = 90      # wings and a 5 x 3 body, centre (21, 20)
+    >>> core_centroid(img, [[19.0, 20.0]]).tolist()
+    [[21.0, 20.0]]
+    """
+    check_range("fraction", fraction, 0.0, 1.0, lo_open=True)
+    pts = np.asarray(xy, dtype=float).reshape(-1, 2)
+    out = pts.copy()
+    r = window_px // 2
+    for i, (x, y) in enumerate(pts):
+        cx, cy = int(round(x)), int(round(y))
+        m = _signed_contrast(image, cx, cy, r)
+        if m is None or not m[1] > 0:
+            continue
+        c, a = m[0], m[1]
+        core = _centre_component(c, fraction * a, r)
+        if core is None or core[0].any() or core[-1].any() or core[:, 0].any() or core[:, -1].any():
+            continue
+        ys, xs = np.nonzero(core)
+        wgt = c[ys, xs].astype(np.float64)
+        out[i] = (cx - r + float(wgt @ xs) / wgt.sum(), cy - r + float(wgt @ ys) / wgt.sum())
+    return out
+
+
+def _photometry_one(image: NDArray[np.uint8], cx: int, cy: int, r: int
+                    ) -> tuple[float, float, float, float] | None:
+    """(amplitude, size, background, sign) at pixel (cx, cy); None if the window does not fit."""
+    m = _signed_contrast(image, cx, cy, r)
+    if m is None:
+        return None
+    c, a, b, s = m
+    if a <= 0:
+        return 0.0, 0.0, b, s
+    blob = _centre_component(c, a / 2, r)
+    area = int(np.count_nonzero(blob)) if blob is not None else 0
     return a, float(np.sqrt(area)), b, s
