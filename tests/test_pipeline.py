@@ -10,7 +10,7 @@ import pytest
 from saa.camera import Camera
 from saa.config import PipelineConfig
 from saa.frame import Frame
-from saa.pipeline import Pipeline
+from saa.pipeline import TUNE_FRAMES, Pipeline
 from saa.stabilise.base import warp_to_reference
 from saa.types import Transform
 
@@ -100,9 +100,9 @@ def test_timings_cover_every_stage(rng: np.random.Generator) -> None:
 
 def test_worker_threads_give_the_sequential_results(rng: np.random.Generator) -> None:
     """Worker threads (sky mask, row bands, second tiling) change nothing but the timing;
-    ``threads="auto"`` settles on one of the two after 18 frames."""
+    ``threads="auto"`` settles on one of the two after TUNE_FRAMES frames."""
     cam = Camera.from_hfov(51.0, 320, 256)
-    frames = _frames(20, rng, shape=(256, 320), xy=(150.0, 60.0))
+    frames = _frames(TUNE_FRAMES + 3, rng, shape=(256, 320), xy=(150.0, 60.0))
     for f in frames:                                   # textured ground below row 200: a real mask
         f.image[200:] = rng.integers(0, 120, (56, 320), dtype=np.uint8)
     seq = Pipeline(PipelineConfig(), cam, threads=False)
@@ -117,8 +117,9 @@ def test_worker_threads_give_the_sequential_results(rng: np.random.Generator) ->
             assert r.statistic == a.statistic and r.sky_fraction == a.sky_fraction < 0.85
             np.testing.assert_array_equal(r.detections.xy, a.detections.xy)
             np.testing.assert_array_equal(r.candidates.score, a.candidates.score)
-    assert modes[1:17:2] == [True] * 8 and modes[2:17:2] == [False] * 8   # the trial frames
-    assert auto._tune is None and len(set(modes[17:])) == 1               # then one mode stays
+    n = TUNE_FRAMES - 2                                                   # the trial frames
+    assert modes[1:TUNE_FRAMES - 1] == [True, True, False, False] * (n // 4)
+    assert auto._tune is None and len(set(modes[TUNE_FRAMES - 1:])) == 1  # then one mode stays
     assert {"skymask", "enhance"} <= set(par.timings())
     assert par.tbd.parallel and not seq.tbd.parallel    # type: ignore[union-attr]
     assert par.enhancer._clutter._pool is not None and seq.enhancer._clutter._pool is None  # type: ignore

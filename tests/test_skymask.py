@@ -151,3 +151,22 @@ def test_bad_input() -> None:
         SkyMasker().step(np.zeros((8, 8), np.float32))
     with pytest.raises(ValueError, match="2-D"):
         SkyMasker().step(np.zeros((8, 8, 3), np.uint8))
+
+
+def test_update_every_reuses_the_mask_and_refresh_recomputes_it() -> None:
+    """``update_every = 2`` (the flight default) reuses the mask on every second frame; a
+    re-based stabiliser (``refresh``) forces a new one, in the new reference's coordinates."""
+    sky = np.full((64, 64), 180, np.uint8)
+    low = sky.copy()
+    low[40:] = np.random.default_rng(0).integers(0, 120, (24, 64))     # ground below row 40
+    high = sky.copy()
+    high[24:] = np.random.default_rng(1).integers(0, 120, (40, 64))    # camera pitched: row 24
+    m = SkyMasker(SkyMaskConfig(update_every=2, temporal_alpha=1.0))
+    a = m.step(low)
+    b = m.step(high)                                   # reused: still the low horizon
+    assert np.array_equal(a, b) and a[20, 32]
+    c = SkyMasker(SkyMaskConfig(update_every=2, temporal_alpha=1.0))
+    c.step(low)
+    d = c.step(high, refresh=True)                     # recomputed at once
+    assert not d[20, 32] and d[10, 32]
+    assert not m.step(high)[20, 32]                    # the next regular update catches up

@@ -78,6 +78,14 @@ CHAPTER_FILTERS = ("hmm", "viterbi", "bank")
 FILTER_CHOICES = CHAPTER_FILTERS + ("local",)
 
 
+def _default_skymask() -> SkyMaskConfig:
+    """The flight default recomputes the sky mask every second frame (and on every re-basing
+    of the stabiliser): the mask moves by whole 8 px cells and is smoothed over frames anyway,
+    and this saves about 1 ms per 1024x768 frame (``saa bench --only pipeline``); compressed
+    video keeps every frame (:meth:`PipelineConfig.for_compressed_video`)."""
+    return SkyMaskConfig(update_every=2)
+
+
 def _default_enhance() -> EnhanceConfig:
     return EnhanceConfig(clutter=ClutterConfig(enabled=True))
 
@@ -109,7 +117,7 @@ class PipelineConfig:
 
     camera: CameraConfig = field(default_factory=CameraConfig)
     stabilise: StabiliseConfig = field(default_factory=StabiliseConfig)
-    skymask: SkyMaskConfig = field(default_factory=SkyMaskConfig)
+    skymask: SkyMaskConfig = field(default_factory=_default_skymask)
     enhance: EnhanceConfig = field(default_factory=_default_enhance)
     tbd: TBDConfig = field(default_factory=_default_tbd)
     detect: DetectorConfig = field(default_factory=DetectorConfig)
@@ -177,7 +185,8 @@ class PipelineConfig:
         from 81 % and 43 false-alarm events per minute to 92 % and 0.8 (``docs/evaluation.md``).
         """
         cfg = self.with_filter("bank").replace(video_conditioning=True)
-        return cfg.with_stage("declare", enabled=True).with_stage("hold", min_contrast_grey=0.0)
+        return (cfg.with_stage("declare", enabled=True).with_stage("hold", min_contrast_grey=0.0)
+                .with_stage("skymask", update_every=1))
 
     def to_dict(self) -> dict[str, Any]:
         return to_mapping(self)

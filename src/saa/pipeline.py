@@ -48,6 +48,9 @@ from .types import Alert, Command, Detections, Track, Transform
 
 STAGES = ("stabilise", "skymask", "enhance", "tbd", "detect", "track", "assess", "avoid")
 
+#: ``threads="auto"`` tries both modes on frames 2 .. TUNE_FRAMES - 1 (16 frames each).
+TUNE_FRAMES = 34
+
 
 @dataclass(frozen=True)
 class FrameResult:
@@ -116,8 +119,8 @@ class Pipeline:
         one (:class:`saa.clutter.ClutterFilter`, :class:`saa.tbd.local.LocalHMMFilter`).
         The results are the same either way; only the time differs, and which is faster
         depends on the machine and its load. ``"auto"`` (default): sequential for images
-        under 256 x 256 pixels; otherwise frames 2-17 alternate between the two and the
-        faster (median step time) is kept. With the threads the ``skymask`` timing is the
+        under 256 x 256 pixels; otherwise frames 2-33 alternate between the two (blocks of
+        two frames) and the faster (lower quartile of the step times) is kept. With the threads the ``skymask`` timing is the
         wait for the mask after the enhancer, not its cost.
 
     Examples
@@ -197,11 +200,12 @@ class Pipeline:
         t0 = t()
         image, transform = self.stabiliser.step(frame)
         t1 = t(); ms["stabilise"] = (t1 - t0) * 1e3
+        rebased = transform.rebase is not None
 
         if self.overlap:
             # the sky mask and the enhancer both only read the stabilised image: the mask runs
             # on a worker thread while the enhancer runs here (OpenCV and NumPy release the GIL)
-            job = self._mask_worker().submit(self.skymasker.step, image)
+            job = self._mask_worker().submit(self.skymasker.step, image, refresh=rebased)
             ms["skymask"] = 0.0
             try:
                 Y = self.enhancer.step(image)
@@ -211,7 +215,7 @@ class Pipeline:
             ms["enhance"] = (ta - t1) * 1e3
             t2 = t(); ms["skymask"] = (t2 - ta) * 1e3       # the wait for the mask only
         else:
-            mask = self.skymasker.step(image)
+            mask = self.skymasker.step(image, refresh=rebased)
             t2 = t(); ms["skymask"] = (t2 - t1) * 1e3
             Y = self.enhancer.step(image)
         m8 = mask.view(np.uint8)
@@ -317,8 +321,11 @@ class Pipeline:
             self.tbd.parallel = on and h * w >= 1 << 16
 
     def _tune_threads(self, step_s: float) -> None:
-        """``threads="auto"``: frames 2-17 alternate between threads on and off, then the
-        faster (median step time) stays."""
+        """``threads="auto"``: frames 2-33 alternate between threads on and off in blocks of
+        two (on 2-3, off 4-5, ...), then the faster stays, by the lower quartile of each
+        mode's step times. Blocks and quartile keep a stage whose cost repeats every 2-4
+        frames (``skymask.update_every``) from deciding: with single frames alternating,
+        every costly frame fell in one mode."""
         assert self._tune is not None
         k = self._tuned_frames
         self._tuned_frames += 1
@@ -328,12 +335,12 @@ class Pipeline:
             return
         if k >= 2:
             self._tune[self._threads_on].append(step_s)
-        if k + 1 >= 18:
-            med = {m: float(np.median(v)) for m, v in self._tune.items()}
-            self._use_threads(med[True] < med[False])
+        if k + 1 >= TUNE_FRAMES:
+            q = {m: float(np.percentile(v, 25)) for m, v in self._tune.items()}
+            self._use_threads(q[True] < q[False])
             self._tune = None
         else:
-            self._use_threads((k + 1) % 2 == 0)
+            self._use_threads(k + 1 < 2 or ((k + 1 - 2) // 2) % 2 == 0)
 
     @property
     def threads_on(self) -> bool:

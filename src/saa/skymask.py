@@ -311,7 +311,10 @@ class SkyMasker:
         self._t_sky: float | None = None
         self.boundary_px: NDArray[np.float32] | None = None
 
-    def step(self, image: NDArray[np.uint8]) -> NDArray[np.bool_]:
+    def step(self, image: NDArray[np.uint8], *, refresh: bool = False) -> NDArray[np.bool_]:
+        """The mask of ``image``; recomputed every ``update_every`` frames, and whenever
+        ``refresh`` (the pipeline passes the stabiliser's re-basing: the reused mask would be
+        in the old reference's coordinates)."""
         if image.ndim != 2 or image.dtype != np.uint8:
             raise ValueError(f"SkyMasker.step: image must be 2-D uint8, got {image.dtype} {image.shape}")
         c = self.cfg
@@ -319,6 +322,8 @@ class SkyMasker:
         if not c.enabled:
             self._n += 1
             return np.ones((h, w), bool)
+        if refresh:
+            self._n = 0
         if self._mask is not None and self._mask.shape == (h, w) and self._n % c.update_every:
             self._n += 1
             return self._mask_out()

@@ -22,7 +22,7 @@ from ..camera import Camera
 from ..clutter import ClutterConfig
 from ..config import PipelineConfig
 from ..frame import Frame
-from ..pipeline import STAGES, Pipeline
+from ..pipeline import STAGES, TUNE_FRAMES, Pipeline
 from . import BenchRow
 
 #: Passes over the frames per row; the median pass is reported (this 2-core VM's run-to-run
@@ -70,7 +70,7 @@ def run(quick: bool) -> list[BenchRow]:
         ("pipeline, chapter chain (bottom-hat + bank), run()", chapter, "auto", True),
     ):
         p = Pipeline(cfg, cam, threads=threads)
-        for f in frames[:20]:          # warm-up; threads="auto" settles within 18 frames
+        for f in frames[:TUNE_FRAMES + 2]:   # warm-up; threads="auto" settles within TUNE_FRAMES
             p.step(f)
         passes = []
         for _ in range(1 if quick else PASSES):
