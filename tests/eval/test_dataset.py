@@ -172,6 +172,8 @@ def test_dataset_command_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixtur
 @pytest.mark.parametrize("argv, words", [
     (["--classes", "UFO"], "unknown class"),
     (["--limit", "0"], "--limit"),
+    (["--clips", "V_DRONE_001,V_BIRD_999"], "V_BIRD_999"),
+    (["--clips", "V_DRONE_001", "--classes", "BIRD"], "--clips"),
     (["--set", "nodot=1"], "STAGE.KEY=VALUE"),
     (["--set", "tbd.beta=2.0"], "beta"),
 ])
@@ -185,6 +187,21 @@ def test_dataset_command_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture
     err = capsys.readouterr().err
     assert words in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "o" / "summary.json").exists()
+
+
+def test_dataset_select_clips_by_name() -> None:
+    import argparse
+
+    from saa.cli.dataset import _select
+    from saa.io.halmstad import Clip
+
+    clips = [Clip(sequence=f"V_{k}_{i:03d}", sensor="V", cls=k, distance_bin="MEDIUM", width=640, height=512, fps=30.0,
+                  n_frames=300, n_labelled_frames=300, video=Path("x.mp4"), labels=Path("x.csv"))
+             for k in ("DRONE", "BIRD") for i in range(1, 4)]
+    ns = argparse.Namespace(sensor=None, classes=None, bins=None, limit=None, clips="V_BIRD_002, V_DRONE_003")
+    assert [c.sequence for c in _select(clips, ns)] == ["V_DRONE_003", "V_BIRD_002"]   # dataset order
+    ns.limit, ns.classes = 1, "DRONE"                                                     # other filters still apply
+    assert [c.sequence for c in _select(clips, ns)] == ["V_DRONE_003"]
 
 
 def test_dataset_command_missing_folder(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

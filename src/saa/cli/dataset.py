@@ -33,6 +33,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--sensor", action="append", choices=("V", "IR"), help="sensor(s) to run (default both)")
     p.add_argument("--classes", metavar="LIST", help="comma-separated classes (default all)")
     p.add_argument("--bins", metavar="LIST", help="comma-separated distance bins (default all present)")
+    p.add_argument("--clips", metavar="LIST", help="comma-separated clip names, e.g. V_BIRD_015,V_DRONE_041 "
+                   "(only those; the other filters still apply)")
     p.add_argument("--limit", type=int, metavar="N", help="at most N clips per sensor and class, spread evenly")
     p.add_argument("--max-frames", type=int, metavar="N", help="at most N frames per clip")
     p.add_argument("--filter", choices=FILTER_CHOICES,
@@ -87,6 +89,12 @@ def _select(clips: list[Any], args: argparse.Namespace) -> list[Any]:
         raise InputError(f"--classes: unknown class(es) {', '.join(bad)} (expected {', '.join(CLASSES)})")
     bins = [b.strip().upper() for b in args.bins.split(",")] if args.bins else None
     sel = [c for c in clips if c.sensor in sensors and c.cls in classes and (bins is None or c.distance_bin in bins)]
+    if getattr(args, "clips", None):
+        names = [n.strip() for n in args.clips.split(",") if n.strip()]
+        unknown = sorted(set(names) - {c.sequence for c in clips})
+        if unknown:
+            raise InputError(f"--clips: unknown clip(s) {', '.join(unknown)}")
+        sel = [c for c in sel if c.sequence in set(names)]
     if args.limit is not None:
         if args.limit < 1:
             raise InputError(f"--limit: must be >= 1, got {args.limit}")
@@ -100,7 +108,7 @@ def _select(clips: list[Any], args: argparse.Namespace) -> list[Any]:
                 out.extend(g)
         sel = out
     if not sel:
-        raise InputError("no clip matches the selection (--sensor / --classes / --bins)")
+        raise InputError("no clip matches the selection (--sensor / --classes / --bins / --clips)")
     return sel
 
 
@@ -234,7 +242,7 @@ def _argv_echo(args: argparse.Namespace) -> list[str]:
     for k in ("sensor",):
         for v in getattr(args, k) or []:
             parts += [f"--{k}", v]
-    for k in ("classes", "bins", "limit", "max_frames", "filter", "config", "label"):
+    for k in ("clips", "classes", "bins", "limit", "max_frames", "filter", "config", "label"):
         v = getattr(args, k)
         if v is not None:
             parts += [f"--{k.replace('_', '-')}", str(v)]
