@@ -23,15 +23,30 @@ window of side ``w`` (cropped at the image edges) with border ring ``R``:
 * amplitude ``A = max c`` over the ``5 x 5`` centre (grey levels);
 * ring excess ``E = max_R |r|``: the strongest feature, of either sign, on the ring;
 * extent: the 8-connected component of ``{c >= max(f_ext A, 1)}`` that holds the centre's maximum
-  reaches the window's border (at the image edge, the edge counts as border).
+  reaches the window's border (at the image edge, the edge counts as border);
+* line support ``L`` (:func:`line_support`): along each of 32 rays from the peak, the
+  contrast ``max(c, -c)`` sampled at radii ``r_in .. w/2`` (each sample the largest of
+  three, one pixel either side of the ray, so a 1 px line between two rays is not
+  missed); the ray's level is its 10th percentile over the radii (the line is there on
+  nearly every radius, out to the window's border); ``L`` is the largest ray level.
 
-**Test**. A peak is declared when ``A >= a_min``, ``A >= k sigma``, ``E < f_ring A`` and
-its component does not reach the border: it stands out from the codec noise floor, from
-the texture around it, and nothing of comparable contrast continues from it to ``w/2``
-px away. Peaks that pass the first two tests and fail one of the last two are *structures*.
+**Test**. A peak is declared when ``A >= a_min``, ``A >= k sigma``, ``E < f_ring A``,
+its component does not reach the border, and it carries no line: not
+``L >= max(f_line A, k_line sigma)``. It stands out from the codec noise floor, from
+the texture around it, nothing of comparable contrast continues from it to ``w/2`` px
+away, and it is not the head of a thin pole, mast or wire. Peaks that pass the first two
+tests and fail one of the others are *structures*.
+
+The line test is for lamp and antenna heads on thin masts and poles: the head has many
+times the contrast of the mast below it (the codec blurs a 1-2 px mast to a few grey
+levels), so the mast passes under ``f_ring`` and ``f_ext``, but it runs straight from the
+head to the window's border. The whole visible Halmstad set without it: most of the
+remaining false-alarm events sat on such heads (``docs/evaluation.md``). A target's own
+parts (wings, rotor, a bird's wings) end within ``r_in`` of its centre at these ranges;
+a target larger than about ``2 r_in`` (24 px) whose parts reach ``w/2`` may be rejected.
 
 Defaults (``w = 41``, ``a_min = 5`` grey levels, ``k = 5``, ``f_ring = 1/3``,
-``f_ext = 1/4``) were chosen on 16 visible Halmstad MEDIUM clips (4 per class, none tuned
+``f_ext = 1/4``; line test ``r_in = 12`` px, ``f_line = 0.1``, ``k_line = 5``) were chosen on 16 visible Halmstad MEDIUM clips (4 per class, none tuned
 alone; table in ``docs/evaluation.md``); ``w/2 = 20`` px is about twice the largest
 target there. Limits: a target within ``w/2`` of a structure of comparable contrast
 (a tree line, a cloud edge) is not declared; a target larger than about ``w/2`` is taken
@@ -53,7 +68,10 @@ from .tbd.base import TBDOutput
 from .types import Detections
 from .validate import check_range
 
-__all__ = ["DeclarationGate", "DeclareConfig", "SIGHTING_GAP_FRAMES", "peak_isolation"]
+__all__ = ["DeclarationGate", "DeclareConfig", "SIGHTING_GAP_FRAMES", "line_support", "peak_isolation"]
+
+#: Directions of the rays of :func:`line_support`.
+LINE_RAYS = 32
 
 #: Most frames between two sightings of one structure (:meth:`DeclarationGate._remember`).
 SIGHTING_GAP_FRAMES = 5
@@ -86,6 +104,13 @@ class DeclareConfig:
     suppress_after : int
         Sightings of a structure in place (within ``suppress_px``, at most
         :data:`SIGHTING_GAP_FRAMES` apart) before it is removed.
+    line_fraction : float
+        ``f_line``: a ray level ``L`` of this fraction of ``A`` (and ``k_line sigma``) is a
+        line (a mast or pole under the peak); 0 switches the line test off.
+    line_snr : float
+        ``k_line``: least ray level in units of the ring's noise.
+    line_inner_px : int
+        ``r_in``: the rays start this far from the peak (px); they end at ``w/2``.
     """
 
     enabled: bool = False
@@ -98,6 +123,9 @@ class DeclareConfig:
     suppress_frames: int = 30
     suppress_px: int = 6
     suppress_after: int = 3
+    line_fraction: float = 0.1
+    line_snr: float = 5.0
+    line_inner_px: int = 12
 
     def __post_init__(self) -> None:
         if not isinstance(self.enabled, bool):
@@ -113,6 +141,9 @@ class DeclareConfig:
         check_range("suppress_frames", self.suppress_frames, 0, 100_000, integer=True)
         check_range("suppress_px", self.suppress_px, 0, 200, integer=True)
         check_range("suppress_after", self.suppress_after, 1, 1000, integer=True)
+        check_range("line_fraction", self.line_fraction, 0, 10)
+        check_range("line_snr", self.line_snr, 0, 1000)
+        check_range("line_inner_px", self.line_inner_px, 1, self.window_px // 2, integer=True)
 
 
 def peak_isolation(image: NDArray, xy: ArrayLike, *, window_px: int = 41, extent_fraction: float = 0.25
@@ -193,6 +224,89 @@ def peak_isolation(image: NDArray, xy: ArrayLike, *, window_px: int = 41, extent
     return amp, noise, excess, ext
 
 
+def line_support(image: NDArray, xy: ArrayLike, *, window_px: int = 41, inner_px: int = 12) -> NDArray[np.float64]:
+    """Line support ``L`` at each position (module docstring): the contrast of the
+    strongest straight line running from ``inner_px`` out to ``window_px // 2`` px.
+
+    Parameters
+    ----------
+    image : (H, W) array
+        Grey image.
+    xy : (N, 2) float
+        Positions (x right, y down); NaN where not finite or off the image.
+    window_px, inner_px : int
+        Window side ``w`` (the rays end at ``w // 2``) and first radius ``r_in``.
+
+    Returns
+    -------
+    (N,) float64
+        ``L`` in grey levels, on the window's plane-removed residual ``r``.
+
+    Notes
+    -----
+    With ``r`` as in :func:`peak_isolation`, rays ``theta_j = 2 pi j / 32`` and radii
+    ``rho = r_in .. w/2``: ``s_j(rho) = max_{l in -1,0,1} |r|(p + rho u_j + l u_j^perp)``
+    (positions rounded to pixels, samples outside the window left out),
+    ``L = max_j P10_rho s_j(rho)`` (10th percentile; a ray needs 3 samples). Both
+    polarities count: a white mast under a dark lamp is still a mast.
+
+    Examples
+    --------
+    >>> img = np.full((80, 80), 100, np.uint8)
+    >>> img[30:33, 30:33] = 40                   # a dark head ...
+    >>> img[33:, 31] = 90                        # ... on a faint 1 px pole
+    >>> img[60:63, 60:63] = 40                   # an isolated blob
+    >>> np.round(line_support(img, [[31, 31], [61, 61]])).tolist()
+    [10.0, 0.0]
+    """
+    img = np.asarray(image)
+    if img.ndim != 2:
+        raise ValueError(f"line_support: image must be 2-D, got shape {img.shape}")
+    pts = np.asarray(xy, dtype=float).reshape(-1, 2)
+    H, W = img.shape
+    r = int(window_px) // 2
+    dx, dy = _ray_offsets(r, int(inner_px))
+    out = np.full(len(pts), np.nan)
+    for i, (x, y) in enumerate(pts):
+        if not (math.isfinite(x) and math.isfinite(y)):
+            continue
+        cx, cy = int(round(x)), int(round(y))
+        if not (0 <= cx < W and 0 <= cy < H):
+            continue
+        x0, x1, y0, y1 = max(cx - r, 0), min(cx + r + 1, W), max(cy - r, 0), min(cy + r + 1, H)
+        win = img[y0:y1, x0:x1].astype(np.float32)
+        h, w = win.shape
+        if h < 3 or w < 3:
+            continue
+        ring, pinv, gx, gy = _window_geometry(h, w)
+        coef = pinv @ win[ring].astype(np.float64)
+        res = np.abs(win - (np.float32(coef[0]) + np.float32(coef[1]) * gx + np.float32(coef[2]) * gy))
+        sx, sy = dx + (cx - x0), dy + (cy - y0)                     # (3, rays, radii)
+        inside = (sx >= 0) & (sx < w) & (sy >= 0) & (sy < h)
+        v = np.where(inside, res[np.clip(sy, 0, h - 1), np.clip(sx, 0, w - 1)], -np.inf).max(axis=0)
+        n = np.isfinite(v).sum(axis=1)                              # samples per ray
+        v.sort(axis=1)                                              # -inf (outside) first
+        k = v.shape[1] - n + np.floor(0.1 * np.maximum(n - 1, 0)).astype(int)
+        lev = np.take_along_axis(v, np.minimum(k, v.shape[1] - 1)[:, None], axis=1)[:, 0]
+        lev = np.where(n >= 3, lev, 0.0)
+        out[i] = float(max(lev.max(), 0.0))
+    return out
+
+
+@lru_cache(maxsize=8)
+def _ray_offsets(r_out: int, r_in: int) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Pixel offsets ``(3, LINE_RAYS, radii)`` of the rays of :func:`line_support` (read-only)."""
+    ang = np.arange(LINE_RAYS) * (2.0 * np.pi / LINE_RAYS)
+    ux, uy = np.cos(ang)[None, :, None], np.sin(ang)[None, :, None]
+    rho = np.arange(r_in, r_out + 1, dtype=float)[None, None, :]
+    lat = np.array([-1.0, 0.0, 1.0])[:, None, None]
+    dx = np.round(rho * ux - lat * uy).astype(np.int64)
+    dy = np.round(rho * uy + lat * ux).astype(np.int64)
+    for a in (dx, dy):
+        a.flags.writeable = False
+    return dx, dy
+
+
 @lru_cache(maxsize=16)
 def _window_geometry(h: int, w: int) -> tuple[NDArray[np.bool_], NDArray[np.float64], NDArray[np.float32],
                                              NDArray[np.float32]]:
@@ -239,6 +353,13 @@ class DeclarationGate:
         A0 = np.nan_to_num(A, nan=-1.0)
         bright = (A0 >= c.min_contrast_grey) & (A0 >= c.min_snr * np.nan_to_num(sigma, nan=np.inf))
         isolated = (np.nan_to_num(E, nan=np.inf) < c.ring_fraction * A0) & ~ext
+        if c.line_fraction > 0 and (bright & isolated).any():
+            L = np.zeros(len(A0))
+            cand = np.flatnonzero(bright & isolated)
+            L[cand] = line_support(image, np.asarray(xy, dtype=float).reshape(-1, 2)[cand], window_px=c.window_px,
+                                   inner_px=c.line_inner_px)
+            line = (L >= c.line_fraction * A0) & (L >= c.line_snr * np.nan_to_num(sigma, nan=np.inf))
+            isolated &= ~line
         structure = bright & ~isolated
         return bright & isolated, structure
 
