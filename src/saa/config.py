@@ -172,7 +172,7 @@ class PipelineConfig:
         from 81 % and 43 false-alarm events per minute to 92 % and 0.8 (``docs/evaluation.md``).
         """
         cfg = self.with_filter("bank").replace(video_conditioning=True)
-        return cfg.with_stage("declare", enabled=True)
+        return cfg.with_stage("declare", enabled=True).with_stage("skymask", sky_line_from_top=True)
 
     def to_dict(self) -> dict[str, Any]:
         return to_mapping(self)

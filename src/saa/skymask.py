@@ -15,6 +15,11 @@ Method (per frame, on a coarse grid of ``block_px`` cells; cheap):
 2. Brightness ``I`` per cell (area mean). The sky brightness is modelled as a straight
    line in the row, ``s(r) = a + b r``, fitted robustly to the per-row medians of the
    cells a texture-only first pass calls sky; the anomaly is ``A = |I - s(r)|``.
+   With ``sky_line_from_top`` (the compressed-video profile) the line is first fitted to
+   the upper half of those rows only, and then refitted to the cells within
+   ``A_min`` of it: smooth dark ground (a field, water) that the texture pass takes for sky
+   then no longer drags the line down to itself (on the Halmstad clips of a field under
+   bare trees the whole frame read as sky, and the trees held the filter's belief).
 3. Groundness ``g = max(T / T_thr, A / A_thr)`` with ``T_thr = max(k_T T_sky, T_min)``
    (``T_sky``: median texture of the first-pass sky) and ``A_thr = max(k_A sigma, A_min)``
    (``sigma``: robust spread of the sky cells about the line). ``g`` is smoothed in time
@@ -97,6 +102,8 @@ class SkyMaskConfig:
         below the horizon, whereas the underside of a cloud has clear sky beneath it (step 4b).
     update_every : int
         Recompute every N frames (the mask is reused in between).
+    sky_line_from_top : bool
+        Fit the sky's brightness line from the upper half of the first-pass sky rows (step 2).
     """
 
     enabled: bool = True
@@ -114,6 +121,7 @@ class SkyMaskConfig:
     temporal_alpha: float = 0.5
     update_every: int = 1
     min_ground_fraction: float = 0.6
+    sky_line_from_top: bool = False
 
     def __post_init__(self) -> None:
         check_range("block_px", self.block_px, 4, 256, integer=True)
@@ -177,6 +185,19 @@ def _column_boundary(g: NDArray[np.float32], sky_weight: float) -> NDArray[np.in
     return (rows - np.argmin(J[::-1], axis=0)).astype(np.int64)
 
 
+def _sky_line_from_top(I: NDArray[np.float32], sky: NDArray[np.bool_], near: float) -> tuple[NDArray[np.float64], float]:
+    """:func:`_sky_line` fitted first to the upper half of the sky rows, then to the sky cells
+    within ``near`` grey levels of that line (step 2, ``sky_line_from_top``)."""
+    rows = np.flatnonzero(sky.any(axis=1))
+    if len(rows) < 4:
+        return _sky_line(I, sky)
+    upper = sky.copy()
+    upper[rows[len(rows) // 2]:] = False
+    line, _ = _sky_line(I, upper)
+    keep = sky & (np.abs(I - line[:, None].astype(np.float32)) <= near)
+    return _sky_line(I, keep if keep.any() else sky)
+
+
 def _sky_line(I: NDArray[np.float32], sky: NDArray[np.bool_]) -> tuple[NDArray[np.float64], float]:
     """Robust straight-line fit of sky brightness against row: (s(r) per row, sigma)."""
     rows = I.shape[0]
@@ -217,6 +238,7 @@ def groundness(
     brightness_min: float = 20.0,
     sky_weight: float = 4.0,
     sky_texture_prior: float | None = None,
+    sky_line_from_top: bool = False,
 ) -> tuple[NDArray[np.float32], float]:
     """Groundness ``g`` per grid cell (steps 1-3 of the module docstring).
 
@@ -242,7 +264,7 @@ def groundness(
     t_thr = max(texture_k * t_sky, texture_min)
     if brightness_k <= 0:
         return (T / t_thr).astype(np.float32), t_sky
-    line, sigma = _sky_line(I, sky1)
+    line, sigma = _sky_line_from_top(I, sky1, brightness_min) if sky_line_from_top else _sky_line(I, sky1)
     a_thr = max(brightness_k * sigma, brightness_min)
     A = np.abs(I - line[:, None].astype(np.float32))
     return np.maximum(T / t_thr, A / a_thr).astype(np.float32), t_sky
@@ -324,7 +346,8 @@ class SkyMasker:
             return self._mask_out()
         g, t_sky = groundness(image, block_px=c.block_px, texture_k=c.texture_k, texture_min=c.texture_min,
                               brightness_k=c.brightness_k, brightness_min=c.brightness_min,
-                              sky_weight=c.sky_weight, sky_texture_prior=self._t_sky)
+                              sky_weight=c.sky_weight, sky_texture_prior=self._t_sky,
+                              sky_line_from_top=c.sky_line_from_top)
         # slow running sky texture (about 20 updates of memory)
         self._t_sky = t_sky if self._t_sky is None else 0.95 * self._t_sky + 0.05 * t_sky
         if self._g is None or self._g.shape != g.shape:
