@@ -223,3 +223,66 @@ def test_pipeline_with_the_gate_declares_the_target_not_the_mast() -> None:
     assert mast > 30 and target == 0          # the scene defeats the profile without the gate
     mast, target = _mast_scene(gate=True)
     assert mast == 0 and target >= 30         # of 40 frames with the target
+
+
+def _reference_line_support(img: np.ndarray, x: float, y: float, w: int = 41, r_in: int = 12) -> float:
+    """Slow, obvious version of line_support for one point (lstsq plane, loops over rays)."""
+    H, W = img.shape
+    r = w // 2
+    cx, cy = int(round(x)), int(round(y))
+    x0, x1, y0, y1 = max(cx - r, 0), min(cx + r + 1, W), max(cy - r, 0), min(cy + r + 1, H)
+    win = img[y0:y1, x0:x1].astype(float)
+    h, ww = win.shape
+    pts = [(i, j) for i in range(h) for j in range(ww) if i in (0, h - 1) or j in (0, ww - 1)]
+    coef = np.linalg.lstsq(np.array([[1.0, j, i] for i, j in pts]), np.array([win[i, j] for i, j in pts]),
+                           rcond=None)[0]
+    best = 0.0
+    for k in range(32):
+        t = 2 * np.pi * k / 32
+        samples = []
+        for rho in range(r_in, r + 1):
+            vals = []
+            for lat in (-1, 0, 1):
+                sx = int(np.round(cx - x0 + rho * np.cos(t) - lat * np.sin(t)))
+                sy = int(np.round(cy - y0 + rho * np.sin(t) + lat * np.cos(t)))
+                if 0 <= sx < ww and 0 <= sy < h:
+                    vals.append(abs(win[sy, sx] - (coef[0] + coef[1] * sx + coef[2] * sy)))
+            if vals:
+                samples.append(max(vals))
+        if len(samples) >= 3:
+            s = np.sort(samples)
+            best = max(best, s[int(np.floor(0.1 * (len(s) - 1)))])
+    return float(best)
+
+
+def test_line_support_matches_a_slow_reference() -> None:
+    from saa.declare import line_support
+
+    rng = np.random.default_rng(11)
+    img = sky((100, 140), gx=0.2, gy=-0.1, noise=2.0, seed=11)
+    for _ in range(6):                        # poles and blobs of random length and contrast
+        x, y = rng.integers(0, 140), rng.integers(0, 100)
+        img[y:y + rng.integers(1, 40), x:x + rng.integers(1, 3)] += rng.uniform(-40, 40)
+    img = as_u8(img)
+    xy = np.column_stack([rng.uniform(0, 139, 12), rng.uniform(0, 99, 12)])
+    xy[0] = (3.0, 2.0)                        # a corner: rays leave the cropped window
+    L = line_support(img, xy)
+    for k, (x, y) in enumerate(xy):
+        assert L[k] == pytest.approx(_reference_line_support(img, x, y), abs=1e-3)
+    assert np.isnan(line_support(img, [[np.nan, 5.0], [900.0, 5.0]])).all()
+
+
+def test_lamp_on_a_faint_pole_is_a_structure_a_winged_target_is_not() -> None:
+    img = sky(noise=1.0, seed=2)
+    img[40:, 50] -= 8.0                       # a 1 px pole at 0.13 of the head: under f_ring, f_ext
+    img[38:41, 49:52] -= 60.0                 # lamp head at (50, 39)
+    img[70:73, 110:113] -= 60.0               # a target at (111, 71) ...
+    img[71, 102:121] -= 30.0                  # ... with wings to 9 px either side (inside r_in)
+    gate = DeclarationGate(DeclareConfig(enabled=True))
+    ok, structure = gate.passes(as_u8(img), [[50, 39], [111, 71]])
+    assert ok.tolist() == [False, True] and structure.tolist() == [True, False]
+    # without the line test the lamp passes the other tests: the line test is what rejects it
+    ok0, _ = DeclarationGate(DeclareConfig(enabled=True, line_fraction=0.0)).passes(as_u8(img), [[50, 39]])
+    assert ok0.tolist() == [True]
+    with pytest.raises(ConfigError):
+        DeclareConfig(line_inner_px=21)       # rays must start inside the window

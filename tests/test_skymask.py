@@ -151,3 +151,32 @@ def test_bad_input() -> None:
         SkyMasker().step(np.zeros((8, 8), np.float32))
     with pytest.raises(ValueError, match="2-D"):
         SkyMasker().step(np.zeros((8, 8, 3), np.uint8))
+
+
+def _field_under_trees(rng: np.random.Generator, h: int = 256, w: int = 320) -> tuple[np.ndarray, np.ndarray]:
+    """Overcast sky darkening towards the horizon, a band of textured trees, and below it
+    a smooth dark field (little texture: the texture pass alone takes it for sky)."""
+    yy = np.mgrid[0:h, 0:w][0].astype(float)
+    img = 210.0 - 0.12 * yy + rng.normal(0, 1.0, (h, w))
+    trees = (yy >= 120) & (yy < 140)
+    tex = np.kron(rng.uniform(-40, 40, (h // 4 + 1, w // 4 + 1)), np.ones((4, 4)))[:h, :w]
+    img = np.where(trees, 100.0 + tex, img)
+    img = np.where(yy >= 140, 65.0 + 0.05 * (yy - 140) + rng.normal(0, 1.0, (h, w)), img)
+    return np.clip(img, 0, 255).astype(np.uint8), yy < 120
+
+
+def test_smooth_field_below_trees_is_ground_with_the_line_from_the_top(rng: np.random.Generator) -> None:
+    img, truth = _field_under_trees(rng)
+    m = SkyMasker(SkyMaskConfig(sky_line_from_top=True, border_px=0))
+    for _ in range(3):
+        mask = m.step(img)
+    ground_as_sky, sky_as_ground = _errors(mask, truth)
+    assert ground_as_sky < 0.02 and sky_as_ground < 0.15
+    # the line through all first-pass sky rows reaches down to the field: it reads as sky
+    old = SkyMasker(SkyMaskConfig(border_px=0))
+    for _ in range(3):
+        mask_old = old.step(img)
+    assert _errors(mask_old, truth)[0] > 0.5
+    # where the first pass sees only sky, both fits agree
+    sky_only = np.clip(210.0 - 0.12 * np.mgrid[0:256, 0:320][0] + rng.normal(0, 1.0, (256, 320)), 0, 255).astype(np.uint8)
+    assert SkyMasker(SkyMaskConfig(sky_line_from_top=True, border_px=0)).step(sky_only).all()
