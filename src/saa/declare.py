@@ -46,8 +46,11 @@ parts (wings, rotor, a bird's wings) end within ``r_in`` of its centre at these 
 a target larger than about ``2 r_in`` (24 px) whose parts reach ``w/2`` may be rejected.
 
 Defaults (``w = 41``, ``a_min = 5`` grey levels, ``k = 5``, ``f_ring = 1/3``,
-``f_ext = 1/4``; line test ``r_in = 12`` px, ``f_line = 0.1``, ``k_line = 5``) were chosen on 16 visible Halmstad MEDIUM clips (4 per class, none tuned
-alone; table in ``docs/evaluation.md``); ``w/2 = 20`` px is about twice the largest
+``f_ext = 1/4``) were chosen on 16 visible Halmstad MEDIUM clips (4 per class, none tuned
+alone; table in ``docs/evaluation.md``); the line test's (``r_in = 12`` px,
+``f_line = 0.07``, ``k_line = 5``) on the candidates of the 14 worst visible clips and then
+checked on all 112 visible clips (``f_line = 0.1``: Pd 74.5 %, 4.9 events per minute;
+0.07: 74.6 %, 4.6); ``w/2 = 20`` px is about twice the largest
 target there. Limits: a target within ``w/2`` of a structure of comparable contrast
 (a tree line, a cloud edge) is not declared; a target larger than about ``w/2`` is taken
 for a structure.
@@ -123,7 +126,7 @@ class DeclareConfig:
     suppress_frames: int = 30
     suppress_px: int = 6
     suppress_after: int = 3
-    line_fraction: float = 0.1
+    line_fraction: float = 0.07
     line_snr: float = 5.0
     line_inner_px: int = 12
 
