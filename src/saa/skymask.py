@@ -15,11 +15,12 @@ Method (per frame, on a coarse grid of ``block_px`` cells; cheap):
 2. Brightness ``I`` per cell (area mean). The sky brightness is modelled as a straight
    line in the row, ``s(r) = a + b r``, fitted robustly to the per-row medians of the
    cells a texture-only first pass calls sky; the anomaly is ``A = |I - s(r)|``.
-   With ``sky_line_from_top`` (the compressed-video profile) the line is first fitted to
-   the upper half of those rows only, and then refitted to the cells within
-   ``A_min`` of it: smooth dark ground (a field, water) that the texture pass takes for sky
-   then no longer drags the line down to itself (on the Halmstad clips of a field under
-   bare trees the whole frame read as sky, and the trees held the filter's belief).
+   With ``sky_line_from_top`` (the compressed-video profile) a second line is fitted to
+   the upper half of those rows only, and then refitted to the cells within ``A_min`` of
+   it: smooth dark ground (a field, water) that the texture pass takes for sky then no
+   longer drags the line down to itself (on the Halmstad clips of a field under bare
+   trees the whole frame read as sky, and the trees held the filter's belief). Its
+   boundary is used only in the columns whose plain boundary step 4b removed.
 3. Groundness ``g = max(T / T_thr, A / A_thr)`` with ``T_thr = max(k_T T_sky, T_min)``
    (``T_sky``: median texture of the first-pass sky) and ``A_thr = max(k_A sigma, A_min)``
    (``sigma``: robust spread of the sky cells about the line). ``g`` is smoothed in time
@@ -239,15 +240,18 @@ def groundness(
     sky_weight: float = 4.0,
     sky_texture_prior: float | None = None,
     sky_line_from_top: bool = False,
+    features: tuple[NDArray[np.float32], NDArray[np.float32]] | None = None,
 ) -> tuple[NDArray[np.float32], float]:
     """Groundness ``g`` per grid cell (steps 1-3 of the module docstring).
 
     Returns ``(g (rows, cols) float32, T_sky)``. ``sky_texture_prior`` (a running ``T_sky``
     from earlier frames) caps this frame's sky texture at 1.25 times the prior, so a view of
     terrain only is not taken for sky; without it, a frame textured everywhere has no
-    reference and reads as sky.
+    reference and reads as sky. ``sky_line_from_top``: the sky line of step 2 is fitted
+    from the upper sky rows (:func:`_sky_line_from_top`). ``features``: this image's
+    :func:`cell_features`, when already computed.
     """
-    T, I = cell_features(image, block_px=block_px)
+    T, I = features if features is not None else cell_features(image, block_px=block_px)
     rows = T.shape[0]
     t_sky_guess = max(float(np.percentile(T, 25)), 1e-3)
     if sky_texture_prior is not None:
@@ -327,6 +331,7 @@ class SkyMasker:
 
     def reset(self) -> None:
         self._g: NDArray[np.float32] | None = None
+        self._g_top: NDArray[np.float32] | None = None
         self._mask: NDArray[np.bool_] | None = None
         self._out: NDArray[np.bool_] | None = None
         self._n = 0
@@ -344,18 +349,26 @@ class SkyMasker:
         if self._mask is not None and self._mask.shape == (h, w) and self._n % c.update_every:
             self._n += 1
             return self._mask_out()
-        g, t_sky = groundness(image, block_px=c.block_px, texture_k=c.texture_k, texture_min=c.texture_min,
-                              brightness_k=c.brightness_k, brightness_min=c.brightness_min,
-                              sky_weight=c.sky_weight, sky_texture_prior=self._t_sky,
-                              sky_line_from_top=c.sky_line_from_top)
+        kw = dict(block_px=c.block_px, texture_k=c.texture_k, texture_min=c.texture_min,
+                  brightness_k=c.brightness_k, brightness_min=c.brightness_min,
+                  sky_weight=c.sky_weight, sky_texture_prior=self._t_sky)
+        feats = cell_features(image, block_px=c.block_px)
+        g, t_sky = groundness(image, features=feats, **kw)  # type: ignore[arg-type]
         # slow running sky texture (about 20 updates of memory)
         self._t_sky = t_sky if self._t_sky is None else 0.95 * self._t_sky + 0.05 * t_sky
-        if self._g is None or self._g.shape != g.shape:
-            self._g = g
-        else:
-            self._g = (c.temporal_alpha * g + (1.0 - c.temporal_alpha) * self._g).astype(np.float32)
+        self._g = self._smooth(self._g, g)
         b = _column_boundary(self._g, c.sky_weight).astype(np.float32)
         b = ground_supported(self._g, b, c.min_ground_fraction)
+        if c.sky_line_from_top:
+            # only where the ground-below check removed a column's boundary (all sky) is the
+            # line from the top asked: a field under trees. Elsewhere the plain fit stands (a
+            # thermal sky darkens steeply just above the horizon: a line from the top would
+            # call that band ground).
+            g_top, _ = groundness(image, features=feats, sky_line_from_top=True, **kw)  # type: ignore[arg-type]
+            self._g_top = self._smooth(self._g_top, g_top)
+            b_top = ground_supported(self._g_top, _column_boundary(self._g_top, c.sky_weight).astype(np.float32),
+                                     c.min_ground_fraction)
+            b = np.where(b >= self._g.shape[0], b_top, b).astype(np.float32)
         if c.smooth_cols > 1 and b.size >= c.smooth_cols:
             b = cv2.medianBlur(b.reshape(1, -1), c.smooth_cols).reshape(-1) if c.smooth_cols <= 5 else \
                 _median1d(b, c.smooth_cols)
@@ -380,6 +393,13 @@ class SkyMasker:
         self.boundary_px = new_b
         self._n += 1
         return self._mask_out()
+
+    def _smooth(self, prev: NDArray[np.float32] | None, g: NDArray[np.float32]) -> NDArray[np.float32]:
+        """Exponential moving average of the groundness (step 3)."""
+        if prev is None or prev.shape != g.shape:
+            return g
+        a = self.cfg.temporal_alpha
+        return (a * g + (1.0 - a) * prev).astype(np.float32)
 
     def _mask_out(self) -> NDArray[np.bool_]:
         """A new copy of the mask with the border strip cleared (built once per mask)."""
