@@ -180,3 +180,28 @@ def test_smooth_field_below_trees_is_ground_with_the_line_from_the_top(rng: np.r
     # where the first pass sees only sky, both fits agree
     sky_only = np.clip(210.0 - 0.12 * np.mgrid[0:256, 0:320][0] + rng.normal(0, 1.0, (256, 320)), 0, 255).astype(np.uint8)
     assert SkyMasker(SkyMaskConfig(sky_line_from_top=True, border_px=0)).step(sky_only).all()
+
+
+def test_line_from_the_top_leaves_a_found_horizon_alone(rng: np.random.Generator) -> None:
+    # a thermal sky: flat, then darkening steeply towards bright textured trees at row 140.
+    # The plain fit follows the darkening and finds the tree line; the line from the top alone
+    # calls the lowest dark band ground, so it is used only where the plain boundary was
+    # removed (here nowhere): both masks agree.
+    from saa.skymask import _column_boundary, ground_supported, groundness
+
+    h, w = 256, 320
+    yy = np.mgrid[0:h, 0:w][0].astype(float)
+    sky = np.where(yy < 40, 100.0, 100.0 - 80.0 * ((yy - 40) / 100) ** 2) + rng.normal(0, 1.0, (h, w))
+    tex = np.kron(rng.uniform(-40, 40, (h // 4 + 1, w // 4 + 1)), np.ones((4, 4)))[:h, :w]
+    img = np.clip(np.where(yy < 140, sky, 200.0 + tex), 0, 255).astype(np.uint8)
+    plain = SkyMasker(SkyMaskConfig(border_px=0))
+    top = SkyMasker(SkyMaskConfig(border_px=0, sky_line_from_top=True))
+    for _ in range(3):
+        m0, m1 = plain.step(img), top.step(img)
+    assert np.array_equal(m0, m1)
+    assert m1[:120].all() and not m1[140:].any()
+    b = {}
+    for flag in (False, True):
+        g, _ = groundness(img, sky_line_from_top=flag)
+        b[flag] = float(np.median(ground_supported(g, _column_boundary(g, 4.0).astype(np.float32), 0.6)))
+    assert b[True] < b[False]                 # what the fallback avoids
