@@ -172,7 +172,7 @@ class PipelineConfig:
         from 81 % and 43 false-alarm events per minute to 92 % and 0.8 (``docs/evaluation.md``).
         The gate's line test (mast and lamp heads) and the sky mask's ``sky_line_from_top``
         (a smooth field under trees) took all 112 visible clips from 67.4 % and 5.5 events
-        per minute to 74.6 % and 4.6.
+        per minute to 74.0 % and 4.3 (thermal unchanged: 46.9 -> 47.0 %).
         """
         cfg = self.with_filter("bank").replace(video_conditioning=True)
         return cfg.with_stage("declare", enabled=True).with_stage("skymask", sky_line_from_top=True)

@@ -50,7 +50,7 @@ Defaults (``w = 41``, ``a_min = 5`` grey levels, ``k = 5``, ``f_ring = 1/3``,
 alone; table in ``docs/evaluation.md``); the line test's (``r_in = 12`` px,
 ``f_line = 0.07``, ``k_line = 5``) on the candidates of the 14 worst visible clips and then
 checked on all 112 visible clips (``f_line = 0.1``: Pd 74.5 %, 4.9 events per minute;
-0.07: 74.6 %, 4.6); ``w/2 = 20`` px is about twice the largest
+0.07: 74.6 %, 4.6; with the sky mask as it was then); ``w/2 = 20`` px is about twice the largest
 target there. Limits: a target within ``w/2`` of a structure of comparable contrast
 (a tree line, a cloud edge) is not declared; a target larger than about ``w/2`` is taken
 for a structure.
