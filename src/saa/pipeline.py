@@ -12,7 +12,9 @@ frame's :class:`~saa.types.Transform`. When the stabiliser re-bases its
 reference (``Transform.rebase``), the temporal filter's belief is moved with it
 instead of being restarted.
 
-:meth:`Pipeline.step` is for live use; :meth:`Pipeline.run` iterates a source.
+:meth:`Pipeline.step` is for live use (and the closed loop, whose command feeds the next
+frame); :meth:`Pipeline.run` iterates a source, with the next frame's front stages
+(stabilise, sky mask, enhance) on a worker thread while this frame's back stages run.
 The stages are built lazily on the first frame (the temporal filter needs the
 image size).
 """
@@ -120,8 +122,9 @@ class Pipeline:
         The results are the same either way; only the time differs, and which is faster
         depends on the machine and its load. ``"auto"`` (default): sequential for images
         under 256 x 256 pixels; otherwise frames 2-33 alternate between the two (blocks of
-        two frames) and the faster (lower quartile of the step times) is kept. With the threads the ``skymask`` timing is the
-        wait for the mask after the enhancer, not its cost.
+        two frames) and the faster (lower quartile of the step times) is kept. With the
+        threads the ``skymask`` timing is the wait for the mask after the enhancer, not its
+        cost, and :meth:`run` / :meth:`iterate` run the front stages one frame ahead.
 
     Examples
     --------
@@ -144,9 +147,7 @@ class Pipeline:
         self.overlap = self._threads_on and cfg.skymask.enabled
         self._tune: dict[bool, list[float]] | None = {True: [], False: []} if threads == "auto" else None
         self._tuned_frames = 0
-        self._pool: ThreadPoolExecutor | None = None
-        self._mask_pool: ThreadPoolExecutor | None = None
-        self._front_pool: ThreadPoolExecutor | None = None
+        self._pools: dict[str, ThreadPoolExecutor] = {}
         self.camera = camera
         self.stabiliser = Stabiliser(cfg.stabilise, camera, state=state)
         self.skymasker = SkyMasker(cfg.skymask)
@@ -205,7 +206,7 @@ class Pipeline:
         if self.overlap:
             # the sky mask and the enhancer both only read the stabilised image: the mask runs
             # on a worker thread while the enhancer runs here (OpenCV and NumPy release the GIL)
-            job = self._mask_worker().submit(self.skymasker.step, image, refresh=rebased)
+            job = self._worker("skymask").submit(self.skymasker.step, image, refresh=rebased)
             ms["skymask"] = 0.0
             try:
                 Y = self.enhancer.step(image)
@@ -257,7 +258,7 @@ class Pipeline:
         job = None
         if k_cand and self._threads_on:
             # the candidates (a search of the whole posterior) on the worker while tracking runs
-            job = self._worker().submit(self.detector.candidates, out, k_cand)
+            job = self._worker("candidates").submit(self.detector.candidates, out, k_cand)
         t5 = t(); ms["detect"] = (t5 - t4) * 1e3
 
         tracks: list[Track] = []
@@ -293,20 +294,13 @@ class Pipeline:
         return FrameResult(frame.index, frame.time_s, transform, float(out.statistic), detections,
                            candidates, tracks, alerts, command, ms, front.sky_fraction)
 
-    def _worker(self) -> ThreadPoolExecutor:
-        if self._pool is None:
-            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="saa-pipeline")
-        return self._pool
-
-    def _mask_worker(self) -> ThreadPoolExecutor:
-        if self._mask_pool is None:
-            self._mask_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="saa-skymask")
-        return self._mask_pool
-
-    def _front_worker(self) -> ThreadPoolExecutor:
-        if self._front_pool is None:
-            self._front_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="saa-front")
-        return self._front_pool
+    def _worker(self, name: str) -> ThreadPoolExecutor:
+        """A one-thread pool per job kind ("candidates", "skymask", "front"), made on first
+        use: the front's sky mask job must not queue behind the back's candidates job."""
+        pool = self._pools.get(name)
+        if pool is None:
+            pool = self._pools[name] = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"saa-{name}")
+        return pool
 
     def _use_threads(self, on: bool) -> None:
         """Switch every worker thread on or off (the filter's only from 256 x 256 pixels)."""
@@ -389,7 +383,7 @@ class Pipeline:
                     if not self.pipelined:
                         yield frame, self.step(frame)
                         continue
-                    ahead = (frame, self._front_worker().submit(self._front, frame), clock())
+                    ahead = (frame, self._worker("front").submit(self._front, frame), clock())
                 t_in = clock()                       # from here to the yield: the pipeline's time
                 frame, job, t0 = ahead
                 ahead = None
@@ -402,7 +396,7 @@ class Pipeline:
                     nxt, failed = None, exc
                 t_read = clock() - t_src             # the source's time, not the pipeline's
                 if nxt is not None:
-                    ahead = (nxt, self._front_worker().submit(self._front, nxt), clock())
+                    ahead = (nxt, self._worker("front").submit(self._front, nxt), clock())
                 result = self._back(frame, front, t0)
                 self.wall_ms += (clock() - t_in - t_read) * 1e3
                 yield frame, result
