@@ -7,8 +7,8 @@ go), just when the avoidance needs it most; the same happens to any target whose
 own gradient or texture fills the gates. Such a target is no longer a dim-target
 problem: it stands tens of grey levels off the sky. So, for every confirmed track
 that was measured on the previous frame with contrast ``A_prev >= min_contrast_grey``
-(or was held then) and that no detection of this frame claims (none within ``g`` of
-the prediction), the target is measured at
+(or was already eligible on the frame before) and that no detection of this frame
+claims (none within ``g`` of the prediction), the target is measured at
 
 .. math::
 
@@ -115,7 +115,9 @@ class ResolvedHold:
         for xy, prev, amp in self._held.values():
             v = np.zeros(2) if prev is None else xy - prev
             pred = xy + v if np.hypot(*v) >= 2.0 else xy  # slow: the estimate's jitter dominates
-            if len(det) and np.min(np.hypot(*(det - pred).T)) <= max(c.gate_px, 2.0 * np.hypot(*(xy - pred))):
+            # claimed: a detection within the gate of the prediction (or, for a fast target,
+            # within twice its last step, anywhere between the last position and the prediction)
+            if len(det) and np.min(np.hypot(*(det - pred).T)) <= max(c.gate_px, 2.0 * np.hypot(*v)):
                 continue                                # the filter has it: nothing to hold
             p_ref = transform.to_ref(pred[None])
             if not np.all(np.isfinite(p_ref)):
