@@ -185,7 +185,6 @@ def peak_isolation(image: NDArray, xy: ArrayLike, *, window_px: int = 41, extent
     if img.ndim != 2:
         raise ValueError(f"peak_isolation: image must be 2-D, got shape {img.shape}")
     pts = np.asarray(xy, dtype=float).reshape(-1, 2)
-    H, W = img.shape
     r = int(window_px) // 2
     n = len(pts)
     amp = np.full(n, np.nan)
@@ -193,23 +192,14 @@ def peak_isolation(image: NDArray, xy: ArrayLike, *, window_px: int = 41, extent
     excess = np.full(n, np.nan)
     ext = np.ones(n, bool)
     for i, (x, y) in enumerate(pts):
-        if not (math.isfinite(x) and math.isfinite(y)):
+        got = _residual_window(img, x, y, r)
+        if got is None:
             continue
-        cx, cy = int(round(x)), int(round(y))
-        if not (0 <= cx < W and 0 <= cy < H):
-            continue
-        x0, x1, y0, y1 = max(cx - r, 0), min(cx + r + 1, W), max(cy - r, 0), min(cy + r + 1, H)
-        win = img[y0:y1, x0:x1].astype(np.float32)
-        h, w = win.shape
-        if h < 3 or w < 3:
-            continue
-        ring, pinv, gx, gy = _window_geometry(h, w)
-        coef = pinv @ win[ring].astype(np.float64)
-        res = win - (np.float32(coef[0]) + np.float32(coef[1]) * gx + np.float32(coef[2]) * gy)
+        res, ring, px, py = got
+        h, w = res.shape
         rr = res[ring]
         noise[i] = 1.4826 * float(np.median(np.abs(rr - np.median(rr))))
         excess[i] = float(np.abs(rr).max())
-        px, py = cx - x0, cy - y0
         a0, a1, b0, b1 = max(py - 2, 0), min(py + 3, h), max(px - 2, 0), min(px + 3, w)
         cen = res[a0:a1, b0:b1]
         c = res if float(cen.mean()) >= 0.0 else -res
@@ -225,6 +215,29 @@ def peak_isolation(image: NDArray, xy: ArrayLike, *, window_px: int = 41, extent
         bx, by, bw, bh = st[lab[sy, sx], :4]
         ext[i] = bool(bx == 0 or by == 0 or bx + bw == w or by + bh == h)
     return amp, noise, excess, ext
+
+
+def _residual_window(img: NDArray, x: float, y: float, r: int
+                     ) -> tuple[NDArray[np.float32], NDArray[np.bool_], int, int] | None:
+    """The window of half-side ``r`` around (x, y) (clipped at the image border) minus the
+    plane fitted to its border ring (module docstring), the ring mask and the centre's
+    position in the window; None when (x, y) is not finite, off the image, or the window
+    is under 3 x 3 pixels."""
+    if not (math.isfinite(x) and math.isfinite(y)):
+        return None
+    H, W = img.shape
+    cx, cy = int(round(x)), int(round(y))
+    if not (0 <= cx < W and 0 <= cy < H):
+        return None
+    x0, x1, y0, y1 = max(cx - r, 0), min(cx + r + 1, W), max(cy - r, 0), min(cy + r + 1, H)
+    win = img[y0:y1, x0:x1].astype(np.float32)
+    h, w = win.shape
+    if h < 3 or w < 3:
+        return None
+    ring, pinv, gx, gy = _window_geometry(h, w)
+    coef = pinv @ win[ring].astype(np.float64)
+    res = win - (np.float32(coef[0]) + np.float32(coef[1]) * gx + np.float32(coef[2]) * gy)
+    return res, ring, cx - x0, cy - y0
 
 
 def line_support(image: NDArray, xy: ArrayLike, *, window_px: int = 41, inner_px: int = 12) -> NDArray[np.float64]:
@@ -266,25 +279,17 @@ def line_support(image: NDArray, xy: ArrayLike, *, window_px: int = 41, inner_px
     if img.ndim != 2:
         raise ValueError(f"line_support: image must be 2-D, got shape {img.shape}")
     pts = np.asarray(xy, dtype=float).reshape(-1, 2)
-    H, W = img.shape
     r = int(window_px) // 2
     dx, dy = _ray_offsets(r, int(inner_px))
     out = np.full(len(pts), np.nan)
     for i, (x, y) in enumerate(pts):
-        if not (math.isfinite(x) and math.isfinite(y)):
+        got = _residual_window(img, x, y, r)
+        if got is None:
             continue
-        cx, cy = int(round(x)), int(round(y))
-        if not (0 <= cx < W and 0 <= cy < H):
-            continue
-        x0, x1, y0, y1 = max(cx - r, 0), min(cx + r + 1, W), max(cy - r, 0), min(cy + r + 1, H)
-        win = img[y0:y1, x0:x1].astype(np.float32)
-        h, w = win.shape
-        if h < 3 or w < 3:
-            continue
-        ring, pinv, gx, gy = _window_geometry(h, w)
-        coef = pinv @ win[ring].astype(np.float64)
-        res = np.abs(win - (np.float32(coef[0]) + np.float32(coef[1]) * gx + np.float32(coef[2]) * gy))
-        sx, sy = dx + (cx - x0), dy + (cy - y0)                     # (3, rays, radii)
+        res, _, px, py = got
+        res = np.abs(res)
+        h, w = res.shape
+        sx, sy = dx + px, dy + py                                   # (3, rays, radii)
         inside = (sx >= 0) & (sx < w) & (sy >= 0) & (sy < h)
         v = np.where(inside, res[np.clip(sy, 0, h - 1), np.clip(sx, 0, w - 1)], -np.inf).max(axis=0)
         n = np.isfinite(v).sum(axis=1)                              # samples per ray
