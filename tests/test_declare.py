@@ -144,11 +144,9 @@ def test_config_and_profiles() -> None:
         DeclareConfig(extent_fraction=0.0)
 
 
-def _reference_isolation(img: np.ndarray, x: float, y: float, w: int = 41, f: float = 0.25
-                         ) -> tuple[float, float, float, bool]:
-    """Slow, obvious version of peak_isolation for one point (lstsq plane, scipy labels)."""
-    from scipy import ndimage
-
+def _reference_plane(img: np.ndarray, x: float, y: float, w: int):
+    """The reference window (clipped at the border), the plane (a + b x + c y) fitted to its
+    border ring by least squares, the ring pixels (row, col), the centre and the origin."""
     H, W = img.shape
     r = w // 2
     cx, cy = int(round(x)), int(round(y))
@@ -156,9 +154,18 @@ def _reference_isolation(img: np.ndarray, x: float, y: float, w: int = 41, f: fl
     win = img[y0:y1, x0:x1].astype(float)
     h, ww = win.shape
     pts = [(i, j) for i in range(h) for j in range(ww) if i in (0, h - 1) or j in (0, ww - 1)]
-    M = np.array([[1.0, j, i] for i, j in pts])
-    v = np.array([win[i, j] for i, j in pts])
-    coef = np.linalg.lstsq(M, v, rcond=None)[0]
+    coef = np.linalg.lstsq(np.array([[1.0, j, i] for i, j in pts]), np.array([win[i, j] for i, j in pts]),
+                           rcond=None)[0]
+    return win, coef, pts, cx, cy, x0, y0
+
+
+def _reference_isolation(img: np.ndarray, x: float, y: float, w: int = 41, f: float = 0.25
+                         ) -> tuple[float, float, float, bool]:
+    """Slow, obvious version of peak_isolation for one point (lstsq plane, scipy labels)."""
+    from scipy import ndimage
+
+    win, coef, pts, cx, cy, x0, y0 = _reference_plane(img, x, y, w)
+    h, ww = win.shape
     res = np.array([[win[i, j] - (coef[0] + coef[1] * j + coef[2] * i) for j in range(ww)] for i in range(h)])
     rr = np.array([res[i, j] for i, j in pts])
     sigma = 1.4826 * np.median(np.abs(rr - np.median(rr)))
@@ -227,15 +234,9 @@ def test_pipeline_with_the_gate_declares_the_target_not_the_mast() -> None:
 
 def _reference_line_support(img: np.ndarray, x: float, y: float, w: int = 41, r_in: int = 12) -> float:
     """Slow, obvious version of line_support for one point (lstsq plane, loops over rays)."""
-    H, W = img.shape
-    r = w // 2
-    cx, cy = int(round(x)), int(round(y))
-    x0, x1, y0, y1 = max(cx - r, 0), min(cx + r + 1, W), max(cy - r, 0), min(cy + r + 1, H)
-    win = img[y0:y1, x0:x1].astype(float)
+    win, coef, _, cx, cy, x0, y0 = _reference_plane(img, x, y, w)
     h, ww = win.shape
-    pts = [(i, j) for i in range(h) for j in range(ww) if i in (0, h - 1) or j in (0, ww - 1)]
-    coef = np.linalg.lstsq(np.array([[1.0, j, i] for i, j in pts]), np.array([win[i, j] for i, j in pts]),
-                           rcond=None)[0]
+    r = w // 2
     best = 0.0
     for k in range(32):
         t = 2 * np.pi * k / 32
