@@ -124,3 +124,46 @@ def test_bad_config_raises(kwargs):
 def test_bad_input_raises():
     with pytest.raises(TypeError):
         Detector().step(np.zeros((4, 4)))
+
+
+def _dots(shape, dots):
+    img = np.full(shape, 150.0) + np.random.default_rng(3).normal(0, 1.0, shape)
+    for (x, y), c in dots:
+        img[y - 1:y + 2, x - 1:x + 2] -= c
+    return np.clip(np.round(img), 0, 255).astype(np.uint8)
+
+
+def test_close_pairs_keeps_a_comparable_neighbour_and_drops_a_faint_one():
+    from saa.detect import close_pairs
+
+    img = _dots((120, 200), [((50, 60), 40.0), ((80, 60), 30.0), ((50, 100), 6.0), ((150, 60), 5.0)])
+    det = Detections(np.array([[50.0, 60.0], [80.0, 60.0], [50.0, 100.0], [150.0, 60.0]]),
+                     np.array([9.0, 8.0, 7.0, 6.0]), 9.0)
+    out = close_pairs(det, img, tile_px=64.0, fraction=0.5, max_targets=5)
+    # (80, 60): 30 px off, 30 vs 40 grey: kept; (50, 100): 40 px off, 6 vs 40: dropped;
+    # (150, 60): 100 px from the strong one, 70 from the second (beyond a tile): kept though faint
+    assert out.xy.tolist() == [[50.0, 60.0], [80.0, 60.0], [150.0, 60.0]]
+    assert close_pairs(det, img, tile_px=64.0, fraction=0.5, max_targets=2).xy.tolist() == \
+        [[50.0, 60.0], [80.0, 60.0]]
+    everything = close_pairs(det, img, tile_px=64.0, fraction=0.0, max_targets=5)
+    assert len(everything) == 4
+
+
+def test_detector_with_the_image_declares_a_close_pair_once_per_target(rng):
+    """Two dots 30 px apart (one 64 px tile): without the image one declaration, with it both."""
+    from saa.tbd import TBDConfig, make_filter
+
+    shape = (96, 160)
+    f = make_filter(TBDConfig(filter="local", tile_px=64), shape)
+    img = _dots(shape, [((60, 40), 30.0), ((90, 44), 25.0)])
+    for _ in range(15):
+        Y = np.abs(rng.normal(0, 1, shape)).astype(np.float32)
+        Y[40, 60] += 6.0
+        Y[44, 90] += 5.5
+        out = f.step(Y)
+    d = Detector(DetectorConfig(threshold=4.0), filter="local")
+    assert len(d.step(out)) == 1
+    both = d.step(out, img)
+    assert sorted(np.round(both.xy).tolist()) == [[60.0, 40.0], [90.0, 44.0]]
+    off = Detector(DetectorConfig(threshold=4.0, close_pair_px=0.0), filter="local")
+    assert len(off.step(out, img)) == 1

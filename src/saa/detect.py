@@ -62,6 +62,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from .measure import blob_photometry
 from .tbd.base import FILTERS, TBDOutput
 from .types import Detections
 from .validate import check_choice, check_range
@@ -94,6 +95,14 @@ class DetectorConfig:
         Sub-pixel refinement.
     n_candidates : int
         How many candidate peaks :meth:`Detector.candidates` returns.
+    close_pair_px : float
+        Tile-local filter, with the image (``step(out, image)``, as the pipeline calls it):
+        a declaration closer than one tile to a stronger one is kept, down to this
+        separation (Chebyshev, px), when its image contrast is at least
+        ``close_pair_contrast`` times the stronger one's (:func:`close_pairs`); without the
+        image, or with 0, one declaration per tile neighbourhood, as before.
+    close_pair_contrast : float
+        The contrast ratio of that test.
     recent_llr_min : float
         Tile-local filter only (:func:`saa.tbd.local.local_detections`): a tile declares only
         while its recent evidence ``r_k^t = (r_{k-1}^t + ln N_k^t) / 2`` is at least this
@@ -112,6 +121,8 @@ class DetectorConfig:
     refine: str = "gaussian"
     n_candidates: int = 5
     recent_llr_min: float = 1.0
+    close_pair_px: float = 16.0
+    close_pair_contrast: float = 0.5
 
     def __post_init__(self) -> None:
         if self.threshold is not None:
@@ -122,6 +133,8 @@ class DetectorConfig:
         check_choice("refine", self.refine, REFINE)
         check_range("n_candidates", self.n_candidates, 1, 1000, integer=True)
         check_range("recent_llr_min", self.recent_llr_min, -math.inf, 1e3)
+        check_range("close_pair_px", self.close_pair_px, 0.0, 1000.0)
+        check_range("close_pair_contrast", self.close_pair_contrast, 0.0, 1e3)
 
 
 def refine_peak(P: NDArray, x: int, y: int, *, method: str = "gaussian") -> tuple[float, float]:
@@ -279,8 +292,11 @@ class Detector:
         """
         return self._peaks(out, k or self.cfg.n_candidates)
 
-    def step(self, out: TBDOutput) -> Detections:
-        """Detections of one frame (filter image coordinates); N = 0 below threshold."""
+    def step(self, out: TBDOutput, image: NDArray | None = None) -> Detections:
+        """Detections of one frame (filter image coordinates); N = 0 below threshold.
+
+        ``image`` (the stabilised frame the filter ran on) enables the close-pair test of the
+        tile-local path (``close_pair_px``, :func:`close_pairs`)."""
         if not isinstance(out, TBDOutput):
             raise TypeError(f"Detector.step expects a TBDOutput, got {type(out).__name__}")
         stat = float(out.statistic)
@@ -290,6 +306,12 @@ class Detector:
         if getattr(out, "tile_statistic", None) is not None:  # saa.tbd.local: per-tile test
             from .tbd.local import local_detections
 
+            if image is not None and c.close_pair_px > 0:
+                near = local_detections(out, self.threshold, min_separation_px=c.min_separation_px,
+                                        max_targets=3 * c.max_targets, refine=c.refine,
+                                        recent_min=c.recent_llr_min, merge_px=c.close_pair_px)
+                return close_pairs(near, image, tile_px=float(out.tile_px), fraction=c.close_pair_contrast,
+                                   max_targets=c.max_targets)
             return local_detections(out, self.threshold, min_separation_px=c.min_separation_px,
                                     max_targets=c.max_targets, refine=c.refine,
                                     recent_min=c.recent_llr_min)
@@ -300,3 +322,29 @@ class Detector:
         keep[0] = True
         n = int(keep.sum())
         return Detections(xy[keep], score[keep], stat, np.full(n, out.branch, np.int64))
+
+
+def close_pairs(det: Detections, image: NDArray, *, tile_px: float, fraction: float,
+                max_targets: int) -> Detections:
+    """Keep, strongest first, each declaration that is at least ``tile_px`` (Chebyshev) from
+    every stronger kept one, or closer but with image contrast ``A >= fraction * A_j`` for
+    each stronger kept ``j`` within ``tile_px`` (``A``: :func:`saa.measure.blob_photometry`);
+    at most ``max_targets``.
+
+    A tile neighbouring a resolved target's declares faint noise points (2-6 grey levels)
+    40-65 px from it, which the one-per-tile rule removed together with a real second
+    target that close; a real close pair has comparable contrasts (measured:
+    ``docs/evaluation.md``, "Close pairs").
+    """
+    if len(det) <= 1:
+        return det
+    amp, _ = blob_photometry(image, det.xy)
+    keep: list[int] = []
+    for i in range(len(det)):                      # det is strongest first
+        near = [j for j in keep if np.max(np.abs(det.xy[i] - det.xy[j])) < tile_px]
+        if all(np.isfinite(amp[i]) and amp[i] >= fraction * amp[j] for j in near):
+            keep.append(i)
+            if len(keep) >= max_targets:
+                break
+    k = np.asarray(keep, np.int64)
+    return Detections(det.xy[k], det.score[k], det.statistic, det.branch[k], det.amplitude[k], det.size_px[k])

@@ -245,7 +245,7 @@ class Pipeline:
         out = self.tbd.step(Y)
         t4 = t(); ms["tbd"] = (t4 - t3) * 1e3
 
-        det_ref = self.detector.step(out)
+        det_ref = self.detector.step(out, image)
         if self.gate is not None:
             det_ref = self.gate.step(out, image, self.detector, det_ref)
         if len(det_ref):

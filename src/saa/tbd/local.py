@@ -449,14 +449,15 @@ class LocalHMMFilter(TBDFilter):
 
 def local_detections(out: LocalTBDOutput, threshold: float, *, min_separation_px: float = 8.0,
                      max_targets: int = 3, refine: str = "gaussian",
-                     recent_min: float = -math.inf) -> Detections:
+                     recent_min: float = -math.inf, merge_px: float | None = None) -> Detections:
     """Per-tile declarations of a :class:`LocalTBDOutput` (module docstring).
 
     Tiles with ``gamma^t > threshold`` and recent evidence ``r^t >= recent_min``
     (``tile_recent``: ``r_k = (r_{k-1} + ln N_k) / 2``; the statistic outlives a target
     that left the tile or was lost, :class:`saa.detect.DetectorConfig`), strongest first;
     a declaration within
-    ``max(min_separation_px, tile_px)`` (Chebyshev) of a stronger one is dropped
+    ``max(min_separation_px, tile_px)`` (``merge_px`` instead of ``tile_px`` when given)
+    (Chebyshev) of a stronger one is dropped
     (a target's evidence leaks into the neighbouring tiles and, through the
     statistic's memory, keeps them high for a few frames after the belief there
     has moved on: measured 12-60 px from the target); at most ``max_targets``.
@@ -476,7 +477,7 @@ def local_detections(out: LocalTBDOutput, threshold: float, *, min_separation_px
     order = hit[np.argsort(-ts.ravel()[hit], kind="stable")]
     flat_xy = np.asarray(out.tile_xy).reshape(-1, 2)
     flat_br = np.asarray(out.tile_branch).ravel()
-    sep = max(float(min_separation_px), float(out.tile_px))
+    sep = max(float(min_separation_px), float(out.tile_px if merge_px is None else merge_px))
     keep: list[int] = []
     for i in order:
         p = flat_xy[i]
