@@ -312,3 +312,85 @@ def test_multiscale_uses_the_enhancers_morphology(rng):
 def test_bad_scale_config_names_the_field(kw, match):
     with pytest.raises(ConfigError, match=match):
         C.ClutterConfig(**kw)
+
+
+# --- kept gains (update_every) ----------------------------------------------------------------
+
+
+def _gain_reference(img, B, cfg):
+    """The gain g (z = g Y) of one frame through the generic path: gates, border, censored CFAR."""
+    m = C.edge_gate(img, levels=cfg.levels, grad_thr_grey_px=cfg.grad_thr_grey_px,
+                    gate_radius_px=cfg.gate_radius_px)
+    m = m * C.texture_gate(img, m, texture_k=cfg.texture_k, window_px=cfg.texture_window_px)
+    b = cfg.border_px
+    m[:b] = m[-b:] = 0.0
+    m[:, :b] = 0.0
+    m[:, -b:] = 0.0
+    return C.cfar_gain(B, m, window_px=cfg.cfar_window_px, guard_px=cfg.cfar_guard_px,
+                       decimate=cfg.cfar_decimate, floor_fraction=cfg.floor_fraction)
+
+
+def test_kept_gains_apply_to_the_frames_between_updates(rng):
+    """update_every = 3: frames 0 and 3 get new gains, frames 1, 2 (4) those of frame 0 (3)."""
+    cfg = C.ClutterConfig(enabled=True, scales=0, update_every=3)
+    frames = [_sky(rng, shape=(96, 128), target=(30 + 2 * k, 40), cloud=(70 + k, 10, 128, 60))
+              for k in range(5)]
+    f = C.ClutterFilter(cfg)
+    for k, img in enumerate(frames):
+        B = bottom_hat(img)
+        z = f.step(img, B)
+        if k in (0, 3):
+            np.testing.assert_array_equal(z, C.clutter_measure(img, B, cfg))
+            g = _gain_reference(img, B, cfg)
+        else:
+            np.testing.assert_allclose(z, B * g, rtol=1e-4, atol=1e-5)
+            assert not np.allclose(z, C.clutter_measure(img, B, cfg))   # the cloud edge moved
+
+
+def test_kept_gains_refresh_and_reset(rng):
+    cfg = C.ClutterConfig(enabled=True, update_every=4)              # with the pyramid levels
+    a = _blob_sky(rng, shape=(256, 320), blob=(100, 120, 112, 124), cloud=(220, 0, 320, 90))
+    b = _blob_sky(rng, shape=(256, 320), blob=(140, 60, 152, 64), cloud=(180, 0, 320, 200))
+    f = C.ClutterFilter(cfg)
+    f.step(a, bottom_hat(a))
+    kept = f.step(b, bottom_hat(b))
+    fresh = C.clutter_measure(b, bottom_hat(b), cfg)
+    assert not np.array_equal(kept, fresh)
+    np.testing.assert_array_equal(f.step(b, bottom_hat(b), refresh=True), fresh)
+    f.reset()
+    np.testing.assert_array_equal(f.step(b, bottom_hat(b)), fresh)
+    e = Enhancer(EnhanceConfig(clutter=cfg))
+    e.step(a)
+    np.testing.assert_array_equal(e.step(b, refresh=True), fresh)
+    e.reset()
+    np.testing.assert_array_equal(e.step(b), fresh)
+
+
+def test_kept_gains_follow_a_new_frame_size(rng):
+    f = C.ClutterFilter(C.ClutterConfig(enabled=True, update_every=5))
+    a, b = _sky(rng, shape=(96, 128)), _sky(rng, shape=(128, 160))
+    f.step(a, bottom_hat(a))
+    np.testing.assert_array_equal(f.step(b, bottom_hat(b)),
+                                  C.clutter_measure(b, bottom_hat(b), f.cfg))
+
+
+def test_update_every_is_validated():
+    with pytest.raises(ConfigError, match="update_every"):
+        C.ClutterConfig(update_every=0)
+
+
+@pytest.mark.parametrize("spots", [0, 1, 3, 400])
+def test_peaks_above_equals_peaks_where_it_matters(rng, spots):
+    """The bounding-box shortcut gives _peaks' values wherever they exceed delta."""
+    a = np.abs(rng.normal(0, 0.8, (60, 80))).astype(np.float32)
+    for _ in range(spots):
+        y, x = rng.integers(0, 60), rng.integers(0, 80)
+        a[max(0, y - 1):y + 2, max(0, x - 2):x + 3] += rng.uniform(2, 8)
+    full = C._peaks(a)
+    got = C._peaks_above(a, 3.0)
+    if got is None:
+        assert (a <= 3.0).all() and (full <= 3.0).all()
+        return
+    hot = full > 3.0
+    np.testing.assert_array_equal(got > 3.0, hot)
+    np.testing.assert_array_equal(got[hot], full[hot])

@@ -306,8 +306,9 @@ class ConditionedEnhancer:
         self._k += 1
         return d
 
-    def step(self, image: NDArray) -> NDArray[np.float32]:
-        Y = self.polarity.step(image) if self.polarity is not None else self.base.step(image)
+    def step(self, image: NDArray, *, refresh: bool = False) -> NDArray[np.float32]:
+        Y = (self.polarity.step(image) if self.polarity is not None
+             else self.base.step(image, refresh=refresh))
         if self.cfg.grid:
             Y = self.grid.step(Y)
         if self.cfg.noise_floor > 0:

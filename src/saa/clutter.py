@@ -106,6 +106,7 @@ from .validate import check_choice, check_range
 __all__ = [
     "ClutterConfig",
     "ClutterFilter",
+    "cfar_gain",
     "cfar_normalise",
     "clutter_measure",
     "edge_gate",
@@ -169,6 +170,9 @@ class ClutterConfig:
         levels ``l >= 1`` (in that level's pixels). The texture threshold is higher there:
         the reduction averages the sensor noise away, so the clear-sky reference ``T_ref``
         is set by the sky's own faint structure and ``1.3 T_ref`` would gate half the sky.
+    update_every : int
+        :class:`ClutterFilter` computes the gains (gates, CFAR scale) on every
+        ``update_every``-th frame and applies them to the frames between (1: every frame).
     """
 
     enabled: bool = False
@@ -191,6 +195,7 @@ class ClutterConfig:
     scale_gate_guard_px: int = 8
     scale_texture_k: float = 4.0
     scale_texture_guard_px: int = 13
+    update_every: int = 1
 
     def __post_init__(self) -> None:
         check_choice("enabled", self.enabled, (True, False))
@@ -213,6 +218,7 @@ class ClutterConfig:
         check_range("scale_gate_guard_px", self.scale_gate_guard_px, 0, 199, integer=True)
         check_range("scale_texture_k", self.scale_texture_k, 0, 100)
         check_range("scale_texture_guard_px", self.scale_texture_guard_px, 1, 499, integer=True)
+        check_range("update_every", self.update_every, 1, 100, integer=True)
         if self.gate_guard_px and self.gate_guard_px >= self.gate_radius_px:
             raise ConfigError(f"gate_guard_px: must be smaller than gate_radius_px "
                               f"({self.gate_radius_px}), got {self.gate_guard_px}")
@@ -238,6 +244,12 @@ class ClutterConfig:
             self, scales=0, gate_radius_px=self.scale_gate_radius_px,
             gate_guard_px=self.scale_gate_guard_px, texture_k=self.scale_texture_k,
             texture_guard_px=self.scale_texture_guard_px)
+
+
+@functools.lru_cache(maxsize=16)
+def _level_config(c: ClutterConfig) -> ClutterConfig:
+    """:meth:`ClutterConfig.level_config`, once per config (the settings are frozen)."""
+    return c.level_config()
 
 
 def _as_f32(img: NDArray) -> NDArray[np.float32]:
@@ -388,50 +400,22 @@ def _ring_mean(f: NDArray[np.float32], window: int, guard: int,
     return cv2.subtract(sw, sg)
 
 
-def cfar_normalise(Y: NDArray, mask: NDArray | None = None, *, window_px: int = 33,
-                   guard_px: int = 9, decimate: int = 2, floor_fraction: float = 0.5
-                   ) -> NDArray[np.float32]:
-    """Censored cell-averaging CFAR: ``z = m Y / max(s, s_floor)`` (module docstring, step 2).
-
-    Parameters
-    ----------
-    Y : (H, W) float
-        Morphology output (not modified).
-    mask : (H, W) float or None
-        Clear-sky mask ``m`` (1 keep, 0 clutter); None keeps every pixel.
-    window_px, guard_px : int
-        Odd window and guard sides (full-res pixels); ``window_px = 0``: one
-        global scale (the RMS of ``Y`` over the mask).
-    decimate : int
-        The ring sums are evaluated on area-reduced images (factor), then
-        resized back bilinearly.
-    floor_fraction : float
-        ``s_floor = floor_fraction * sqrt(sum m Y^2 / sum m)``.
-
-    Returns
-    -------
-    (H, W) float32, >= 0
-
-    Examples
-    --------
-    >>> rng = np.random.default_rng(0)
-    >>> Y = np.abs(rng.normal(0, 2.0, (128, 128))).astype(np.float32)
-    >>> z = cfar_normalise(Y, window_px=33, guard_px=9, decimate=1)
-    >>> round(float(np.sqrt(np.mean(z[40:88, 40:88] ** 2))), 1)         # unit RMS
-    1.0
-    """
+def cfar_gain(Y: NDArray, mask: NDArray | None = None, *, window_px: int = 33,
+              guard_px: int = 9, decimate: int = 2, floor_fraction: float = 0.5
+              ) -> NDArray[np.float32]:
+    """The gain ``g = m / max(s, s_floor)`` of the censored CFAR, so that ``z = g Y``
+    (:func:`cfar_normalise`; module docstring, step 2). Same parameters; ``window_px = 0``:
+    ``g = m / s_global``."""
     Y = _as_f32(Y)
     H, W = Y.shape
     m = np.ones_like(Y) if mask is None else _as_f32(mask)
     if m.shape != Y.shape:
         raise ValueError(f"mask shape {m.shape} differs from Y shape {Y.shape}")
-    z = cv2.multiply(Y, m)                    # m Y
-    Y2 = cv2.multiply(z, Y)                   # m Y^2 (m is 0/1 or a weight)
+    Y2 = cv2.multiply(cv2.multiply(Y, m), Y)  # m Y^2 (m is 0/1 or a weight)
     if window_px == 0:
         tot_m = float(cv2.sumElems(m)[0])
         g_rms = float(np.sqrt(cv2.sumElems(Y2)[0] / tot_m)) if tot_m > 0 else 0.0
-        cv2.multiply(z, 1.0 / max(g_rms, 1e-6), dst=z)
-        return z
+        return cv2.multiply(m, 1.0 / max(g_rms, 1e-6))
     d = max(1, int(decimate))
     if d > 1 and min(H, W) >= 4 * d:
         size = (max(1, W // d), max(1, H // d))
@@ -454,8 +438,44 @@ def cfar_normalise(Y: NDArray, mask: NDArray | None = None, *, window_px: int = 
     inv = cv2.pow(var, -0.5)
     if inv.shape != Y.shape:
         inv = cv2.resize(inv, (W, H), interpolation=cv2.INTER_LINEAR)
-    cv2.multiply(z, inv, dst=z)
-    return z
+    return cv2.multiply(inv, m)
+
+
+def cfar_normalise(Y: NDArray, mask: NDArray | None = None, *, window_px: int = 33,
+                   guard_px: int = 9, decimate: int = 2, floor_fraction: float = 0.5
+                   ) -> NDArray[np.float32]:
+    """Censored cell-averaging CFAR: ``z = m Y / max(s, s_floor)`` (module docstring, step 2).
+
+    Parameters
+    ----------
+    Y : (H, W) float
+        Morphology output (not modified).
+    mask : (H, W) float or None
+        Clear-sky mask ``m`` (1 keep, 0 clutter); None keeps every pixel.
+    window_px, guard_px : int
+        Odd window and guard sides (full-res pixels); ``window_px = 0``: one
+        global scale (the RMS of ``Y`` over the mask).
+    decimate : int
+        The ring sums are evaluated on area-reduced images (factor), then
+        resized back bilinearly.
+    floor_fraction : float
+        ``s_floor = floor_fraction * sqrt(sum m Y^2 / sum m)``.
+
+    Returns
+    -------
+    (H, W) float32, >= 0: ``Y`` times :func:`cfar_gain`
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> Y = np.abs(rng.normal(0, 2.0, (128, 128))).astype(np.float32)
+    >>> z = cfar_normalise(Y, window_px=33, guard_px=9, decimate=1)
+    >>> round(float(np.sqrt(np.mean(z[40:88, 40:88] ** 2))), 1)         # unit RMS
+    1.0
+    """
+    g = cfar_gain(Y, mask, window_px=window_px, guard_px=guard_px, decimate=decimate,
+                  floor_fraction=floor_fraction)
+    return cv2.multiply(_as_f32(Y), g, dst=g)
 
 
 def clutter_measure(img: NDArray, Y: NDArray, cfg: ClutterConfig | None = None, *,
@@ -485,76 +505,110 @@ def clutter_measure(img: NDArray, Y: NDArray, cfg: ClutterConfig | None = None, 
 
     Notes
     -----
-    ``z = B(p) m(p) Y'(p) / max(s(p), s_floor)`` with ``Y' = max(0, 2 Y - BH_large)``
-    when ``large_px > 0`` else ``Y``, ``m`` the edge gate, ``s`` the censored CFAR
-    scale and ``B`` the border guard (module docstring). With ``scales = L > 0`` the
-    result is ``max(z_0, up_0(P(a_1)) - delta)`` with ``a_L = z_L`` and
-    ``a_l = max(z_l, up(a_{l+1}))`` (``P``: :func:`_peaks`; ``up``: bilinear, ``up_0``:
-    nearest-neighbour resize), where ``z_l`` is this function with
+    ``z = g(p) Y'(p)`` with the gain ``g = B(p) m(p) / max(s(p), s_floor)``,
+    ``Y' = max(0, 2 Y - BH_large)`` when ``large_px > 0`` else ``Y``, ``m`` the edge
+    gate, ``s`` the censored CFAR scale and ``B`` the border guard (module docstring).
+    With ``scales = L > 0`` the result is ``max(z_0, up_0(P(a_1)) - delta)`` with
+    ``a_L = z_L`` and ``a_l = max(z_l, up(a_{l+1}))`` (``P``: :func:`_peaks`; ``up``:
+    bilinear, ``up_0``: nearest-neighbour resize), where ``z_l`` is this function with
     :meth:`ClutterConfig.level_config` applied to ``q_l``, the frame reduced ``l`` times
     by ``cv2.pyrDown`` (uint8 frames stay uint8), and its morphology ``morph(q_l)``
-    (levels stop before a side would fall below 16 px).
+    (levels stop before a side would fall below 16 px). :class:`ClutterFilter` can keep
+    the gains ``g_l`` of one frame for the next (``update_every``).
     """
     c = cfg or ClutterConfig()
+    return _front(img, Y, c, morph, se, size_px, _buf, _pool, None)[0]
+
+
+def _front(img: NDArray, Y: NDArray, c: ClutterConfig,
+           morph: Callable[[NDArray], NDArray[np.float32]] | None, se: str, size_px: int,
+           buf: dict | None, pool: ThreadPoolExecutor | None,
+           gains: list[NDArray[np.float32]] | None
+           ) -> tuple[NDArray[np.float32], list[NDArray[np.float32]]]:
+    """``(z, gains)`` of :func:`clutter_measure`: ``gains[l]`` is level ``l``'s gain, computed
+    on this frame when ``gains`` is None, else the given ones applied (the caller checks
+    their shapes)."""
     if not c.scales:
-        return _measure_level(img, Y, c, se, size_px, _buf, _pool)
+        Yl = _level_input(img, Y, c, se, size_px)
+        g0 = _level_gain(img, Yl, c, buf, pool) if gains is None else gains[0]
+        return _apply(Yl, g0, pool), [g0]
     if morph is None:
         from .enhance import bottom_hat  # enhance imports this module's config
 
         morph = functools.partial(bottom_hat, se=se, size_px=size_px)
-    if _pool is None:
-        z = _measure_level(img, Y, c, se, size_px, _buf, None)
-        acc = _coarse_levels(img, c, morph, se, size_px, _buf)
+    coarse_gains = None if gains is None else gains[1:]
+
+    def level0() -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+        Yl = _level_input(img, Y, c, se, size_px)
+        g0 = _level_gain(img, Yl, c, buf, None) if gains is None else gains[0]
+        return _apply(Yl, g0, None), g0
+
+    if pool is None:
+        z, g0 = level0()
+        acc, gl = _coarse_levels(img, c, morph, se, size_px, buf, coarse_gains)
     else:
         # the coarse levels (their own scratch buffers) on the worker while the full level
         # runs here: independent until the combination below, so the same result
-        job = _pool.submit(_coarse_levels, img, c, morph, se, size_px, _buf)
+        job = pool.submit(_coarse_levels, img, c, morph, se, size_px, buf, coarse_gains)
         try:
-            z = _measure_level(img, Y, c, se, size_px, _buf, None)
+            z, g0 = level0()
         finally:
-            acc = job.result()
+            acc, gl = job.result()
+    if acc is not None:
+        _add_resolved(z, acc, float(c.scale_offset))
+    return z, [g0] + gl
+
+
+def _add_resolved(z: NDArray[np.float32], acc: NDArray[np.float32], delta: float) -> None:
+    """``z = max(z, up_0(P(acc)) - delta)`` in place (:func:`clutter_measure`, Notes)."""
     H, W = z.shape
-    if acc is None:
-        return z
-    acc = _peaks(acc)
     h1, w1 = acc.shape
+    pk = _peaks_above(acc, delta)
+    if pk is None:
+        return
     if H == 2 * h1 and W == 2 * w1:
         # up_0 is the 2x2 block copy: only the few peaks above delta can change z
-        above = cv2.compare(acc, float(c.scale_offset), cv2.CMP_GT)
+        above = cv2.compare(pk, delta, cv2.CMP_GT)
         if cv2.countNonZero(above):
             xs, ys = cv2.findNonZero(above).reshape(-1, 2).T
-            v = acc[ys, xs] - np.float32(c.scale_offset)
+            v = pk[ys, xs] - np.float32(delta)
             for dy in (0, 1):
                 for dx in (0, 1):
                     yy, xx = 2 * ys + dy, 2 * xs + dx
                     z[yy, xx] = np.maximum(z[yy, xx], v)
-        return z
-    up = cv2.resize(acc, (W, H), interpolation=cv2.INTER_NEAREST)
-    cv2.subtract(up, c.scale_offset, dst=up)
+        return
+    up = cv2.resize(pk, (W, H), interpolation=cv2.INTER_NEAREST)
+    cv2.subtract(up, delta, dst=up)
     cv2.max(z, up, dst=z)
-    return z
 
 
 def _coarse_levels(img: NDArray, c: ClutterConfig, morph: Callable[[NDArray], NDArray[np.float32]],
-                   se: str, size_px: int, _buf: dict | None) -> NDArray[np.float32] | None:
-    """``a_1`` of :func:`clutter_measure` (None when the frame is too small for a level):
-    the levels ``l >= 1``, each with its own scratch buffers in ``_buf["level<l>"]``."""
-    cl = c.level_config()
+                   se: str, size_px: int, _buf: dict | None,
+                   gains: list[NDArray[np.float32]] | None = None
+                   ) -> tuple[NDArray[np.float32] | None, list[NDArray[np.float32]]]:
+    """``(a_1, [g_1, g_2, ...])`` of :func:`clutter_measure` (``a_1`` None when the frame is
+    too small for a level): the levels ``l >= 1``, each with its own scratch buffers in
+    ``_buf["level<l>"]``; their gains computed here when ``gains`` is None, else applied."""
+    cl = _level_config(c)
     pyr = [np.asarray(img)]
     if pyr[0].dtype != np.uint8:
         pyr[0] = _as_f32(pyr[0])
     while len(pyr) <= c.scales and min(pyr[-1].shape) >= 32:
         pyr.append(cv2.pyrDown(pyr[-1]))           # uint8 stays uint8 (rounded)
     acc = None                                      # max over the levels >= l, at level l
+    out: list[NDArray[np.float32]] = [None] * (len(pyr) - 1)  # type: ignore[list-item]
     for level in range(len(pyr) - 1, 0, -1):
         q = pyr[level]
         sub = None if _buf is None else _buf.setdefault(f"level{level}", {})
-        zl = _measure_level(q, morph(q), cl, se, size_px, sub, None)
+        Yl = _level_input(q, morph(q), cl, se, size_px)
+        gl = _level_gain(q, Yl, cl, sub, None) if gains is None else gains[level - 1]
+        zl = _apply(Yl, gl, None)
+        out[level - 1] = gl
         if acc is not None:
             finer = cv2.resize(acc, (zl.shape[1], zl.shape[0]), interpolation=cv2.INTER_LINEAR)
             cv2.max(zl, finer, dst=zl)
         acc = zl
-    return acc
+    return acc, out
 
 
 def _peaks(a: NDArray[np.float32]) -> NDArray[np.float32]:
@@ -575,9 +629,37 @@ def _peaks(a: NDArray[np.float32]) -> NDArray[np.float32]:
     return p
 
 
-def _measure_level(img: NDArray, Y: NDArray, c: ClutterConfig, se: str, size_px: int,
-                   _buf: dict | None, _pool: ThreadPoolExecutor | None = None) -> NDArray[np.float32]:
-    """:func:`clutter_measure` of one pyramid level (``scales`` ignored)."""
+#: Reach of :func:`_peaks` (pixels): ``p(x)`` depends on ``a`` within 1 + 2 + 2 px of ``x``.
+_PEAK_REACH = 5
+
+
+def _peaks_above(a: NDArray[np.float32], delta: float) -> NDArray[np.float32] | None:
+    """:func:`_peaks` where it exceeds ``delta`` (zero or below elsewhere; None: nowhere).
+
+    ``p(x) > delta`` needs ``max_{3x3} a > delta`` at ``x``, i.e. a pixel ``a > delta``
+    within 1 px; so ``p`` is computed on the bounding box of those pixels widened by
+    ``1 + _PEAK_REACH`` px (there the box's replicated border cannot reach a pixel within
+    1 px of the box, and the box's edges on the image border are the image's own): the
+    same values wherever ``p > delta``, and nothing to do on a frame without a resolved
+    object above its levels' noise (the usual case).
+    """
+    hot = cv2.compare(a, delta, cv2.CMP_GT)
+    if not cv2.countNonZero(hot):
+        return None
+    x, y, w, h = cv2.boundingRect(hot)
+    r = 1 + _PEAK_REACH
+    H, W = a.shape
+    x0, y0, x1, y1 = max(0, x - r), max(0, y - r), min(W, x + w + r), min(H, y + h + r)
+    if (x1 - x0) * (y1 - y0) >= a.size // 2:
+        return _peaks(a)
+    p = np.zeros_like(a)
+    p[y0:y1, x0:x1] = _peaks(np.ascontiguousarray(a[y0:y1, x0:x1]))
+    return p
+
+
+def _level_input(img: NDArray, Y: NDArray, c: ClutterConfig, se: str, size_px: int
+                 ) -> NDArray[np.float32]:
+    """``Y'`` of one level: ``Y`` as float32, or ``max(0, 2 Y - BH_large)`` when ``large_px``."""
     Y = _as_f32(Y)
     if np.asarray(img).shape[:2] != Y.shape:
         raise ValueError(f"image shape {np.asarray(img).shape} differs from Y shape {Y.shape}")
@@ -587,11 +669,32 @@ def _measure_level(img: NDArray, Y: NDArray, c: ClutterConfig, se: str, size_px:
         big = bottom_hat(img, se=se, size_px=c.large_px)
         Y = cv2.addWeighted(Y, 2.0, big, -1.0, 0.0)
         cv2.max(Y, 0.0, dst=Y)
+    return Y
+
+
+def _apply(Y: NDArray[np.float32], g: NDArray[np.float32],
+           pool: ThreadPoolExecutor | None) -> NDArray[np.float32]:
+    """``z = g Y`` (a new array; with ``pool``, the lower rows on its worker)."""
+    z = np.empty(Y.shape, np.float32)
+    in_two(pool, Y.shape[0], lambda a, e: cv2.multiply(Y[a:e], g[a:e], dst=z[a:e]), align=2)
+    return z
+
+
+def _measure_level(img: NDArray, Y: NDArray, c: ClutterConfig, se: str, size_px: int,
+                   _buf: dict | None, _pool: ThreadPoolExecutor | None = None) -> NDArray[np.float32]:
+    """:func:`clutter_measure` of one pyramid level (``scales`` ignored)."""
+    Yl = _level_input(img, Y, c, se, size_px)
+    return _apply(Yl, _level_gain(img, Yl, c, _buf, _pool), _pool)
+
+
+def _level_gain(img: NDArray, Y: NDArray[np.float32], c: ClutterConfig, _buf: dict | None,
+                _pool: ThreadPoolExecutor | None = None) -> NDArray[np.float32]:
+    """The gain ``g = B m / max(s, s_floor)`` of one level (``z = g Y'``; ``Y`` is ``Y'``)."""
     H, W = Y.shape
     q = max(2 ** c.levels, c.cfar_decimate)
     if (c.cfar_decimate in (2, 4) and c.cfar_window_px and c.border_px % 2 == 0 and c.levels >= 1
             and H % q == 0 and W % q == 0):
-        return _measure_half(img, Y, c, _buf, _pool)
+        return _gain_half(img, Y, c, _buf, _pool)
     mask = None
     if c.grad_thr_grey_px > 0:
         mask = edge_gate(img, levels=c.levels, grad_thr_grey_px=c.grad_thr_grey_px,
@@ -608,14 +711,14 @@ def _measure_level(img: NDArray, Y: NDArray, c: ClutterConfig, se: str, size_px:
         mask[-b:] = 0.0
         mask[:, :b] = 0.0
         mask[:, -b:] = 0.0
-    return cfar_normalise(Y, mask, window_px=c.cfar_window_px, guard_px=c.cfar_guard_px,
-                          decimate=c.cfar_decimate, floor_fraction=c.floor_fraction)
+    return cfar_gain(Y, mask, window_px=c.cfar_window_px, guard_px=c.cfar_guard_px,
+                     decimate=c.cfar_decimate, floor_fraction=c.floor_fraction)
 
 
-def _measure_half(img: NDArray, Y: NDArray[np.float32], c: ClutterConfig,
-                  buf: dict[str, NDArray[np.float32]] | None = None,
-                  pool: ThreadPoolExecutor | None = None) -> NDArray[np.float32]:
-    """:func:`clutter_measure` with the masks kept at half resolution (same result, fewer
+def _gain_half(img: NDArray, Y: NDArray[np.float32], c: ClutterConfig,
+               buf: dict[str, NDArray[np.float32]] | None = None,
+               pool: ThreadPoolExecutor | None = None) -> NDArray[np.float32]:
+    """The gain of :func:`_level_gain` with the masks kept at half resolution (same result, fewer
     full-resolution passes): valid when the gates' grids nest exactly in the half-res grid
     (image sides divisible by ``2^levels`` and the CFAR factor, even border,
     ``cfar_decimate`` 2 or 4)."""
@@ -677,22 +780,28 @@ def _measure_half(img: NDArray, Y: NDArray[np.float32], c: ClutterConfig,
     # inv *= m_full: m is constant on 2x2 blocks, so widen it only (h2, W) and broadcast it
     # over each row pair (the same products as with the full-resolution mask, one pass less)
     mh = cv2.resize(m, (W, h2), interpolation=cv2.INTER_NEAREST)
-    z = np.empty(Y.shape, np.float32)
 
-    def tail(a: int, e: int) -> None:        # rows a..e-1 (a, e even): z = Y inv m_full
+    def gate(a: int, e: int) -> None:        # rows a..e-1 (a, e even): g = inv m_full
         i3 = inv[a:e].reshape(-1, 2, W)
         np.multiply(i3, mh[a // 2:e // 2, None, :], out=i3)
-        cv2.multiply(Y[a:e], inv[a:e], dst=z[a:e])
 
-    in_two(pool, H, tail, align=2)
-    return z
+    in_two(pool, H, gate, align=2)
+    return inv
 
 
 class ClutterFilter:
     """Stage object: ``step(img, Y) -> z`` via :func:`clutter_measure`, reusing scratch buffers.
 
-    ``parallel = True`` runs half the rows of the full-resolution element-wise passes on a
-    worker thread (the same result; :class:`saa.pipeline.Pipeline` decides, default False).
+    With ``cfg.update_every = n > 1`` the gains ``g_l`` (gates and CFAR scale of every level:
+    all of the front end's work but the morphology and one product per level) are computed
+    on every ``n``-th frame, and on any frame with ``refresh=True`` (the stabiliser re-based
+    its reference), and applied as they are to the frames between: ``z_k = g_{k'} Y'_k`` with
+    ``k'`` the last such frame. Cloud edges and the clutter level move slowly in the
+    stabilised frame, against an 8 px gate and a 33 px CFAR window.
+
+    ``parallel = True`` runs the coarse levels, and half the rows of the full-resolution
+    element-wise passes, on a worker thread (the same result; :class:`saa.pipeline.Pipeline`
+    decides, default False).
     """
 
     def __init__(self, cfg: ClutterConfig | None = None, *, se: str = "lines", size_px: int = 5,
@@ -703,15 +812,25 @@ class ClutterFilter:
         self.parallel = parallel
         self._buf: dict = {}
         self._pool: ThreadPoolExecutor | None = None
+        self.reset()
 
-    def step(self, img: NDArray, Y: NDArray) -> NDArray[np.float32]:
-        """The clutter-normalised output (a new array) of one frame."""
+    def step(self, img: NDArray, Y: NDArray, *, refresh: bool = False) -> NDArray[np.float32]:
+        """The clutter-normalised output (a new array) of one frame; ``refresh`` forces new
+        gains (``update_every``)."""
         Y = np.asarray(Y)
         par = bool(self.parallel)
         if par and self._pool is None:
             self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="saa-clutter")
-        return clutter_measure(img, Y, self.cfg, se=self.se, size_px=self.size_px, morph=self.morph,
-                               _buf=self._buf, _pool=self._pool if par else None)
+        gains = self._gains
+        if (refresh or gains is None or self._age >= self.cfg.update_every
+                or gains[0].shape != Y.shape[:2]):
+            gains = None
+        z, self._gains = _front(img, Y, self.cfg, self.morph, self.se, self.size_px, self._buf,
+                                self._pool if par else None, gains)
+        self._age = 1 if gains is None else self._age + 1
+        return z
 
     def reset(self) -> None:
-        """Nothing to forget."""
+        """Forget the kept gains (the next frame computes new ones)."""
+        self._gains: list[NDArray[np.float32]] | None = None
+        self._age = 0

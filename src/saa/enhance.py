@@ -223,7 +223,8 @@ class EnhanceConfig:
 
 
 class Enhancer:
-    """Stateless morphology stage: ``step(img) -> float32`` via :func:`enhance`."""
+    """Morphology stage: ``step(img) -> float32`` via :func:`enhance`, then the clutter front end
+    when enabled (which may keep its gains from frame to frame: ``reset`` forgets them)."""
 
     def __init__(self, cfg: EnhanceConfig | None = None) -> None:
         self.cfg = cfg or EnhanceConfig()
@@ -232,13 +233,17 @@ class Enhancer:
         self._clutter = (ClutterFilter(c.clutter, se=c.se, size_px=c.size_px, morph=morph)
                          if c.clutter.enabled else None)
 
-    def step(self, img: NDArray) -> NDArray[np.float32]:
-        """Enhance one frame (H, W) uint8/float -> (H, W) float32 >= 0."""
+    def step(self, img: NDArray, *, refresh: bool = False) -> NDArray[np.float32]:
+        """Enhance one frame (H, W) uint8/float -> (H, W) float32 >= 0; ``refresh``: the
+        clutter front end computes new gains on this frame (the stabiliser re-based,
+        :attr:`saa.clutter.ClutterConfig.update_every`)."""
         c = self.cfg
         Y = _FUNCS[c.method](img, se=c.se, size_px=c.size_px)
         if self._clutter is not None:
-            Y = self._clutter.step(img, Y)
+            Y = self._clutter.step(img, Y, refresh=refresh)
         return Y
 
     def reset(self) -> None:
-        """Nothing to forget (the stage keeps no state)."""
+        """Forget the clutter front end's kept gains (the morphology keeps no state)."""
+        if self._clutter is not None:
+            self._clutter.reset()

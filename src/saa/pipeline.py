@@ -209,7 +209,7 @@ class Pipeline:
             job = self._worker("skymask").submit(self.skymasker.step, image, refresh=rebased)
             ms["skymask"] = 0.0
             try:
-                Y = self.enhancer.step(image)
+                Y = self.enhancer.step(image, refresh=rebased)
             finally:                                   # never leave the mask job running
                 ta = t()
                 mask = job.result()
@@ -218,7 +218,7 @@ class Pipeline:
         else:
             mask = self.skymasker.step(image, refresh=rebased)
             t2 = t(); ms["skymask"] = (t2 - t1) * 1e3
-            Y = self.enhancer.step(image)
+            Y = self.enhancer.step(image, refresh=rebased)
         m8 = mask.view(np.uint8)
         n_sky = cv2.countNonZero(m8)
         if n_sky < mask.size:
