@@ -741,7 +741,8 @@ def _gain_half(img: NDArray, Y: NDArray[np.float32], c: ClutterConfig,
                        interpolation=cv2.INTER_NEAREST)
     if c.texture_k > 0:
         T = _texture_from_half(q1, c.texture_window_px, c.texture_guard_px, q2)
-        vals = T[m > 0] if cv2.countNonZero(m) >= 16 else T.ravel()
+        nz = cv2.countNonZero(m)
+        vals = T.ravel() if nz == m.size or nz < 16 else T[m > 0]    # all sky: no masked copy
         ref = float(np.percentile(vals[::8], 25))
         cv2.multiply(m, (T < c.texture_k * max(ref, 1e-6)).astype(np.float32), dst=m)
     if c.border_px:

@@ -287,3 +287,28 @@ def test_tile_sums_equal_an_explicit_loop(rng):
                          for c in range(g.tx)] for a in range(g.ty)])
         np.testing.assert_allclose(g.sums(u), ref, rtol=1e-12)
         np.testing.assert_allclose(g.sums(u[:, ::-1]), g.sums(u[:, ::-1].copy()), rtol=1e-12)
+
+
+@pytest.mark.parametrize("shape", [(40, 56), (48, 64), (33, 47)])
+def test_image_part_tile_sums_equal_an_explicit_loop(rng, shape):
+    """image_sums: each tile's sum over the pixels of the image (the padding left out)."""
+    f = LocalHMMFilter(TBDConfig(filter="local", tile_px=16), shape)
+    H, W = shape
+    for g in f.grids:
+        u = rng.random(g.cshape).astype(np.float32)
+        ref = np.zeros((g.ty, g.tx))
+        for i in range(g.cshape[0]):
+            for j in range(g.cshape[1]):
+                if g.off <= i < g.off + H and g.off <= j < g.off + W:
+                    ref[i // g.tile, j // g.tile] += float(u[i, j])
+        np.testing.assert_allclose(g.image_sums(u), ref, rtol=1e-9, atol=1e-9)
+
+
+def test_posterior_sums_to_one_over_the_image(rng):
+    f = LocalHMMFilter(TBDConfig(filter="local", tile_px=16), (40, 56))
+    for k in range(6):
+        Y = _noise(rng, (40, 56))
+        Y[30, 40] += 5.0
+        out = f.step(Y)
+        assert abs(float(out.posterior.astype(np.float64).sum()) - 1.0) < 1e-5
+    assert out.location_xy == (40.0, 30.0)

@@ -2,25 +2,38 @@
 
 Rows (the baseline of each is the chapter's corresponding work in the same run):
 
-* ``front end``: :class:`saa.clutter.ClutterFilter` (edge gate, texture gate,
-  censored CFAR, border) on a bottom-hat; baseline: the bottom-hat itself;
+* ``front end``: :class:`saa.clutter.ClutterFilter` (edge gate, texture gate, censored
+  CFAR, border, resolved-object levels) on a bottom-hat, with new gains on every frame
+  and as the flight default runs it (new gains every ``update_every`` frames); baseline:
+  the bottom-hat itself;
 * ``local filter``: :class:`saa.tbd.local.LocalHMMFilter` step; baseline: the
   chapter's HMM filter bank step;
 * ``chain``: bottom-hat + front end + local filter + detection; baseline:
-  bottom-hat + bank + detection (the detection core's 150 fps goal);
+  bottom-hat + bank + detection (the detection core's 150 fps goal), each on one core;
 * ``chain, worker threads``: the same with the stages' worker threads on (the
-  front end's coarse levels and row bands, the filter's second tiling), as the
-  pipeline runs it on this 2-core machine.
+  front end's coarse levels and row bands, the filter's second tiling);
+* ``chain, front ahead``: the two cores as :meth:`saa.pipeline.Pipeline.run` uses them:
+  frame ``k + 1``'s bottom-hat and front end on a worker thread while frame ``k``'s
+  filter and detection run (:func:`time_ahead`); baseline: the chapter chain run the
+  same way (its bottom-hat ahead).
 
-Frames: a simulated 30 %-cloud sky (``saa.sim``), 1024x768.
+Frames: a simulated 30 %-cloud sky (``saa.sim``), 1024x768. Each figure is the mean time
+per frame over a pass through the frames (so the frames that compute new gains count in
+their share), median of the passes.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import time
+from concurrent.futures import ThreadPoolExecutor
+from typing import Callable
+
 import numpy as np
 
-from . import BenchRow, time_ms
-from ..clutter import ClutterConfig, ClutterFilter
+from . import BenchRow
+from ..clutter import ClutterFilter
+from ..config import PipelineConfig
 from ..detect import Detector
 from ..enhance import bottom_hat
 from ..tbd import TBDConfig, make_filter
@@ -40,51 +53,95 @@ def _frames(n: int) -> list[np.ndarray]:
     return out
 
 
+def time_per_frame(fn: Callable[[int], object], n: int, *, passes: int = 5, warmup: int = 1) -> float:
+    """Mean milliseconds per frame of ``fn(k)`` over ``k = 0 .. n - 1``, median of ``passes``."""
+    for _ in range(warmup):
+        for k in range(n):
+            fn(k)
+    ts = []
+    for _ in range(passes):
+        t0 = time.perf_counter()
+        for k in range(n):
+            fn(k)
+        ts.append((time.perf_counter() - t0) / n)
+    return float(np.median(ts) * 1e3)
+
+
+def time_ahead(front: Callable[[int], object], back: Callable[[object], object], n: int, *,
+               passes: int = 5, warmup: int = 1) -> float:
+    """Like :func:`time_per_frame` for a two-stage software pipeline: ``front(k + 1)`` on a
+    worker thread while ``back(front(k))`` runs here (:meth:`saa.pipeline.Pipeline.iterate`)."""
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="saa-bench") as pool:
+        def one_pass() -> None:
+            job = pool.submit(front, 0)
+            for k in range(n):
+                x = job.result()
+                if k + 1 < n:
+                    job = pool.submit(front, k + 1)
+                back(x)
+
+        for _ in range(warmup):
+            one_pass()
+        ts = []
+        for _ in range(passes):
+            t0 = time.perf_counter()
+            one_pass()
+            ts.append((time.perf_counter() - t0) / n)
+    return float(np.median(ts) * 1e3)
+
+
 def run(quick: bool = False) -> list[BenchRow]:
-    frames = _frames(4 if quick else 8)
-    rep = 5 if quick else 20
-    front = ClutterFilter(ClutterConfig(enabled=True))
+    frames = _frames(4 if quick else 16)
+    n = len(frames)
+    passes = 2 if quick else 5
+    shape = frames[0].shape
+    flight = PipelineConfig().enhance.clutter           # the flight default's front end
+    every = dataclasses.replace(flight, update_every=1)
     B = [bottom_hat(f) for f in frames]
-    it = {"k": 0}
 
-    def nxt() -> int:
-        it["k"] = (it["k"] + 1) % len(frames)
-        return it["k"]
+    def timed(fn: Callable[[int], object]) -> float:
+        return time_per_frame(fn, n, passes=passes)
 
-    t_bh = time_ms(lambda: bottom_hat(frames[nxt()]), repeat=rep)
-    t_front = time_ms(lambda: front.step(frames[(k := nxt())], B[k]), repeat=rep)
-    Z = [front.step(f, b) for f, b in zip(frames, B)]
-    bank = make_filter(TBDConfig(filter="bank"), frames[0].shape)
-    local = make_filter(TBDConfig(filter="local"), frames[0].shape)
-    t_bank = time_ms(lambda: bank.step(B[nxt()]), repeat=rep)
-    t_local = time_ms(lambda: local.step(Z[nxt()]), repeat=rep)
-    det_b, det_l = Detector(filter="bank"), Detector(filter="local")
+    t_bh = timed(lambda k: bottom_hat(frames[k]))
+    f_every, f_flight = ClutterFilter(every), ClutterFilter(flight)
+    t_every = timed(lambda k: f_every.step(frames[k], B[k]))
+    t_flight = timed(lambda k: f_flight.step(frames[k], B[k]))
+    Z = [ClutterFilter(every).step(f, b) for f, b in zip(frames, B)]
+    bank = make_filter(TBDConfig(filter="bank"), shape)
+    local = make_filter(TBDConfig(filter="local"), shape)
+    t_bank = timed(lambda k: bank.step(B[k]))
+    t_local = timed(lambda k: local.step(Z[k]))
 
-    def chapter() -> None:
-        det_b.step(bank.step(bottom_hat(frames[nxt()])))
+    def chains(parallel: bool) -> tuple[Callable[[int], object], ...]:
+        front = ClutterFilter(flight, parallel=parallel)
+        loc = make_filter(TBDConfig(filter="local"), shape)
+        loc.parallel = parallel  # type: ignore[attr-defined]
+        bk = make_filter(TBDConfig(filter="bank"), shape)
+        det_l, det_b = Detector(filter="local"), Detector(filter="bank")
+        return (lambda k: front.step(frames[k], bottom_hat(frames[k])),
+                lambda z: det_l.step(loc.step(z)),
+                lambda k: bottom_hat(frames[k]),
+                lambda y: det_b.step(bk.step(y)))
 
-    def clutter_chain() -> None:
-        k = nxt()
-        det_l.step(local.step(front.step(frames[k], bottom_hat(frames[k]))))
-
-    t_chap = time_ms(chapter, repeat=rep)
-    t_new = time_ms(clutter_chain, repeat=rep)
-    # the same chain with the stages' worker threads (what the pipeline uses on 2 cores)
-    front_p = ClutterFilter(ClutterConfig(enabled=True), parallel=True)
-    local_p = make_filter(TBDConfig(filter="local"), frames[0].shape)
-    local_p.parallel = True  # type: ignore[attr-defined]
-    det_p = Detector(filter="local")
-
-    def clutter_chain_threads() -> None:
-        k = nxt()
-        det_p.step(local_p.step(front_p.step(frames[k], bottom_hat(frames[k]))))
-
-    t_par = time_ms(clutter_chain_threads, repeat=rep)
+    fl, bl, fc, bc = chains(False)
+    t_chap = timed(lambda k: bc(fc(k)))
+    t_new = timed(lambda k: bl(fl(k)))
+    fl, bl, _, _ = chains(True)
+    t_par = timed(lambda k: bl(fl(k)))
+    fl, bl, fc, bc = chains(False)
+    t_chap_ahead = time_ahead(fc, bc, n, passes=passes)
+    t_ahead = time_ahead(fl, bl, n, passes=passes)
+    every_n = flight.update_every
     return [
-        BenchRow(GROUP, "front end (gates + CFAR)", t_front, t_bh, "baseline: the bottom-hat alone"),
+        BenchRow(GROUP, "front end, new gains every frame", t_every, t_bh, "baseline: the bottom-hat alone"),
+        BenchRow(GROUP, f"front end, new gains every {every_n} frames (flight default)", t_flight, t_bh,
+                 "baseline: the bottom-hat alone"),
         BenchRow(GROUP, "tile-local HMM step", t_local, t_bank, "baseline: chapter bank step"),
-        BenchRow(GROUP, "BH + front + local + detect", t_new, t_chap,
+        BenchRow(GROUP, "BH + front + local + detect, one core", t_new, t_chap,
                  "baseline: BH + bank + detect; goal 6.7 ms (150 fps)"),
         BenchRow(GROUP, "BH + front + local + detect, worker threads", t_par, t_chap,
                  "coarse levels, row bands and 2nd tiling on workers; baseline as above"),
+        BenchRow(GROUP, "BH + front + local + detect, front ahead", t_ahead, t_chap_ahead,
+                 "two cores as Pipeline.run: BH + front of frame k+1 on a worker; "
+                 "baseline: chapter chain the same way"),
     ]

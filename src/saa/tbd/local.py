@@ -232,6 +232,25 @@ class _Grid:
         seg = cv2.reduce(u.reshape(-1, n), 1, cv2.REDUCE_SUM, dtype=cv2.CV_64F)
         return seg.reshape(self.ty, n, self.tx).sum(axis=1)
 
+    def image_sums(self, u: NDArray[np.float32]) -> NDArray[np.float64]:
+        """Per-tile sums (t_y, t_x) of a canvas image over its image part only: :meth:`sums`
+        less the sums over the padding strips (top and bottom rows lie in the first and last
+        tile rows, left and right columns in the first and last tile columns)."""
+        out = self.sums(u)
+        n = self.tile
+        t, b, l, r = self.pad
+        CH, CW = self.cshape
+        if t:
+            out[0] -= u[:t].sum(0, dtype=np.float64).reshape(self.tx, n).sum(1)
+        if b:
+            out[-1] -= u[CH - b:].sum(0, dtype=np.float64).reshape(self.tx, n).sum(1)
+        tile_row = np.arange(t, CH - b) // n
+        if l:
+            out[:, 0] -= np.bincount(tile_row, u[t:CH - b, :l].sum(1, dtype=np.float64), self.ty)
+        if r:
+            out[:, -1] -= np.bincount(tile_row, u[t:CH - b, CW - r:].sum(1, dtype=np.float64), self.ty)
+        return out
+
     def peaks(self, u: NDArray[np.float32], tiles: NDArray[np.int64]
               ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Argmax image pixel (x, y) of ``u`` in each listed tile (flat indices), (K, 2),
@@ -415,8 +434,12 @@ class LocalHMMFilter(TBDFilter):
             if post is None and float(stat[top[0]]) >= gmax:
                 # display / candidate posterior from the tiling holding the best tile:
                 # its tile beliefs (best branch) weighted by exp(gamma^t - max)
+                # normalised to sum 1 over the image: sum_t w_t S_t, S_t the tile's image part
                 r0 = int(br[0])
                 w = np.exp(np.minimum(g.gamma[r0] - gmax, 0.0))
+                tot = float(np.sum(w * g.image_sums(g.u[r0])))
+                if tot > 0 and math.isfinite(tot):
+                    w = w / tot
                 post = g.crop(g.tile_product(g.u[r0], w, self._worker() if self.parallel else None))
             stats.append(stat[top])
             xys.append(xy)
@@ -424,17 +447,6 @@ class LocalHMMFilter(TBDFilter):
             brs.append(br.astype(np.int64))
             lns.append(np.take_along_axis(g.log_norm, best_r[None], 0)[0].ravel()[top])
             lnavg.append(np.take_along_axis(g.ln_avg, best_r[None], 0)[0].ravel()[top])
-        tot = cv2.sumElems(post)[0]
-        if tot > 0:
-            if self.parallel and H >= 2:       # element-wise: half the rows on the worker
-                h = H // 2
-                job = self._worker().submit(cv2.multiply, post[h:], 1.0 / tot, dst=post[h:])
-                try:
-                    cv2.multiply(post[:h], 1.0 / tot, dst=post[:h])
-                finally:
-                    job.result()
-            else:
-                cv2.multiply(post, 1.0 / tot, dst=post)
         _, _, _, loc = cv2.minMaxLoc(post)
         tile_stat = np.concatenate(stats)
         i = int(np.argmax(tile_stat))

@@ -1,0 +1,27 @@
+"""The benchmark timers: every frame once per pass, in order; the pipelined one in order too."""
+
+from __future__ import annotations
+
+import threading
+
+from saa.bench.clutter import time_ahead, time_per_frame
+
+
+def test_time_per_frame_visits_every_frame_in_order():
+    seen: list[int] = []
+    ms = time_per_frame(seen.append, 4, passes=3, warmup=1)
+    assert seen == [0, 1, 2, 3] * 4 and ms >= 0.0
+
+
+def test_time_ahead_runs_front_on_a_worker_and_back_in_order():
+    fronts: list[tuple[int, str]] = []
+    backs: list[int] = []
+
+    def front(k: int) -> int:
+        fronts.append((k, threading.current_thread().name))
+        return 10 * k
+
+    ms = time_ahead(front, backs.append, 5, passes=2, warmup=0)
+    assert backs == [0, 10, 20, 30, 40] * 2 and ms >= 0.0
+    assert [k for k, _ in fronts] == [0, 1, 2, 3, 4] * 2
+    assert all(name.startswith("saa-bench") for _, name in fronts)
