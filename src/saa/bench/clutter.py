@@ -3,8 +3,9 @@
 Rows (the baseline of each is the chapter's corresponding work in the same run):
 
 * ``front end``: :class:`saa.clutter.ClutterFilter` (edge gate, texture gate, censored
-  CFAR, border, resolved-object levels) on a bottom-hat, with new gains on every frame
-  and as the flight default runs it (new gains every ``update_every`` frames); baseline:
+  CFAR, border, resolved-object levels) on a bottom-hat, as the flight default runs it
+  (new gains on every frame) and with the option ``update_every = 4`` (gains kept for
+  three frames: cheaper, but it costs low-SNR detections, ``docs/clutter.md``); baseline:
   the bottom-hat itself;
 * ``local filter``: :class:`saa.tbd.local.LocalHMMFilter` step; baseline: the
   chapter's HMM filter bank step;
@@ -32,13 +33,16 @@ from typing import Callable
 import numpy as np
 
 from . import BenchRow
-from ..clutter import ClutterFilter
+from ..clutter import ClutterConfig, ClutterFilter
 from ..config import PipelineConfig
 from ..detect import Detector
 from ..enhance import bottom_hat
 from ..tbd import TBDConfig, make_filter
 
 GROUP = "clutter"
+
+#: ``update_every`` of the option rows.
+KEPT = 4
 
 
 def _frames(n: int) -> list[np.ndarray]:
@@ -96,24 +100,24 @@ def run(quick: bool = False) -> list[BenchRow]:
     passes = 2 if quick else 5
     shape = frames[0].shape
     flight = PipelineConfig().enhance.clutter           # the flight default's front end
-    every = dataclasses.replace(flight, update_every=1)
+    kept = dataclasses.replace(flight, update_every=KEPT)
     B = [bottom_hat(f) for f in frames]
 
     def timed(fn: Callable[[int], object]) -> float:
         return time_per_frame(fn, n, passes=passes)
 
     t_bh = timed(lambda k: bottom_hat(frames[k]))
-    f_every, f_flight = ClutterFilter(every), ClutterFilter(flight)
-    t_every = timed(lambda k: f_every.step(frames[k], B[k]))
+    f_flight, f_kept = ClutterFilter(flight), ClutterFilter(kept)
     t_flight = timed(lambda k: f_flight.step(frames[k], B[k]))
-    Z = [ClutterFilter(every).step(f, b) for f, b in zip(frames, B)]
+    t_kept = timed(lambda k: f_kept.step(frames[k], B[k]))
+    Z = [ClutterFilter(flight).step(f, b) for f, b in zip(frames, B)]
     bank = make_filter(TBDConfig(filter="bank"), shape)
     local = make_filter(TBDConfig(filter="local"), shape)
     t_bank = timed(lambda k: bank.step(B[k]))
     t_local = timed(lambda k: local.step(Z[k]))
 
-    def chains(parallel: bool) -> tuple[Callable[[int], object], ...]:
-        front = ClutterFilter(flight, parallel=parallel)
+    def chains(parallel: bool, cfg: ClutterConfig = flight) -> tuple[Callable[[int], object], ...]:
+        front = ClutterFilter(cfg, parallel=parallel)
         loc = make_filter(TBDConfig(filter="local"), shape)
         loc.parallel = parallel  # type: ignore[attr-defined]
         bk = make_filter(TBDConfig(filter="bank"), shape)
@@ -131,11 +135,13 @@ def run(quick: bool = False) -> list[BenchRow]:
     fl, bl, fc, bc = chains(False)
     t_chap_ahead = time_ahead(fc, bc, n, passes=passes)
     t_ahead = time_ahead(fl, bl, n, passes=passes)
-    every_n = flight.update_every
+    fl, bl, _, _ = chains(False, kept)
+    t_kept_ahead = time_ahead(fl, bl, n, passes=passes)
     return [
-        BenchRow(GROUP, "front end, new gains every frame", t_every, t_bh, "baseline: the bottom-hat alone"),
-        BenchRow(GROUP, f"front end, new gains every {every_n} frames (flight default)", t_flight, t_bh,
-                 "baseline: the bottom-hat alone"),
+        BenchRow(GROUP, "front end (gates + CFAR + levels)", t_flight, t_bh,
+                 f"new gains every {flight.update_every} frame(s); baseline: the bottom-hat alone"),
+        BenchRow(GROUP, f"front end, update_every = {KEPT} (option)", t_kept, t_bh,
+                 "gains kept between updates; costs low-SNR Pd (docs/clutter.md)"),
         BenchRow(GROUP, "tile-local HMM step", t_local, t_bank, "baseline: chapter bank step"),
         BenchRow(GROUP, "BH + front + local + detect, one core", t_new, t_chap,
                  "baseline: BH + bank + detect; goal 6.7 ms (150 fps)"),
@@ -144,4 +150,6 @@ def run(quick: bool = False) -> list[BenchRow]:
         BenchRow(GROUP, "BH + front + local + detect, front ahead", t_ahead, t_chap_ahead,
                  "two cores as Pipeline.run: BH + front of frame k+1 on a worker; "
                  "baseline: chapter chain the same way"),
+        BenchRow(GROUP, f"BH + front + local + detect, front ahead, update_every = {KEPT}",
+                 t_kept_ahead, t_chap_ahead, "the option above; baseline as above"),
     ]
