@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 
@@ -314,11 +315,11 @@ def test_bad_scale_config_names_the_field(kw, match):
         C.ClutterConfig(**kw)
 
 
-# --- kept gains (update_every) ----------------------------------------------------------------
+# --- kept gates (gate_every) ------------------------------------------------------------------
 
 
-def _gain_reference(img, B, cfg):
-    """The gain g (z = g Y) of one frame through the generic path: gates, border, censored CFAR."""
+def _mask_reference(img, cfg):
+    """The gates m of one frame through the generic path: edge gate, texture gate, border."""
     m = C.edge_gate(img, levels=cfg.levels, grad_thr_grey_px=cfg.grad_thr_grey_px,
                     gate_radius_px=cfg.gate_radius_px)
     m = m * C.texture_gate(img, m, texture_k=cfg.texture_k, window_px=cfg.texture_window_px)
@@ -326,13 +327,13 @@ def _gain_reference(img, B, cfg):
     m[:b] = m[-b:] = 0.0
     m[:, :b] = 0.0
     m[:, -b:] = 0.0
-    return C.cfar_gain(B, m, window_px=cfg.cfar_window_px, guard_px=cfg.cfar_guard_px,
-                       decimate=cfg.cfar_decimate, floor_fraction=cfg.floor_fraction)
+    return m
 
 
-def test_kept_gains_apply_to_the_frames_between_updates(rng):
-    """update_every = 3: frames 0 and 3 get new gains, frames 1, 2 (4) those of frame 0 (3)."""
-    cfg = C.ClutterConfig(enabled=True, scales=0, update_every=3)
+def test_kept_gates_apply_to_the_frames_between_updates(rng):
+    """gate_every = 3: frames 0 and 3 get new gates, frames 1, 2 (4) those of frame 0 (3); the
+    CFAR scale is each frame's own: z_k = cfar(Y_k, m_k')."""
+    cfg = C.ClutterConfig(enabled=True, scales=0, gate_every=3)
     frames = [_sky(rng, shape=(96, 128), target=(30 + 2 * k, 40), cloud=(70 + k, 10, 128, 60))
               for k in range(5)]
     f = C.ClutterFilter(cfg)
@@ -341,14 +342,36 @@ def test_kept_gains_apply_to_the_frames_between_updates(rng):
         z = f.step(img, B)
         if k in (0, 3):
             np.testing.assert_array_equal(z, C.clutter_measure(img, B, cfg))
-            g = _gain_reference(img, B, cfg)
+            m = _mask_reference(img, cfg)
         else:
-            np.testing.assert_allclose(z, B * g, rtol=1e-4, atol=1e-5)
+            ref = C.cfar_normalise(B, m, window_px=cfg.cfar_window_px, guard_px=cfg.cfar_guard_px,
+                                   decimate=cfg.cfar_decimate, floor_fraction=cfg.floor_fraction)
+            np.testing.assert_allclose(z, ref, rtol=1e-4, atol=1e-5)
             assert not np.allclose(z, C.clutter_measure(img, B, cfg))   # the cloud edge moved
 
 
-def test_kept_gains_refresh_and_reset(rng):
-    cfg = C.ClutterConfig(enabled=True, update_every=4)              # with the pyramid levels
+def test_kept_gates_keep_the_coarse_levels_whole_gains(rng):
+    """With the pyramid levels: between updates the coarse levels' gains g_l are kept whole
+    (z_l = g_l Y_l), the full level's CFAR is the frame's own."""
+    cfg = C.ClutterConfig(enabled=True, gate_every=2)
+    a = _blob_sky(rng, shape=(256, 320), blob=(100, 120, 112, 124), cloud=(220, 0, 320, 90))
+    b = _blob_sky(rng, shape=(256, 320), blob=(104, 120, 116, 124), cloud=(200, 0, 320, 120))
+    f = C.ClutterFilter(cfg)
+    f.step(a, bottom_hat(a))
+    kept = f._kept
+    z = f.step(b, bottom_hat(b))
+    g0 = C._level_cfar(bottom_hat(b), kept.mask0, cfg, {})
+    z0 = bottom_hat(b) * g0
+    qb = cv2.pyrDown(b)
+    zl = [bottom_hat(qb) * kept.coarse[0], bottom_hat(cv2.pyrDown(qb)) * kept.coarse[1]]
+    acc = np.maximum(zl[0], cv2.resize(zl[1], (zl[0].shape[1], zl[0].shape[0]),
+                                       interpolation=cv2.INTER_LINEAR))
+    up = cv2.resize(C._peaks(acc), (320, 256), interpolation=cv2.INTER_NEAREST) - cfg.scale_offset
+    np.testing.assert_allclose(z, np.maximum(z0, up), rtol=1e-5, atol=1e-5)
+
+
+def test_kept_gates_refresh_and_reset(rng):
+    cfg = C.ClutterConfig(enabled=True, gate_every=4)                # with the pyramid levels
     a = _blob_sky(rng, shape=(256, 320), blob=(100, 120, 112, 124), cloud=(220, 0, 320, 90))
     b = _blob_sky(rng, shape=(256, 320), blob=(140, 60, 152, 64), cloud=(180, 0, 320, 200))
     f = C.ClutterFilter(cfg)
@@ -366,17 +389,17 @@ def test_kept_gains_refresh_and_reset(rng):
     np.testing.assert_array_equal(e.step(b), fresh)
 
 
-def test_kept_gains_follow_a_new_frame_size(rng):
-    f = C.ClutterFilter(C.ClutterConfig(enabled=True, update_every=5))
+def test_kept_gates_follow_a_new_frame_size(rng):
+    f = C.ClutterFilter(C.ClutterConfig(enabled=True, gate_every=5))
     a, b = _sky(rng, shape=(96, 128)), _sky(rng, shape=(128, 160))
     f.step(a, bottom_hat(a))
     np.testing.assert_array_equal(f.step(b, bottom_hat(b)),
                                   C.clutter_measure(b, bottom_hat(b), f.cfg))
 
 
-def test_update_every_is_validated():
-    with pytest.raises(ConfigError, match="update_every"):
-        C.ClutterConfig(update_every=0)
+def test_gate_every_is_validated():
+    with pytest.raises(ConfigError, match="gate_every"):
+        C.ClutterConfig(gate_every=0)
 
 
 @pytest.mark.parametrize("spots", [0, 1, 3, 400])

@@ -170,9 +170,10 @@ class ClutterConfig:
         levels ``l >= 1`` (in that level's pixels). The texture threshold is higher there:
         the reduction averages the sensor noise away, so the clear-sky reference ``T_ref``
         is set by the sky's own faint structure and ``1.3 T_ref`` would gate half the sky.
-    update_every : int
-        :class:`ClutterFilter` computes the gains (gates, CFAR scale) on every
-        ``update_every``-th frame and applies them to the frames between (1: every frame).
+    gate_every : int
+        :class:`ClutterFilter` computes the full level's gates and the coarse levels' gains
+        on every ``gate_every``-th frame and keeps them for the frames between (1: every
+        frame); the full level's CFAR scale runs on every frame.
     """
 
     enabled: bool = False
@@ -195,7 +196,7 @@ class ClutterConfig:
     scale_gate_guard_px: int = 8
     scale_texture_k: float = 4.0
     scale_texture_guard_px: int = 13
-    update_every: int = 1
+    gate_every: int = 1
 
     def __post_init__(self) -> None:
         check_choice("enabled", self.enabled, (True, False))
@@ -218,7 +219,7 @@ class ClutterConfig:
         check_range("scale_gate_guard_px", self.scale_gate_guard_px, 0, 199, integer=True)
         check_range("scale_texture_k", self.scale_texture_k, 0, 100)
         check_range("scale_texture_guard_px", self.scale_texture_guard_px, 1, 499, integer=True)
-        check_range("update_every", self.update_every, 1, 100, integer=True)
+        check_range("gate_every", self.gate_every, 1, 100, integer=True)
         if self.gate_guard_px and self.gate_guard_px >= self.gate_radius_px:
             raise ConfigError(f"gate_guard_px: must be smaller than gate_radius_px "
                               f"({self.gate_radius_px}), got {self.gate_guard_px}")
@@ -514,49 +515,55 @@ def clutter_measure(img: NDArray, Y: NDArray, cfg: ClutterConfig | None = None, 
     :meth:`ClutterConfig.level_config` applied to ``q_l``, the frame reduced ``l`` times
     by ``cv2.pyrDown`` (uint8 frames stay uint8), and its morphology ``morph(q_l)``
     (levels stop before a side would fall below 16 px). :class:`ClutterFilter` can keep
-    the gains ``g_l`` of one frame for the next (``update_every``).
+    the gates of one frame for the next ones (``gate_every``).
     """
     c = cfg or ClutterConfig()
     return _front(img, Y, c, morph, se, size_px, _buf, _pool, None)[0]
 
 
+@dataclass(frozen=True)
+class _Kept:
+    """What :class:`ClutterFilter` keeps between gate updates: the full level's gates and
+    the coarse levels' whole gains (``gate_every``)."""
+
+    mask0: "_Mask"
+    coarse: list[NDArray[np.float32]]
+
+
 def _front(img: NDArray, Y: NDArray, c: ClutterConfig,
            morph: Callable[[NDArray], NDArray[np.float32]] | None, se: str, size_px: int,
-           buf: dict | None, pool: ThreadPoolExecutor | None,
-           gains: list[NDArray[np.float32]] | None
-           ) -> tuple[NDArray[np.float32], list[NDArray[np.float32]]]:
-    """``(z, gains)`` of :func:`clutter_measure`: ``gains[l]`` is level ``l``'s gain, computed
-    on this frame when ``gains`` is None, else the given ones applied (the caller checks
-    their shapes)."""
-    if not c.scales:
+           buf: dict | None, pool: ThreadPoolExecutor | None, kept: _Kept | None
+           ) -> tuple[NDArray[np.float32], _Kept]:
+    """``(z, kept)`` of :func:`clutter_measure`: the gates of the full level and the gains of
+    the coarse levels computed on this frame when ``kept`` is None, else those given (the
+    caller checks their shapes); the full level's CFAR scale always on this frame."""
+    def level0(p: ThreadPoolExecutor | None) -> tuple[NDArray[np.float32], _Mask]:
         Yl = _level_input(img, Y, c, se, size_px)
-        g0 = _level_gain(img, Yl, c, buf, pool) if gains is None else gains[0]
-        return _apply(Yl, g0, pool), [g0]
+        m0 = _level_mask(img, Yl.shape, c) if kept is None else kept.mask0
+        return _apply(Yl, _level_cfar(Yl, m0, c, buf, p), p), m0
+
+    if not c.scales:
+        z, m0 = level0(pool)
+        return z, _Kept(m0, [])
     if morph is None:
         from .enhance import bottom_hat  # enhance imports this module's config
 
         morph = functools.partial(bottom_hat, se=se, size_px=size_px)
-    coarse_gains = None if gains is None else gains[1:]
-
-    def level0() -> tuple[NDArray[np.float32], NDArray[np.float32]]:
-        Yl = _level_input(img, Y, c, se, size_px)
-        g0 = _level_gain(img, Yl, c, buf, None) if gains is None else gains[0]
-        return _apply(Yl, g0, None), g0
-
+    coarse = None if kept is None else kept.coarse
     if pool is None:
-        z, g0 = level0()
-        acc, gl = _coarse_levels(img, c, morph, se, size_px, buf, coarse_gains)
+        z, m0 = level0(None)
+        acc, gl = _coarse_levels(img, c, morph, se, size_px, buf, coarse)
     else:
         # the coarse levels (their own scratch buffers) on the worker while the full level
         # runs here: independent until the combination below, so the same result
-        job = pool.submit(_coarse_levels, img, c, morph, se, size_px, buf, coarse_gains)
+        job = pool.submit(_coarse_levels, img, c, morph, se, size_px, buf, coarse)
         try:
-            z, g0 = level0()
+            z, m0 = level0(None)
         finally:
             acc, gl = job.result()
     if acc is not None:
         _add_resolved(z, acc, float(c.scale_offset))
-    return z, [g0] + gl
+    return z, _Kept(m0, gl)
 
 
 def _add_resolved(z: NDArray[np.float32], acc: NDArray[np.float32], delta: float) -> None:
@@ -690,39 +697,50 @@ def _measure_level(img: NDArray, Y: NDArray, c: ClutterConfig, se: str, size_px:
 def _level_gain(img: NDArray, Y: NDArray[np.float32], c: ClutterConfig, _buf: dict | None,
                 _pool: ThreadPoolExecutor | None = None) -> NDArray[np.float32]:
     """The gain ``g = B m / max(s, s_floor)`` of one level (``z = g Y'``; ``Y`` is ``Y'``)."""
-    H, W = Y.shape
+    return _level_cfar(Y, _level_mask(img, Y.shape, c), c, _buf, _pool)
+
+
+@dataclass(frozen=True)
+class _Mask:
+    """The gates of one level (edge, texture, border): ``m`` at half resolution with its
+    quarter-resolution area average ``ms`` and its (H/2, W) widening ``mh`` (``half``: the
+    fast path of :func:`_gain_half`), or ``m`` at full resolution (the generic path)."""
+
+    half: bool
+    m: NDArray[np.float32]
+    ms: NDArray[np.float32] | None = None
+    mh: NDArray[np.float32] | None = None
+
+
+def _fast_path(shape: tuple[int, int], c: ClutterConfig) -> bool:
+    """Whether the gates' grids nest exactly in the half-resolution grid (:func:`_gain_half`)."""
+    H, W = shape
     q = max(2 ** c.levels, c.cfar_decimate)
-    if (c.cfar_decimate in (2, 4) and c.cfar_window_px and c.border_px % 2 == 0 and c.levels >= 1
-            and H % q == 0 and W % q == 0):
-        return _gain_half(img, Y, c, _buf, _pool)
-    mask = None
-    if c.grad_thr_grey_px > 0:
-        mask = edge_gate(img, levels=c.levels, grad_thr_grey_px=c.grad_thr_grey_px,
-                         gate_radius_px=c.gate_radius_px, guard_px=c.gate_guard_px)
-    if c.texture_k > 0:
-        mt = texture_gate(img, mask, texture_k=c.texture_k, window_px=c.texture_window_px,
-                          guard_px=c.texture_guard_px)
-        mask = mt if mask is None else cv2.multiply(mask, mt)
-    if c.border_px:
-        if mask is None:
-            mask = np.ones(Y.shape, np.float32)
-        b = c.border_px
-        mask[:b] = 0.0
-        mask[-b:] = 0.0
-        mask[:, :b] = 0.0
-        mask[:, -b:] = 0.0
-    return cfar_gain(Y, mask, window_px=c.cfar_window_px, guard_px=c.cfar_guard_px,
-                     decimate=c.cfar_decimate, floor_fraction=c.floor_fraction)
+    return (c.cfar_decimate in (2, 4) and bool(c.cfar_window_px) and c.border_px % 2 == 0
+            and c.levels >= 1 and H % q == 0 and W % q == 0)
 
 
-def _gain_half(img: NDArray, Y: NDArray[np.float32], c: ClutterConfig,
-               buf: dict[str, NDArray[np.float32]] | None = None,
-               pool: ThreadPoolExecutor | None = None) -> NDArray[np.float32]:
-    """The gain of :func:`_level_gain` with the masks kept at half resolution (same result, fewer
-    full-resolution passes): valid when the gates' grids nest exactly in the half-res grid
-    (image sides divisible by ``2^levels`` and the CFAR factor, even border,
-    ``cfar_decimate`` 2 or 4)."""
-    H, W = Y.shape
+def _level_mask(img: NDArray, shape: tuple[int, int], c: ClutterConfig) -> _Mask:
+    """The gates of one level: edge gate, texture gate and border guard (module docstring)."""
+    H, W = shape
+    if not _fast_path(shape, c):
+        mask = None
+        if c.grad_thr_grey_px > 0:
+            mask = edge_gate(img, levels=c.levels, grad_thr_grey_px=c.grad_thr_grey_px,
+                             gate_radius_px=c.gate_radius_px, guard_px=c.gate_guard_px)
+        if c.texture_k > 0:
+            mt = texture_gate(img, mask, texture_k=c.texture_k, window_px=c.texture_window_px,
+                              guard_px=c.texture_guard_px)
+            mask = mt if mask is None else cv2.multiply(mask, mt)
+        if c.border_px:
+            if mask is None:
+                mask = np.ones(shape, np.float32)
+            b = c.border_px
+            mask[:b] = 0.0
+            mask[-b:] = 0.0
+            mask[:, :b] = 0.0
+            mask[:, -b:] = 0.0
+        return _Mask(False, mask)                 # type: ignore[arg-type]
     h2, w2 = H // 2, W // 2
     q1 = cv2.pyrDown(_as_f32(img))
     q2 = cv2.pyrDown(q1)                     # shared by the edge gate and the texture band
@@ -751,6 +769,29 @@ def _gain_half(img: NDArray, Y: NDArray[np.float32], c: ClutterConfig,
         m[-b:] = 0.0
         m[:, :b] = 0.0
         m[:, -b:] = 0.0
+    ms = cv2.resize(m, (W // 4, H // 4), interpolation=cv2.INTER_AREA) if c.cfar_decimate == 4 else m
+    return _Mask(True, m, ms, cv2.resize(m, (W, h2), interpolation=cv2.INTER_NEAREST))
+
+
+def _level_cfar(Y: NDArray[np.float32], mask: _Mask, c: ClutterConfig, buf: dict | None,
+                pool: ThreadPoolExecutor | None = None) -> NDArray[np.float32]:
+    """The gain ``g = m / max(s, s_floor)`` of one level given its gates (``z = g Y``)."""
+    if not mask.half:
+        return cfar_gain(Y, mask.m, window_px=c.cfar_window_px, guard_px=c.cfar_guard_px,
+                         decimate=c.cfar_decimate, floor_fraction=c.floor_fraction)
+    return _gain_half(Y, mask, c, buf, pool)
+
+
+def _gain_half(Y: NDArray[np.float32], mask: _Mask, c: ClutterConfig,
+               buf: dict[str, NDArray[np.float32]] | None = None,
+               pool: ThreadPoolExecutor | None = None) -> NDArray[np.float32]:
+    """The censored CFAR gain with the gates kept at half resolution (same result as the
+    generic path, fewer full-resolution passes): valid when the gates' grids nest exactly in
+    the half-res grid (:func:`_fast_path`: image sides divisible by ``2^levels`` and the CFAR
+    factor, even border, ``cfar_decimate`` 2 or 4)."""
+    H, W = Y.shape
+    h2, w2 = H // 2, W // 2
+    m, ms, mh = mask.m, mask.ms, mask.mh
     if buf is None:
         buf = {}
     for name in ("y2", "inv"):
@@ -760,11 +801,9 @@ def _gain_half(img: NDArray, Y: NDArray[np.float32], c: ClutterConfig,
     in_two(pool, H, lambda a, e: cv2.multiply(Y[a:e], Y[a:e], dst=Y2[a:e]), align=2)
     y2s = cv2.resize(Y2, (w2, h2), interpolation=cv2.INTER_AREA)
     cv2.multiply(y2s, m, dst=y2s)            # = area(m_full Y^2): m_full is constant on 2x2 blocks
-    ms = m
     d = c.cfar_decimate
     if d == 4:
         y2s = cv2.resize(y2s, (W // 4, H // 4), interpolation=cv2.INTER_AREA)
-        ms = cv2.resize(m, (W // 4, H // 4), interpolation=cv2.INTER_AREA)
     tot_m = float(cv2.sumElems(ms)[0])
     g_rms = float(np.sqrt(cv2.sumElems(y2s)[0] / tot_m)) if tot_m > 0 else 0.0
     floor = max(c.floor_fraction * g_rms, 1e-6)
@@ -778,9 +817,8 @@ def _gain_half(img: NDArray, Y: NDArray[np.float32], c: ClutterConfig,
     var = cv2.divide(num, den)
     cv2.max(var, floor * floor, dst=var)
     inv = cv2.resize(cv2.pow(var, -0.5), (W, H), dst=buf["inv"], interpolation=cv2.INTER_LINEAR)
-    # inv *= m_full: m is constant on 2x2 blocks, so widen it only (h2, W) and broadcast it
+    # inv *= m_full: m is constant on 2x2 blocks, so it is widened only (h2, W) and broadcast
     # over each row pair (the same products as with the full-resolution mask, one pass less)
-    mh = cv2.resize(m, (W, h2), interpolation=cv2.INTER_NEAREST)
 
     def gate(a: int, e: int) -> None:        # rows a..e-1 (a, e even): g = inv m_full
         i3 = inv[a:e].reshape(-1, 2, W)
@@ -793,12 +831,12 @@ def _gain_half(img: NDArray, Y: NDArray[np.float32], c: ClutterConfig,
 class ClutterFilter:
     """Stage object: ``step(img, Y) -> z`` via :func:`clutter_measure`, reusing scratch buffers.
 
-    With ``cfg.update_every = n > 1`` the gains ``g_l`` (gates and CFAR scale of every level:
-    all of the front end's work but the morphology and one product per level) are computed
-    on every ``n``-th frame, and on any frame with ``refresh=True`` (the stabiliser re-based
-    its reference), and applied as they are to the frames between: ``z_k = g_{k'} Y'_k`` with
-    ``k'`` the last such frame. Cloud edges and the clutter level move slowly in the
-    stabilised frame, against an 8 px gate and a 33 px CFAR window.
+    With ``cfg.gate_every = n > 1`` the gates of the full level (edge and texture gates,
+    border) and the whole gains ``g_l`` of the coarse levels ``l >= 1`` are computed on every
+    ``n``-th frame, and on any frame with ``refresh=True`` (the stabiliser re-based its
+    reference), and kept for the frames between; the full level's censored CFAR scale is
+    computed on every frame. Cloud edges move slowly in the stabilised frame against an
+    8 px gate; the CFAR scale, kept too, cost the faint targets (``docs/clutter.md``).
 
     ``parallel = True`` runs the coarse levels, and half the rows of the full-resolution
     element-wise passes, on a worker thread (the same result; :class:`saa.pipeline.Pipeline`
@@ -817,21 +855,23 @@ class ClutterFilter:
 
     def step(self, img: NDArray, Y: NDArray, *, refresh: bool = False) -> NDArray[np.float32]:
         """The clutter-normalised output (a new array) of one frame; ``refresh`` forces new
-        gains (``update_every``)."""
+        gates (``gate_every``)."""
         Y = np.asarray(Y)
         par = bool(self.parallel)
         if par and self._pool is None:
             self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="saa-clutter")
-        gains = self._gains
-        if (refresh or gains is None or self._age >= self.cfg.update_every
-                or gains[0].shape != Y.shape[:2]):
-            gains = None
-        z, self._gains = _front(img, Y, self.cfg, self.morph, self.se, self.size_px, self._buf,
-                                self._pool if par else None, gains)
-        self._age = 1 if gains is None else self._age + 1
+        kept = self._kept
+        if (refresh or kept is None or self._age >= self.cfg.gate_every
+                or self._shape != Y.shape[:2]):
+            kept = None
+        z, self._kept = _front(img, Y, self.cfg, self.morph, self.se, self.size_px, self._buf,
+                               self._pool if par else None, kept)
+        self._shape = Y.shape[:2]
+        self._age = 1 if kept is None else self._age + 1
         return z
 
     def reset(self) -> None:
-        """Forget the kept gains (the next frame computes new ones)."""
-        self._gains: list[NDArray[np.float32]] | None = None
+        """Forget the kept gates (the next frame computes new ones)."""
+        self._kept: _Kept | None = None
         self._age = 0
+        self._shape: tuple[int, ...] = ()

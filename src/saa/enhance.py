@@ -224,7 +224,7 @@ class EnhanceConfig:
 
 class Enhancer:
     """Morphology stage: ``step(img) -> float32`` via :func:`enhance`, then the clutter front end
-    when enabled (which may keep its gains from frame to frame: ``reset`` forgets them)."""
+    when enabled (which may keep its gates from frame to frame: ``reset`` forgets them)."""
 
     def __init__(self, cfg: EnhanceConfig | None = None) -> None:
         self.cfg = cfg or EnhanceConfig()
@@ -235,8 +235,8 @@ class Enhancer:
 
     def step(self, img: NDArray, *, refresh: bool = False) -> NDArray[np.float32]:
         """Enhance one frame (H, W) uint8/float -> (H, W) float32 >= 0; ``refresh``: the
-        clutter front end computes new gains on this frame (the stabiliser re-based,
-        :attr:`saa.clutter.ClutterConfig.update_every`)."""
+        clutter front end computes new gates on this frame (the stabiliser re-based,
+        :attr:`saa.clutter.ClutterConfig.gate_every`)."""
         c = self.cfg
         Y = _FUNCS[c.method](img, se=c.se, size_px=c.size_px)
         if self._clutter is not None:
@@ -244,6 +244,6 @@ class Enhancer:
         return Y
 
     def reset(self) -> None:
-        """Forget the clutter front end's kept gains (the morphology keeps no state)."""
+        """Forget the clutter front end's kept gates (the morphology keeps no state)."""
         if self._clutter is not None:
             self._clutter.reset()

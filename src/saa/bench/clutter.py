@@ -4,9 +4,8 @@ Rows (the baseline of each is the chapter's corresponding work in the same run):
 
 * ``front end``: :class:`saa.clutter.ClutterFilter` (edge gate, texture gate, censored
   CFAR, border, resolved-object levels) on a bottom-hat, as the flight default runs it
-  (new gains on every frame) and with the option ``update_every = 4`` (gains kept for
-  three frames: cheaper, but it costs low-SNR detections, ``docs/clutter.md``); baseline:
-  the bottom-hat itself;
+  and with ``gate_every = 4`` (the full level's gates and the coarse levels' gains kept for
+  three frames, :class:`saa.clutter.ClutterFilter`); baseline: the bottom-hat itself;
 * ``local filter``: :class:`saa.tbd.local.LocalHMMFilter` step; baseline: the
   chapter's HMM filter bank step;
 * ``chain``: bottom-hat + front end + local filter + detection; baseline:
@@ -41,7 +40,7 @@ from ..tbd import TBDConfig, make_filter
 
 GROUP = "clutter"
 
-#: ``update_every`` of the option rows.
+#: ``gate_every`` of the option rows.
 KEPT = 4
 
 
@@ -100,7 +99,7 @@ def run(quick: bool = False) -> list[BenchRow]:
     passes = 2 if quick else 5
     shape = frames[0].shape
     flight = PipelineConfig().enhance.clutter           # the flight default's front end
-    kept = dataclasses.replace(flight, update_every=KEPT)
+    kept = dataclasses.replace(flight, gate_every=KEPT)
     B = [bottom_hat(f) for f in frames]
 
     def timed(fn: Callable[[int], object]) -> float:
@@ -139,9 +138,9 @@ def run(quick: bool = False) -> list[BenchRow]:
     t_kept_ahead = time_ahead(fl, bl, n, passes=passes)
     return [
         BenchRow(GROUP, "front end (gates + CFAR + levels)", t_flight, t_bh,
-                 f"new gains every {flight.update_every} frame(s); baseline: the bottom-hat alone"),
-        BenchRow(GROUP, f"front end, update_every = {KEPT} (option)", t_kept, t_bh,
-                 "gains kept between updates; costs low-SNR Pd (docs/clutter.md)"),
+                 f"new gates every {flight.gate_every} frame(s); baseline: the bottom-hat alone"),
+        BenchRow(GROUP, f"front end, gate_every = {KEPT}", t_kept, t_bh,
+                 "full-level gates and coarse gains kept between updates"),
         BenchRow(GROUP, "tile-local HMM step", t_local, t_bank, "baseline: chapter bank step"),
         BenchRow(GROUP, "BH + front + local + detect, one core", t_new, t_chap,
                  "baseline: BH + bank + detect; goal 6.7 ms (150 fps)"),
@@ -150,6 +149,6 @@ def run(quick: bool = False) -> list[BenchRow]:
         BenchRow(GROUP, "BH + front + local + detect, front ahead", t_ahead, t_chap_ahead,
                  "two cores as Pipeline.run: BH + front of frame k+1 on a worker; "
                  "baseline: chapter chain the same way"),
-        BenchRow(GROUP, f"BH + front + local + detect, front ahead, update_every = {KEPT}",
+        BenchRow(GROUP, f"BH + front + local + detect, front ahead, gate_every = {KEPT}",
                  t_kept_ahead, t_chap_ahead, "the option above; baseline as above"),
     ]
