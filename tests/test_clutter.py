@@ -332,7 +332,7 @@ def _mask_reference(img, cfg):
 
 def test_kept_gates_apply_to_the_frames_between_updates(rng):
     """gate_every = 3: frames 0 and 3 get new gates, frames 1, 2 (4) those of frame 0 (3); the
-    CFAR scale is each frame's own: z_k = cfar(Y_k, m_k')."""
+    CFAR scale is each frame's own: z_k = cfar(Y_k, m_k'). Checked against the generic path."""
     cfg = C.ClutterConfig(enabled=True, scales=0, gate_every=3)
     frames = [_sky(rng, shape=(96, 128), target=(30 + 2 * k, 40), cloud=(70 + k, 10, 128, 60))
               for k in range(5)]
@@ -350,9 +350,9 @@ def test_kept_gates_apply_to_the_frames_between_updates(rng):
             assert not np.allclose(z, C.clutter_measure(img, B, cfg))   # the cloud edge moved
 
 
-def test_kept_gates_keep_the_coarse_levels_whole_gains(rng):
-    """With the pyramid levels: between updates the coarse levels' gains g_l are kept whole
-    (z_l = g_l Y_l), the full level's CFAR is the frame's own."""
+def test_kept_gates_hold_at_the_coarse_levels_too(rng):
+    """With the pyramid levels: between updates every level keeps its gates m_l and takes its
+    CFAR scale from the frame: z_l = cfar(Y_l, m_l)."""
     cfg = C.ClutterConfig(enabled=True, gate_every=2)
     a = _blob_sky(rng, shape=(256, 320), blob=(100, 120, 112, 124), cloud=(220, 0, 320, 90))
     b = _blob_sky(rng, shape=(256, 320), blob=(104, 120, 116, 124), cloud=(200, 0, 320, 120))
@@ -360,14 +360,17 @@ def test_kept_gates_keep_the_coarse_levels_whole_gains(rng):
     f.step(a, bottom_hat(a))
     kept = f._kept
     z = f.step(b, bottom_hat(b))
-    g0 = C._level_cfar(bottom_hat(b), kept.mask0, cfg, {})
-    z0 = bottom_hat(b) * g0
-    qb = cv2.pyrDown(b)
-    zl = [bottom_hat(qb) * kept.coarse[0], bottom_hat(cv2.pyrDown(qb)) * kept.coarse[1]]
+    cl = cfg.level_config()
+    B = bottom_hat(b)
+    z0 = B * C._level_cfar(B, kept.mask0, cfg, {})
+    q1 = cv2.pyrDown(b)
+    q2 = cv2.pyrDown(q1)
+    zl = [bottom_hat(q) * C._level_cfar(bottom_hat(q), m, cl, {}) for q, m in zip((q1, q2), kept.coarse)]
     acc = np.maximum(zl[0], cv2.resize(zl[1], (zl[0].shape[1], zl[0].shape[0]),
                                        interpolation=cv2.INTER_LINEAR))
     up = cv2.resize(C._peaks(acc), (320, 256), interpolation=cv2.INTER_NEAREST) - cfg.scale_offset
     np.testing.assert_allclose(z, np.maximum(z0, up), rtol=1e-5, atol=1e-5)
+    assert not np.allclose(z, C.clutter_measure(b, B, cfg))
 
 
 def test_kept_gates_refresh_and_reset(rng):

@@ -171,9 +171,10 @@ class ClutterConfig:
         the reduction averages the sensor noise away, so the clear-sky reference ``T_ref``
         is set by the sky's own faint structure and ``1.3 T_ref`` would gate half the sky.
     gate_every : int
-        :class:`ClutterFilter` computes the full level's gates and the coarse levels' gains
+        :class:`ClutterFilter` computes the gates of every level (edge, texture, border)
         on every ``gate_every``-th frame and keeps them for the frames between (1: every
-        frame); the full level's CFAR scale runs on every frame.
+        frame); the CFAR scales run on every frame. The flight default keeps 1: a resolved
+        aircraft growing near closest approach outgrows its kept gates (``docs/clutter.md``).
     """
 
     enabled: bool = False
@@ -523,20 +524,20 @@ def clutter_measure(img: NDArray, Y: NDArray, cfg: ClutterConfig | None = None, 
 
 @dataclass(frozen=True)
 class _Kept:
-    """What :class:`ClutterFilter` keeps between gate updates: the full level's gates and
-    the coarse levels' whole gains (``gate_every``)."""
+    """What :class:`ClutterFilter` keeps between gate updates: the gates of the full level
+    and of the coarse levels (``gate_every``)."""
 
     mask0: "_Mask"
-    coarse: list[NDArray[np.float32]]
+    coarse: list["_Mask"]
 
 
 def _front(img: NDArray, Y: NDArray, c: ClutterConfig,
            morph: Callable[[NDArray], NDArray[np.float32]] | None, se: str, size_px: int,
            buf: dict | None, pool: ThreadPoolExecutor | None, kept: _Kept | None
            ) -> tuple[NDArray[np.float32], _Kept]:
-    """``(z, kept)`` of :func:`clutter_measure`: the gates of the full level and the gains of
-    the coarse levels computed on this frame when ``kept`` is None, else those given (the
-    caller checks their shapes); the full level's CFAR scale always on this frame."""
+    """``(z, kept)`` of :func:`clutter_measure`: the gates of every level computed on this
+    frame when ``kept`` is None, else those given (the caller checks their shapes); the
+    CFAR scales always on this frame."""
     def level0(p: ThreadPoolExecutor | None) -> tuple[NDArray[np.float32], _Mask]:
         Yl = _level_input(img, Y, c, se, size_px)
         m0 = _level_mask(img, Yl.shape, c) if kept is None else kept.mask0
@@ -591,11 +592,12 @@ def _add_resolved(z: NDArray[np.float32], acc: NDArray[np.float32], delta: float
 
 def _coarse_levels(img: NDArray, c: ClutterConfig, morph: Callable[[NDArray], NDArray[np.float32]],
                    se: str, size_px: int, _buf: dict | None,
-                   gains: list[NDArray[np.float32]] | None = None
-                   ) -> tuple[NDArray[np.float32] | None, list[NDArray[np.float32]]]:
-    """``(a_1, [g_1, g_2, ...])`` of :func:`clutter_measure` (``a_1`` None when the frame is
+                   masks: list["_Mask"] | None = None
+                   ) -> tuple[NDArray[np.float32] | None, list["_Mask"]]:
+    """``(a_1, [m_1, m_2, ...])`` of :func:`clutter_measure` (``a_1`` None when the frame is
     too small for a level): the levels ``l >= 1``, each with its own scratch buffers in
-    ``_buf["level<l>"]``; their gains computed here when ``gains`` is None, else applied."""
+    ``_buf["level<l>"]``; their gates computed here when ``masks`` is None, else those
+    given; their CFAR scales always on this frame."""
     cl = _level_config(c)
     pyr = [np.asarray(img)]
     if pyr[0].dtype != np.uint8:
@@ -603,14 +605,14 @@ def _coarse_levels(img: NDArray, c: ClutterConfig, morph: Callable[[NDArray], ND
     while len(pyr) <= c.scales and min(pyr[-1].shape) >= 32:
         pyr.append(cv2.pyrDown(pyr[-1]))           # uint8 stays uint8 (rounded)
     acc = None                                      # max over the levels >= l, at level l
-    out: list[NDArray[np.float32]] = [None] * (len(pyr) - 1)  # type: ignore[list-item]
+    out: list[_Mask] = [None] * (len(pyr) - 1)     # type: ignore[list-item]
     for level in range(len(pyr) - 1, 0, -1):
         q = pyr[level]
         sub = None if _buf is None else _buf.setdefault(f"level{level}", {})
         Yl = _level_input(q, morph(q), cl, se, size_px)
-        gl = _level_gain(q, Yl, cl, sub, None) if gains is None else gains[level - 1]
-        zl = _apply(Yl, gl, None)
-        out[level - 1] = gl
+        ml = _level_mask(q, Yl.shape, cl) if masks is None else masks[level - 1]
+        zl = _apply(Yl, _level_cfar(Yl, ml, cl, sub, None), None)
+        out[level - 1] = ml
         if acc is not None:
             finer = cv2.resize(acc, (zl.shape[1], zl.shape[0]), interpolation=cv2.INTER_LINEAR)
             cv2.max(zl, finer, dst=zl)
@@ -831,12 +833,14 @@ def _gain_half(Y: NDArray[np.float32], mask: _Mask, c: ClutterConfig,
 class ClutterFilter:
     """Stage object: ``step(img, Y) -> z`` via :func:`clutter_measure`, reusing scratch buffers.
 
-    With ``cfg.gate_every = n > 1`` the gates of the full level (edge and texture gates,
-    border) and the whole gains ``g_l`` of the coarse levels ``l >= 1`` are computed on every
-    ``n``-th frame, and on any frame with ``refresh=True`` (the stabiliser re-based its
-    reference), and kept for the frames between; the full level's censored CFAR scale is
-    computed on every frame. Cloud edges move slowly in the stabilised frame against an
-    8 px gate; the CFAR scale, kept too, cost the faint targets (``docs/clutter.md``).
+    With ``cfg.gate_every = n > 1`` the gates of every level (edge and texture gates, border)
+    are computed on every ``n``-th frame, and on any frame with ``refresh=True`` (the
+    stabiliser re-based its reference), and kept for the frames between; the censored CFAR
+    scales are computed on every frame (kept too, they cost the faint targets a third of
+    their detections at 30 % cloud). Measured in ``docs/clutter.md`` (session 4): 2.7 ms less
+    per 1024x768 frame at ``n = 4``, the same Pd and false alarms on the cloud study, but a
+    resolved aircraft growing near closest approach outgrows its kept gates (declarations
+    on its rim), so the flight default keeps ``n = 1``.
 
     ``parallel = True`` runs the coarse levels, and half the rows of the full-resolution
     element-wise passes, on a worker thread (the same result; :class:`saa.pipeline.Pipeline`

@@ -87,13 +87,7 @@ def _default_skymask() -> SkyMaskConfig:
 
 
 def _default_enhance() -> EnhanceConfig:
-    """The flight default computes the clutter front end's gates (the full level's edge and
-    texture gates, the coarse levels' gains) every fourth frame and on every re-basing, and
-    its full-resolution CFAR scale on every frame: 2.7 ms less per 1024x768 frame
-    (``saa bench --only clutter``), the same Pd and false alarms on the cloud study's 24
-    flights and at SNR 3 (``docs/clutter.md``, session 4). Keeping the CFAR scale too cost
-    the SNR-3 target a third of its detections at 30 % cloud, hence not."""
-    return EnhanceConfig(clutter=ClutterConfig(enabled=True, gate_every=4))
+    return EnhanceConfig(clutter=ClutterConfig(enabled=True))
 
 
 def _default_tbd() -> TBDConfig:

@@ -4,8 +4,8 @@ Rows (the baseline of each is the chapter's corresponding work in the same run):
 
 * ``front end``: :class:`saa.clutter.ClutterFilter` (edge gate, texture gate, censored
   CFAR, border, resolved-object levels) on a bottom-hat, as the flight default runs it
-  and with ``gate_every = 4`` (the full level's gates and the coarse levels' gains kept for
-  three frames, :class:`saa.clutter.ClutterFilter`); baseline: the bottom-hat itself;
+  (new gates on every frame) and with the option ``gate_every = 4`` (every level's gates
+  kept for three frames, the CFAR scales fresh); baseline: the bottom-hat itself;
 * ``local filter``: :class:`saa.tbd.local.LocalHMMFilter` step; baseline: the
   chapter's HMM filter bank step;
 * ``chain``: bottom-hat + front end + local filter + detection; baseline:
@@ -15,10 +15,10 @@ Rows (the baseline of each is the chapter's corresponding work in the same run):
 * ``chain, front ahead``: the two cores as :meth:`saa.pipeline.Pipeline.run` uses them:
   frame ``k + 1``'s bottom-hat and front end on a worker thread while frame ``k``'s
   filter and detection run (:func:`time_ahead`); baseline: the chapter chain run the
-  same way (its bottom-hat ahead).
+  same way (its bottom-hat ahead); and the same with the option ``gate_every = 4``.
 
 Frames: a simulated 30 %-cloud sky (``saa.sim``), 1024x768. Each figure is the mean time
-per frame over a pass through the frames (so the frames that compute new gains count in
+per frame over a pass through the frames (so the frames that compute new gates count in
 their share), median of the passes.
 """
 
@@ -138,9 +138,9 @@ def run(quick: bool = False) -> list[BenchRow]:
     t_kept_ahead = time_ahead(fl, bl, n, passes=passes)
     return [
         BenchRow(GROUP, "front end (gates + CFAR + levels)", t_flight, t_bh,
-                 f"new gates every {flight.gate_every} frame(s); baseline: the bottom-hat alone"),
-        BenchRow(GROUP, f"front end, gate_every = {KEPT}", t_kept, t_bh,
-                 "full-level gates and coarse gains kept between updates"),
+                 f"flight default (gate_every = {flight.gate_every}); baseline: the bottom-hat alone"),
+        BenchRow(GROUP, f"front end, gate_every = {KEPT} (option)", t_kept, t_bh,
+                 "gates kept between updates, CFAR every frame; baseline as above"),
         BenchRow(GROUP, "tile-local HMM step", t_local, t_bank, "baseline: chapter bank step"),
         BenchRow(GROUP, "BH + front + local + detect, one core", t_new, t_chap,
                  "baseline: BH + bank + detect; goal 6.7 ms (150 fps)"),

@@ -165,9 +165,14 @@ class LocalTBDOutput(TBDOutput):
 
 def _affine_exp(Y: NDArray[np.float32], b: NDArray[np.float32], scale: float, offset: float,
                 lo: float, hi: float) -> None:
-    """``b = exp(clip(scale Y + offset, lo, hi))`` into ``b`` (the likelihood ratio)."""
-    cv2.addWeighted(Y, scale, Y, 0.0, offset, dst=b)
-    np.clip(b, lo, hi, out=b)
+    """``b = exp(clip(scale Y + offset, lo, hi))`` into ``b`` (the likelihood ratio; ``scale > 0``).
+
+    The upper clip is applied to ``Y`` first, ``min(Y, (hi - offset) / scale)`` (the same
+    value up to rounding); OpenCV's ``min`` / ``max`` are faster than ``np.clip``.
+    """
+    cv2.min(Y, (hi - offset) / scale, dst=b)
+    cv2.addWeighted(b, scale, b, 0.0, offset, dst=b)
+    cv2.max(b, lo, dst=b)
     cv2.exp(b, dst=b)
 
 
@@ -232,11 +237,13 @@ class _Grid:
         seg = cv2.reduce(u.reshape(-1, n), 1, cv2.REDUCE_SUM, dtype=cv2.CV_64F)
         return seg.reshape(self.ty, n, self.tx).sum(axis=1)
 
-    def image_sums(self, u: NDArray[np.float32]) -> NDArray[np.float64]:
+    def image_sums(self, u: NDArray[np.float32], canvas_sums: NDArray | None = None
+                   ) -> NDArray[np.float64]:
         """Per-tile sums (t_y, t_x) of a canvas image over its image part only: :meth:`sums`
-        less the sums over the padding strips (top and bottom rows lie in the first and last
-        tile rows, left and right columns in the first and last tile columns)."""
-        out = self.sums(u)
+        (or ``canvas_sums`` when known, e.g. 1 for a belief just normalised per tile) less the
+        sums over the padding strips (top and bottom rows lie in the first and last tile rows,
+        left and right columns in the first and last tile columns)."""
+        out = self.sums(u) if canvas_sums is None else np.array(canvas_sums, np.float64) * np.ones((self.ty, self.tx))
         n = self.tile
         t, b, l, r = self.pad
         CH, CW = self.cshape
@@ -429,15 +436,14 @@ class LocalHMMFilter(TBDFilter):
                 sel = br == r
                 if sel.any():
                     xy[sel], pk[sel] = g.peaks(u, top[sel])
-            np.clip(xy[:, 0], 0, W - 1, out=xy[:, 0])
-            np.clip(xy[:, 1], 0, H - 1, out=xy[:, 1])
+            np.minimum(np.maximum(xy, 0.0, out=xy), (W - 1, H - 1), out=xy)   # np.clip: 10x the overhead
             if post is None and float(stat[top[0]]) >= gmax:
                 # display / candidate posterior from the tiling holding the best tile:
                 # its tile beliefs (best branch) weighted by exp(gamma^t - max)
                 # normalised to sum 1 over the image: sum_t w_t S_t, S_t the tile's image part
                 r0 = int(br[0])
                 w = np.exp(np.minimum(g.gamma[r0] - gmax, 0.0))
-                tot = float(np.sum(w * g.image_sums(g.u[r0])))
+                tot = float(np.sum(w * g.image_sums(g.u[r0], 1.0)))    # each tile's belief sums to 1
                 if tot > 0 and math.isfinite(tot):
                     w = w / tot
                 post = g.crop(g.tile_product(g.u[r0], w, self._worker() if self.parallel else None))
