@@ -287,3 +287,45 @@ def test_lamp_on_a_faint_pole_is_a_structure_a_winged_target_is_not() -> None:
     assert ok0.tolist() == [True]
     with pytest.raises(ConfigError):
         DeclareConfig(line_inner_px=21)       # rays must start inside the window
+
+
+def test_a_faint_speck_beside_a_strong_isolated_target_is_not_declared() -> None:
+    # the belief prefers a static faint speck (0.9) to the moving target (1e-4): the plain
+    # relative-score rule declares the speck alone; f_c = 0.25 drops it and declares the target
+    img = sky()
+    img[40, 40] -= 8.0                        # a one-pixel speck of 8 grey levels at (40, 40)
+    img[79:82, 109:112] -= 60.0               # the target at (110, 80)
+    out = TBDOutput(9.0, _posterior(img.shape, [(40, 40, 0.9), (110, 80, 1e-4)]), (40.0, 40.0))
+    det = Detector(DetectorConfig(threshold=5.0), filter="bank")
+    d0 = DeclarationGate(DeclareConfig(enabled=True, relative_contrast=0.0)).step(out, as_u8(img), det, det.step(out))
+    assert d0.xy.tolist() == [[40.0, 40.0]]
+    d = DeclarationGate(DeclareConfig(enabled=True)).step(out, as_u8(img), det, det.step(out))
+    np.testing.assert_allclose(d.xy, [[110.0, 80.0]], atol=0.5)
+    # two targets of comparable contrast (12 against 30 grey levels): both still declared
+    img2 = sky()
+    img2[39:42, 39:42] -= 12.0
+    img2[79:82, 109:112] -= 30.0
+    out2 = TBDOutput(9.0, _posterior(img.shape, [(40, 40, 0.9), (110, 80, 0.8)]), (40.0, 40.0))
+    assert len(DeclarationGate(DeclareConfig(enabled=True)).step(out2, as_u8(img2), det, det.step(out2))) == 2
+    with pytest.raises(ConfigError):
+        DeclareConfig(relative_contrast=1.5)
+
+
+def test_peaks_are_measured_in_the_raw_frame_when_given() -> None:
+    # a lamp on a 1 px pole; the stabiliser's warp shifts the frame by half a pixel, which
+    # spreads the pole over two columns at half its contrast, under the line test
+    from saa.stabilise import warp_to_reference
+    from saa.types import Transform
+
+    raw = sky(noise=0.5, seed=4)
+    raw[40:, 80] -= 7.0                       # pole: 0.1 of the head (0.05 once warped)
+    raw[38:41, 79:82] -= 60.0                 # head at (80, 39)
+    raw = as_u8(raw)
+    tf = Transform(np.array([[1.0, 0.0, 0.5], [0.0, 1.0, 0.0]]))
+    warped = warp_to_reference(raw, tf.matrix)
+    head_ref = tf.to_ref([[80.0, 39.0]])[0]
+    out = TBDOutput(9.0, _posterior(raw.shape, [(int(round(head_ref[0])), 39, 0.9)]), tuple(head_ref))
+    det = Detector(DetectorConfig(threshold=5.0), filter="bank")
+    gate = DeclarationGate(DeclareConfig(enabled=True))
+    assert len(gate.step(out, warped, det, det.step(out))) == 1                    # warped: passes
+    assert len(gate.step(out, warped, det, det.step(out), raw=raw, transform=tf)) == 0  # raw: a lamp

@@ -68,7 +68,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .errors import ConfigError
 from .tbd.base import TBDOutput
-from .types import Detections
+from .types import Detections, Transform
 from .validate import check_range
 
 __all__ = ["DeclarationGate", "DeclareConfig", "SIGHTING_GAP_FRAMES", "line_support", "peak_isolation"]
@@ -114,6 +114,13 @@ class DeclareConfig:
         ``k_line``: least ray level in units of the ring's noise.
     line_inner_px : int
         ``r_in``: the rays start this far from the peak (px); they end at ``w/2``.
+    raw_frame : bool
+        Also measure each peak in the decoded frame at its mapped position, and declare
+        it only if it passes there too (:meth:`DeclarationGate.step`).
+    relative_contrast : float
+        ``f_c``: a passing peak whose amplitude is below this fraction of the strongest
+        passing peak's is not declared, and the relative-score rule is applied to the
+        rest (:meth:`DeclarationGate.step`); 0 switches it off.
     """
 
     enabled: bool = False
@@ -129,6 +136,8 @@ class DeclareConfig:
     line_fraction: float = 0.07
     line_snr: float = 5.0
     line_inner_px: int = 12
+    raw_frame: bool = True
+    relative_contrast: float = 0.25
 
     def __post_init__(self) -> None:
         if not isinstance(self.enabled, bool):
@@ -147,6 +156,9 @@ class DeclareConfig:
         check_range("line_fraction", self.line_fraction, 0, 10)
         check_range("line_snr", self.line_snr, 0, 1000)
         check_range("line_inner_px", self.line_inner_px, 1, self.window_px // 2, integer=True)
+        if not isinstance(self.raw_frame, bool):
+            raise ConfigError(f"raw_frame: must be true or false, got {self.raw_frame!r}")
+        check_range("relative_contrast", self.relative_contrast, 0, 1)
 
 
 def peak_isolation(image: NDArray, xy: ArrayLike, *, window_px: int = 41, extent_fraction: float = 0.25
@@ -356,6 +368,12 @@ class DeclarationGate:
 
     def passes(self, image: NDArray, xy: ArrayLike) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
         """``(declare, structure)`` flags of the peaks at ``xy`` (module docstring)."""
+        ok, structure, _ = self.measure(image, xy)
+        return ok, structure
+
+    def measure(self, image: NDArray, xy: ArrayLike
+                ) -> tuple[NDArray[np.bool_], NDArray[np.bool_], NDArray[np.float64]]:
+        """``(declare, structure, A)``: :meth:`passes` and the amplitudes ``A`` (NaN: not measured)."""
         c = self.cfg
         A, sigma, E, ext = peak_isolation(image, xy, window_px=c.window_px, extent_fraction=c.extent_fraction)
         A0 = np.nan_to_num(A, nan=-1.0)
@@ -369,36 +387,64 @@ class DeclarationGate:
             line = (L >= c.line_fraction * A0) & (L >= c.line_snr * np.nan_to_num(sigma, nan=np.inf))
             isolated &= ~line
         structure = bright & ~isolated
-        return bright & isolated, structure
+        return bright & isolated, structure, A
 
-    def step(self, out: TBDOutput, image: NDArray, detector: object, declared: Detections) -> Detections:
+    def _strong(self, ok: NDArray[np.bool_], A: NDArray[np.float64]) -> NDArray[np.bool_]:
+        """``ok`` less the passing peaks under ``f_c`` times the strongest passing amplitude."""
+        fc = self.cfg.relative_contrast
+        if fc <= 0 or ok.sum() < 2:
+            return ok
+        a = np.nan_to_num(A, nan=0.0)
+        return ok & (a >= fc * a[ok].max())
+
+    def step(self, out: TBDOutput, image: NDArray, detector: object, declared: Detections, *,
+             raw: NDArray | None = None, transform: Transform | None = None) -> Detections:
         """The gated detections of one frame (filter image coordinates).
 
         ``declared`` is the detector's answer for ``out``; when it is empty, so is the
         gate's. Otherwise the detector's first ``n_candidates`` peaks are tested, best
-        first; the passing peaks are declared under the detector's own rules relative to
-        the best *passing* peak (``score >= relative_score * score_best``, at most
-        ``max_targets``). For the tile-local filter (per-tile detections) the declared
+        first; passing peaks under ``relative_contrast`` times the strongest passing
+        peak's amplitude are dropped, and the rest are declared under the detector's own
+        rules relative to the best of them (``score >= relative_score * score_best``, at
+        most ``max_targets``). For the tile-local filter (per-tile detections) the declared
         points themselves are tested.
+
+        ``image`` is the stabilised frame the filter sees. With ``raw`` (the frame as
+        decoded) and its ``transform`` (raw -> reference), each peak is also measured in
+        ``raw`` at ``transform.to_raw(xy)``, and declared only if it passes in both: the
+        warp's bilinear interpolation spreads a 1-2 px mast over two columns at about half
+        its contrast, under the line test, on a panning camera, while it also blurs the
+        head, so neither image alone finds every structure (``docs/evaluation.md``).
         """
         self._frame += 1
         if len(declared) == 0:
             return declared
         dcfg = detector.cfg  # type: ignore[attr-defined]
         if getattr(out, "tile_statistic", None) is not None:
-            ok, structure = self.passes(image, declared.xy)
+            ok, structure, A = self._measure_at(image, declared.xy, raw, transform)
             self._remember(declared.xy[structure], declared.xy[ok])
+            ok = self._strong(ok, A)
             return Detections(declared.xy[ok], declared.score[ok], declared.statistic, declared.branch[ok])
         xy, score = detector.candidates(out, max(self.cfg.n_candidates, dcfg.max_targets))  # type: ignore[attr-defined]
         if len(score) == 0:
             return declared
-        ok, structure = self.passes(image, xy)
+        ok, structure, A = self._measure_at(image, xy, raw, transform)
         self._remember(xy[structure], xy[ok])
-        idx = np.flatnonzero(ok)
+        idx = np.flatnonzero(self._strong(ok, A))
         if len(idx) == 0:
             return Detections.empty(declared.statistic)
         idx = idx[score[idx] >= dcfg.relative_score * score[idx[0]]][:dcfg.max_targets]
         return Detections(xy[idx], score[idx], declared.statistic, np.full(len(idx), out.branch, np.int64))
+
+    def _measure_at(self, image: NDArray, xy: NDArray[np.float64], raw: NDArray | None, transform: Transform | None
+                    ) -> tuple[NDArray[np.bool_], NDArray[np.bool_], NDArray[np.float64]]:
+        """:meth:`measure` in ``image`` at ``xy`` and, with ``raw``, also in ``raw`` at the
+        mapped positions: declared only where both pass, a structure where either says so."""
+        ok, structure, A = self.measure(image, xy)
+        if raw is None or transform is None or not self.cfg.raw_frame or not (ok | structure).any():
+            return ok, structure, A
+        ok_r, structure_r, _ = self.measure(raw, transform.to_raw(xy))
+        return ok & ok_r, structure | structure_r, A
 
     def _remember(self, structure_xy: NDArray[np.float64], passing_xy: NDArray[np.float64]) -> None:
         """Count structure sightings; one seen ``suppress_after`` times in place becomes active.

@@ -247,7 +247,7 @@ class Pipeline:
 
         det_ref = self.detector.step(out, image)
         if self.gate is not None:
-            det_ref = self.gate.step(out, image, self.detector, det_ref)
+            det_ref = self.gate.step(out, image, self.detector, det_ref, raw=frame.image, transform=transform)
         if len(det_ref):
             xy_ref, amp, size = blob_measure(image, det_ref.xy)  # resolved blobs: their centroid
             det_ref = det_ref.with_xy(xy_ref).with_photometry(amp, size)
