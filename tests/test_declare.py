@@ -309,6 +309,8 @@ def test_a_faint_speck_beside_a_strong_isolated_target_is_not_declared() -> None
     assert len(DeclarationGate(DeclareConfig(enabled=True)).step(out2, as_u8(img2), det, det.step(out2))) == 2
     with pytest.raises(ConfigError):
         DeclareConfig(relative_contrast=1.5)
+    with pytest.raises(ConfigError):
+        DeclareConfig(raw_frame=1)  # type: ignore[arg-type]
 
 
 def test_peaks_are_measured_in_the_raw_frame_when_given() -> None:
@@ -329,3 +331,8 @@ def test_peaks_are_measured_in_the_raw_frame_when_given() -> None:
     gate = DeclarationGate(DeclareConfig(enabled=True))
     assert len(gate.step(out, warped, det, det.step(out))) == 1                    # warped: passes
     assert len(gate.step(out, warped, det, det.step(out), raw=raw, transform=tf)) == 0  # raw: a lamp
+    off = DeclarationGate(DeclareConfig(enabled=True, raw_frame=False))
+    assert len(off.step(out, warped, det, det.step(out), raw=raw, transform=tf)) == 1
+    # an isolated blob passes in both images
+    raw2 = as_u8(sky(noise=0.5, seed=4) - np.pad(np.full((3, 3), 60.0), ((38, 79), (79, 78))))
+    assert len(gate.step(out, warp_to_reference(raw2, tf.matrix), det, det.step(out), raw=raw2, transform=tf)) == 1

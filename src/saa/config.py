@@ -186,6 +186,8 @@ class PipelineConfig:
         The gate's line test (mast and lamp heads) and the sky mask's ``sky_line_from_top``
         (a smooth field under trees) took all 112 visible clips from 67.4 % and 5.5 events
         per minute to 74.0 % and 4.3 (thermal unchanged: 46.9 -> 47.0 %).
+        The gate's relative-contrast rule and its measurement in the decoded frame as well
+        (session 4): 74.0 % and 4.3 -> 74.7 % and 3.0 (thermal 47.0 -> 47.3 %, 2.1 -> 1.8).
         """
         cfg = self.with_filter("bank").replace(video_conditioning=True)
         return (cfg.with_stage("declare", enabled=True).with_stage("hold", min_contrast_grey=0.0)

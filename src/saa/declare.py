@@ -54,6 +54,26 @@ checked on all 112 visible clips (``f_line = 0.1``: Pd 74.5 %, 4.9 events per mi
 target there. Limits: a target within ``w/2`` of a structure of comparable contrast
 (a tree line, a cloud edge) is not declared; a target larger than about ``w/2`` is taken
 for a structure.
+
+**Two images** (``raw_frame``). The filter works in the stabilised frame, a bilinear warp
+of the decoded one. On a panning camera the warp spreads a 1-2 px mast over two columns
+at about half its contrast (under ``f_line``), but it also blurs the head, so on some
+masts the decoded frame, on others the warped one, shows the line. With the decoded frame
+and the transform (:meth:`DeclarationGate.step`), every candidate is measured in both, at
+``p`` and at ``T^-1 p``; it is declared only if it passes in both and is a structure if
+either image calls it one.
+
+**Relative contrast** (``f_c``). Among the passing peaks of a frame, those with
+``A < f_c max A`` are dropped before the relative-score rule picks the declared ones. The
+filter's posterior often prefers a static faint speck (codec residue, 6-15 grey levels) to
+the moving target (posterior mass 1e-4 to 1e-8 of the speck's, with 4-10 times its
+contrast): on the whole visible Halmstad set, in 328 of the 600 frames where only false
+points were declared, the target was among the passing candidates. Dropping the speck
+declares the target instead. Cost: a second target under a quarter of the strongest
+one's contrast in the same frame is not declared.
+
+Both were measured on all 112 visible clips (``docs/evaluation.md``, session 4): 4.3 ->
+3.0 false-alarm events per minute, Pd 74.0 -> 74.7 %.
 """
 
 from __future__ import annotations
