@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import threading
 
-from saa.bench.clutter import time_ahead, time_per_frame
+from saa.bench import time_ahead, time_per_frame
 
 
 def test_time_per_frame_visits_every_frame_in_order():

@@ -44,6 +44,25 @@ def _ring_loop(Y, m, window, guard):
     return out
 
 
+def _mask_reference(img, c):
+    """The gates m of one frame through the generic (full-resolution) path: edge gate,
+    texture gate, border guard."""
+    m = C.edge_gate(img, levels=c.levels, grad_thr_grey_px=c.grad_thr_grey_px,
+                    gate_radius_px=c.gate_radius_px, guard_px=c.gate_guard_px)
+    m = m * C.texture_gate(img, m, texture_k=c.texture_k, window_px=c.texture_window_px,
+                           guard_px=c.texture_guard_px)
+    b = c.border_px
+    m[:b] = m[-b:] = 0.0
+    m[:, :b] = 0.0
+    m[:, -b:] = 0.0
+    return m
+
+
+def _cfar_reference(Y, m, c):
+    return C.cfar_normalise(Y, m, window_px=c.cfar_window_px, guard_px=c.cfar_guard_px,
+                            decimate=c.cfar_decimate, floor_fraction=c.floor_fraction)
+
+
 def test_cfar_matches_loop_reference(rng):
     Y = np.abs(rng.normal(0, 2.0, (20, 24))).astype(np.float32)
     m = (rng.random((20, 24)) > 0.3).astype(np.float32)
@@ -155,16 +174,7 @@ def test_half_resolution_path_equals_generic_path(rng, levels):
     B = bottom_hat(img)
     cfg = C.ClutterConfig(levels=levels, scales=0)
     fast = C.clutter_measure(img, B, cfg)
-    C_ = C
-    mask = C_.edge_gate(img, levels=cfg.levels, grad_thr_grey_px=cfg.grad_thr_grey_px,
-                        gate_radius_px=cfg.gate_radius_px)
-    mask = mask * C_.texture_gate(img, mask, texture_k=cfg.texture_k, window_px=cfg.texture_window_px)
-    b = cfg.border_px
-    mask[:b] = mask[-b:] = 0.0
-    mask[:, :b] = 0.0
-    mask[:, -b:] = 0.0
-    slow = C_.cfar_normalise(B, mask, window_px=cfg.cfar_window_px, guard_px=cfg.cfar_guard_px,
-                             decimate=cfg.cfar_decimate, floor_fraction=cfg.floor_fraction)
+    slow = _cfar_reference(B, _mask_reference(img, cfg), cfg)
     np.testing.assert_allclose(fast, slow, rtol=1e-4, atol=1e-5)
     assert (fast == 0).sum() == (slow == 0).sum()                # the same pixels gated
 
@@ -242,16 +252,7 @@ def _multiscale_reference(img, cfg):
         return np.minimum(h, v).astype(np.float32)
 
     def level(q, c):
-        m = C.edge_gate(q, levels=c.levels, grad_thr_grey_px=c.grad_thr_grey_px,
-                        gate_radius_px=c.gate_radius_px, guard_px=c.gate_guard_px)
-        m = m * C.texture_gate(q, m, texture_k=c.texture_k, window_px=c.texture_window_px,
-                               guard_px=c.texture_guard_px)
-        b = c.border_px
-        m[:b] = m[-b:] = 0.0
-        m[:, :b] = 0.0
-        m[:, -b:] = 0.0
-        return C.cfar_normalise(bh(q), m, window_px=c.cfar_window_px, guard_px=c.cfar_guard_px,
-                                decimate=c.cfar_decimate, floor_fraction=c.floor_fraction)
+        return _cfar_reference(bh(q), _mask_reference(q, c), c)
 
     pyr = [img]
     for _ in range(cfg.scales):
@@ -318,18 +319,6 @@ def test_bad_scale_config_names_the_field(kw, match):
 # --- kept gates (gate_every) ------------------------------------------------------------------
 
 
-def _mask_reference(img, cfg):
-    """The gates m of one frame through the generic path: edge gate, texture gate, border."""
-    m = C.edge_gate(img, levels=cfg.levels, grad_thr_grey_px=cfg.grad_thr_grey_px,
-                    gate_radius_px=cfg.gate_radius_px)
-    m = m * C.texture_gate(img, m, texture_k=cfg.texture_k, window_px=cfg.texture_window_px)
-    b = cfg.border_px
-    m[:b] = m[-b:] = 0.0
-    m[:, :b] = 0.0
-    m[:, -b:] = 0.0
-    return m
-
-
 def test_kept_gates_apply_to_the_frames_between_updates(rng):
     """gate_every = 3: frames 0 and 3 get new gates, frames 1, 2 (4) those of frame 0 (3); the
     CFAR scale is each frame's own: z_k = cfar(Y_k, m_k'). Checked against the generic path."""
@@ -344,8 +333,7 @@ def test_kept_gates_apply_to_the_frames_between_updates(rng):
             np.testing.assert_array_equal(z, C.clutter_measure(img, B, cfg))
             m = _mask_reference(img, cfg)
         else:
-            ref = C.cfar_normalise(B, m, window_px=cfg.cfar_window_px, guard_px=cfg.cfar_guard_px,
-                                   decimate=cfg.cfar_decimate, floor_fraction=cfg.floor_fraction)
+            ref = _cfar_reference(B, m, cfg)
             np.testing.assert_allclose(z, ref, rtol=1e-4, atol=1e-5)
             assert not np.allclose(z, C.clutter_measure(img, B, cfg))   # the cloud edge moved
 

@@ -8,6 +8,7 @@ runs on synthetic 1024x768 frames, after a warm-up.
 from __future__ import annotations
 
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Callable
 
@@ -46,3 +47,40 @@ def time_ms(fn: Callable[[], object], *, repeat: int = 30, warmup: int = 3) -> f
         fn()
         ts.append(time.perf_counter() - t0)
     return float(np.median(ts) * 1000.0)
+
+
+def time_per_frame(fn: Callable[[int], object], n: int, *, passes: int = 5, warmup: int = 1) -> float:
+    """Mean milliseconds per frame of ``fn(k)`` over ``k = 0 .. n - 1``, median of ``passes``."""
+    for _ in range(warmup):
+        for k in range(n):
+            fn(k)
+    ts = []
+    for _ in range(passes):
+        t0 = time.perf_counter()
+        for k in range(n):
+            fn(k)
+        ts.append((time.perf_counter() - t0) / n)
+    return float(np.median(ts) * 1e3)
+
+
+def time_ahead(front: Callable[[int], object], back: Callable[[object], object], n: int, *,
+               passes: int = 5, warmup: int = 1) -> float:
+    """Like :func:`time_per_frame` for a two-stage software pipeline: ``front(k + 1)`` on a
+    worker thread while ``back(front(k))`` runs here (:meth:`saa.pipeline.Pipeline.iterate`)."""
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="saa-bench") as pool:
+        def one_pass() -> None:
+            job = pool.submit(front, 0)
+            for k in range(n):
+                x = job.result()
+                if k + 1 < n:
+                    job = pool.submit(front, k + 1)
+                back(x)
+
+        for _ in range(warmup):
+            one_pass()
+        ts = []
+        for _ in range(passes):
+            t0 = time.perf_counter()
+            one_pass()
+            ts.append((time.perf_counter() - t0) / n)
+    return float(np.median(ts) * 1e3)

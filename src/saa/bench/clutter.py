@@ -14,7 +14,7 @@ Rows (the baseline of each is the chapter's corresponding work in the same run):
   front end's coarse levels and row bands, the filter's second tiling);
 * ``chain, front ahead``: the two cores as :meth:`saa.pipeline.Pipeline.run` uses them:
   frame ``k + 1``'s bottom-hat and front end on a worker thread while frame ``k``'s
-  filter and detection run (:func:`time_ahead`); baseline: the chapter chain run the
+  filter and detection run (:func:`saa.bench.time_ahead`); baseline: the chapter chain run the
   same way (its bottom-hat ahead); and the same with the option ``gate_every = 4``.
 
 Frames: a simulated 30 %-cloud sky (``saa.sim``), 1024x768. Each figure is the mean time
@@ -25,13 +25,11 @@ their share), median of the passes.
 from __future__ import annotations
 
 import dataclasses
-import time
-from concurrent.futures import ThreadPoolExecutor
 from typing import Callable
 
 import numpy as np
 
-from . import BenchRow
+from . import BenchRow, time_ahead, time_per_frame
 from ..clutter import ClutterConfig, ClutterFilter
 from ..config import PipelineConfig
 from ..detect import Detector
@@ -54,43 +52,6 @@ def _frames(n: int) -> list[np.ndarray]:
         if len(out) == n:
             break
     return out
-
-
-def time_per_frame(fn: Callable[[int], object], n: int, *, passes: int = 5, warmup: int = 1) -> float:
-    """Mean milliseconds per frame of ``fn(k)`` over ``k = 0 .. n - 1``, median of ``passes``."""
-    for _ in range(warmup):
-        for k in range(n):
-            fn(k)
-    ts = []
-    for _ in range(passes):
-        t0 = time.perf_counter()
-        for k in range(n):
-            fn(k)
-        ts.append((time.perf_counter() - t0) / n)
-    return float(np.median(ts) * 1e3)
-
-
-def time_ahead(front: Callable[[int], object], back: Callable[[object], object], n: int, *,
-               passes: int = 5, warmup: int = 1) -> float:
-    """Like :func:`time_per_frame` for a two-stage software pipeline: ``front(k + 1)`` on a
-    worker thread while ``back(front(k))`` runs here (:meth:`saa.pipeline.Pipeline.iterate`)."""
-    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="saa-bench") as pool:
-        def one_pass() -> None:
-            job = pool.submit(front, 0)
-            for k in range(n):
-                x = job.result()
-                if k + 1 < n:
-                    job = pool.submit(front, k + 1)
-                back(x)
-
-        for _ in range(warmup):
-            one_pass()
-        ts = []
-        for _ in range(passes):
-            t0 = time.perf_counter()
-            one_pass()
-            ts.append((time.perf_counter() - t0) / n)
-    return float(np.median(ts) * 1e3)
 
 
 def run(quick: bool = False) -> list[BenchRow]:
