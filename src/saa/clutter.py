@@ -689,19 +689,6 @@ def _apply(Y: NDArray[np.float32], g: NDArray[np.float32],
     return z
 
 
-def _measure_level(img: NDArray, Y: NDArray, c: ClutterConfig, se: str, size_px: int,
-                   _buf: dict | None, _pool: ThreadPoolExecutor | None = None) -> NDArray[np.float32]:
-    """:func:`clutter_measure` of one pyramid level (``scales`` ignored)."""
-    Yl = _level_input(img, Y, c, se, size_px)
-    return _apply(Yl, _level_gain(img, Yl, c, _buf, _pool), _pool)
-
-
-def _level_gain(img: NDArray, Y: NDArray[np.float32], c: ClutterConfig, _buf: dict | None,
-                _pool: ThreadPoolExecutor | None = None) -> NDArray[np.float32]:
-    """The gain ``g = B m / max(s, s_floor)`` of one level (``z = g Y'``; ``Y`` is ``Y'``)."""
-    return _level_cfar(Y, _level_mask(img, Y.shape, c), c, _buf, _pool)
-
-
 @dataclass(frozen=True)
 class _Mask:
     """The gates of one level (edge, texture, border): ``m`` at half resolution with its

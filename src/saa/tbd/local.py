@@ -237,13 +237,12 @@ class _Grid:
         seg = cv2.reduce(u.reshape(-1, n), 1, cv2.REDUCE_SUM, dtype=cv2.CV_64F)
         return seg.reshape(self.ty, n, self.tx).sum(axis=1)
 
-    def image_sums(self, u: NDArray[np.float32], canvas_sums: NDArray | None = None
-                   ) -> NDArray[np.float64]:
+    def image_sums(self, u: NDArray[np.float32], *, normalised: bool = False) -> NDArray[np.float64]:
         """Per-tile sums (t_y, t_x) of a canvas image over its image part only: :meth:`sums`
-        (or ``canvas_sums`` when known, e.g. 1 for a belief just normalised per tile) less the
-        sums over the padding strips (top and bottom rows lie in the first and last tile rows,
-        left and right columns in the first and last tile columns)."""
-        out = self.sums(u) if canvas_sums is None else np.array(canvas_sums, np.float64) * np.ones((self.ty, self.tx))
+        (1 per tile when ``normalised``: a belief just normalised per tile) less the sums over
+        the padding strips (top and bottom rows lie in the first and last tile rows, left and
+        right columns in the first and last tile columns)."""
+        out = np.ones((self.ty, self.tx)) if normalised else self.sums(u)
         n = self.tile
         t, b, l, r = self.pad
         CH, CW = self.cshape
@@ -443,7 +442,7 @@ class LocalHMMFilter(TBDFilter):
                 # normalised to sum 1 over the image: sum_t w_t S_t, S_t the tile's image part
                 r0 = int(br[0])
                 w = np.exp(np.minimum(g.gamma[r0] - gmax, 0.0))
-                tot = float(np.sum(w * g.image_sums(g.u[r0], 1.0)))    # each tile's belief sums to 1
+                tot = float(np.sum(w * g.image_sums(g.u[r0], normalised=True)))    # each tile's belief sums to 1
                 if tot > 0 and math.isfinite(tot):
                     w = w / tot
                 post = g.crop(g.tile_product(g.u[r0], w, self._worker() if self.parallel else None))
