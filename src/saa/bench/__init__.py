@@ -37,30 +37,31 @@ class BenchRow:
         return self.baseline_ms / self.ms_per_frame if self.ms_per_frame > 0 else float("nan")
 
 
-def time_ms(fn: Callable[[], object], *, repeat: int = 30, warmup: int = 3) -> float:
-    """Median wall time of ``fn()`` in milliseconds."""
+def _median_ms(run: Callable[[], object], *, repeat: int, warmup: int, per: int = 1) -> float:
+    """Median wall time of ``run()`` over ``repeat`` timed calls after ``warmup`` untimed ones,
+    in milliseconds per ``per`` (frames per call)."""
     for _ in range(warmup):
-        fn()
+        run()
     ts = []
     for _ in range(repeat):
         t0 = time.perf_counter()
-        fn()
+        run()
         ts.append(time.perf_counter() - t0)
-    return float(np.median(ts) * 1000.0)
+    return float(np.median(ts) * 1000.0 / per)
+
+
+def time_ms(fn: Callable[[], object], *, repeat: int = 30, warmup: int = 3) -> float:
+    """Median wall time of ``fn()`` in milliseconds."""
+    return _median_ms(fn, repeat=repeat, warmup=warmup)
 
 
 def time_per_frame(fn: Callable[[int], object], n: int, *, passes: int = 5, warmup: int = 1) -> float:
     """Mean milliseconds per frame of ``fn(k)`` over ``k = 0 .. n - 1``, median of ``passes``."""
-    for _ in range(warmup):
+    def one_pass() -> None:
         for k in range(n):
             fn(k)
-    ts = []
-    for _ in range(passes):
-        t0 = time.perf_counter()
-        for k in range(n):
-            fn(k)
-        ts.append((time.perf_counter() - t0) / n)
-    return float(np.median(ts) * 1e3)
+
+    return _median_ms(one_pass, repeat=passes, warmup=warmup, per=n)
 
 
 def time_ahead(front: Callable[[int], object], back: Callable[[object], object], n: int, *,
@@ -76,11 +77,4 @@ def time_ahead(front: Callable[[int], object], back: Callable[[object], object],
                     job = pool.submit(front, k + 1)
                 back(x)
 
-        for _ in range(warmup):
-            one_pass()
-        ts = []
-        for _ in range(passes):
-            t0 = time.perf_counter()
-            one_pass()
-            ts.append((time.perf_counter() - t0) / n)
-    return float(np.median(ts) * 1e3)
+        return _median_ms(one_pass, repeat=passes, warmup=warmup, per=n)
