@@ -78,6 +78,12 @@ class Detections:
         """A copy with measured contrast and size."""
         return Detections(self.xy, self.score, self.statistic, self.branch, amplitude, size_px)
 
+    def select(self, keep: ArrayLike) -> "Detections":
+        """The detections flagged (bool mask) or indexed by ``keep``, the statistic unchanged."""
+        k = np.asarray(keep)
+        return Detections(self.xy[k], self.score[k], self.statistic, self.branch[k], self.amplitude[k],
+                          self.size_px[k])
+
 
 @dataclass(frozen=True)
 class Transform:
@@ -119,14 +125,11 @@ class Transform:
 
     def to_ref(self, xy: ArrayLike) -> NDArray[np.float64]:
         """Raw-frame pixels ``(N, 2)`` to reference pixels."""
-        p = np.asarray(xy, dtype=float).reshape(-1, 2)
-        return p @ self.matrix[:, :2].T + self.matrix[:, 2]
+        return affine_points(self.matrix, xy)
 
     def to_raw(self, xy: ArrayLike) -> NDArray[np.float64]:
         """Reference pixels ``(N, 2)`` to raw-frame pixels (exact inverse of :meth:`to_ref`)."""
-        M = self.inverse_matrix
-        p = np.asarray(xy, dtype=float).reshape(-1, 2)
-        return p @ M[:, :2].T + M[:, 2]
+        return affine_points(self.inverse_matrix, xy)
 
     @property
     def shift_xy(self) -> tuple[float, float]:
@@ -212,3 +215,10 @@ class Command:
     gamma: float = 0.0
     waypoint_bearing_deg: float = float("nan")
     reason: str = ""
+
+
+def affine_points(matrix_2x3: ArrayLike, xy: ArrayLike) -> NDArray[np.float64]:
+    """``M [x, y, 1]^T`` for each point: ``(N, 2)`` pixels through a ``(2, 3)`` affine map."""
+    M = np.asarray(matrix_2x3, dtype=np.float64).reshape(2, 3)
+    p = np.asarray(xy, dtype=float).reshape(-1, 2)
+    return p @ M[:, :2].T + M[:, 2]
