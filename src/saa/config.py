@@ -188,9 +188,13 @@ class PipelineConfig:
         per minute to 74.0 % and 4.3 (thermal unchanged: 46.9 -> 47.0 %).
         The gate's relative-contrast rule and its measurement in the decoded frame as well
         (session 4): 74.0 % and 4.3 -> 74.7 % and 3.0 (thermal 47.0 -> 47.3 %, 2.1 -> 1.8).
+        The persistence rule (:mod:`saa.confirm`, a new point declared once seen on 2 of 3
+        frames) and the gate's memory carried over re-based references (session 5):
+        74.7 % and 3.0 -> 73.4 % and 2.0 (``docs/evaluation.md``).
         """
         cfg = self.with_filter("bank").replace(video_conditioning=True)
-        return (cfg.with_stage("declare", enabled=True).with_stage("hold", min_contrast_grey=0.0)
+        return (cfg.with_stage("declare", enabled=True, confirm_frames=2, confirm_window_frames=3)
+                .with_stage("hold", min_contrast_grey=0.0)
                 .with_stage("skymask", update_every=1, sky_line_from_top=True))
 
     def to_dict(self) -> dict[str, Any]:

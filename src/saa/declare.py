@@ -86,9 +86,10 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .confirm import Persistence
 from .errors import ConfigError
 from .tbd.base import TBDOutput
-from .types import Detections, Transform
+from .types import Detections, Transform, affine_points
 from .validate import check_range
 
 __all__ = ["DeclarationGate", "DeclareConfig", "SIGHTING_GAP_FRAMES", "line_support", "peak_isolation"]
@@ -141,6 +142,16 @@ class DeclareConfig:
         ``f_c``: a passing peak whose amplitude is below this fraction of the strongest
         passing peak's is not declared, and the relative-score rule is applied to the
         rest (:meth:`DeclarationGate.step`); 0 switches it off.
+    confirm_frames : int
+        ``k`` of :mod:`saa.confirm`: a new point is declared once it has passed on this many
+        of the last ``confirm_window_frames`` frames within ``confirm_px`` (1: at once).
+    confirm_window_frames : int
+        ``n`` of :mod:`saa.confirm` (``>= confirm_frames``).
+    confirm_px : float
+        ``R`` of :mod:`saa.confirm` (px).
+    confirm_gap_frames : int
+        ``g`` of :mod:`saa.confirm`: frames a declared point may go unseen and still be
+        continued without confirming again.
     """
 
     enabled: bool = False
@@ -158,6 +169,10 @@ class DeclareConfig:
     line_inner_px: int = 12
     raw_frame: bool = True
     relative_contrast: float = 0.25
+    confirm_frames: int = 1
+    confirm_window_frames: int = 1
+    confirm_px: float = 12.0
+    confirm_gap_frames: int = 15
 
     def __post_init__(self) -> None:
         if not isinstance(self.enabled, bool):
@@ -179,6 +194,7 @@ class DeclareConfig:
         if not isinstance(self.raw_frame, bool):
             raise ConfigError(f"raw_frame: must be true or false, got {self.raw_frame!r}")
         check_range("relative_contrast", self.relative_contrast, 0, 1)
+        Persistence(self.confirm_frames, self.confirm_window_frames, self.confirm_px, self.confirm_gap_frames)
 
 
 def peak_isolation(image: NDArray, xy: ArrayLike, *, window_px: int = 41, extent_fraction: float = 0.25
@@ -379,6 +395,8 @@ class DeclarationGate:
         self._recent: list[tuple[float, float, int]] = []   # declared peaks (x, y, frame)
         self._frame = 0
         self.rejected = 0
+        c = self.cfg
+        self._persist = Persistence(c.confirm_frames, c.confirm_window_frames, c.confirm_px, c.confirm_gap_frames)
 
     def reset(self) -> None:
         """Forget the remembered structures and the frame count."""
@@ -437,14 +455,20 @@ class DeclarationGate:
         head, so neither image alone finds every structure (``docs/evaluation.md``).
         """
         self._frame += 1
+        got = self._gated(out, image, detector, declared, raw, transform)
+        keep = self._persist.step(got.xy)
+        return got if keep.all() else got.select(keep)
+
+    def _gated(self, out: TBDOutput, image: NDArray, detector: object, declared: Detections,
+               raw: NDArray | None, transform: Transform | None) -> Detections:
+        """:meth:`step` before the persistence rule."""
         if len(declared) == 0:
             return declared
         dcfg = detector.cfg  # type: ignore[attr-defined]
         if getattr(out, "tile_statistic", None) is not None:
             ok, structure, A = self._measure_at(image, declared.xy, raw, transform)
             self._remember(declared.xy[structure], declared.xy[ok])
-            ok = self._strong(ok, A)
-            return Detections(declared.xy[ok], declared.score[ok], declared.statistic, declared.branch[ok])
+            return declared.select(self._strong(ok, A))
         xy, score = detector.candidates(out, max(self.cfg.n_candidates, dcfg.max_targets))  # type: ignore[attr-defined]
         if len(score) == 0:
             return declared
@@ -523,8 +547,22 @@ class DeclarationGate:
                 keep.append((x, y, left - 1))
         self._structures = keep
 
+    def rebase(self, matrix_2x3: NDArray) -> None:
+        """The stabiliser re-based its reference (``matrix_2x3``: old -> new reference px):
+        map the remembered structures, their sightings, the recent declarations and the
+        persistence rule's sightings and objects into the new reference."""
+        s, p, r = self._structures, self._pending, self._recent
+        s_xy, p_xy, r_xy = (np.rint(affine_points(matrix_2x3, [e[:2] for e in s])).astype(int),
+                            np.rint(affine_points(matrix_2x3, [e[:2] for e in p])).astype(int),
+                            affine_points(matrix_2x3, [e[:2] for e in r]))
+        self._structures = [(int(x), int(y), e[2]) for (x, y), e in zip(s_xy, s)]
+        self._pending = [[int(x), int(y), e[2], e[3]] for (x, y), e in zip(p_xy, p)]
+        self._recent = [(float(x), float(y), e[2]) for (x, y), e in zip(r_xy, r)]
+        self._persist.shift(matrix_2x3)
+
     def forget(self) -> None:
-        """Drop the remembered structures (the image coordinates changed: a re-based reference)."""
+        """Drop the remembered structures and the persistence rule's sightings and objects."""
         self._structures.clear()
         self._pending.clear()
         self._recent.clear()
+        self._persist.reset()

@@ -234,7 +234,7 @@ class Pipeline:
         t3 = t()
         if self.gate is not None:
             if transform.rebase is not None:
-                self.gate.forget()
+                self.gate.rebase(transform.rebase)
             if self.gate.active:  # remove the structures the gate rejected (Y is owned here)
                 self.gate.suppress(Y)
         if self.tbd is None:
