@@ -340,8 +340,8 @@ def test_kept_gates_apply_to_the_frames_between_updates(rng):
 
 def test_kept_gates_hold_at_the_coarse_levels_too(rng):
     """With the pyramid levels: between updates every level keeps its gates m_l and takes its
-    CFAR scale from the frame: z_l = cfar(Y_l, m_l)."""
-    cfg = C.ClutterConfig(enabled=True, gate_every=2)
+    CFAR scale from the frame: z_l = cfar(Y_l, m_l) (the refresh on a resolved object off)."""
+    cfg = C.ClutterConfig(enabled=True, gate_every=2, gate_refresh_z=1e6)
     a = _blob_sky(rng, shape=(256, 320), blob=(100, 120, 112, 124), cloud=(220, 0, 320, 90))
     b = _blob_sky(rng, shape=(256, 320), blob=(104, 120, 116, 124), cloud=(200, 0, 320, 120))
     f = C.ClutterFilter(cfg)
@@ -359,6 +359,44 @@ def test_kept_gates_hold_at_the_coarse_levels_too(rng):
     up = cv2.resize(C._peaks(acc), (320, 256), interpolation=cv2.INTER_NEAREST) - cfg.scale_offset
     np.testing.assert_allclose(z, np.maximum(z0, up), rtol=1e-5, atol=1e-5)
     assert not np.allclose(z, C.clutter_measure(b, B, cfg))
+    # the resolved-object strength kept for the refresh rule: max P(a_1) - delta where positive
+    assert f._kept.resolved_z == pytest.approx(max(float(up.max()), 0.0), rel=1e-6)
+
+
+def _gauss_sky(rng, shape, sigma_px, contrast, cloud_x0):
+    """Sky with a smooth dark blob (a resolved aircraft) at the centre and a cloud at the left."""
+    H, W = shape
+    yy, xx = np.mgrid[0:H, 0:W]
+    img = 150.0 + rng.normal(0, 2.0, shape) - contrast * np.exp(
+        -((xx - W / 2) ** 2 + (yy - H / 2) ** 2) / (2 * sigma_px ** 2))
+    img[:, :cloud_x0] += 60.0
+    return np.clip(np.round(img), 0, 255).astype(np.uint8)
+
+
+def test_a_strong_resolved_object_refreshes_the_coarse_gates(rng):
+    """Kept coarse gates cannot follow a resolved aircraft that grows: after a frame whose
+    levels l >= 1 gave more than gate_refresh_z, the next frame computes new coarse gates
+    (those of a fresh frame); the full level's are kept until the gate_every-th frame. On a
+    sky without such an object both are kept."""
+    cfg = C.ClutterConfig(enabled=True, gate_every=4)
+    cl = cfg.level_config()
+    for contrast, refreshed in ((20.0, True), (0.0, False)):
+        f = C.ClutterFilter(cfg)
+        for k in range(4):
+            img = _gauss_sky(rng, (256, 320), 3.0 + 0.5 * k, contrast, 40 + 16 * k)
+            f.step(img, bottom_hat(img))
+            if k == 0:
+                first = f._kept
+                continue
+            assert f._kept.mask0 is first.mask0
+            q1 = cv2.pyrDown(img)
+            for m, m_first, q in zip(f._kept.coarse, first.coarse, (q1, cv2.pyrDown(q1))):
+                if refreshed:
+                    np.testing.assert_array_equal(m.m, C._level_mask(q, q.shape, cl).m)
+                else:
+                    assert m is m_first
+            assert (f._kept.resolved_z > cfg.gate_refresh_z) == refreshed
+        assert f.gate_updates == 1
 
 
 def test_kept_gates_refresh_and_reset(rng):
@@ -391,6 +429,8 @@ def test_kept_gates_follow_a_new_frame_size(rng):
 def test_gate_every_is_validated():
     with pytest.raises(ConfigError, match="gate_every"):
         C.ClutterConfig(gate_every=0)
+    with pytest.raises(ConfigError, match="gate_refresh_z"):
+        C.ClutterConfig(gate_refresh_z=-1.0)
 
 
 @pytest.mark.parametrize("spots", [0, 1, 3, 400])

@@ -173,8 +173,13 @@ class ClutterConfig:
     gate_every : int
         :class:`ClutterFilter` computes the gates of every level (edge, texture, border)
         on every ``gate_every``-th frame and keeps them for the frames between (1: every
-        frame); the CFAR scales run on every frame. The flight default keeps 1: a resolved
-        aircraft growing near closest approach outgrows its kept gates (``docs/clutter.md``).
+        frame); the CFAR scales run on every frame (``docs/clutter.md``, sessions 4 and 5).
+    gate_refresh_z : float
+        After a frame whose resolved-object levels raised ``z`` by more than this
+        (``max P(a_1) - delta``: a resolved aircraft, not noise, whose maximum over a
+        1024x768 frame stays under 5), :class:`ClutterFilter` computes new gates for the
+        coarse levels on the next frame: kept ones cannot follow an aircraft growing near
+        closest approach.
     """
 
     enabled: bool = False
@@ -197,7 +202,8 @@ class ClutterConfig:
     scale_gate_guard_px: int = 8
     scale_texture_k: float = 4.0
     scale_texture_guard_px: int = 13
-    gate_every: int = 1
+    gate_every: int = 4
+    gate_refresh_z: float = 8.0
 
     def __post_init__(self) -> None:
         check_choice("enabled", self.enabled, (True, False))
@@ -221,6 +227,7 @@ class ClutterConfig:
         check_range("scale_texture_k", self.scale_texture_k, 0, 100)
         check_range("scale_texture_guard_px", self.scale_texture_guard_px, 1, 499, integer=True)
         check_range("gate_every", self.gate_every, 1, 100, integer=True)
+        check_range("gate_refresh_z", self.gate_refresh_z, 0, 1e6)
         if self.gate_guard_px and self.gate_guard_px >= self.gate_radius_px:
             raise ConfigError(f"gate_guard_px: must be smaller than gate_radius_px "
                               f"({self.gate_radius_px}), got {self.gate_guard_px}")
@@ -525,10 +532,14 @@ def clutter_measure(img: NDArray, Y: NDArray, cfg: ClutterConfig | None = None, 
 @dataclass(frozen=True)
 class _Kept:
     """What :class:`ClutterFilter` keeps between gate updates: the gates of the full level
-    and of the coarse levels (``gate_every``)."""
+    and of the coarse levels (``gate_every``; ``coarse`` None: compute them on this frame),
+    and the resolved-object levels' strongest contribution to ``z`` on the frame
+    (``max P(a_1) - delta``, 0 if none; above ``gate_refresh_z`` the next frame computes
+    new coarse gates)."""
 
     mask0: "_Mask"
-    coarse: list["_Mask"]
+    coarse: list["_Mask"] | None
+    resolved_z: float = 0.0
 
 
 def _front(img: NDArray, Y: NDArray, c: ClutterConfig,
@@ -562,32 +573,34 @@ def _front(img: NDArray, Y: NDArray, c: ClutterConfig,
             z, m0 = level0(None)
         finally:
             acc, gl = job.result()
-    if acc is not None:
-        _add_resolved(z, acc, float(c.scale_offset))
-    return z, _Kept(m0, gl)
+    resolved = 0.0 if acc is None else _add_resolved(z, acc, float(c.scale_offset))
+    return z, _Kept(m0, gl, resolved)
 
 
-def _add_resolved(z: NDArray[np.float32], acc: NDArray[np.float32], delta: float) -> None:
-    """``z = max(z, up_0(P(acc)) - delta)`` in place (:func:`clutter_measure`, Notes)."""
+def _add_resolved(z: NDArray[np.float32], acc: NDArray[np.float32], delta: float) -> float:
+    """``z = max(z, up_0(P(acc)) - delta)`` in place (:func:`clutter_measure`, Notes); the
+    largest ``P(acc) - delta`` where positive (a resolved object's strength), else 0."""
     H, W = z.shape
     h1, w1 = acc.shape
     pk = _peaks_above(acc, delta)
     if pk is None:
-        return
+        return 0.0
     if H == 2 * h1 and W == 2 * w1:
         # up_0 is the 2x2 block copy: only the few peaks above delta can change z
         above = cv2.compare(pk, delta, cv2.CMP_GT)
-        if cv2.countNonZero(above):
-            xs, ys = cv2.findNonZero(above).reshape(-1, 2).T
-            v = pk[ys, xs] - np.float32(delta)
-            for dy in (0, 1):
-                for dx in (0, 1):
-                    yy, xx = 2 * ys + dy, 2 * xs + dx
-                    z[yy, xx] = np.maximum(z[yy, xx], v)
-        return
+        if not cv2.countNonZero(above):
+            return 0.0
+        xs, ys = cv2.findNonZero(above).reshape(-1, 2).T
+        v = pk[ys, xs] - np.float32(delta)
+        for dy in (0, 1):
+            for dx in (0, 1):
+                yy, xx = 2 * ys + dy, 2 * xs + dx
+                z[yy, xx] = np.maximum(z[yy, xx], v)
+        return float(v.max())
     up = cv2.resize(pk, (W, H), interpolation=cv2.INTER_NEAREST)
     cv2.subtract(up, delta, dst=up)
     cv2.max(z, up, dst=z)
+    return max(float(up.max()), 0.0)
 
 
 def _coarse_levels(img: NDArray, c: ClutterConfig, morph: Callable[[NDArray], NDArray[np.float32]],
@@ -820,14 +833,17 @@ def _gain_half(Y: NDArray[np.float32], mask: _Mask, c: ClutterConfig,
 class ClutterFilter:
     """Stage object: ``step(img, Y) -> z`` via :func:`clutter_measure`, reusing scratch buffers.
 
-    With ``cfg.gate_every = n > 1`` the gates of every level (edge and texture gates, border)
-    are computed on every ``n``-th frame, and on any frame with ``refresh=True`` (the
-    stabiliser re-based its reference), and kept for the frames between; the censored CFAR
-    scales are computed on every frame (kept too, they cost the faint targets a third of
-    their detections at 30 % cloud). Measured in ``docs/clutter.md`` (session 4): 2.7 ms less
-    per 1024x768 frame at ``n = 4``, the same Pd and false alarms on the cloud study, but a
-    resolved aircraft growing near closest approach outgrows its kept gates (declarations
-    on its rim), so the flight default keeps ``n = 1``.
+    With ``cfg.gate_every = n > 1`` (default 4) the gates of every level (edge and texture
+    gates, border) are computed on every ``n``-th frame, and on any frame with
+    ``refresh=True`` (the stabiliser re-based its reference), and kept for the frames
+    between; the censored CFAR scales are computed on every frame (kept too, they cost the
+    faint targets a third of their detections at 30 % cloud). The coarse levels' gates are
+    also computed anew after a frame where those levels saw a resolved object stronger than
+    ``cfg.gate_refresh_z``: a resolved aircraft growing near closest approach outgrows kept
+    gates and is declared on its rim. Measured in ``docs/clutter.md`` (sessions 4 and 5):
+    2.6 ms less per 1024x768 frame at ``n = 4`` on skies without such an object, the same
+    Pd and false alarms on the cloud study and the demo. ``gate_updates`` counts the
+    frames that computed every level's gates.
 
     ``parallel = True`` runs the coarse levels, and half the rows of the full-resolution
     element-wise passes, on a worker thread (the same result; :class:`saa.pipeline.Pipeline`
@@ -852,17 +868,20 @@ class ClutterFilter:
         if par and self._pool is None:
             self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="saa-clutter")
         kept = self._kept
-        if (refresh or kept is None or self._age >= self.cfg.gate_every
-                or self._shape != Y.shape[:2]):
+        if refresh or kept is None or self._age >= self.cfg.gate_every or self._shape != Y.shape[:2]:
             kept = None
+        elif kept.resolved_z > self.cfg.gate_refresh_z:
+            kept = dataclasses.replace(kept, coarse=None)     # a resolved object: new coarse gates
         z, self._kept = _front(img, Y, self.cfg, self.morph, self.se, self.size_px, self._buf,
                                self._pool if par else None, kept)
         self._shape = Y.shape[:2]
         self._age = 1 if kept is None else self._age + 1
+        self.gate_updates += kept is None
         return z
 
     def reset(self) -> None:
-        """Forget the kept gates (the next frame computes new ones)."""
+        """Forget the kept gates (the next frame computes new ones) and zero ``gate_updates``."""
         self._kept: _Kept | None = None
+        self.gate_updates = 0
         self._age = 0
         self._shape: tuple[int, ...] = ()

@@ -4,8 +4,10 @@ Rows (the baseline of each is the chapter's corresponding work in the same run):
 
 * ``front end``: :class:`saa.clutter.ClutterFilter` (edge gate, texture gate, censored
   CFAR, border, resolved-object levels) on a bottom-hat, as the flight default runs it
-  (new gates on every frame) and with the option ``gate_every = 4`` (every level's gates
-  kept for three frames, the CFAR scales fresh); baseline: the bottom-hat itself;
+  (``gate_every = 4``: every level's gates new on every fourth frame, the CFAR scales on
+  every frame), with new gates on every frame (``gate_every = 1``, the default before
+  session 5), and with new coarse-level gates on every frame (as while a resolved aircraft
+  is in view, ``gate_refresh_z = 0``); baseline: the bottom-hat itself;
 * ``local filter``: :class:`saa.tbd.local.LocalHMMFilter` step; baseline: the
   chapter's HMM filter bank step;
 * ``chain``: bottom-hat + front end + local filter + detection; baseline:
@@ -15,7 +17,8 @@ Rows (the baseline of each is the chapter's corresponding work in the same run):
 * ``chain, front ahead``: the two cores as :meth:`saa.pipeline.Pipeline.run` uses them:
   frame ``k + 1``'s bottom-hat and front end on a worker thread while frame ``k``'s
   filter and detection run (:func:`saa.bench.time_ahead`); baseline: the chapter chain run the
-  same way (its bottom-hat ahead); and the same with the option ``gate_every = 4``.
+  same way (its bottom-hat ahead); and the same with ``gate_every = 1`` and with new
+  coarse-level gates on every frame.
 
 Frames: a simulated 30 %-cloud sky (``saa.sim``), 1024x768. Each figure is the mean time
 per frame over a pass through the frames (so the frames that compute new gates count in
@@ -38,8 +41,6 @@ from ..tbd import TBDConfig, make_filter
 
 GROUP = "clutter"
 
-#: ``gate_every`` of the option rows.
-KEPT = 4
 
 
 def _frames(n: int) -> list[np.ndarray]:
@@ -60,16 +61,18 @@ def run(quick: bool = False) -> list[BenchRow]:
     passes = 2 if quick else 5
     shape = frames[0].shape
     flight = PipelineConfig().enhance.clutter           # the flight default's front end
-    kept = dataclasses.replace(flight, gate_every=KEPT)
+    fresh = dataclasses.replace(flight, gate_every=1)   # every level's gates on every frame
+    resolved = dataclasses.replace(flight, gate_refresh_z=0.0)   # the coarse ones on every frame
     B = [bottom_hat(f) for f in frames]
 
     def timed(fn: Callable[[int], object]) -> float:
         return time_per_frame(fn, n, passes=passes)
 
     t_bh = timed(lambda k: bottom_hat(frames[k]))
-    f_flight, f_kept = ClutterFilter(flight), ClutterFilter(kept)
-    t_flight = timed(lambda k: f_flight.step(frames[k], B[k]))
-    t_kept = timed(lambda k: f_kept.step(frames[k], B[k]))
+    t_front = {}
+    for name, cfg in (("flight", flight), ("fresh", fresh), ("resolved", resolved)):
+        f = ClutterFilter(cfg)
+        t_front[name] = timed(lambda k, f=f: f.step(frames[k], B[k]))
     Z = [ClutterFilter(flight).step(f, b) for f, b in zip(frames, B)]
     bank = make_filter(TBDConfig(filter="bank"), shape)
     local = make_filter(TBDConfig(filter="local"), shape)
@@ -95,13 +98,17 @@ def run(quick: bool = False) -> list[BenchRow]:
     fl, bl, fc, bc = chains(False)
     t_chap_ahead = time_ahead(fc, bc, n, passes=passes)
     t_ahead = time_ahead(fl, bl, n, passes=passes)
-    fl, bl, _, _ = chains(False, kept)
-    t_kept_ahead = time_ahead(fl, bl, n, passes=passes)
+    t_ahead_cfg = {}
+    for name, cfg in (("fresh", fresh), ("resolved", resolved)):
+        fl, bl, _, _ = chains(False, cfg)
+        t_ahead_cfg[name] = time_ahead(fl, bl, n, passes=passes)
     return [
-        BenchRow(GROUP, "front end (gates + CFAR + levels)", t_flight, t_bh,
+        BenchRow(GROUP, "front end (gates + CFAR + levels)", t_front["flight"], t_bh,
                  f"flight default (gate_every = {flight.gate_every}); baseline: the bottom-hat alone"),
-        BenchRow(GROUP, f"front end, gate_every = {KEPT} (option)", t_kept, t_bh,
-                 "gates kept between updates, CFAR every frame; baseline as above"),
+        BenchRow(GROUP, "front end, gate_every = 1", t_front["fresh"], t_bh,
+                 "every level's gates on every frame; baseline as above"),
+        BenchRow(GROUP, "front end, coarse gates every frame", t_front["resolved"], t_bh,
+                 "as while a resolved aircraft is in view (gate_refresh_z = 0); baseline as above"),
         BenchRow(GROUP, "tile-local HMM step", t_local, t_bank, "baseline: chapter bank step"),
         BenchRow(GROUP, "BH + front + local + detect, one core", t_new, t_chap,
                  "baseline: BH + bank + detect; goal 6.7 ms (150 fps)"),
@@ -110,6 +117,8 @@ def run(quick: bool = False) -> list[BenchRow]:
         BenchRow(GROUP, "BH + front + local + detect, front ahead", t_ahead, t_chap_ahead,
                  "two cores as Pipeline.run: BH + front of frame k+1 on a worker; "
                  "baseline: chapter chain the same way"),
-        BenchRow(GROUP, f"BH + front + local + detect, front ahead, gate_every = {KEPT}",
-                 t_kept_ahead, t_chap_ahead, "the option above; baseline as above"),
+        BenchRow(GROUP, "BH + front + local + detect, front ahead, gate_every = 1",
+                 t_ahead_cfg["fresh"], t_chap_ahead, "every level's gates on every frame; baseline as above"),
+        BenchRow(GROUP, "BH + front + local + detect, front ahead, coarse gates every frame",
+                 t_ahead_cfg["resolved"], t_chap_ahead, "a resolved aircraft in view; baseline as above"),
     ]
