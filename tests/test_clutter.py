@@ -448,3 +448,28 @@ def test_peaks_above_equals_peaks_where_it_matters(rng, spots):
     hot = full > 3.0
     np.testing.assert_array_equal(got > 3.0, hot)
     np.testing.assert_array_equal(got[hot], full[hot])
+    # the point form used on the 2x2 fast path: the same pixels (row-major) and values
+    pts = C._peak_points(a, 3.0)
+    ys, xs = np.nonzero(hot)
+    if pts is None:
+        assert not hot.any()
+    else:
+        np.testing.assert_array_equal(pts[0], xs)
+        np.testing.assert_array_equal(pts[1], ys)
+        np.testing.assert_array_equal(pts[2], full[hot])
+
+
+@pytest.mark.parametrize("spots", [0, 1, 3, 400])
+def test_add_resolved_fast_path_equals_the_upsampled_maximum(rng, spots):
+    """z = max(z, up_0(P(acc)) - delta) with up_0 the 2x2 block copy, written out directly."""
+    acc = np.abs(rng.normal(0, 0.8, (30, 40))).astype(np.float32)
+    for _ in range(spots):
+        y, x = rng.integers(0, 30), rng.integers(0, 40)
+        acc[max(0, y - 1):y + 2, max(0, x - 2):x + 3] += rng.uniform(2, 8)
+    z = rng.uniform(0, 4, (60, 80)).astype(np.float32)
+    P = C._peaks(acc)
+    ref = np.maximum(z, np.kron(P, np.ones((2, 2), np.float32)) - 3.0)
+    got = z.copy()
+    strength = C._add_resolved(got, acc, 3.0)
+    np.testing.assert_array_equal(got, ref)
+    assert strength == pytest.approx(max(float(P.max()) - 3.0, 0.0))

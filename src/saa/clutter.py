@@ -582,21 +582,20 @@ def _add_resolved(z: NDArray[np.float32], acc: NDArray[np.float32], delta: float
     largest ``P(acc) - delta`` where positive (a resolved object's strength), else 0."""
     H, W = z.shape
     h1, w1 = acc.shape
+    if H == 2 * h1 and W == 2 * w1 and z.flags.c_contiguous:
+        # up_0 is the 2x2 block copy: only the peaks above delta can change z, each its block
+        got = _peak_points(acc, delta)
+        if got is None:
+            return 0.0
+        xs, ys, v = got
+        v = v - np.float32(delta)
+        idx = ((2 * W) * ys + 2 * xs)[:, None] + np.array([0, 1, W, W + 1])
+        zf = z.reshape(-1)                                   # a view: z is C-contiguous
+        zf[idx] = np.maximum(zf[idx], v[:, None])
+        return float(v.max())
     pk = _peaks_above(acc, delta)
     if pk is None:
         return 0.0
-    if H == 2 * h1 and W == 2 * w1:
-        # up_0 is the 2x2 block copy: only the few peaks above delta can change z
-        above = cv2.compare(pk, delta, cv2.CMP_GT)
-        if not cv2.countNonZero(above):
-            return 0.0
-        xs, ys = cv2.findNonZero(above).reshape(-1, 2).T
-        v = pk[ys, xs] - np.float32(delta)
-        for dy in (0, 1):
-            for dx in (0, 1):
-                yy, xx = 2 * ys + dy, 2 * xs + dx
-                z[yy, xx] = np.maximum(z[yy, xx], v)
-        return float(v.max())
     up = cv2.resize(pk, (W, H), interpolation=cv2.INTER_NEAREST)
     cv2.subtract(up, delta, dst=up)
     cv2.max(z, up, dst=z)
@@ -643,12 +642,18 @@ def _peaks(a: NDArray[np.float32]) -> NDArray[np.float32]:
     likelihood cap, a plateau lets the belief settle on the part covered longest (the
     trailing part of a moving object) and lets neighbouring tiles declare on its edges.
     """
+    keep, d3 = _peak_parts(a)
+    p = np.zeros_like(a)
+    cv2.copyTo(d3, keep, p)
+    return p
+
+
+def _peak_parts(a: NDArray[np.float32]) -> tuple[NDArray[np.uint8], NDArray[np.float32]]:
+    """``([g = max_{5x5} g] as 0/255, max_{3x3} a)``: the two factors of :func:`_peaks`."""
     g = cv2.GaussianBlur(a, (5, 5), 1.0, borderType=cv2.BORDER_REPLICATE)
     keep = cv2.compare(g, cv2.dilate(g, np.ones((5, 5), np.uint8), borderType=cv2.BORDER_REPLICATE),
                        cv2.CMP_GE)
-    p = np.zeros_like(a)
-    cv2.copyTo(cv2.dilate(a, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_REPLICATE), keep, p)
-    return p
+    return keep, cv2.dilate(a, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_REPLICATE)
 
 
 #: Reach of :func:`_peaks` (pixels): ``p(x)`` depends on ``a`` within 1 + 2 + 2 px of ``x``.
@@ -663,20 +668,51 @@ def _peaks_above(a: NDArray[np.float32], delta: float) -> NDArray[np.float32] | 
     ``1 + _PEAK_REACH`` px (there the box's replicated border cannot reach a pixel within
     1 px of the box, and the box's edges on the image border are the image's own): the
     same values wherever ``p > delta``, and nothing to do on a frame without a resolved
-    object above its levels' noise (the usual case).
+    object above its levels' noise.
     """
+    box = _hot_box(a, delta)
+    if box is None:
+        return None
+    x0, y0, x1, y1 = box
+    if (x1 - x0) * (y1 - y0) >= a.size // 2:
+        return _peaks(a)
+    p = np.zeros_like(a)
+    p[y0:y1, x0:x1] = _peaks(np.ascontiguousarray(a[y0:y1, x0:x1]))
+    return p
+
+
+def _hot_box(a: NDArray[np.float32], delta: float) -> tuple[int, int, int, int] | None:
+    """``(x0, y0, x1, y1)``: the bounding box of ``a > delta`` widened by ``1 + _PEAK_REACH``
+    px and clipped to the image (:func:`_peaks_above`); None when no pixel exceeds ``delta``."""
     hot = cv2.compare(a, delta, cv2.CMP_GT)
     if not cv2.countNonZero(hot):
         return None
     x, y, w, h = cv2.boundingRect(hot)
     r = 1 + _PEAK_REACH
     H, W = a.shape
-    x0, y0, x1, y1 = max(0, x - r), max(0, y - r), min(W, x + w + r), min(H, y + h + r)
+    return max(0, x - r), max(0, y - r), min(W, x + w + r), min(H, y + h + r)
+
+
+def _peak_points(a: NDArray[np.float32], delta: float
+                 ) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.float32]] | None:
+    """``(xs, ys, p)``: the pixels where :func:`_peaks` exceeds ``delta`` (``delta >= 0``) and
+    its values there, in row-major order; None if there are none. The same pixels and values
+    as ``_peaks_above(a, delta) > delta`` without building the peak image: ``p(x) > delta``
+    exactly where ``x`` is a 5x5 maximum of the blur and ``max_{3x3} a > delta``."""
+    box = _hot_box(a, delta)
+    if box is None:
+        return None
+    x0, y0, x1, y1 = box
     if (x1 - x0) * (y1 - y0) >= a.size // 2:
-        return _peaks(a)
-    p = np.zeros_like(a)
-    p[y0:y1, x0:x1] = _peaks(np.ascontiguousarray(a[y0:y1, x0:x1]))
-    return p
+        x0, y0, sub = 0, 0, a
+    else:
+        sub = np.ascontiguousarray(a[y0:y1, x0:x1])
+    keep, d3 = _peak_parts(sub)
+    cv2.bitwise_and(keep, cv2.compare(d3, delta, cv2.CMP_GT), dst=keep)
+    if not cv2.countNonZero(keep):
+        return None
+    xs, ys = cv2.findNonZero(keep).reshape(-1, 2).T
+    return xs + x0, ys + y0, d3[ys, xs]
 
 
 def _level_input(img: NDArray, Y: NDArray, c: ClutterConfig, se: str, size_px: int
