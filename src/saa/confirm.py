@@ -2,8 +2,9 @@
 
 On real footage a good share of the false declarations last one frame: a codec speck, a
 leaf, a glint that passes every image test once (``docs/evaluation.md``, session 5: 24 of
-the 58 false-alarm events on the visible Halmstad clips were single frames, against long
-runs of declarations on the targets). A point that is *new* (no declared object near it)
+the false-alarm chains on the visible Halmstad clips were single frames, against runs of
+tens of frames on the targets). Measured there: 3.0 -> 2.0 false-alarm events per minute,
+Pd 74.7 -> 73.4 %. A point that is *new* (no declared object near it)
 is therefore declared only when it has been a sighting on at least ``k`` of the last ``n``
 frames, this one included, within ``R`` px; from then on it is an *object* and is declared
 on every frame it is sighted again within ``R`` px of its last position, with gaps of at
