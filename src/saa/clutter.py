@@ -176,10 +176,10 @@ class ClutterConfig:
         frame); the CFAR scales run on every frame (``docs/clutter.md``, sessions 4 and 5).
     gate_refresh_z : float
         After a frame whose resolved-object levels raised ``z`` by more than this
-        (``max P(a_1) - delta``: a resolved aircraft, not noise, whose maximum over a
-        1024x768 frame stays under 5), :class:`ClutterFilter` computes new gates for the
-        coarse levels on the next frame: kept ones cannot follow an aircraft growing near
-        closest approach.
+        (``max P(a_1) - delta``: under 5.3 on every frame of a 50 %-cloud 1024x768 sky,
+        under 7.7 with an SNR-3 point target, 10-58 with the demo's resolved aircraft),
+        :class:`ClutterFilter` computes new gates for the coarse levels on the next frame:
+        kept ones cannot follow an aircraft growing near closest approach.
     """
 
     enabled: bool = False

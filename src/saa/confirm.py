@@ -69,7 +69,7 @@ class Persistence:
         check_range("confirm_px", radius_px, 0, 10_000)
         check_range("confirm_gap_frames", gap_frames, 0, 100_000, integer=True)
         self.k, self.n, self.r2, self.gap = int(frames), int(window_frames), float(radius_px) ** 2, int(gap_frames)
-        self._history: deque[NDArray[np.float64]] = deque(maxlen=max(self.n - 1, 1))
+        self._history: deque[NDArray[np.float64]] = deque(maxlen=max(self.n - 1, 1))   # n - 1 frames
         self._objects = np.empty((0, 3))            # x, y, last frame
         self._frame = 0
 
@@ -101,8 +101,9 @@ class Persistence:
                     obj[j] = (p[0], p[1], f)
                     ok[i] = True
                     continue
+            # the history holds the n - 1 frames before this one (k >= 2, so n >= 2)
             seen = 1 + sum(bool(len(q)) and bool((((q - p) ** 2).sum(axis=1) <= self.r2).any())
-                           for q in list(self._history)[-(self.n - 1):]) if self.n > 1 else 1
+                           for q in self._history)
             if seen >= self.k:
                 ok[i] = True
                 obj = np.vstack([obj, (p[0], p[1], f)])
