@@ -433,13 +433,19 @@ def test_gate_every_is_validated():
         C.ClutterConfig(gate_refresh_z=-1.0)
 
 
+def _spotted_level(rng, shape, spots):
+    """A level output: |noise| plus ``spots`` small 3x5 raised patches of random height."""
+    a = np.abs(rng.normal(0, 0.8, shape)).astype(np.float32)
+    for _ in range(spots):
+        y, x = rng.integers(0, shape[0]), rng.integers(0, shape[1])
+        a[max(0, y - 1):y + 2, max(0, x - 2):x + 3] += rng.uniform(2, 8)
+    return a
+
+
 @pytest.mark.parametrize("spots", [0, 1, 3, 400])
 def test_peaks_above_equals_peaks_where_it_matters(rng, spots):
     """The bounding-box shortcut gives _peaks' values wherever they exceed delta."""
-    a = np.abs(rng.normal(0, 0.8, (60, 80))).astype(np.float32)
-    for _ in range(spots):
-        y, x = rng.integers(0, 60), rng.integers(0, 80)
-        a[max(0, y - 1):y + 2, max(0, x - 2):x + 3] += rng.uniform(2, 8)
+    a = _spotted_level(rng, (60, 80), spots)
     full = C._peaks(a)
     got = C._peaks_above(a, 3.0)
     if got is None:
@@ -462,10 +468,7 @@ def test_peaks_above_equals_peaks_where_it_matters(rng, spots):
 @pytest.mark.parametrize("spots", [0, 1, 3, 400])
 def test_add_resolved_fast_path_equals_the_upsampled_maximum(rng, spots):
     """z = max(z, up_0(P(acc)) - delta) with up_0 the 2x2 block copy, written out directly."""
-    acc = np.abs(rng.normal(0, 0.8, (30, 40))).astype(np.float32)
-    for _ in range(spots):
-        y, x = rng.integers(0, 30), rng.integers(0, 40)
-        acc[max(0, y - 1):y + 2, max(0, x - 2):x + 3] += rng.uniform(2, 8)
+    acc = _spotted_level(rng, (30, 40), spots)
     z = rng.uniform(0, 4, (60, 80)).astype(np.float32)
     P = C._peaks(acc)
     ref = np.maximum(z, np.kron(P, np.ones((2, 2), np.float32)) - 3.0)
