@@ -5,11 +5,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from saa.camera import Camera
+from saa.config import PipelineConfig
 from saa.confirm import Persistence
 from saa.declare import DeclarationGate, DeclareConfig
-from saa.detect import Detector, DetectorConfig
+from saa.detect import DetectorConfig
 from saa.errors import ConfigError
+from saa.frame import Frame
+from saa.pipeline import Pipeline
+from saa.stabilise.base import warp_to_reference
 from saa.tbd.base import TBDOutput
+from saa.types import Detections, Transform
 
 
 def _reference(frames: list[list[tuple[float, float]]], k: int, n: int, R: float, g: int) -> list[list[bool]]:
@@ -80,21 +86,80 @@ def test_off_and_validation() -> None:
         with pytest.raises(ConfigError):
             Persistence(*bad)
     with pytest.raises(ConfigError, match="confirm_window_frames"):
-        DeclareConfig(confirm_frames=3, confirm_window_frames=2)
+        DetectorConfig(confirm_frames=3, confirm_window_frames=2)
 
 
-def test_gate_declares_a_target_from_its_second_frame() -> None:
-    img = np.full((120, 160), 150, np.uint8)
-    img[79:82, 39:42] = 120                   # an isolated target at (40, 80)
-    P = np.zeros(img.shape, np.float32)
-    P[80, 40] = 0.9
-    out = TBDOutput(9.0, P, (40.0, 80.0))
-    det = Detector(DetectorConfig(threshold=5.0), filter="bank")
-    gate = DeclarationGate(DeclareConfig(enabled=True, confirm_frames=2, confirm_window_frames=3))
-    got = [len(gate.step(out, img, det, det.step(out))) for _ in range(3)]
-    assert got == [0, 1, 1]
-    gate.forget()                             # a re-based reference: confirm again
-    assert len(gate.step(out, img, det, det.step(out))) == 0
+class _Declares:
+    """A stand-in detector stage: declares the listed points on each call, in turn."""
+
+    def __init__(self, frames: list[list[tuple[float, float]]]) -> None:
+        self.frames, self.k = frames, 0
+
+    def __call__(self, out: TBDOutput, image: np.ndarray | None = None) -> Detections:
+        pts = self.frames[min(self.k, len(self.frames) - 1)]
+        self.k += 1
+        return Detections(np.array(pts, np.float64).reshape(-1, 2), np.full(len(pts), 9.0), 9.0)
+
+
+class _Shift:
+    """A stand-in stabiliser: raw -> reference translation ``(dx, dy)``; re-bases on call ``at``."""
+
+    def __init__(self, dx: float, at: int, new_dx: float) -> None:
+        self.dx, self.at, self.new_dx, self.calls = dx, at, new_dx, 0
+
+    def step(self, frame: Frame) -> tuple[np.ndarray, Transform]:
+        self.calls += 1
+        rebase = None
+        if self.calls == self.at:           # old reference -> new reference: the new one is shifted
+            rebase = np.array([[1.0, 0.0, self.new_dx - self.dx], [0.0, 1.0, 0.0]])
+            self.dx = self.new_dx
+        M = np.array([[1.0, 0.0, self.dx], [0.0, 1.0, 0.0]])
+        return warp_to_reference(frame.image, M), Transform(M, True, 1.0, "test", rebase)
+
+    def reset(self) -> None:
+        self.calls = 0
+
+
+def _pipeline(cfg: PipelineConfig, points: list[list[tuple[float, float]]]) -> Pipeline:
+    p = Pipeline(cfg.replace(track_enabled=False).with_stage("skymask", enabled=False),
+                 Camera.from_hfov(51.0, 160, 120))
+    p.detector.step = _Declares(points)  # type: ignore[method-assign]
+    return p
+
+
+def _frame(k: int) -> Frame:
+    return Frame(k, k / 15, np.full((120, 160), 150, np.uint8))
+
+
+def test_pipeline_declares_a_new_point_from_its_second_frame() -> None:
+    """The flight default (2 of 3): a point declared on one frame only never is; a steady
+    one from its second frame on; ``confirm_frames = 1`` declares everything."""
+    pts = [[(40.0, 80.0)], [(40.5, 80.0), (120.0, 20.0)], [(41.0, 80.5)], [], [(41.5, 81.0)]]
+    p = _pipeline(PipelineConfig(), pts)
+    got = [p.step(_frame(k)).detections.xy.round(1).tolist() for k in range(5)]
+    assert got == [[], [[40.5, 80.0]], [[41.0, 80.5]], [], [[41.5, 81.0]]]
+    off = _pipeline(PipelineConfig().with_stage("detect", confirm_frames=1), pts)
+    assert [len(off.step(_frame(k)).detections) for k in range(5)] == [1, 2, 1, 0, 1]
+    p.reset()                                  # reset forgets the objects: confirm again
+    p.detector.step = _Declares(pts[2:])       # type: ignore[method-assign]
+    assert len(p.step(_frame(0)).detections) == 0
+
+
+def test_pipeline_maps_the_persistence_memory_when_the_reference_is_rebased() -> None:
+    """A target steady in the raw frame while the stabiliser re-bases its reference (the
+    declared points are reference px): seen once before the re-base, it is confirmed on the
+    first frame after it, at its new reference position; reported in raw px throughout."""
+    raw = (50.0, 60.0)
+    pts = [[(raw[0] + 0.0, raw[1])], [(raw[0] + 20.0, raw[1])], [(raw[0] + 20.0, raw[1])]]
+    p = _pipeline(PipelineConfig(), pts)
+    p.stabiliser = _Shift(0.0, 2, 20.0)        # type: ignore[assignment]
+    got = [p.step(_frame(k)).detections.xy.round(1).tolist() for k in range(3)]
+    assert got == [[], [[50.0, 60.0]], [[50.0, 60.0]]]
+    # without the mapping the point would be 20 px from its earlier sighting: not confirmed
+    q = _pipeline(PipelineConfig(), pts)
+    q.stabiliser = _Shift(0.0, 2, 20.0)        # type: ignore[assignment]
+    q.confirm.shift = lambda M: None           # type: ignore[method-assign]
+    assert [len(q.step(_frame(k)).detections) for k in range(3)] == [0, 0, 1]
 
 
 def test_shift_carries_sightings_and_objects_into_the_new_reference() -> None:
@@ -109,24 +174,10 @@ def test_shift_carries_sightings_and_objects_into_the_new_reference() -> None:
     assert q.step([[40.5, 6]]).tolist() == [True]                 # an object continues, not confirms again
 
 
-def test_gate_maps_its_memory_when_the_reference_is_rebased() -> None:
-    img = np.full((120, 160), 150, np.uint8)
-    img[79:82, 39:42] = 120
-    P = np.zeros(img.shape, np.float32)
-    P[80, 40] = 0.9
-    det = Detector(DetectorConfig(threshold=5.0), filter="bank")
-    gate = DeclarationGate(DeclareConfig(enabled=True, confirm_frames=2, confirm_window_frames=3))
-    out = TBDOutput(9.0, P, (40.0, 80.0))
-    assert len(gate.step(out, img, det, det.step(out))) == 0
-    # the reference is re-based 20 px to the right: the same target, now at (60, 80)
-    gate.rebase(np.array([[1.0, 0.0, 20.0], [0.0, 1.0, 0.0]]))
-    img2, P2 = np.roll(img, 20, axis=1), np.roll(P, 20, axis=1)
-    out2 = TBDOutput(9.0, P2, (60.0, 80.0))
-    assert len(gate.step(out2, img2, det, det.step(out2))) == 1
-    # a remembered structure moves with the reference too
+def test_gate_maps_its_structures_when_the_reference_is_rebased() -> None:
     g2 = DeclarationGate(DeclareConfig(enabled=True, suppress_px=2))
     g2._structures = [(100, 31, 5)]
     g2.rebase(np.array([[1.0, 0.0, 10.0], [0.0, 1.0, -3.0]]))
-    Y = np.ones(img.shape, np.float32)
+    Y = np.ones((120, 160), np.float32)
     g2.suppress(Y)
     assert Y[26:31, 108:113].max() == 0.0 and Y.sum() == Y.size - 25

@@ -193,7 +193,7 @@ class PipelineConfig:
         74.7 % and 3.0 -> 73.4 % and 2.0 (``docs/evaluation.md``).
         """
         cfg = self.with_filter("bank").replace(video_conditioning=True)
-        return (cfg.with_stage("declare", enabled=True, confirm_frames=2, confirm_window_frames=3)
+        return (cfg.with_stage("declare", enabled=True)
                 .with_stage("hold", min_contrast_grey=0.0)
                 .with_stage("skymask", update_every=1, sky_line_from_top=True))
 

@@ -86,7 +86,6 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .confirm import Persistence
 from .errors import ConfigError
 from .tbd.base import TBDOutput
 from .types import Detections, Transform, affine_points
@@ -142,16 +141,10 @@ class DeclareConfig:
         ``f_c``: a passing peak whose amplitude is below this fraction of the strongest
         passing peak's is not declared, and the relative-score rule is applied to the
         rest (:meth:`DeclarationGate.step`); 0 switches it off.
-    confirm_frames : int
-        ``k`` of :mod:`saa.confirm`: a new point is declared once it has passed on this many
-        of the last ``confirm_window_frames`` frames within ``confirm_px`` (1: at once).
-    confirm_window_frames : int
-        ``n`` of :mod:`saa.confirm` (``>= confirm_frames``).
-    confirm_px : float
-        ``R`` of :mod:`saa.confirm` (px).
-    confirm_gap_frames : int
-        ``g`` of :mod:`saa.confirm`: frames a declared point may go unseen and still be
-        continued without confirming again.
+
+    The persistence rule (a new point declared once seen on 2 of 3 frames) is applied to the
+    gate's declarations by the pipeline: ``detect.confirm_*``
+    (:class:`saa.detect.DetectorConfig`).
     """
 
     enabled: bool = False
@@ -169,10 +162,6 @@ class DeclareConfig:
     line_inner_px: int = 12
     raw_frame: bool = True
     relative_contrast: float = 0.25
-    confirm_frames: int = 1
-    confirm_window_frames: int = 1
-    confirm_px: float = 12.0
-    confirm_gap_frames: int = 15
 
     def __post_init__(self) -> None:
         if not isinstance(self.enabled, bool):
@@ -194,7 +183,6 @@ class DeclareConfig:
         if not isinstance(self.raw_frame, bool):
             raise ConfigError(f"raw_frame: must be true or false, got {self.raw_frame!r}")
         check_range("relative_contrast", self.relative_contrast, 0, 1)
-        Persistence(self.confirm_frames, self.confirm_window_frames, self.confirm_px, self.confirm_gap_frames)
 
 
 def peak_isolation(image: NDArray, xy: ArrayLike, *, window_px: int = 41, extent_fraction: float = 0.25
@@ -395,8 +383,6 @@ class DeclarationGate:
         self._recent: list[tuple[float, float, int]] = []   # declared peaks (x, y, frame)
         self._frame = 0
         self.rejected = 0
-        c = self.cfg
-        self._persist = Persistence(c.confirm_frames, c.confirm_window_frames, c.confirm_px, c.confirm_gap_frames)
 
     def reset(self) -> None:
         """Forget the remembered structures and the frame count."""
@@ -455,13 +441,6 @@ class DeclarationGate:
         head, so neither image alone finds every structure (``docs/evaluation.md``).
         """
         self._frame += 1
-        got = self._gated(out, image, detector, declared, raw, transform)
-        keep = self._persist.step(got.xy)
-        return got if keep.all() else got.select(keep)
-
-    def _gated(self, out: TBDOutput, image: NDArray, detector: object, declared: Detections,
-               raw: NDArray | None, transform: Transform | None) -> Detections:
-        """:meth:`step` before the persistence rule."""
         if len(declared) == 0:
             return declared
         dcfg = detector.cfg  # type: ignore[attr-defined]
@@ -549,8 +528,8 @@ class DeclarationGate:
 
     def rebase(self, matrix_2x3: NDArray) -> None:
         """The stabiliser re-based its reference (``matrix_2x3``: old -> new reference px):
-        map the remembered structures, their sightings, the recent declarations and the
-        persistence rule's sightings and objects into the new reference."""
+        map the remembered structures, their sightings and the recent declarations into the
+        new reference."""
         s, p, r = self._structures, self._pending, self._recent
         s_xy, p_xy, r_xy = (np.rint(affine_points(matrix_2x3, [e[:2] for e in s])).astype(int),
                             np.rint(affine_points(matrix_2x3, [e[:2] for e in p])).astype(int),
@@ -558,11 +537,9 @@ class DeclarationGate:
         self._structures = [(int(x), int(y), e[2]) for (x, y), e in zip(s_xy, s)]
         self._pending = [[int(x), int(y), e[2], e[3]] for (x, y), e in zip(p_xy, p)]
         self._recent = [(float(x), float(y), e[2]) for (x, y), e in zip(r_xy, r)]
-        self._persist.shift(matrix_2x3)
 
     def forget(self) -> None:
-        """Drop the remembered structures and the persistence rule's sightings and objects."""
+        """Drop the remembered structures, their sightings and the recent declarations."""
         self._structures.clear()
         self._pending.clear()
         self._recent.clear()
-        self._persist.reset()

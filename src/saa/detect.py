@@ -62,6 +62,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from .confirm import Persistence
 from .measure import blob_photometry
 from .tbd.base import FILTERS, TBDOutput
 from .types import Detections
@@ -103,6 +104,17 @@ class DetectorConfig:
         image, or with 0, one declaration per tile neighbourhood, as before.
     close_pair_contrast : float
         The contrast ratio of that test.
+    confirm_frames, confirm_window_frames, confirm_px, confirm_gap_frames
+        The persistence rule of :mod:`saa.confirm`, applied by :class:`saa.pipeline.Pipeline`
+        to the frame's declarations (after the declaration gate, when that is on): a new
+        point (no declared object within ``confirm_px``) is declared once it has been
+        declared on ``confirm_frames`` of the last ``confirm_window_frames`` frames within
+        ``confirm_px``; from then on it is declared whenever it is seen again within
+        ``confirm_px``, with gaps of up to ``confirm_gap_frames`` frames. ``confirm_frames
+        = 1`` switches the rule off. Default 2 of 3: 31 of the 33 false declarations on the
+        16 simulated target flights of the cloud study were single frames, a target's
+        neighbouring tile declaring a noise peak 30-64 px from it; the rule removed 32 of
+        them and no detection after the warm-up (``docs/clutter.md``, session 6).
     recent_llr_min : float
         Tile-local filter only (:func:`saa.tbd.local.local_detections`): a tile declares only
         while its recent evidence ``r_k^t = (r_{k-1}^t + ln N_k^t) / 2`` is at least this
@@ -123,6 +135,10 @@ class DetectorConfig:
     recent_llr_min: float = 1.0
     close_pair_px: float = 16.0
     close_pair_contrast: float = 0.5
+    confirm_frames: int = 2
+    confirm_window_frames: int = 3
+    confirm_px: float = 12.0
+    confirm_gap_frames: int = 15
 
     def __post_init__(self) -> None:
         if self.threshold is not None:
@@ -135,6 +151,12 @@ class DetectorConfig:
         check_range("recent_llr_min", self.recent_llr_min, -math.inf, 1e3)
         check_range("close_pair_px", self.close_pair_px, 0.0, 1000.0)
         check_range("close_pair_contrast", self.close_pair_contrast, 0.0, 1e3)
+        self.persistence()          # validates the confirm_* settings
+
+    def persistence(self) -> Persistence:
+        """A new :class:`saa.confirm.Persistence` with the ``confirm_*`` settings."""
+        return Persistence(self.confirm_frames, self.confirm_window_frames, self.confirm_px,
+                           self.confirm_gap_frames)
 
 
 def refine_peak(P: NDArray, x: int, y: int, *, method: str = "gaussian") -> tuple[float, float]:

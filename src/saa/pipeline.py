@@ -155,6 +155,7 @@ class Pipeline:
             ConditionedEnhancer(cfg.enhance, cfg.artefacts) if cfg.video_conditioning else Enhancer(cfg.enhance))
         self.detector = Detector(cfg.detect, filter=cfg.tbd.filter)
         self.gate = DeclarationGate(cfg.declare) if cfg.declare.enabled else None
+        self.confirm = cfg.detect.persistence()     # k-of-n persistence of new declarations
         self.holder = ResolvedHold(cfg.hold) if (cfg.hold.enabled and cfg.track_enabled) else None
         self.tracker = Tracker(cfg.track, camera) if cfg.track_enabled else None
         self.assessor = Assessor(cfg.assess) if cfg.track_enabled else None
@@ -171,7 +172,7 @@ class Pipeline:
     def reset(self) -> None:
         """Forget everything learnt from earlier frames."""
         for stage in (self.stabiliser, self.skymasker, self.enhancer, self.detector, self.gate,
-                      self.holder, self.tracker, self.assessor, self.avoider, self.tbd):
+                      self.confirm, self.holder, self.tracker, self.assessor, self.avoider, self.tbd):
             if stage is not None and hasattr(stage, "reset"):
                 stage.reset()
         self.total_ms.clear()
@@ -232,6 +233,8 @@ class Pipeline:
         image, transform, Y, ms = front.image, front.transform, front.Y, front.ms
         t = time.perf_counter
         t3 = t()
+        if transform.rebase is not None:
+            self.confirm.shift(transform.rebase)
         if self.gate is not None:
             if transform.rebase is not None:
                 self.gate.rebase(transform.rebase)
@@ -248,6 +251,9 @@ class Pipeline:
         det_ref = self.detector.step(out, image)
         if self.gate is not None:
             det_ref = self.gate.step(out, image, self.detector, det_ref, raw=frame.image, transform=transform)
+        keep = self.confirm.step(det_ref.xy)           # every frame, empty ones included
+        if not keep.all():
+            det_ref = det_ref.select(keep)
         if len(det_ref):
             xy_ref, amp, size = blob_measure(image, det_ref.xy)  # resolved blobs: their centroid
             det_ref = det_ref.with_xy(xy_ref).with_photometry(amp, size)

@@ -19,6 +19,11 @@ flight and pooled per cloud cover:
 * ``decl_s``: declaration time, the first frame detected from which >= 90 % of
   the visible frames are detected (seconds from the start).
 
+The declarations at a threshold then pass the pipeline's persistence rule
+(:mod:`saa.confirm`, ``detect.confirm_*``; ``--confirm K N``, default the flight
+default's 2 of 3, ``--confirm 1 1`` off), replayed on the recorded reference-frame
+positions with the stabiliser's re-basings, as :class:`saa.pipeline.Pipeline` applies it.
+
 Writes ``OUT/study.json`` (raw per-frame records included) and ``OUT/table.md``.
 """
 
@@ -34,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import InputError
+from ..errors import ConfigError, InputError
 
 MATCH_PX = 5.0
 NEAR_PX = 40
@@ -47,7 +52,7 @@ def _chains(skymask: bool = False) -> dict[str, Any]:
     base = PipelineConfig().replace(track_enabled=False, avoid_enabled=False, candidates_k=0)
     if not skymask:
         base = base.with_stage("skymask", enabled=False)
-    base = base.with_stage("detect", threshold=-1e9)
+    base = base.with_stage("detect", threshold=-1e9, confirm_frames=1)   # replayed in score_flight
     after = base.with_stage("enhance", clutter=dataclasses.replace(base.enhance.clutter, enabled=True))
     after = after.with_stage("tbd", filter="local")
     return {"before": base, "after": after}
@@ -82,22 +87,47 @@ def run_flight(scn: Any, seed: int, chains: tuple[str, ...] = ("before", "after"
             r = p.step(frame)
             ms[k] += (time.perf_counter() - t0) * 1e3
             d = r.detections
+            tr = r.transform
             rec[k].append({"stat": r.statistic, "xy": d.xy.round(2).tolist(),
+                           "ref": tr.to_ref(d.xy).round(2).tolist() if len(d) else [],
+                           "rebase": None if tr.rebase is None else np.asarray(tr.rebase).tolist(),
                            "score": np.round(d.score, 4).tolist()})
     n = max(len(truth), 1)
     return {"truth": truth, "rec": rec, "fps": scn.fps, "ms": {k: v / n for k, v in ms.items()}}
 
 
-def score_flight(fl: dict[str, Any], chain: str, threshold: float, warmup: int) -> dict[str, float]:
-    """Counts of one chain at one threshold (see module docstring)."""
+def declared(records: list[dict[str, Any]], per_tile: bool, threshold: float,
+             confirm: tuple[int, int] = (1, 1)) -> list[list[list[float]]]:
+    """Per frame, the recorded detections (raw px) declared at ``threshold`` (per detection
+    score for the tile-local chain, else the frame statistic) that pass the persistence rule
+    ``confirm = (k, n)`` of :class:`saa.detect.DetectorConfig` (its other ``confirm_*``
+    settings), replayed on the reference-frame positions (``ref``; ``xy`` in records
+    without them) with the re-basings."""
+    from ..detect import DetectorConfig
+
+    rule = DetectorConfig(confirm_frames=confirm[0], confirm_window_frames=confirm[1]).persistence()
+    out = []
+    for r in records:
+        if r.get("rebase") is not None:
+            rule.shift(np.asarray(r["rebase"]))
+        if per_tile:
+            idx = [i for i, s in enumerate(r["score"]) if s > threshold]
+        else:
+            idx = list(range(len(r["xy"]))) if r["stat"] > threshold else []
+        ref = r.get("ref") or r["xy"]
+        keep = rule.step(np.array([ref[i] for i in idx], np.float64).reshape(-1, 2))
+        out.append([r["xy"][i] for i, ok in zip(idx, keep) if ok])
+    return out
+
+
+def score_flight(fl: dict[str, Any], chain: str, threshold: float, warmup: int,
+                 confirm: tuple[int, int] = (1, 1)) -> dict[str, float]:
+    """Counts of one chain at one threshold, after the persistence rule ``confirm``
+    (see module docstring)."""
     tp = vis_n = near_tp = near_n = fa = fa_frames = 0
     hits: list[bool] = []
-    per_tile = chain == "after"
-    for k, (tr, r) in enumerate(zip(fl["truth"], fl["rec"][chain])):
-        if per_tile:
-            dets = [xy for xy, s in zip(r["xy"], r["score"]) if s > threshold]
-        else:
-            dets = r["xy"] if r["stat"] > threshold else []
+    decl = declared(fl["rec"][chain], chain == "after", threshold, confirm)
+    for k, (tr, dets) in enumerate(zip(fl["truth"], decl)):
         used = set()
         det_hit = []
         for (x, y) in tr["vis"]:
@@ -117,15 +147,15 @@ def score_flight(fl: dict[str, Any], chain: str, threshold: float, warmup: int) 
                     if nr:
                         near_n += 1
                         near_tp += h
-    decl = float("nan")
+    decl_s = float("nan")
     for i, h in enumerate(hits):
         if h and np.mean(hits[i:]) >= 0.9:
-            decl = i / fl["fps"]
+            decl_s = i / fl["fps"]
             break
     hours = len(fl["truth"]) / fl["fps"] / 3600.0
     return {"tp": tp, "vis": vis_n, "near_tp": near_tp, "near": near_n, "fa": fa,
             "frames_fa": fa_frames,
-            "hours": hours, "decl_s": decl}
+            "hours": hours, "decl_s": decl_s}
 
 
 def _size(s: str) -> tuple[int, int]:
@@ -156,6 +186,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--skymask", action="store_true",
                    help="keep the sky mask on (default off: the simulated skies have no ground)")
     p.add_argument("--chains", nargs="+", default=["before", "after"], choices=["before", "after"])
+    p.add_argument("--confirm", type=int, nargs=2, default=None, metavar=("K", "N"),
+                   help="persistence rule: declare a new point seen on K of the last N frames "
+                        "(default: the pipeline's detect.confirm_frames / confirm_window_frames; 1 1: off)")
     p.set_defaults(func=_main)
 
 
@@ -171,6 +204,14 @@ def _main(args: argparse.Namespace) -> int:
         if len(args.thresholds) != 2:
             raise InputError("--thresholds: give two values (before after)")
         thr = dict(zip(("before", "after"), args.thresholds))
+    from ..detect import DetectorConfig
+
+    dc = DetectorConfig()
+    confirm = (dc.confirm_frames, dc.confirm_window_frames) if args.confirm is None else tuple(args.confirm)
+    try:
+        DetectorConfig(confirm_frames=confirm[0], confirm_window_frames=confirm[1])
+    except ConfigError as exc:
+        raise InputError(f"--confirm: {exc}") from None
     flights = []
     for cover in args.covers:
         for jit in args.jitter:
@@ -189,16 +230,19 @@ def _main(args: argparse.Namespace) -> int:
                     flights.append(fl)
                     print(f"{kind:6s} cover {cover:.2f} jitter {jit:.1f} seed {seed}: "
                           f"{len(fl['truth'])} frames in {time.perf_counter() - t0:.0f} s", flush=True)
-    table = summarise(flights, thr, args.warmup)
+    table = summarise(flights, thr, args.warmup, confirm)
     (out / "table.md").write_text(table, encoding="utf-8")
-    (out / "study.json").write_text(json.dumps({"thresholds": thr, "size": [w, h], "flights": flights}),
+    (out / "study.json").write_text(json.dumps({"thresholds": thr, "confirm": list(confirm), "size": [w, h],
+                                                "flights": flights}),
                                     encoding="utf-8")
     print(table)
     return 0
 
 
-def summarise(flights: list[dict], thr: dict[str, float], warmup: int) -> str:
-    """Markdown table pooled per (kind, cover, jitter) and chain."""
+def summarise(flights: list[dict], thr: dict[str, float], warmup: int,
+              confirm: tuple[int, int] = (1, 1)) -> str:
+    """Markdown table pooled per (kind, cover, jitter) and chain, declarations through the
+    persistence rule ``confirm`` (:func:`declared`)."""
     rows = ["| flights | cover | jitter | chain | thr | frames | Pd | Pd near clouds | FA | FA/h | "
             "FA frames | decl s (median) | ms/frame |",
             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -208,7 +252,7 @@ def summarise(flights: list[dict], thr: dict[str, float], warmup: int) -> str:
         for chain in ("before", "after"):
             if any(chain not in f["rec"] for f in group):
                 continue
-            s = [score_flight(f, chain, thr[chain], warmup) for f in group]
+            s = [score_flight(f, chain, thr[chain], warmup, confirm) for f in group]
             tot = {k: sum(x[k] for x in s) for k in ("tp", "vis", "near_tp", "near", "fa", "frames_fa", "hours")}
             pd = tot["tp"] / tot["vis"] if tot["vis"] else float("nan")
             pdn = tot["near_tp"] / tot["near"] if tot["near"] else float("nan")
