@@ -193,18 +193,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _main(args: argparse.Namespace) -> int:
-    from ..detect import DEFAULT_THRESHOLDS
+    from ..detect import DEFAULT_THRESHOLDS, DetectorConfig
     from ..sim import make_scenario
-
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    w, h = _size(args.size)
-    thr = {"before": DEFAULT_THRESHOLDS["bank"], "after": DEFAULT_THRESHOLDS["local"]}
-    if args.thresholds:
-        if len(args.thresholds) != 2:
-            raise InputError("--thresholds: give two values (before after)")
-        thr = dict(zip(("before", "after"), args.thresholds))
-    from ..detect import DetectorConfig
 
     dc = DetectorConfig()
     confirm = (dc.confirm_frames, dc.confirm_window_frames) if args.confirm is None else tuple(args.confirm)
@@ -212,6 +202,14 @@ def _main(args: argparse.Namespace) -> int:
         DetectorConfig(confirm_frames=confirm[0], confirm_window_frames=confirm[1])
     except ConfigError as exc:
         raise InputError(f"--confirm: {exc}") from None
+    w, h = _size(args.size)
+    thr = {"before": DEFAULT_THRESHOLDS["bank"], "after": DEFAULT_THRESHOLDS["local"]}
+    if args.thresholds:
+        if len(args.thresholds) != 2:
+            raise InputError("--thresholds: give two values (before after)")
+        thr = dict(zip(("before", "after"), args.thresholds))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
     flights = []
     for cover in args.covers:
         for jit in args.jitter:
@@ -257,7 +255,8 @@ def summarise(flights: list[dict], thr: dict[str, float], warmup: int,
             pd = tot["tp"] / tot["vis"] if tot["vis"] else float("nan")
             pdn = tot["near_tp"] / tot["near"] if tot["near"] else float("nan")
             decl = [x["decl_s"] for x in s if math.isfinite(x["decl_s"])]
-            dec = f"{np.median(decl):.1f} ({len(decl)}/{len(s)})" if kind == "target" else "-"
+            med = f"{np.median(decl):.1f}" if decl else "-"
+            dec = f"{med} ({len(decl)}/{len(s)})" if kind == "target" else "-"
             frames = sum(len(f["truth"]) for f in group)
             ms = np.mean([f["ms"][chain] for f in group])
             rows.append(f"| {kind} x{len(group)} | {cover:.2f} | {jit:.1f} | {chain} | {thr[chain]:g} | "
