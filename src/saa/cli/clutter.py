@@ -22,7 +22,9 @@ flight and pooled per cloud cover:
 The declarations at a threshold then pass the pipeline's persistence rule
 (:mod:`saa.confirm`, ``detect.confirm_*``; ``--confirm K N``, default the flight
 default's 2 of 3, ``--confirm 1 1`` off), replayed on the recorded reference-frame
-positions with the stabiliser's re-basings, as :class:`saa.pipeline.Pipeline` applies it.
+positions with the stabiliser's re-basings, as :class:`saa.pipeline.Pipeline` applies it
+(the pipeline sees the filter's peaks, the records the reported positions, moved to the blob
+centroid on a resolved target: a difference of a few pixels against the rule's 12 px).
 
 Writes ``OUT/study.json`` (raw per-frame records included) and ``OUT/table.md``.
 """
