@@ -27,7 +27,7 @@ Formally, with sightings ``S_t`` (the points the gate passes on frame ``t``) and
 declaration gate, when it is on), with ``detect.confirm_*`` of
 :class:`saa.detect.DetectorConfig`: 2 of 3 frames, 12 px, gaps up to 15 frames, on every
 chain. On simulated flights the false declarations beside a target are single frames too
-(a neighbouring tile declaring a noise peak 30-64 px from the target for one frame): 31 of
+(a neighbouring tile declaring a noise peak 29-64 px from the target for one frame): 31 of
 33 on the 16 target flights of the cloud study (``docs/clutter.md``, session 6).
 
 Positions are in one image frame: when the

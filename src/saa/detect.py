@@ -113,7 +113,7 @@ class DetectorConfig:
         ``confirm_px``, with gaps of up to ``confirm_gap_frames`` frames. ``confirm_frames
         = 1`` switches the rule off. Default 2 of 3: 31 of the 33 false declarations on the
         16 simulated target flights of the cloud study were single frames, a target's
-        neighbouring tile declaring a noise peak 30-64 px from it; the rule removed 32 of
+        neighbouring tile declaring a noise peak 29-64 px from it; the rule removed 32 of
         them and no detection after the warm-up (``docs/clutter.md``, session 6).
     recent_llr_min : float
         Tile-local filter only (:func:`saa.tbd.local.local_detections`): a tile declares only
