@@ -189,7 +189,8 @@ class PipelineConfig:
         The gate's relative-contrast rule and its measurement in the decoded frame as well
         (session 4): 74.0 % and 4.3 -> 74.7 % and 3.0 (thermal 47.0 -> 47.3 %, 2.1 -> 1.8).
         The persistence rule (:mod:`saa.confirm`, a new point declared once seen on 2 of 3
-        frames) and the gate's memory carried over re-based references (session 5):
+        frames; since session 6 ``detect.confirm_*``, on in every profile) and the gate's
+        memory carried over re-based references (session 5):
         74.7 % and 3.0 -> 73.4 % and 2.0 (``docs/evaluation.md``).
         """
         cfg = self.with_filter("bank").replace(video_conditioning=True)
