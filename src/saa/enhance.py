@@ -80,15 +80,31 @@ def _check_image(img: NDArray) -> NDArray:
     raise ValueError(f"image must be uint8 or float, got dtype {arr.dtype}")
 
 
-def _kernels(se: str, size_px: int) -> list[NDArray[np.uint8]]:
+def _kernels(se: str, size_px: int) -> tuple[NDArray[np.uint8], ...]:
+    """The structuring elements (read-only, made once per ``(se, size_px)``: per-frame Python
+    work holds the GIL that the pipeline's other thread needs)."""
+    key = (se, size_px)
+    ks = _KERNELS.get(key) if isinstance(se, str) and isinstance(size_px, (int, np.integer)) else None
+    if ks is None:
+        ks = _make_kernels(se, size_px)      # validates: a bad value raises here, uncached
+        for k in ks:
+            k.flags.writeable = False
+        _KERNELS[key] = ks
+    return ks
+
+
+_KERNELS: dict[tuple[str, int], tuple[NDArray[np.uint8], ...]] = {}
+
+
+def _make_kernels(se: str, size_px: int) -> tuple[NDArray[np.uint8], ...]:
     check_choice("se", se, SE_CHOICES)
     check_range("size_px", size_px, 1, 101, integer=True)
     if size_px % 2 == 0:
         raise ConfigError(f"size_px: must be an odd integer in [1, 101], got {size_px}")
     n = int(size_px)
     if se == "square":
-        return [np.ones((n, n), np.uint8)]
-    return [np.ones((1, n), np.uint8), np.ones((n, 1), np.uint8)]
+        return (np.ones((n, n), np.uint8),)
+    return (np.ones((1, n), np.uint8), np.ones((n, 1), np.uint8))
 
 
 def _morph(img: NDArray, se: str, size_px: int, want: str) -> NDArray[np.float32]:

@@ -176,6 +176,22 @@ def _affine_exp(Y: NDArray[np.float32], b: NDArray[np.float32], scale: float, of
     cv2.exp(b, dst=b)
 
 
+def _col_sums(a: NDArray[np.float32]) -> NDArray[np.float64]:
+    """Column sums of a float32 strip, accumulated in float64 (``cv2.reduce``, GIL released)."""
+    return cv2.reduce(a, 0, cv2.REDUCE_SUM, dtype=cv2.CV_64F).ravel()
+
+
+def _row_sums(a: NDArray[np.float32]) -> NDArray[np.float64]:
+    """Row sums of a float32 strip, accumulated in float64 (``cv2.reduce``, GIL released)."""
+    return cv2.reduce(a, 1, cv2.REDUCE_SUM, dtype=cv2.CV_64F).ravel()
+
+
+def _best(a: NDArray[np.float64], best_r: NDArray[np.intp] | None) -> NDArray[np.float64]:
+    """Per tile (flattened), the value of ``a`` (branch, t_y, t_x) in the best branch ``best_r``
+    (None: a single branch, its own values without index arrays)."""
+    return a[0].ravel() if best_r is None else np.take_along_axis(a, best_r[None], 0)[0].ravel()
+
+
 class _Grid:
     """One tiling: the belief of each branch on a padded canvas of whole tiles.
 
@@ -196,6 +212,8 @@ class _Grid:
         self.gamma = np.zeros((nbranch, self.ty, self.tx), np.float64)
         self.log_norm = np.full((nbranch, self.ty, self.tx), np.nan)
         self.ln_avg = np.zeros((nbranch, self.ty, self.tx), np.float64)
+        t, b = self.pad[0], self.pad[1]
+        self._tile_row = np.arange(t, self.cshape[0] - b) // tile   # tile row of each image row
 
     def expand(self, t: NDArray, dst: NDArray[np.float32] | None = None) -> NDArray[np.float32]:
         """Per-tile values (t_y, t_x) -> canvas image, constant on each tile (exact)."""
@@ -207,8 +225,11 @@ class _Grid:
         """Per-tile values (t_y, t_x) repeated along each tile's columns: (t_y, 1, canvas width)
         float32, to broadcast over the canvas viewed as (t_y, tile, canvas width) (one long
         inner loop per canvas row, not one per tile row segment: 1.5x faster, same products)."""
-        f = np.repeat(np.asarray(t, dtype=np.float32), self.tile, axis=1)
-        return f[:, None, :]
+        t = np.ascontiguousarray(t, dtype=np.float32)
+        # each value repeated over its tile's columns (nearest-neighbour x tile: exact; OpenCV
+        # releases the GIL that np.repeat holds, and the pipeline's other thread needs it)
+        f = cv2.resize(t, (self.cshape[1], self.ty), interpolation=cv2.INTER_NEAREST)
+        return f.reshape(self.ty, 1, self.cshape[1])
 
     def scale_tiles(self, u: NDArray[np.float32], t: NDArray) -> None:
         """``u *= t`` per tile, in place (``t`` (t_y, t_x) cast to float32; the same products
@@ -247,14 +268,13 @@ class _Grid:
         t, b, l, r = self.pad
         CH, CW = self.cshape
         if t:
-            out[0] -= u[:t].sum(0, dtype=np.float64).reshape(self.tx, n).sum(1)
+            out[0] -= _col_sums(u[:t]).reshape(self.tx, n).sum(1)
         if b:
-            out[-1] -= u[CH - b:].sum(0, dtype=np.float64).reshape(self.tx, n).sum(1)
-        tile_row = np.arange(t, CH - b) // n
+            out[-1] -= _col_sums(u[CH - b:]).reshape(self.tx, n).sum(1)
         if l:
-            out[:, 0] -= np.bincount(tile_row, u[t:CH - b, :l].sum(1, dtype=np.float64), self.ty)
+            out[:, 0] -= np.bincount(self._tile_row, _row_sums(u[t:CH - b, :l]), self.ty)
         if r:
-            out[:, -1] -= np.bincount(tile_row, u[t:CH - b, CW - r:].sum(1, dtype=np.float64), self.ty)
+            out[:, -1] -= np.bincount(self._tile_row, _row_sums(u[t:CH - b, CW - r:]), self.ty)
         return out
 
     def peaks(self, u: NDArray[np.float32], tiles: NDArray[np.int64]
@@ -425,16 +445,20 @@ class LocalHMMFilter(TBDFilter):
         stats, xys, brs, lns, pks, lnavg = [], [], [], [], [], []
         post = None
         for g in self.grids:
-            best_r = np.argmax(g.gamma, axis=0)
-            stat = np.take_along_axis(g.gamma, best_r[None], 0)[0].ravel()
+            best_r = None if len(g.u) == 1 else np.argmax(g.gamma, axis=0)
+            stat = _best(g.gamma, best_r)
             top = np.argsort(-stat, kind="stable")[:TOP_TILES]
-            br = best_r.ravel()[top]
-            xy = np.empty((len(top), 2), np.float64)
-            pk = np.empty(len(top), np.float64)
-            for r, u in enumerate(g.u):
-                sel = br == r
-                if sel.any():
-                    xy[sel], pk[sel] = g.peaks(u, top[sel])
+            if best_r is None:
+                br = np.zeros(len(top), np.int64)
+                xy, pk = g.peaks(g.u[0], top)
+            else:
+                br = best_r.ravel()[top]
+                xy = np.empty((len(top), 2), np.float64)
+                pk = np.empty(len(top), np.float64)
+                for r, u in enumerate(g.u):
+                    sel = br == r
+                    if sel.any():
+                        xy[sel], pk[sel] = g.peaks(u, top[sel])
             np.minimum(np.maximum(xy, 0.0, out=xy), (W - 1, H - 1), out=xy)   # np.clip: 10x the overhead
             if post is None and float(stat[top[0]]) >= gmax:
                 # display / candidate posterior from the tiling holding the best tile:
@@ -450,8 +474,8 @@ class LocalHMMFilter(TBDFilter):
             xys.append(xy)
             pks.append(pk)
             brs.append(br.astype(np.int64))
-            lns.append(np.take_along_axis(g.log_norm, best_r[None], 0)[0].ravel()[top])
-            lnavg.append(np.take_along_axis(g.ln_avg, best_r[None], 0)[0].ravel()[top])
+            lns.append(_best(g.log_norm, best_r)[top])
+            lnavg.append(_best(g.ln_avg, best_r)[top])
         _, _, _, loc = cv2.minMaxLoc(post)
         tile_stat = np.concatenate(stats)
         i = int(np.argmax(tile_stat))
