@@ -297,12 +297,14 @@ def edge_strength(img: NDArray, *, levels: int = 2) -> NDArray[np.float32]:
     return G
 
 
+@functools.lru_cache(maxsize=32)
 def _ring_kernel(r: int, g: int) -> NDArray[np.uint8]:
     """``(2 r + 1)^2`` square of ones with a zero ``(2 g + 1)^2`` guard square in the middle
     (``g = 0``: no guard): the offsets ``d`` with ``max(|d_x|, |d_y|) > g`` (all when ``g = 0``)."""
     k = np.ones((2 * r + 1, 2 * r + 1), np.uint8)
     if g > 0:
         k[r - g:r + g + 1, r - g:r + g + 1] = 0
+    k.flags.writeable = False                # cached: shared between calls
     return k
 
 
@@ -648,12 +650,18 @@ def _peaks(a: NDArray[np.float32]) -> NDArray[np.float32]:
     return p
 
 
+_SQUARE3 = np.ones((3, 3), np.uint8)
+_SQUARE5 = np.ones((5, 5), np.uint8)
+_SQUARE3.flags.writeable = False
+_SQUARE5.flags.writeable = False
+
+
 def _peak_parts(a: NDArray[np.float32]) -> tuple[NDArray[np.uint8], NDArray[np.float32]]:
     """``([g = max_{5x5} g] as 0/255, max_{3x3} a)``: the two factors of :func:`_peaks`."""
     g = cv2.GaussianBlur(a, (5, 5), 1.0, borderType=cv2.BORDER_REPLICATE)
-    keep = cv2.compare(g, cv2.dilate(g, np.ones((5, 5), np.uint8), borderType=cv2.BORDER_REPLICATE),
+    keep = cv2.compare(g, cv2.dilate(g, _SQUARE5, borderType=cv2.BORDER_REPLICATE),
                        cv2.CMP_GE)
-    return keep, cv2.dilate(a, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_REPLICATE)
+    return keep, cv2.dilate(a, _SQUARE3, borderType=cv2.BORDER_REPLICATE)
 
 
 #: Reach of :func:`_peaks` (pixels): ``p(x)`` depends on ``a`` within 1 + 2 + 2 px of ``x``.

@@ -256,7 +256,7 @@ class _Grid:
         if u.shape != self.cshape or not u.flags.c_contiguous:
             u = np.ascontiguousarray(u).reshape(self.cshape)
         seg = cv2.reduce(u.reshape(-1, n), 1, cv2.REDUCE_SUM, dtype=cv2.CV_64F)
-        return seg.reshape(self.ty, n, self.tx).sum(axis=1)
+        return np.add.reduce(seg.reshape(self.ty, n, self.tx), axis=1)   # = .sum(axis=1), no wrapper
 
     def image_sums(self, u: NDArray[np.float32], *, normalised: bool = False) -> NDArray[np.float64]:
         """Per-tile sums (t_y, t_x) of a canvas image over its image part only: :meth:`sums`
@@ -282,14 +282,16 @@ class _Grid:
         """Argmax image pixel (x, y) of ``u`` in each listed tile (flat indices), (K, 2),
         and the tile belief there (the posterior probability of the peak pixel), (K,)."""
         n = self.tile
-        out = np.empty((len(tiles), 2), np.float64)
-        val = np.empty(len(tiles), np.float64)
-        for i, t in enumerate(tiles):          # the K strongest tiles only, not pixels
-            a, c = divmod(int(t), self.tx)
-            _, vmax, _, (lx, ly) = cv2.minMaxLoc(u[a * n:(a + 1) * n, c * n:(c + 1) * n])
-            out[i] = (c * n + lx - self.off, a * n + ly - self.off)
-            val[i] = vmax
-        return out, val
+        rows, cols = np.divmod(np.asarray(tiles, np.int64), self.tx)
+        val, loc = [], []
+        for a, c in zip((rows * n).tolist(), (cols * n).tolist()):   # the K strongest tiles only
+            _, vmax, _, xy = cv2.minMaxLoc(u[a:a + n, c:c + n])
+            val.append(vmax)
+            loc.append(xy)
+        out = np.column_stack([cols * n, rows * n]).astype(np.float64) - self.off
+        if loc:
+            out += np.asarray(loc, np.float64)
+        return out.reshape(-1, 2), np.asarray(val, np.float64)
 
     def crop(self, img: NDArray[np.float32]) -> NDArray[np.float32]:
         t, b, l, r = self.pad
@@ -416,11 +418,10 @@ class LocalHMMFilter(TBDFilter):
             img = out[o:o + H, o:o + W]
             cv2.multiply(img, b, dst=img)
             N = np.maximum(g.sums(out), 1e-300)
-            ln = np.log(N)
-            g.log_norm[r] = ln
+            ln = np.log(N, out=g.log_norm[r])
             g.gamma[r] = beta * g.gamma[r] + (1.0 - beta) * ln
             g.ln_avg[r] = 0.5 * g.ln_avg[r] + 0.5 * ln
-            g.scale_tiles(out, 1.0 / N)
+            g.scale_tiles(out, np.divide(1.0, N, out=N))
             g.spare, g.u[r] = g.u[r], out
 
     def step(self, Y: NDArray) -> LocalTBDOutput:
