@@ -63,6 +63,7 @@ SE_CHOICES = ("lines", "square")
 METHODS = ("bottom_hat", "top_hat", "cmo")
 
 _BORDER = cv2.BORDER_REPLICATE
+_HAT = {"bh": cv2.MORPH_BLACKHAT, "th": cv2.MORPH_TOPHAT}
 
 
 def _check_image(img: NDArray) -> NDArray:
@@ -117,15 +118,13 @@ def _morph(img: NDArray, se: str, size_px: int, want: str) -> NDArray[np.float32
     src = _check_image(img)
     out = None
     for k in _kernels(se, size_px):
-        if want == "th":
-            hi = src
+        # closing = erode(dilate(Y)), opening = dilate(erode(Y)); OpenCV's black-hat and
+        # top-hat give closing - Y and Y - opening in one call (the same values)
+        if want == "cmo":
+            part = cv2.subtract(cv2.morphologyEx(src, cv2.MORPH_CLOSE, k, borderType=_BORDER),
+                                cv2.morphologyEx(src, cv2.MORPH_OPEN, k, borderType=_BORDER))
         else:
-            hi = cv2.erode(cv2.dilate(src, k, borderType=_BORDER), k, borderType=_BORDER)
-        if want == "bh":
-            lo = src
-        else:
-            lo = cv2.dilate(cv2.erode(src, k, borderType=_BORDER), k, borderType=_BORDER)
-        part = cv2.subtract(hi, lo)
+            part = cv2.morphologyEx(src, _HAT[want], k, borderType=_BORDER)
         out = part if out is None else cv2.min(out, part, dst=out)
     assert out is not None
     if out.dtype == np.uint8:                 # exact, and half the time of astype
