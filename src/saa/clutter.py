@@ -750,12 +750,17 @@ def _apply(Y: NDArray[np.float32], g: NDArray[np.float32],
 class _Mask:
     """The gates of one level (edge, texture, border): ``m`` at half resolution with its
     quarter-resolution area average ``ms`` and its (H/2, W) widening ``mh`` (``half``: the
-    fast path of :func:`_gain_half`), or ``m`` at full resolution (the generic path)."""
+    fast path of :func:`_gain_half`), or ``m`` at full resolution (the generic path). On the
+    fast path also what the CFAR needs of the gates alone, made once per gate update: the
+    clear-sky count ``tot_m = sum ms`` and the ring count ``den = max(ring(ms), 1e-3 (wd^2 -
+    gd^2))``."""
 
     half: bool
     m: NDArray[np.float32]
     ms: NDArray[np.float32] | None = None
     mh: NDArray[np.float32] | None = None
+    tot_m: float = 0.0
+    den: NDArray[np.float32] | None = None
 
 
 def _fast_path(shape: tuple[int, int], c: ClutterConfig) -> bool:
@@ -816,7 +821,19 @@ def _level_mask(img: NDArray, shape: tuple[int, int], c: ClutterConfig) -> _Mask
         m[:, :b] = 0.0
         m[:, -b:] = 0.0
     ms = cv2.resize(m, (W // 4, H // 4), interpolation=cv2.INTER_AREA) if c.cfar_decimate == 4 else m
-    return _Mask(True, m, ms, cv2.resize(m, (W, h2), interpolation=cv2.INTER_NEAREST))
+    wd, gd = _cfar_windows(c)
+    den = _ring_mean(ms, wd, gd)
+    cv2.max(den, 1e-3 * (wd * wd - gd * gd), dst=den)
+    return _Mask(True, m, ms, cv2.resize(m, (W, h2), interpolation=cv2.INTER_NEAREST),
+                 float(cv2.sumElems(ms)[0]), den)
+
+
+def _cfar_windows(c: ClutterConfig) -> tuple[int, int]:
+    """The CFAR window and guard sides ``(wd, gd)`` on the ``cfar_decimate``-reduced grid."""
+    d = c.cfar_decimate
+    wd = max(3, (c.cfar_window_px // d) | 1)
+    gd = max(1, (c.cfar_guard_px // d) | 1)
+    return wd, (wd - 2 if gd >= wd else gd)
 
 
 def _level_cfar(Y: NDArray[np.float32], mask: _Mask, c: ClutterConfig, buf: dict | None,
@@ -837,7 +854,7 @@ def _gain_half(Y: NDArray[np.float32], mask: _Mask, c: ClutterConfig,
     factor, even border, ``cfar_decimate`` 2 or 4)."""
     H, W = Y.shape
     h2, w2 = H // 2, W // 2
-    m, ms, mh = mask.m, mask.ms, mask.mh
+    m, mh = mask.m, mask.mh
     if buf is None:
         buf = {}
     for name in ("y2", "inv"):
@@ -850,17 +867,12 @@ def _gain_half(Y: NDArray[np.float32], mask: _Mask, c: ClutterConfig,
     d = c.cfar_decimate
     if d == 4:
         y2s = cv2.resize(y2s, (W // 4, H // 4), interpolation=cv2.INTER_AREA)
-    tot_m = float(cv2.sumElems(ms)[0])
+    tot_m = mask.tot_m
     g_rms = float(np.sqrt(cv2.sumElems(y2s)[0] / tot_m)) if tot_m > 0 else 0.0
     floor = max(c.floor_fraction * g_rms, 1e-6)
-    wd = max(3, (c.cfar_window_px // d) | 1)
-    gd = max(1, (c.cfar_guard_px // d) | 1)
-    if gd >= wd:
-        gd = wd - 2
+    wd, gd = _cfar_windows(c)
     num = _ring_mean(y2s, wd, gd)
-    den = _ring_mean(ms, wd, gd)
-    cv2.max(den, 1e-3 * (wd * wd - gd * gd), dst=den)
-    var = cv2.divide(num, den)
+    var = cv2.divide(num, mask.den)
     cv2.max(var, floor * floor, dst=var)
     inv = cv2.resize(cv2.pow(var, -0.5), (W, H), dst=buf["inv"], interpolation=cv2.INTER_LINEAR)
     # inv *= m_full: m is constant on 2x2 blocks, so it is widened only (h2, W) and broadcast
