@@ -239,9 +239,10 @@ def _positive_scale_ref(Y, stride_px, clip_sigma):
     return m, max(s, 1e-6 * max(1.0, abs(m)))
 
 
-@pytest.mark.parametrize("stride", [1, 2, 3])
-def test_positive_scale_matches_reference(rng, stride):
-    Y = np.abs(rng.normal(1.0, 2.0, (97, 131))).astype(np.float32)
+@pytest.mark.parametrize("stride, shape", [(1, (97, 131)), (2, (97, 131)), (3, (97, 131)),
+                                           (2, (96, 128)), (4, (96, 128))])   # whole factors: the resize path
+def test_positive_scale_matches_reference(rng, stride, shape):
+    Y = np.abs(rng.normal(1.0, 2.0, shape)).astype(np.float32)
     Y[rng.random(Y.shape) < 0.3] = 0.0                  # gated pixels
     Y[rng.random(Y.shape) < 0.05] *= -1.0               # negative values are ignored too
     Y[10, 10] = 400.0                                   # an outlier the clipping removes
