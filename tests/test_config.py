@@ -64,3 +64,15 @@ def test_missing_and_invalid_files(tmp_path: Path) -> None:
     p.write_text("[tbd\nbeta=")
     with pytest.raises(InputError, match="not valid TOML"):
         load_config(p)
+
+
+def test_keys_of_earlier_versions_move_to_their_stage_with_a_warning(tmp_path: Path) -> None:
+    """Session 5 wrote the persistence rule as declare.confirm_*; it is detect.confirm_* now."""
+    p = tmp_path / "old.toml"
+    p.write_text("[declare]\nenabled = true\nconfirm_frames = 3\nconfirm_window_frames = 4\n")
+    with pytest.warns(UserWarning, match=r"declare.confirm_frames, declare.confirm_window_frames: now in \[detect\]"):
+        cfg = load_config(p)
+    assert (cfg.detect.confirm_frames, cfg.detect.confirm_window_frames) == (3, 4)
+    assert cfg.declare.enabled
+    with pytest.raises(ConfigError, match="both given"):
+        load_config(p, {"detect": {"confirm_frames": 2}})

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import tomllib
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -241,12 +242,39 @@ def load_config(path: str | Path | None = None, overrides: dict[str, Any] | None
             raise InputError(f"{p}: cannot read ({exc.strerror})") from None
     if overrides:
         data = _merge(data, overrides)
+    data = _moved_keys(data, where)
     if base is not None:
         data = _merge(base.to_dict(), data)
     try:
         return from_mapping(PipelineConfig, data, "")
     except ConfigError as exc:
         raise ConfigError(f"{where}: {exc}") from None
+
+
+#: Keys that moved between stages: (old stage, key prefix, new stage).
+MOVED_KEYS = (("declare", "confirm_", "detect"),)     # session 6: the persistence rule
+
+
+def _moved_keys(data: dict[str, Any], where: str) -> dict[str, Any]:
+    """``data`` with keys of earlier versions moved to their stage now (:data:`MOVED_KEYS`),
+    with a warning; a key given in both places is an error."""
+    for old, prefix, new in MOVED_KEYS:
+        sec = data.get(old)
+        if not isinstance(sec, dict):
+            continue
+        keys = [k for k in sec if k.startswith(prefix)]
+        if not keys:
+            continue
+        data = dict(data)
+        sec, dst = dict(sec), dict(data.get(new) or {})
+        for k in keys:
+            if k in dst:
+                raise ConfigError(f"{where}: {old}.{k} and {new}.{k} both given ({old}.{k} is now {new}.{k})")
+            dst[k] = sec.pop(k)
+        warnings.warn(f"{where}: {', '.join(f'{old}.{k}' for k in keys)}: now in [{new}]; read there",
+                      stacklevel=3)
+        data[old], data[new] = sec, dst
+    return data
 
 
 def _merge(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
