@@ -432,10 +432,7 @@ def cfar_gain(Y: NDArray, mask: NDArray | None = None, *, window_px: int = 33,
         size = (max(1, W // d), max(1, H // d))
         y2s = cv2.resize(Y2, size, interpolation=cv2.INTER_AREA)
         ms = cv2.resize(m, size, interpolation=cv2.INTER_AREA)
-        wd = max(3, (window_px // d) | 1)
-        gd = max(1, (guard_px // d) | 1)
-        if gd >= wd:
-            gd = wd - 2
+        wd, gd = _cfar_windows(window_px, guard_px, d)
     else:
         y2s, ms, wd, gd = Y2, m, window_px, guard_px
     tot_m = float(cv2.sumElems(ms)[0])
@@ -821,18 +818,17 @@ def _level_mask(img: NDArray, shape: tuple[int, int], c: ClutterConfig) -> _Mask
         m[:, :b] = 0.0
         m[:, -b:] = 0.0
     ms = cv2.resize(m, (W // 4, H // 4), interpolation=cv2.INTER_AREA) if c.cfar_decimate == 4 else m
-    wd, gd = _cfar_windows(c)
+    wd, gd = _cfar_windows(c.cfar_window_px, c.cfar_guard_px, c.cfar_decimate)
     den = _ring_mean(ms, wd, gd)
     cv2.max(den, 1e-3 * (wd * wd - gd * gd), dst=den)
     return _Mask(True, m, ms, cv2.resize(m, (W, h2), interpolation=cv2.INTER_NEAREST),
                  float(cv2.sumElems(ms)[0]), den)
 
 
-def _cfar_windows(c: ClutterConfig) -> tuple[int, int]:
-    """The CFAR window and guard sides ``(wd, gd)`` on the ``cfar_decimate``-reduced grid."""
-    d = c.cfar_decimate
-    wd = max(3, (c.cfar_window_px // d) | 1)
-    gd = max(1, (c.cfar_guard_px // d) | 1)
+def _cfar_windows(window_px: int, guard_px: int, d: int) -> tuple[int, int]:
+    """The CFAR window and guard sides ``(wd, gd)`` (odd) on the grid reduced ``d`` times."""
+    wd = max(3, (window_px // d) | 1)
+    gd = max(1, (guard_px // d) | 1)
     return wd, (wd - 2 if gd >= wd else gd)
 
 
@@ -870,7 +866,7 @@ def _gain_half(Y: NDArray[np.float32], mask: _Mask, c: ClutterConfig,
     tot_m = mask.tot_m
     g_rms = float(np.sqrt(cv2.sumElems(y2s)[0] / tot_m)) if tot_m > 0 else 0.0
     floor = max(c.floor_fraction * g_rms, 1e-6)
-    wd, gd = _cfar_windows(c)
+    wd, gd = _cfar_windows(c.cfar_window_px, c.cfar_guard_px, c.cfar_decimate)
     num = _ring_mean(y2s, wd, gd)
     var = cv2.divide(num, mask.den)
     cv2.max(var, floor * floor, dst=var)

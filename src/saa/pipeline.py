@@ -233,13 +233,12 @@ class Pipeline:
         image, transform, Y, ms = front.image, front.transform, front.Y, front.ms
         t = time.perf_counter
         t3 = t()
-        if transform.rebase is not None:
+        if transform.rebase is not None:       # carry the declaration memories into the new reference
             self.confirm.shift(transform.rebase)
-        if self.gate is not None:
-            if transform.rebase is not None:
+            if self.gate is not None:
                 self.gate.rebase(transform.rebase)
-            if self.gate.active:  # remove the structures the gate rejected (Y is owned here)
-                self.gate.suppress(Y)
+        if self.gate is not None and self.gate.active:  # remove the rejected structures (Y is owned here)
+            self.gate.suppress(Y)
         if self.tbd is None:
             self.tbd = make_filter(self.cfg.tbd, Y.shape)
             self._use_threads(self._threads_on)

@@ -198,12 +198,12 @@ def _main(args: argparse.Namespace) -> int:
     from ..detect import DEFAULT_THRESHOLDS, DetectorConfig
     from ..sim import make_scenario
 
-    dc = DetectorConfig()
-    confirm = (dc.confirm_frames, dc.confirm_window_frames) if args.confirm is None else tuple(args.confirm)
     try:
-        DetectorConfig(confirm_frames=confirm[0], confirm_window_frames=confirm[1])
+        dc = (DetectorConfig() if args.confirm is None else
+              DetectorConfig(confirm_frames=args.confirm[0], confirm_window_frames=args.confirm[1]))
     except ConfigError as exc:
         raise InputError(f"--confirm: {exc}") from None
+    confirm = (dc.confirm_frames, dc.confirm_window_frames)
     w, h = _size(args.size)
     thr = {"before": DEFAULT_THRESHOLDS["bank"], "after": DEFAULT_THRESHOLDS["local"]}
     if args.thresholds:
