@@ -25,3 +25,19 @@ def test_time_ahead_runs_front_on_a_worker_and_back_in_order():
     assert backs == [0, 10, 20, 30, 40] * 2 and ms >= 0.0
     assert [k for k, _ in fronts] == [0, 1, 2, 3, 4] * 2
     assert all(name.startswith("saa-bench") for _, name in fronts)
+
+
+def test_time_ahead_pays_the_pipeline_fill_once():
+    """One stream over the passes: a slow first front (the fill) falls in the warm-up pass."""
+    import time
+
+    calls = []
+
+    def front(k: int) -> int:
+        if not calls:
+            time.sleep(0.2)                       # the fill: nothing to overlap it
+        calls.append(k)
+        return k
+
+    ms = time_ahead(front, lambda x: None, 4, passes=3, warmup=1)
+    assert len(calls) == 16 and ms < 0.2 * 1000 / 4 / 4   # far below the fill spread over a pass

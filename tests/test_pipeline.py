@@ -145,16 +145,22 @@ def test_iterate_runs_the_front_ahead_with_the_step_results(rng: np.random.Gener
     for threads in (True, "auto"):
         p = Pipeline(PipelineConfig(), cam, threads=threads)
         p.stabiliser = ShiftStabiliser(2.0, -1.0)  # type: ignore[assignment]
-        seen, got = [], []
+        before = p.threads_on
+        got = []
         for frame, r in p.iterate(frames):
             assert frame.index == r.index
-            seen.append(p.pipelined)
+            # ahead from the first frame, every stage's own threads off meanwhile
+            assert p.pipelined and not p.threads_on and not p.tbd.parallel  # type: ignore[union-attr]
             got.append(_key(r))
         assert got == want
         tim = p.timings()
         assert p.frames == len(frames) and tim["tbd"]["ms_per_frame"] > 0
         assert 0 < tim["wall"]["ms_per_frame"] <= tim["total"]["ms_per_frame"] * 1.05
-        assert seen[-1] is p.threads_on                     # once settled, ahead if threads on
+        assert p.threads_on is before                       # restored afterwards
+        assert threads != "auto" or p._tune is not None     # the step() trial did not run
+    off = Pipeline(PipelineConfig(), cam, threads=False)
+    off.stabiliser = ShiftStabiliser(2.0, -1.0)  # type: ignore[assignment]
+    assert not off.pipelined and [_key(r) for r in off.run(frames[:5])] == want[:5]
     p = Pipeline(PipelineConfig(), cam, threads=True)
     p.stabiliser = ShiftStabiliser(2.0, -1.0)  # type: ignore[assignment]
     assert p.pipelined and [_key(r) for r in p.run(frames[:5])] == want[:5]
@@ -173,6 +179,7 @@ def test_iterate_raises_a_frame_error_in_its_turn(rng: np.random.Generator) -> N
         for _, r in p.iterate(bad):
             got.append(r.index)
     assert got == [0, 1, 2]
+    assert p.threads_on and p.tbd.parallel and not p._ahead  # type: ignore[union-attr]  # restored
 
     def source():
         yield from frames[:2]

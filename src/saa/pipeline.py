@@ -21,6 +21,7 @@ image size).
 
 from __future__ import annotations
 
+import os
 import time
 from collections import defaultdict
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -121,10 +122,12 @@ class Pipeline:
         one (:class:`saa.clutter.ClutterFilter`, :class:`saa.tbd.local.LocalHMMFilter`).
         The results are the same either way; only the time differs, and which is faster
         depends on the machine and its load. ``"auto"`` (default): sequential for images
-        under 256 x 256 pixels; otherwise frames 2-33 alternate between the two (blocks of
-        two frames) and the faster (lower quartile of the step times) is kept. With the
-        threads the ``skymask`` timing is the wait for the mask after the enhancer, not its
-        cost, and :meth:`run` / :meth:`iterate` run the front stages one frame ahead.
+        under 256 x 256 pixels; otherwise frames 2-33 of :meth:`step` alternate between the
+        two (blocks of two frames) and the faster (lower quartile of the step times) is kept.
+        With the threads the ``skymask`` timing is the wait for the mask after the enhancer,
+        not its cost. :meth:`run` / :meth:`iterate` use the two cores differently: unless
+        ``threads`` is False (or ``"auto"`` finds one CPU), they run the front stages one
+        frame ahead on a worker with every stage's own threads off (:attr:`pipelined`).
 
     Examples
     --------
@@ -147,6 +150,7 @@ class Pipeline:
         self.overlap = self._threads_on and cfg.skymask.enabled
         self._tune: dict[bool, list[float]] | None = {True: [], False: []} if threads == "auto" else None
         self._tuned_frames = 0
+        self._ahead = False                  # inside iterate, the front stages one frame ahead
         self._pools: dict[str, ThreadPoolExecutor] = {}
         self.camera = camera
         self.stabiliser = Stabiliser(cfg.stabilise, camera, state=state)
@@ -294,7 +298,7 @@ class Pipeline:
         for k, v in ms.items():
             self.total_ms[k] += v
         self.frames += 1
-        if self._tune is not None:
+        if self._tune is not None and not self._ahead:
             self._tune_threads(t() - t0)
         return FrameResult(frame.index, frame.time_s, transform, float(out.statistic), detections,
                            candidates, tracks, alerts, command, ms, front.sky_fraction)
@@ -367,28 +371,33 @@ class Pipeline:
         """Process frames in order, yielding ``(frame, result)``; the same results as
         :meth:`step` on each frame in turn.
 
-        With the worker threads on (and ``threads="auto"`` settled), frame ``k + 1``'s
-        :meth:`_front` (stabilise, sky mask, enhance) runs on a worker thread while frame
-        ``k``'s temporal filter, detection, tracking and the caller's use of the result run
-        here: a two-stage software pipeline, one frame of look-ahead, so the frames per
-        second approach ``1 / max(front, back)`` instead of ``1 / (front + back)``. The
-        front stages never read what the back stages write, so the order of the results
-        and the results themselves are unchanged; an error in a frame is raised when that
-        frame's turn comes.
+        When :attr:`pipelined`, frame ``k + 1``'s :meth:`_front` (stabilise, sky mask,
+        enhance) runs on a worker thread while frame ``k``'s temporal filter, detection,
+        tracking and the caller's use of the result run here: a two-stage software pipeline,
+        one frame of look-ahead, so the frames per second approach ``1 / max(front, back)``
+        instead of ``1 / (front + back)``. Meanwhile every stage's own worker threads are
+        off (and the ``threads="auto"`` trial of :meth:`step` waits): with two cores they
+        only compete with the other stage (measured in ``docs/clutter.md``, session 7:
+        ``run`` 12-18 % faster without them). The front stages never read what the back
+        stages write, so the order of the results and the results themselves are
+        unchanged; an error in a frame is raised when that frame's turn comes.
         """
+        if not self.pipelined:
+            for frame in frames:
+                yield frame, self.step(frame)
+            return
         it = iter(frames)
         ahead: tuple[Frame, Future[_Front], float] | None = None
         clock = time.perf_counter
+        saved = self._threads_on
+        self._use_threads(False)
+        self._ahead = True
         try:
-            while True:
-                if ahead is None:
-                    frame = next(it, None)
-                    if frame is None:
-                        return
-                    if not self.pipelined:
-                        yield frame, self.step(frame)
-                        continue
-                    ahead = (frame, self._worker("front").submit(self._front, frame), clock())
+            frame = next(it, None)
+            if frame is None:
+                return
+            ahead = (frame, self._worker("front").submit(self._front, frame), clock())
+            while ahead is not None:
                 t_in = clock()                       # from here to the yield: the pipeline's time
                 frame, job, t0 = ahead
                 ahead = None
@@ -407,18 +416,19 @@ class Pipeline:
                 yield frame, result
                 if failed is not None:
                     raise failed
-                if nxt is None:
-                    return
         finally:
             if ahead is not None:                    # never leave a front job running
                 ahead[1].cancel() or ahead[1].exception()
+            self._ahead = False
+            self._use_threads(saved)
 
     @property
     def pipelined(self) -> bool:
-        """Whether :meth:`iterate` runs the front stages one frame ahead now (worker threads
-        on, ``threads="auto"`` settled, images of 256 x 256 pixels or more)."""
+        """Whether :meth:`iterate` runs the front stages one frame ahead: ``threads`` True, or
+        ``"auto"`` with two or more CPUs, and images of 256 x 256 pixels or more."""
         h, w = self.camera.shape
-        return self._threads_on and self._tune is None and h * w >= 1 << 16
+        cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+        return (self.threads is True or (self.threads == "auto" and cpus >= 2)) and h * w >= 1 << 16
 
     # ------------------------------------------------------------------ reporting
     def timings(self) -> dict[str, dict[str, float]]:

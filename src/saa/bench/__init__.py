@@ -67,14 +67,22 @@ def time_per_frame(fn: Callable[[int], object], n: int, *, passes: int = 5, warm
 def time_ahead(front: Callable[[int], object], back: Callable[[object], object], n: int, *,
                passes: int = 5, warmup: int = 1) -> float:
     """Like :func:`time_per_frame` for a two-stage software pipeline: ``front(k + 1)`` on a
-    worker thread while ``back(front(k))`` runs here (:meth:`saa.pipeline.Pipeline.iterate`)."""
-    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="saa-bench") as pool:
-        def one_pass() -> None:
-            job = pool.submit(front, 0)
-            for k in range(n):
-                x = job.result()
-                if k + 1 < n:
-                    job = pool.submit(front, k + 1)
-                back(x)
+    worker thread while ``back(front(k))`` runs here (:meth:`saa.pipeline.Pipeline.iterate`).
 
-        return _median_ms(one_pass, repeat=passes, warmup=warmup, per=n)
+    The passes are one stream of ``(warmup + passes) n`` frames (``front(j % n)``), as a long
+    flight through ``Pipeline.run``: a pass is timed from the end of the previous pass's last
+    ``back`` to the end of its own, so the pipeline's fill (the first ``front``, with nothing
+    to overlap) is paid once, in the first pass, not once per pass."""
+    total = (warmup + passes) * n
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="saa-bench") as pool:
+        marks = [time.perf_counter()]
+        job = pool.submit(front, 0)
+        for j in range(total):
+            x = job.result()
+            if j + 1 < total:
+                job = pool.submit(front, (j + 1) % n)
+            back(x)
+            if (j + 1) % n == 0:
+                marks.append(time.perf_counter())
+    ts = np.diff(marks)[warmup:]
+    return float(np.median(ts) * 1000.0 / n)

@@ -86,6 +86,7 @@ def run(quick: bool) -> list[BenchRow]:
         passes.sort(key=lambda x: x[0])
         wall, tim = passes[len(passes) // 2]          # the median pass
         parts = ", ".join(f"{s} {tim[s]['ms_per_frame']:.2f}" for s in STAGES if s in tim)
-        mode = ("front ahead, " if ahead and p.pipelined else "") + ("threads on" if p.threads_on else "threads off")
+        mode = ("front ahead, stage threads off" if ahead and p.pipelined
+                else "threads on" if p.threads_on else "threads off")
         rows.append(BenchRow("pipeline", label, wall, note=f"{mode}; ms/stage: {parts}"))
     return rows
