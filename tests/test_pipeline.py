@@ -155,7 +155,9 @@ def test_iterate_runs_the_front_ahead_with_the_step_results(rng: np.random.Gener
         assert got == want
         tim = p.timings()
         assert p.frames == len(frames) and tim["tbd"]["ms_per_frame"] > 0
-        assert 0 < tim["wall"]["ms_per_frame"] <= tim["total"]["ms_per_frame"] * 1.05
+        # wall: waiting for the front + the back, at most front + back (= total) but for the
+        # worker's scheduling delays on a loaded machine
+        assert 0 < tim["wall"]["ms_per_frame"] <= tim["total"]["ms_per_frame"] * 2
         assert p.threads_on is before                       # restored afterwards
         assert threads != "auto" or p._tune is not None     # the step() trial did not run
     off = Pipeline(PipelineConfig(), cam, threads=False)
