@@ -497,8 +497,9 @@ def clutter_measure(img: NDArray, Y: NDArray, cfg: ClutterConfig | None = None, 
     ----------
     img : (H, W) uint8 or float
         The (stabilised) frame the morphology was computed on.
-    Y : (H, W) float32
-        Its morphology output (bottom-hat / top-hat / CMO, >= 0).
+    Y : (H, W) float32 or uint8
+        Its morphology output (bottom-hat / top-hat / CMO, >= 0; uint8 as the morphology
+        of a uint8 frame gives it before its float conversion: the same result).
     cfg : ClutterConfig
         Settings.
     se, size_px : str, int
@@ -721,9 +722,13 @@ def _peak_points(a: NDArray[np.float32], delta: float
 
 
 def _level_input(img: NDArray, Y: NDArray, c: ClutterConfig, se: str, size_px: int
-                 ) -> NDArray[np.float32]:
-    """``Y'`` of one level: ``Y`` as float32, or ``max(0, 2 Y - BH_large)`` when ``large_px``."""
-    Y = _as_f32(Y)
+                 ) -> NDArray:
+    """``Y'`` of one level: ``Y`` as float32 (a uint8 ``Y`` stays uint8: the CFAR's products
+    take it as it is, the same values without a float copy), or ``max(0, 2 Y - BH_large)``
+    (float32) when ``large_px``."""
+    Y = np.asarray(Y)
+    if not (Y.dtype == np.uint8 and Y.ndim == 2 and Y.size and not c.large_px):
+        Y = _as_f32(Y)
     if np.asarray(img).shape[:2] != Y.shape:
         raise ValueError(f"image shape {np.asarray(img).shape} differs from Y shape {Y.shape}")
     if c.large_px:
@@ -735,11 +740,13 @@ def _level_input(img: NDArray, Y: NDArray, c: ClutterConfig, se: str, size_px: i
     return Y
 
 
-def _apply(Y: NDArray[np.float32], g: NDArray[np.float32],
+def _apply(Y: NDArray, g: NDArray[np.float32],
            pool: ThreadPoolExecutor | None) -> NDArray[np.float32]:
-    """``z = g Y`` (a new array; with ``pool``, the lower rows on its worker)."""
+    """``z = g Y`` float32 (a new array; ``Y`` float32 or uint8; with ``pool``, the lower rows
+    on its worker)."""
     z = np.empty(Y.shape, np.float32)
-    in_two(pool, Y.shape[0], lambda a, e: cv2.multiply(Y[a:e], g[a:e], dst=z[a:e]), align=2)
+    in_two(pool, Y.shape[0],
+           lambda a, e: cv2.multiply(Y[a:e], g[a:e], dst=z[a:e], dtype=cv2.CV_32F), align=2)
     return z
 
 
@@ -832,7 +839,7 @@ def _cfar_windows(window_px: int, guard_px: int, d: int) -> tuple[int, int]:
     return wd, (wd - 2 if gd >= wd else gd)
 
 
-def _level_cfar(Y: NDArray[np.float32], mask: _Mask, c: ClutterConfig, buf: dict | None,
+def _level_cfar(Y: NDArray, mask: _Mask, c: ClutterConfig, buf: dict | None,
                 pool: ThreadPoolExecutor | None = None) -> NDArray[np.float32]:
     """The gain ``g = m / max(s, s_floor)`` of one level given its gates (``z = g Y``)."""
     if not mask.half:
@@ -841,7 +848,7 @@ def _level_cfar(Y: NDArray[np.float32], mask: _Mask, c: ClutterConfig, buf: dict
     return _gain_half(Y, mask, c, buf, pool)
 
 
-def _gain_half(Y: NDArray[np.float32], mask: _Mask, c: ClutterConfig,
+def _gain_half(Y: NDArray, mask: _Mask, c: ClutterConfig,
                buf: dict[str, NDArray[np.float32]] | None = None,
                pool: ThreadPoolExecutor | None = None) -> NDArray[np.float32]:
     """The censored CFAR gain with the gates kept at half resolution (same result as the
@@ -857,7 +864,9 @@ def _gain_half(Y: NDArray[np.float32], mask: _Mask, c: ClutterConfig,
         if name not in buf or buf[name].shape != Y.shape:
             buf[name] = np.empty(Y.shape, np.float32)
     Y2 = buf["y2"]
-    in_two(pool, H, lambda a, e: cv2.multiply(Y[a:e], Y[a:e], dst=Y2[a:e]), align=2)
+    # a uint8 Y (the enhancer's morphology of a uint8 frame): its squares are exact in float32
+    in_two(pool, H, lambda a, e: cv2.multiply(Y[a:e], Y[a:e], dst=Y2[a:e], dtype=cv2.CV_32F),
+           align=2)
     y2s = cv2.resize(Y2, (w2, h2), interpolation=cv2.INTER_AREA)
     cv2.multiply(y2s, m, dst=y2s)            # = area(m_full Y^2): m_full is constant on 2x2 blocks
     d = c.cfar_decimate
@@ -930,6 +939,13 @@ class ClutterFilter:
         self._age = 1 if kept is None else self._age + 1
         self.gate_updates += kept is None
         return z
+
+    def __getstate__(self) -> dict:
+        """Picklable (:class:`saa.forked.Forked` hands the state back): without the worker pool."""
+        state = self.__dict__.copy()
+        state["_pool"] = None
+        state["_buf"] = {}                        # scratch only: made again on first use
+        return state
 
     def reset(self) -> None:
         """Forget the kept gates (the next frame computes new ones) and zero ``gate_updates``."""

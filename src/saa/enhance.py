@@ -108,12 +108,13 @@ def _make_kernels(se: str, size_px: int) -> tuple[NDArray[np.uint8], ...]:
     return (np.ones((1, n), np.uint8), np.ones((n, 1), np.uint8))
 
 
-def _morph(img: NDArray, se: str, size_px: int, want: str) -> NDArray[np.float32]:
+def _morph(img: NDArray, se: str, size_px: int, want: str, *, as_float: bool = True) -> NDArray:
     """Shared body of the three transforms.
 
     uint8 frames stay uint8 until the end (differences are exact: closing >= Y
     >= opening, so the saturating subtraction never clips), then one conversion
-    to float32; float frames are processed in float32.
+    to float32 (``as_float = False``: none, the uint8 result); float frames are processed
+    in float32.
     """
     src = _check_image(img)
     out = None
@@ -127,6 +128,8 @@ def _morph(img: NDArray, se: str, size_px: int, want: str) -> NDArray[np.float32
             part = cv2.morphologyEx(src, _HAT[want], k, borderType=_BORDER)
         out = part if out is None else cv2.min(out, part, dst=out)
     assert out is not None
+    if out.dtype == np.uint8 and not as_float:
+        return out
     if out.dtype == np.uint8:                 # exact, and half the time of astype
         out = cv2.add(out, 0.0, dtype=cv2.CV_32F)
     elif out.dtype != np.float32:
@@ -197,13 +200,16 @@ def close_minus_open(img: NDArray, *, se: str = "lines", size_px: int = 5) -> ND
 
 
 _FUNCS = {"bottom_hat": bottom_hat, "top_hat": top_hat, "cmo": close_minus_open}
+_WANT = {"bottom_hat": "bh", "top_hat": "th", "cmo": "cmo"}     # :func:`_morph`'s names
 
 
 def enhance(img: NDArray, *, method: str = "bottom_hat", se: str = "lines",
-            size_px: int = 5) -> NDArray[np.float32]:
-    """Apply the morphology ``method`` (``"bottom_hat"``, ``"top_hat"`` or ``"cmo"``)."""
+            size_px: int = 5, as_float: bool = True) -> NDArray:
+    """Apply the morphology ``method`` (``"bottom_hat"``, ``"top_hat"`` or ``"cmo"``);
+    ``as_float = False``: a uint8 frame's result stays uint8 (the same values; the clutter
+    front end takes it so, :class:`Enhancer`)."""
     check_choice("method", method, METHODS)
-    return _FUNCS[method](img, se=se, size_px=size_px)
+    return _morph(img, se, size_px, _WANT[method], as_float=as_float)
 
 
 @dataclass(frozen=True)
@@ -253,10 +259,12 @@ class Enhancer:
         clutter front end computes new gates on this frame (the stabiliser re-based,
         :attr:`saa.clutter.ClutterConfig.gate_every`)."""
         c = self.cfg
-        Y = _FUNCS[c.method](img, se=c.se, size_px=c.size_px)
         if self._clutter is not None:
-            Y = self._clutter.step(img, Y, refresh=refresh)
-        return Y
+            # the clutter front end takes a uint8 frame's morphology as it is (the same z,
+            # without a float copy of Y: saa.clutter.clutter_measure)
+            Y = _morph(img, c.se, c.size_px, _WANT[c.method], as_float=False)
+            return self._clutter.step(img, Y, refresh=refresh)
+        return _FUNCS[c.method](img, se=c.se, size_px=c.size_px)
 
     def reset(self) -> None:
         """Forget the clutter front end's kept gates (the morphology keeps no state)."""

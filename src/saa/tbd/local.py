@@ -382,6 +382,12 @@ class LocalHMMFilter(TBDFilter):
             self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="saa-local")
         return self._pool
 
+    def __getstate__(self) -> dict:
+        """Picklable: without the worker pool (made again on first use)."""
+        state = self.__dict__.copy()
+        state["_pool"] = None
+        return state
+
     # ------------------------------------------------------------------ interface
     def reset(self) -> None:
         for g in self.grids:
