@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import multiprocessing
 import time
 
 import numpy as np
@@ -9,17 +10,19 @@ import pytest
 
 from saa.camera import Camera
 from saa.config import PipelineConfig
+from saa.forked import available
 from saa.frame import Frame
 from saa.pipeline import TUNE_FRAMES, Pipeline
 from saa.stabilise.base import warp_to_reference
 from saa.types import Transform
 
 
-def _frames(n: int, rng: np.random.Generator, shape=(96, 128), xy=(60.0, 40.0)) -> list[Frame]:
+def _frames(n: int, rng: np.random.Generator, shape=(96, 128), xy=(60.0, 40.0), t0: int = 0
+            ) -> list[Frame]:
     h, w = shape
     yy, xx = np.mgrid[0:h, 0:w]
     out = []
-    for k in range(n):
+    for k in range(t0, t0 + n):
         img = 150 + rng.normal(0, 2, shape) - 14 * np.exp(-((xx - xy[0]) ** 2 + (yy - xy[1]) ** 2) / (2 * 0.7 ** 2))
         out.append(Frame(k, k / 15, np.clip(np.round(img), 0, 255).astype(np.uint8)))
     return out
@@ -142,12 +145,17 @@ def test_iterate_runs_the_front_ahead_with_the_step_results(rng: np.random.Gener
     seq = Pipeline(PipelineConfig(), cam, threads=False)
     seq.stabiliser = ShiftStabiliser(2.0, -1.0)  # type: ignore[assignment]
     want = [_key(seq.step(f)) for f in frames]
-    for threads in (True, "auto"):
-        p = Pipeline(PipelineConfig(), cam, threads=threads)
+    more = _frames(4, rng, shape=(256, 320), xy=(150.0, 60.0), t0=len(frames))
+    want_more = [_key(seq.step(f)) for f in more]
+    runs = [(True, "thread", 1), ("auto", "auto", 2)]
+    if available():
+        runs += [(True, "process", 1), (True, "process", 2)]
+    for threads, ahead, lookahead in runs:
+        p = Pipeline(PipelineConfig(), cam, threads=threads, ahead=ahead)
         p.stabiliser = ShiftStabiliser(2.0, -1.0)  # type: ignore[assignment]
         before = p.threads_on
         got = []
-        for frame, r in p.iterate(frames):
+        for frame, r in p.iterate(frames, lookahead=lookahead):
             assert frame.index == r.index
             # ahead from the first frame, every stage's own threads off meanwhile
             assert p.pipelined and not p.threads_on and not p.tbd.parallel  # type: ignore[union-attr]
@@ -160,6 +168,10 @@ def test_iterate_runs_the_front_ahead_with_the_step_results(rng: np.random.Gener
         assert 0 < tim["wall"]["ms_per_frame"] <= tim["total"]["ms_per_frame"] * 2
         assert p.threads_on is before                       # restored afterwards
         assert threads != "auto" or p._tune is not None     # the step() trial did not run
+        # the front stages' state is the one they reached (in the worker process too):
+        # step() goes on from there
+        assert [_key(p.step(f)) for f in more] == want_more, (ahead, lookahead)
+        assert not multiprocessing.active_children()        # no worker process left
     off = Pipeline(PipelineConfig(), cam, threads=False)
     off.stabiliser = ShiftStabiliser(2.0, -1.0)  # type: ignore[assignment]
     assert not off.pipelined and [_key(r) for r in off.run(frames[:5])] == want[:5]
@@ -175,25 +187,36 @@ def test_iterate_raises_a_frame_error_in_its_turn(rng: np.random.Generator) -> N
     cam = Camera.from_hfov(51.0, 320, 256)
     frames = _frames(6, rng, shape=(256, 320))
     bad = frames[:3] + [Frame(3, 0.2, np.zeros((10, 10), np.uint8), name="bad.png")] + frames[4:]
-    p = Pipeline(PipelineConfig(), cam, threads=True)
-    got = []
-    with pytest.raises(ValueError, match="bad.png"):
-        for _, r in p.iterate(bad):
-            got.append(r.index)
-    assert got == [0, 1, 2]
-    assert p.threads_on and p.tbd.parallel and not p._ahead  # type: ignore[union-attr]  # restored
+    for ahead in ("thread", "process") if available() else ("thread",):
+        for lookahead in (1, 2):
+            p = Pipeline(PipelineConfig(), cam, threads=True, ahead=ahead)
+            got = []
+            with pytest.raises(ValueError, match="bad.png"):
+                for _, r in p.iterate(bad, lookahead=lookahead):
+                    got.append(r.index)
+            assert got == [0, 1, 2]
+            assert p.threads_on and p.tbd.parallel and not p._ahead  # type: ignore[union-attr]
 
-    def source():
-        yield from frames[:2]
-        raise OSError("decode failed")
+            def source():
+                yield from frames[:2]
+                raise OSError("decode failed")
 
-    p = Pipeline(PipelineConfig(), cam, threads=True)
-    got = []
-    with pytest.raises(OSError, match="decode failed"):
-        for _, r in p.iterate(source()):
-            got.append(r.index)
-    assert got == [0, 1]
-    p = Pipeline(PipelineConfig(), cam, threads=True)
+            p = Pipeline(PipelineConfig(), cam, threads=True, ahead=ahead)
+            got = []
+            with pytest.raises(OSError, match="decode failed"):
+                for _, r in p.iterate(source(), lookahead=lookahead):
+                    got.append(r.index)
+            assert got == [0, 1]
+            p = Pipeline(PipelineConfig(), cam, threads=True, ahead=ahead)
+            it = p.iterate(frames, lookahead=lookahead)
+            next(it)
+            it.close()                       # stopping early: no worker process left behind
+            assert not multiprocessing.active_children() and not p._ahead
+    with pytest.raises(ValueError, match="lookahead"):
+        next(Pipeline(PipelineConfig(), cam).iterate(frames, lookahead=3))
+    with pytest.raises(ValueError, match="ahead"):
+        Pipeline(PipelineConfig(), cam, ahead="gpu")
+    p = Pipeline(PipelineConfig(), cam, threads=True, ahead="thread")
     calls = {"start": 0, "end": 0}
     front = p._front
 

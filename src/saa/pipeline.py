@@ -23,8 +23,9 @@ from __future__ import annotations
 
 import os
 import time
-from collections import defaultdict
+from collections import defaultdict, deque
 from concurrent.futures import Future, ThreadPoolExecutor
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any, Iterable, Iterator
 
@@ -99,8 +100,66 @@ class _Front:
     image: NDArray[np.uint8]
     transform: Transform
     Y: NDArray[np.float32]
-    sky_fraction: float
+    sky_fraction: float | None          # None: the sky mask is left to the back (ahead)
     ms: dict[str, float]
+
+
+class _ThreadAhead:
+    """:meth:`Pipeline.iterate`'s front stages one frame ahead on a worker thread."""
+
+    def __init__(self, pipe: "Pipeline") -> None:
+        self._pipe = pipe
+        self._jobs: list[Future[_Front]] = []
+
+    def submit(self, frame: Frame) -> None:
+        self._jobs.append(self._pipe._worker("front").submit(self._pipe._front, frame))
+
+    def result(self) -> _Front:
+        return self._jobs.pop(0).result()
+
+    def close(self) -> None:
+        for job in self._jobs:
+            job.cancel() or job.exception()
+        self._jobs.clear()
+
+
+class _ForkAhead:
+    """:meth:`Pipeline.iterate`'s front stages one frame ahead in a forked process
+    (:class:`saa.forked.Forked`): the frame goes in and the stabilised image and ``Y`` come
+    back through shared memory. On :meth:`close` the pipeline takes over the child's front
+    stages (stabiliser, sky mask, enhancer), so their state is the one they would have had
+    on a thread."""
+
+    def __init__(self, pipe: "Pipeline") -> None:
+        from .forked import Forked
+
+        self._pipe = pipe
+        shape = pipe.camera.shape
+        self._fk = Forked(self._call, [(shape, np.uint8)], [(shape, np.uint8), (shape, np.float32)],
+                          final=self._state, name="saa-front")
+
+    def _call(self, frame: Frame, arrays: list[Any]) -> tuple[Any, list[Any]]:   # in the child
+        f = self._pipe._front(dataclasses.replace(frame, image=arrays[0]))
+        return (f.transform, f.sky_fraction, f.ms), [f.image, f.Y]
+
+    def _state(self) -> tuple[Any, ...]:                                          # in the child
+        p = self._pipe
+        return p.stabiliser, p.enhancer             # the sky mask is the back's (ahead)
+
+    def submit(self, frame: Frame) -> None:
+        self._fk.submit(dataclasses.replace(frame, image=None), [frame.image])
+
+    def result(self) -> _Front:
+        (transform, sky, ms), (image, Y) = self._fk.result()
+        # the image is the back's to keep (the hold, the gate); Y lives in its slot until
+        # three more frames have come back, long after the back is done with it
+        return _Front(image.copy() if image.base is not None else image, transform, Y, sky, ms)
+
+    def close(self) -> None:
+        state = self._fk.close()
+        if state is not None:
+            p = self._pipe
+            p.stabiliser, p.enhancer = state
 
 
 class Pipeline:
@@ -127,7 +186,11 @@ class Pipeline:
         With the threads the ``skymask`` timing is the wait for the mask after the enhancer,
         not its cost. :meth:`run` / :meth:`iterate` use the two cores differently: unless
         ``threads`` is False (or ``"auto"`` finds one CPU), they run the front stages one
-        frame ahead on a worker with every stage's own threads off (:attr:`pipelined`).
+        frame ahead with every stage's own threads off (:attr:`pipelined`).
+    ahead : {"auto", "process", "thread"}
+        Where :meth:`iterate` runs the front stages ahead: in a forked worker process
+        (:mod:`saa.forked`: its own interpreter lock; ``"auto"`` where ``fork`` exists and
+        this process may have children) or on a worker thread. The same results.
 
     Examples
     --------
@@ -141,9 +204,12 @@ class Pipeline:
     """
 
     def __init__(self, cfg: PipelineConfig, camera: Camera, state: Any | None = None, *,
-                 threads: bool | str = "auto") -> None:
+                 threads: bool | str = "auto", ahead: str = "auto") -> None:
         if threads not in (True, False, "auto"):
             raise ValueError(f"threads: must be true, false or 'auto', got {threads!r}")
+        if ahead not in ("auto", "process", "thread"):
+            raise ValueError(f"ahead: must be 'auto', 'process' or 'thread', got {ahead!r}")
+        self.ahead = ahead
         self.cfg = cfg
         self.threads: bool | str = threads
         self._threads_on = threads is True
@@ -220,20 +286,43 @@ class Pipeline:
                 mask = job.result()
             ms["enhance"] = (ta - t1) * 1e3
             t2 = t(); ms["skymask"] = (t2 - ta) * 1e3       # the wait for the mask only
+        elif self._ahead:
+            # one frame ahead (iterate): the sky mask is the back's (:meth:`_sky`), which has
+            # less to do per frame than the front; the same results
+            Y = self.enhancer.step(image, refresh=rebased)
+            ms["enhance"] = (t() - t1) * 1e3
+            return _Front(image, transform, Y, None, ms)
         else:
             mask = self.skymasker.step(image, refresh=rebased)
             t2 = t(); ms["skymask"] = (t2 - t1) * 1e3
             Y = self.enhancer.step(image, refresh=rebased)
+        Y, sky = self._mask_ground(Y, mask)
+        t3 = t(); ms["enhance"] = ms.get("enhance", 0.0) + (t3 - t2) * 1e3
+        return _Front(image, transform, Y, sky, ms)
+
+    def _mask_ground(self, Y: NDArray[np.float32], mask: NDArray[np.bool_]
+                     ) -> tuple[NDArray[np.float32], float]:
+        """``(Y, sky fraction)``: ``Y`` zeroed outside the sky ``mask`` (:meth:`_zero_ground`)."""
         m8 = mask.view(np.uint8)
         n_sky = cv2.countNonZero(m8)
         if n_sky < mask.size:
             Y = self._zero_ground(Y, m8)
-        t3 = t(); ms["enhance"] = ms.get("enhance", 0.0) + (t3 - t2) * 1e3
-        return _Front(image, transform, Y, n_sky / mask.size, ms)
+        return Y, n_sky / mask.size
+
+    def _sky(self, front: _Front) -> _Front:
+        """``front`` with its sky mask applied, when the front left it to the back (ahead)."""
+        if front.sky_fraction is not None:
+            return front
+        t0 = time.perf_counter()
+        mask = self.skymasker.step(front.image, refresh=front.transform.rebase is not None)
+        front.ms["skymask"] = (time.perf_counter() - t0) * 1e3
+        Y, sky = self._mask_ground(front.Y, mask)
+        return dataclasses.replace(front, Y=Y, sky_fraction=sky)
 
     def _back(self, frame: Frame, front: _Front, t0: float) -> FrameResult:
         """The temporal filter, detection, tracking, assessment and avoidance of one frame whose
         :meth:`_front` is done (``t0``: when its processing started, for ``threads="auto"``)."""
+        front = self._sky(front)
         image, transform, Y, ms = front.image, front.transform, front.Y, front.ms
         t = time.perf_counter
         t3 = t()
@@ -362,12 +451,13 @@ class Pipeline:
         cv2.copyTo(self._zeros, self._ground, Y)
         return Y
 
-    def run(self, frames: Iterable[Frame]) -> Iterator[FrameResult]:
+    def run(self, frames: Iterable[Frame], *, lookahead: int = 2) -> Iterator[FrameResult]:
         """Process frames in order, yielding one result per frame (:meth:`iterate`)."""
-        for _, result in self.iterate(frames):
+        for _, result in self.iterate(frames, lookahead=lookahead):
             yield result
 
-    def iterate(self, frames: Iterable[Frame]) -> Iterator[tuple[Frame, FrameResult]]:
+    def iterate(self, frames: Iterable[Frame], *, lookahead: int = 2
+                ) -> Iterator[tuple[Frame, FrameResult]]:
         """Process frames in order, yielding ``(frame, result)``; the same results as
         :meth:`step` on each frame in turn.
 
@@ -382,45 +472,61 @@ class Pipeline:
         stages write, so the order of the results and the results themselves are
         unchanged; an error in a frame is raised when that frame's turn comes.
         """
+        if lookahead not in (1, 2):
+            raise ValueError(f"lookahead: must be 1 or 2, got {lookahead!r}")
         if not self.pipelined:
             for frame in frames:
                 yield frame, self.step(frame)
             return
         it = iter(frames)
-        ahead: tuple[Frame, Future[_Front], float] | None = None
         clock = time.perf_counter
         saved = self._threads_on
         self._use_threads(False)
         self._ahead = True
+        front: _ThreadAhead | _ForkAhead | None = None
         try:
             frame = next(it, None)
             if frame is None:
                 return
-            ahead = (frame, self._worker("front").submit(self._front, frame), clock())
-            while ahead is not None:
+            front = _ForkAhead(self) if self._fork_ahead() else _ThreadAhead(self)
+            front.submit(frame)
+            pending: deque[tuple[Frame, float]] = deque([(frame, clock())])
+            failed: BaseException | None = None
+            ended = False
+            while pending:
                 t_in = clock()                       # from here to the yield: the pipeline's time
-                frame, job, t0 = ahead
-                ahead = None
-                front = job.result()
-                failed: BaseException | None = None
-                t_src = clock()
-                try:
-                    nxt = next(it, None)             # read the next frame meanwhile
-                except Exception as exc:             # raised in its turn, after this frame
-                    nxt, failed = None, exc
-                t_read = clock() - t_src             # the source's time, not the pipeline's
-                if nxt is not None:
-                    ahead = (nxt, self._worker("front").submit(self._front, nxt), clock())
-                result = self._back(frame, front, t0)
+                t_read = 0.0
+                while not ended and len(pending) <= lookahead:
+                    # the next frames are read and queued before this one's front is waited
+                    # for, so the front never waits for the back to hand it a frame
+                    t_src = clock()
+                    try:
+                        nxt = next(it, None)
+                    except Exception as exc:         # raised in its turn, after this frame
+                        nxt, failed = None, exc
+                    t_read += clock() - t_src        # the source's time, not the pipeline's
+                    if nxt is None:
+                        ended = True
+                    else:
+                        front.submit(nxt)
+                        pending.append((nxt, clock()))
+                frame, t0 = pending.popleft()
+                result = self._back(frame, front.result(), t0)
                 self.wall_ms += (clock() - t_in - t_read) * 1e3
                 yield frame, result
-                if failed is not None:
+                if failed is not None and not pending:
                     raise failed
         finally:
-            if ahead is not None:                    # never leave a front job running
-                ahead[1].cancel() or ahead[1].exception()
+            if front is not None:                    # never leave a front job running
+                front.close()
             self._ahead = False
             self._use_threads(saved)
+
+    def _fork_ahead(self) -> bool:
+        """Whether :meth:`iterate` runs the front ahead in a forked process (``ahead``)."""
+        from .forked import available
+
+        return self.ahead == "process" or (self.ahead == "auto" and available())
 
     @property
     def pipelined(self) -> bool:

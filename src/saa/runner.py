@@ -36,7 +36,7 @@ from .avoid import COMMAND_COLUMNS, command_row
 from .config import PipelineConfig, dump_toml
 from .errors import InputError
 from .io.atomic import AtomicFile, CsvSink, write_json
-from .io.source import Source, open_source
+from .io.source import CameraSource, Source, open_source
 from .pipeline import FrameResult, Pipeline
 
 DETECTIONS_HEADER = ("frame", "time_s", "x", "y", "score", "statistic", "branch", "bearing_deg", "elevation_deg")
@@ -208,7 +208,9 @@ def run(
                    unit="frame", desc="saa", dynamic_ncols=True)
     t_start = time.perf_counter()
     try:
-        for frame, r in pipeline.iterate(src):
+        # a live camera: one frame of look-ahead (each further frame waits for the camera)
+        live = isinstance(src, CameraSource)
+        for frame, r in pipeline.iterate(src, lookahead=1 if live else 2):
             sinks.write(r, camera)
             if writer is not None:
                 writer.write(frame.image, r)
