@@ -41,3 +41,30 @@ def test_time_ahead_pays_the_pipeline_fill_once():
 
     ms = time_ahead(front, lambda x: None, 4, passes=3, warmup=1)
     assert len(calls) == 16 and ms < 0.2 * 1000 / 4 / 4   # far below the fill spread over a pass
+
+
+def test_time_ahead_in_a_worker_process_returns_the_arrays_in_order():
+    """``out`` given: the front runs in a forked process (as Pipeline.run), its array back
+    through shared memory, up to ``lookahead`` frames queued ahead of the back."""
+    import os
+
+    import numpy as np
+
+    from saa.forked import available
+
+    pid = os.getpid()
+    backs: list[float] = []
+
+    def front(k: int) -> np.ndarray:
+        return np.full((4, 6), 10.0 * k + (os.getpid() != pid), np.float32)
+
+    def back(z: np.ndarray) -> None:
+        assert z.shape == (4, 6) and z.dtype == np.float32
+        backs.append(float(z[0, 0]))
+
+    for lookahead in (1, 2):
+        backs.clear()
+        ms = time_ahead(front, back, 5, passes=2, warmup=0, lookahead=lookahead,
+                        out=((4, 6), np.float32))
+        other = 1.0 if available() else 0.0           # computed in the worker process
+        assert backs == [10.0 * k + other for k in range(5)] * 2 and ms >= 0.0

@@ -65,24 +65,82 @@ def time_per_frame(fn: Callable[[int], object], n: int, *, passes: int = 5, warm
 
 
 def time_ahead(front: Callable[[int], object], back: Callable[[object], object], n: int, *,
-               passes: int = 5, warmup: int = 1) -> float:
-    """Like :func:`time_per_frame` for a two-stage software pipeline: ``front(k + 1)`` on a
-    worker thread while ``back(front(k))`` runs here (:meth:`saa.pipeline.Pipeline.iterate`).
+               passes: int = 5, warmup: int = 1, lookahead: int = 2,
+               out: tuple[tuple[int, ...], object] | None = None) -> float:
+    """Like :func:`time_per_frame` for a two-stage software pipeline, as
+    :meth:`saa.pipeline.Pipeline.iterate` runs one: up to ``lookahead`` calls of ``front`` queued
+    ahead of ``back(front(k))``, which runs here, in order.
 
+    ``out = (shape, dtype)``: ``front`` returns one array of that shape and dtype and runs in a
+    forked worker process (:class:`saa.forked.Forked`, where available; the array comes back
+    through shared memory, as the pipeline's ``Y``); else ``front`` runs on a worker thread.
     The passes are one stream of ``(warmup + passes) n`` frames (``front(j % n)``), as a long
     flight through ``Pipeline.run``: a pass is timed from the end of the previous pass's last
     ``back`` to the end of its own, so the pipeline's fill (the first ``front``, with nothing
     to overlap) is paid once, in the first pass, not once per pass."""
+    from ..forked import available
+
     total = (warmup + passes) * n
-    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="saa-bench") as pool:
+    if out is not None and available():
+        stage: _Ahead = _ProcessAhead(front, out)
+    else:
+        stage = _ThreadAhead(front)
+    try:
         marks = [time.perf_counter()]
-        job = pool.submit(front, 0)
+        sent = 0
         for j in range(total):
-            x = job.result()
-            if j + 1 < total:
-                job = pool.submit(front, (j + 1) % n)
-            back(x)
+            while sent < total and sent <= j + lookahead:     # queued before j's wait
+                stage.submit(sent % n)
+                sent += 1
+            back(stage.result())
             if (j + 1) % n == 0:
                 marks.append(time.perf_counter())
+    finally:
+        stage.close()
     ts = np.diff(marks)[warmup:]
     return float(np.median(ts) * 1000.0 / n)
+
+
+class _Ahead:
+    """:func:`time_ahead`'s front stage: ``submit(k)``, ``result()`` in order, ``close()``."""
+
+    def submit(self, k: int) -> None:
+        raise NotImplementedError
+
+    def result(self) -> object:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        raise NotImplementedError
+
+
+class _ThreadAhead(_Ahead):
+    def __init__(self, front: Callable[[int], object]) -> None:
+        self._front = front
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="saa-bench")
+        self._jobs: list = []
+
+    def submit(self, k: int) -> None:
+        self._jobs.append(self._pool.submit(self._front, k))
+
+    def result(self) -> object:
+        return self._jobs.pop(0).result()
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=True, cancel_futures=True)
+
+
+class _ProcessAhead(_Ahead):
+    def __init__(self, front: Callable[[int], object], out: tuple[tuple[int, ...], object]) -> None:
+        from ..forked import Forked
+
+        self._fk = Forked(lambda k, _: (None, [front(k)]), [], [out], name="saa-bench")
+
+    def submit(self, k: int) -> None:
+        self._fk.submit(k)
+
+    def result(self) -> object:
+        return self._fk.result()[1][0]
+
+    def close(self) -> None:
+        self._fk.close()

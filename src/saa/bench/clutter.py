@@ -15,10 +15,11 @@ Rows (the baseline of each is the chapter's corresponding work in the same run):
 * ``chain, worker threads``: the same with the stages' worker threads on (the
   front end's coarse levels and row bands, the filter's second tiling);
 * ``chain, front ahead``: the two cores as :meth:`saa.pipeline.Pipeline.run` uses them:
-  frame ``k + 1``'s bottom-hat and front end on a worker thread while frame ``k``'s
-  filter and detection run (:func:`saa.bench.time_ahead`); baseline: the chapter chain run the
-  same way (its bottom-hat ahead); and the same with ``gate_every = 1`` and with new
-  coarse-level gates on every frame.
+  the bottom-hat and front end (the pipeline's :class:`~saa.enhance.Enhancer`) in a forked
+  worker process, up to two frames ahead, while frame ``k``'s filter and detection run here
+  (:func:`saa.bench.time_ahead`; ``z`` comes back through shared memory); baseline: the
+  chapter chain run the same way (its bottom-hat ahead); and the same with ``gate_every = 1``
+  and with new coarse-level gates on every frame.
 
 Frames: a simulated 30 %-cloud sky (``saa.sim``), 1024x768. Each figure is the mean time
 per frame over a pass through the frames (so the frames that compute new gates count in
@@ -36,11 +37,10 @@ from . import BenchRow, time_ahead, time_per_frame
 from ..clutter import ClutterConfig, ClutterFilter
 from ..config import PipelineConfig
 from ..detect import Detector
-from ..enhance import bottom_hat
+from ..enhance import EnhanceConfig, Enhancer, bottom_hat, enhance
 from ..tbd import TBDConfig, make_filter
 
 GROUP = "clutter"
-
 
 
 def _frames(n: int) -> list[np.ndarray]:
@@ -64,6 +64,7 @@ def run(quick: bool = False) -> list[BenchRow]:
     fresh = dataclasses.replace(flight, gate_every=1)   # every level's gates on every frame
     resolved = dataclasses.replace(flight, gate_refresh_z=0.0)   # the coarse ones on every frame
     B = [bottom_hat(f) for f in frames]
+    B8 = [enhance(f, as_float=False) for f in frames]    # as the pipeline's enhancer hands it on
 
     def timed(fn: Callable[[int], object]) -> float:
         return time_per_frame(fn, n, passes=passes)
@@ -72,7 +73,7 @@ def run(quick: bool = False) -> list[BenchRow]:
     t_front = {}
     for name, cfg in (("flight", flight), ("fresh", fresh), ("resolved", resolved)):
         f = ClutterFilter(cfg)
-        t_front[name] = timed(lambda k, f=f: f.step(frames[k], B[k]))
+        t_front[name] = timed(lambda k, f=f: f.step(frames[k], B8[k]))
     Z = [ClutterFilter(flight).step(f, b) for f, b in zip(frames, B)]
     bank = make_filter(TBDConfig(filter="bank"), shape)
     local = make_filter(TBDConfig(filter="local"), shape)
@@ -80,12 +81,13 @@ def run(quick: bool = False) -> list[BenchRow]:
     t_local = timed(lambda k: local.step(Z[k]))
 
     def chains(parallel: bool, cfg: ClutterConfig = flight) -> tuple[Callable[[int], object], ...]:
-        front = ClutterFilter(cfg, parallel=parallel)
+        front = Enhancer(EnhanceConfig(clutter=cfg))          # the pipeline's enhance stage
+        front._clutter.parallel = parallel  # type: ignore[union-attr]
         loc = make_filter(TBDConfig(filter="local"), shape)
         loc.parallel = parallel  # type: ignore[attr-defined]
         bk = make_filter(TBDConfig(filter="bank"), shape)
         det_l, det_b = Detector(filter="local"), Detector(filter="bank")
-        return (lambda k: front.step(frames[k], bottom_hat(frames[k])),
+        return (lambda k: front.step(frames[k]),
                 lambda z: det_l.step(loc.step(z)),
                 lambda k: bottom_hat(frames[k]),
                 lambda y: det_b.step(bk.step(y)))
@@ -96,12 +98,13 @@ def run(quick: bool = False) -> list[BenchRow]:
     fl, bl, _, _ = chains(True)
     t_par = timed(lambda k: bl(fl(k)))
     fl, bl, fc, bc = chains(False)
-    t_chap_ahead = time_ahead(fc, bc, n, passes=passes)
-    t_ahead = time_ahead(fl, bl, n, passes=passes)
+    out = (shape, np.float32)                  # the front's Y / z: back through shared memory
+    t_chap_ahead = time_ahead(fc, bc, n, passes=passes, out=out)
+    t_ahead = time_ahead(fl, bl, n, passes=passes, out=out)
     t_ahead_cfg = {}
     for name, cfg in (("fresh", fresh), ("resolved", resolved)):
         fl, bl, _, _ = chains(False, cfg)
-        t_ahead_cfg[name] = time_ahead(fl, bl, n, passes=passes)
+        t_ahead_cfg[name] = time_ahead(fl, bl, n, passes=passes, out=out)
     return [
         BenchRow(GROUP, "front end (gates + CFAR + levels)", t_front["flight"], t_bh,
                  f"flight default (gate_every = {flight.gate_every}); baseline: the bottom-hat alone"),
@@ -115,8 +118,8 @@ def run(quick: bool = False) -> list[BenchRow]:
         BenchRow(GROUP, "BH + front + local + detect, worker threads", t_par, t_chap,
                  "coarse levels, row bands and 2nd tiling on workers; baseline as above"),
         BenchRow(GROUP, "BH + front + local + detect, front ahead", t_ahead, t_chap_ahead,
-                 "two cores as Pipeline.run: BH + front of frame k+1 on a worker; "
-                 "baseline: chapter chain the same way"),
+                 "two cores as Pipeline.run: BH + front in a worker process, up to two "
+                 "frames ahead; baseline: chapter chain the same way"),
         BenchRow(GROUP, "BH + front + local + detect, front ahead, gate_every = 1",
                  t_ahead_cfg["fresh"], t_chap_ahead, "every level's gates on every frame; baseline as above"),
         BenchRow(GROUP, "BH + front + local + detect, front ahead, coarse gates every frame",
