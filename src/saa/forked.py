@@ -31,6 +31,7 @@ import multiprocessing as mp
 import os
 import pickle
 import signal
+import warnings
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -120,7 +121,11 @@ class Forked:
         ctx = mp.get_context("fork")
         self._conn, child = ctx.Pipe()
         self._proc = ctx.Process(target=self._serve, args=(fn, final, child), daemon=True, name=name)
-        self._proc.start()
+        with warnings.catch_warnings():
+            # Python 3.12+ warns on forking a process with threads: the child here runs only
+            # fn (the parent's idle worker pools hold no lock it needs)
+            warnings.simplefilter("ignore", DeprecationWarning)
+            self._proc.start()
         child.close()
         self._closed = False
         self._dead = False

@@ -485,10 +485,12 @@ class Pipeline:
         self._ahead = True
         front: _ThreadAhead | _ForkAhead | None = None
         try:
+            # the worker before the first frame is read: a source's own threads (a live
+            # camera's grabber) start after the fork, so the child has none of them
+            front = _ForkAhead(self) if self._fork_ahead() else _ThreadAhead(self)
             frame = next(it, None)
             if frame is None:
                 return
-            front = _ForkAhead(self) if self._fork_ahead() else _ThreadAhead(self)
             front.submit(frame)
             pending: deque[tuple[Frame, float]] = deque([(frame, clock())])
             failed: BaseException | None = None
