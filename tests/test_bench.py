@@ -55,8 +55,12 @@ def test_time_ahead_in_a_worker_process_returns_the_arrays_in_order():
     pid = os.getpid()
     backs: list[float] = []
 
-    def front(k: int) -> np.ndarray:
-        return np.full((4, 6), 10.0 * k + (os.getpid() != pid), np.float32)
+    def front(k: int, dst: np.ndarray | None) -> np.ndarray:
+        z = np.full((4, 6), 10.0 * k + (os.getpid() != pid), np.float32)
+        if dst is None or k % 2:
+            return z
+        dst[...] = z                                  # written in place: no copy back
+        return dst
 
     def back(z: np.ndarray) -> None:
         assert z.shape == (4, 6) and z.dtype == np.float32

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from saa import clutter as C
-from saa.enhance import EnhanceConfig, Enhancer, bottom_hat
+from saa.enhance import EnhanceConfig, Enhancer, bottom_hat, enhance
 from saa.errors import ConfigError
 
 
@@ -153,6 +153,28 @@ def test_enhancer_applies_front_end_only_when_enabled(rng):
     np.testing.assert_array_equal(plain, bottom_hat(img))
     cfg = EnhanceConfig(clutter=C.ClutterConfig(enabled=True))
     np.testing.assert_array_equal(Enhancer(cfg).step(img), C.clutter_measure(img, plain, cfg.clutter))
+
+
+@pytest.mark.parametrize("method", ["bottom_hat", "cmo"])
+def test_uint8_morphology_and_an_output_buffer_give_the_same_z(rng, method):
+    """The enhancer hands a uint8 frame's morphology to the front end as uint8 and may write
+    z into a caller's buffer: the same z to the bit as from the float morphology."""
+    img = _sky(rng, target=(30, 30))
+    c = C.ClutterConfig(enabled=True)
+    Yf = Enhancer(EnhanceConfig(method=method)).step(img)
+    Y8 = enhance(img, method=method, as_float=False)
+    assert Y8.dtype == np.uint8 and np.array_equal(Y8, Yf)
+    morph = lambda q: enhance(q, method=method)              # noqa: E731 - the coarse levels'
+    want = C.clutter_measure(img, Yf, c, morph=morph)
+    np.testing.assert_array_equal(C.clutter_measure(img, Y8, c, morph=morph), want)
+    enh = Enhancer(EnhanceConfig(method=method, clutter=c))
+    buf = np.full(img.shape, np.nan, np.float32)
+    z = enh.step(img, out=buf)
+    assert z is buf
+    np.testing.assert_array_equal(z, want)
+    bad = np.empty(img.shape, np.float64)                  # not float32: a new array instead
+    z2 = Enhancer(EnhanceConfig(method=method, clutter=c)).step(img, out=bad)
+    assert z2 is not bad and np.array_equal(z2, want)
 
 
 @pytest.mark.parametrize("kw,match", [

@@ -21,7 +21,7 @@ class Counter:
     def __init__(self) -> None:
         self.calls = 0
 
-    def __call__(self, k: float, arrays: list) -> tuple:
+    def __call__(self, k: float, arrays: list, outs: list) -> tuple:
         (x,) = arrays
         if k < 0:
             raise ValueError(f"frame {self.calls}: negative factor {k}")
@@ -54,7 +54,7 @@ def test_results_come_back_in_order_through_the_slots() -> None:
 
 
 def test_arrays_that_do_not_fit_a_slot_are_pickled() -> None:
-    def fn(meta, arrays):
+    def fn(meta, arrays, outs):
         return meta, [arrays[0].astype(np.float64) * 2]          # float64: not the slot's dtype
 
     with Forked(fn, [(SHAPE, np.uint8)], [(SHAPE, np.float32)]) as fk:
@@ -90,7 +90,7 @@ def test_misuse_and_a_dead_worker_are_clear_errors() -> None:
             fk.submit(1.0, [x])
         fk.result()
 
-    def die(meta, arrays):
+    def die(meta, arrays, outs):
         os._exit(3)
 
     fk = Forked(die, [(SHAPE, np.uint8)], [])
@@ -108,3 +108,17 @@ def test_not_available_in_a_daemonic_process() -> None:
     p.start()
     assert q.get(timeout=30) is False
     p.join()
+
+
+def test_a_result_written_into_its_output_buffer_comes_back_without_a_copy() -> None:
+    def fn(k, arrays, outs):
+        outs[0][...] = k                                      # the call's own shared buffer
+        return ("in place", outs[0] is not None), [outs[0]]
+
+    with Forked(fn, [], [(SHAPE, np.float32)]) as fk:
+        got = []
+        for k in range(5):
+            fk.submit(float(k))
+            meta, (y,) = fk.result()
+            got.append(float(y[0, 0]))
+        assert meta == ("in place", True) and got == [0.0, 1.0, 2.0, 3.0, 4.0]

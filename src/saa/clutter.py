@@ -544,15 +544,15 @@ class _Kept:
 
 def _front(img: NDArray, Y: NDArray, c: ClutterConfig,
            morph: Callable[[NDArray], NDArray[np.float32]] | None, se: str, size_px: int,
-           buf: dict | None, pool: ThreadPoolExecutor | None, kept: _Kept | None
-           ) -> tuple[NDArray[np.float32], _Kept]:
+           buf: dict | None, pool: ThreadPoolExecutor | None, kept: _Kept | None,
+           out: NDArray[np.float32] | None = None) -> tuple[NDArray[np.float32], _Kept]:
     """``(z, kept)`` of :func:`clutter_measure`: the gates of every level computed on this
     frame when ``kept`` is None, else those given (the caller checks their shapes); the
-    CFAR scales always on this frame."""
+    CFAR scales always on this frame; ``z`` written into ``out`` when it fits (:func:`_apply`)."""
     def level0(p: ThreadPoolExecutor | None) -> tuple[NDArray[np.float32], _Mask]:
         Yl = _level_input(img, Y, c, se, size_px)
         m0 = _level_mask(img, Yl.shape, c) if kept is None else kept.mask0
-        return _apply(Yl, _level_cfar(Yl, m0, c, buf, p), p), m0
+        return _apply(Yl, _level_cfar(Yl, m0, c, buf, p), p, out), m0
 
     if not c.scales:
         z, m0 = level0(pool)
@@ -740,11 +740,13 @@ def _level_input(img: NDArray, Y: NDArray, c: ClutterConfig, se: str, size_px: i
     return Y
 
 
-def _apply(Y: NDArray, g: NDArray[np.float32],
-           pool: ThreadPoolExecutor | None) -> NDArray[np.float32]:
-    """``z = g Y`` float32 (a new array; ``Y`` float32 or uint8; with ``pool``, the lower rows
-    on its worker)."""
-    z = np.empty(Y.shape, np.float32)
+def _apply(Y: NDArray, g: NDArray[np.float32], pool: ThreadPoolExecutor | None,
+           out: NDArray[np.float32] | None = None) -> NDArray[np.float32]:
+    """``z = g Y`` float32 (a new array, or ``out`` when it is a C-contiguous float32 array of
+    the shape; ``Y`` float32 or uint8; with ``pool``, the lower rows on its worker)."""
+    ok = (out is not None and out.shape == Y.shape and out.dtype == np.float32
+          and out.flags.c_contiguous and out.flags.writeable)
+    z = out if ok else np.empty(Y.shape, np.float32)
     in_two(pool, Y.shape[0],
            lambda a, e: cv2.multiply(Y[a:e], g[a:e], dst=z[a:e], dtype=cv2.CV_32F), align=2)
     return z
@@ -921,9 +923,11 @@ class ClutterFilter:
         self._pool: ThreadPoolExecutor | None = None
         self.reset()
 
-    def step(self, img: NDArray, Y: NDArray, *, refresh: bool = False) -> NDArray[np.float32]:
-        """The clutter-normalised output (a new array) of one frame; ``refresh`` forces new
-        gates (``gate_every``)."""
+    def step(self, img: NDArray, Y: NDArray, *, refresh: bool = False,
+             out: NDArray[np.float32] | None = None) -> NDArray[np.float32]:
+        """The clutter-normalised output of one frame (a new array, or ``out`` when it is a
+        C-contiguous float32 array of the shape: written there, no copy); ``refresh`` forces
+        new gates (``gate_every``)."""
         Y = np.asarray(Y)
         par = bool(self.parallel)
         if par and self._pool is None:
@@ -934,7 +938,7 @@ class ClutterFilter:
         elif kept.resolved_z > self.cfg.gate_refresh_z:
             kept = dataclasses.replace(kept, coarse=None)     # a resolved object: new coarse gates
         z, self._kept = _front(img, Y, self.cfg, self.morph, self.se, self.size_px, self._buf,
-                               self._pool if par else None, kept)
+                               self._pool if par else None, kept, out)
         self._shape = Y.shape[:2]
         self._age = 1 if kept is None else self._age + 1
         self.gate_updates += kept is None

@@ -254,16 +254,19 @@ class Enhancer:
         self._clutter = (ClutterFilter(c.clutter, se=c.se, size_px=c.size_px, morph=morph)
                          if c.clutter.enabled else None)
 
-    def step(self, img: NDArray, *, refresh: bool = False) -> NDArray[np.float32]:
+    def step(self, img: NDArray, *, refresh: bool = False,
+             out: NDArray[np.float32] | None = None) -> NDArray[np.float32]:
         """Enhance one frame (H, W) uint8/float -> (H, W) float32 >= 0; ``refresh``: the
         clutter front end computes new gates on this frame (the stabiliser re-based,
-        :attr:`saa.clutter.ClutterConfig.gate_every`)."""
+        :attr:`saa.clutter.ClutterConfig.gate_every`). With the clutter front end, ``out``
+        (a C-contiguous float32 (H, W) array) receives the result, which is then ``out``
+        itself (:meth:`saa.clutter.ClutterFilter.step`); otherwise it is ignored."""
         c = self.cfg
         if self._clutter is not None:
             # the clutter front end takes a uint8 frame's morphology as it is (the same z,
             # without a float copy of Y: saa.clutter.clutter_measure)
             Y = _morph(img, c.se, c.size_px, _WANT[c.method], as_float=False)
-            return self._clutter.step(img, Y, refresh=refresh)
+            return self._clutter.step(img, Y, refresh=refresh, out=out)
         return _FUNCS[c.method](img, se=c.se, size_px=c.size_px)
 
     def reset(self) -> None:

@@ -11,8 +11,10 @@ made by ``fork`` (so it starts with a copy of the stage's state, nothing pickled
 through a pipe; the large arrays in and out travel through shared memory (an anonymous
 shared mapping made before the fork, so no named segments are left behind by a crash).
 
-Protocol: :meth:`Forked.submit` ``(meta, arrays)``; the child calls ``fn(meta, arrays)``
-(the input arrays are its own copies) and sends back ``(meta_out, arrays_out)``;
+Protocol: :meth:`Forked.submit` ``(meta, arrays)``; the child calls ``fn(meta, arrays, outs)``
+(the input arrays are its own copies; ``outs``: the call's shared output buffers, which
+``fn`` may fill and return as they are, saving a copy) and sends back ``(meta_out,
+arrays_out)``;
 :meth:`Forked.result` returns them in submission order. Arrays whose shape and dtype match
 their place in ``in_spec`` / ``out_spec`` go through one of ``slots`` shared buffers; any
 other array is pickled. An output array in a slot is a view that stays valid until the
@@ -73,7 +75,8 @@ class _Slots:
         rest: list[Any] = list(arrays)
         for i, a in enumerate(arrays):
             if i < len(self.spec) and _fits(a, self.spec[i]):
-                np.copyto(self.arrays[slot][i], a)
+                if a is not self.arrays[slot][i]:           # written there already: no copy
+                    np.copyto(self.arrays[slot][i], a)
                 rest[i] = None
         return rest
 
@@ -92,7 +95,7 @@ def _fits(a: Any, spec: tuple[tuple[int, ...], np.dtype]) -> bool:
 
 
 class Forked:
-    """``fn(meta, arrays) -> (meta_out, arrays_out)`` in a forked child (module docstring).
+    """``fn(meta, arrays, outs) -> (meta_out, arrays_out)`` in a forked child (module docstring).
 
     Parameters
     ----------
@@ -106,7 +109,7 @@ class Forked:
         Shared buffers per direction (calls in flight are at most ``slots - 1``).
     """
 
-    def __init__(self, fn: Callable[[Any, list[Any]], tuple[Any, Sequence[Any]]],
+    def __init__(self, fn: Callable[[Any, list[Any], list[NDArray]], tuple[Any, Sequence[Any]]],
                  in_spec: Spec, out_spec: Spec, *, final: Callable[[], Any] | None = None,
                  slots: int = 4, name: str = "saa-forked") -> None:
         if not available():
@@ -222,7 +225,7 @@ class Forked:
                 break
             try:
                 arrays = self._in.get(slot, rest, copy=True)
-                meta_out, arrays_out = fn(meta, arrays)
+                meta_out, arrays_out = fn(meta, arrays, self._out.arrays[slot])
                 conn.send(("ok", slot, meta_out, self._out.put(slot, arrays_out)))
             except BaseException as exc:                 # noqa: BLE001 - sent to the parent
                 conn.send(("error", slot, _picklable(exc), None))

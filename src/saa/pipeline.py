@@ -138,8 +138,9 @@ class _ForkAhead:
         self._fk = Forked(self._call, [(shape, np.uint8)], [(shape, np.uint8), (shape, np.float32)],
                           final=self._state, name="saa-front")
 
-    def _call(self, frame: Frame, arrays: list[Any]) -> tuple[Any, list[Any]]:   # in the child
-        f = self._pipe._front(dataclasses.replace(frame, image=arrays[0]))
+    def _call(self, frame: Frame, arrays: list[Any], outs: list[NDArray]
+              ) -> tuple[Any, list[Any]]:                                         # in the child
+        f = self._pipe._front(dataclasses.replace(frame, image=arrays[0]), out=outs[1])
         return (f.transform, f.sky_fraction, f.ms), [f.image, f.Y]
 
     def _state(self) -> tuple[Any, ...]:                                          # in the child
@@ -256,10 +257,11 @@ class Pipeline:
         self.wall_ms += (time.perf_counter() - t0) * 1e3
         return result
 
-    def _front(self, frame: Frame) -> _Front:
+    def _front(self, frame: Frame, out: NDArray[np.float32] | None = None) -> _Front:
         """Stabilise, sky mask and enhance one frame: the stages that depend on earlier frames
         only through their own state (never on the temporal filter, the declaration gate or
-        the tracker), so :meth:`iterate` can run them one frame ahead."""
+        the tracker), so :meth:`iterate` can run them one frame ahead (``out``: where the
+        enhancer may write ``Y``, :meth:`saa.enhance.Enhancer.step`)."""
         if frame.image.shape != self.camera.shape:
             h, w = frame.image.shape[:2]
             raise ValueError(
@@ -288,8 +290,11 @@ class Pipeline:
             t2 = t(); ms["skymask"] = (t2 - ta) * 1e3       # the wait for the mask only
         elif self._ahead:
             # one frame ahead (iterate): the sky mask is the back's (:meth:`_sky`), which has
-            # less to do per frame than the front; the same results
-            Y = self.enhancer.step(image, refresh=rebased)
+            # less to do per frame than the front; the same results. ``out``: the worker
+            # process's shared buffer for Y (:class:`_ForkAhead`)
+            Y = (self.enhancer.step(image, refresh=rebased, out=out)
+                 if out is not None and isinstance(self.enhancer, Enhancer)
+                 else self.enhancer.step(image, refresh=rebased))
             ms["enhance"] = (t() - t1) * 1e3
             return _Front(image, transform, Y, None, ms)
         else:

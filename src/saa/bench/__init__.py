@@ -71,9 +71,10 @@ def time_ahead(front: Callable[[int], object], back: Callable[[object], object],
     :meth:`saa.pipeline.Pipeline.iterate` runs one: up to ``lookahead`` calls of ``front`` queued
     ahead of ``back(front(k))``, which runs here, in order.
 
-    ``out = (shape, dtype)``: ``front`` returns one array of that shape and dtype and runs in a
-    forked worker process (:class:`saa.forked.Forked`, where available; the array comes back
-    through shared memory, as the pipeline's ``Y``); else ``front`` runs on a worker thread.
+    ``out = (shape, dtype)``: ``front(k, dst)`` returns one array of that shape and dtype (it
+    may write it into ``dst`` and return ``dst``) and runs in a forked worker process
+    (:class:`saa.forked.Forked`, where available; the array comes back through shared memory,
+    as the pipeline's ``Y``); else ``front(k, None)`` runs on a worker thread.
     The passes are one stream of ``(warmup + passes) n`` frames (``front(j % n)``), as a long
     flight through ``Pipeline.run``: a pass is timed from the end of the previous pass's last
     ``back`` to the end of its own, so the pipeline's fill (the first ``front``, with nothing
@@ -83,6 +84,8 @@ def time_ahead(front: Callable[[int], object], back: Callable[[object], object],
     total = (warmup + passes) * n
     if out is not None and available():
         stage: _Ahead = _ProcessAhead(front, out)
+    elif out is not None:
+        stage = _ThreadAhead(lambda k: front(k, None))
     else:
         stage = _ThreadAhead(front)
     try:
@@ -134,7 +137,7 @@ class _ProcessAhead(_Ahead):
     def __init__(self, front: Callable[[int], object], out: tuple[tuple[int, ...], object]) -> None:
         from ..forked import Forked
 
-        self._fk = Forked(lambda k, _: (None, [front(k)]), [], [out], name="saa-bench")
+        self._fk = Forked(lambda k, _, dst: (None, [front(k, dst[0])]), [], [out], name="saa-bench")
 
     def submit(self, k: int) -> None:
         self._fk.submit(k)

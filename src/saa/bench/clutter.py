@@ -87,9 +87,9 @@ def run(quick: bool = False) -> list[BenchRow]:
         loc.parallel = parallel  # type: ignore[attr-defined]
         bk = make_filter(TBDConfig(filter="bank"), shape)
         det_l, det_b = Detector(filter="local"), Detector(filter="bank")
-        return (lambda k: front.step(frames[k]),
+        return (lambda k, dst=None: front.step(frames[k], out=dst),
                 lambda z: det_l.step(loc.step(z)),
-                lambda k: bottom_hat(frames[k]),
+                lambda k, dst=None: bottom_hat(frames[k]),
                 lambda y: det_b.step(bk.step(y)))
 
     fl, bl, fc, bc = chains(False)
