@@ -13,8 +13,9 @@ reference (``Transform.rebase``), the temporal filter's belief is moved with it
 instead of being restarted.
 
 :meth:`Pipeline.step` is for live use (and the closed loop, whose command feeds the next
-frame); :meth:`Pipeline.run` iterates a source, with the next frame's front stages
-(stabilise, sky mask, enhance) on a worker thread while this frame's back stages run.
+frame); :meth:`Pipeline.run` iterates a source, with the next frames' front stages
+(stabilise, enhance) in a forked worker process (:mod:`saa.forked`) or on a worker thread
+while this frame's back stages (from the sky mask on) run.
 The stages are built lazily on the first frame (the temporal filter needs the
 image size).
 """
@@ -190,8 +191,9 @@ class Pipeline:
         frame ahead with every stage's own threads off (:attr:`pipelined`).
     ahead : {"auto", "process", "thread"}
         Where :meth:`iterate` runs the front stages ahead: in a forked worker process
-        (:mod:`saa.forked`: its own interpreter lock; ``"auto"`` where ``fork`` exists and
-        this process may have children) or on a worker thread. The same results.
+        (:mod:`saa.forked`: its own interpreter lock; ``"auto"``: with two frames of
+        look-ahead, where ``fork`` exists and this process may have children) or on a
+        worker thread. The same results.
 
     Examples
     --------
@@ -466,16 +468,24 @@ class Pipeline:
         """Process frames in order, yielding ``(frame, result)``; the same results as
         :meth:`step` on each frame in turn.
 
-        When :attr:`pipelined`, frame ``k + 1``'s :meth:`_front` (stabilise, sky mask,
-        enhance) runs on a worker thread while frame ``k``'s temporal filter, detection,
+        When :attr:`pipelined`, the front stages (:meth:`_front`: stabilise, enhance) of the
+        next ``lookahead`` frames run in a forked worker process (:mod:`saa.forked`; or on a
+        worker thread, ``ahead``) while frame ``k``'s sky mask, temporal filter, detection,
         tracking and the caller's use of the result run here: a two-stage software pipeline,
-        one frame of look-ahead, so the frames per second approach ``1 / max(front, back)``
-        instead of ``1 / (front + back)``. Meanwhile every stage's own worker threads are
-        off (and the ``threads="auto"`` trial of :meth:`step` waits): with two cores they
-        only compete with the other stage (measured in ``docs/clutter.md``, session 7:
-        ``run`` 12-18 % faster without them). The front stages never read what the back
-        stages write, so the order of the results and the results themselves are
-        unchanged; an error in a frame is raised when that frame's turn comes.
+        so the frames per second approach ``1 / max(front, back)`` instead of ``1 / (front +
+        back)``. The next frames are read from the source and queued before frame ``k``'s
+        front is waited for. With two frames of look-ahead (default) a frame whose front
+        takes longer than usual (the clutter front end's gate frames) is absorbed by the
+        frames around it; a live camera wants one (each further frame waits for the camera:
+        :func:`saa.runner.run` passes 1 for one). In a worker process the two stages
+        have an interpreter lock each: on a thread they slowed each other by 27-43 % per
+        frame (measured in ``docs/clutter.md``, session 8). Meanwhile every stage's own
+        worker threads are off (and the ``threads="auto"`` trial of :meth:`step` waits):
+        with two cores they only compete with the other stage (session 7). The front stages
+        never read what the back stages write, so the order of the results and the results
+        themselves are unchanged (after the last frame the pipeline takes over the worker's
+        front stages, so :meth:`step` goes on from their state); an error in a frame is
+        raised when that frame's turn comes.
         """
         if lookahead not in (1, 2):
             raise ValueError(f"lookahead: must be 1 or 2, got {lookahead!r}")
@@ -492,7 +502,7 @@ class Pipeline:
         try:
             # the worker before the first frame is read: a source's own threads (a live
             # camera's grabber) start after the fork, so the child has none of them
-            front = _ForkAhead(self) if self._fork_ahead() else _ThreadAhead(self)
+            front = _ForkAhead(self) if self._fork_ahead(lookahead) else _ThreadAhead(self)
             frame = next(it, None)
             if frame is None:
                 return
@@ -529,11 +539,15 @@ class Pipeline:
             self._ahead = False
             self._use_threads(saved)
 
-    def _fork_ahead(self) -> bool:
-        """Whether :meth:`iterate` runs the front ahead in a forked process (``ahead``)."""
+    def _fork_ahead(self, lookahead: int) -> bool:
+        """Whether :meth:`iterate` runs the front ahead in a forked process: ``ahead =
+        "process"``, or ``"auto"`` with two frames of look-ahead where a fork is possible
+        (:func:`saa.forked.available`). With one frame the two stages wait on each other on
+        every frame whose front or back takes longer than usual, and the thread was as fast
+        (measured in ``docs/clutter.md``, session 8)."""
         from .forked import available
 
-        return self.ahead == "process" or (self.ahead == "auto" and available())
+        return self.ahead == "process" or (self.ahead == "auto" and lookahead >= 2 and available())
 
     @property
     def pipelined(self) -> bool:
