@@ -191,9 +191,8 @@ class Pipeline:
         frame ahead with every stage's own threads off (:attr:`pipelined`).
     ahead : {"auto", "process", "thread"}
         Where :meth:`iterate` runs the front stages ahead: in a forked worker process
-        (:mod:`saa.forked`: its own interpreter lock; ``"auto"``: with two frames of
-        look-ahead, where ``fork`` exists and this process may have children) or on a
-        worker thread. The same results.
+        (:mod:`saa.forked`: its own interpreter lock; ``"auto"``: where ``fork`` exists and
+        this process may have children) or on a worker thread. The same results.
 
     Examples
     --------
@@ -502,7 +501,7 @@ class Pipeline:
         try:
             # the worker before the first frame is read: a source's own threads (a live
             # camera's grabber) start after the fork, so the child has none of them
-            front = _ForkAhead(self) if self._fork_ahead(lookahead) else _ThreadAhead(self)
+            front = _ForkAhead(self) if self._fork_ahead() else _ThreadAhead(self)
             frame = next(it, None)
             if frame is None:
                 return
@@ -539,15 +538,12 @@ class Pipeline:
             self._ahead = False
             self._use_threads(saved)
 
-    def _fork_ahead(self, lookahead: int) -> bool:
+    def _fork_ahead(self) -> bool:
         """Whether :meth:`iterate` runs the front ahead in a forked process: ``ahead =
-        "process"``, or ``"auto"`` with two frames of look-ahead where a fork is possible
-        (:func:`saa.forked.available`). With one frame the two stages wait on each other on
-        every frame whose front or back takes longer than usual, and the thread was as fast
-        (measured in ``docs/clutter.md``, session 8)."""
+        "process"``, or ``"auto"`` where a fork is possible (:func:`saa.forked.available`)."""
         from .forked import available
 
-        return self.ahead == "process" or (self.ahead == "auto" and lookahead >= 2 and available())
+        return self.ahead == "process" or (self.ahead == "auto" and available())
 
     @property
     def pipelined(self) -> bool:
