@@ -181,6 +181,27 @@ def test_iterate_runs_the_front_ahead_with_the_step_results(rng: np.random.Gener
     assert not Pipeline(PipelineConfig(), Camera.from_hfov(51.0, 128, 96), threads=True).pipelined
 
 
+def test_iterate_chapter_chain_keeps_the_sky_mask_in_the_front(rng: np.random.Generator) -> None:
+    """Without the clutter front end the sky mask stays with the front stages (in the worker
+    process): the same results as step(), and its state comes back with them."""
+    from saa.clutter import ClutterConfig
+
+    cam = Camera.from_hfov(51.0, 320, 256)
+    frames = _frames(14, rng, shape=(256, 320), xy=(150.0, 60.0))
+    for f in frames:
+        f.image[200:] = rng.integers(0, 120, (56, 320), dtype=np.uint8)
+    cfg = (PipelineConfig().with_stage("tbd", filter="bank")
+           .with_stage("enhance", clutter=ClutterConfig(enabled=False)))
+    seq = Pipeline(cfg, cam, threads=False)
+    want = [_key(seq.step(f)) for f in frames]
+    for ahead in ("thread", "process") if available() else ("thread",):
+        p = Pipeline(cfg, cam, threads=True, ahead=ahead)
+        assert not p.mask_in_back
+        assert [_key(r) for r in p.run(frames[:10])] == want[:10]
+        assert [_key(p.step(f)) for f in frames[10:]] == want[10:]
+    assert Pipeline(PipelineConfig(), cam).mask_in_back
+
+
 def test_iterate_raises_a_frame_error_in_its_turn(rng: np.random.Generator) -> None:
     """A bad frame (or a source error) is raised after the frames before it were yielded,
     and stopping early leaves no front job running."""

@@ -146,7 +146,7 @@ class _ForkAhead:
 
     def _state(self) -> tuple[Any, ...]:                                          # in the child
         p = self._pipe
-        return p.stabiliser, p.enhancer             # the sky mask is the back's (ahead)
+        return p.stabiliser, None if p.mask_in_back else p.skymasker, p.enhancer
 
     def submit(self, frame: Frame) -> None:
         self._fk.submit(dataclasses.replace(frame, image=None), [frame.image])
@@ -161,7 +161,9 @@ class _ForkAhead:
         state = self._fk.close()
         if state is not None:
             p = self._pipe
-            p.stabiliser, p.enhancer = state
+            p.stabiliser, mask, p.enhancer = state
+            if mask is not None:                     # the sky mask ran in the child
+                p.skymasker = mask
 
 
 class Pipeline:
@@ -233,6 +235,9 @@ class Pipeline:
         self.assessor = Assessor(cfg.assess) if cfg.track_enabled else None
         self.avoider = Avoider(cfg.avoid, camera) if (cfg.track_enabled and cfg.avoid_enabled) else None
         self.tbd: TBDFilter | None = None
+        # with the front ahead (iterate), the sky mask runs in the back when the clutter front
+        # end makes the front the longer half (measured in docs/clutter.md, session 8)
+        self.mask_in_back = isinstance(self.enhancer, Enhancer) and self.enhancer._clutter is not None
         self._use_threads(self._threads_on)
         self._zeros: NDArray[np.float32] | None = None
         self._ground: NDArray[np.uint8] | None = None
@@ -289,10 +294,10 @@ class Pipeline:
                 mask = job.result()
             ms["enhance"] = (ta - t1) * 1e3
             t2 = t(); ms["skymask"] = (t2 - ta) * 1e3       # the wait for the mask only
-        elif self._ahead:
-            # one frame ahead (iterate): the sky mask is the back's (:meth:`_sky`), which has
-            # less to do per frame than the front; the same results. ``out``: the worker
-            # process's shared buffer for Y (:class:`_ForkAhead`)
+        elif self._ahead and self.mask_in_back:
+            # ahead (iterate) with the clutter front end: the sky mask is the back's
+            # (:meth:`_sky`), which has less to do per frame; the same results. ``out``: the
+            # worker process's shared buffer for Y (:class:`_ForkAhead`)
             Y = (self.enhancer.step(image, refresh=rebased, out=out)
                  if out is not None and isinstance(self.enhancer, Enhancer)
                  else self.enhancer.step(image, refresh=rebased))

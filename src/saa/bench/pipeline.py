@@ -4,8 +4,8 @@ The frames are made in memory (sky gradient, soft clouds, sensor noise, a dim
 dark target drifting, small platform jitter), so the figure excludes decoding
 and disk I/O, as the issue asks ("from decoded frames"). The ``run()`` rows go
 through :meth:`saa.pipeline.Pipeline.run` (what ``saa run`` uses: the front
-stages of the next frame on a worker thread while this frame's back stages
-run); the ``step()`` rows call :meth:`~saa.pipeline.Pipeline.step` frame by
+stages of the next two frames in a forked worker process while this frame's back
+stages run); the ``step()`` rows call :meth:`~saa.pipeline.Pipeline.step` frame by
 frame (live use, closed loop). With the front ahead, the per-stage figures are
 each thread's own wall time, so they add up to more than the frame time.
 Each row is the median of :data:`PASSES` passes over the frames (one with ``--quick``).
@@ -76,7 +76,7 @@ def run(quick: bool) -> list[BenchRow]:
         for _ in range(1 if quick else PASSES):
             p.reset()
             t0 = time.perf_counter()
-            if ahead:                  # Pipeline.run: the front stages one frame ahead
+            if ahead:                  # Pipeline.run: the front stages ahead (worker process)
                 for _ in p.run(frames):
                     pass
             else:
@@ -86,7 +86,8 @@ def run(quick: bool) -> list[BenchRow]:
         passes.sort(key=lambda x: x[0])
         wall, tim = passes[len(passes) // 2]          # the median pass
         parts = ", ".join(f"{s} {tim[s]['ms_per_frame']:.2f}" for s in STAGES if s in tim)
-        mode = ("front ahead, stage threads off" if ahead and p.pipelined
+        how = "in a worker process" if p._fork_ahead() else "on a worker thread"
+        mode = (f"front 2 frames ahead {how}, stage threads off" if ahead and p.pipelined
                 else "threads on" if p.threads_on else "threads off")
         rows.append(BenchRow("pipeline", label, wall, note=f"{mode}; ms/stage: {parts}"))
     return rows
