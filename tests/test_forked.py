@@ -44,7 +44,7 @@ def test_results_come_back_in_order_through_the_slots() -> None:
         views = [y for _, (y,) in outs]
         assert [m[0] for m, _ in outs] == [1, 2, 3, 4, 5, 6]     # the child's state advances
         assert all(m[1] != os.getpid() for m, _ in outs)         # computed in another process
-        # the last result's array is valid until three more results have come back
+        # the last result's array stays valid: no call has been submitted after it
         want = (np.arange(48).reshape(SHAPE) * 5 + 6).astype(np.float32)
         assert np.array_equal(views[-1], want)
         assert np.array_equal(x, np.ones(SHAPE, np.uint8))       # the caller's input unchanged

@@ -17,8 +17,9 @@ Protocol: :meth:`Forked.submit` ``(meta, arrays)``; the child calls ``fn(meta, a
 arrays_out)``;
 :meth:`Forked.result` returns them in submission order. Arrays whose shape and dtype match
 their place in ``in_spec`` / ``out_spec`` go through one of ``slots`` shared buffers; any
-other array is pickled. An output array in a slot is a view that stays valid until the
-``slots``-th next :meth:`~Forked.result`. An exception in ``fn`` is raised by the
+other array is pickled. An output array in a slot is a view into shared memory, valid until a
+call is submitted after the next :meth:`~Forked.result` (then the child may write that slot
+again): use it, or copy it, before then. An exception in ``fn`` is raised by the
 :meth:`~Forked.result` of its call. :meth:`Forked.close` runs ``final()`` in the child and
 returns what it returns (the stage's state after the last call), then ends the child.
 

@@ -153,8 +153,8 @@ class _ForkAhead:
 
     def result(self) -> _Front:
         (transform, sky, ms), (image, Y) = self._fk.result()
-        # the image is the back's to keep (the hold, the gate); Y lives in its slot until
-        # three more frames have come back, long after the back is done with it
+        # the image is the back's to keep (the hold, the gate); Y lives in its slot until a
+        # frame is submitted after the next result: iterate's back is done with it by then
         return _Front(image.copy() if image.base is not None else image, transform, Y, sky, ms)
 
     def close(self) -> None:
