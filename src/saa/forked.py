@@ -173,11 +173,7 @@ class Forked:
             if kind == "error":
                 raise state
         finally:
-            self._conn.close()
-            self._proc.join(timeout=10)
-            if self._proc.is_alive():                 # pragma: no cover - a stuck child
-                self._proc.kill()
-                self._proc.join()
+            self._end()
         return state
 
     def __enter__(self) -> "Forked":
@@ -186,11 +182,15 @@ class Forked:
     def __exit__(self, *exc: object) -> None:
         if not self._closed:
             self._closed = True
-            self._conn.close()                       # the child's recv ends: it exits
-            self._proc.join(timeout=10)
-            if self._proc.is_alive():                 # pragma: no cover
-                self._proc.kill()
-                self._proc.join()
+            self._end()
+
+    def _end(self) -> None:
+        """Close the pipe (the child's ``recv`` ends: it exits) and reap the child."""
+        self._conn.close()
+        self._proc.join(timeout=10)
+        if self._proc.is_alive():                     # pragma: no cover - a stuck child
+            self._proc.kill()
+            self._proc.join()
 
     def _send(self, msg: tuple) -> None:
         try:

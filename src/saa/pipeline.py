@@ -155,7 +155,7 @@ class _ForkAhead:
         (transform, sky, ms), (image, Y) = self._fk.result()
         # the image is the back's to keep (the hold, the gate); Y lives in its slot until a
         # frame is submitted after the next result: iterate's back is done with it by then
-        return _Front(image.copy() if image.base is not None else image, transform, Y, sky, ms)
+        return _Front(image.copy(), transform, Y, sky, ms)
 
     def close(self) -> None:
         state = self._fk.close()
@@ -298,9 +298,8 @@ class Pipeline:
             # ahead (iterate) with the clutter front end: the sky mask is the back's
             # (:meth:`_sky`), which has less to do per frame; the same results. ``out``: the
             # worker process's shared buffer for Y (:class:`_ForkAhead`)
-            Y = (self.enhancer.step(image, refresh=rebased, out=out)
-                 if out is not None and isinstance(self.enhancer, Enhancer)
-                 else self.enhancer.step(image, refresh=rebased))
+            assert isinstance(self.enhancer, Enhancer)                # mask_in_back
+            Y = self.enhancer.step(image, refresh=rebased, out=out)
             ms["enhance"] = (t() - t1) * 1e3
             return _Front(image, transform, Y, None, ms)
         else:

@@ -83,7 +83,7 @@ def time_ahead(front: Callable[[int], object], back: Callable[[object], object],
 
     total = (warmup + passes) * n
     if out is not None and available():
-        stage: _Ahead = _ProcessAhead(front, out)
+        stage: _ThreadAhead | _ProcessAhead = _ProcessAhead(front, out)
     elif out is not None:
         stage = _ThreadAhead(lambda k: front(k, None))
     else:
@@ -104,20 +104,10 @@ def time_ahead(front: Callable[[int], object], back: Callable[[object], object],
     return float(np.median(ts) * 1000.0 / n)
 
 
-class _Ahead:
-    """:func:`time_ahead`'s front stage: ``submit(k)``, ``result()`` in order, ``close()``."""
+class _ThreadAhead:
+    """:func:`time_ahead`'s front stage on a worker thread: ``submit(k)``, ``result()`` in
+    order, ``close()``."""
 
-    def submit(self, k: int) -> None:
-        raise NotImplementedError
-
-    def result(self) -> object:
-        raise NotImplementedError
-
-    def close(self) -> None:
-        raise NotImplementedError
-
-
-class _ThreadAhead(_Ahead):
     def __init__(self, front: Callable[[int], object]) -> None:
         self._front = front
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="saa-bench")
@@ -133,7 +123,9 @@ class _ThreadAhead(_Ahead):
         self._pool.shutdown(wait=True, cancel_futures=True)
 
 
-class _ProcessAhead(_Ahead):
+class _ProcessAhead:
+    """:func:`time_ahead`'s front stage in a forked process (the same three methods)."""
+
     def __init__(self, front: Callable[[int], object], out: tuple[tuple[int, ...], object]) -> None:
         from ..forked import Forked
 
