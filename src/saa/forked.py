@@ -23,8 +23,8 @@ again): use it, or copy it, before then. An exception in ``fn`` is raised by the
 :meth:`~Forked.result` of its call. :meth:`Forked.close` runs ``final()`` in the child and
 returns what it returns (the stage's state after the last call), then ends the child.
 
-Only where ``fork`` exists, and not inside a daemonic process (a pool worker, which may not
-have children): :func:`available`.
+Only on Linux, and not inside a daemonic process (a pool worker, which may not have
+children): :func:`available`.
 """
 
 from __future__ import annotations
@@ -34,6 +34,7 @@ import multiprocessing as mp
 import os
 import pickle
 import signal
+import sys
 import warnings
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -47,8 +48,11 @@ Spec = Sequence[tuple[tuple[int, ...], Any]]
 
 
 def available() -> bool:
-    """Whether :class:`Forked` can run here: ``fork`` exists and this process may have children."""
-    return "fork" in mp.get_all_start_methods() and not mp.current_process().daemon
+    """Whether :class:`Forked` can run here: on Linux (elsewhere ``fork`` is missing, or unsafe
+    with the system's frameworks, as on macOS, whose Python defaults to ``spawn``) and in a
+    process that may have children (not a daemonic pool worker)."""
+    return (sys.platform.startswith("linux") and "fork" in mp.get_all_start_methods()
+            and not mp.current_process().daemon)
 
 
 class _Slots:
@@ -114,7 +118,7 @@ class Forked:
                  in_spec: Spec, out_spec: Spec, *, final: Callable[[], Any] | None = None,
                  slots: int = 4, name: str = "saa-forked") -> None:
         if not available():
-            raise RuntimeError("a forked worker needs the 'fork' start method and a non-daemonic process")
+            raise RuntimeError("a forked worker needs Linux's fork and a non-daemonic process")
         size = _Slots.nbytes(in_spec, slots) + _Slots.nbytes(out_spec, slots)
         self._mem = mmap.mmap(-1, max(size, 1))     # anonymous and shared: seen by the child
         self._in = _Slots(self._mem, 0, in_spec, slots)

@@ -193,8 +193,8 @@ class Pipeline:
         frame ahead with every stage's own threads off (:attr:`pipelined`).
     ahead : {"auto", "process", "thread"}
         Where :meth:`iterate` runs the front stages ahead: in a forked worker process
-        (:mod:`saa.forked`: its own interpreter lock; ``"auto"``: where ``fork`` exists and
-        this process may have children) or on a worker thread. The same results.
+        (:mod:`saa.forked`: its own interpreter lock; ``"auto"``: on Linux, in a process that
+        may have children) or on a worker thread. The same results.
 
     Examples
     --------
