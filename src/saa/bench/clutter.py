@@ -14,6 +14,8 @@ Rows (the baseline of each is the chapter's corresponding work in the same run):
   bottom-hat + bank + detection (the detection core's 150 fps goal), each on one core;
 * ``chain, worker threads``: the same with the stages' worker threads on (the
   front end's coarse levels and row bands, the filter's second tiling);
+* ``chain, front ahead on a thread``: the same, one frame ahead on a worker thread (the way
+  before session 8);
 * ``chain, front ahead``: the two cores as :meth:`saa.pipeline.Pipeline.run` uses them:
   the bottom-hat and front end (the pipeline's :class:`~saa.enhance.Enhancer`) in a forked
   worker process, up to two frames ahead, while frame ``k``'s filter and detection run here
@@ -101,6 +103,8 @@ def run(quick: bool = False) -> list[BenchRow]:
     out = (shape, np.float32)                  # the front's Y / z: back through shared memory
     t_chap_ahead = time_ahead(fc, bc, n, passes=passes, out=out)
     t_ahead = time_ahead(fl, bl, n, passes=passes, out=out)
+    fl, bl, _, _ = chains(False)
+    t_thread = time_ahead(lambda k: fl(k), bl, n, passes=passes, lookahead=1)   # session 7's way
     t_ahead_cfg = {}
     for name, cfg in (("fresh", fresh), ("resolved", resolved)):
         fl, bl, _, _ = chains(False, cfg)
@@ -120,6 +124,9 @@ def run(quick: bool = False) -> list[BenchRow]:
         BenchRow(GROUP, "BH + front + local + detect, front ahead", t_ahead, t_chap_ahead,
                  "two cores as Pipeline.run: BH + front in a worker process, up to two "
                  "frames ahead; baseline: chapter chain the same way"),
+        BenchRow(GROUP, "BH + front + local + detect, front ahead on a thread", t_thread, t_chap_ahead,
+                 "one frame ahead on a worker thread, as before session 8 (the two stages share "
+                 "the GIL); baseline as above"),
         BenchRow(GROUP, "BH + front + local + detect, front ahead, gate_every = 1",
                  t_ahead_cfg["fresh"], t_chap_ahead, "every level's gates on every frame; baseline as above"),
         BenchRow(GROUP, "BH + front + local + detect, front ahead, coarse gates every frame",

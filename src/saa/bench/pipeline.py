@@ -63,13 +63,15 @@ def run(quick: bool) -> list[BenchRow]:
                .with_stage("enhance", clutter=ClutterConfig(enabled=False)))
     for label, cfg, threads, ahead in (
         ("pipeline, default (auto stabilise, clutter front end + local), run()", PipelineConfig(), "auto", True),
+        ("pipeline, default, run(), front 1 frame ahead on a thread", PipelineConfig(), "auto", "thread"),
         ("pipeline, default, step() frame by frame", PipelineConfig(), "auto", False),
         ("pipeline, default, step(), worker threads on", PipelineConfig(), True, False),
         ("pipeline, default, step(), no worker threads", PipelineConfig(), False, False),
         ("pipeline, stabilise=none, run()", PipelineConfig().with_stage("stabilise", method="none"), "auto", True),
         ("pipeline, chapter chain (bottom-hat + bank), run()", chapter, "auto", True),
     ):
-        p = Pipeline(cfg, cam, threads=threads)
+        p = Pipeline(cfg, cam, threads=threads, ahead="thread" if ahead == "thread" else "auto")
+        lookahead = 1 if ahead == "thread" else 2   # "thread": the front as before session 8
         for f in frames[:TUNE_FRAMES + 2]:   # warm-up; threads="auto" settles within TUNE_FRAMES
             p.step(f)
         passes = []
@@ -77,7 +79,7 @@ def run(quick: bool) -> list[BenchRow]:
             p.reset()
             t0 = time.perf_counter()
             if ahead:                  # Pipeline.run: the front stages ahead (worker process)
-                for _ in p.run(frames):
+                for _ in p.run(frames, lookahead=lookahead):
                     pass
             else:
                 for f in frames:
@@ -87,7 +89,7 @@ def run(quick: bool) -> list[BenchRow]:
         wall, tim = passes[len(passes) // 2]          # the median pass
         parts = ", ".join(f"{s} {tim[s]['ms_per_frame']:.2f}" for s in STAGES if s in tim)
         how = "in a worker process" if p._fork_ahead() else "on a worker thread"
-        mode = (f"front 2 frames ahead {how}, stage threads off" if ahead and p.pipelined
+        mode = (f"front {lookahead} frame(s) ahead {how}, stage threads off" if ahead and p.pipelined
                 else "threads on" if p.threads_on else "threads off")
         rows.append(BenchRow("pipeline", label, wall, note=f"{mode}; ms/stage: {parts}"))
     return rows
