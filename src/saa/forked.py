@@ -1,7 +1,7 @@
-"""One stage of a two-stage software pipeline in a forked worker process, one call ahead.
+"""One stage of a two-stage software pipeline in a forked worker process, calls queued ahead.
 
-:meth:`saa.pipeline.Pipeline.iterate` runs frame ``k + 1``'s front stages (stabilise, sky
-mask, enhance) while frame ``k``'s back stages run. On a worker *thread* the two stages
+:meth:`saa.pipeline.Pipeline.iterate` runs the next frames' front stages (stabilise,
+enhance) while frame ``k``'s back stages run. On a worker *thread* the two stages
 share one interpreter lock: every OpenCV or NumPy call releases it and has to take it back,
 and while the other stage runs Python between its calls, it waits. Measured on the 2-core
 development machine (``docs/clutter.md``, session 8): the front took 27-33 % longer per frame

@@ -106,7 +106,7 @@ class _Front:
 
 
 class _ThreadAhead:
-    """:meth:`Pipeline.iterate`'s front stages one frame ahead on a worker thread."""
+    """:meth:`Pipeline.iterate`'s front stages ahead on a worker thread."""
 
     def __init__(self, pipe: "Pipeline") -> None:
         self._pipe = pipe
@@ -125,11 +125,11 @@ class _ThreadAhead:
 
 
 class _ForkAhead:
-    """:meth:`Pipeline.iterate`'s front stages one frame ahead in a forked process
+    """:meth:`Pipeline.iterate`'s front stages ahead in a forked process
     (:class:`saa.forked.Forked`): the frame goes in and the stabilised image and ``Y`` come
     back through shared memory. On :meth:`close` the pipeline takes over the child's front
-    stages (stabiliser, sky mask, enhancer), so their state is the one they would have had
-    on a thread."""
+    stages (stabiliser, enhancer, and the sky mask when it ran there), so their state is the
+    one they would have had on a thread."""
 
     def __init__(self, pipe: "Pipeline") -> None:
         from .forked import Forked
