@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from saa.config import PipelineConfig
-from saa.declare import DeclarationGate, DeclareConfig, peak_isolation
+from saa.declare import DeclarationGate, DeclareConfig, peak_isolation, peak_softness
 from saa.detect import Detector, DetectorConfig
 from saa.errors import ConfigError
 from saa.tbd.base import TBDOutput
@@ -194,6 +194,70 @@ def test_matches_a_slow_reference_on_random_scenes() -> None:
         ra, rs, re, rext = _reference_isolation(img, x, y)
         assert A[k] == pytest.approx(ra, abs=1e-3) and s[k] == pytest.approx(rs, abs=1e-3)
         assert E[k] == pytest.approx(re, abs=1e-3) and ext[k] == rext
+
+
+def _reference_softness(img: np.ndarray, x: float, y: float, w: int = 41, f: float = 0.25) -> tuple[float, float]:
+    """Slow, obvious version of peak_softness for one point: the component by scipy labels,
+    the gradient by the Sobel sums written out (reflected border), the component grown by
+    one pixel by looking at each pixel's 3 x 3 neighbours."""
+    from scipy import ndimage
+
+    win, coef, pts, cx, cy, x0, y0 = _reference_plane(img, x, y, w)
+    h, ww = win.shape
+    res = np.array([[win[i, j] - (coef[0] + coef[1] * j + coef[2] * i) for j in range(ww)] for i in range(h)])
+    py, px = cy - y0, cx - x0
+    c = res if res[max(py - 2, 0):py + 3, max(px - 2, 0):px + 3].mean() >= 0 else -res
+    cc = c[max(py - 2, 0):py + 3, max(px - 2, 0):px + 3]
+    A = cc.max()
+    iy, ix = np.unravel_index(np.argmax(cc), cc.shape)
+    lab, _ = ndimage.label(c >= max(f * A, 1.0), structure=np.ones((3, 3)))
+    comp = lab == lab[max(py - 2, 0) + iy, max(px - 2, 0) + ix]
+    pad = np.pad(c, 1, mode="reflect")            # OpenCV's default border (reflect-101)
+    best = 0.0
+    for i in range(h):
+        for j in range(ww):
+            if not comp[max(i - 1, 0):i + 2, max(j - 1, 0):j + 2].any():
+                continue
+            p = pad[i:i + 3, j:j + 3]
+            gx = (p[0, 2] + 2 * p[1, 2] + p[2, 2]) - (p[0, 0] + 2 * p[1, 0] + p[2, 0])
+            gy = (p[2, 0] + 2 * p[2, 1] + p[2, 2]) - (p[0, 0] + 2 * p[0, 1] + p[0, 2])
+            best = max(best, float(np.hypot(gx, gy)) / 8.0)
+    return float(comp.sum()), best
+
+
+def test_softness_matches_a_slow_reference_on_random_scenes() -> None:
+    rng = np.random.default_rng(11)
+    img = sky((100, 140), gx=0.2, gy=-0.1, noise=1.5, seed=11)
+    yy, xx = np.mgrid[0:100, 0:140]
+    for _ in range(5):                        # puffs of random width, bars and dots
+        x, y, s = rng.uniform(10, 130), rng.uniform(10, 90), rng.uniform(0.7, 5.0)
+        img += rng.uniform(-40, 40) * np.exp(-((xx - x) ** 2 + (yy - y) ** 2) / (2 * s * s))
+        bx, by = rng.integers(0, 140), rng.integers(0, 100)
+        img[by:by + rng.integers(1, 6), bx:bx + rng.integers(1, 6)] += rng.uniform(-40, 40)
+    img = as_u8(img)
+    xy = np.column_stack([rng.uniform(0, 139, 10), rng.uniform(0, 99, 10)])
+    n, G = peak_softness(img, xy)
+    for k, (x, y) in enumerate(xy):
+        rn, rg = _reference_softness(img, x, y)
+        assert n[k] == rn and G[k] == pytest.approx(rg, rel=1e-4, abs=1e-3)
+
+
+def test_a_soft_puff_is_a_structure_and_sharp_or_small_blobs_pass() -> None:
+    """A cloud puff or the daytime moon (a wide blob without edges) is not a target; a
+    resolved target of the same size with sharp edges is, and so is a small blurred dot."""
+    yy, xx = np.mgrid[0:120, 0:160]
+    img = sky(noise=0.5, seed=2)
+    img += 25.0 * np.exp(-((xx - 40) ** 2 + (yy - 40) ** 2) / (2 * 3.5 ** 2))   # puff, s = 3.5 px
+    img[((xx - 120) ** 2 + (yy - 40) ** 2) <= 25] -= 25.0                         # sharp disc, r = 5 px
+    img -= 25.0 * np.exp(-((xx - 80) ** 2 + (yy - 95) ** 2) / (2 * 1.3 ** 2))   # blurred dot, s = 1.3 px
+    u8 = as_u8(img)
+    gate = DeclarationGate(DeclareConfig(enabled=True))
+    ok, structure = gate.passes(u8, [[40, 40], [120, 40], [80, 95]])
+    assert ok.tolist() == [False, True, True] and structure.tolist() == [True, False, False]
+    n, G = peak_softness(u8, [[40, 40], [120, 40], [80, 95]])
+    assert n[0] >= 40 and G[0] < 0.35 * 25 and n[1] >= 40 and G[1] > 0.35 * 25 and n[2] < 40
+    off = DeclarationGate(DeclareConfig(enabled=True, soft_area_px=0))
+    assert off.passes(u8, [[40, 40]])[0].tolist() == [True]
 
 
 def _mast_scene(gate: bool) -> tuple[int, int]:

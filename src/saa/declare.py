@@ -29,13 +29,28 @@ window of side ``w`` (cropped at the image edges) with border ring ``R``:
   three, one pixel either side of the ray, so a 1 px line between two rays is not
   missed); the ray's level is its 10th percentile over the radii (the line is there on
   nearly every radius, out to the window's border); ``L`` is the largest ray level.
+* softness (:func:`peak_softness`): the area ``n`` (px) of the extent test's component,
+  and its edge steepness ``G = max |grad c|`` over the component grown by one pixel
+  (``grad`` by 3 x 3 Sobel kernels divided by 8, i.e. smoothed central differences).
 
 **Test**. A peak is declared when ``A >= a_min``, ``A >= k sigma``, ``E < f_ring A``,
-its component does not reach the border, and it carries no line: not
-``L >= max(f_line A, k_line sigma)``. It stands out from the codec noise floor, from
+its component does not reach the border, it carries no line: not
+``L >= max(f_line A, k_line sigma)``, and it is not a soft blob: not
+``n >= n_soft and G < g_soft A``. It stands out from the codec noise floor, from
 the texture around it, nothing of comparable contrast continues from it to ``w/2`` px
-away, and it is not the head of a thin pole, mast or wire. Peaks that pass the first two
-tests and fail one of the others are *structures*.
+away, it is not the head of a thin pole, mast or wire, and it is not a wide, faint puff
+without edges. Peaks that pass the first two tests and fail one of the others are
+*structures*.
+
+The soft-blob test is for cloud puffs and the daytime moon (the whole visible Halmstad
+set, session 9: 9 of the 35 remaining false-alarm events, ``docs/evaluation.md``): a
+blob 15-25 px across whose contrast rises over 3-5 px. For a Gaussian profile of
+standard deviation ``s``, ``n = 2 pi ln(1 / f_ext) s^2 = 8.7 s^2`` and
+``G = e^(-1/2) A / s = 0.61 A / s`` (less the Sobel kernel's smoothing), so
+``n_soft = 40`` px and ``g_soft = 0.35`` reject blobs wider than ``s`` of about 2 px
+at both levels; a target has sharp edges (its declared points: ``G / A`` 0.38 at the
+1st percentile, median 0.52), and an unresolved one has a small footprint whatever its
+blur, so the smaller, more distant targets are never tested.
 
 The line test is for lamp and antenna heads on thin masts and poles: the head has many
 times the contrast of the mast below it (the codec blurs a 1-2 px mast to a few grey
@@ -91,7 +106,8 @@ from .tbd.base import TBDOutput
 from .types import Detections, Transform, affine_points
 from .validate import check_range
 
-__all__ = ["DeclarationGate", "DeclareConfig", "SIGHTING_GAP_FRAMES", "line_support", "peak_isolation"]
+__all__ = ["DeclarationGate", "DeclareConfig", "SIGHTING_GAP_FRAMES", "line_support", "peak_isolation",
+           "peak_softness"]
 
 #: Directions of the rays of :func:`line_support`.
 LINE_RAYS = 32
@@ -141,6 +157,12 @@ class DeclareConfig:
         ``f_c``: a passing peak whose amplitude is below this fraction of the strongest
         passing peak's is not declared, and the relative-score rule is applied to the
         rest (:meth:`DeclarationGate.step`); 0 switches it off.
+    soft_area_px : int
+        ``n_soft``: least area (px) of the extent component for the soft-blob test; 0
+        switches the test off.
+    soft_steepness : float
+        ``g_soft``: a blob of ``n_soft`` px or more whose edge steepness ``G`` is below
+        this fraction of ``A`` is a soft blob (a structure).
 
     The persistence rule (a new point declared once seen on 2 of 3 frames) is applied to the
     gate's declarations by the pipeline: ``detect.confirm_*``
@@ -162,6 +184,8 @@ class DeclareConfig:
     line_inner_px: int = 12
     raw_frame: bool = True
     relative_contrast: float = 0.25
+    soft_area_px: int = 40
+    soft_steepness: float = 0.35
 
     def __post_init__(self) -> None:
         if not isinstance(self.enabled, bool):
@@ -183,6 +207,8 @@ class DeclareConfig:
         if not isinstance(self.raw_frame, bool):
             raise ConfigError(f"raw_frame: must be true or false, got {self.raw_frame!r}")
         check_range("relative_contrast", self.relative_contrast, 0, 1)
+        check_range("soft_area_px", self.soft_area_px, 0, 1_000_000, integer=True)
+        check_range("soft_steepness", self.soft_steepness, 0, 10)
 
 
 def peak_isolation(image: NDArray, xy: ArrayLike, *, window_px: int = 41, extent_fraction: float = 0.25
@@ -236,21 +262,89 @@ def peak_isolation(image: NDArray, xy: ArrayLike, *, window_px: int = 41, extent
         rr = res[ring]
         noise[i] = 1.4826 * float(np.median(np.abs(rr - np.median(rr))))
         excess[i] = float(np.abs(rr).max())
-        a0, a1, b0, b1 = max(py - 2, 0), min(py + 3, h), max(px - 2, 0), min(px + 3, w)
-        cen = res[a0:a1, b0:b1]
-        c = res if float(cen.mean()) >= 0.0 else -res
-        cc = c[a0:a1, b0:b1]
-        k = int(np.argmax(cc))
-        A = float(cc.flat[k])
+        c, A, sx, sy = _centre_contrast(res, px, py)
         amp[i] = A
         if A <= 0.0:
             continue
-        sy, sx = a0 + k // cc.shape[1], b0 + k % cc.shape[1]
-        mask = (c >= max(extent_fraction * A, 1.0)).astype(np.uint8)
-        _, lab, st, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+        lab, st = _extent_component(c, A, extent_fraction)
         bx, by, bw, bh = st[lab[sy, sx], :4]
         ext[i] = bool(bx == 0 or by == 0 or bx + bw == w or by + bh == h)
     return amp, noise, excess, ext
+
+
+def peak_softness(image: NDArray, xy: ArrayLike, *, window_px: int = 41, extent_fraction: float = 0.25
+                  ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Area ``n`` and edge steepness ``G`` of the features at ``xy`` (module docstring).
+
+    Parameters
+    ----------
+    image : (H, W) array
+        Grey image.
+    xy : (N, 2) float
+        Positions (x right, y down).
+    window_px, extent_fraction : int, float
+        As in :func:`peak_isolation`; the component is the extent test's.
+
+    Returns
+    -------
+    area : (N,) float64
+        Pixels of the 8-connected component of ``{c >= max(f_ext A, 1)}`` holding the
+        centre's maximum (NaN where not measured).
+    steepness : (N,) float64
+        ``G``: the largest ``|grad c|`` (grey levels per px, 3 x 3 Sobel / 8) on that
+        component grown by one pixel (3 x 3).
+
+    Examples
+    --------
+    >>> yy, xx = np.mgrid[0:81, 0:81]
+    >>> puff = 150 + 30 * np.exp(-((xx - 40.0) ** 2 + (yy - 40.0) ** 2) / (2 * 3.0 ** 2))
+    >>> dot = np.full((81, 81), 150.0); dot[39:42, 39:42] = 120
+    >>> n, G = peak_softness(np.vstack([puff, dot]), [[40, 40], [40, 121]])
+    >>> n.tolist(), np.round(G / 30, 2).tolist()      # a puff of s = 3 px, a 3 x 3 dot
+    ([69.0, 9.0], [0.19, 0.53])
+    """
+    img = np.asarray(image)
+    if img.ndim != 2:
+        raise ValueError(f"peak_softness: image must be 2-D, got shape {img.shape}")
+    pts = np.asarray(xy, dtype=float).reshape(-1, 2)
+    r = int(window_px) // 2
+    area = np.full(len(pts), np.nan)
+    steep = np.full(len(pts), np.nan)
+    grow = np.ones((3, 3), np.uint8)
+    for i, (x, y) in enumerate(pts):
+        got = _residual_window(img, x, y, r)
+        if got is None:
+            continue
+        c, A, sx, sy = _centre_contrast(got[0], got[2], got[3])
+        if A <= 0.0:
+            continue
+        lab, st = _extent_component(c, A, extent_fraction)
+        k = lab[sy, sx]
+        area[i] = float(st[k, 4])
+        near = cv2.dilate((lab == k).astype(np.uint8), grow) > 0
+        g = cv2.magnitude(cv2.Sobel(c, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(c, cv2.CV_32F, 0, 1, ksize=3))
+        steep[i] = float(g[near].max()) / 8.0
+    return area, steep
+
+
+def _centre_contrast(res: NDArray[np.float32], px: int, py: int) -> tuple[NDArray[np.float32], float, int, int]:
+    """The contrast image ``c = s r`` (polarity ``s`` of the 5 x 5 centre's mean), the
+    amplitude ``A`` (the centre's maximum of ``c``) and its pixel ``(x, y)`` in the window."""
+    h, w = res.shape
+    a0, a1, b0, b1 = max(py - 2, 0), min(py + 3, h), max(px - 2, 0), min(px + 3, w)
+    c = res if float(res[a0:a1, b0:b1].mean()) >= 0.0 else -res
+    cc = c[a0:a1, b0:b1]
+    k = int(np.argmax(cc))
+    return c, float(cc.flat[k]), b0 + k % cc.shape[1], a0 + k // cc.shape[1]
+
+
+def _extent_component(c: NDArray[np.float32], A: float, extent_fraction: float
+                      ) -> tuple[NDArray[np.int32], NDArray[np.int32]]:
+    """Labels and stats (``cv2.connectedComponentsWithStats``, 8-connected) of
+    ``{c >= max(f_ext A, 1)}``."""
+    mask = (c >= max(extent_fraction * A, 1.0)).astype(np.uint8)
+    _, lab, st, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    return lab, st
 
 
 def _residual_window(img: NDArray, x: float, y: float, r: int
@@ -410,6 +504,11 @@ class DeclarationGate:
                                    inner_px=c.line_inner_px)
             line = (L >= c.line_fraction * A0) & (L >= c.line_snr * np.nan_to_num(sigma, nan=np.inf))
             isolated &= ~line
+        if c.soft_area_px > 0 and (bright & isolated).any():
+            cand = np.flatnonzero(bright & isolated)
+            n, G = peak_softness(image, np.asarray(xy, dtype=float).reshape(-1, 2)[cand], window_px=c.window_px,
+                                 extent_fraction=c.extent_fraction)
+            isolated[cand[(n >= c.soft_area_px) & (G < c.soft_steepness * A0[cand])]] = False
         structure = bright & ~isolated
         return bright & isolated, structure, A
 
