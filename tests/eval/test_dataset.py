@@ -76,12 +76,30 @@ def test_false_alarm_events_gap_and_gate() -> None:
     assert false_alarm_events([], np.zeros((0, 2)), gate_px=1, gap_frames=0) == []
 
 
+def test_scene_events_join_a_static_object_swept_by_a_pan() -> None:
+    """A static object seen on frames 10..19 while the camera pans 30 px per frame: ten
+    image events (each step beyond the 15 px gate), one scene event; a second object that
+    really moves by 30 px per frame is split in both."""
+    f = list(range(10, 20)) * 2
+    raw = [(30.0 * k, 40.0) for k in range(10, 20)] + [(30.0 * k, 90.0) for k in range(10, 20)]
+    scene = [(300.0, 40.0)] * 10 + [(30.0 * k, 90.0) for k in range(10, 20)]
+    cfg = BoxMatchConfig(gate_px=15.0, warmup_s=0.0, event_gap_frames=5)
+    s = score_clip(f, raw, Truth.empty(), n_frames=30, fps=30.0, cfg=cfg, det_scene=scene)
+    assert s.fa_events == 20 and s.fa_events_scene == 11
+    assert score_clip(f, raw, Truth.empty(), n_frames=30, fps=30.0, cfg=cfg).fa_events_scene is None
+    with pytest.raises(ValueError, match="det_scene"):
+        score_clip(f, raw, Truth.empty(), n_frames=30, fps=30.0, det_scene=scene[:3])
+
+
 def test_summarise_pools_counts() -> None:
     a = ClipScore("a", "V", "DRONE", 100, 90, 60.0, 90, 90, 3, 1, 0, 0.5)
     b = ClipScore("b", "V", "DRONE", 100, 90, 60.0, 10, 0, 0, 0, 0, math.nan)
     c = ClipScore("c", "IR", "BIRD", 100, 90, 120.0, 50, 25, 0, 4, 2, 1.0)
     rows = summarise([a, b, c])
     by = {(r["sensor"], r["cls"]): r for r in rows}
+    assert math.isnan(by[("V", "ALL")]["fa_per_min_scene"])     # not measured on these clips
+    scened = summarise([ClipScore("d", "V", "DRONE", 100, 90, 60.0, 90, 90, 3, 4, 0, 0.5, 1)])
+    assert scened[0]["fa_per_min_scene"] == pytest.approx(1.0) and scened[0]["fa_per_min"] == pytest.approx(4.0)
     assert by[("V", "DRONE")]["pd"] == pytest.approx(0.9)        # 90 / 100, not mean(1, 0)
     assert by[("V", "DRONE")]["fa_per_min"] == pytest.approx(0.5)
     assert by[("V", "DRONE")]["fd_per_min"] == pytest.approx(1.5)
@@ -161,6 +179,8 @@ def test_dataset_command_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert row["pd"] > 0.8                      # the drifting dark target is found
     assert row["terrain_sustained"] == 0
     assert (out / "clips.csv").is_file() and (out / "detections.csv").is_file()
+    assert (out / "detections.csv").read_text().splitlines()[0].endswith(",scene_x,scene_y")
+    assert math.isfinite(row["fa_per_min_scene"]) and row["fa_per_min_scene"] <= row["fa_per_min"] + 1e-9
     text = docs.read_text()
     assert "keep me" in text and "| r1 | V | 1 |" in text
     assert "--condition both" in text

@@ -20,8 +20,8 @@ from ..errors import InputError
 
 DEFAULT_DATASET = Path("../shared/data/real/halmstad_drone_detection")
 CONDITIONS = ("none", "grid", "polarity", "both")
-TABLE_COLUMNS = ("run", "sensor", "cls", "clips", "eval_min", "pd", "fa_per_min", "fd_per_min", "sustained",
-                 "terrain_sustained", "clips_pd_ge_goal", "delay_median_s", "never_declared")
+TABLE_COLUMNS = ("run", "sensor", "cls", "clips", "eval_min", "pd", "fa_per_min", "fa_per_min_scene", "fd_per_min",
+                 "sustained", "terrain_sustained", "clips_pd_ge_goal", "delay_median_s", "never_declared")
 GOALS = {"AIRPLANE": 0.9, "HELICOPTER": 0.9, "DRONE": 0.7, "BIRD": 0.7}
 
 
@@ -187,7 +187,7 @@ def cmd_dataset(args: argparse.Namespace) -> int:
             s = r.score
             if not args.quiet:
                 print(f"[{k}/{len(jobs)}] {s.name}: Pd {100 * s.pd:.1f}%  false {s.false_detections}  "
-                      f"events {s.fa_events}  sustained {s.sustained_events}  {r.ms_per_frame:.1f} ms/frame", flush=True)
+                      f"events {s.fa_events} (scene {s.fa_events_scene})  sustained {s.sustained_events}  {r.ms_per_frame:.1f} ms/frame", flush=True)
     finally:
         if pool is not None:
             pool.close()
@@ -207,14 +207,17 @@ def cmd_dataset(args: argparse.Namespace) -> int:
     clip_rows = [s.as_row() for s in scores]
     cols = list(clip_rows[0].keys())
     write_csv(out / "clips.csv", cols, [[r.get(c, "") for c in cols] for r in clip_rows])
-    scol = ["run", "sensor", "cls", "clips", "eval_min", "pd", "fd_per_min", "fa_per_min", "sustained",
+    scol = ["run", "sensor", "cls", "clips", "eval_min", "pd", "fd_per_min", "fa_per_min", "fa_per_min_scene", "sustained",
             "terrain_fd", "terrain_sustained", "clips_pd_ge_goal", "delay_median_s", "never_declared"]
     write_csv(out / "summary.csv", scol, [[r[c] for c in scol] for r in rows])
     det_rows = []
     for r in runs:
-        for f, (x, y), sc, fa, te in zip(r.det_frame, r.det_xy, r.det_score, r.det_false, r.det_terrain):
-            det_rows.append([r.score.name, int(f), round(float(x), 2), round(float(y), 2), float(sc), int(fa), int(te)])
-    write_csv(out / "detections.csv", ["sequence", "frame", "x", "y", "score", "false", "terrain"], det_rows)
+        for f, (x, y), (u, v), sc, fa, te in zip(r.det_frame, r.det_xy, r.det_scene, r.det_score, r.det_false,
+                                                 r.det_terrain):
+            det_rows.append([r.score.name, int(f), round(float(x), 2), round(float(y), 2), float(sc), int(fa), int(te),
+                             round(float(u), 2), round(float(v), 2)])
+    write_csv(out / "detections.csv", ["sequence", "frame", "x", "y", "score", "false", "terrain", "scene_x", "scene_y"],
+              det_rows)
     write_json(out / "summary.json", {
         "label": label, "dataset": str(ds), "clips": len(clips), "rows": rows,
         "condition": args.condition, "declare": args.declare, "artefacts": to_mapping(art) if art else None,
@@ -278,6 +281,7 @@ def compact_table(runs: list[dict[str, Any]]) -> str:
                 row[f"Pd {k.lower()}"] = by[k]["pd"] if k in by else None
             row["Pd all"] = a["pd"]
             row["FA events/min"] = a["fa_per_min"]
+            row["scene events/min"] = a.get("fa_per_min_scene")
             row["false det./min"] = a["fd_per_min"]
             row["sustained (terrain)"] = f"{a['sustained']} ({a.get('terrain_sustained', 0)})"
             row["median delay s"] = a["delay_median_s"]

@@ -15,6 +15,14 @@ Definitions used throughout (the docs state them beside every table):
 * **False alarm event**: false detections chained in space and time (within ``gate_px``
   of the previous one, with gaps of at most ``event_gap_frames``) count as one event;
   ``fa_per_min`` is events per minute. An event lasting ``>= sustained_s`` is *sustained*.
+* **Scene events** (``fa_per_min_scene``): the same chaining, but of the false detections'
+  positions in *scene* coordinates, the stabiliser's first reference of the clip (each
+  frame's raw -> reference map composed with the inverses of the re-basings since:
+  ``s = R_1^-1 ... R_m^-1 M_k p``). A static object that a panning camera sweeps across
+  the image at 15-40 px per frame is one event there, where the image chain breaks it
+  into several; a moving one is split as before. Closer to the literature's count of
+  unique false tracks (``LITERATURE.md``: HFAR, false tracks per hour) than the image
+  chain, and never higher than it by more than the chains the stabiliser breaks.
 * **Declaration delay**: time from the first labelled frame of a clip to the first frame
   with a detection matching an object (NaN when never declared).
 """
@@ -32,7 +40,7 @@ from numpy.typing import ArrayLike, NDArray
 from ..errors import InputError
 from ..io.flight import Truth
 from ..io.halmstad import is_label_csv, labels_for_video, read_labels
-from ..types import Detections
+from ..types import Detections, affine_points
 from ..validate import check_range
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -137,6 +145,7 @@ class ClipScore:
     fa_events: int = 0
     sustained_events: int = 0
     declaration_delay_s: float = math.nan
+    fa_events_scene: int | None = None
     extra: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -208,6 +217,7 @@ def score_clip(
     sensor: str = "",
     cls: str = "",
     extra: dict[str, Any] | None = None,
+    det_scene: ArrayLike | None = None,
 ) -> ClipScore:
     """Score one clip's detections against its boxes (definitions in the module docstring).
 
@@ -224,6 +234,9 @@ def score_clip(
         Frames in the clip (frames without a label still count for false alarms).
     fps : float
         Frame rate; the warm-up is the first ``round(warmup_s * fps)`` frames.
+    det_scene : (K, 2) float, optional
+        The detections' scene positions (module docstring); with them the false
+        detections are also chained there (``fa_events_scene``).
     """
     if n_frames < 0 or not (fps > 0):
         raise ValueError("score_clip: n_frames must be >= 0 and fps > 0")
@@ -231,6 +244,9 @@ def score_clip(
     dxy = np.asarray(det_xy, dtype=float).reshape(-1, 2)
     if len(df) != len(dxy):
         raise ValueError("score_clip: det_frame and det_xy must have the same length")
+    dsc = None if det_scene is None else np.asarray(det_scene, dtype=float).reshape(-1, 2)
+    if dsc is not None and len(dsc) != len(dxy):
+        raise ValueError("score_clip: det_scene and det_xy must have the same length")
     boxes = _boxes(truth)
     warm = int(round(cfg.warmup_s * fps))
     first_lab = int(truth.frame.min()) if len(truth) else -1
@@ -255,14 +271,16 @@ def score_clip(
         false_mask[d0:d1] = ~m.any(axis=0)
     ok = false_mask & (df_s >= warm) & (df_s < n_frames)
     events = false_alarm_events(df_s[ok], dxy_s[ok], gate_px=cfg.gate_px, gap_frames=cfg.event_gap_frames)
+    n_scene = None if dsc is None else len(false_alarm_events(df_s[ok], dsc[det_sorted][ok], gate_px=cfg.gate_px,
+                                                              gap_frames=cfg.event_gap_frames))
     sus = sum(1 for a, b, _, _ in events if (b - a + 1) >= cfg.sustained_s * fps)
     eval_frames = max(0, n_frames - warm)
     delay = (first_hit - first_lab) / fps if first_hit >= 0 and first_lab >= 0 else math.nan
     return ClipScore(name, sensor, cls, int(n_frames), eval_frames, eval_frames / fps, int(truth_pairs),
-                     int(detected), int(ok.sum()), len(events), int(sus), float(delay), dict(extra or {}))
+                     int(detected), int(ok.sum()), len(events), int(sus), float(delay), n_scene, dict(extra or {}))
 
 
-SUMMARY_COLUMNS = ("sensor", "cls", "clips", "eval_min", "pd", "fd_per_min", "fa_per_min",
+SUMMARY_COLUMNS = ("sensor", "cls", "clips", "eval_min", "pd", "fd_per_min", "fa_per_min", "fa_per_min_scene",
                    "sustained", "clips_pd_ge_goal", "delay_median_s", "never_declared")
 
 
@@ -292,6 +310,8 @@ def summarise(scores: Iterable[ClipScore], *, keys: Sequence[str] = ("sensor", "
             "pd": sum(s.detected_pairs for s in g) / tp if tp else math.nan,
             "fd_per_min": sum(s.false_detections for s in g) / minutes if minutes else math.nan,
             "fa_per_min": sum(s.fa_events for s in g) / minutes if minutes else math.nan,
+            "fa_per_min_scene": (sum(s.fa_events_scene for s in g) / minutes  # type: ignore[misc]
+                                 if minutes and all(s.fa_events_scene is not None for s in g) else math.nan),
             "sustained": sum(s.sustained_events for s in g),
             "clips_pd_ge_goal": sum(1 for s in g if s.truth_pairs and s.pd >= goals.get(s.cls, 0.9)),
             "delay_median_s": float(np.median(fin)) if len(fin) else math.nan,
@@ -353,6 +373,7 @@ class ClipRun:
     score: ClipScore
     det_frame: NDArray[np.int64]
     det_xy: NDArray[np.float64]
+    det_scene: NDArray[np.float64]
     det_score: NDArray[np.float64]
     det_false: NDArray[np.bool_]
     det_terrain: NDArray[np.bool_]
@@ -368,7 +389,9 @@ def run_clip(clip: "Clip", cfg: "PipelineConfig", *, artefacts: "ArtefactConfig 
     ``artefacts`` (optional) swaps the pipeline's enhancer for
     :class:`saa.artefacts.ConditionedEnhancer` (grid-phase normalisation, polarity).
     A detection is flagged *terrain* when it lies at or below the sky mask's boundary
-    (the mask is computed even when detections below the horizon are allowed).
+    (the mask is computed even when detections below the horizon are allowed). Its scene
+    position (module docstring) is its reference position mapped back through the
+    re-basings of the stabiliser's reference since the first frame.
     ``declare="tracks"`` scores the confirmed tracks of the tracker instead of the
     detector's per-frame detections (score: the track's last detection score).
     """
@@ -391,6 +414,8 @@ def run_clip(clip: "Clip", cfg: "PipelineConfig", *, artefacts: "ArtefactConfig 
     xy: list[NDArray[np.float64]] = []
     sc: list[NDArray[np.float64]] = []
     terr: list[NDArray[np.bool_]] = []
+    scene: list[NDArray[np.float64]] = []
+    to_scene = np.eye(3)                       # current reference -> the clip's first reference
     n = 0
     t0 = time.perf_counter()
     for frame in src:
@@ -398,6 +423,8 @@ def run_clip(clip: "Clip", cfg: "PipelineConfig", *, artefacts: "ArtefactConfig 
             break
         r = pipe.step(frame)
         n += 1
+        if r.transform.rebase is not None:
+            to_scene = to_scene @ np.linalg.inv(np.vstack([r.transform.rebase, [0.0, 0.0, 1.0]]))
         d = r.detections
         if declare == "tracks":
             conf = [t for t in r.tracks if t.status == "confirmed"]
@@ -407,12 +434,13 @@ def run_clip(clip: "Clip", cfg: "PipelineConfig", *, artefacts: "ArtefactConfig 
             fr.extend([r.index] * len(d))
             xy.append(d.xy)
             sc.append(d.score)
+            ref = r.transform.to_ref(d.xy)
+            scene.append(affine_points(to_scene[:2], ref))
             b = pipe.skymasker.boundary_px
             if b is None:
                 terr.append(np.zeros(len(d), bool))
             else:
                 # boundary in reference coordinates; detections mapped to raw: use the reference position
-                ref = r.transform.to_ref(d.xy)
                 col = np.clip(np.round(ref[:, 0]).astype(int), 0, len(b) - 1)
                 terr.append(ref[:, 1] >= b[col] - pipe.skymasker.cfg.margin_px)
     ms = (time.perf_counter() - t0) * 1e3 / max(n, 1)
@@ -420,9 +448,10 @@ def run_clip(clip: "Clip", cfg: "PipelineConfig", *, artefacts: "ArtefactConfig 
     det_xy = np.vstack(xy) if xy else np.zeros((0, 2))
     det_score = np.concatenate(sc) if sc else np.zeros(0)
     det_terrain = np.concatenate(terr) if terr else np.zeros(0, bool)
+    det_scene = np.vstack(scene) if scene else np.zeros((0, 2))
     n_frames = n if max_frames is not None else max(n, clip.n_frames)
     score = score_clip(det_frame, det_xy, truth, n_frames=n_frames, fps=clip.fps, cfg=match,
-                       name=clip.sequence, sensor=clip.sensor, cls=clip.cls)
+                       name=clip.sequence, sensor=clip.sensor, cls=clip.cls, det_scene=det_scene)
     false = _false_flags(det_frame, det_xy, truth, match)
     warm = int(round(match.warmup_s * clip.fps))
     tf = false & det_terrain & (det_frame >= warm)
@@ -431,7 +460,7 @@ def run_clip(clip: "Clip", cfg: "PipelineConfig", *, artefacts: "ArtefactConfig 
     extra = {"terrain_fd": float(tf.sum()), "terrain_sustained": float(t_sus), "decoded_frames": float(n),
              "ms_per_frame": ms, "distance_bin": clip.distance_bin}
     score = ClipScore(**{**asdict(score), "extra": extra})
-    return ClipRun(score, det_frame, det_xy, det_score, false, det_terrain, n, ms)
+    return ClipRun(score, det_frame, det_xy, det_scene, det_score, false, det_terrain, n, ms)
 
 
 def _false_flags(det_frame: NDArray[np.int64], det_xy: NDArray[np.float64], truth: Truth,
