@@ -59,7 +59,7 @@ def test_a_mast_top_and_a_branch_from_the_image_edge_are_structures() -> None:
 
 def test_faint_and_noisy_peaks_are_not_declared_and_not_structures() -> None:
     faint = sky()
-    faint[40, 40] -= 3.0                      # below a_min = 5 grey levels
+    faint[39:42, 39:42] -= 8.0                # below a_min = 10 grey levels (codec residue)
     noisy = sky(noise=4.0, seed=3)
     noisy[40, 40] -= 12.0                     # 3 sigma: below k = 5
     gate = DeclarationGate(DeclareConfig(enabled=True))
@@ -357,8 +357,8 @@ def test_a_faint_speck_beside_a_strong_isolated_target_is_not_declared() -> None
     # the belief prefers a static faint speck (0.9) to the moving target (1e-4): the plain
     # relative-score rule declares the speck alone; f_c = 0.25 drops it and declares the target
     img = sky()
-    img[40, 40] -= 8.0                        # a one-pixel speck of 8 grey levels at (40, 40)
-    img[79:82, 109:112] -= 60.0               # the target at (110, 80)
+    img[40, 40] -= 12.0                       # a one-pixel speck of 12 grey levels at (40, 40)
+    img[79:82, 109:112] -= 60.0               # the target at (110, 80): the speck is under 0.25 of it
     out = TBDOutput(9.0, _posterior(img.shape, [(40, 40, 0.9), (110, 80, 1e-4)]), (40.0, 40.0))
     det = Detector(DetectorConfig(threshold=5.0), filter="bank")
     d0 = DeclarationGate(DeclareConfig(enabled=True, relative_contrast=0.0)).step(out, as_u8(img), det, det.step(out))

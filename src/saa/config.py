@@ -192,7 +192,10 @@ class PipelineConfig:
         The persistence rule (:mod:`saa.confirm`, a new point declared once seen on 2 of 3
         frames; since session 6 ``detect.confirm_*``, on in every profile) and the gate's
         memory carried over re-based references (session 5):
-        74.7 % and 3.0 -> 73.4 % and 2.0 (``docs/evaluation.md``).
+        74.7 % and 3.0 -> 73.4 % and 2.0 (``docs/evaluation.md``). The gate's soft-blob test,
+        its ring test at a quarter and its codec floor at 10 grey levels (session 9): 73.4 %
+        and 2.0 -> 73.0 % and 1.0 (0.7 chained in scene coordinates); thermal 47.0 % and
+        1.5 -> 45.5 % and 0.75.
         """
         cfg = self.with_filter("bank").replace(video_conditioning=True)
         return (cfg.with_stage("declare", enabled=True)

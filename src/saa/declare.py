@@ -43,7 +43,7 @@ without edges. Peaks that pass the first two tests and fail one of the others ar
 *structures*.
 
 The soft-blob test is for cloud puffs and the daytime moon (the whole visible Halmstad
-set, session 9: 9 of the 35 remaining false-alarm events, ``docs/evaluation.md``): a
+set, session 9: 10 of the 35 remaining false-alarm events, ``docs/evaluation.md``): a
 blob 15-25 px across whose contrast rises over 3-5 px. For a Gaussian profile of
 standard deviation ``s``, ``n = 2 pi ln(1 / f_ext) s^2 = 8.7 s^2`` and
 ``G = e^(-1/2) A / s = 0.61 A / s`` (less the Sobel kernel's smoothing), so
@@ -60,9 +60,18 @@ remaining false-alarm events sat on such heads (``docs/evaluation.md``). A targe
 parts (wings, rotor, a bird's wings) end within ``r_in`` of its centre at these ranges;
 a target larger than about ``2 r_in`` (24 px) whose parts reach ``w/2`` may be rejected.
 
-Defaults (``w = 41``, ``a_min = 5`` grey levels, ``k = 5``, ``f_ring = 1/3``,
-``f_ext = 1/4``) were chosen on 16 visible Halmstad MEDIUM clips (4 per class, none tuned
-alone; table in ``docs/evaluation.md``); the line test's (``r_in = 12`` px,
+Defaults (``w = 41``, ``k = 5``, ``f_ext = 1/4``) were chosen on 16 visible Halmstad
+MEDIUM clips (4 per class, none tuned alone; table in ``docs/evaluation.md``), with
+``a_min = 5`` grey levels and ``f_ring = 1/3`` then. Session 9 (all 112 visible and 307
+thermal clips, with the soft-blob test) set ``f_ring = 1/4``: visible 28 -> 23 false-alarm
+events, Pd 73.4 -> 73.0 % (aeroplanes 95.5 -> 94.0 %); thermal 1.45 -> 0.79 events per
+minute, Pd 46.9 -> 45.6 %; a lamp before a tree, whose tree tops reach 0.29-0.33 of its
+contrast on the ring, is a structure now, and so is a target within ``w/2`` of a tree
+line at a quarter of its contrast. And ``a_min = 10``: the faint static specks that
+passed every other test had 6-11 grey levels (codec residue: the H.264 floor is nearer 10
+than 5); 23 -> 18 events at no measured loss (73.0 -> 73.0 %). Of the declared target
+points, 0.2 % had ``A < 10``, 0.9 % of those on the smallest targets (half-maximum area
+under 4 px, like the DISTANT clips' 4-7 px), which a DISTANT clip would lose. The line test's (``r_in = 12`` px,
 ``f_line = 0.07``, ``k_line = 5``) on the candidates of the 14 worst visible clips and then
 checked on all 112 visible clips (``f_line = 0.1``: Pd 74.5 %, 4.9 events per minute;
 0.07: 74.6 %, 4.6; with the sky mask as it was then); ``w/2 = 20`` px is about twice the largest
@@ -171,9 +180,9 @@ class DeclareConfig:
 
     enabled: bool = False
     window_px: int = 41
-    min_contrast_grey: float = 5.0
+    min_contrast_grey: float = 10.0
     min_snr: float = 5.0
-    ring_fraction: float = 1.0 / 3.0
+    ring_fraction: float = 0.25
     extent_fraction: float = 0.25
     n_candidates: int = 5
     suppress_frames: int = 30
