@@ -136,28 +136,30 @@ def test_config_validation() -> None:
         BoxMatchConfig(margin_px=-1)
 
 
-def _tiny_dataset(root: Path) -> Path:
-    """A one-clip dataset in the Halmstad layout: a dark 3x3 target drifting right."""
+def _tiny_dataset(root: Path, size: int = 1) -> Path:
+    """A one-clip dataset in the Halmstad layout: a dark 3x3 target drifting right
+    (``size`` times every length: frame, target, box, ground)."""
     import cv2
 
     d = root / "ds"
     (d / "Video_V").mkdir(parents=True)
     (d / "labels_csv" / "V").mkdir(parents=True)
-    vw = cv2.VideoWriter(str(d / "Video_V" / "V_DRONE_001.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), 30.0, (96, 64))
+    W, H, t = 96 * size, 64 * size, 3 * size
+    vw = cv2.VideoWriter(str(d / "Video_V" / "V_DRONE_001.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), 30.0, (W, H))
     rng = np.random.default_rng(0)
     lines = ["frame,label,x,y,width,height"]
     for k in range(45):
-        img = np.clip(rng.normal(170, 2, (64, 96)), 0, 255)
-        img[50:] = rng.uniform(40, 120, (14, 96))       # textured ground
-        x = 20 + 0.5 * k
-        img[20:23, int(x):int(x) + 3] = 90
+        img = np.clip(rng.normal(170, 2, (H, W)), 0, 255)
+        img[50 * size:] = rng.uniform(40, 120, (H - 50 * size, W))       # textured ground
+        x, y = size * (20 + 0.5 * k), 20 * size
+        img[y:y + t, int(x):int(x) + t] = 90
         vw.write(cv2.cvtColor(img.astype(np.uint8), cv2.COLOR_GRAY2BGR))
-        lines.append(f"{k},DRONE,{int(x) - 2 + 1},{20 - 2 + 1},7,7")   # 1-based top-left
+        lines.append(f"{k},DRONE,{int(x) - 2 * size + 1},{y - 2 * size + 1},{7 * size},{7 * size}")   # 1-based
     vw.release()
     (d / "labels_csv" / "V" / "V_DRONE_001_LABELS.csv").write_text("\n".join(lines) + "\n")
     (d / "sequences.csv").write_text(
         "sequence,sensor,cls,distance_bin,width,height,fps,n_frames,n_labelled_frames\n"
-        "V_DRONE_001,V,DRONE,MEDIUM,96,64,30.0,45,45\n")
+        f"V_DRONE_001,V,DRONE,MEDIUM,{W},{H},30.0,45,45\n")
     return d
 
 
@@ -187,6 +189,29 @@ def test_dataset_command_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixtur
     # running again replaces the table, does not duplicate it
     main(["dataset", str(d), "--out", str(out), "--quiet", "--docs", str(docs)])
     assert docs.read_text().count("halmstad-table:start") == 1
+
+
+def test_dataset_command_at_half_scale(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """--scale 0.5: frames and boxes resized alike, so the target is still matched; the
+    detections are in the resized frame's pixels."""
+    import csv
+    import json
+
+    from saa.cli import main
+
+    d = _tiny_dataset(tmp_path, size=2)
+    out = tmp_path / "runs" / "half"
+    assert main(["dataset", str(d), "--out", str(out), "--quiet", "--scale", "0.5", "--examples", "1",
+                 "--set", "detect.max_targets=1", "--condition", "both"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    row = next(r for r in summary["rows"] if r["cls"] == "DRONE")
+    assert summary["scale"] == 0.5 and "--scale 0.5" in summary["command"]
+    assert row["pd"] > 0.8                      # the clip of the test above, made at twice the size
+    rows = list(csv.DictReader((out / "detections.csv").open()))
+    assert rows and all(0 <= float(r["x"]) < 48 and 0 <= float(r["y"]) < 32 for r in rows)
+    assert main(["dataset", str(d), "--out", str(tmp_path / "x"), "--quiet", "--scale", "1.5"]) == 2
+    assert "--scale: must be in (0, 1]" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
 
 
 @pytest.mark.parametrize("argv, words", [

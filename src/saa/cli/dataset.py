@@ -55,6 +55,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--margin", type=float, default=8.0, metavar="PX", help="box enlargement for a match (px)")
     p.add_argument("--gate", type=float, default=15.0, metavar="PX", help="centre gate for a match (px)")
     p.add_argument("--warmup", type=float, default=1.0, metavar="S", help="warm-up excluded from scoring (s)")
+    p.add_argument("--scale", type=float, default=1.0, metavar="S",
+                   help="run the clips resized by S (0 < S <= 1, INTER_AREA), boxes scaled alike: smaller, "
+                        "fainter targets, a proxy for a longer range (default 1)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=cmd_dataset)
 
@@ -128,14 +131,14 @@ def build_config(args: argparse.Namespace) -> Any:
     return cfg.with_filter(args.filter) if args.filter else cfg
 
 
-def _work(job: tuple[Any, Any, Any, Any, int | None, str]) -> Any:
+def _work(job: tuple[Any, Any, Any, Any, int | None, str, float]) -> Any:
     import cv2
 
     from ..eval.dataset import run_clip
 
     cv2.setNumThreads(1)
-    clip, cfg, art, match, max_frames, declare = job
-    return run_clip(clip, cfg, artefacts=art, match=match, max_frames=max_frames, declare=declare)
+    clip, cfg, art, match, max_frames, declare, scale = job
+    return run_clip(clip, cfg, artefacts=art, match=match, max_frames=max_frames, declare=declare, scale=scale)
 
 
 def cmd_dataset(args: argparse.Namespace) -> int:
@@ -157,6 +160,8 @@ def cmd_dataset(args: argparse.Namespace) -> int:
         raise InputError(f"--workers: must be >= 1, got {args.workers}")
     if args.max_frames is not None and args.max_frames < 1:
         raise InputError(f"--max-frames: must be >= 1, got {args.max_frames}")
+    if not (0.0 < args.scale <= 1.0):
+        raise InputError(f"--scale: must be in (0, 1], got {args.scale}")
     cfg = build_config(args)
     art = None
     if args.condition != "none":
@@ -171,7 +176,7 @@ def cmd_dataset(args: argparse.Namespace) -> int:
         raise InputError(f"{out}: exists and is not a folder")
     label = args.label or out.name
 
-    jobs = [(c, cfg, art, match, args.max_frames, args.declare) for c in clips]
+    jobs = [(c, cfg, art, match, args.max_frames, args.declare, args.scale) for c in clips]
     runs = []
     if args.workers == 1:
         it = map(_work, jobs)
@@ -223,6 +228,7 @@ def cmd_dataset(args: argparse.Namespace) -> int:
         "condition": args.condition, "declare": args.declare, "artefacts": to_mapping(art) if art else None,
         "config": cfg.to_dict(), "match": to_mapping(match), "max_frames": args.max_frames,
         "limit": args.limit, "sensors": args.sensor or ["V", "IR"], "frame_count_mismatches": mismatched,
+        "scale": args.scale,
         "ms_per_frame_mean": sum(r.ms_per_frame for r in runs) / len(runs),
         "command": "saa dataset " + " ".join(_argv_echo(args)),
     })
@@ -232,7 +238,7 @@ def cmd_dataset(args: argparse.Namespace) -> int:
     if args.examples:
         from ..eval.dataset import write_examples
 
-        paths = write_examples(runs, clips, out / "examples", n=args.examples, match=match)
+        paths = write_examples(runs, clips, out / "examples", n=args.examples, match=match, scale=args.scale)
         print(f"{len(paths)} example frame(s) in {out / 'examples'}")
     if args.docs:
         update_docs(Path(args.docs), out.parent)
@@ -257,6 +263,8 @@ def _argv_echo(args: argparse.Namespace) -> list[str]:
         parts += ["--declare", args.declare]
     if args.workers != 1:
         parts += ["--workers", str(args.workers)]
+    if args.scale != 1.0:
+        parts += ["--scale", f"{args.scale:g}"]
     return parts
 
 
@@ -312,6 +320,8 @@ def update_docs(path: Path, root: Path) -> None:
             sens = "+".join(run.get("sensors") or ["V", "IR"])
             full = (f"every {sens} clip" if run.get("limit") is None
                     else f"subset, --limit {run['limit']} per sensor and class")
+            if run.get("scale", 1.0) != 1.0:
+                full += f", frames and boxes resized by {run['scale']:g}"
             lines.append(f"- `{run['label']}` ({full}, {run['clips']} clips, "
                          f"{run.get('ms_per_frame_mean', math.nan):.0f} ms/frame on the shared 2-core machine): "
                          f"`{run.get('command', '')}`")

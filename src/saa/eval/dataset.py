@@ -30,9 +30,9 @@ Definitions used throughout (the docs state them beside every table):
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Iterable, Sequence
+from typing import TYPE_CHECKING, Any, Iterable, Iterator, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -46,6 +46,7 @@ from ..validate import check_range
 if TYPE_CHECKING:  # pragma: no cover
     from ..artefacts import ArtefactConfig
     from ..config import PipelineConfig
+    from ..frame import Frame
     from ..io.halmstad import Clip
 
 
@@ -381,9 +382,55 @@ class ClipRun:
     ms_per_frame: float
 
 
+def scale_truth(truth: Truth, sx: float, sy: float) -> Truth:
+    """``truth``'s boxes in the image resized by ``(sx, sy)``: 0-based pixel centres map as
+    ``u' = (u + 1/2) sx - 1/2`` (OpenCV's resize), box sizes as ``w' = sx w``, ``h' = sy h``.
+
+    Examples
+    --------
+    >>> t = Truth(np.array([0]), np.array([0.0]), np.array([1]), np.array([9.5]), np.array([3.5]),
+    ...           np.array([np.nan]), {"box_w": np.array([8.0]), "box_h": np.array([4.0])})
+    >>> h = scale_truth(t, 0.5, 0.5)
+    >>> h.x.tolist(), h.y.tolist(), h.extra["box_w"].tolist(), h.extra["box_h"].tolist()
+    ([4.5], [1.5], [4.0], [2.0])
+    """
+    extra = dict(truth.extra)
+    if "box_w" in extra:
+        extra["box_w"] = extra["box_w"] * sx
+    if "box_h" in extra:
+        extra["box_h"] = extra["box_h"] * sy
+    return replace(truth, x=(truth.x + 0.5) * sx - 0.5, y=(truth.y + 0.5) * sy - 0.5, extra=extra)
+
+
+def _resized_size(w: int, h: int, scale: float) -> tuple[int, int]:
+    """The frame size at ``scale`` (at least 1 x 1)."""
+    return max(1, int(round(w * scale))), max(1, int(round(h * scale)))
+
+
+def _clip_frames(source: Any, scale: float) -> Iterator["Frame"]:
+    """The source's frames, resized by ``scale`` (``cv2.INTER_AREA``) unless it is 1."""
+    import cv2
+
+    for frame in source:
+        if scale != 1.0:
+            h, w = frame.image.shape
+            frame = replace(frame, image=cv2.resize(frame.image, _resized_size(w, h, scale),
+                                                    interpolation=cv2.INTER_AREA))
+        yield frame
+
+
+def _clip_truth(clip: "Clip", scale: float) -> Truth:
+    """The clip's labels, scaled to its frames at ``scale``."""
+    truth = read_labels(clip.labels, fps=clip.fps)
+    if scale == 1.0:
+        return truth
+    w, h = _resized_size(clip.width, clip.height, scale)
+    return scale_truth(truth, w / clip.width, h / clip.height)
+
+
 def run_clip(clip: "Clip", cfg: "PipelineConfig", *, artefacts: "ArtefactConfig | None" = None,
              match: BoxMatchConfig = BoxMatchConfig(), max_frames: int | None = None,
-             declare: str = "detections") -> ClipRun:
+             declare: str = "detections", scale: float = 1.0) -> ClipRun:
     """Run one Halmstad clip through :class:`saa.pipeline.Pipeline` (detection only) and score it.
 
     ``artefacts`` (optional) swaps the pipeline's enhancer for
@@ -394,7 +441,13 @@ def run_clip(clip: "Clip", cfg: "PipelineConfig", *, artefacts: "ArtefactConfig 
     re-basings of the stabiliser's reference since the first frame.
     ``declare="tracks"`` scores the confirmed tracks of the tracker instead of the
     detector's per-frame detections (score: the track's last detection score).
+    ``scale`` (0 < s <= 1) runs the clip resized by ``s`` (``cv2.INTER_AREA``) and scores it
+    against boxes scaled alike (:func:`scale_truth`); positions are then in resized pixels.
+    Targets become smaller and, when unresolved, fainter, as at a longer range: a proxy for
+    more distant footage, not a substitute (the scene's structures shrink as well).
     """
+    if not (0.0 < scale <= 1.0):
+        raise ValueError(f"scale must be in (0, 1], got {scale!r}")
     import time
 
     from ..artefacts import ConditionedEnhancer
@@ -405,11 +458,11 @@ def run_clip(clip: "Clip", cfg: "PipelineConfig", *, artefacts: "ArtefactConfig 
         raise ValueError(f"declare must be 'detections' or 'tracks', got {declare!r}")
     cfg = cfg.replace(track_enabled=declare == "tracks", avoid_enabled=False, candidates_k=0)
     src = open_source(clip.video)
-    w, h = src.frame_size()
+    w, h = _resized_size(*src.frame_size(), scale)
     pipe = Pipeline(cfg, cfg.camera_for(None, w, h))
     if artefacts is not None:
         pipe.enhancer = ConditionedEnhancer(cfg.enhance, artefacts)  # type: ignore[assignment]
-    truth = read_labels(clip.labels, fps=clip.fps)
+    truth = _clip_truth(clip, scale)
     fr: list[int] = []
     xy: list[NDArray[np.float64]] = []
     sc: list[NDArray[np.float64]] = []
@@ -418,7 +471,7 @@ def run_clip(clip: "Clip", cfg: "PipelineConfig", *, artefacts: "ArtefactConfig 
     to_scene = np.eye(3)                       # current reference -> the clip's first reference
     n = 0
     t0 = time.perf_counter()
-    for frame in src:
+    for frame in _clip_frames(src, scale):
         if max_frames is not None and n >= max_frames:
             break
         r = pipe.step(frame)
@@ -476,9 +529,9 @@ def _false_flags(det_frame: NDArray[np.int64], det_xy: NDArray[np.float64], trut
 
 
 def write_examples(runs: Sequence[ClipRun], clips: Sequence["Clip"], out: str | Path, *, n: int = 6,
-                   match: BoxMatchConfig = BoxMatchConfig()) -> list[Path]:
+                   match: BoxMatchConfig = BoxMatchConfig(), scale: float = 1.0) -> list[Path]:
     """PNG frames of failures: the ``n`` clips with the lowest Pd (a missed frame) and the
-    ``n`` with the longest false-alarm event (its middle frame).
+    ``n`` with the longest false-alarm event (its middle frame), at the ``scale`` the runs had.
 
     Drawn: the labelled box enlarged by the margin (green), hits (green dots), false
     detections (red circles), the sky-mask boundary (yellow).
@@ -494,7 +547,7 @@ def write_examples(runs: Sequence[ClipRun], clips: Sequence["Clip"], out: str | 
     picks: list[tuple[str, int, str]] = []
     scored = [r for r in runs if r.score.truth_pairs]
     for r in sorted(scored, key=lambda r: r.score.pd)[:n]:
-        truth = read_labels(by_name[r.score.name].labels)
+        truth = _clip_truth(by_name[r.score.name], scale)
         warm = int(round(match.warmup_s * by_name[r.score.name].fps))
         hit = set(r.det_frame[~r.det_false].tolist())
         missed = [int(f) for f in np.unique(truth.frame) if warm <= f < r.decoded_frames and f not in hit]
@@ -513,10 +566,10 @@ def write_examples(runs: Sequence[ClipRun], clips: Sequence["Clip"], out: str | 
     for name, f, kind in picks:
         clip = by_name[name]
         run = next(r for r in runs if r.score.name == name)
-        truth = read_labels(clip.labels)
+        truth = _clip_truth(clip, scale)
         sm = SkyMasker()
         img = None
-        for frame in open_source(clip.video):
+        for frame in _clip_frames(open_source(clip.video), scale):
             sm.step(frame.image)
             if frame.index == f:
                 img = frame.image
