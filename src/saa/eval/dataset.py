@@ -419,13 +419,13 @@ def _clip_frames(source: Any, scale: float) -> Iterator["Frame"]:
         yield frame
 
 
-def _clip_truth(clip: "Clip", scale: float) -> Truth:
-    """The clip's labels, scaled to its frames at ``scale``."""
+def _clip_truth(clip: "Clip", scale: float, size: tuple[int, int]) -> Truth:
+    """The clip's labels, scaled to its frames (decoded ``size`` = (W, H)) at ``scale``."""
     truth = read_labels(clip.labels, fps=clip.fps)
     if scale == 1.0:
         return truth
-    w, h = _resized_size(clip.width, clip.height, scale)
-    return scale_truth(truth, w / clip.width, h / clip.height)
+    w, h = _resized_size(*size, scale)
+    return scale_truth(truth, w / size[0], h / size[1])
 
 
 def run_clip(clip: "Clip", cfg: "PipelineConfig", *, artefacts: "ArtefactConfig | None" = None,
@@ -462,7 +462,7 @@ def run_clip(clip: "Clip", cfg: "PipelineConfig", *, artefacts: "ArtefactConfig 
     pipe = Pipeline(cfg, cfg.camera_for(None, w, h))
     if artefacts is not None:
         pipe.enhancer = ConditionedEnhancer(cfg.enhance, artefacts)  # type: ignore[assignment]
-    truth = _clip_truth(clip, scale)
+    truth = _clip_truth(clip, scale, src.frame_size())
     fr: list[int] = []
     xy: list[NDArray[np.float64]] = []
     sc: list[NDArray[np.float64]] = []
@@ -547,8 +547,9 @@ def write_examples(runs: Sequence[ClipRun], clips: Sequence["Clip"], out: str | 
     picks: list[tuple[str, int, str]] = []
     scored = [r for r in runs if r.score.truth_pairs]
     for r in sorted(scored, key=lambda r: r.score.pd)[:n]:
-        truth = _clip_truth(by_name[r.score.name], scale)
-        warm = int(round(match.warmup_s * by_name[r.score.name].fps))
+        c = by_name[r.score.name]
+        truth = _clip_truth(c, scale, (c.width, c.height))      # only its frame numbers are used
+        warm = int(round(match.warmup_s * c.fps))
         hit = set(r.det_frame[~r.det_false].tolist())
         missed = [int(f) for f in np.unique(truth.frame) if warm <= f < r.decoded_frames and f not in hit]
         if missed:
@@ -566,10 +567,11 @@ def write_examples(runs: Sequence[ClipRun], clips: Sequence["Clip"], out: str | 
     for name, f, kind in picks:
         clip = by_name[name]
         run = next(r for r in runs if r.score.name == name)
-        truth = _clip_truth(clip, scale)
+        src = open_source(clip.video)
+        truth = _clip_truth(clip, scale, src.frame_size())
         sm = SkyMasker()
         img = None
-        for frame in _clip_frames(open_source(clip.video), scale):
+        for frame in _clip_frames(src, scale):
             sm.step(frame.image)
             if frame.index == f:
                 img = frame.image
