@@ -71,11 +71,11 @@ line at a quarter of its contrast. And ``a_min = 10``: the faint static specks t
 passed every other test had 6-11 grey levels (codec residue: the H.264 floor is nearer 10
 than 5); 23 -> 18 events at no measured loss (73.0 -> 73.0 %). Of the declared target
 points, 0.2 % had ``A < 10``, 0.9 % of those on the smallest targets (half-maximum area
-under 4 px, like the DISTANT clips' 4-7 px), which a DISTANT clip would lose. The line test's (``r_in = 12`` px,
-``f_line = 0.07``, ``k_line = 5``) on the candidates of the 14 worst visible clips and then
-checked on all 112 visible clips (``f_line = 0.1``: Pd 74.5 %, 4.9 events per minute;
-0.07: 74.6 %, 4.6; with the sky mask as it was then); ``w/2 = 20`` px is about twice the largest
-target there. Limits: a target within ``w/2`` of a structure of comparable contrast
+under 4 px, like the DISTANT clips' 4-7 px), which a DISTANT clip would lose.
+The line test's defaults (``r_in = 12`` px, ``f_line = 0.07``, ``k_line = 5``) were chosen
+on the candidates of the 14 worst visible clips and then checked on all 112 visible clips
+(``f_line = 0.1``: Pd 74.5 %, 4.9 events per minute; 0.07: 74.6 %, 4.6; with the sky mask
+as it was then); ``w/2 = 20`` px is about twice the largest target there. Limits: a target within ``w/2`` of a structure of comparable contrast
 (a tree line, a cloud edge) is not declared; a target larger than about ``w/2`` is taken
 for a structure.
 
