@@ -252,33 +252,8 @@ def peak_isolation(image: NDArray, xy: ArrayLike, *, window_px: int = 41, extent
     >>> np.round(A).tolist(), (E < A / 3).tolist(), ext.tolist()
     ([40.0, 45.0], [True, False], [False, True])
     """
-    img = np.asarray(image)
-    if img.ndim != 2:
-        raise ValueError(f"peak_isolation: image must be 2-D, got shape {img.shape}")
-    pts = np.asarray(xy, dtype=float).reshape(-1, 2)
-    r = int(window_px) // 2
-    n = len(pts)
-    amp = np.full(n, np.nan)
-    noise = np.full(n, np.nan)
-    excess = np.full(n, np.nan)
-    ext = np.ones(n, bool)
-    for i, (x, y) in enumerate(pts):
-        got = _residual_window(img, x, y, r)
-        if got is None:
-            continue
-        res, ring, px, py = got
-        h, w = res.shape
-        rr = res[ring]
-        noise[i] = 1.4826 * float(np.median(np.abs(rr - np.median(rr))))
-        excess[i] = float(np.abs(rr).max())
-        c, A, sx, sy = _centre_contrast(res, px, py)
-        amp[i] = A
-        if A <= 0.0:
-            continue
-        lab, st = _extent_component(c, A, extent_fraction)
-        bx, by, bw, bh = st[lab[sy, sx], :4]
-        ext[i] = bool(bx == 0 or by == 0 or bx + bw == w or by + bh == h)
-    return amp, noise, excess, ext
+    A, sigma, E, ext, _, _ = _figures(_windows(image, xy, window_px, "peak_isolation"), extent_fraction, soft=False)
+    return A, sigma, E, ext
 
 
 def peak_softness(image: NDArray, xy: ArrayLike, *, window_px: int = 41, extent_fraction: float = 0.25
@@ -312,28 +287,52 @@ def peak_softness(image: NDArray, xy: ArrayLike, *, window_px: int = 41, extent_
     >>> n.tolist(), np.round(G / 30, 2).tolist()      # a puff of s = 3 px, a 3 x 3 dot
     ([69.0, 9.0], [0.19, 0.53])
     """
+    return _figures(_windows(image, xy, window_px, "peak_softness"), extent_fraction, soft=True)[4:]
+
+
+Window = tuple[NDArray[np.float32], NDArray[np.bool_], int, int]
+
+
+def _windows(image: NDArray, xy: ArrayLike, window_px: int, caller: str) -> list[Window | None]:
+    """:func:`_residual_window` at each position (``None`` where not measured)."""
     img = np.asarray(image)
     if img.ndim != 2:
-        raise ValueError(f"peak_softness: image must be 2-D, got shape {img.shape}")
-    pts = np.asarray(xy, dtype=float).reshape(-1, 2)
+        raise ValueError(f"{caller}: image must be 2-D, got shape {img.shape}")
     r = int(window_px) // 2
-    area = np.full(len(pts), np.nan)
-    steep = np.full(len(pts), np.nan)
+    return [_residual_window(img, x, y, r) for x, y in np.asarray(xy, dtype=float).reshape(-1, 2)]
+
+
+def _figures(wins: list[Window | None], extent_fraction: float, *, soft: bool
+             ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_],
+                        NDArray[np.float64], NDArray[np.float64]]:
+    """``A, sigma, E, extended`` (:func:`peak_isolation`) and, with ``soft``, ``n, G``
+    (:func:`peak_softness`; NaN without) of each window, in one pass over it."""
+    n = len(wins)
+    amp, noise, excess, area, steep = (np.full(n, np.nan) for _ in range(5))
+    ext = np.ones(n, bool)
     grow = np.ones((3, 3), np.uint8)
-    for i, (x, y) in enumerate(pts):
-        got = _residual_window(img, x, y, r)
+    for i, got in enumerate(wins):
         if got is None:
             continue
-        c, A, sx, sy = _centre_contrast(got[0], got[2], got[3])
+        res, ring, px, py = got
+        h, w = res.shape
+        rr = res[ring]
+        noise[i] = 1.4826 * float(np.median(np.abs(rr - np.median(rr))))
+        excess[i] = float(np.abs(rr).max())
+        c, A, sx, sy = _centre_contrast(res, px, py)
+        amp[i] = A
         if A <= 0.0:
             continue
         lab, st = _extent_component(c, A, extent_fraction)
         k = lab[sy, sx]
-        area[i] = float(st[k, 4])
-        near = cv2.dilate((lab == k).astype(np.uint8), grow) > 0
-        g = cv2.magnitude(cv2.Sobel(c, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(c, cv2.CV_32F, 0, 1, ksize=3))
-        steep[i] = float(g[near].max()) / 8.0
-    return area, steep
+        bx, by, bw, bh = st[k, :4]
+        ext[i] = bool(bx == 0 or by == 0 or bx + bw == w or by + bh == h)
+        if soft:
+            area[i] = float(st[k, 4])
+            near = cv2.dilate((lab == k).astype(np.uint8), grow) > 0
+            g = cv2.magnitude(cv2.Sobel(c, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(c, cv2.CV_32F, 0, 1, ksize=3))
+            steep[i] = float(g[near].max()) / 8.0
+    return amp, noise, excess, ext, area, steep
 
 
 def _centre_contrast(res: NDArray[np.float32], px: int, py: int) -> tuple[NDArray[np.float32], float, int, int]:
@@ -414,15 +413,14 @@ def line_support(image: NDArray, xy: ArrayLike, *, window_px: int = 41, inner_px
     >>> np.round(line_support(img, [[31, 31], [61, 61]])).tolist()
     [10.0, 0.0]
     """
-    img = np.asarray(image)
-    if img.ndim != 2:
-        raise ValueError(f"line_support: image must be 2-D, got shape {img.shape}")
-    pts = np.asarray(xy, dtype=float).reshape(-1, 2)
-    r = int(window_px) // 2
-    dx, dy = _ray_offsets(r, int(inner_px))
-    out = np.full(len(pts), np.nan)
-    for i, (x, y) in enumerate(pts):
-        got = _residual_window(img, x, y, r)
+    return _line_levels(_windows(image, xy, window_px, "line_support"), int(window_px) // 2, int(inner_px))
+
+
+def _line_levels(wins: list[Window | None], r_out: int, r_in: int) -> NDArray[np.float64]:
+    """:func:`line_support` of each window (NaN where not measured)."""
+    dx, dy = _ray_offsets(r_out, r_in)
+    out = np.full(len(wins), np.nan)
+    for i, got in enumerate(wins):
         if got is None:
             continue
         res, _, px, py = got
@@ -502,22 +500,20 @@ class DeclarationGate:
                 ) -> tuple[NDArray[np.bool_], NDArray[np.bool_], NDArray[np.float64]]:
         """``(declare, structure, A)``: :meth:`passes` and the amplitudes ``A`` (NaN: not measured)."""
         c = self.cfg
-        A, sigma, E, ext = peak_isolation(image, xy, window_px=c.window_px, extent_fraction=c.extent_fraction)
+        wins = _windows(image, xy, c.window_px, "DeclarationGate.measure")   # each window fitted once
+        A, sigma, E, ext, n, G = _figures(wins, c.extent_fraction, soft=c.soft_area_px > 0)
         A0 = np.nan_to_num(A, nan=-1.0)
         bright = (A0 >= c.min_contrast_grey) & (A0 >= c.min_snr * np.nan_to_num(sigma, nan=np.inf))
         isolated = (np.nan_to_num(E, nan=np.inf) < c.ring_fraction * A0) & ~ext
         if c.line_fraction > 0 and (bright & isolated).any():
             L = np.zeros(len(A0))
             cand = np.flatnonzero(bright & isolated)
-            L[cand] = line_support(image, np.asarray(xy, dtype=float).reshape(-1, 2)[cand], window_px=c.window_px,
-                                   inner_px=c.line_inner_px)
+            L[cand] = _line_levels([wins[i] for i in cand], c.window_px // 2, c.line_inner_px)
             line = (L >= c.line_fraction * A0) & (L >= c.line_snr * np.nan_to_num(sigma, nan=np.inf))
             isolated &= ~line
-        if c.soft_area_px > 0 and (bright & isolated).any():
-            cand = np.flatnonzero(bright & isolated)
-            n, G = peak_softness(image, np.asarray(xy, dtype=float).reshape(-1, 2)[cand], window_px=c.window_px,
-                                 extent_fraction=c.extent_fraction)
-            isolated[cand[(n >= c.soft_area_px) & (G < c.soft_steepness * A0[cand])]] = False
+        if c.soft_area_px > 0:
+            soft = (np.nan_to_num(n, nan=0.0) >= c.soft_area_px) & (np.nan_to_num(G, nan=np.inf) < c.soft_steepness * A0)
+            isolated &= ~soft
         structure = bright & ~isolated
         return bright & isolated, structure, A
 

@@ -548,7 +548,7 @@ def write_examples(runs: Sequence[ClipRun], clips: Sequence["Clip"], out: str | 
     scored = [r for r in runs if r.score.truth_pairs]
     for r in sorted(scored, key=lambda r: r.score.pd)[:n]:
         c = by_name[r.score.name]
-        truth = _clip_truth(c, scale, (c.width, c.height))      # only its frame numbers are used
+        truth = read_labels(c.labels)                            # frame numbers only: no scaling
         warm = int(round(match.warmup_s * c.fps))
         hit = set(r.det_frame[~r.det_false].tolist())
         missed = [int(f) for f in np.unique(truth.frame) if warm <= f < r.decoded_frames and f not in hit]
