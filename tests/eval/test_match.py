@@ -7,7 +7,7 @@ import itertools
 import numpy as np
 import pytest
 
-from saa.errors import ConfigError
+from saa.core.errors import ConfigError
 from saa.eval.match import (match_flight, match_frame, nearest_truth_distance, target_gates,
                             visible_mask)
 from saa.io.flight import Truth

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from saa.errors import ConfigError
+from saa.core.errors import ConfigError
 from saa.eval.metrics import (
     AOTConfig, DeclarationConfig, aot_encounters, declaration_index, declarations, frame_metrics, hfar,
 )

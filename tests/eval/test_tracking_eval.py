@@ -10,7 +10,7 @@ import pytest
 
 from saa.cli import main
 from saa.eval.tracking import TrackFrame, TruthPoint, evaluate_tracking
-from saa.types import Alert, Track
+from saa.core.types import Alert, Track
 
 
 def trk(tid: int, b_mrad: float, e_mrad: float = 0.0, status: str = "confirmed") -> Track:

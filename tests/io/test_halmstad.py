@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
-from saa.errors import InputError
+from saa.core.errors import InputError
 from saa.io.halmstad import CLASSES, is_label_csv, labels_for_video, read_labels, read_sequences
 from saa.io.source import open_source
 

@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
-from saa.errors import InputError
+from saa.core.errors import InputError
 from saa.io.atomic import AtomicFile, CsvSink
 from saa.io.flight import FlightWriter, Truth
 from saa.io.source import ImageFolderSource, StateLog, open_source

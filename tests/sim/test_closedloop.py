@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from saa.avoid import AvoidConfig
+from saa.avoid.avoider import AvoidConfig
 from saa.cli import main
 from saa.sim.closedloop import (
     ENCOUNTER_SETS,

@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from saa.errors import ConfigError
-from saa.geometry import wrap_pi
+from saa.core.errors import ConfigError
+from saa.core.geometry import wrap_pi
 from saa.sim import SCENARIOS, IntruderSpec, make_scenario, scenario_from_dict
 from saa.sim.encounter import IntruderTrajectory, make_ownship, place_intruder, planned_heading_cmd
 

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from saa.camera import Camera
+from saa.core.camera import Camera
 from saa.sim.sensor import Sensor, snr_db, vignetting_map
 
 

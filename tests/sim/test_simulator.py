@@ -10,11 +10,11 @@ import cv2
 import numpy as np
 import pytest
 
-from saa.geometry import R_BODY_FROM_CAM, ned_from_body, rot_y
+from saa.core.geometry import R_BODY_FROM_CAM, ned_from_body, rot_y
 from saa.io.flight import Truth
 from saa.io.source import StateLog, open_source
 from saa.sim import STATE_EXTRA, SimSource, Simulator, make_scenario, write_flight
-from saa.types import Command
+from saa.core.types import Command
 
 QUIET = dict(clouds=0.0, imu_noise_deg=0.0)
 

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from saa.geometry import R_BODY_FROM_CAM, ned_from_body
+from saa.core.geometry import R_BODY_FROM_CAM, ned_from_body
 from saa.sim import make_scenario
 from saa.sim.sky import EARTH_RADIUS_M, SkyCanvas
 

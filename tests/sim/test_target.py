@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from saa.camera import Camera
-from saa.geometry import R_BODY_FROM_CAM
+from saa.core.camera import Camera
+from saa.core.geometry import R_BODY_FROM_CAM
 from saa.sim.target import Bars, bar_coverage, patch_bounds, project_bars, render_coverage
 
 

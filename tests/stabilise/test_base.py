@@ -9,7 +9,7 @@ import pytest
 
 from saa.stabilise.base import (compose, invert, motion_from_raw_to_ref, noise_sigma, rigid_raw_to_ref,
                                 rigid_ref_to_raw, texture_snr, warp_to_reference)
-from saa.types import Transform
+from saa.core.types import Transform
 
 
 def test_rigid_maps_are_inverse_and_recoverable():

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from saa.frame import Frame
+from saa.core.frame import Frame
 from saa.stabilise.base import rigid_ref_to_raw
 from saa.stabilise.flow import FlowEstimator, robust_rigid, solve_rigid
 

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from saa.camera import Camera
-from saa.frame import Attitude, Frame
+from saa.core.camera import Camera
+from saa.core.frame import Attitude, Frame
 from saa.io.source import StateLog
 from saa.stabilise.imu import IMUEstimator, apply_homography, attitude_motion, homography_between
 

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from saa.frame import Frame
+from saa.core.frame import Frame
 from saa.stabilise.prc import (PRCEstimator, correlate_shift, correlate_shifts, detrend, projections,
                                raised_cosine, ref_spectrum)
 

@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 
 from saa.bench.stabilise import jitter_flight
-from saa.errors import ConfigError
-from saa.frame import Frame
+from saa.core.errors import ConfigError
+from saa.core.frame import Frame
 from saa.stabilise import METHODS, StabiliseConfig, Stabiliser
 from saa.stabilise.base import grid_points
 from saa.stabilise.imu import apply_homography
-from saa.validate import from_mapping
+from saa.core.validate import from_mapping
 
 SMALL = dict(width=320, height=240, jitter_deg=0.3, roll_jitter_deg=0.15)
 

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from saa.enhance import bottom_hat
-from saa.errors import ConfigError
+from saa.enhance.morphology import bottom_hat
+from saa.core.errors import ConfigError
 from saa.tbd import FILTERS, TBDConfig, TBDFilter, TBDOutput, make_filter
 
 SHAPE = (24, 32)

@@ -7,11 +7,12 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import pytest
 
-from saa.detect import Detector, DetectorConfig
-from saa.errors import ConfigError
+from saa.detect.detector import Detector, DetectorConfig
+from saa.core.errors import ConfigError
 from saa.tbd import HMMFilterBank, TBDConfig, make_filter
 from saa.tbd.base import gaussian_kernel
-from saa.tbd.local import LocalHMMFilter, local_detections, positive_scale
+from saa.tbd.local import LocalHMMFilter, positive_scale
+from saa.detect.tiles import local_detections
 
 
 def _noise(rng, shape):

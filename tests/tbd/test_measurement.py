@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from saa.errors import ConfigError
+from saa.core.errors import ConfigError
 from saa.tbd.measurement import Measurement, MeasurementConfig, likelihood_ratio, robust_scale
 
 

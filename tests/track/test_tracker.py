@@ -7,12 +7,12 @@ import math
 import numpy as np
 import pytest
 
-from saa.camera import Camera
-from saa.errors import ConfigError
-from saa.frame import Attitude
-from saa.geometry import R_BODY_FROM_CAM, ned_from_body
+from saa.core.camera import Camera
+from saa.core.errors import ConfigError
+from saa.core.frame import Attitude
+from saa.core.geometry import R_BODY_FROM_CAM, ned_from_body
 from saa.track import Tracker, TrackerConfig
-from saa.types import Detections
+from saa.core.types import Detections
 
 CAM = Camera.from_hfov(51.0, 1024, 768)
 FPS = 15.0

@@ -68,18 +68,18 @@ def time_ahead(front: Callable[[int], object], back: Callable[[object], object],
                passes: int = 5, warmup: int = 1, lookahead: int = 2,
                out: tuple[tuple[int, ...], object] | None = None) -> float:
     """Like :func:`time_per_frame` for a two-stage software pipeline, as
-    :meth:`saa.pipeline.Pipeline.iterate` runs one: up to ``lookahead`` calls of ``front`` queued
+    :meth:`saa.pipeline.pipeline.Pipeline.iterate` runs one: up to ``lookahead`` calls of ``front`` queued
     ahead of ``back(front(k))``, which runs here, in order.
 
     ``out = (shape, dtype)``: ``front(k, dst)`` returns one array of that shape and dtype (it
     may write it into ``dst`` and return ``dst``) and runs in a forked worker process
-    (:class:`saa.forked.Forked`, where available; the array comes back through shared memory,
+    (:class:`saa.pipeline.forked.Forked`, where available; the array comes back through shared memory,
     as the pipeline's ``Y``); else ``front(k, None)`` runs on a worker thread.
     The passes are one stream of ``(warmup + passes) n`` frames (``front(j % n)``), as a long
     flight through ``Pipeline.run``: a pass is timed from the end of the previous pass's last
     ``back`` to the end of its own, so the pipeline's fill (the first ``front``, with nothing
     to overlap) is paid once, in the first pass, not once per pass."""
-    from ..forked import available
+    from ..pipeline.forked import available
 
     total = (warmup + passes) * n
     if out is not None and available():
@@ -127,7 +127,7 @@ class _ProcessAhead:
     """:func:`time_ahead`'s front stage in a forked process (the same three methods)."""
 
     def __init__(self, front: Callable[[int], object], out: tuple[tuple[int, ...], object]) -> None:
-        from ..forked import Forked
+        from ..pipeline.forked import Forked
 
         self._fk = Forked(lambda k, _, dst: (None, [front(k, dst[0])]), [], [out], name="saa-bench")
 

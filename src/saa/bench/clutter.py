@@ -2,7 +2,7 @@
 
 Rows (the baseline of each is the chapter's corresponding work in the same run):
 
-* ``front end``: :class:`saa.clutter.ClutterFilter` (edge gate, texture gate, censored
+* ``front end``: :class:`saa.enhance.clutter.ClutterFilter` (edge gate, texture gate, censored
   CFAR, border, resolved-object levels) on a bottom-hat, as the flight default runs it
   (``gate_every = 4``: every level's gates new on every fourth frame, the CFAR scales on
   every frame), with new gates on every frame (``gate_every = 1``, the default before
@@ -16,8 +16,8 @@ Rows (the baseline of each is the chapter's corresponding work in the same run):
   front end's coarse levels and row bands, the filter's second tiling);
 * ``chain, front ahead on a thread``: the same, one frame ahead on a worker thread (the way
   before session 8);
-* ``chain, front ahead``: the two cores as :meth:`saa.pipeline.Pipeline.run` uses them:
-  the bottom-hat and front end (the pipeline's :class:`~saa.enhance.Enhancer`) in a forked
+* ``chain, front ahead``: the two cores as :meth:`saa.pipeline.pipeline.Pipeline.run` uses them:
+  the bottom-hat and front end (the pipeline's :class:`~saa.enhance.enhancer.Enhancer`) in a forked
   worker process, up to two frames ahead, while frame ``k``'s filter and detection run here
   (:func:`saa.bench.time_ahead`; ``z`` comes back through shared memory); baseline: the
   chapter chain run the same way (its bottom-hat ahead); and the same with ``gate_every = 1``
@@ -36,10 +36,11 @@ from typing import Callable
 import numpy as np
 
 from . import BenchRow, time_ahead, time_per_frame
-from ..clutter import ClutterConfig, ClutterFilter
-from ..config import PipelineConfig
-from ..detect import Detector
-from ..enhance import EnhanceConfig, Enhancer, bottom_hat, enhance
+from ..enhance.clutter import ClutterConfig, ClutterFilter
+from ..pipeline.config import PipelineConfig
+from ..detect.detector import Detector
+from ..enhance.enhancer import EnhanceConfig, Enhancer
+from ..enhance.morphology import bottom_hat, enhance
 from ..tbd import TBDConfig, make_filter
 
 GROUP = "clutter"

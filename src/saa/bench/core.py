@@ -16,8 +16,8 @@ import numpy as np
 import scipy.ndimage as ndi
 
 from . import BenchRow, time_ms
-from ..detect import Detector, DetectorConfig
-from ..enhance import bottom_hat, close_minus_open
+from ..detect.detector import Detector, DetectorConfig
+from ..enhance.morphology import bottom_hat, close_minus_open
 from ..tbd import TBDConfig, make_filter
 from ..tbd.base import DIRECTIONS, branch_kernels, gaussian_kernel
 from ..tbd.measurement import Measurement

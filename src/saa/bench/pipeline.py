@@ -3,9 +3,9 @@
 The frames are made in memory (sky gradient, soft clouds, sensor noise, a dim
 dark target drifting, small platform jitter), so the figure excludes decoding
 and disk I/O, as the issue asks ("from decoded frames"). The ``run()`` rows go
-through :meth:`saa.pipeline.Pipeline.run` (what ``saa run`` uses: the front
+through :meth:`saa.pipeline.pipeline.Pipeline.run` (what ``saa run`` uses: the front
 stages of the next two frames in a forked worker process while this frame's back
-stages run); the ``step()`` rows call :meth:`~saa.pipeline.Pipeline.step` frame by
+stages run); the ``step()`` rows call :meth:`~saa.pipeline.pipeline.Pipeline.step` frame by
 frame (live use, closed loop). With the front ahead, the per-stage figures are
 each thread's own wall time, so they add up to more than the frame time.
 Each row is the median of :data:`PASSES` passes over the frames (one with ``--quick``).
@@ -18,11 +18,11 @@ import time
 import cv2
 import numpy as np
 
-from ..camera import Camera
-from ..clutter import ClutterConfig
-from ..config import PipelineConfig
-from ..frame import Frame
-from ..pipeline import STAGES, TUNE_FRAMES, Pipeline
+from ..core.camera import Camera
+from ..enhance.clutter import ClutterConfig
+from ..pipeline.config import PipelineConfig
+from ..core.frame import Frame
+from ..pipeline.pipeline import STAGES, TUNE_FRAMES, Pipeline
 from . import BenchRow
 
 #: Passes over the frames per row; the median pass is reported (this 2-core VM's run-to-run

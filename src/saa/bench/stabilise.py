@@ -20,8 +20,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from ..camera import Camera
-from ..frame import Attitude, Frame
+from ..core.camera import Camera
+from ..core.frame import Attitude, Frame
 from ..stabilise.imu import cam_from_ned, homography_between
 from . import BenchRow, time_ms
 
@@ -231,7 +231,7 @@ def sim_sequence(sky: str, n_frames: int, seed: int, **overrides: Any) -> TruthS
         raise RuntimeError("the simulated sky was rebuilt during the flight: no continuous truth")
     t = np.array([f.time_s for f in frames])
     K, Kinv, drift = sim.camera.K, np.linalg.inv(sim.camera.K), sim.sky.drift
-    from ..geometry import rot_z
+    from ..core.geometry import rot_z
 
     def true_h(k: int, j: int) -> NDArray[np.float64]:
         return K @ R[j].T @ rot_z(drift * (t[j] - t[k])) @ R[k] @ Kinv
@@ -275,7 +275,7 @@ def residuals(seq: TruthSequence, cfg: Any) -> dict[str, Any]:
     from ..stabilise.base import grid_points, rigid_raw_to_ref
     from ..stabilise.flow import solve_rigid
     from ..stabilise.imu import apply_homography
-    from ..types import Transform
+    from ..core.types import Transform
 
     cam = seq.camera
     g = grid_points(cam.width, cam.height, 8)

@@ -13,11 +13,11 @@ import time
 
 import numpy as np
 
-from ..assess import AssessConfig, Assessor
-from ..camera import Camera
-from ..frame import Attitude
+from ..assess.assessor import AssessConfig, Assessor
+from ..core.camera import Camera
+from ..core.frame import Attitude
 from ..track import Tracker, TrackerConfig
-from ..types import Detections
+from ..core.types import Detections
 from . import BenchRow
 
 

@@ -1,7 +1,7 @@
 """The ``saa`` command line: a thin layer over importable functions.
 
 Each subcommand lives in its own module with ``register(subparsers)``; user
-mistakes (:class:`saa.errors.InputError`) become a one-line message and exit 2.
+mistakes (:class:`saa.core.errors.InputError`) become a one-line message and exit 2.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import sys
 from typing import Sequence
 
 from .. import __version__
-from ..errors import InputError
+from ..core.errors import InputError
 
 #: Subcommand modules, in the order shown by ``saa --help``.
 COMMANDS = (

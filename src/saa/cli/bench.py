@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import json
 import math
 import os
 import platform
@@ -25,7 +24,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 def run_cli(args: argparse.Namespace) -> int:
     if not 1 <= args.repeat <= 100:
-        from ..errors import ConfigError
+        from ..core.errors import ConfigError
 
         raise ConfigError(f"--repeat: must be an integer in [1, 100], got {args.repeat}")
     print(f"saa bench on {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import argparse
 
-from ..errors import InputError
+from ..core.errors import InputError
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser("calibrate", help="calibrate a filter's detection threshold on target-free sky",
                        description="Run the filter on target-free synthetic sky and fit a Gumbel law "
-                                   "to block maxima of its statistic (see saa.calibrate).")
+                                   "to block maxima of its statistic (see saa.eval.calibrate).")
     p.add_argument("--filter", choices=("hmm", "viterbi", "bank"), default="bank")
     p.add_argument("--frames", type=int, default=2000, help="number of frames (default 2000)")
     p.add_argument("--seed", type=int, default=0)
@@ -48,11 +48,11 @@ def _size(text: str) -> tuple[int, int]:
 
 
 def run_cli(args: argparse.Namespace) -> int:
-    from ..calibrate import calibrate
-    from ..enhance import EnhanceConfig
+    from ..eval.calibrate import calibrate
+    from ..enhance.enhancer import EnhanceConfig
 
     if args.compare:
-        from ..calibrate import compare_filters
+        from ..eval.calibrate import compare_filters
 
         rows = compare_filters(shape=_size(args.size or "256x192"), calib_frames=args.frames,
                                runs=args.runs, snr=args.snr, seed=args.seed,

@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from ..errors import InputError
+from ..core.errors import InputError
 from ..io.atomic import write_json
 
 
@@ -38,9 +38,14 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 def run_cli(args: argparse.Namespace) -> int:
-    from ..config import load_config
+    from ..pipeline.config import load_config
     from ..sim.closedloop import (
-        ENCOUNTER_SETS, format_table, plot_miss_distances, plot_trajectories, run_batch, sample_encounters,
+        ENCOUNTER_SETS,
+        format_table,
+        plot_miss_distances,
+        plot_trajectories,
+        run_batch,
+        sample_encounters,
         summarise,
     )
 

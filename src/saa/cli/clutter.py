@@ -3,7 +3,7 @@
 Each simulated flight is run once through both chains in lockstep (same frames):
 
 * ``before``: the default pipeline of the chapter (bottom-hat, HMM filter bank);
-* ``after``:  bottom-hat + :mod:`saa.clutter` front end + tile-local HMM
+* ``after``:  bottom-hat + :mod:`saa.enhance.clutter` front end + tile-local HMM
   (:mod:`saa.tbd.local`).
 
 The detector runs with no threshold and every frame's statistic and candidate
@@ -20,9 +20,9 @@ flight and pooled per cloud cover:
   the visible frames are detected (seconds from the start).
 
 The declarations at a threshold then pass the pipeline's persistence rule
-(:mod:`saa.confirm`, ``detect.confirm_*``; ``--confirm K N``, default the flight
+(:mod:`saa.detect.persistence`, ``detect.confirm_*``; ``--confirm K N``, default the flight
 default's 2 of 3, ``--confirm 1 1`` off), replayed on the recorded reference-frame
-positions with the stabiliser's re-basings, as :class:`saa.pipeline.Pipeline` applies it
+positions with the stabiliser's re-basings, as :class:`saa.pipeline.pipeline.Pipeline` applies it
 (the pipeline sees the filter's peaks, the records the reported positions, moved to the blob
 centroid on a resolved target: a difference of a few pixels against the rule's 12 px).
 
@@ -41,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ConfigError, InputError
+from ..core.errors import ConfigError, InputError
 
 MATCH_PX = 5.0
 NEAR_PX = 40
@@ -49,7 +49,7 @@ NEAR_PX = 40
 
 def _chains(skymask: bool = False) -> dict[str, Any]:
     """The two pipeline configs (tracking off, no threshold, sky mask off unless asked)."""
-    from ..config import PipelineConfig
+    from ..pipeline.config import PipelineConfig
 
     base = PipelineConfig().replace(track_enabled=False, avoid_enabled=False, candidates_k=0)
     if not skymask:
@@ -63,8 +63,8 @@ def _chains(skymask: bool = False) -> dict[str, Any]:
 def run_flight(scn: Any, seed: int, chains: tuple[str, ...] = ("before", "after"),
                skymask: bool = False) -> dict[str, Any]:
     """Run one flight through both chains; per-frame records for each."""
-    from ..clutter import edge_gate
-    from ..pipeline import Pipeline
+    from ..enhance.clutter import edge_gate
+    from ..pipeline.pipeline import Pipeline
     from ..sim import Simulator
 
     sim = Simulator(scn, seed=seed)
@@ -102,10 +102,10 @@ def declared(records: list[dict[str, Any]], per_tile: bool, threshold: float,
              confirm: tuple[int, int] = (1, 1)) -> list[list[list[float]]]:
     """Per frame, the recorded detections (raw px) declared at ``threshold`` (per detection
     score for the tile-local chain, else the frame statistic) that pass the persistence rule
-    ``confirm = (k, n)`` of :class:`saa.detect.DetectorConfig` (its other ``confirm_*``
+    ``confirm = (k, n)`` of :class:`saa.detect.detector.DetectorConfig` (its other ``confirm_*``
     settings), replayed on the reference-frame positions (``ref``; ``xy`` in records
     without them) with the re-basings."""
-    from ..detect import DetectorConfig
+    from ..detect.detector import DetectorConfig
 
     rule = DetectorConfig(confirm_frames=confirm[0], confirm_window_frames=confirm[1]).persistence()
     out = []
@@ -195,7 +195,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _main(args: argparse.Namespace) -> int:
-    from ..detect import DEFAULT_THRESHOLDS, DetectorConfig
+    from ..detect.detector import DEFAULT_THRESHOLDS, DetectorConfig
     from ..sim import make_scenario
 
     try:

@@ -15,8 +15,8 @@ import math
 from pathlib import Path
 from typing import Any
 
-from ..config import FILTER_CHOICES
-from ..errors import InputError
+from ..pipeline.config import FILTER_CHOICES
+from ..core.errors import InputError
 
 DEFAULT_DATASET = Path("../shared/data/real/halmstad_drone_detection")
 CONDITIONS = ("none", "grid", "polarity", "both")
@@ -43,7 +43,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--set", action="append", default=[], metavar="STAGE.KEY=VALUE",
                    help="config override, e.g. detect.max_targets=1 (TOML value syntax)")
     p.add_argument("--condition", choices=CONDITIONS, default="none",
-                   help="real-footage conditioning (saa.artefacts): codec grid, polarity, both, none (default)")
+                   help="real-footage conditioning (saa.enhance.conditioning): codec grid, polarity, both, none (default)")
     p.add_argument("--declare", choices=("detections", "tracks"), default="detections",
                    help="score the detector's detections (default) or the tracker's confirmed tracks")
     p.add_argument("--workers", type=int, default=1, metavar="N", help="processes (default 1)")
@@ -122,7 +122,7 @@ def build_config(args: argparse.Namespace) -> Any:
     (H.264) get :meth:`PipelineConfig.for_compressed_video`, and ``--set`` values win over
     the profile (``--set declare.enabled=false`` gives the profile without its gate).
     """
-    from ..config import PipelineConfig, load_config
+    from ..pipeline.config import PipelineConfig, load_config
 
     overrides = _parse_sets(args.set)
     if args.filter is None and args.config is None and args.condition == "none":
@@ -142,11 +142,11 @@ def _work(job: tuple[Any, Any, Any, Any, int | None, str, float]) -> Any:
 
 
 def cmd_dataset(args: argparse.Namespace) -> int:
-    from ..artefacts import ArtefactConfig
+    from ..enhance.conditioning import ArtefactConfig
     from ..eval.dataset import BoxMatchConfig, markdown_table, summarise
     from ..io.atomic import write_csv, write_json
     from ..io.halmstad import read_sequences
-    from ..validate import to_mapping
+    from ..core.validate import to_mapping
 
     if args.table_only:
         if not args.docs:
@@ -301,7 +301,7 @@ def compact_table(runs: list[dict[str, Any]]) -> str:
 
 def update_docs(path: Path, root: Path) -> None:
     """Rewrite the table between the markers of the Halmstad section from every run under ``root``."""
-    from ..eval.dataset import SECTION, markdown_table, write_docs_section
+    from ..eval.dataset import SECTION, write_docs_section
     from ..io.atomic import AtomicFile
 
     runs = []

@@ -19,11 +19,11 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from ..config import PipelineConfig
-    from ..errors import InputError
+    from ..pipeline.config import PipelineConfig
+    from ..core.errors import InputError
     from ..io.atomic import write_json
     from ..io.flight import Truth
-    from ..runner import run
+    from ..runner.job import run
     from ..sim import SCENARIOS, make_scenario, write_flight
 
     if args.scenario not in SCENARIOS:

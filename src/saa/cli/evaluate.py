@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import InputError
+from ..core.errors import InputError
 from ..io.atomic import write_json
 
 
@@ -39,8 +39,15 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 def run_cli(args: argparse.Namespace) -> int:
     from ..eval.curves import SweepCounts, thresholds_from_scores
     from ..eval.evaluate import (
-        EvalConfig, _detect_rule, _filter_name, evaluate, format_table, match_rule_text, pair_folders,
-        summary_row, sweep_inputs,
+        EvalConfig,
+        _detect_rule,
+        _filter_name,
+        evaluate,
+        format_table,
+        match_rule_text,
+        pair_folders,
+        summary_row,
+        sweep_inputs,
     )
     from ..eval.results import Results, read_flight_truth
 

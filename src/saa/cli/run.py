@@ -6,8 +6,8 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from ..config import FILTER_CHOICES
-from ..errors import InputError
+from ..pipeline.config import FILTER_CHOICES
+from ..core.errors import InputError
 from ..io.source import VIDEO_EXTS
 
 
@@ -55,8 +55,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 def build_config(args: argparse.Namespace, **extra: Any):  # type: ignore[no-untyped-def]
     """The pipeline config from ``--config`` plus command-line overrides (validated)."""
-    from ..config import PipelineConfig, load_config
-    from ..validate import check_range
+    from ..pipeline.config import PipelineConfig, load_config
+    from ..core.validate import check_range
 
     o: dict[str, dict[str, Any]] = {}
     if args.threshold is not None:
@@ -98,7 +98,7 @@ def _print_summary(summary: Any) -> None:
 
 
 def cmd_detect(args: argparse.Namespace) -> int:
-    from ..runner import run
+    from ..runner.job import run
 
     cfg = build_config(args)
     cfg = cfg.replace(avoid_enabled=False, track_enabled=not args.no_track)
@@ -109,7 +109,7 @@ def cmd_detect(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from ..runner import run
+    from ..runner.job import run
 
     cfg = build_config(args)
     video = None if args.video == "none" else args.video

@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from ..errors import InputError
+from ..core.errors import InputError
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -36,7 +36,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 def _rows_writer(tracks_sink: Any, alerts_sink: Any):
-    from ..runner import _deg
+    from ..runner.job import _deg
 
     def sink(index: int, t: float, tracks: list, alerts: list) -> None:
         t = round(t, 6)
@@ -53,10 +53,10 @@ def _rows_writer(tracks_sink: Any, alerts_sink: Any):
 
 
 def cmd_scenarios(args: argparse.Namespace) -> int:
-    from ..config import load_config
+    from ..pipeline.config import load_config
     from ..eval.tracking import format_scenario_table, run_scenario
     from ..io.atomic import AtomicFile, CsvSink, StagedDir, write_json
-    from ..runner import ALERTS_HEADER, TRACKS_HEADER
+    from ..runner.job import ALERTS_HEADER, TRACKS_HEADER
     from ..sim import SCENARIOS
 
     names = args.scenario or list(SCENARIOS)

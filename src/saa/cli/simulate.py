@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ..camera import LENSES
-from ..errors import InputError
+from ..core.camera import LENSES
+from ..core.errors import InputError
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]

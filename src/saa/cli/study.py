@@ -14,7 +14,7 @@ import pickle
 import time
 from pathlib import Path
 
-from ..errors import ConfigError, InputError
+from ..core.errors import ConfigError, InputError
 
 
 def _floats(name: str):  # type: ignore[no-untyped-def]
@@ -113,7 +113,7 @@ def run_cli(args: argparse.Namespace) -> int:
         f.write(rep.claims_markdown(c) + "\n")
     write_json(out / "claims.json", c)
     imgs = rep.plots(cfg, cells, Path(args.img) if args.img else out / "img")
-    from ..runner import git_commit
+    from ..runner.job import git_commit
 
     write_json(out / "study.json", {"config": vars(cfg), "flights": n, "git_commit": git_commit(), "wall_s": time.perf_counter() - t0,
                                     "flight_seconds": sum(r.seconds for r in runs),

@@ -37,16 +37,16 @@ from typing import TYPE_CHECKING, Any, Iterable, Iterator, Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..errors import InputError
+from ..core.errors import InputError
 from ..io.flight import Truth
 from ..io.halmstad import is_label_csv, labels_for_video, read_labels
-from ..types import Detections, affine_points
-from ..validate import check_range
+from ..core.types import Detections, affine_points
+from ..core.validate import check_range
 
 if TYPE_CHECKING:  # pragma: no cover
-    from ..artefacts import ArtefactConfig
-    from ..config import PipelineConfig
-    from ..frame import Frame
+    from ..enhance.conditioning import ArtefactConfig
+    from ..pipeline.config import PipelineConfig
+    from ..core.frame import Frame
     from ..io.halmstad import Clip
 
 
@@ -431,10 +431,10 @@ def _clip_truth(clip: "Clip", scale: float, size: tuple[int, int]) -> Truth:
 def run_clip(clip: "Clip", cfg: "PipelineConfig", *, artefacts: "ArtefactConfig | None" = None,
              match: BoxMatchConfig = BoxMatchConfig(), max_frames: int | None = None,
              declare: str = "detections", scale: float = 1.0) -> ClipRun:
-    """Run one Halmstad clip through :class:`saa.pipeline.Pipeline` (detection only) and score it.
+    """Run one Halmstad clip through :class:`saa.pipeline.pipeline.Pipeline` (detection only) and score it.
 
     ``artefacts`` (optional) swaps the pipeline's enhancer for
-    :class:`saa.artefacts.ConditionedEnhancer` (grid-phase normalisation, polarity).
+    :class:`saa.enhance.conditioning.ConditionedEnhancer` (grid-phase normalisation, polarity).
     A detection is flagged *terrain* when it lies at or below the sky mask's boundary
     (the mask is computed even when detections below the horizon are allowed). Its scene
     position (module docstring) is its reference position mapped back through the
@@ -450,9 +450,9 @@ def run_clip(clip: "Clip", cfg: "PipelineConfig", *, artefacts: "ArtefactConfig 
         raise ValueError(f"scale must be in (0, 1], got {scale!r}")
     import time
 
-    from ..artefacts import ConditionedEnhancer
+    from ..enhance.conditioning import ConditionedEnhancer
     from ..io.source import open_source
-    from ..pipeline import Pipeline
+    from ..pipeline.pipeline import Pipeline
 
     if declare not in ("detections", "tracks"):
         raise ValueError(f"declare must be 'detections' or 'tracks', got {declare!r}")
@@ -539,7 +539,7 @@ def write_examples(runs: Sequence[ClipRun], clips: Sequence["Clip"], out: str | 
     import cv2
 
     from ..io.source import open_source
-    from ..skymask import SkyMasker
+    from ..enhance.skymask import SkyMasker
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

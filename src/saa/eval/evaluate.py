@@ -14,13 +14,20 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import InputError
-from ..validate import check_choice, check_range
+from ..core.errors import InputError
+from ..core.validate import check_choice, check_range
 from .curves import SweepCounts, frame_statistic, presence_roc, sweep, thresholds_from_scores
 from .match import DEFAULT_GATE_PX, match_flight, visible_mask
 from .metrics import (
-    PILOT_RESPONSE_S, AOTConfig, AOTResult, DeclarationConfig, FrameMetrics, aot_encounters,
-    declarations, frame_metrics, hfar,
+    PILOT_RESPONSE_S,
+    AOTConfig,
+    AOTResult,
+    DeclarationConfig,
+    FrameMetrics,
+    aot_encounters,
+    declarations,
+    frame_metrics,
+    hfar,
 )
 from .results import FlightTruth, Results, Table, read_flight_truth
 from .stats import bootstrap, poisson_rate, wilson
@@ -46,7 +53,7 @@ class EvalConfig:
         Points on the operating curves.
     sweep_on : {"statistic", "score"}
         What the operating curves threshold. ``"statistic"`` (default) replays
-        :class:`saa.detect.Detector`: a frame is declared when its test statistic
+        :class:`saa.detect.detector.Detector`: a frame is declared when its test statistic
         gamma_k reaches the threshold, and then reports its best candidate plus those with
         ``score >= relative_score * best score``, up to ``max_targets`` (read from the
         run's config). ``"score"`` thresholds each candidate's own peak score instead.

@@ -29,7 +29,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import linear_sum_assignment
 
 from ..io.flight import Truth
-from ..validate import check_range
+from ..core.validate import check_range
 
 DEFAULT_GATE_PX = 5.0
 SILHOUETTE_MARGIN_PX = 2.0

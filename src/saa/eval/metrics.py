@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..io.flight import Truth
-from ..validate import check_range
+from ..core.validate import check_range
 from .match import DEFAULT_GATE_PX, match_flight, visible_mask
 from .stats import poisson_rate, wilson
 

@@ -9,7 +9,7 @@
     OUT/run.json        config, version, timings (``n_frames``, ``fps`` when known)
 
 Every reader returns :class:`Table` (parallel numeric arrays, text columns kept as
-strings) and raises :class:`saa.errors.InputError` naming the file on bad input.
+strings) and raises :class:`saa.core.errors.InputError` naming the file on bad input.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import InputError
+from ..core.errors import InputError
 from ..io.table import read_columns
 from ..io.flight import Truth
 

@@ -4,7 +4,7 @@ Every grid cell (SNR, clouds, jitter) gets ``flights`` target-present flights; e
 (clouds, jitter) pair gets ``flights`` target-free flights (the SNR does not change an
 empty sky), so false alarms are measured where no target can explain them. Each flight
 is simulated once and every filter runs on the same frames (paired comparisons). The
-pipeline is :class:`saa.pipeline.Pipeline` with the default configuration except the TBD
+pipeline is :class:`saa.pipeline.pipeline.Pipeline` with the default configuration except the TBD
 filter, avoidance off and (by default) the sky mask off (see ``StudyConfig.skymask``).
 
 Per (filter, cell) the study reports, with 95 % intervals:
@@ -34,7 +34,7 @@ from typing import Any, Iterator
 import numpy as np
 
 from ..io.flight import Truth
-from ..validate import check_choice, check_range
+from ..core.validate import check_choice, check_range
 from .curves import SweepCounts, thresholds_from_scores
 from .evaluate import EvalConfig, Evaluation, evaluate, sweep_inputs
 from .results import FlightTruth, Table
@@ -173,8 +173,8 @@ def scenario_for(cfg: StudyConfig, job: FlightJob) -> Any:
 
 def run_flight(cfg: StudyConfig, job: FlightJob) -> FlightRun:
     """Simulate one flight and run every filter of the study on its frames."""
-    from ..config import PipelineConfig
-    from ..pipeline import Pipeline
+    from ..pipeline.config import PipelineConfig
+    from ..pipeline.pipeline import Pipeline
     from ..sim.simulator import Simulator
 
     t0 = time.perf_counter()

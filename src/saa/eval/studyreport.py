@@ -10,8 +10,14 @@ import numpy as np
 
 from ..io.atomic import AtomicFile, write_csv
 from .study import (
-    CellResult, StudyConfig, cell_row, drop_difference, jitter_drop, operating_index,
-    paired_pd_difference, pd_index,
+    CellResult,
+    StudyConfig,
+    cell_row,
+    drop_difference,
+    jitter_drop,
+    operating_index,
+    paired_pd_difference,
+    pd_index,
 )
 from .stats import poisson_rate
 

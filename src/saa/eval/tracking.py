@@ -38,7 +38,7 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from ..types import Alert, Track
+from ..core.types import Alert, Track
 
 
 @dataclass(frozen=True)
@@ -268,9 +268,9 @@ def run_scenario(name: str, *, lens: str = "wide51", seed: int = 0, mode: str = 
     seed : int
         Simulator seed (the truth detector uses ``seed + 1``).
     mode : str
-        'pipeline': the whole :class:`saa.pipeline.Pipeline` on the rendered frames;
+        'pipeline': the whole :class:`saa.pipeline.pipeline.Pipeline` on the rendered frames;
         'truth': the tracker and assessor on truth-derived detections (:class:`TruthDetectorConfig`).
-    config : saa.config.PipelineConfig, optional
+    config : saa.pipeline.config.PipelineConfig, optional
         Pipeline settings (tracker and assessor settings are used in both modes).
     sink : callable(frame_index, time_s, tracks, alerts), optional
         Receives every frame's output (e.g. to write tracks.csv).
@@ -283,11 +283,11 @@ def run_scenario(name: str, *, lens: str = "wide51", seed: int = 0, mode: str = 
         ``scenario``, ``mode``, ``threats`` (target ids), ``metrics``
         (:class:`TrackingMetrics` as a dict) and the table row fields.
     """
-    from ..assess import Assessor
-    from ..config import PipelineConfig
+    from ..assess.assessor import Assessor
+    from ..pipeline.config import PipelineConfig
     from ..sim import Simulator, make_scenario
     from ..track import Tracker
-    from ..types import Detections
+    from ..core.types import Detections
 
     cfg = config if config is not None else PipelineConfig()
     scn = make_scenario(name, lens=lens, duration_s=duration_s, **(overrides or {}))
@@ -296,7 +296,7 @@ def run_scenario(name: str, *, lens: str = "wide51", seed: int = 0, mode: str = 
     threats = {i + 1 for i, s in enumerate(scn.intruders) if _is_threat(s)}
     frames: list[TrackFrame] = []
     if mode == "pipeline":
-        from ..pipeline import Pipeline
+        from ..pipeline.pipeline import Pipeline
 
         pipe = Pipeline(cfg, cam)
         step = None

@@ -20,7 +20,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import InputError
+from ..core.errors import InputError
 from .atomic import CsvSink, StagedDir, write_json
 from .table import read_columns
 

@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
+from ..core.errors import InputError
 from .flight import Truth
 
 LABEL_HEADER = ("frame", "label", "x", "y", "width", "height")

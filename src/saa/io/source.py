@@ -1,8 +1,8 @@
 """Frame sources: flight folders, image folders, video files, live cameras.
 
-Every source yields :class:`saa.frame.Frame` records with 8-bit grey images and
+Every source yields :class:`saa.core.frame.Frame` records with 8-bit grey images and
 offers ``meta`` (dict), ``fps``, ``state`` (a :class:`StateLog` or None) and
-``camera(hfov_deg)``. Bad input raises :class:`saa.errors.InputError` with a
+``camera(hfov_deg)``. Bad input raises :class:`saa.core.errors.InputError` with a
 one-line message naming the file and the problem.
 """
 
@@ -22,9 +22,9 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from ..camera import Camera
-from ..errors import InputError
-from ..frame import Attitude, Frame
+from ..core.camera import Camera
+from ..core.errors import InputError
+from ..core.frame import Attitude, Frame
 from .table import read_columns
 
 IMAGE_EXTS = {".png", ".tif", ".tiff", ".bmp", ".pgm", ".ppm", ".jpg", ".jpeg"}

@@ -1,7 +1,7 @@
 """One CSV reader for the project's tables (state logs, truth, results).
 
 :func:`read_columns` reads a CSV with a header into stripped string columns and
-turns every problem into a one-line :class:`~saa.errors.InputError` naming the
+turns every problem into a one-line :class:`~saa.core.errors.InputError` naming the
 file (and line): unreadable, not text, empty, missing required columns, a row
 with the wrong number of fields. Callers convert the columns they need.
 """
@@ -12,7 +12,7 @@ import csv
 from pathlib import Path
 from typing import Sequence
 
-from ..errors import InputError
+from ..core.errors import InputError
 
 
 def read_columns(path: str | Path, required: Sequence[str] = (), *, what: str = "file"

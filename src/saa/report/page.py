@@ -44,7 +44,7 @@ def _threshold(run: dict[str, Any]) -> float:
     cfg = run.get("config", {})
     thr = cfg.get("detect", {}).get("threshold")
     if thr is None:
-        from ..detect import DEFAULT_THRESHOLDS
+        from ..detect.detector import DEFAULT_THRESHOLDS
 
         thr = DEFAULT_THRESHOLDS.get(cfg.get("tbd", {}).get("filter", "bank"), math.nan)
     return float(thr)

@@ -14,8 +14,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from ..camera import Camera
-from ..pipeline import FrameResult
+from ..core.camera import Camera
+from ..pipeline.pipeline import FrameResult
 
 LEVEL_BGR = {"none": (80, 200, 80), "advisory": (0, 200, 255), "warning": (0, 0, 255)}
 STATUS_BGR = {"tentative": (200, 200, 0), "confirmed": (0, 255, 0), "coasting": (160, 160, 160)}

@@ -18,10 +18,25 @@ vignetting, the SNR definition), :mod:`~saa.sim.platform` (jitter, IMU),
 :mod:`~saa.sim.simulator` (the stepping simulator and flight writer).
 """
 
-from .encounter import SCENARIOS, IntruderSpec, IntruderTrajectory, Scenario, make_scenario, scenario_from_dict
+from .encounter import (
+    SCENARIOS,
+    IntruderSpec,
+    IntruderTrajectory,
+    Scenario,
+    make_scenario,
+    scenario_from_dict,
+)
 from .ownship import OwnShip, OwnShipLimits
 from .sensor import snr_db
-from .simulator import STATE_EXTRA, TRUTH_COLUMNS, TRUTH_EXTRA, SimSource, Simulator, TargetTruth, write_flight
+from .simulator import (
+    STATE_EXTRA,
+    TRUTH_COLUMNS,
+    TRUTH_EXTRA,
+    SimSource,
+    Simulator,
+    TargetTruth,
+    write_flight,
+)
 
 __all__ = [
     "SCENARIOS", "IntruderSpec", "IntruderTrajectory", "Scenario", "make_scenario", "scenario_from_dict",

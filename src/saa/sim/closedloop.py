@@ -11,7 +11,7 @@ distance, approach angle, speeds, SNR, cloud cover) and flown twice:
   (own-ship state from :class:`saa.sim.ownship.OwnShip`, which follows the
   heading and climb commands with bank, bank-rate and climb limits and
   first-order lags) and goes through the whole pipeline; the pipeline's
-  :class:`saa.types.Command` drives the own-ship for the next frame.
+  :class:`saa.core.types.Command` drives the own-ship for the next frame.
 
 Metrics per encounter, from the true trajectories sampled at the frame rate
 (and refined by linear interpolation between frames):
@@ -37,14 +37,14 @@ from typing import TYPE_CHECKING, Any, Callable, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from ..camera import LENSES, Camera
-from ..geometry import R_BODY_FROM_CAM, ned_from_body
-from ..avoid import AvoidConfig, Avoider
-from ..types import Alert, Command, Track
+from ..core.camera import LENSES, Camera
+from ..core.geometry import R_BODY_FROM_CAM, ned_from_body
+from ..avoid.avoider import AvoidConfig, Avoider
+from ..core.types import Alert, Command, Track
 from .encounter import IntruderSpec, IntruderTrajectory, Scenario, make_ownship, place_intruder
 
 if TYPE_CHECKING:
-    from ..config import PipelineConfig
+    from ..pipeline.config import PipelineConfig
 
 FT = 0.3048
 NMAC_H_M = 500 * FT
@@ -482,11 +482,11 @@ def fly_pipeline(spec: EncounterSpec, cfg: "PipelineConfig | None" = None) -> En
     """Fly one encounter with the whole pipeline in the loop.
 
     Each frame is rendered by :class:`saa.sim.Simulator` from the current
-    geometry and processed by :class:`saa.pipeline.Pipeline`; its command acts
+    geometry and processed by :class:`saa.pipeline.pipeline.Pipeline`; its command acts
     over the next frame interval (``Simulator.step(command)``).
     """
-    from ..config import PipelineConfig
-    from ..pipeline import Pipeline
+    from ..pipeline.config import PipelineConfig
+    from ..pipeline.pipeline import Pipeline
     from .simulator import Simulator
 
     sim = Simulator(spec.scenario, seed=spec.seed)
@@ -503,7 +503,7 @@ def fly_pipeline(spec: EncounterSpec, cfg: "PipelineConfig | None" = None) -> En
 def run_pair(spec: EncounterSpec, perception: str = "pipeline", cfg: "PipelineConfig | None" = None
              ) -> tuple[EncounterRun, EncounterRun]:
     """The encounter without (open loop) and with avoidance (the set's avoid overrides applied)."""
-    from ..config import PipelineConfig
+    from ..pipeline.config import PipelineConfig
 
     over = dict(ENCOUNTER_SETS[spec.set_name].avoid_overrides) if spec.set_name in ENCOUNTER_SETS else {}
     if over:

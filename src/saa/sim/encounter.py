@@ -43,9 +43,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..camera import LENSES, Camera
-from ..errors import ConfigError
-from ..validate import check_choice, check_range
+from ..core.camera import LENSES, Camera
+from ..core.errors import ConfigError
+from ..core.validate import check_choice, check_range
 from .ownship import G_MPS2, OwnShip, OwnShipLimits
 
 
@@ -104,7 +104,7 @@ class Scenario:
     """A complete simulated flight: encounter, camera, sky, sensor and platform motion.
 
     Geometry: own-ship starts at the NED origin at ``own_alt_m``, heading ``own_heading_deg``.
-    Camera: ``lens`` preset (``saa.camera.LENSES``) unless ``hfov_deg`` is given; looks along the
+    Camera: ``lens`` preset (``saa.core.camera.LENSES``) unless ``hfov_deg`` is given; looks along the
     nose, pitched up by ``camera_pitch_deg``.
     Sky: ``clouds`` coverage fraction 0..1 of the sky above the horizon, drawn as a cloud layer
     ``cloud_base_m`` above the own-ship (perspective: clouds shrink toward the horizon). An

@@ -37,8 +37,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..geometry import wrap_pi
-from ..validate import check_range
+from ..core.geometry import wrap_pi
+from ..core.validate import check_range
 
 G_MPS2 = 9.80665
 

@@ -31,7 +31,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from ..camera import Camera
+from ..core.camera import Camera
 
 
 def snr_db(snr: float) -> float:

@@ -41,11 +41,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .. import __version__
-from ..camera import Camera
-from ..frame import Attitude, Frame
-from ..geometry import R_BODY_FROM_CAM, ned_from_body, rot_y, wrap_pi
+from ..core.camera import Camera
+from ..core.frame import Attitude, Frame
+from ..core.geometry import R_BODY_FROM_CAM, ned_from_body, rot_y, wrap_pi
 from ..io.source import Source
-from ..validate import check_range
+from ..core.validate import check_range
 from .encounter import IntruderTrajectory, Scenario, make_ownship, place_intruder, planned_heading_cmd
 from .ownship import OwnShip
 from .platform import Imu, Jitter
@@ -192,7 +192,7 @@ class Simulator:
         """Advance to the next frame under ``command`` and render it.
 
         ``command`` is anything with ``heading_cmd_deg`` (relative to the original course,
-        positive right) and ``climb_cmd_mps`` (e.g. :class:`saa.types.Command`); ``None`` or
+        positive right) and ``climb_cmd_mps`` (e.g. :class:`saa.core.types.Command`); ``None`` or
         ``active=False`` holds the original course, level.
         """
         if self.index > 0:

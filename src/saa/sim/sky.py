@@ -50,8 +50,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from ..camera import Camera
-from ..geometry import R_BODY_FROM_CAM, rot_z
+from ..core.camera import Camera
+from ..core.geometry import R_BODY_FROM_CAM, rot_z
 from .encounter import Scenario
 
 EARTH_RADIUS_M = 6_371_000.0

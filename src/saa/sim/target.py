@@ -34,7 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.special import erf
 
-from ..camera import Camera
+from ..core.camera import Camera
 
 #: Bars in body axes (x forward, y right, z down) in units of span:
 #: (end 0, end 1, chord or diameter, thickness, plate normal axis or -1 for round).

@@ -1,7 +1,7 @@
 """Image stabilisation (chapter section 10.4): the ``stabilise`` stage.
 
 ``Stabiliser(StabiliseConfig, camera).step(frame) -> (stabilised uint8 image, Transform)``
-where :class:`saa.types.Transform` maps raw-frame pixels to reference pixels.
+where :class:`saa.core.types.Transform` maps raw-frame pixels to reference pixels.
 Methods live in sibling modules: :mod:`.prc` (image projection correlation),
 :mod:`.flow` (optical flow + least squares, eqs. 10.2/10.3), :mod:`.imu`
 (inertial); :mod:`.base` holds the interface and the shared geometry.

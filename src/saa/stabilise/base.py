@@ -11,12 +11,12 @@ principal point) and a translation ``t = (tx, ty)``, pixels, ``x`` right and
 
 so a positive ``theta`` turns the scene clockwise on the screen (y is down).
 The stage reports the inverse, raw -> reference, as the 2x3 matrix of
-:class:`saa.types.Transform`::
+:class:`saa.core.types.Transform`::
 
     p_ref = R(-theta) (p_raw - c - t) + c
 
 An :class:`Estimator` compares each frame with a reference it keeps and
-returns such a :class:`~saa.types.Transform`; a failed estimate is data
+returns such a :class:`~saa.core.types.Transform`; a failed estimate is data
 (``ok=False``), never an exception.
 """
 
@@ -30,8 +30,8 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..frame import Frame
-from ..types import Transform
+from ..core.frame import Frame
+from ..core.types import Transform
 
 
 @dataclass(frozen=True)
@@ -129,12 +129,12 @@ class Estimator(abc.ABC):
     """One motion-estimation method: a reference it keeps, and frames compared to it.
 
     Subclasses implement :meth:`set_reference` and :meth:`measure`; both take
-    the whole :class:`~saa.frame.Frame` so a method may use the image, the
+    the whole :class:`~saa.core.frame.Frame` so a method may use the image, the
     attitude or the time. ``measure`` returns a :class:`Motion` (reference ->
     raw) and never raises for a bad estimate.
     """
 
-    #: Short name used in :attr:`saa.types.Transform.method`.
+    #: Short name used in :attr:`saa.core.types.Transform.method`.
     name: str = "base"
 
     @abc.abstractmethod
@@ -155,7 +155,7 @@ class Estimator(abc.ABC):
 
 
 def transform_from_motion(m: Motion, centre: tuple[float, float], method: str) -> Transform:
-    """A :class:`~saa.types.Transform` (raw -> reference) from a :class:`Motion`."""
+    """A :class:`~saa.core.types.Transform` (raw -> reference) from a :class:`Motion`."""
     return Transform(rigid_raw_to_ref(m.tx, m.ty, m.theta, centre), bool(m.ok),
                      float(np.clip(m.confidence, 0.0, 1.0)), method)
 

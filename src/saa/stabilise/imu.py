@@ -12,13 +12,13 @@ Chapter form (small rotations of a forward camera, focal length ``f`` in pixels)
 
 Exact form used here. A distant point with direction ``d`` (NED) is seen at
 ``p ~ K R_cn(a) d`` with ``R_cn(a) = R_BODY_FROM_CAM^T R_ned_from_body(a)^T``
-(:mod:`saa.geometry`), so the raw frame at attitude ``a_k`` maps to the
+(:mod:`saa.core.geometry`), so the raw frame at attitude ``a_k`` maps to the
 reference at attitude ``a_0`` by the homography::
 
     H_ref<-raw = K R_cn(a_0) R_cn(a_k)^T K^-1
 
 The chapter's shifts are its first-order terms at the principal point. The
-stage's :class:`~saa.types.Transform` is affine, so the homography is replaced
+stage's :class:`~saa.core.types.Transform` is affine, so the homography is replaced
 by the rigid motion (rotation + translation) that fits it in the least-squares
 sense on a grid over the frame (the same solver as the optical-flow method).
 
@@ -36,9 +36,9 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from ..camera import Camera
-from ..frame import Attitude, Frame
-from ..geometry import R_BODY_FROM_CAM, ned_from_body
+from ..core.camera import Camera
+from ..core.frame import Attitude, Frame
+from ..core.geometry import R_BODY_FROM_CAM, ned_from_body
 from .base import Estimator, Motion, grid_points
 
 

@@ -49,7 +49,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from ..frame import Frame
+from ..core.frame import Frame
 from .base import Estimator, Motion, texture_snr
 
 

@@ -40,10 +40,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ..camera import Camera
-from ..frame import Frame
-from ..types import Transform
-from ..validate import check_choice, check_range
+from ..core.camera import Camera
+from ..core.frame import Frame
+from ..core.types import Transform
+from ..core.validate import check_choice, check_range
 from .base import Estimator, Motion, invert, rigid_raw_to_ref, warp_to_reference
 from .flow import FlowEstimator
 from .imu import AttitudeLog, IMUEstimator
@@ -165,8 +165,8 @@ class Stabiliser:
     Examples
     --------
     >>> import numpy as np
-    >>> from saa.camera import Camera
-    >>> from saa.frame import Frame
+    >>> from saa.core.camera import Camera
+    >>> from saa.core.frame import Frame
     >>> st = Stabiliser(StabiliseConfig(method="none"), Camera.from_hfov(51, 64, 48))
     >>> img, tf = st.step(Frame(0, 0.0, np.zeros((48, 64), np.uint8)))
     >>> img.shape, tf.ok, tf.method

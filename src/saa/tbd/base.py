@@ -34,8 +34,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import ConfigError
-from ..validate import check_choice, check_range
+from ..core.errors import ConfigError
+from ..core.validate import check_choice, check_range
 from .measurement import MeasurementConfig
 
 __all__ = [

@@ -41,9 +41,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from .base import (
-    TBDConfig, TBDFilter, TBDOutput, check_frame, check_shape, gaussian_kernel, warp_state,
-)
+from .base import TBDConfig, TBDFilter, TBDOutput, check_frame, check_shape, gaussian_kernel, warp_state
 from ._buffers import aligned_empty
 from .measurement import Measurement
 

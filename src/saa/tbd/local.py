@@ -21,10 +21,10 @@ tile t" against "noise only", so a clutter point in one tile leaves the other
 tiles' statistics alone, and several targets in different tiles are declared
 at once: tile t declares when ``gamma_k^t > threshold`` and ``r_k^t >= r_min``
 (the statistic's memory outlives a target that left the tile:
-:attr:`saa.detect.DetectorConfig.recent_llr_min`); the location is the tile's
+:attr:`saa.detect.detector.DetectorConfig.recent_llr_min`); the location is the tile's
 belief peak; declarations closer than ``min_separation_px`` are merged, the
 strongest kept. The threshold is calibrated for the maximum over the
-``T`` tiles (:data:`saa.detect.DEFAULT_THRESHOLDS`).
+``T`` tiles (:data:`saa.detect.detector.DEFAULT_THRESHOLDS`).
 
 ``local_patch = "hmm"`` uses the symmetric patch of :class:`~saa.tbd.hmm.HMMFilter`;
 ``"bank"`` runs the four biased patches of :class:`~saa.tbd.bank.HMMFilterBank`
@@ -32,7 +32,7 @@ side by side, each with its own tile normalisers, and takes per tile the
 maximum over branches.
 
 Measurement model: the input is expected to be standardised by the clutter
-front end (:mod:`saa.clutter`, zero in gated clutter); zeros of the
+front end (:mod:`saa.enhance.clutter`, zero in gated clutter); zeros of the
 morphology are ignored when the scale is estimated, so the share of gated or
 flat pixels does not change the model on the remaining clear sky::
 
@@ -66,18 +66,23 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from ..threads import in_two
-from ..types import Detections
+from ..core.threads import in_two
 from ._buffers import aligned_empty
 from .base import (
-    TBDConfig, TBDFilter, TBDOutput, branch_kernels, check_frame, check_shape, gaussian_kernel,
+    TBDConfig,
+    TBDFilter,
+    TBDOutput,
+    branch_kernels,
+    check_frame,
+    check_shape,
+    gaussian_kernel,
     warp_state,
 )
 
 #: Strongest tiles per tiling reported in :class:`LocalTBDOutput` (with their peaks).
 TOP_TILES = 8
 
-__all__ = ["LocalHMMFilter", "LocalTBDOutput", "local_detections", "positive_scale"]
+__all__ = ["LocalHMMFilter", "LocalTBDOutput", "positive_scale"]
 
 
 def positive_scale(Y: NDArray[np.float32], *, stride_px: int = 2, clip_sigma: float = 4.0,
@@ -157,7 +162,7 @@ class LocalTBDOutput(TBDOutput):
         The tile belief at its peak pixel (posterior probability, the tile's beliefs
         sum to 1): near 1/A_t when the belief is diffuse, large when it holds a target.
     tile_px : int
-        Tile side (the separation of two declarations, :func:`local_detections`).
+        Tile side (the separation of two declarations, :func:`saa.detect.tiles.local_detections`).
     """
 
     tile_px: int = 64
@@ -320,7 +325,7 @@ class LocalHMMFilter(TBDFilter):
         Image shape.
     parallel : bool
         Advance the second tiling, and split the element-wise passes, on a worker thread
-        (the same results; :class:`saa.pipeline.Pipeline` decides; default False).
+        (the same results; :class:`saa.pipeline.pipeline.Pipeline` decides; default False).
 
     Examples
     --------
@@ -330,6 +335,7 @@ class LocalHMMFilter(TBDFilter):
     ...     Y = np.abs(rng.normal(0, 1, (32, 64))).astype(np.float32)
     ...     Y[8, 5] += 6.0; Y[20, 50] += 6.0                # two targets, two tiles
     ...     out = f.step(Y)
+    >>> from saa.detect.tiles import local_detections
     >>> det = local_detections(out, 5.0)
     >>> sorted(map(tuple, np.round(det.xy).tolist()))
     [(5.0, 8.0), (50.0, 20.0)]
@@ -498,47 +504,3 @@ class LocalHMMFilter(TBDFilter):
             tile_px=self.grids[0].tile, tile_statistic=tile_stat, tile_xy=np.concatenate(xys),
             tile_branch=tile_br, tile_peak=np.concatenate(pks), tile_recent=np.concatenate(lnavg),
         )
-
-
-def local_detections(out: LocalTBDOutput, threshold: float, *, min_separation_px: float = 8.0,
-                     max_targets: int = 3, refine: str = "gaussian",
-                     recent_min: float = -math.inf, merge_px: float | None = None) -> Detections:
-    """Per-tile declarations of a :class:`LocalTBDOutput` (module docstring).
-
-    Tiles with ``gamma^t > threshold`` and recent evidence ``r^t >= recent_min``
-    (``tile_recent``: ``r_k = (r_{k-1} + ln N_k) / 2``; the statistic outlives a target
-    that left the tile or was lost, :class:`saa.detect.DetectorConfig`), strongest first;
-    a declaration within
-    ``max(min_separation_px, tile_px)`` (``merge_px`` instead of ``tile_px`` when given)
-    (Chebyshev) of a stronger one is dropped
-    (a target's evidence leaks into the neighbouring tiles and, through the
-    statistic's memory, keeps them high for a few frames after the belief there
-    has moved on: measured 12-60 px from the target); at most ``max_targets``.
-    Score = the tile statistic; positions refined on the output posterior
-    (:func:`saa.detect.refine_peak`).
-    """
-    from ..detect import refine_peak  # detect imports this module
-
-    stat = float(out.statistic)
-    ts = np.asarray(out.tile_statistic)
-    ok = ts.ravel() > threshold
-    if recent_min > -math.inf and out.tile_recent is not None:
-        ok &= np.asarray(out.tile_recent).ravel() >= recent_min
-    hit = np.flatnonzero(ok)
-    if hit.size == 0:
-        return Detections.empty(stat)
-    order = hit[np.argsort(-ts.ravel()[hit], kind="stable")]
-    flat_xy = np.asarray(out.tile_xy).reshape(-1, 2)
-    flat_br = np.asarray(out.tile_branch).ravel()
-    sep = max(float(min_separation_px), float(out.tile_px if merge_px is None else merge_px))
-    keep: list[int] = []
-    for i in order:
-        p = flat_xy[i]
-        if all(np.max(np.abs(p - flat_xy[j])) >= sep for j in keep):
-            keep.append(int(i))
-            if len(keep) >= max_targets:
-                break
-    P = out.posterior
-    xy = np.array([refine_peak(P, int(flat_xy[i, 0]), int(flat_xy[i, 1]), method=refine)
-                   for i in keep], np.float64)
-    return Detections(xy, ts.ravel()[keep].astype(np.float64), stat, flat_br[keep].astype(np.int64))

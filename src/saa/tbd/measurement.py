@@ -25,7 +25,7 @@ the frame, so a cloudy half of the image does not share the noise scale of the
 clear half. The morphology output of Gaussian sky noise is not Gaussian (it is
 >= 0 with a heavier right tail), so ``b`` is a model, not the exact ratio: the
 detection thresholds are calibrated on target-free frames
-(:mod:`saa.calibrate`) rather than taken from the model.
+(:mod:`saa.eval.calibrate`) rather than taken from the model.
 
 The exponent is clipped to ``[-clip, min(clip, llr_max)]``::
 
@@ -56,7 +56,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from ..validate import check_choice, check_range
+from ..core.validate import check_choice, check_range
 from ._buffers import aligned_empty as _aligned_empty
 
 __all__ = ["MeasurementConfig", "Measurement", "likelihood_ratio", "robust_scale"]

@@ -24,7 +24,7 @@ from typing import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from ..camera import Camera
+from ..core.camera import Camera
 from . import kalman
 from .associate import gnn_assign
 from .los import angles_to_cam, cam_to_pixels
@@ -106,7 +106,7 @@ def _pixel_model_class():  # built lazily so that importing saa.track stays chea
     from stonesoup.types.array import StateVector, StateVectors
 
     class PixelMeasurementModel(NonLinearGaussianMeasurement):
-        """Angles ``[a, a_dot, e, e_dot]`` to raw-frame pixels through :class:`saa.camera.Camera`."""
+        """Angles ``[a, a_dot, e, e_dot]`` to raw-frame pixels through :class:`saa.core.camera.Camera`."""
 
         camera: Camera = Property(doc="The project's camera model")
         r_ned_from_cam: np.ndarray = Property(default=None, doc="Attitude rotation, None: camera angles")

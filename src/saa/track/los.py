@@ -13,7 +13,7 @@ Two tracking frames, chosen per flight:
   eq. 10.4 themselves, ``u_cam ~ [tan a, -tan e, 1]``.
 
 In both cases the measurement is the raw-frame pixel of the target, predicted
-through the one camera model (:class:`saa.camera.Camera`, distortion included)::
+through the one camera model (:class:`saa.core.camera.Camera`, distortion included)::
 
       h(a, e) = distort(u_cam,x / u_cam,z, u_cam,y / u_cam,z)
 
@@ -27,9 +27,9 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from ..camera import Camera
-from ..frame import Attitude
-from ..geometry import R_BODY_FROM_CAM, ned_from_body, wrap_pi
+from ..core.camera import Camera
+from ..core.frame import Attitude
+from ..core.geometry import R_BODY_FROM_CAM, ned_from_body, wrap_pi
 
 
 def ned_from_cam(attitude: Attitude | None) -> NDArray[np.float64] | None:

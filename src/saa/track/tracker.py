@@ -30,7 +30,7 @@ Per frame (``Tracker.step``):
    keep their number for life. Tentative tracks carry provisional negative ids
    (-1, -2, ...) and are only reported when ``report_tentative`` is true.
 
-Reported :class:`saa.types.Track` fields:
+Reported :class:`saa.core.types.Track` fields:
 
 - ``xy``, ``bearing``, ``elevation``: the estimated line of sight at this frame,
   in raw pixels and as the camera angles of eq. 10.4; ``angle_std`` their
@@ -44,7 +44,7 @@ Reported :class:`saa.types.Track` fields:
   ``sqrt((cos e * a_dot)^2 + e_dot^2)``. Without attitude they are the rates of
   the eq. 10.4 camera angles (own rotation included). ``rate_std`` are
   ``sqrt(P[1, 1])`` and ``sqrt(P[3, 3])``. The camera is taken to look along
-  the nose (``saa.geometry.R_BODY_FROM_CAM``); a fixed mounting offset (e.g.
+  the nose (``saa.core.geometry.R_BODY_FROM_CAM``); a fixed mounting offset (e.g.
   a pitched-up camera) only turns the level frame by a constant rotation: the
   rates stay free of own rotation and a collision course still has zero rate,
   only the reported azimuth/elevation values are offset. A constant IMU bias
@@ -53,7 +53,7 @@ Reported :class:`saa.types.Track` fields:
 Stone Soup (``backend='stonesoup'``) supplies the predictor, the extended
 updater, the hypothesiser, the Mahalanobis measure and the GNN assignment.
 Written here because Stone Soup lacks them: the camera measurement model (pixel
-from angles through :class:`saa.camera.Camera` with attitude), the M-of-N track
+from angles through :class:`saa.core.camera.Camera` with attitude), the M-of-N track
 file manager with tentative/confirmed/coasting states and stable ids, and the
 batched numpy path (``backend='lean'``, the default) that does the same
 arithmetic 10-30 times faster: 1.4-2.7 ms/frame for 3 targets + 5 clutter
@@ -71,14 +71,22 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from ..camera import Camera
-from ..frame import Attitude
-from ..types import Detections, Track
-from ..validate import check_choice, check_range
+from ..core.camera import Camera
+from ..core.frame import Attitude
+from ..core.types import Detections, Track
+from ..core.validate import check_choice, check_range
 from . import kalman
 from .associate import gate_distance
 from .backend import make_backend, measure_fn
-from .los import angles_to_cam, boresight_azimuth, cam_to_los, cam_to_pixels, ned_from_cam, pixels_to_angles, wrap_near
+from .los import (
+    angles_to_cam,
+    boresight_azimuth,
+    cam_to_los,
+    cam_to_pixels,
+    ned_from_cam,
+    pixels_to_angles,
+    wrap_near,
+)
 
 F64 = NDArray[np.float64]
 
@@ -201,7 +209,7 @@ class Tracker:
     Parameters
     ----------
     config : TrackerConfig
-    camera : saa.camera.Camera
+    camera : saa.core.camera.Camera
         The camera that took the frames (raw-frame pixels).
 
     Examples
@@ -282,14 +290,14 @@ class Tracker:
         ----------
         time_s : float
             Frame time (s); must not decrease.
-        detections : saa.types.Detections
+        detections : saa.core.types.Detections
             This frame's detections in raw-frame pixel coordinates (may be empty).
-        attitude : saa.frame.Attitude or None
+        attitude : saa.core.frame.Attitude or None
             Platform attitude at this frame (radians), from ``state.csv``.
 
         Returns
         -------
-        list of saa.types.Track
+        list of saa.core.types.Track
             Live confirmed and coasting tracks (plus tentative ones when
             ``report_tentative``), sorted by id.
 

@@ -1,0 +1,11 @@
+"""Threat assessment (chapter section 10.6): constant bearing, looming and time to collision
+give each track an alert level.
+"""
+
+from .assessor import LEVELS, AssessConfig, Assessor
+
+__all__ = [
+    "AssessConfig",
+    "Assessor",
+    "LEVELS",
+]

@@ -1,0 +1,110 @@
+"""One place for value checks, so that every config and option fails the same way.
+
+Each check raises :class:`saa.core.errors.ConfigError` whose message names the field,
+the allowed range and the value received, e.g.
+``hmm.beta: must be in (0, 1), got 1.5``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any, Iterable
+
+from .errors import ConfigError
+
+
+def check_range(
+    name: str,
+    value: Any,
+    lo: float | None = None,
+    hi: float | None = None,
+    *,
+    lo_open: bool = False,
+    hi_open: bool = False,
+    integer: bool = False,
+) -> None:
+    """Raise ConfigError unless ``lo <= value <= hi`` (ends open when asked).
+
+    Examples
+    --------
+    >>> check_range("beta", 0.5, 0, 1, lo_open=True, hi_open=True)
+    >>> check_range("beta", 1.0, 0, 1, hi_open=True)
+    Traceback (most recent call last):
+    ...
+    saa.core.errors.ConfigError: beta: must be in [0, 1), got 1.0
+    """
+    lb = "(" if lo_open else "["
+    rb = ")" if hi_open else "]"
+    lo_s = "-inf" if lo is None else f"{lo:g}"
+    hi_s = "inf" if hi is None else f"{hi:g}"
+    allowed = f"{lb}{lo_s}, {hi_s}{rb}"
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(f"{name}: must be a number in {allowed}, got {value!r}")
+    if integer and int(value) != value:
+        raise ConfigError(f"{name}: must be an integer in {allowed}, got {value!r}")
+    if math.isnan(value):
+        raise ConfigError(f"{name}: must be in {allowed}, got NaN")
+    bad = (
+        (lo is not None and (value < lo or (lo_open and value == lo)))
+        or (hi is not None and (value > hi or (hi_open and value == hi)))
+    )
+    if bad:
+        raise ConfigError(f"{name}: must be in {allowed}, got {value!r}")
+
+
+def check_choice(name: str, value: Any, choices: Iterable[Any]) -> None:
+    """Raise ConfigError unless ``value`` is one of ``choices``."""
+    choices = tuple(choices)
+    if value not in choices:
+        allowed = "|".join(str(c) for c in choices)
+        raise ConfigError(f"{name}: must be one of {allowed}, got {value!r}")
+
+
+def from_mapping(cls: type, data: dict[str, Any], prefix: str, base: Any | None = None) -> Any:
+    """Build the frozen config dataclass ``cls`` from a TOML table.
+
+    The table's values replace those of ``base`` (default: ``cls()``), recursively for
+    nested config dataclasses, so a file that sets one key of a stage keeps every other
+    default of the pipeline. Unknown keys are an error naming the key; each dataclass
+    validates itself in ``__post_init__``.
+    """
+    if not isinstance(data, dict):
+        raise ConfigError(f"{prefix}: must be a table, got {data!r}")
+    if base is None:
+        base = cls()
+    fields = {f.name for f in dataclasses.fields(cls)}
+    kwargs: dict[str, Any] = {}
+    for key, value in data.items():
+        full = f"{prefix}.{key}" if prefix else key
+        if key not in fields:
+            known = ", ".join(sorted(fields))
+            raise ConfigError(f"{full}: unknown key (known: {known})")
+        current = getattr(base, key)
+        if dataclasses.is_dataclass(current) and not isinstance(current, type):
+            kwargs[key] = from_mapping(type(current), value, full, current)
+        else:
+            kwargs[key] = tuple(value) if isinstance(value, list) else value
+    try:
+        return dataclasses.replace(base, **kwargs)
+    except ConfigError as exc:
+        msg = str(exc)
+        if prefix and not msg.startswith(prefix):
+            msg = f"{prefix}.{msg}"
+        raise ConfigError(msg) from None
+    except (TypeError, ValueError) as exc:  # wrong type reaching a comparison
+        raise ConfigError(f"{prefix}: {exc}") from None
+
+
+def to_mapping(cfg: Any) -> dict[str, Any]:
+    """A config dataclass as plain, JSON/TOML-friendly data."""
+    out = dataclasses.asdict(cfg)
+    return _listify(out)
+
+
+def _listify(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {k: _listify(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_listify(v) for v in obj]
+    return obj

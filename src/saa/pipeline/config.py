@@ -1,0 +1,326 @@
+"""The pipeline configuration: every stage's config composed into one, loaded from TOML.
+
+A TOML file has one table per stage, keys as the stage config's fields (units in
+the names)::
+
+    [camera]
+    lens = "narrow17"          # or hfov_deg = 17.0
+
+    [tbd]
+    filter = "bank"
+    beta = 0.9
+
+    [detect]
+    threshold = 1.2
+
+A bad value fails at load time naming the file, the key, the allowed range and
+the value received, e.g. ``cfg.toml: tbd.beta: must be in (0, 1), got 1.5``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ..enhance.conditioning import ArtefactConfig
+from ..assess.assessor import AssessConfig
+from ..avoid.avoider import AvoidConfig
+from ..core.camera import LENSES, Camera
+from ..enhance.clutter import ClutterConfig
+from ..detect.declare import DeclareConfig
+from ..detect.detector import DetectorConfig
+from ..enhance.enhancer import EnhanceConfig
+from ..core.errors import ConfigError, InputError
+from ..detect.hold import HoldConfig
+from ..enhance.skymask import SkyMaskConfig
+from ..stabilise import StabiliseConfig
+from ..tbd import TBDConfig
+from ..track import TrackerConfig
+from ..core.validate import check_choice, check_range, from_mapping, to_mapping
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """Which camera model to build.
+
+    Attributes
+    ----------
+    lens : str
+        ``""`` (use the source's meta.json, else 51 deg), ``"wide51"`` or ``"narrow17"``.
+    hfov_deg : float
+        Horizontal field of view; 0 = from ``lens`` / meta.json. Wins over ``lens``.
+    """
+
+    lens: str = ""
+    hfov_deg: float = 0.0
+
+    def __post_init__(self) -> None:
+        check_choice("lens", self.lens, ("",) + tuple(LENSES))
+        if self.hfov_deg != 0.0:
+            check_range("hfov_deg", self.hfov_deg, 0, 180, lo_open=True, hi_open=True)
+
+    def resolve_hfov(self) -> float | None:
+        """The field of view this config forces, or None to defer to the source."""
+        if self.hfov_deg:
+            return float(self.hfov_deg)
+        if self.lens:
+            return LENSES[self.lens][0]
+        return None
+
+
+#: The track-before-detect chains: the chapter's three (bottom-hat + filter, unchanged for
+#: comparison) and the clutter-aware default (bottom-hat + clutter gates and CFAR +
+#: tile-local HMM bank; ``docs/clutter.md``).
+CHAPTER_FILTERS = ("hmm", "viterbi", "bank")
+FILTER_CHOICES = CHAPTER_FILTERS + ("local",)
+
+
+def _default_skymask() -> SkyMaskConfig:
+    """The flight default recomputes the sky mask every second frame (and on every re-basing
+    of the stabiliser): the mask moves by whole 8 px cells and is smoothed over frames anyway,
+    and this saves about 1 ms per 1024x768 frame (``saa bench --only pipeline``); compressed
+    video keeps every frame (:meth:`PipelineConfig.for_compressed_video`)."""
+    return SkyMaskConfig(update_every=2)
+
+
+def _default_enhance() -> EnhanceConfig:
+    return EnhanceConfig(clutter=ClutterConfig(enabled=True))
+
+
+def _default_tbd() -> TBDConfig:
+    return TBDConfig(filter="local")
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    """All stages. ``track_enabled``/``avoid_enabled`` switch the later stages off.
+
+    ``declare`` (off by default; on for compressed real footage) is the image gate of
+    :mod:`saa.detect.declare` on the declared peaks.
+    ``hold`` (:mod:`saa.detect.hold`) keeps measuring a high-contrast confirmed target on its blob
+    when the temporal filter drops it (a resolved aircraft near closest approach); off for
+    compressed real footage, where a held structure would bypass the declaration gate.
+
+    ``video_conditioning`` (off by default; on for compressed real footage) replaces the
+    enhancer by :class:`saa.enhance.conditioning.ConditionedEnhancer` with ``artefacts``: both
+    contrast polarities balanced (``polarity = "auto"``), the codec block grid divided out,
+    a noise-floor dither (``docs/evaluation.md``, real footage).
+
+    The default detection chain is the clutter-aware one (``tbd.filter = "local"`` with
+    ``enhance.clutter.enabled = true``): on simulated cloudy and target-free skies it
+    removes the chapter chain's persistent cloud false alarms (``docs/clutter.md``).
+    :meth:`with_filter` switches between it and the chapter's chains.
+    """
+
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    stabilise: StabiliseConfig = field(default_factory=StabiliseConfig)
+    skymask: SkyMaskConfig = field(default_factory=_default_skymask)
+    enhance: EnhanceConfig = field(default_factory=_default_enhance)
+    tbd: TBDConfig = field(default_factory=_default_tbd)
+    detect: DetectorConfig = field(default_factory=DetectorConfig)
+    track: TrackerConfig = field(default_factory=TrackerConfig)
+    assess: AssessConfig = field(default_factory=AssessConfig)
+    avoid: AvoidConfig = field(default_factory=AvoidConfig)
+    artefacts: ArtefactConfig = field(default_factory=lambda: ArtefactConfig(polarity="auto"))
+    declare: DeclareConfig = field(default_factory=DeclareConfig)
+    hold: HoldConfig = field(default_factory=HoldConfig)
+    track_enabled: bool = True
+    avoid_enabled: bool = True
+    video_conditioning: bool = False
+    candidates_k: int = 5
+
+    def __post_init__(self) -> None:
+        for name in ("track_enabled", "avoid_enabled", "video_conditioning"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f"{name}: must be true or false, got {getattr(self, name)!r}")
+        check_range("candidates_k", self.candidates_k, 0, 100, integer=True)
+
+    def replace(self, **changes: Any) -> "PipelineConfig":
+        """A copy with top-level fields replaced (stage configs are replaced whole)."""
+        return dataclasses.replace(self, **changes)
+
+    def with_stage(self, stage: str, **changes: Any) -> "PipelineConfig":
+        """A copy with fields of one stage config changed, validated again.
+
+        Examples
+        --------
+        >>> cfg = PipelineConfig().with_stage("tbd", filter="hmm")
+        >>> cfg.tbd.filter
+        'hmm'
+        """
+        sub = getattr(self, stage)
+        try:
+            new = dataclasses.replace(sub, **changes)
+        except ConfigError as exc:
+            raise ConfigError(f"{stage}.{exc}") from None
+        return dataclasses.replace(self, **{stage: new})
+
+    def with_filter(self, name: str) -> "PipelineConfig":
+        """The chain of filter ``name``: a chapter filter (hmm, viterbi, bank) runs on the
+        plain morphology output, as in the chapter; ``local`` runs behind the clutter front end.
+
+        Examples
+        --------
+        >>> cfg = PipelineConfig().with_filter("bank")
+        >>> cfg.tbd.filter, cfg.enhance.clutter.enabled
+        ('bank', False)
+        """
+        check_choice("tbd.filter", name, FILTER_CHOICES)
+        clutter = dataclasses.replace(self.enhance.clutter, enabled=(name == "local"))
+        return self.with_stage("tbd", filter=name).with_stage("enhance", clutter=clutter)
+
+    def for_compressed_video(self) -> "PipelineConfig":
+        """The profile for lossy (H.264 and the like) video: the chapter's bank on the
+        conditioned morphology output (both polarities, codec grid removed, noise floor),
+        declared through the image gate of :mod:`saa.detect.declare` (isolated, contrasted peaks
+        only; scene structures removed from the filter's input).
+
+        Measured on 8 visible Halmstad clips (``saa dataset --sensor V --limit 2``): this
+        profile 73-77 % of labelled frames detected, the flight default (tile-local chain,
+        tuned on lossless simulated frames) 0 %: codec smoothing leaves its measurement
+        model almost no noise to scale by. The declaration gate then took the same clips
+        from 81 % and 43 false-alarm events per minute to 92 % and 0.8 (``docs/evaluation.md``).
+        The gate's line test (mast and lamp heads) and the sky mask's ``sky_line_from_top``
+        (a smooth field under trees) took all 112 visible clips from 67.4 % and 5.5 events
+        per minute to 74.0 % and 4.3 (thermal unchanged: 46.9 -> 47.0 %).
+        The gate's relative-contrast rule and its measurement in the decoded frame as well
+        (session 4): 74.0 % and 4.3 -> 74.7 % and 3.0 (thermal 47.0 -> 47.3 %, 2.1 -> 1.8).
+        The persistence rule (:mod:`saa.detect.persistence`, a new point declared once seen on 2 of 3
+        frames; since session 6 ``detect.confirm_*``, on in every profile) and the gate's
+        memory carried over re-based references (session 5):
+        74.7 % and 3.0 -> 73.4 % and 2.0 (``docs/evaluation.md``). The gate's soft-blob test,
+        its ring test at a quarter and its codec floor at 10 grey levels (session 9): 73.4 %
+        and 2.0 -> 73.0 % and 1.0 (0.7 chained in scene coordinates); thermal 47.0 % and
+        1.5 -> 45.5 % and 0.75.
+        """
+        cfg = self.with_filter("bank").replace(video_conditioning=True)
+        return (cfg.with_stage("declare", enabled=True)
+                .with_stage("hold", min_contrast_grey=0.0)
+                .with_stage("skymask", update_every=1, sky_line_from_top=True))
+
+    def to_dict(self) -> dict[str, Any]:
+        return to_mapping(self)
+
+    def camera_for(self, source_camera: Camera | None, width: int, height: int) -> Camera:
+        """The camera: forced by this config, else the source's, else 51 deg."""
+        hfov = self.camera.resolve_hfov()
+        if hfov is not None:
+            return Camera.from_hfov(hfov, width, height)
+        if source_camera is not None:
+            return source_camera
+        return Camera.from_hfov(LENSES["wide51"][0], width, height)
+
+
+def load_config(path: str | Path | None = None, overrides: dict[str, Any] | None = None, *,
+                base: PipelineConfig | None = None) -> PipelineConfig:
+    """Load a TOML config file (None: defaults) and apply ``overrides`` (a nested dict).
+
+    ``base`` (default: :class:`PipelineConfig`'s defaults) is what the file and the
+    overrides apply to, in that order: a profile such as :meth:`PipelineConfig.for_compressed_video`
+    as the base, so that the user's file and command line win over the profile.
+
+    Raises
+    ------
+    InputError
+        The file is missing or not TOML.
+    ConfigError
+        A key is unknown or a value is out of range (the message names the file and key).
+    """
+    data: dict[str, Any] = {}
+    where = "config"
+    if path is not None:
+        p = Path(path)
+        where = str(p)
+        try:
+            data = tomllib.loads(p.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise InputError(f"{p}: no such config file") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise InputError(f"{p}: not valid TOML ({exc})") from None
+        except OSError as exc:
+            raise InputError(f"{p}: cannot read ({exc.strerror})") from None
+    if overrides:
+        data = _merge(data, overrides)
+    data = _moved_keys(data, where)
+    if base is not None:
+        data = _merge(base.to_dict(), data)
+    try:
+        return from_mapping(PipelineConfig, data, "")
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
+
+
+#: Keys that moved between stages: (old stage, key prefix, new stage).
+MOVED_KEYS = (("declare", "confirm_", "detect"),)     # session 6: the persistence rule
+
+
+def _moved_keys(data: dict[str, Any], where: str) -> dict[str, Any]:
+    """``data`` with keys of earlier versions moved to their stage now (:data:`MOVED_KEYS`),
+    with a warning; a key given in both places is an error."""
+    for old, prefix, new in MOVED_KEYS:
+        sec = data.get(old)
+        if not isinstance(sec, dict):
+            continue
+        keys = [k for k in sec if k.startswith(prefix)]
+        if not keys:
+            continue
+        data = dict(data)
+        sec, dst = dict(sec), dict(data.get(new) or {})
+        for k in keys:
+            if k in dst:
+                raise ConfigError(f"{where}: {old}.{k} and {new}.{k} both given ({old}.{k} is now {new}.{k})")
+            dst[k] = sec.pop(k)
+        warnings.warn(f"{where}: {', '.join(f'{old}.{k}' for k in keys)}: now in [{new}]; read there",
+                      stacklevel=3)
+        data[old], data[new] = sec, dst
+    return data
+
+
+def _merge(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
+    out = dict(a)
+    for k, v in b.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = _merge(out[k], v)
+        else:
+            out[k] = v
+    return out
+
+
+def dump_toml(cfg: PipelineConfig) -> str:
+    """The config as TOML text (so a run's config can be re-used as a file)."""
+    d = cfg.to_dict()
+    top = {k: v for k, v in d.items() if not isinstance(v, dict)}
+    lines = [f"{k} = {_toml_value(v)}" for k, v in top.items()]
+    for k, v in d.items():
+        if isinstance(v, dict):
+            lines += _toml_table(k, v)
+    return "\n".join(lines) + "\n"
+
+
+def _toml_table(name: str, d: dict[str, Any]) -> list[str]:
+    lines = ["", f"[{name}]"]
+    subs = []
+    for k, v in d.items():
+        if isinstance(v, dict):
+            subs.append((k, v))
+        elif v is not None:
+            lines.append(f"{k} = {_toml_value(v)}")
+    for k, v in subs:
+        lines += _toml_table(f"{name}.{k}", v)
+    return lines
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, float):
+        return repr(v) if v == v and v not in (float("inf"), float("-inf")) else ("nan" if v != v else ("inf" if v > 0 else "-inf"))
+    return str(v)

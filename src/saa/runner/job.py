@@ -1,0 +1,281 @@
+"""Run the pipeline over a source and write a results folder (``saa detect`` / ``saa run``).
+
+This is the importable ``run()`` that the command line, evaluation, the
+study and the closed loop reuse. Outside the flight core (it does I/O).
+
+Results folder (``../shared/DESIGN.md``)::
+
+    detections.csv  frame,time_s,x,y,score,statistic,branch,bearing_deg,elevation_deg
+                    (branch -1: a high-contrast track's blob held by saa.detect.hold)
+    candidates.csv  frame,time_s,rank,x,y,score,statistic      (top-K peaks, any threshold)
+    frames.csv      frame,time_s,statistic,n_detections,stab_method,stab_ok,stab_confidence,dx_px,dy_px,sky_fraction,ms
+    tracks.csv      frame,time_s,track_id,x,y,bearing_deg,elevation_deg,bearing_rate_dps,elevation_rate_dps,status,...
+    alerts.csv      frame,time_s,track_id,level,reason,...
+    commands.csv    frame,time_s,heading_cmd_deg,climb_cmd_mps,active,track_id,gamma_deg,waypoint_bearing_deg,reason
+    run.json        config, version, git commit, source, timings (fps per stage), counts
+
+Every file is written under a ``.partial`` name and renamed when the run ends
+well; a failed run leaves no file that looks complete.
+"""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+
+from .. import __version__
+from ..avoid.avoider import COMMAND_COLUMNS, command_row
+from ..pipeline.config import PipelineConfig, dump_toml
+from ..core.errors import InputError
+from ..io.atomic import AtomicFile, CsvSink, write_json
+from ..io.source import CameraSource, Source, open_source
+from ..pipeline.pipeline import FrameResult, Pipeline
+
+DETECTIONS_HEADER = ("frame", "time_s", "x", "y", "score", "statistic", "branch", "bearing_deg", "elevation_deg")
+CANDIDATES_HEADER = ("frame", "time_s", "rank", "x", "y", "score", "statistic")
+FRAMES_HEADER = ("frame", "time_s", "statistic", "n_detections", "stab_method", "stab_ok",
+                 "stab_confidence", "dx_px", "dy_px", "sky_fraction", "ms")
+TRACKS_HEADER = ("frame", "time_s", "track_id", "x", "y", "bearing_deg", "elevation_deg",
+                 "bearing_rate_dps", "elevation_rate_dps", "status", "bearing_rate_std_dps",
+                 "elevation_rate_std_dps", "hits", "misses", "age", "score")
+ALERTS_HEADER = ("frame", "time_s", "track_id", "level", "reason", "los_rate_dps", "los_rate_std_dps",
+                 "looming", "ttc_s", "confidence")
+COMMANDS_HEADER = ("frame", "time_s") + COMMAND_COLUMNS
+
+
+@dataclass
+class RunSummary:
+    """What a run did (also written into run.json)."""
+
+    out: Path
+    frames: int = 0
+    skipped: list[str] = field(default_factory=list)
+    detections: int = 0
+    first_detection_frame: int = -1
+    first_warning_frame: int = -1
+    first_command_frame: int = -1
+    wall_s: float = 0.0
+    fps: float = 0.0
+    timings: dict[str, dict[str, float]] = field(default_factory=dict)
+    files: list[str] = field(default_factory=list)
+    statistic: list[float] = field(default_factory=list)
+
+
+def git_commit() -> str:
+    """The git commit of the installed source tree, or 'unknown'."""
+    here = Path(__file__).resolve().parent
+    try:
+        out = subprocess.run(["git", "-C", str(here), "rev-parse", "--short", "HEAD"],
+                             capture_output=True, text=True, timeout=5)
+        if out.returncode == 0:
+            dirty = subprocess.run(["git", "-C", str(here), "status", "--porcelain", "--untracked-files=no"],
+                                   capture_output=True, text=True, timeout=5).stdout.strip()
+            return out.stdout.strip() + ("-dirty" if dirty else "")
+    except (OSError, subprocess.SubprocessError):
+        pass
+    return "unknown"
+
+
+def _deg(v: float) -> float:
+    return math.degrees(v) if v == v else float("nan")
+
+
+class ResultSinks:
+    """The CSV files of one results folder, committed together or not at all."""
+
+    def __init__(self, out: Path, *, tracking: bool, avoidance: bool) -> None:
+        self.sinks: dict[str, CsvSink] = {}
+        self.out = out
+        specs = {"detections.csv": DETECTIONS_HEADER, "candidates.csv": CANDIDATES_HEADER,
+                 "frames.csv": FRAMES_HEADER}
+        if tracking:
+            specs.update({"tracks.csv": TRACKS_HEADER, "alerts.csv": ALERTS_HEADER})
+        if avoidance:
+            specs["commands.csv"] = COMMANDS_HEADER
+        for name, header in specs.items():
+            self.sinks[name] = CsvSink(out / name, header)
+
+    def write(self, r: FrameResult, camera: Any) -> None:
+        s = self.sinks
+        t = round(r.time_s, 6)
+        if len(r.detections):
+            lam, dl = camera.pixel_to_los(r.detections.xy[:, 0], r.detections.xy[:, 1])
+            for i in range(len(r.detections)):
+                x, y = r.detections.xy[i]
+                s["detections.csv"].write((r.index, t, float(x), float(y), float(r.detections.score[i]),
+                                           r.statistic, int(r.detections.branch[i]), _deg(lam[i]), _deg(dl[i])))
+        for i in range(len(r.candidates)):
+            x, y = r.candidates.xy[i]
+            s["candidates.csv"].write((r.index, t, i, float(x), float(y), float(r.candidates.score[i]), r.statistic))
+        tr = r.transform
+        dx, dy = tr.shift_xy
+        s["frames.csv"].write((r.index, t, r.statistic, len(r.detections), tr.method, int(bool(tr.ok)),
+                               float(tr.confidence), dx, dy, r.sky_fraction, sum(r.ms.values())))
+        if "tracks.csv" in s:
+            for k in r.tracks:
+                s["tracks.csv"].write((r.index, t, k.track_id, float(k.xy[0]), float(k.xy[1]), _deg(k.bearing),
+                                       _deg(k.elevation), _deg(k.bearing_rate), _deg(k.elevation_rate), k.status,
+                                       _deg(float(k.rate_std[0])), _deg(float(k.rate_std[1])), k.hits, k.misses,
+                                       k.age, float(k.score)))
+            for a in r.alerts:
+                s["alerts.csv"].write((r.index, t, a.track_id, a.level, a.reason, _deg(a.los_rate),
+                                       _deg(a.los_rate_std), a.looming, a.ttc_s, a.confidence))
+        if "commands.csv" in s:
+            s["commands.csv"].write(list(command_row(r.index, t, r.command).values()))
+
+    def close(self) -> list[str]:
+        for s in self.sinks.values():
+            s.close()
+        return list(self.sinks)
+
+    def abort(self) -> None:
+        for s in self.sinks.values():
+            s.abort()
+
+
+def run(
+    source: str | Path | Source,
+    out: str | Path,
+    cfg: PipelineConfig | None = None,
+    *,
+    fps: float | None = None,
+    skip_bad_frames: bool = False,
+    progress: bool | None = None,
+    video: str | None = None,
+    report: bool = False,
+    truth: str | Path | None = None,
+    max_frames: int | None = None,
+    on_result: Callable[[FrameResult], None] | None = None,
+) -> RunSummary:
+    """Run the pipeline over ``source`` and write the results folder ``out``.
+
+    Parameters
+    ----------
+    source : path, ``camera:N`` or Source
+        Flight folder, image folder, video file or live camera.
+    out : path
+        Results folder (created; existing result files are replaced only on success).
+    cfg : PipelineConfig
+        Defaults when None.
+    fps : float, optional
+        Frame rate override.
+    skip_bad_frames : bool
+        Skip unreadable frames with a warning (counted in run.json) instead of failing.
+    progress : bool, optional
+        Progress bar; default: only when stderr is a terminal.
+    video : {None, "lossless", "high"}
+        Also write ``annotated.mkv`` (FFV1, lossless) or ``annotated.mp4`` (high quality).
+    report : bool
+        Also write the one-page report (``report.png`` and ``report.html``).
+    truth : path, optional
+        Flight folder or truth.csv for the report's detection and miss markers
+        (default: the source's own truth.csv when it has one).
+    max_frames : int, optional
+        Stop after this many frames.
+    on_result : callable, optional
+        Called with every FrameResult (live displays, closed loop).
+    """
+    cfg = cfg or PipelineConfig()
+    src = source if isinstance(source, Source) else open_source(source, fps=fps, skip_bad_frames=skip_bad_frames)
+    w, h = src.frame_size()
+    camera = cfg.camera_for(src.camera(), w, h)
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{out}: exists and is not a folder")
+    out.mkdir(parents=True, exist_ok=True)
+    pipeline = Pipeline(cfg, camera, state=src.state)
+    summary = RunSummary(out=out)
+    sinks = ResultSinks(out, tracking=cfg.track_enabled, avoidance=cfg.track_enabled and cfg.avoid_enabled)
+    writer = None
+    if video:
+        from ..report.video import AnnotatedVideo
+
+        writer = AnnotatedVideo(out, camera, fps=src.fps, quality=video)
+    show = sys.stderr.isatty() if progress is None else progress
+    bar = None
+    if show:
+        from tqdm import tqdm
+
+        bar = tqdm(total=src.n_frames if max_frames is None else min(max_frames, src.n_frames or max_frames),
+                   unit="frame", desc="saa", dynamic_ncols=True)
+    t_start = time.perf_counter()
+    try:
+        # a live camera: one frame of look-ahead (each further frame waits for the camera)
+        live = isinstance(src, CameraSource)
+        for frame, r in pipeline.iterate(src, lookahead=1 if live else 2):
+            sinks.write(r, camera)
+            if writer is not None:
+                writer.write(frame.image, r)
+            summary.frames += 1
+            summary.statistic.append(r.statistic)
+            if len(r.detections):
+                summary.detections += len(r.detections)
+                if summary.first_detection_frame < 0:
+                    summary.first_detection_frame = r.index
+            if summary.first_warning_frame < 0 and any(a.level == "warning" for a in r.alerts):
+                summary.first_warning_frame = r.index
+            if summary.first_command_frame < 0 and r.command.active:
+                summary.first_command_frame = r.index
+            if on_result is not None:
+                on_result(r)
+            if bar is not None:
+                bar.update(1)
+                if summary.frames % 10 == 0:
+                    el = time.perf_counter() - t_start
+                    bar.set_postfix(fps=f"{summary.frames / el:.1f}", det=summary.detections)
+            if max_frames is not None and summary.frames >= max_frames:
+                break
+        if summary.frames == 0:
+            raise InputError(f"{src.path}: no usable frames")
+    except BaseException:
+        sinks.abort()
+        if writer is not None:
+            writer.abort()
+        raise
+    finally:
+        if bar is not None:
+            bar.close()
+    summary.wall_s = time.perf_counter() - t_start
+    summary.fps = summary.frames / summary.wall_s if summary.wall_s > 0 else float("inf")
+    summary.skipped = list(src.skipped)
+    summary.timings = pipeline.timings()
+    summary.files = sinks.close()
+    if writer is not None:
+        summary.files.append(writer.close())
+    info = {
+        "saa_version": __version__,
+        "git_commit": git_commit(),
+        "python": sys.version.split()[0],
+        "source": str(src.path),
+        "source_meta": src.meta,
+        "camera": camera.to_dict(),
+        "fps_source": src.fps,
+        "frames": summary.frames,
+        "skipped_frames": len(summary.skipped),
+        "skipped_names": summary.skipped,
+        "dropped_frames": int(getattr(src, "dropped", 0)),
+        "detections": summary.detections,
+        "first_detection_frame": summary.first_detection_frame,
+        "first_warning_frame": summary.first_warning_frame,
+        "first_command_frame": summary.first_command_frame,
+        "wall_s": summary.wall_s,
+        "fps_end_to_end": summary.fps,
+        "timings": summary.timings,
+        "config": cfg.to_dict(),
+    }
+    with AtomicFile(out / "config.toml") as f:
+        f.write(dump_toml(cfg))
+    write_json(out / "run.json", info)
+    summary.files += ["config.toml", "run.json"]
+    if report:
+        from ..report.page import make_report
+
+        truth_path = Path(truth) if truth else (src.path / "truth.csv" if (src.path / "truth.csv").is_file() else None)
+        summary.files += make_report(out, truth_path)
+    return summary
