@@ -4,8 +4,9 @@
 ``golden.py record FILE`` runs ``saa demo``, ``saa scenarios --mode pipeline`` and ``saa detect`` on
 five real clips of ``../shared/data/real`` (the video profile, as a user would) and writes one
 SHA-256 per output file; ``golden.py check FILE`` runs them again and lists every file whose
-fingerprint differs (exit 1 if any). Columns and keys that hold wall-clock time (``ms``,
-``wall_s``, ``fps``, timings) are left out of the fingerprint; everything else counts, the
+fingerprint differs (exit 1 if any). Columns that hold wall-clock time (``ms``, ``wall_s``, ``fps``),
+JSON, text and video files (timings, versions) and the report's picture (it prints the
+frame rate) are left out of the fingerprint; everything else counts, the
 simulated flight's frames and truth included.
 """
 
@@ -26,7 +27,8 @@ REAL = ROOT.parent / "shared" / "data" / "real" / "halmstad_drone_detection"
 CLIPS = ["Video_V/V_AIRPLANE_001.mp4", "Video_V/V_HELICOPTER_003.mp4", "Video_V/V_DRONE_002.mp4",
          "Video_V/V_BIRD_002.mp4", "Video_IR/IR_DRONE_003.mp4"]
 TIME_COLUMNS = {"ms", "wall_s", "fps", "seconds", "elapsed_s"}
-SKIP_SUFFIXES = {".json", ".html", ".png_", ".txt", ".log", ".mp4", ".mkv", ".toml"}
+SKIP_SUFFIXES = {".json", ".html", ".txt", ".log", ".mp4", ".mkv", ".toml"}
+SKIP_NAMES = {"report.png"}          # the report prints the measured frame rate
 
 
 def _saa() -> str:
@@ -48,7 +50,7 @@ def _csv_digest(path: Path) -> str:
 def fingerprints(root: Path) -> dict[str, str]:
     out: dict[str, str] = {}
     for p in sorted(root.rglob("*")):
-        if not p.is_file() or p.suffix in SKIP_SUFFIXES:
+        if not p.is_file() or p.suffix in SKIP_SUFFIXES or p.name in SKIP_NAMES:
             continue
         rel = str(p.relative_to(root))
         out[rel] = _csv_digest(p) if p.suffix == ".csv" else hashlib.sha256(p.read_bytes()).hexdigest()
