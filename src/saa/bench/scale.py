@@ -11,7 +11,8 @@ style: sky gradient, soft clouds, noise, dim targets):
   stage's time given as a multiple of it (how many frame-passes the stage costs);
 * ``targets``: 0, 1, 4 and 16 targets at 1024x768 (total stage work);
 * ``decode``: a PNG flight folder against the same frames as a lossless FFV1 Matroska file,
-  decoding alone and decoding plus :meth:`~saa.pipeline.pipeline.Pipeline.run` end to end.
+  decoding alone and decoding plus :meth:`~saa.pipeline.pipeline.Pipeline.run` end to end,
+  with the decoding in turn and on its own thread (:func:`saa.io.prefetch.prefetch`).
 
 The peak resident memory of the process after the largest frame size is in that row's note.
 """
@@ -103,6 +104,7 @@ def _floor_ms(frames: list[Frame]) -> float:
 
 def _decode_rows(frames: list[Frame], cam: Camera) -> list[BenchRow]:
     """PNG folder vs FFV1 .mkv: decoding alone and end to end through ``Pipeline.run``."""
+    from ..io.prefetch import prefetch
     from ..io.source import open_source
 
     rows = []
@@ -134,11 +136,21 @@ def _decode_rows(frames: list[Frame], cam: Camera) -> list[BenchRow]:
                     pass
 
             total = time_ms(e2e, repeat=2, warmup=1) / len(frames)
+
+            def e2e_prefetch() -> None:
+                p.reset()
+                for _ in p.run(prefetch(open_source(path, fps=15.0))):
+                    pass
+
+            ahead = time_ms(e2e_prefetch, repeat=2, warmup=1) / len(frames)
             size = sum(q.stat().st_size for q in ([path] if path.is_file() else path.iterdir()))
             rows.append(BenchRow("decode", f"decode only, {label}", dec,
                                  note=f"{size / len(frames) / 1e6:.2f} MB per frame"))
             rows.append(BenchRow("decode", f"decode + Pipeline.run, {label}", total,
                                  note="end to end, decoding in this process, front ahead in a worker"))
+            rows.append(BenchRow("decode", f"decode on a thread + Pipeline.run, {label}", ahead, total,
+                                 note="saa.io.prefetch: decoding overlaps the back stages; "
+                                      "baseline: decoding in turn"))
     return rows
 
 
