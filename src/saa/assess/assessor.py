@@ -3,133 +3,22 @@
 Chapter sec. 10.1 and 10.6.1: aircraft that converge at constant velocity on a
 collision course keep a constant bearing, so the intruder is a stationary
 feature once the own-ship's rotation is removed; traffic that sweeps across
-the image is not a threat.
+the image is not a threat. Angles alone cannot tell a collision course from a
+feature at infinity (a cloud edge), so a warning also requires the target to grow.
 
-Notes
------
-**Line-of-sight rate.** A target at range ``r`` closing at ``v`` whose closest
-approach is at miss distance ``d`` has relative velocity ``v_perp ~ d v / r``
-across the line of sight, so the line-of-sight angular rate is::
+Per confirmed track, from the tracker's level-frame rates:
 
-    omega ~ v_perp / r = d v / r^2          (near head-on geometry)
+* line-of-sight rate ``omega = sqrt((cos(e) a_dot)^2 + e_dot^2)``; a miss by ``d`` at
+  time to go ``tau`` has ``omega = d / (v tau^2)``, so ``warn_rate_mradps = 8`` is a
+  152 m (NMAC) miss at ``tau`` 15-20 s;
+* looming ``L``: least-squares slope of ``ln`` contrast (or score) over a window
+  (``L = 2 v / r`` for an unresolved target);
+* predicted miss ratio ``d / r = omega tau_L`` with ``tau_L = n / L`` (range-free);
+* time to collision from image expansion, ``tau = 1 / (d ln s / dt)`` (Lee's tau);
+* the level (none / advisory / warning) with hysteresis, so it does not flicker.
 
-A true collision course (``d = 0``) has ``omega = 0`` and its estimate is
-noise: with tracker rate one-sigma ``sigma`` (tenths to one mrad/s after a
-second of track at 15 fps, 0.5 px, 0.87 mrad/px) the magnitude of a zero-mean
-2-D estimate is Rayleigh with mean ``1.25 sigma``. The tracker's rates are in
-the local level frame (own rotation removed, :mod:`saa.track.tracker`), and::
-
-    omega = sqrt((cos(elevation) * bearing_rate)^2 + elevation_rate^2)
-    sigma_omega = max(cos(elevation) * rate_std[0], rate_std[1])    (conservative)
-
-**Thresholds (defaults).** With ``tau = r / v`` the time to go, the rate of a
-miss by ``d`` is ``omega = d / (v tau^2)``. The warning must come by
-``tau ~ 12.5 s`` (the pilot's response time, the chapter after [62]) plus a
-margin: at ``tau = 20 s`` and 50 m/s closure, the near-mid-air-collision radius
-``d = 152 m`` (500 ft) gives ``omega = 7.6 mrad/s``; at ``tau = 15 s`` and 90 m/s
-it gives 7.5 mrad/s. Hence ``warn_rate_mradps = 8``: tracks whose line of sight
-is confidently slower than that are inside the NMAC cylinder at the time a
-warning is due. The price: earlier (larger ``tau``) the same threshold admits
-larger misses (``d = omega v tau^2``: 340 m at ``tau = 30 s``, 50 m/s), which
-only the later rate growth reveals; hysteresis then lowers the level.
-``advisory_rate_mradps = 20``: misses up to ~400 m at
-``tau = 20 s``, the traffic worth watching. The library's crossing encounter
-(400 m miss, 35 m/s relative speed, CPA at 30 s) starts at ``omega ~ 11``
-mrad/s and only grows; crossing traffic at ``v_perp`` 20-60 m/s and 1-3 km
-has ``omega`` ~ 7-60 mrad/s, and (unlike a collision course) does not also loom
-steadily while its rate stays low. A turning intruder on a collision course
-breaks the constant-bearing premise (its line of sight curves): the test can
-miss it until late.
-
-**Test.** Per confirmed track, with ``k = k_sigma``:
-
-- *warning* candidate when the upper bound ``omega + k sigma_omega < warn`` and
-  ``sigma_omega <= max_rate_sigma_mradps`` (confidently constant bearing), and
-  the looming condition of ``looming`` holds:
-
-  - ``'off'``: none; looming is measured and reported only.
-  - ``'veto'``: the target must not be significantly shrinking (a receding
-    target on a constant bearing is leaving).
-  - ``'require'`` (default): it must be significantly growing (and not shrinking).
-
-  Angles alone cannot tell a collision course from a feature at infinity (a
-  cloud edge, a distant landmark): both have a constant line of sight once own
-  rotation is removed; only the target grows. ``'require'`` therefore rejects
-  stationary clutter. It needs a signal that follows the target's contrast or
-  size: the pipeline measures both for every detection (:mod:`saa.detect.photometry`) and
-  the tracks carry them; the temporal filter's score alone would not do (it
-  *falls* as the target closes and outgrows the morphology's scale). Measured on
-  ``saa scenarios --mode pipeline`` (51 deg lens): every tracked collision course
-  on a constant bearing warned 24-31 s before CPA with ``'require'`` and the
-  miss ratio and steady-bearing persistence below (22-28 s before them; 27-28 s
-  with ``'off'`` and neither), crossing never warned, no false warnings.
-- *warning* candidate also when the track is looming and its **predicted miss
-  ratio** is small (see below): ``(omega + k sigma_omega) * tau_L < miss_ratio_max``,
-  with the rate known as above and the same looming condition. This catches the
-  near misses whose line-of-sight rate has already outgrown the fixed
-  ``warn_rate_mradps`` by the time looming is significant.
-- *advisory* candidate when ``omega - k sigma_omega < advisory`` (collision course
-  cannot be excluded), or a warning candidate that fails the looming condition.
-- else *none*.
-
-``confidence = Phi((warn - omega) / sigma_omega)``: the probability, under the
-Gaussian approximation, that the rate is below the warning threshold.
-
-**Looming.** Least-squares slope ``L`` (1/s) of ``ln(A)`` of the measured contrast ``A``
-(the detection score when no contrast is measured) over the last
-``looming_window_s`` of associated detections, with its standard error ``se``. For an
-unresolved target the integrated contrast grows as ``1/r^2`` so ``L = 2 v / r``;
-for a resolved one the size grows as ``1/r`` (the simulator's peak SNR grows
-roughly as ``1/r`` between 1.5 km and 0.5 km: the target is resolved in span).
-"Significant" means ``L > looming_sigma * se`` and ``L > min_looming_per_s``
-over a history spanning at least ``looming_min_span_s``; once seen, growth is
-held for the track until it is significantly shrinking (so the 4-sigma test
-flickering near its threshold does not break the warning's persistence). With ln-score noise
-``s_n`` per frame at ``f`` fps over a history ``W``,
-``se ~ s_n / (sqrt(f W) * W / sqrt(12))``: 0.0085/s for ``s_n = 0.3``, 15 fps,
-``W = 10 s``, so a closure at ``v`` with ``L ~ v / r`` is looming below
-``r ~ v / 0.034``: 1.5 km at 50 m/s. The long window is what makes this
-sensitive: the growth is slow (``v / r`` ~ 0.03-0.1/s at 0.5-1.5 km) and the
-score noisy; a shorter window would see it only inside ~600 m.
-
-**Predicted miss ratio** (range-free zero-effort miss). For straight-line relative
-motion the miss distance at closest approach is ``d = r^2 omega / v`` (the
-angular momentum ``|r x v| = d v = r^2 omega``), so with the time to go
-``tau = r / v``::
-
-    d / r = omega * tau
-
-the sine of the angle between the line of sight and the relative velocity: no
-range and no speed are needed, only the time to go, which the looming rate
-gives. A signal that grows as ``r^-n`` has ``L = n v / r``, so
-``tau_L = looming_exponent / L``; we take ``n = 2`` (the inverse-square law of an
-unresolved target's integrated contrast). A resolved target grows more slowly
-(``n`` between 1 and 2, measured ~1.6 in the closed-loop encounters), so
-``tau_L`` overestimates the time to go and the ratio errs towards "miss" (fewer
-warnings); Koschmieder attenuation adds ``3.912 r / V`` to ``n`` (0.4 at 1 km in
-10 km visibility), the other way. The rate enters with its upper bound
-``omega + k sigma_omega``. Threshold ``miss_ratio_max = 0.25``: a miss within
-twice the NMAC radius (300 m) at 1.2 km, about where the 51-degree lens first
-tracks a small aircraft (``d / r`` of a 152 m miss is 0.15-0.2 at the
-750-1000 m where a warning 15-20 s ahead of a 50 m/s closure is due). Crossing
-traffic that passes 650 m or more ahead has ``d / r >= 0.5`` inside 1.3 km; a
-feature at infinity does not loom and never gets a ratio.
-
-**Time to collision from image expansion** (resolved targets, sizes supplied):
-``s ~ b / r`` so ``tau = r / v = s / (ds/dt) = 1 / (d ln s / dt)`` (Lee's tau),
-fitted over the same window. Without significant expansion, a track whose looming
-signal is significantly growing this frame gets the looming time to go
-``tau_L = looming_exponent / L`` instead (an overestimate for a resolved target, see
-the miss ratio); NaN otherwise. The avoider holds its escape until that time has
-passed.
-
-**Hysteresis.** The reported level moves up to a higher candidate only after
-``up_frames`` consecutive frames of candidates at least that high (a warning
-only after ``warn_persist_s`` of an uninterrupted steady line of sight, looming or
-not), and down
-only after ``down_frames`` consecutive frames of lower candidates, so it does
-not flicker. A coasting track keeps its level and its streaks (no new
-evidence either way: a missed detection neither confirms nor breaks a streak).
+The derivations, the default thresholds and the test are in the Notes of
+:class:`Assessor`.
 """
 
 from __future__ import annotations
@@ -294,6 +183,132 @@ class Assessor:
 
     Returns one :class:`saa.core.types.Alert` per confirmed or coasting track (level
     'none' included), sorted by track id; tentative tracks are not assessed.
+
+    Notes
+    -----
+    **Line-of-sight rate.** A target at range ``r`` closing at ``v`` whose closest
+    approach is at miss distance ``d`` has relative velocity ``v_perp ~ d v / r``
+    across the line of sight, so the line-of-sight angular rate is::
+
+        omega ~ v_perp / r = d v / r^2          (near head-on geometry)
+
+    A true collision course (``d = 0``) has ``omega = 0`` and its estimate is
+    noise: with tracker rate one-sigma ``sigma`` (tenths to one mrad/s after a
+    second of track at 15 fps, 0.5 px, 0.87 mrad/px) the magnitude of a zero-mean
+    2-D estimate is Rayleigh with mean ``1.25 sigma``. The tracker's rates are in
+    the local level frame (own rotation removed, :mod:`saa.track.tracker`), and::
+
+        omega = sqrt((cos(elevation) * bearing_rate)^2 + elevation_rate^2)
+        sigma_omega = max(cos(elevation) * rate_std[0], rate_std[1])    (conservative)
+
+    **Thresholds (defaults).** With ``tau = r / v`` the time to go, the rate of a
+    miss by ``d`` is ``omega = d / (v tau^2)``. The warning must come by
+    ``tau ~ 12.5 s`` (the pilot's response time, the chapter after [62]) plus a
+    margin: at ``tau = 20 s`` and 50 m/s closure, the near-mid-air-collision radius
+    ``d = 152 m`` (500 ft) gives ``omega = 7.6 mrad/s``; at ``tau = 15 s`` and 90 m/s
+    it gives 7.5 mrad/s. Hence ``warn_rate_mradps = 8``: tracks whose line of sight
+    is confidently slower than that are inside the NMAC cylinder at the time a
+    warning is due. The price: earlier (larger ``tau``) the same threshold admits
+    larger misses (``d = omega v tau^2``: 340 m at ``tau = 30 s``, 50 m/s), which
+    only the later rate growth reveals; hysteresis then lowers the level.
+    ``advisory_rate_mradps = 20``: misses up to ~400 m at
+    ``tau = 20 s``, the traffic worth watching. The library's crossing encounter
+    (400 m miss, 35 m/s relative speed, CPA at 30 s) starts at ``omega ~ 11``
+    mrad/s and only grows; crossing traffic at ``v_perp`` 20-60 m/s and 1-3 km
+    has ``omega`` ~ 7-60 mrad/s, and (unlike a collision course) does not also loom
+    steadily while its rate stays low. A turning intruder on a collision course
+    breaks the constant-bearing premise (its line of sight curves): the test can
+    miss it until late.
+
+    **Test.** Per confirmed track, with ``k = k_sigma``:
+
+    - *warning* candidate when the upper bound ``omega + k sigma_omega < warn`` and
+      ``sigma_omega <= max_rate_sigma_mradps`` (confidently constant bearing), and
+      the looming condition of ``looming`` holds:
+
+      - ``'off'``: none; looming is measured and reported only.
+      - ``'veto'``: the target must not be significantly shrinking (a receding
+        target on a constant bearing is leaving).
+      - ``'require'`` (default): it must be significantly growing (and not shrinking).
+
+      Angles alone cannot tell a collision course from a feature at infinity (a
+      cloud edge, a distant landmark): both have a constant line of sight once own
+      rotation is removed; only the target grows. ``'require'`` therefore rejects
+      stationary clutter. It needs a signal that follows the target's contrast or
+      size: the pipeline measures both for every detection (:mod:`saa.detect.photometry`) and
+      the tracks carry them; the temporal filter's score alone would not do (it
+      *falls* as the target closes and outgrows the morphology's scale). Measured on
+      ``saa scenarios --mode pipeline`` (51 deg lens): every tracked collision course
+      on a constant bearing warned 24-31 s before CPA with ``'require'`` and the
+      miss ratio and steady-bearing persistence below (22-28 s before them; 27-28 s
+      with ``'off'`` and neither), crossing never warned, no false warnings.
+    - *warning* candidate also when the track is looming and its **predicted miss
+      ratio** is small (see below): ``(omega + k sigma_omega) * tau_L < miss_ratio_max``,
+      with the rate known as above and the same looming condition. This catches the
+      near misses whose line-of-sight rate has already outgrown the fixed
+      ``warn_rate_mradps`` by the time looming is significant.
+    - *advisory* candidate when ``omega - k sigma_omega < advisory`` (collision course
+      cannot be excluded), or a warning candidate that fails the looming condition.
+    - else *none*.
+
+    ``confidence = Phi((warn - omega) / sigma_omega)``: the probability, under the
+    Gaussian approximation, that the rate is below the warning threshold.
+
+    **Looming.** Least-squares slope ``L`` (1/s) of ``ln(A)`` of the measured contrast ``A``
+    (the detection score when no contrast is measured) over the last
+    ``looming_window_s`` of associated detections, with its standard error ``se``. For an
+    unresolved target the integrated contrast grows as ``1/r^2`` so ``L = 2 v / r``;
+    for a resolved one the size grows as ``1/r`` (the simulator's peak SNR grows
+    roughly as ``1/r`` between 1.5 km and 0.5 km: the target is resolved in span).
+    "Significant" means ``L > looming_sigma * se`` and ``L > min_looming_per_s``
+    over a history spanning at least ``looming_min_span_s``; once seen, growth is
+    held for the track until it is significantly shrinking (so the 4-sigma test
+    flickering near its threshold does not break the warning's persistence). With ln-score noise
+    ``s_n`` per frame at ``f`` fps over a history ``W``,
+    ``se ~ s_n / (sqrt(f W) * W / sqrt(12))``: 0.0085/s for ``s_n = 0.3``, 15 fps,
+    ``W = 10 s``, so a closure at ``v`` with ``L ~ v / r`` is looming below
+    ``r ~ v / 0.034``: 1.5 km at 50 m/s. The long window is what makes this
+    sensitive: the growth is slow (``v / r`` ~ 0.03-0.1/s at 0.5-1.5 km) and the
+    score noisy; a shorter window would see it only inside ~600 m.
+
+    **Predicted miss ratio** (range-free zero-effort miss). For straight-line relative
+    motion the miss distance at closest approach is ``d = r^2 omega / v`` (the
+    angular momentum ``|r x v| = d v = r^2 omega``), so with the time to go
+    ``tau = r / v``::
+
+        d / r = omega * tau
+
+    the sine of the angle between the line of sight and the relative velocity: no
+    range and no speed are needed, only the time to go, which the looming rate
+    gives. A signal that grows as ``r^-n`` has ``L = n v / r``, so
+    ``tau_L = looming_exponent / L``; we take ``n = 2`` (the inverse-square law of an
+    unresolved target's integrated contrast). A resolved target grows more slowly
+    (``n`` between 1 and 2, measured ~1.6 in the closed-loop encounters), so
+    ``tau_L`` overestimates the time to go and the ratio errs towards "miss" (fewer
+    warnings); Koschmieder attenuation adds ``3.912 r / V`` to ``n`` (0.4 at 1 km in
+    10 km visibility), the other way. The rate enters with its upper bound
+    ``omega + k sigma_omega``. Threshold ``miss_ratio_max = 0.25``: a miss within
+    twice the NMAC radius (300 m) at 1.2 km, about where the 51-degree lens first
+    tracks a small aircraft (``d / r`` of a 152 m miss is 0.15-0.2 at the
+    750-1000 m where a warning 15-20 s ahead of a 50 m/s closure is due). Crossing
+    traffic that passes 650 m or more ahead has ``d / r >= 0.5`` inside 1.3 km; a
+    feature at infinity does not loom and never gets a ratio.
+
+    **Time to collision from image expansion** (resolved targets, sizes supplied):
+    ``s ~ b / r`` so ``tau = r / v = s / (ds/dt) = 1 / (d ln s / dt)`` (Lee's tau),
+    fitted over the same window. Without significant expansion, a track whose looming
+    signal is significantly growing this frame gets the looming time to go
+    ``tau_L = looming_exponent / L`` instead (an overestimate for a resolved target, see
+    the miss ratio); NaN otherwise. The avoider holds its escape until that time has
+    passed.
+
+    **Hysteresis.** The reported level moves up to a higher candidate only after
+    ``up_frames`` consecutive frames of candidates at least that high (a warning
+    only after ``warn_persist_s`` of an uninterrupted steady line of sight, looming or
+    not), and down
+    only after ``down_frames`` consecutive frames of lower candidates, so it does
+    not flicker. A coasting track keeps its level and its streaks (no new
+    evidence either way: a missed detection neither confirms nor breaks a streak).
 
     Examples
     --------

@@ -6,99 +6,16 @@ the image interaction matrix of a point feature (image-based visual servoing),
 then returns to the original course once the conflict has been clear for a
 hold time.
 
-Error function (the chapter's eq. 10.5, lost in extraction, derived here)
--------------------------------------------------------------------------
-The text asks for an exponential error function of the target bearing
-``lambda`` with maximum heading command ``Phi_max``, least desired bearing
-``lambda_d`` and positive gain ``c``, "maximum when lambda = lambda_d" and
-"decreasing in magnitude in an exponential manner away from lambda_d". We use
-the Gaussian form::
+* error function (the chapter's eq. 10.5, derived here):
+  ``Gamma(lambda) = Phi_max exp(-c (lambda - lambda_d)^2)``;
+* control law ``u = -eta L^+ e`` with ``L`` the interaction matrix of a point
+  (Chaumette and Hutchinson 2006, eq. 11), of which only the yaw column is actuated:
+  ``r_cmd = eta sigma Gamma w(x, y)``, ``w`` in (0, 1], 1 on the horizon;
+* heading command ``psi_c[k] = clip(psi_c[k-1] + clip(r_cmd, +-rate_max) dt, +-psi_max)``;
+* turn sense against the side on which the intruder will pass (right when it is dead
+  ahead), vertical sense away from its elevation, both latched for the conflict.
 
-    Gamma(lambda) = Phi_max * exp(-c * (lambda - lambda_d)**2)          (10.5)
-
-with ``lambda`` and ``lambda_d`` in radians and ``c`` in 1/rad^2. It is maximal
-(``= Phi_max``) at ``lambda_d``, symmetric about it, strictly decreasing in
-``|lambda - lambda_d|``, and ``ln Gamma`` is quadratic in the offset. We prefer
-it to the Laplacian ``exp(-c |lambda - lambda_d|)`` because it is smooth at
-``lambda_d``: a target jittering about the least desired bearing by a
-measurement noise of ~1 mrad does not produce a command with a cusp.
-
-"Least desired" means the bearing at which we *least* want the target: the
-error (and so the turn) is largest there and vanishes as the target moves
-away. With ``lambda_d = 0`` (the default) the law drives the target out to the
-left or right image edge, i.e. it keeps the target away from the image centre,
-which is the behaviour the chapter describes. The gain ``c`` sets how far: the
-default ``c = 15 /rad^2`` leaves ``Gamma`` at 5 % of ``Phi_max`` at the edge of
-the 51-degree lens (25.5 deg). (``lambda_d`` may be set anywhere, e.g. to the
-image edge, if a different strategy is wanted; the turn is always away from it.)
-
-Control law and the yaw-rate -> heading mapping
------------------------------------------------
-The chapter's law is ``u = -eta * L^+ * e`` with ``L`` the interaction matrix of
-a point feature. For a normalised image point ``(x, y) = (X/Z, Y/Z)`` at depth
-``Z`` and the camera twist ``(v, omega)`` (Chaumette and Hutchinson 2006,
-eq. 11)::
-
-    L = [[-1/Z,   0,  x/Z,   x*y,    -(1 + x^2),   y],
-         [  0,  -1/Z, y/Z, 1 + y^2,    -x*y,      -x]]
-
-and in pixels ``L_px = diag(fx, fy) @ L`` (this is where the camera intrinsics
-enter). The aircraft's heading channel is its yaw rate ``r``; for the
-forward-looking camera (camera Y = body z) that is the camera rotation
-``omega_y``, so only the fifth column is actuated::
-
-    L_psi = diag(fx, fy) @ [-(1 + x^2), -x*y]^T        (pixels per radian)
-
-(the rotational columns do not depend on the unknown range ``Z``). The feature
-error ``e = s - s*`` (pixels) places the goal ``s*`` a bearing ``Gamma`` further
-*away* from ``lambda_d`` on the side opposite the turn: a right turn
-(``sigma = +1``) moves the image left, so ``s*`` lies left of ``s``. With
-``x = tan(lambda)``, ``dx/dlambda = 1 + x^2``, so::
-
-    e = sigma * Gamma * diag(fx, fy) @ [1 + x^2, 0]^T
-
-with ``sigma = +1`` for a turn to the right and ``-1`` to the left (the turn
-sense, see below). The law makes ``e`` decay, ``s_dot = L u = -eta e``, and
-gives the yaw-rate command (``eta`` in 1/s)::
-
-    r_cmd = -eta * L_psi^+ e = eta * sigma * Gamma * w(x, y)
-    w(x, y) = fx^2 (1 + x^2)^2 / (fx^2 (1 + x^2)^2 + fy^2 x^2 y^2)   in (0, 1]
-
-(``L_psi^+ = L_psi^T / (L_psi^T L_psi)``). On the horizon (``y = 0``) ``w = 1``:
-the turn rate is ``eta * Gamma``. A target high or low and off-centre gets a
-slightly smaller rate because yawing also moves it vertically.
-
-The heading command ``psi_c`` (relative to the original course, positive
-right) integrates the rate, limited in rate and magnitude::
-
-    psi_c[k] = clip(psi_c[k-1] + clip(r_cmd, +-rate_max) * dt, +-psi_max)
-
-and the avoidance waypoint lies at that commanded bearing from the original
-course (:func:`waypoint_ne`). Because the target's bearing moves away from
-``lambda_d`` as the own-ship turns, ``Gamma`` and so the turn rate decay on
-their own: the turn stops once the target is near the image edge.
-
-Turn and vertical sense
------------------------
-- Turn against the side on which the intruder will pass, when its line-of-sight
-  rate says which: a target drifting right (level-frame bearing rate
-  significantly positive, ``|cos(e) a_dot| > pass_side_sigma`` times its
-  one-sigma) passes on the right, since for straight-line motion the miss vector
-  at closest approach is ``v_perp * tau``, along the drift; turning left then
-  widens the miss, whereas turning away from its present side could cross its
-  path. Otherwise (a rate too small to tell, a true collision course) turn away
-  from the target's side of ``lambda_d``; a target within ``dead_ahead_deg`` of
-  it is "dead ahead" and we turn right (rules of the air: aircraft approaching
-  head-on both alter course to the right). The sense is latched for the whole
-  conflict (no reversals), like TCAS.
-- Vertical: a target clearly above the horizon (elevation > ``vertical_deg``)
-  makes a descent the better escape, one clearly below a climb; near co-altitude
-  the avoider climbs when ``climb_when_level`` (the chapter's law is horizontal
-  only; the vertical escape is our addition). Latched for the conflict.
-- Clear of conflict (no acting alert) for ``hold_s`` seconds, and past the
-  last predicted time of collision plus ``hold_past_ttc_s`` when the alerts
-  gave one: the climb stops and the heading command returns to 0 at
-  ``return_rate_dps``.
+The derivations are in the Notes of :class:`Avoider`.
 
 References
 ----------
@@ -449,6 +366,99 @@ class Avoider:
     cfg : AvoidConfig
     camera : Camera
         The camera whose image the tracks refer to (intrinsics of ``L``).
+
+    Notes
+    -----
+    **Error function (the chapter's eq. 10.5, lost in extraction, derived here).**
+    The text asks for an exponential error function of the target bearing
+    ``lambda`` with maximum heading command ``Phi_max``, least desired bearing
+    ``lambda_d`` and positive gain ``c``, "maximum when lambda = lambda_d" and
+    "decreasing in magnitude in an exponential manner away from lambda_d". We use
+    the Gaussian form::
+
+        Gamma(lambda) = Phi_max * exp(-c * (lambda - lambda_d)**2)          (10.5)
+
+    with ``lambda`` and ``lambda_d`` in radians and ``c`` in 1/rad^2. It is maximal
+    (``= Phi_max``) at ``lambda_d``, symmetric about it, strictly decreasing in
+    ``|lambda - lambda_d|``, and ``ln Gamma`` is quadratic in the offset. We prefer
+    it to the Laplacian ``exp(-c |lambda - lambda_d|)`` because it is smooth at
+    ``lambda_d``: a target jittering about the least desired bearing by a
+    measurement noise of ~1 mrad does not produce a command with a cusp.
+
+    "Least desired" means the bearing at which we *least* want the target: the
+    error (and so the turn) is largest there and vanishes as the target moves
+    away. With ``lambda_d = 0`` (the default) the law drives the target out to the
+    left or right image edge, i.e. it keeps the target away from the image centre,
+    which is the behaviour the chapter describes. The gain ``c`` sets how far: the
+    default ``c = 15 /rad^2`` leaves ``Gamma`` at 5 % of ``Phi_max`` at the edge of
+    the 51-degree lens (25.5 deg). (``lambda_d`` may be set anywhere, e.g. to the
+    image edge, if a different strategy is wanted; the turn is always away from it.)
+
+    **Control law and the yaw-rate -> heading mapping.**
+    The chapter's law is ``u = -eta * L^+ * e`` with ``L`` the interaction matrix of
+    a point feature. For a normalised image point ``(x, y) = (X/Z, Y/Z)`` at depth
+    ``Z`` and the camera twist ``(v, omega)`` (Chaumette and Hutchinson 2006,
+    eq. 11)::
+
+        L = [[-1/Z,   0,  x/Z,   x*y,    -(1 + x^2),   y],
+             [  0,  -1/Z, y/Z, 1 + y^2,    -x*y,      -x]]
+
+    and in pixels ``L_px = diag(fx, fy) @ L`` (this is where the camera intrinsics
+    enter). The aircraft's heading channel is its yaw rate ``r``; for the
+    forward-looking camera (camera Y = body z) that is the camera rotation
+    ``omega_y``, so only the fifth column is actuated::
+
+        L_psi = diag(fx, fy) @ [-(1 + x^2), -x*y]^T        (pixels per radian)
+
+    (the rotational columns do not depend on the unknown range ``Z``). The feature
+    error ``e = s - s*`` (pixels) places the goal ``s*`` a bearing ``Gamma`` further
+    *away* from ``lambda_d`` on the side opposite the turn: a right turn
+    (``sigma = +1``) moves the image left, so ``s*`` lies left of ``s``. With
+    ``x = tan(lambda)``, ``dx/dlambda = 1 + x^2``, so::
+
+        e = sigma * Gamma * diag(fx, fy) @ [1 + x^2, 0]^T
+
+    with ``sigma = +1`` for a turn to the right and ``-1`` to the left (the turn
+    sense, see below). The law makes ``e`` decay, ``s_dot = L u = -eta e``, and
+    gives the yaw-rate command (``eta`` in 1/s)::
+
+        r_cmd = -eta * L_psi^+ e = eta * sigma * Gamma * w(x, y)
+        w(x, y) = fx^2 (1 + x^2)^2 / (fx^2 (1 + x^2)^2 + fy^2 x^2 y^2)   in (0, 1]
+
+    (``L_psi^+ = L_psi^T / (L_psi^T L_psi)``). On the horizon (``y = 0``) ``w = 1``:
+    the turn rate is ``eta * Gamma``. A target high or low and off-centre gets a
+    slightly smaller rate because yawing also moves it vertically.
+
+    The heading command ``psi_c`` (relative to the original course, positive
+    right) integrates the rate, limited in rate and magnitude::
+
+        psi_c[k] = clip(psi_c[k-1] + clip(r_cmd, +-rate_max) * dt, +-psi_max)
+
+    and the avoidance waypoint lies at that commanded bearing from the original
+    course (:func:`waypoint_ne`). Because the target's bearing moves away from
+    ``lambda_d`` as the own-ship turns, ``Gamma`` and so the turn rate decay on
+    their own: the turn stops once the target is near the image edge.
+
+    **Turn and vertical sense.**
+    - Turn against the side on which the intruder will pass, when its line-of-sight
+      rate says which: a target drifting right (level-frame bearing rate
+      significantly positive, ``|cos(e) a_dot| > pass_side_sigma`` times its
+      one-sigma) passes on the right, since for straight-line motion the miss vector
+      at closest approach is ``v_perp * tau``, along the drift; turning left then
+      widens the miss, whereas turning away from its present side could cross its
+      path. Otherwise (a rate too small to tell, a true collision course) turn away
+      from the target's side of ``lambda_d``; a target within ``dead_ahead_deg`` of
+      it is "dead ahead" and we turn right (rules of the air: aircraft approaching
+      head-on both alter course to the right). The sense is latched for the whole
+      conflict (no reversals), like TCAS.
+    - Vertical: a target clearly above the horizon (elevation > ``vertical_deg``)
+      makes a descent the better escape, one clearly below a climb; near co-altitude
+      the avoider climbs when ``climb_when_level`` (the chapter's law is horizontal
+      only; the vertical escape is our addition). Latched for the conflict.
+    - Clear of conflict (no acting alert) for ``hold_s`` seconds, and past the
+      last predicted time of collision plus ``hold_past_ttc_s`` when the alerts
+      gave one: the climb stops and the heading command returns to 0 at
+      ``return_rate_dps``.
     """
 
     def __init__(self, cfg: AvoidConfig, camera: Camera) -> None:

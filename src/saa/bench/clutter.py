@@ -5,17 +5,17 @@ Rows (the baseline of each is the chapter's corresponding work in the same run):
 * ``front end``: :class:`saa.enhance.clutter.ClutterFilter` (edge gate, texture gate, censored
   CFAR, border, resolved-object levels) on a bottom-hat, as the flight default runs it
   (``gate_every = 4``: every level's gates new on every fourth frame, the CFAR scales on
-  every frame), with new gates on every frame (``gate_every = 1``, the default before
-  session 5), and with new coarse-level gates on every frame (as while a resolved aircraft
-  is in view, ``gate_refresh_z = 0``); baseline: the bottom-hat itself;
+  every frame), with new gates on every frame (``gate_every = 1``), and with new
+  coarse-level gates on every frame (as while a resolved aircraft is in view,
+  ``gate_refresh_z = 0``); baseline: the bottom-hat itself;
 * ``local filter``: :class:`saa.tbd.local.LocalHMMFilter` step; baseline: the
   chapter's HMM filter bank step;
 * ``chain``: bottom-hat + front end + local filter + detection; baseline:
   bottom-hat + bank + detection (the detection core's 150 fps goal), each on one core;
 * ``chain, worker threads``: the same with the stages' worker threads on (the
   front end's coarse levels and row bands, the filter's second tiling);
-* ``chain, front ahead on a thread``: the same, one frame ahead on a worker thread (the way
-  before session 8);
+* ``chain, front ahead on a thread``: the same, one frame ahead on a worker thread (the two
+  stages share the interpreter lock: the comparison that shows the worker process's gain);
 * ``chain, front ahead``: the two cores as :meth:`saa.pipeline.pipeline.Pipeline.run` uses them:
   the bottom-hat and front end (the pipeline's :class:`~saa.enhance.enhancer.Enhancer`) in a forked
   worker process, up to two frames ahead, while frame ``k``'s filter and detection run here
@@ -105,7 +105,7 @@ def run(quick: bool = False) -> list[BenchRow]:
     t_chap_ahead = time_ahead(fc, bc, n, passes=passes, out=out)
     t_ahead = time_ahead(fl, bl, n, passes=passes, out=out)
     fl, bl, _, _ = chains(False)
-    t_thread = time_ahead(lambda k: fl(k), bl, n, passes=passes, lookahead=1)   # session 7's way
+    t_thread = time_ahead(lambda k: fl(k), bl, n, passes=passes, lookahead=1)   # a thread, one frame ahead
     t_ahead_cfg = {}
     for name, cfg in (("fresh", fresh), ("resolved", resolved)):
         fl, bl, _, _ = chains(False, cfg)
@@ -126,7 +126,7 @@ def run(quick: bool = False) -> list[BenchRow]:
                  "two cores as Pipeline.run: BH + front in a worker process, up to two "
                  "frames ahead; baseline: chapter chain the same way"),
         BenchRow(GROUP, "BH + front + local + detect, front ahead on a thread", t_thread, t_chap_ahead,
-                 "one frame ahead on a worker thread, as before session 8 (the two stages share "
+                 "one frame ahead on a worker thread (the two stages share "
                  "the GIL); baseline as above"),
         BenchRow(GROUP, "BH + front + local + detect, front ahead, gate_every = 1",
                  t_ahead_cfg["fresh"], t_chap_ahead, "every level's gates on every frame; baseline as above"),

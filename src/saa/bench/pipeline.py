@@ -71,7 +71,7 @@ def run(quick: bool) -> list[BenchRow]:
         ("pipeline, chapter chain (bottom-hat + bank), run()", chapter, "auto", True),
     ):
         p = Pipeline(cfg, cam, threads=threads, ahead="thread" if ahead == "thread" else "auto")
-        lookahead = 1 if ahead == "thread" else 2   # "thread": the front as before session 8
+        lookahead = 1 if ahead == "thread" else 2   # "thread": the front one frame ahead on a thread
         for f in frames[:TUNE_FRAMES + 2]:   # warm-up; threads="auto" settles within TUNE_FRAMES
             p.step(f)
         passes = []

@@ -1,103 +1,40 @@
 """Declaration gate for real scenes: a declared point must look like a target in the image.
 
-On real footage the temporal filter's belief often settles on a *scene structure* rather
-than on the target: the top of a lamp post or a mast, a branch tip, a tree top at the
-horizon, a cloud edge. These are persistent, so a track-before-detect filter likes them
-more than a moving target (16 visible Halmstad clips, compressed-video profile without
-this gate: 20 of the 21 sustained false-alarm events, and 89 % of the false detections,
-were on such structures or in textured surroundings, the rest mostly faint codec specks;
-``docs/evaluation.md``). They differ
-from a target in the image itself, not in time: a target is a small blob surrounded by
-sky on every side; a structure's tip continues into its structure. The gate tests every
-candidate peak of a declared frame in the (stabilised) image and declares only those that
-pass, best first; rejected structures are also removed from the filter's input for a
-while (:meth:`DeclarationGate.suppress`), so the belief can move on to the target.
+On real footage the temporal filter's belief often settles on a persistent *scene structure*
+(a lamp or mast head, a tree top, a cloud edge) rather than on the target. A structure differs
+from a target in the image, not in time: a target is a small blob with sky on every side, a
+structure's tip continues into the structure. The gate measures every candidate peak of a
+declared frame in the image and declares only those that pass, best first; rejected structures
+are zeroed in the filter's input for a while (:meth:`DeclarationGate.suppress`) so the belief
+moves on. Measured evidence for each test and default: ``docs/evaluation.md``.
 
-**Measurement** (:func:`peak_isolation`). Around a peak at pixel ``(x0, y0)``, a square
-window of side ``w`` (cropped at the image edges) with border ring ``R``:
+**Measurement** (:func:`peak_isolation`), in a ``w x w`` window with border ring ``R``:
+background plane ``b = a0 + a1 x + a2 y`` fitted to ``R`` by least squares, ``r = I - b``;
+noise ``sigma = 1.4826 median(|r_R - median r_R|)``; polarity ``s = sign(mean r)`` over the
+``5 x 5`` centre, contrast ``c = s r``, amplitude ``A = max c`` there; ring excess
+``E = max_R |r|``; extent: whether the 8-connected component of ``c >= max(f_ext A, 1)`` holding
+the centre reaches the border. Line support ``L`` (:func:`line_support`): on each of 32 rays,
+``|c|`` sampled at radii ``r_in .. w/2`` (each sample the largest of three across the ray), the
+ray's 10th percentile; ``L`` is the largest. Softness (:func:`peak_softness`): the component's
+area ``n`` and edge steepness ``G = max |grad c|`` (3 x 3 Sobel / 8) over it grown by one pixel.
 
-* background: the least-squares plane ``b(x, y) = a0 + a1 x + a2 y`` through the ring's
-  pixels (removes the sky's brightness gradient), residual ``r = I - b``;
-* noise: ``sigma = 1.4826 median(|r_R - median(r_R)|)`` over the ring (MAD);
-* polarity ``s = sign(mean r)`` over the ``5 x 5`` centre; contrast image ``c = s r``;
-* amplitude ``A = max c`` over the ``5 x 5`` centre (grey levels);
-* ring excess ``E = max_R |r|``: the strongest feature, of either sign, on the ring;
-* extent: the 8-connected component of ``{c >= max(f_ext A, 1)}`` that holds the centre's maximum
-  reaches the window's border (at the image edge, the edge counts as border);
-* line support ``L`` (:func:`line_support`): along each of 32 rays from the peak, the
-  contrast ``max(c, -c)`` sampled at radii ``r_in .. w/2`` (each sample the largest of
-  three, one pixel either side of the ray, so a 1 px line between two rays is not
-  missed); the ray's level is its 10th percentile over the radii (the line is there on
-  nearly every radius, out to the window's border); ``L`` is the largest ray level.
-* softness (:func:`peak_softness`): the area ``n`` (px) of the extent test's component,
-  and its edge steepness ``G = max |grad c|`` over the component grown by one pixel
-  (``grad`` by 3 x 3 Sobel kernels divided by 8, i.e. smoothed central differences).
+**Test.** Declared when ``A >= a_min``, ``A >= k sigma``, ``E < f_ring A``, the component stays
+inside, not ``L >= max(f_line A, k_line sigma)`` (the head of a thin pole or mast, which the codec
+blurs under ``f_ring``) and not ``n >= n_soft and G < g_soft A`` (a soft blob: a cloud puff, the
+daytime moon). Peaks that pass the first two tests and fail another are *structures*. For a
+Gaussian blob of standard deviation ``s``, ``n = 2 pi ln(1/f_ext) s^2 = 8.7 s^2`` and
+``G = e^(-1/2) A / s``, so ``n_soft = 40`` px, ``g_soft = 0.35`` reject blobs wider than
+``s`` of about 2 px; unresolved targets have a small footprint and are never tested.
 
-**Test**. A peak is declared when ``A >= a_min``, ``A >= k sigma``, ``E < f_ring A``,
-its component does not reach the border, it carries no line: not
-``L >= max(f_line A, k_line sigma)``, and it is not a soft blob: not
-``n >= n_soft and G < g_soft A``. It stands out from the codec noise floor, from
-the texture around it, nothing of comparable contrast continues from it to ``w/2`` px
-away, it is not the head of a thin pole, mast or wire, and it is not a wide, faint puff
-without edges. Peaks that pass the first two tests and fail one of the others are
-*structures*.
+**Two images** (``raw_frame``): the stabilised frame is a bilinear warp of the decoded one, which
+hides some masts and shows others, so each candidate is measured at ``p`` and at ``T^-1 p`` in the
+decoded frame, declared only if it passes in both, a structure if either says so.
+**Relative contrast** (``f_c``): passing peaks with ``A < f_c max A`` are dropped before the
+relative-score rule, so a static faint speck the posterior prefers does not hide the target.
 
-The soft-blob test is for cloud puffs and the daytime moon (the whole visible Halmstad
-set, session 9: 10 of the 35 remaining false-alarm events, ``docs/evaluation.md``): a
-blob 15-25 px across whose contrast rises over 3-5 px. For a Gaussian profile of
-standard deviation ``s``, ``n = 2 pi ln(1 / f_ext) s^2 = 8.7 s^2`` and
-``G = e^(-1/2) A / s = 0.61 A / s`` (less the Sobel kernel's smoothing), so
-``n_soft = 40`` px and ``g_soft = 0.35`` reject blobs wider than ``s`` of about 2 px
-at both levels; a target has sharp edges (its declared points: ``G / A`` 0.38 at the
-1st percentile, median 0.52), and an unresolved one has a small footprint whatever its
-blur, so the smaller, more distant targets are never tested.
-
-The line test is for lamp and antenna heads on thin masts and poles: the head has many
-times the contrast of the mast below it (the codec blurs a 1-2 px mast to a few grey
-levels), so the mast passes under ``f_ring`` and ``f_ext``, but it runs straight from the
-head to the window's border. The whole visible Halmstad set without it: most of the
-remaining false-alarm events sat on such heads (``docs/evaluation.md``). A target's own
-parts (wings, rotor, a bird's wings) end within ``r_in`` of its centre at these ranges;
-a target larger than about ``2 r_in`` (24 px) whose parts reach ``w/2`` may be rejected.
-
-Defaults (``w = 41``, ``k = 5``, ``f_ext = 1/4``) were chosen on 16 visible Halmstad
-MEDIUM clips (4 per class, none tuned alone; table in ``docs/evaluation.md``), with
-``a_min = 5`` grey levels and ``f_ring = 1/3`` then. Session 9 (all 112 visible and 307
-thermal clips, with the soft-blob test) set ``f_ring = 1/4``: visible 28 -> 23 false-alarm
-events, Pd 73.4 -> 73.0 % (aeroplanes 95.5 -> 94.0 %); thermal 1.45 -> 0.79 events per
-minute, Pd 46.9 -> 45.6 %; a lamp before a tree, whose tree tops reach 0.29-0.33 of its
-contrast on the ring, is a structure now, and so is a target within ``w/2`` of a tree
-line at a quarter of its contrast. And ``a_min = 10``: the faint static specks that
-passed every other test had 6-11 grey levels (codec residue: the H.264 floor is nearer 10
-than 5); 23 -> 18 events at no measured loss (73.0 -> 73.0 %). Of the declared target
-points, 0.2 % had ``A < 10``, 0.9 % of those on the smallest targets (half-maximum area
-under 4 px, like the DISTANT clips' 4-7 px), which a DISTANT clip would lose.
-The line test's defaults (``r_in = 12`` px, ``f_line = 0.07``, ``k_line = 5``) were chosen
-on the candidates of the 14 worst visible clips and then checked on all 112 visible clips
-(``f_line = 0.1``: Pd 74.5 %, 4.9 events per minute; 0.07: 74.6 %, 4.6; with the sky mask
-as it was then); ``w/2 = 20`` px is about twice the largest target there. Limits: a target within ``w/2`` of a structure of comparable contrast
-(a tree line, a cloud edge) is not declared; a target larger than about ``w/2`` is taken
-for a structure.
-
-**Two images** (``raw_frame``). The filter works in the stabilised frame, a bilinear warp
-of the decoded one. On a panning camera the warp spreads a 1-2 px mast over two columns
-at about half its contrast (under ``f_line``), but it also blurs the head, so on some
-masts the decoded frame, on others the warped one, shows the line. With the decoded frame
-and the transform (:meth:`DeclarationGate.step`), every candidate is measured in both, at
-``p`` and at ``T^-1 p``; it is declared only if it passes in both and is a structure if
-either image calls it one.
-
-**Relative contrast** (``f_c``). Among the passing peaks of a frame, those with
-``A < f_c max A`` are dropped before the relative-score rule picks the declared ones. The
-filter's posterior often prefers a static faint speck (codec residue, 6-15 grey levels) to
-the moving target (posterior mass 1e-4 to 1e-8 of the speck's, with 4-10 times its
-contrast): on the whole visible Halmstad set, in 328 of the 600 frames where only false
-points were declared, the target was among the passing candidates. Dropping the speck
-declares the target instead. Cost: a second target under a quarter of the strongest
-one's contrast in the same frame is not declared.
-
-Both were measured on all 112 visible clips (``docs/evaluation.md``, session 4): 4.3 ->
-3.0 false-alarm events per minute, Pd 74.0 -> 74.7 %.
+Limits: a target within ``w/2`` of a structure of comparable contrast (a tree line, a cloud
+edge) is not declared; a target larger than about ``w/2`` reads as a structure; a second target
+under ``f_c`` of the strongest one's contrast in the same frame is not declared.
 """
 
 from __future__ import annotations

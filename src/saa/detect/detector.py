@@ -22,17 +22,10 @@ simulated 2.56/3.53, 4.60/5.84, 2.54/3.48). Clouds are clutter and are not
 in these numbers; real sky has heavier tails: recalibrate on target-free
 footage of the actual camera.
 
-The tile-local filter (``local``, the default chain behind the clutter front
-end) is thresholded per tile at 4.0. Measured on target-free simulated flights at
-320x240 (no-intruder, seed 7, 60 s each, clouds 0.1/0.3/0.5, jitter 0/1 px; 5,400
-frames): the largest tile statistic after 2 s was 1.98 (``saa simulate --scenario
-no-intruder --seed 7 --clouds C --jitter J --duration 60 --size 320x240``, then
-``saa detect``, then the maximum of ``frames.csv``'s statistic). An earlier
-target-free hour, before the robust cap on the log likelihood ratio, peaked at
-3.55 (``docs/clutter.md``). 4.0 leaves a margin of about 2 above what was seen.
-On target flights, lower thresholds also declare now and then in tiles next to a
-strong target: 3.0 / 4.0 / 5.0 gave Pd 0.81 / 0.70 / 0.42 with 11 / 7 / 0 such
-false detections on a clear 8 s head-on flight (the end-to-end test's).
+The tile-local filter (``local``, the default chain behind the clutter front end) is
+thresholded per tile at 4.0, about 2 above the largest tile statistic on target-free
+simulated flights (1.98 on 5,400 frames at 320x240; the measurement and the operating
+points of 3.0 / 4.0 / 5.0 on a target flight are in ``docs/evaluation.md``).
 """
 
 from __future__ import annotations
@@ -82,7 +75,7 @@ class DetectorConfig:
         a declaration closer than one tile to a stronger one is kept, down to this
         separation (Chebyshev, px), when its image contrast is at least
         ``close_pair_contrast`` times the stronger one's (:func:`close_pairs`); without the
-        image, or with 0, one declaration per tile neighbourhood, as before.
+        image, or with 0, one declaration per tile neighbourhood.
     close_pair_contrast : float
         The contrast ratio of that test.
     confirm_frames, confirm_window_frames, confirm_px, confirm_gap_frames
@@ -95,7 +88,7 @@ class DetectorConfig:
         = 1`` switches the rule off. Default 2 of 3: 31 of the 33 false declarations on the
         16 simulated target flights of the cloud study were single frames, a target's
         neighbouring tile declaring a noise peak 29-64 px from it; the rule removed 32 of
-        them and no detection after the warm-up (``docs/clutter.md``, session 6).
+        them and no detection after the warm-up (``docs/clutter.md``).
     recent_llr_min : float
         Tile-local filter only (:func:`saa.detect.tiles.local_detections`): a tile declares only
         while its recent evidence ``r_k^t = (r_{k-1}^t + ln N_k^t) / 2`` is at least this

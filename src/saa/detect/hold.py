@@ -4,7 +4,7 @@ The clutter front end (:mod:`saa.enhance.clutter`) treats anything that reaches 
 resolved-object levels (about 33 px) as structure, so a closing aircraft is gated out
 a few seconds before closest approach (``saa demo``: from 41 px, 263 m and 5.3 s to
 go), just when the avoidance needs it most; the same happens to any target whose
-own gradient or texture fills the gates. Such a target is no longer a dim-target
+own gradient or texture fills the gates. Such a target is not a dim-target
 problem: it stands tens of grey levels off the sky. So, for every confirmed track
 that was measured on the previous frame with contrast ``A_prev >= min_contrast_grey``
 (or was already eligible on the frame before) and that no detection of this frame
@@ -24,13 +24,12 @@ jitter would dominate), and kept as a detection when its contrast
 ``f = keep_fraction``. The position reported is the contrast-weighted centroid of the
 silhouette's core, the 8-connected pixels of contrast ``c >= k A`` (``k = core_fraction``,
 0.7) that touch the anchor ``\hat p`` (the anchor itself when the core reaches the edge of
-its 31 px window or the centroid leaves the gate): the anchor alone sat 4-11 px towards
-the tail of a crossing intruder, the half-contrast blob of :func:`saa.detect.photometry.blob_measure`
-took in part of a wing and jumped 4 px on a head-on one
-(:func:`saa.detect.photometry.core_centroid`). The chain breaks on the first frame the test fails (the track
-then coasts as before), so a target that leaves the image, enters a cloud or fades is
-not held; dim targets (below ``min_contrast_grey``) are never held, so the filter's
-false-alarm behaviour on target-free skies is unchanged (no track, nothing to hold).
+its 31 px window or the centroid leaves the gate; :func:`saa.detect.photometry.core_centroid`):
+the anchor alone sits several px towards the tail of a crossing intruder, and the half-contrast
+blob takes in part of a wing. The chain breaks on the first frame the test fails (the track
+then coasts), so a target that leaves the image, enters a cloud or fades is
+not held; dim targets (below ``min_contrast_grey``) are never held, so the hold adds
+nothing on target-free skies (no track, nothing to hold).
 Held detections carry ``branch = HELD_BRANCH`` and the detector threshold as their
 score.
 

@@ -1,15 +1,13 @@
 """Declaration persistence: a new point is declared once it has been seen in place on k of n frames.
 
-On real footage a good share of the false declarations last one frame: a codec speck, a
-leaf, a glint that passes every image test once (``docs/evaluation.md``, session 5: 24 of
-the false-alarm chains on the visible Halmstad clips were single frames, against runs of
-tens of frames on the targets). Measured there: 3.0 -> 2.0 false-alarm events per minute,
-Pd 74.7 -> 73.4 %. A point that is *new* (no declared object near it)
-is therefore declared only when it has been a sighting on at least ``k`` of the last ``n``
-frames, this one included, within ``R`` px; from then on it is an *object* and is declared
-on every frame it is sighted again within ``R`` px of its last position, with gaps of at
-most ``g`` frames, without waiting again. A target that flickers (declared on two frames
-in three) thus pays ``k - 1`` frames once, not on every return.
+On real footage a good share of the false declarations last one frame (a codec speck, a
+leaf, a glint that passes every image test once), while a target's declarations run for
+tens of frames with gaps of one or two (``docs/evaluation.md``). A point that is *new* (no
+declared object near it) is therefore declared only when it has been a sighting on at least
+``k`` of the last ``n`` frames, this one included, within ``R`` px; from then on it is an
+*object*, declared on every frame it is sighted again within ``R`` px of its last position,
+with gaps of at most ``g`` frames, without waiting again. A target that flickers thus pays
+``k - 1`` frames once, not on every return.
 
 Formally, with sightings ``S_t`` (the points the gate passes on frame ``t``) and objects
 ``O`` (position ``o``, last frame ``t_o``), at frame ``t`` for each ``p in S_t``, best first:
@@ -26,9 +24,7 @@ Formally, with sightings ``S_t`` (the points the gate passes on frame ``t``) and
 :class:`saa.pipeline.pipeline.Pipeline` applies the rule to every frame's declarations (after the
 declaration gate, when it is on), with ``detect.confirm_*`` of
 :class:`saa.detect.detector.DetectorConfig`: 2 of 3 frames, 12 px, gaps up to 15 frames, on every
-chain. On simulated flights the false declarations beside a target are single frames too
-(a neighbouring tile declaring a noise peak 29-64 px from the target for one frame): 31 of
-33 on the 16 target flights of the cloud study (``docs/clutter.md``, session 6).
+chain (the false declarations beside a simulated target are single frames too, ``docs/clutter.md``).
 
 Positions are in one image frame: when the
 stabiliser re-bases its reference, :meth:`Persistence.shift` maps the sightings and objects

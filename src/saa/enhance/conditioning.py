@@ -1,57 +1,39 @@
 """Conditioning the morphology output of compressed real video: codec block grid, polarity.
 
-Two problems of real footage (H.264 video of the Halmstad dataset, for instance) that
-synthetic skies do not have, each solved by a pure function plus a small stateful class:
+Three problems of real footage (H.264 video of the Halmstad dataset, for instance) that
+synthetic skies do not have, each solved by a pure function plus a small stateful class.
+Measured effects: ``docs/evaluation.md``.
 
-**Block-grid artefacts.** A block codec quantises each 4x4 / 8x8 / 16x16 block on its
-own, so the decoded image has small steps on the block grid. The morphology output
-``Y`` (>= 0) is then systematically larger on some grid *phases* ``(r mod P, c mod P)``
-than on others, and a block corner reads as a point target in the same place frame after
-frame. :func:`phase_scale` measures the mean of ``Y`` on each of the ``P x P`` phases
-(over the sky pixels) and :func:`normalise_phase` divides it out::
+**Block-grid artefacts.** A block codec quantises each 4x4 / 8x8 / 16x16 block on its own, so
+the morphology output ``Y`` (>= 0) is systematically larger on some grid *phases*
+``(r mod P, c mod P)`` and a block corner reads as a point target frame after frame.
+:func:`phase_scale` measures each phase's response over the sky pixels and
+:func:`normalise_phase` divides it out, so every phase has the same mean response::
 
-    s(p, q) = mean{ Y(r, c)^2 : r = p mod P, c = q mod P, (r, c) in sky }^(1/2)   (p, q = 0..P-1)
+    s(p, q) = mean{ Y(r, c)^2 : r = p mod P, c = q mod P, (r, c) in sky }^(1/2)
     s      <- s / mean_{p,q} s(p, q)
     Y'(r, c) = Y(r, c) / max(s(r mod P, c mod P), s_min)
 
-(the root-mean-square weighs the tail, where false peaks live; ``kind="mean"`` uses
-the plain mean). Measured on 12 visible clips: the strongest non-target sky response
-fell on one grid phase 6x more often than uniform before, 3.2x after, and the frame's
-strongest morphology peak lay on the target in 92% of frames instead of 86%.
+(the root mean square weighs the tail, where false peaks live; ``kind="mean"``: the plain
+mean). ``P = 16`` covers the 4-, 8- and 16-px grids at once; :class:`ArtefactSuppressor`
+smooths ``s`` over frames (exponential memory).
 
-so every phase has the same mean response and a grid-locked response loses the
-excess it had. ``P = 16`` covers the 4-, 8- and 16-px grids at once. Phases are stable
-for a static or slowly panning camera; :class:`ArtefactSuppressor` smooths ``s`` over
-frames (exponential memory).
+**Contrast polarity.** Distant aircraft are darker than a bright sky, sunlit ones and every
+target in thermal video brighter. :func:`balanced_polarity` scales the top-hat ``TH`` and the
+bottom-hat ``BH`` (:mod:`saa.enhance.morphology`) by their own robust noise levels and keeps
+the larger, ``Y = max(w_TH TH / sigma_TH, w_BH BH / sigma_BH) sigma_ref`` with
+``sigma_ref = max(sigma_TH, sigma_BH)`` (grey-level units). Unlike ``CMO = TH + BH`` it takes
+one sign per pixel, and with ``w < 1`` for the polarity that has recently shown the weaker
+peaks (:class:`PolarityBalancer`, ``minor_weight``) the unused sign's noise rarely wins.
 
-**Contrast polarity.** Distant aircraft are darker than a bright sky, but sunlit ones and
-every target in thermal video are brighter. :func:`balanced_polarity` runs the
-detection core's top-hat ``TH`` and bottom-hat ``BH`` (:mod:`saa.enhance`), scales each
-by its own robust noise level and keeps the larger::
-
-    Y = max(w_TH TH / sigma_TH, w_BH BH / sigma_BH) * sigma_ref
-
-(``sigma``: sigma-clipped standard deviation, :func:`saa.tbd.measurement.robust_scale`;
-``sigma_ref = max(sigma_TH, sigma_BH)`` keeps grey-level units). The plain close-minus-
-open ``CMO = TH + BH`` adds the noise of both signs on every pixel; the balanced maximum
-only takes one sign per pixel, and with ``w < 1`` for the polarity that has recently
-shown the weaker peaks (:class:`PolarityBalancer`, ``minor_weight``) the noise of the
-unused sign rarely wins, so two polarities do not double the false alarms (measured in
-``tests/test_artefacts.py``: noise pixels above half the target's response, plain two-sign
-maximum 2.1x those of the right single sign, ``minor_weight = 0.7`` about 1.07x).
-
-**Noise floor.** On compressed video the morphology output of a smooth sky is exactly
-zero on most pixels (the codec has removed the sensor noise), so the sigma-clipped noise
-scale of the track-before-detect measurement model (:mod:`saa.tbd.measurement`)
-collapses to its 1e-6 floor, every non-zero pixel saturates the likelihood ratio at
-``e^40`` and the filter's belief sits on whichever weak speck is most persistent, not on
-the target (seen on V_DRONE_002: the target was the strongest response in every frame
-and the posterior peak stayed on a faint speck 270 px away). 8-bit video cannot resolve
-less than one grey level anyway, so :class:`ConditionedEnhancer` adds a seeded uniform
-dither of standard deviation ``noise_floor`` grey levels to ``Y`` (``U(0, sqrt(12)
-sigma_f)``, still >= 0; eight precomputed fields used in turn, so it costs one addition). That sets the measurement scale to about ``sigma_f`` where the
-frame has no noise of its own and changes nothing where it has. (The cleaner fix is an
-absolute floor on ``sigma`` in the measurement model; this stage works without it.)
+**Noise floor.** On compressed video the morphology output of a smooth sky is exactly zero on
+most pixels (the codec removed the sensor noise), so the measurement model's sigma-clipped
+scale (:mod:`saa.tbd.measurement`) collapses to its floor, every non-zero pixel saturates the
+likelihood ratio and the belief sits on the most persistent weak speck. 8-bit video cannot
+resolve less than one grey level anyway, so :class:`ConditionedEnhancer` adds a seeded
+uniform dither ``U(0, sqrt(12) sigma_f)`` (``noise_floor``; eight precomputed fields used in
+turn): the measurement scale becomes about ``sigma_f`` where the frame has no noise of its
+own, and nothing changes where it has.
 """
 
 from __future__ import annotations

@@ -1,52 +1,35 @@
 """Sky mask: find the ground / terrain below the horizon so no target is declared on it.
 
-A ground-based or airborne camera sees sky above and, often, terrain below (trees,
-buildings, fields, water). Terrain is textured and bright-or-dark against the sky, and
-morphological detectors light up on it. This stage finds, in every image column, the
-row where the sky ends, and returns a boolean mask ``True`` where detections are allowed.
+Terrain (trees, buildings, fields, water) is textured and bright-or-dark against the sky, and
+morphological detectors light up on it. This stage finds, in every image column, the row where
+the sky ends, and returns a boolean mask, ``True`` where detections are allowed. Per frame, on
+a coarse grid of ``block_px`` cells:
 
-Method (per frame, on a coarse grid of ``block_px`` cells; cheap):
-
-1. Texture ``T`` per cell: mean ``|Laplacian|`` of the image reduced 4x by area averaging
-   (pixel noise and codec blocking average out) and then opened and closed with a 3x3
-   square (removes details under ~12 px of either polarity: a few-pixel target never
-   reads as terrain; so do thin poles and wires). The Laplacian is zero on a smooth ramp
-   (the sky darkening towards the horizon) and large on texture and at a step edge.
-2. Brightness ``I`` per cell (area mean). The sky brightness is modelled as a straight
-   line in the row, ``s(r) = a + b r``, fitted robustly to the per-row medians of the
-   cells a texture-only first pass calls sky; the anomaly is ``A = |I - s(r)|``.
-   With ``sky_line_from_top`` (the compressed-video profile) a second line is fitted to
-   the upper half of those rows only, and then refitted to the cells within ``A_min`` of
-   it: smooth dark ground (a field, water) that the texture pass takes for sky then no
-   longer drags the line down to itself (on the Halmstad clips of a field under bare
-   trees the whole frame read as sky, and the trees held the filter's belief). Its
-   boundary is used only in the columns whose plain boundary step 4b removed.
-3. Groundness ``g = max(T / T_thr, A / A_thr)`` with ``T_thr = max(k_T T_sky, T_min)``
-   (``T_sky``: median texture of the first-pass sky) and ``A_thr = max(k_A sigma, A_min)``
-   (``sigma``: robust spread of the sky cells about the line). ``g`` is smoothed in time
-   with an exponential moving average (``temporal_alpha``) so the mask follows a moving
-   camera with a lag of about ``1/alpha`` frames.
-4. Per column ``c`` the boundary ``b_c`` (number of sky cells from the top) minimises
+1. Texture ``T`` per cell: mean ``|Laplacian|`` of the image reduced 4x by area averaging, then
+   opened and closed with a 3x3 square (details under ~12 px, such as a target, a pole or a
+   wire, never read as terrain). The Laplacian is zero on the sky's smooth ramp.
+2. Brightness ``I`` per cell; the sky is a line in the row, ``s(r) = a + b r``, fitted robustly
+   to the per-row medians of the cells a texture-only first pass calls sky; anomaly
+   ``A = |I - s(r)|``. With ``sky_line_from_top`` (compressed-video profile) a second line is
+   fitted to the upper half of those rows, then refitted to the cells within ``A_min`` of it, so
+   smooth dark ground taken for sky does not drag the line down to itself; its boundary is
+   used only in the columns whose plain boundary step 4b removed.
+3. Groundness ``g = max(T / T_thr, A / A_thr)``, ``T_thr = max(k_T T_sky, T_min)``,
+   ``A_thr = max(k_A sigma, A_min)``; smoothed in time (``temporal_alpha``).
+4. Per column ``c`` the boundary ``b_c`` (sky cells from the top) minimises
 
    .. math:: J_c(b) = \\sum_{r<b} w_s \\,\\mathrm{clip}(g_{rc} - 1, 0, 1)
                     + \\sum_{r \\ge b} \\mathrm{clip}(2 (1 - g_{rc}), 0, 1)
 
-   i.e. calling a ground-like cell sky costs up to ``w_s``, calling a sky-like cell
-   ground costs up to 1. The caps keep one odd cell in the sky (a target, a cloud edge)
-   from outweighing the column of sky cells below it. ``w_s > 1`` makes the
-   mask conservative (terrain wrongly called sky is worse than a lost strip of sky).
-   ``J_c(b)`` for every ``b`` is two cumulative sums, so the whole grid is solved at once.
-5. The boundary is median-filtered across columns (``smooth_cols``), closed (1-D grey
-   closing over ``spike_cols`` columns: narrow upward spikes of "ground", such as a
-   large target sitting above the horizon, are removed), interpolated to pixel columns
+   (ground called sky costs up to ``w_s > 1``, sky called ground up to 1; the caps keep one
+   odd cell from outweighing its column). Two cumulative sums solve the whole grid at once.
+5. The boundary is median-filtered across columns (``smooth_cols``), closed over ``spike_cols``
+   columns (a large target above the horizon is not ground), interpolated to pixel columns
    and raised by ``margin_px``: ``mask[y, x] = y < B(x) - margin``.
 
-Cells are square in pixels; a tilted horizon gives a tilted boundary; a camera pointed
-at open sky gives an all-True mask (every column's ``J`` is minimal at ``b = rows``).
-
-References: horizon detection by sky/ground separation per column in the spirit of
-Ettinger et al., "Vision-guided flight stability and control for micro air vehicles",
-Advanced Robotics 17(7), 2003 (criterion differs: texture + brightness here).
+A camera pointed at open sky gives an all-True mask. After Ettinger et al., "Vision-guided
+flight stability and control for micro air vehicles", Advanced Robotics 17(7), 2003 (sky /
+ground separation per column; the criterion here is texture plus brightness).
 """
 
 from __future__ import annotations

@@ -3,10 +3,10 @@
 :meth:`saa.pipeline.pipeline.Pipeline.iterate` runs the next frames' front stages (stabilise,
 enhance) while frame ``k``'s back stages run. On a worker *thread* the two stages
 share one interpreter lock: every OpenCV or NumPy call releases it and has to take it back,
-and while the other stage runs Python between its calls, it waits. Measured on the 2-core
-development machine (``docs/clutter.md``, session 8): the front took 27-33 % longer per frame
-on a thread beside the back than alone, the back 38-43 % longer, while two *processes* slow
-each other by 2-9 % (memory). :class:`Forked` gives the stage its own interpreter: a child
+and while the other stage runs Python between its calls, it waits. On the 2-core
+development VM the front takes 27-33 % longer per frame on a thread beside the back than
+alone, the back 38-43 % longer, while two *processes* slow each other by 2-9 % (memory;
+``docs/clutter.md``). :class:`Forked` gives the stage its own interpreter: a child
 made by ``fork`` (so it starts with a copy of the stage's state, nothing pickled), fed
 through a pipe; the large arrays in and out travel through shared memory (an anonymous
 shared mapping made before the fork, so no named segments are left behind by a crash).

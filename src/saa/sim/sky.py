@@ -19,21 +19,14 @@ Sky luminance as a function of the elevation above the visible horizon
     L(e) = L_z + (L_h - L_z) exp(-e / e0)                 e >= 0, e0 = 10 deg
 
 Below the horizon, with ground, aerial perspective blends the ground texture
-``G`` into the horizon haze, with a step of a quarter of the contrast at the
-horizon itself (a sharp horizon line)::
-
-    L = L_h + (G - L_h) (1/4 + 3/4 (1 - exp(e / e_g))),   e_g = 1 deg
-
-without ground the haze continues, slightly darker.
+``G`` into the horizon haze with a step of a quarter of the contrast at the horizon,
+``L = L_h + (G - L_h) (1/4 + 3/4 (1 - exp(e / e_g)))``, ``e_g = 1 deg``; without ground
+the haze continues, slightly darker.
 
 Clouds: multi-octave value noise ``n`` (random grids up-sampled bicubically,
-amplitude halving per octave, cells twice as wide as tall). The threshold
-``t`` is the ``1 - coverage`` quantile of ``n`` over the sky, and the opacity::
-
-    alpha = smoothstep(clip((n - t) / w + 1/2, 0, 1))
-
-is 1/2 exactly at ``n = t`` (so the covered fraction, ``alpha > 1/2``, equals
-the coverage). The edge width ``w`` varies over the sky with another noise
+amplitude halving per octave, cells twice as wide as tall), threshold ``t`` the
+``1 - coverage`` quantile of ``n``, opacity ``alpha = smoothstep(clip((n - t) / w + 1/2, 0, 1))``
+(1/2 at ``n = t``, so the covered fraction, ``alpha > 1/2``, equals the coverage). The edge width ``w`` varies over the sky with another noise
 field, giving hard edges in some places and soft ones in others. The layer lies
 ``cloud_base_m`` above the own-ship and the noise lives on that plane, so clouds
 shrink toward the horizon; their contrast fades with the slant distance ``d``

@@ -1,13 +1,10 @@
 """Tile-local HMM track-before-detect: a bank of local filters, one normaliser per tile.
 
-The chapter's HMM filter (Algorithm 10.1) normalises its belief over the whole
-image, so the single statistic ``gamma_k`` answers "is there one target
-somewhere?" and the belief follows the strongest persistent feature: one cloud
-corner captures all of it and an aircraft elsewhere in the image is never
-seen. Here the image is cut into ``T = t_y x t_x`` tiles of about
-``tile_px`` pixels; the belief is propagated over the whole image (so a
-target crosses tile boundaries: the prediction leaks mass between
-neighbouring tiles) but it is normalised, and tested, per tile ``t``::
+The chapter's HMM filter (Algorithm 10.1) normalises its belief over the whole image, so its
+single statistic answers "is there one target somewhere?" and the belief follows the strongest
+persistent feature: one cloud corner captures all of it. Here the image is cut into
+``T = t_y x t_x`` tiles of about ``tile_px`` pixels; the belief is propagated over the whole
+image (a target crosses tile boundaries) but normalised, and tested, per tile ``t``::
 
     0.  alpha_0(p) = 1 / A_t,   gamma_0^t = 0                 (A_t: pixels of tile t)
     1.  abar_k(p)  = (1 - eps) sum_{a,b} T(a, b) alpha_{k-1}(p - (a, b)) + eps / A_t(p)
@@ -16,44 +13,24 @@ neighbouring tiles) but it is normalised, and tested, per tile ``t``::
     3.  gamma_k^t  = beta gamma_{k-1}^t + (1 - beta) ln N_k^t
         r_k^t      = (r_{k-1}^t + ln N_k^t) / 2                  (recent evidence)
 
-Each tile's ``N_k^t`` is the predictive likelihood ratio of "one target in
-tile t" against "noise only", so a clutter point in one tile leaves the other
-tiles' statistics alone, and several targets in different tiles are declared
-at once: tile t declares when ``gamma_k^t > threshold`` and ``r_k^t >= r_min``
-(the statistic's memory outlives a target that left the tile:
-:attr:`saa.detect.detector.DetectorConfig.recent_llr_min`); the location is the tile's
-belief peak; declarations closer than ``min_separation_px`` are merged, the
-strongest kept. The threshold is calibrated for the maximum over the
-``T`` tiles (:data:`saa.detect.detector.DEFAULT_THRESHOLDS`).
+``N_k^t`` is the predictive likelihood ratio of "one target in tile t" against "noise only", so
+a clutter point leaves the other tiles alone and targets in different tiles are declared at
+once: tile t declares when ``gamma_k^t > threshold`` and ``r_k^t >= r_min``
+(:attr:`saa.detect.detector.DetectorConfig.recent_llr_min`), at its belief peak; the threshold
+is calibrated for the maximum over the tiles. ``local_patch = "hmm"``: the symmetric patch of
+:class:`~saa.tbd.hmm.HMMFilter`; ``"bank"``: the four biased patches of
+:class:`~saa.tbd.bank.HMMFilterBank`, each with its own normalisers, maximum over branches.
 
-``local_patch = "hmm"`` uses the symmetric patch of :class:`~saa.tbd.hmm.HMMFilter`;
-``"bank"`` runs the four biased patches of :class:`~saa.tbd.bank.HMMFilterBank`
-side by side, each with its own tile normalisers, and takes per tile the
-maximum over branches.
+Measurement model: the input is standardised by the clutter front end (zero in gated clutter);
+zeros are ignored when the scale is estimated, so the share of gated pixels does not change the
+model on the remaining clear sky: ``(m+, s+)`` the sigma-clipped mean and std of ``{y > 0}``,
+``b(p) = exp(clip(mu (y(p) - m+) / s+ - mu^2 / 2, -c, min(c, llr_max)))``.
+A second tiling, offset by half a tile, runs beside the first, so every target lies at least a
+quarter tile inside a tile of one of them.
 
-Measurement model: the input is expected to be standardised by the clutter
-front end (:mod:`saa.enhance.clutter`, zero in gated clutter); zeros of the
-morphology are ignored when the scale is estimated, so the share of gated or
-flat pixels does not change the model on the remaining clear sky::
-
-    (m+, s+) = sigma-clipped mean, std of {y > 0} (strided subsample)
-    b(p)     = exp(clip(mu (y(p) - m+) / s+ - mu^2 / 2, -c, min(c, llr_max)))   (llr_max: the
-               chapter filters' robust cap: one noise spike cannot capture a tile)
-
-Two tilings run side by side, the second offset by half a tile in x and y,
-so every target lies at least a quarter tile inside a tile of one of them
-(on a tile corner its evidence would otherwise be split four ways).
-
-Implementation: each tiling lives on a canvas padded to whole ``tile_px``
-tiles (padding has ``b = 1``: no evidence either way, so only the image part of
-the prediction is multiplied by ``b``, in place); ``b`` is computed once per
-frame for both tilings. Tile sums are ``cv2.resize`` area averages times the
-tile area; per-tile factors (``1 / N_k^t``, the posterior weights) are applied
-by a broadcast multiply over the canvas viewed as ``(t_y, n, t_x, n)``; the
-peaks of the few strongest tiles come from ``cv2.minMaxLoc``. The positive
-scale takes one unmasked ``cv2.meanStdDev`` per clipping pass
-(:func:`positive_scale`). No Python loop over pixels; no full-size allocation
-per frame except the returned posterior.
+Implementation: each tiling lives on a canvas padded to whole tiles (padding has ``b = 1``);
+tile sums are ``cv2.resize`` area averages; per-tile factors are a broadcast multiply over the
+canvas viewed as ``(t_y, n, t_x, n)``; no Python loop over pixels.
 """
 
 from __future__ import annotations

@@ -1,50 +1,35 @@
 """Measurement model B of the track-before-detect filters.
 
-The HMM filters need, for every pixel ``(i, j)``, the likelihood ratio of the
-morphology output ``y = Y_k(i, j)`` under "target in this pixel" versus "noise
-only". The default is the Gaussian mean-shift model::
+The HMM filters need, for every pixel ``(i, j)``, the likelihood ratio of the morphology output
+``y = Y_k(i, j)`` under "target in this pixel" versus "noise only". The default is the Gaussian
+mean-shift model::
 
     z(i, j) = (y(i, j) - m) / sigma                      (standardised output)
-    b(i, j) = p(y | target) / p(y | noise)
-            = exp(mu * z - mu^2 / 2)                      (N(mu, 1) vs N(0, 1) in z)
+    b(i, j) = p(y | target) / p(y | noise) = exp(mu z - mu^2 / 2)      (N(mu, 1) vs N(0, 1))
 
-with ``mu`` the expected target amplitude in noise standard deviations (the
-design SNR, default 3) and ``m``, ``sigma`` a robust location and scale of the
-noise in this frame: the sigma-clipped mean and standard deviation::
+with ``mu`` the design SNR (default 3) and ``m``, ``sigma`` the frame's sigma-clipped mean and
+standard deviation on a strided subsample (``stride_px``)::
 
     m_0, sigma_0 = mean(Y), std(Y)
     m_{t+1}, sigma_{t+1} = mean, std of {y : |y - m_t| <= c sigma_t}   (t = 0, 1; c = 4)
 
-computed on a strided subsample of the frame (every ``stride_px``-th row and
-column). The median/MAD pair is not usable here: a bottom-hat with the line
-elements is exactly 0 on more than half of a noise-only frame, so its median
-and MAD are both 0. Clipping removes the target and other bright outliers
-(specks of clutter) from the scale. With ``scale="local"`` the pair is taken per
-tile of about ``tile_px x tile_px`` pixels and bilinearly interpolated over
-the frame, so a cloudy half of the image does not share the noise scale of the
-clear half. The morphology output of Gaussian sky noise is not Gaussian (it is
->= 0 with a heavier right tail), so ``b`` is a model, not the exact ratio: the
-detection thresholds are calibrated on target-free frames
-(:mod:`saa.eval.calibrate`) rather than taken from the model.
+(median and MAD are not usable: a bottom-hat with the line elements is exactly 0 on more than
+half of a noise-only frame). With ``scale="local"`` the pair is taken per tile of about
+``tile_px`` and bilinearly interpolated, so a cloudy half of the image does not share the clear
+half's scale. The morphology output of sensor noise is not Gaussian (>= 0, heavier right tail),
+so ``b`` is a model: the thresholds are calibrated on target-free frames (:mod:`saa.eval.calibrate`).
 
-The exponent is clipped to ``[-clip, min(clip, llr_max)]``::
+The exponent is clipped::
 
     ln b = min(max(mu z - mu^2 / 2, -clip), llr_max)       (clip = 40, llr_max = 9)
 
-``clip`` is a numerical guard: ``exp(40)`` is 2.4e17 and ``exp(-40)`` 4e-18, so
-neither float32 overflow nor an exact zero can occur, and products with the
-belief (>= mixing / (H W)) stay far above the float32 normal range (1.2e-38).
-``llr_max`` makes the ratio robust (a censored likelihood ratio, after Huber):
-the morphology output of real or simulated sensor noise has a heavier right
-tail than a Gaussian, and a single 7-sigma noise pixel would otherwise claim
-``e^17`` for "target here" and dominate N_k. Capped at 9 (reached at z = 4.5
-for mu = 3), one pixel counts at most as much as a solid 4.5-sigma return; a
-real target wins by persisting over frames. On simulated clear sky this cut
-the target-free bank statistic from 5.1-6.2 (std 0.4-0.7) to 2.5-2.6 (std
-0.15-0.27), and it improved the separation of SNR 2 targets.
+``clip`` is a numerical guard (no float32 overflow nor exact zero; products with the belief,
+>= mixing / (H W), stay far above 1.2e-38). ``llr_max`` makes the ratio robust (a censored
+likelihood ratio, after Huber): one 7-sigma noise pixel would otherwise claim ``e^17`` and
+dominate ``N_k``; capped at 9 (z = 4.5 for mu = 3) one pixel counts at most as a solid
+4.5-sigma return, and a real target wins by persisting (effect: ``docs/evaluation.md``).
 
-This module also gives the standardised output ``Y / sigma`` used as the
-Viterbi filter's input (no location shift, so it stays >= 0).
+This module also gives the standardised output ``Y / sigma`` used as the Viterbi filter's input.
 """
 
 from __future__ import annotations
