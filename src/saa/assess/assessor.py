@@ -240,8 +240,8 @@ class Assessor:
       *falls* as the target closes and outgrows the morphology's scale). Measured on
       ``saa scenarios --mode pipeline`` (51 deg lens): every tracked collision course
       on a constant bearing warned 24-31 s before CPA with ``'require'`` and the
-      miss ratio and steady-bearing persistence below (22-28 s before them; 27-28 s
-      with ``'off'`` and neither), crossing never warned, no false warnings.
+      miss ratio and steady-bearing persistence below (27-28 s with ``'off'`` and
+      neither), crossing never warned, no false warnings.
     - *warning* candidate also when the track is looming and its **predicted miss
       ratio** is small (see below): ``(omega + k sigma_omega) * tau_L < miss_ratio_max``,
       with the rate known as above and the same looming condition. This catches the

@@ -20,7 +20,7 @@ Definitions used throughout (the docs state them beside every table):
   frame's raw -> reference map composed with the inverses of the re-basings since:
   ``s = R_1^-1 ... R_m^-1 M_k p``). A static object that a panning camera sweeps across
   the image at 15-40 px per frame is one event there, where the image chain breaks it
-  into several; a moving one is split as before. Closer to the literature's count of
+  into several; a moving one is split as in the image. Closer to the literature's count of
   unique false tracks (``LITERATURE.md``: HFAR, false tracks per hour) than the image
   chain, and never higher than it by more than the chains the stabiliser breaks.
 * **Declaration delay**: time from the first labelled frame of a clip to the first frame
