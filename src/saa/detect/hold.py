@@ -1,14 +1,12 @@
 r"""Hold a high-contrast confirmed target on its blob when the temporal filter drops it (flight core).
 
 The clutter front end (:mod:`saa.enhance.clutter`) treats anything that reaches beyond its
-resolved-object levels (about 33 px) as structure, so a closing aircraft is gated out
-a few seconds before closest approach (``saa demo``: from 41 px, 263 m and 5.3 s to
-go), just when the avoidance needs it most; the same happens to any target whose
-own gradient or texture fills the gates. Such a target is not a dim-target
-problem: it stands tens of grey levels off the sky. So, for every confirmed track
-that was measured on the previous frame with contrast ``A_prev >= min_contrast_grey``
-(or was already eligible on the frame before) and that no detection of this frame
-claims (none within ``g`` of the prediction), the target is measured at
+resolved-object levels (about 33 px) as structure, so a closing aircraft is gated out a few
+seconds before closest approach (``saa demo``: from 41 px, 263 m and 5.3 s to go), just when
+the avoidance needs it most. Such a target is not a dim-target problem: it stands tens of grey
+levels off the sky. So, for every confirmed track measured on the previous frame with contrast
+``A_prev >= min_contrast_grey`` (or already eligible on the frame before) that no detection of
+this frame claims (none within ``g = gate_px`` of the prediction), the target is measured at
 
 .. math::
 
@@ -16,27 +14,20 @@ claims (none within ``g`` of the prediction), the target is measured at
               \lvert \bar I_{3 \times 3}(p) - \operatorname{med}_W I \rvert ,
     \qquad p_{pred} = p_k + v,\ v = p_k - p_{k-1}\ (0 \text{ if } \lVert v \rVert < 2),
 
-the densest part of the silhouette within the gate ``g = gate_px`` (a thin airframe's
-blob centroid wanders several pixels along a wing; the 3x3 mean peaks on the fuselage;
-``W`` is the search window; slow targets are not extrapolated, the estimate's own
-jitter would dominate), and kept as a detection when its contrast
-(:func:`saa.detect.photometry.blob_photometry`) is ``A >= max(f A_prev, A_min / 2)`` with
+the densest part of the silhouette (the 3x3 mean peaks on the fuselage; ``W`` the search
+window; slow targets are not extrapolated), and kept when its contrast
+(:func:`saa.detect.photometry.blob_photometry`) is ``A >= max(f A_prev, A_min / 2)``,
 ``f = keep_fraction``. The position reported is the contrast-weighted centroid of the
-silhouette's core, the 8-connected pixels of contrast ``c >= k A`` (``k = core_fraction``,
-0.7) that touch the anchor ``\hat p`` (the anchor itself when the core reaches the edge of
-its 31 px window or the centroid leaves the gate; :func:`saa.detect.photometry.core_centroid`):
-the anchor alone sits several px towards the tail of a crossing intruder, and the half-contrast
-blob takes in part of a wing. The chain breaks on the first frame the test fails (the track
-then coasts), so a target that leaves the image, enters a cloud or fades is
-not held; dim targets (below ``min_contrast_grey``) are never held, so the hold adds
-nothing on target-free skies (no track, nothing to hold).
-Held detections carry ``branch = HELD_BRANCH`` and the detector threshold as their
-score.
+silhouette's core, the 8-connected pixels of contrast ``c >= k A`` (``k = core_fraction``) that
+touch ``\hat p`` (:func:`saa.detect.photometry.core_centroid`; ``\hat p`` itself when the core
+reaches its window's edge or the centroid leaves the gate). The chain breaks on the first frame
+the test fails, so a target that leaves the image, enters a cloud or fades is not held; dim
+targets are never held, so the hold adds nothing on target-free skies. Held detections carry
+``branch = HELD_BRANCH`` and the detector threshold as their score.
 
-This is the usual hand-over from detection to tracking of a resolved target
-(measure the blob the track predicts rather than search the image for it; e.g.
-Blackman & Popoli, "Design and Analysis of Modern Tracking Systems", 1999, ch. 6 on
-extended targets and gated measurement).
+This is the usual hand-over from detection to tracking of a resolved target (measure the blob
+the track predicts rather than search the image for it; Blackman & Popoli, "Design and Analysis
+of Modern Tracking Systems", 1999, ch. 6 on extended targets and gated measurement).
 """
 
 from __future__ import annotations
