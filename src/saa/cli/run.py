@@ -50,6 +50,12 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     r.add_argument("--video", choices=("lossless", "high", "none"), default="lossless",
                    help="annotated video: lossless FFV1 .mkv (default), high-quality .mp4, or none")
     r.add_argument("--no-report", action="store_true", help="skip the one-page report")
+    o = r.add_argument_group("on the aircraft (docs/onboard.md)")
+    o.add_argument("--mavlink", metavar="URL", help="autopilot link (pymavlink connection string: udpin:HOST:PORT, "
+                   "udpout:..., tcp:..., a serial device): state in (replaces state.csv), COLLISION out")
+    o.add_argument("--avoid", action="store_true", help="with --mavlink: send the avoidance commands (guided mode)")
+    o.add_argument("--monitor", metavar="[HOST:]PORT", help="live monitor web page (host 127.0.0.1 unless given)")
+    o.add_argument("--record", metavar="FLIGHT", help="also record the frames losslessly (a new folder)")
     r.set_defaults(func=cmd_run)
 
 
@@ -113,9 +119,19 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     cfg = build_config(args)
     video = None if args.video == "none" else args.video
-    summary = run(args.source, args.out, cfg, fps=args.fps, skip_bad_frames=args.skip_bad_frames,
-                  progress=args.progress, video=video, report=not args.no_report, truth=args.truth,
-                  max_frames=args.max_frames)
+    kw = dict(fps=args.fps, skip_bad_frames=args.skip_bad_frames, progress=args.progress, video=video,
+              report=not args.no_report, truth=args.truth, max_frames=args.max_frames)
+    if args.avoid and not args.mavlink:
+        raise InputError("--avoid needs --mavlink")
+    if args.mavlink or args.monitor or args.record:
+        from ..onboard.session import print_figures, run_onboard
+
+        summary, figures = run_onboard(args.source, args.out, cfg, mavlink=args.mavlink, avoid=args.avoid,
+                                       monitor=args.monitor, record=args.record, **kw)
+        _print_summary(summary)
+        print_figures(figures)
+        return 0
+    summary = run(args.source, args.out, cfg, **kw)
     _print_summary(summary)
     return 0
 

@@ -33,6 +33,11 @@ IGNORED_NAMES = {".DS_Store", "Thumbs.db", "desktop.ini"}
 
 STATE_REQUIRED = ("frame", "time_s", "roll_rad", "pitch_rad", "yaw_rad")
 
+#: A flight recording (``saa record``, :mod:`saa.onboard.recorder`): the frames in this video
+#: file (FFV1, lossless grey) beside ``frames.csv`` (index, time), ``state.csv`` and ``meta.json``.
+RECORDING_VIDEO = "frames.mkv"
+RECORDING_INDEX = "frames.csv"
+
 
 def to_grey(img: NDArray[np.generic], name: str) -> NDArray[np.uint8]:
     """Convert a decoded image to 8-bit grey (colour via OpenCV's BGR weights)."""
@@ -112,6 +117,20 @@ class StateLog:
                         float(np.interp(t, self.time_s, yaw)))
 
 
+def read_meta(folder: Path) -> dict[str, object]:
+    """``folder/meta.json`` as a dict ({} without one); bad JSON is an :class:`InputError`."""
+    p = folder / "meta.json"
+    if not p.is_file():
+        return {}
+    try:
+        meta = json.loads(p.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as exc:
+        raise InputError(f"{p}: not valid JSON ({exc})") from None
+    if not isinstance(meta, dict):
+        raise InputError(f"{p}: must hold a JSON object")
+    return meta
+
+
 class Source:
     """Base class: iterate to get frames."""
 
@@ -171,16 +190,7 @@ class ImageFolderSource(Source):
         self._size: tuple[int, int] | None = None
 
     def _read_meta(self) -> dict[str, object]:
-        p = self.path / "meta.json"
-        if not p.is_file():
-            return {}
-        try:
-            meta = json.loads(p.read_text(encoding="utf-8"))
-        except (OSError, json.JSONDecodeError) as exc:
-            raise InputError(f"{p}: not valid JSON ({exc})") from None
-        if not isinstance(meta, dict):
-            raise InputError(f"{p}: must hold a JSON object")
-        return meta
+        return read_meta(self.path)
 
     def _list_frames(self) -> list[Path]:
         files = []
@@ -350,13 +360,85 @@ class CameraSource(Source):
             self.cap.release()
 
 
+class RecordingSource(Source):
+    """A flight recording: ``frames.mkv`` (FFV1, lossless) + ``frames.csv`` + ``state.csv`` + ``meta.json``.
+
+    Each frame gets the index and time it had when it was recorded (``frames.csv``) and the
+    attitude it carried (the ``state.csv`` row of its index; none without one), so the
+    pipeline sees what it saw live. ``state`` (the attitude log the stabiliser interpolates)
+    is the recorded ``state.csv`` only when the live run had one (``meta.json``:
+    ``recorder.state_log``), as a flight folder's run does; a MAVLink-fed run had none.
+    A recording cut short (a kill) reads up to its last complete frame: the video and
+    ``frames.csv`` are read together and the shorter one ends it.
+    """
+
+    def __init__(self, path: str | Path, *, fps: float | None = None) -> None:
+        self.path = Path(path)
+        self.video = self.path / RECORDING_VIDEO
+        self.meta = read_meta(self.path)
+        index = self.path / RECORDING_INDEX
+        if not index.is_file():
+            raise InputError(f"{index}: missing (a recording needs its frame index)")
+        raw = read_columns(index, ("frame", "time_s"), what="frame index")
+        try:
+            self.index = [(int(f), float(t)) for f, t in zip(raw["frame"], raw["time_s"])]
+        except ValueError as exc:
+            raise InputError(f"{index}: not a number ({exc})") from None
+        state_path = self.path / "state.csv"
+        log = StateLog.read(state_path) if state_path.is_file() and state_path.stat().st_size > 0 else None
+        self._attitudes = log
+        rec = self.meta.get("recorder", {})
+        self.state = log if isinstance(rec, dict) and rec.get("state_log") else None
+        self.fps = float(fps if fps is not None else self.meta.get("fps", 15.0))  # type: ignore[arg-type]
+        self.n_frames = len(self.index)
+        self.skipped = []
+        cap = self._open()
+        ok, img = cap.read()
+        cap.release()
+        if not ok or img is None:
+            raise InputError(f"{self.video}: no decodable frames")
+        self._size = (img.shape[1], img.shape[0])
+
+    def _open(self) -> "cv2.VideoCapture":
+        if not self.video.is_file():
+            raise InputError(f"{self.video}: no such file")
+        cap = cv2.VideoCapture(str(self.video), cv2.CAP_FFMPEG)
+        if not cap.isOpened():
+            raise InputError(f"{self.video}: cannot open video (unsupported or corrupt)")
+        cap.set(cv2.CAP_PROP_CONVERT_RGB, 0)        # FFV1 grey decodes to one channel as is
+        return cap
+
+    def frame_size(self) -> tuple[int, int]:
+        return self._size
+
+    def __iter__(self) -> Iterator[Frame]:
+        cap = self._open()
+        log = self._attitudes
+        try:
+            for index, t in self.index:
+                ok, img = cap.read()
+                if not ok or img is None:
+                    break                            # cut short: up to the last complete frame
+                att = log.at_frame(index) if log is not None else None
+                yield Frame(index, t, to_grey(img, f"{self.video}#{index}"), att, f"{RECORDING_VIDEO}#{index}")
+        finally:
+            cap.release()
+
+
+def is_recording(path: Path) -> bool:
+    """Whether ``path`` is a flight recording folder (:class:`RecordingSource`)."""
+    return (path / RECORDING_VIDEO).is_file() and not (path / "frames").is_dir()
+
+
 def open_source(spec: str | Path, *, fps: float | None = None, skip_bad_frames: bool = False) -> Source:
-    """Open a flight folder, image folder, video file, or ``camera:N`` live device."""
+    """Open a flight folder, flight recording, image folder, video file, or ``camera:N`` live device."""
     s = str(spec)
     if s.startswith("camera:"):
         dev = s.split(":", 1)[1]
         return CameraSource(int(dev) if dev.isdigit() else dev, fps=fps)
     p = Path(s)
+    if p.is_dir() and is_recording(p):
+        return RecordingSource(p, fps=fps)
     if p.is_dir():
         return ImageFolderSource(p, fps=fps, skip_bad_frames=skip_bad_frames)
     if p.is_file():

@@ -22,7 +22,9 @@ image size).
 
 from __future__ import annotations
 
+import math
 import os
+import threading
 import time
 from collections import defaultdict, deque
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -244,6 +246,42 @@ class Pipeline:
         self.total_ms: dict[str, float] = defaultdict(float)
         self.wall_ms = 0.0
         self.frames = 0
+        self._control_lock = threading.Lock()
+        self._pending: dict[str, Any] = {}
+        self.avoidance_on = self.avoider is not None
+
+    # ------------------------------------------------------------------ operator controls
+    def set_threshold(self, value: float) -> None:
+        """Operator control, from any thread: the detection threshold from the next frame on."""
+        v = float(value)
+        if not math.isfinite(v):
+            raise ValueError(f"threshold must be a finite number, got {value!r}")
+        with self._control_lock:
+            self._pending["threshold"] = v
+
+    def set_avoidance(self, on: bool) -> None:
+        """Operator control, from any thread: avoidance commands on or off from the next frame
+        on (off: every command is inactive; on again: the avoider starts afresh)."""
+        if self.avoider is None and on:
+            raise ValueError("avoidance is off in this pipeline's configuration")
+        with self._control_lock:
+            self._pending["avoidance"] = bool(on)
+
+    def controls(self) -> dict[str, Any]:
+        """The controls in force (and those waiting for the next frame)."""
+        with self._control_lock:
+            pending = dict(self._pending)
+        return {"threshold": self.detector.threshold, "avoidance": self.avoidance_on, "pending": pending}
+
+    def _apply_controls(self) -> None:
+        with self._control_lock:
+            pending, self._pending = self._pending, {}
+        if "threshold" in pending:
+            self.detector.threshold = pending["threshold"]
+        if "avoidance" in pending and pending["avoidance"] != self.avoidance_on:
+            self.avoidance_on = pending["avoidance"]
+            if self.avoidance_on and self.avoider is not None:
+                self.avoider.reset()
 
     # ------------------------------------------------------------------ live use
     def reset(self) -> None:
@@ -332,6 +370,8 @@ class Pipeline:
     def _back(self, frame: Frame, front: _Front, t0: float) -> FrameResult:
         """The temporal filter, detection, tracking, assessment and avoidance of one frame whose
         :meth:`_front` is done (``t0``: when its processing started, for ``threads="auto"``)."""
+        if self._pending:
+            self._apply_controls()
         front = self._sky(front)
         image, transform, Y, ms = front.image, front.transform, front.Y, front.ms
         t = time.perf_counter
@@ -382,7 +422,7 @@ class Pipeline:
             if self.assessor is not None:
                 alerts = self.assessor.step(frame.time_s, tracks)
             t7 = t(); ms["assess"] = (t7 - t6) * 1e3
-            if self.avoider is not None:
+            if self.avoider is not None and self.avoidance_on:
                 command = self.avoider.step(frame.time_s, tracks, alerts)
             t8 = t(); ms["avoid"] = (t8 - t7) * 1e3
         finally:

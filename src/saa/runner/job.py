@@ -26,7 +26,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 
 from .. import __version__
@@ -34,6 +34,7 @@ from ..avoid.avoider import COMMAND_COLUMNS, command_row
 from ..pipeline.config import PipelineConfig, dump_toml
 from ..core.errors import InputError
 from ..io.atomic import AtomicFile, CsvSink, write_json
+from ..core.frame import Frame
 from ..io.source import CameraSource, Source, open_source
 from ..pipeline.pipeline import FrameResult, Pipeline
 
@@ -152,6 +153,7 @@ def run(
     truth: str | Path | None = None,
     max_frames: int | None = None,
     on_result: Callable[[FrameResult], None] | None = None,
+    observers: Sequence[Callable[[Frame, FrameResult], None]] = (),
 ) -> RunSummary:
     """Run the pipeline over ``source`` and write the results folder ``out``.
 
@@ -180,6 +182,11 @@ def run(
         Stop after this many frames.
     on_result : callable, optional
         Called with every FrameResult (live displays, closed loop).
+    observers : sequence of callables
+        Each called with ``(frame, result)`` after the frame's rows are written, in the
+        loop (the autopilot link, the live monitor, the recorder: :mod:`saa.onboard`);
+        an observer must not block (they queue and return). One with an ``attach``
+        method gets the :class:`Pipeline` first (the monitor's operator controls).
     """
     cfg = cfg or PipelineConfig()
     src = source if isinstance(source, Source) else open_source(source, fps=fps, skip_bad_frames=skip_bad_frames)
@@ -190,6 +197,10 @@ def run(
         raise InputError(f"{out}: exists and is not a folder")
     out.mkdir(parents=True, exist_ok=True)
     pipeline = Pipeline(cfg, camera, state=src.state)
+    for observe in observers:                     # those that control the pipeline (the monitor)
+        attach = getattr(observe, "attach", None)
+        if attach is not None:
+            attach(pipeline)
     summary = RunSummary(out=out)
     sinks = ResultSinks(out, tracking=cfg.track_enabled, avoidance=cfg.track_enabled and cfg.avoid_enabled)
     writer = None
@@ -224,6 +235,8 @@ def run(
                 summary.first_command_frame = r.index
             if on_result is not None:
                 on_result(r)
+            for observe in observers:
+                observe(frame, r)
             if bar is not None:
                 bar.update(1)
                 if summary.frames % 10 == 0:

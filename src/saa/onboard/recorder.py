@@ -1,0 +1,213 @@
+"""Flight recorder: frames losslessly to FFV1 in Matroska, with their state and meta.
+
+::
+
+    FLIGHT/
+      frames.mkv    FFV1 (lossless 8-bit grey) through OpenCV's VideoWriter (FFmpeg)
+      frames.csv    frame,time_s              one row per recorded frame, in video order
+      state.csv     frame,time_s,roll_rad,pitch_rad,yaw_rad[,lat_deg,lon_deg,alt_m,...]
+                    one row per frame that carried an attitude (exact: floats as repr)
+      meta.json     the source's meta + "recorder": {video, codec, state_log, frames, dropped, ...}
+
+A recording is a SOURCE (:class:`saa.io.source.RecordingSource`): the frames come back with
+the index, time and attitude they had, so ``saa run FLIGHT`` gives the results of the live
+run that made it, to the bit. The folder is written in place (not staged), so a recording
+stopped by a kill reads up to its last complete frame: each frame's rows are flushed after
+the frame went to the encoder, and the reader stops at the shorter of video and index.
+
+The caller (the pipeline's loop) never waits: :meth:`FlightRecorder.__call__` puts the frame
+in a bounded queue (``queue_s`` seconds of frames) that a writer thread drains; a frame
+that finds the queue full is dropped and counted (``dropped``). A full disk (free space
+under ``min_free_bytes``, or an ``OSError`` while writing) stops the recording with one
+warning line and leaves what was written readable; processing goes on.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import queue
+import shutil
+import sys
+import threading
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any, Callable
+
+import cv2
+import numpy as np
+
+from ..core.errors import InputError
+from ..core.frame import Frame
+from ..io.atomic import write_json
+from ..io.source import RECORDING_INDEX, RECORDING_VIDEO, StateLog
+
+STATE_HEADER = ("frame", "time_s", "roll_rad", "pitch_rad", "yaw_rad")
+
+#: State columns a frame can bring from the autopilot link (:meth:`saa.onboard.link.MavlinkLink.extras`).
+LINK_EXTRA = ("lat_deg", "lon_deg", "alt_m", "vn_mps", "ve_mps", "vd_mps", "utc_s")
+
+
+def _num(v: Any) -> str:
+    """A number that reads back to the same float (``repr``); NaN as ``nan``."""
+    return repr(float(v))
+
+
+class FlightRecorder:
+    """Record frames (and the state each carried) into ``out``.
+
+    Parameters
+    ----------
+    out : path
+        The recording folder: created; an existing non-empty one is an :class:`InputError`.
+    size : (width, height)
+    fps : float
+        The frame rate written into the video and meta.json.
+    meta : dict
+        The source's meta (camera, fps, ...) kept in meta.json.
+    state : StateLog, optional
+        The source's attitude log; its rows (every column) are recorded per frame, and the
+        recording's ``state`` is a log again (``recorder.state_log``).
+    extras : callable, optional
+        ``frame -> dict`` of further state columns (:data:`LINK_EXTRA`) for each frame.
+    queue_s : float
+        Seconds of frames the writer may fall behind before frames are dropped.
+    min_free_bytes : int
+        Stop (disk full) when the free space falls below this.
+    block : bool
+        Wait for room in the queue instead of dropping (converting a file, not a live feed).
+    """
+
+    def __init__(self, out: str | Path, size: tuple[int, int], fps: float, meta: dict[str, Any] | None = None,
+                 *, state: StateLog | None = None, extras: Callable[[Frame], dict[str, float]] | None = None,
+                 queue_s: float = 3.0, min_free_bytes: int = 64 << 20, source: str = "", block: bool = False) -> None:
+        self.out = Path(out)
+        if self.out.exists() and (not self.out.is_dir() or any(self.out.iterdir())):
+            raise InputError(f"{self.out}: exists and is not an empty folder (a recording is never overwritten)")
+        try:
+            self.out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise InputError(f"{self.out}: cannot create the folder ({exc.strerror})") from None
+        self.size = (int(size[0]), int(size[1]))
+        self.fps = float(fps)
+        self.state = state
+        self.extras = extras
+        self.min_free_bytes = int(min_free_bytes)
+        self.block = block
+        self.frames = 0
+        self.dropped = 0
+        self.failed: str | None = None
+        self.started = time.monotonic()
+        self.write_s = 0.0
+        self._extra_cols = list(state.extra) if state is not None else (list(LINK_EXTRA) if extras else [])
+        self._meta = dict(meta or {})
+        self._meta["fps"] = self.fps
+        self._rec: dict[str, Any] = {
+            "video": RECORDING_VIDEO, "codec": "FFV1", "container": "matroska", "source": str(source),
+            "state_log": state is not None, "started_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+            "complete": False,
+        }
+        self._write_meta()
+        self._writer = cv2.VideoWriter(str(self.out / RECORDING_VIDEO), cv2.CAP_FFMPEG, cv2.VideoWriter_fourcc(*"FFV1"),
+                                       self.fps, self.size, False)
+        if not self._writer.isOpened():
+            raise InputError(f"{self.out / RECORDING_VIDEO}: cannot open an FFV1 video writer")
+        self._index = open(self.out / RECORDING_INDEX, "w", encoding="utf-8", newline="")
+        self._index.write("frame,time_s\n")
+        self._state = open(self.out / "state.csv", "w", encoding="utf-8", newline="")
+        self._state.write(",".join(STATE_HEADER + tuple(self._extra_cols)) + "\n")
+        self._index.flush()
+        self._state.flush()
+        self._q: queue.Queue[tuple[Frame, dict[str, float]] | None] = queue.Queue(maxsize=max(2, int(queue_s * fps)))
+        self._thread = threading.Thread(target=self._drain, name="saa-recorder", daemon=True)
+        self._thread.start()
+
+    # ------------------------------------------------------------------ the loop's side
+    def __call__(self, frame: Frame, result: Any = None) -> None:
+        """Queue ``frame`` for writing (a per-frame observer; never blocks unless ``block``)."""
+        if self.failed is not None:
+            return
+        if frame.image.shape != (self.size[1], self.size[0]):
+            self._fail(f"frame {frame.index} is {frame.image.shape[1]}x{frame.image.shape[0]}, "
+                       f"the recording {self.size[0]}x{self.size[1]}")
+            return
+        extra = self.extras(frame) if self.extras is not None else {}
+        try:
+            self._q.put((frame, extra), block=self.block)
+        except queue.Full:
+            self.dropped += 1
+
+    # ------------------------------------------------------------------ the writer thread
+    def _drain(self) -> None:
+        while True:
+            item = self._q.get()
+            if item is None:
+                return
+            if self.failed is not None:
+                continue                             # after a fault: empty the queue, write nothing
+            frame, extra = item
+            t0 = time.perf_counter()
+            try:
+                if self.frames % 16 == 0 and shutil.disk_usage(self.out).free < self.min_free_bytes:
+                    raise OSError(28, "No space left on device")
+                self._write(frame, extra)
+            except OSError as exc:
+                self._fail(f"{exc.strerror or exc}; recording stopped at frame {frame.index}")
+            self.write_s += time.perf_counter() - t0
+
+    def _write(self, frame: Frame, extra: dict[str, float]) -> None:
+        self._writer.write(frame.image)
+        self._index.write(f"{frame.index},{_num(frame.time_s)}\n")
+        row = self._state_row(frame, extra)
+        if row is not None:
+            self._state.write(row)
+        self._index.flush()
+        self._state.flush()
+        self.frames += 1
+
+    def _state_row(self, frame: Frame, extra: dict[str, float]) -> str | None:
+        if self.state is not None:                   # the source's own log row, every column
+            i = int(np.searchsorted(self.state.frame, frame.index))
+            if i >= len(self.state.frame) or self.state.frame[i] != frame.index:
+                return None
+            s = self.state
+            vals = [s.time_s[i], s.roll[i], s.pitch[i], s.yaw[i]] + [s.extra[c][i] for c in self._extra_cols]
+            return f"{frame.index}," + ",".join(_num(v) for v in vals) + "\n"
+        a = frame.attitude
+        if a is None:
+            return None
+        vals = [frame.time_s, a.roll, a.pitch, a.yaw] + [extra.get(c, math.nan) for c in self._extra_cols]
+        return f"{frame.index}," + ",".join(_num(v) for v in vals) + "\n"
+
+    def _fail(self, why: str) -> None:
+        if self.failed is None:
+            self.failed = why
+            print(f"saa: warning: recorder {self.out}: {why}; processing goes on", file=sys.stderr)
+
+    # ------------------------------------------------------------------ end
+    def close(self) -> dict[str, Any]:
+        """Write the queued frames, close the files, complete meta.json; the recorder's figures."""
+        self._q.put(None)
+        self._thread.join()
+        self._writer.release()
+        for f in (self._index, self._state):
+            try:
+                f.close()
+            except OSError as exc:
+                self._fail(f"{exc.strerror or exc}")
+        wall = time.monotonic() - self.started
+        self._rec.update(frames=self.frames, dropped=self.dropped, complete=self.failed is None,
+                         fault=self.failed, wall_s=round(wall, 3),
+                         write_fps=round(self.frames / self.write_s, 2) if self.write_s > 0 else None)
+        try:
+            self._write_meta()
+        except OSError as exc:
+            self._fail(f"meta.json: {exc.strerror or exc}")
+        return dict(self._rec)
+
+    def _write_meta(self) -> None:
+        write_json(self.out / "meta.json", {**self._meta, "recorder": self._rec})
+
+
+__all__ = ["FlightRecorder", "LINK_EXTRA", "STATE_HEADER"]
