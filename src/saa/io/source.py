@@ -295,7 +295,7 @@ class CameraSource(Source):
     pipeline never lags without bound."""
 
     def __init__(self, device: int | str, *, fps: float | None = None, max_frames: int | None = None,
-                 capture: object | None = None) -> None:
+                 capture: object | None = None, stall_s: float = 5.0) -> None:
         self.path = Path(str(device))
         self.device = device
         # ``capture``: anything with OpenCV's read()/get()/isOpened()/release() (tests inject one)
@@ -309,6 +309,8 @@ class CameraSource(Source):
         self.skipped = []
         self.dropped = 0
         self.max_frames = max_frames
+        self.stall_s = float(stall_s)           # no frame for this long: the camera stopped delivering
+        self.stalled = False
         ok, img = self.cap.read()
         if not ok:
             raise InputError(f"camera {device}: no frames")
@@ -344,12 +346,19 @@ class CameraSource(Source):
         th = threading.Thread(target=grab, daemon=True)
         th.start()
         n = 0
+        last = time.monotonic()
         try:
             while not (stop.is_set() and q.empty()):
                 try:
-                    i, t, img = q.get(timeout=0.5)
+                    i, t, img = q.get(timeout=min(0.5, self.stall_s))
                 except queue.Empty:
+                    if time.monotonic() - last > self.stall_s:
+                        self.stalled = True
+                        warnings.warn(f"camera {self.device}: no frame for {self.stall_s:g} s; "
+                                      "the camera stopped delivering, the run ends here", stacklevel=2)
+                        break
                     continue
+                last = time.monotonic()
                 yield Frame(i, t, img, None, f"camera{self.device}#{i}")
                 n += 1
                 if self.max_frames is not None and n >= self.max_frames:
@@ -385,8 +394,9 @@ class RecordingSource(Source):
         except ValueError as exc:
             raise InputError(f"{index}: not a number ({exc})") from None
         state_path = self.path / "state.csv"
-        log = StateLog.read(state_path) if state_path.is_file() and state_path.stat().st_size > 0 else None
-        self._attitudes = log
+        with_rows = state_path.is_file() and state_path.read_text(encoding="utf-8").count("\n") > 1
+        log = StateLog.read(state_path) if with_rows else None   # header only: no frame had an attitude
+        self.attitude_log = log
         rec = self.meta.get("recorder", {})
         self.state = log if isinstance(rec, dict) and rec.get("state_log") else None
         self.fps = float(fps if fps is not None else self.meta.get("fps", 15.0))  # type: ignore[arg-type]
@@ -413,7 +423,7 @@ class RecordingSource(Source):
 
     def __iter__(self) -> Iterator[Frame]:
         cap = self._open()
-        log = self._attitudes
+        log = self.attitude_log
         try:
             for index, t in self.index:
                 ok, img = cap.read()

@@ -7,8 +7,10 @@ attitude at its capture time, in place of a ``state.csv``.
 
 Out, from :meth:`MavlinkLink.__call__` (a per-frame observer of the run):
 
-- COLLISION (247) for every track at warning level, at most ``collision_hz`` per track:
-  ``id`` = track id, ``threat_level`` HIGH, ``action`` MOVE_HORIZONTALLY / ASCEND_OR_DESCEND
+- COLLISION (247) for every track at warning level (or advisory too: ``collision_level``),
+  at most ``collision_hz`` per track: ``src`` MAV_COLLISION_SRC_MAVLINK_GPS_GLOBAL_INT (the
+  closest of the two sources MAVLink names), ``id`` = track id, ``threat_level`` HIGH (LOW
+  for an advisory), ``action`` MOVE_HORIZONTALLY / ASCEND_OR_DESCEND
   while a command is active (REPORT otherwise), ``time_to_minimum_delta`` the time to
   collision when known (NaN otherwise, as are the unknown miss distances);
 - with ``avoid``: the avoidance command through the guided interface
@@ -86,13 +88,20 @@ class MavlinkLink:
         :meth:`start` waits this long for the vehicle's first HEARTBEAT (else InputError).
     collision_hz, setpoint_hz, heartbeat_hz : float
         Rate bounds of the messages sent.
+    collision_level : {"warning", "advisory"}
+        The lowest alert level reported by COLLISION (threat level HIGH for a warning,
+        LOW for an advisory): a platform that acts on advisories reports them too.
     lead_s : float
         The position target lies this many seconds ahead along the commanded course.
     """
 
     def __init__(self, url: str, *, avoid: bool = False, state: StateBuffer | None = None, timeout_s: float = 3.0,
                  wait_s: float = 10.0, collision_hz: float = 2.0, setpoint_hz: float = 5.0, heartbeat_hz: float = 1.0,
-                 lead_s: float = 10.0, sysid: int = 1, log: TextIO | None = None, garble_window: int = 20) -> None:
+                 lead_s: float = 10.0, sysid: int = 1, log: TextIO | None = None, garble_window: int = 20,
+                 collision_level: str = "warning") -> None:
+        if collision_level not in ("warning", "advisory"):
+            raise ValueError(f"collision_level must be 'warning' or 'advisory', got {collision_level!r}")
+        self.collision_levels = ("warning",) if collision_level == "warning" else ("warning", "advisory")
         self.url = url
         self.avoid = avoid
         self.state = state or StateBuffer()
@@ -164,12 +173,13 @@ class MavlinkLink:
         self._last_frame = now
         cmd = result.command
         for a in result.alerts:
-            if a.level != "warning" or now - self._last_collision.get(a.track_id, -math.inf) < self.collision_dt:
+            if a.level not in self.collision_levels or now - self._last_collision.get(a.track_id, -math.inf) < self.collision_dt:
                 continue
             self._last_collision[a.track_id] = now
             action = 0 if not cmd.active else (3 if abs(cmd.heading_cmd_deg) > 0 else 2 if cmd.climb_cmd_mps else 1)
             ttc = a.ttc_s if a.ttc_s is not None and math.isfinite(a.ttc_s) else math.nan
-            self._out.append(("collision", dict(src=1, id=int(a.track_id), action=action or 1, threat_level=2,
+            self._out.append(("collision", dict(src=1, id=int(a.track_id), action=action or 1,
+                                                threat_level=2 if a.level == "warning" else 1,
                                                 time_to_minimum_delta=float(ttc), altitude_minimum_delta=math.nan,
                                                 horizontal_minimum_delta=math.nan)))
         if self.avoid and self.healthy and self.vehicle is not None:

@@ -67,7 +67,8 @@ class MavVehicle:
         self.target: tuple[float, float, float] | None = None
         self.log: dict[str, Any] = {"t": [], "ned": [], "modes": [], "rx": {}, "collision_ids": []}
 
-    def run(self, max_wall_s: float = 120.0) -> dict[str, Any]:
+    def run(self, max_wall_s: float = 120.0, linger_s: float = 1.5) -> dict[str, Any]:
+        """Fly until the encounter's end, and ``linger_s`` more (still listening, not logged)."""
         from pymavlink import mavutil
 
         conn = mavutil.mavlink_connection(self.url, source_system=1, source_component=1)
@@ -83,9 +84,10 @@ class MavVehicle:
             if t0 is not None:
                 self._advance(t - t_prev, t)
                 t_prev = t
-                self.log["t"].append(round(t, 4))
-                self.log["ned"].append([float(v) for v in self.ship.position])
-                if t >= self.scn.duration_s:
+                if t <= self.scn.duration_s:
+                    self.log["t"].append(round(t, 4))
+                    self.log["ned"].append([float(v) for v in self.ship.position])
+                elif t >= self.scn.duration_s + linger_s:
                     break
             boot_ms = int(t * 1e3)
             if now - last["hb"] >= 1.0:
@@ -94,8 +96,8 @@ class MavVehicle:
             if t0 is not None and t - last["att"] >= self.att_dt:
                 last["att"] = t
                 r, p, y = self.ship.attitude()
-                k = 1.0 / max(t - t_prev + self.att_dt, 1e-3)
-                mav.attitude_send(boot_ms, r, p, y, (r - prev_att[0]) * k, (p - prev_att[1]) * k, 0.0)
+                mav.attitude_send(boot_ms, r, p, y, (r - prev_att[0]) / self.att_dt, (p - prev_att[1]) / self.att_dt,
+                                  self.ship.turn_rate)
                 prev_att = (r, p, y)
             if t0 is not None and t - last["pos"] >= self.pos_dt:
                 last["pos"] = t
@@ -136,6 +138,8 @@ class MavVehicle:
         self.log["rx"].setdefault(kind, []).append(round(t, 4))
         if kind == "COLLISION":
             self.log["collision_ids"].append(int(msg.id))
+            self.log.setdefault("collisions", []).append([round(t, 4), int(msg.id), int(msg.threat_level),
+                                                          int(msg.action), float(msg.time_to_minimum_delta)])
         elif kind == "COMMAND_LONG" and msg.command == 176:
             mode = int(msg.param2) if self.autopilot == 3 else (int(msg.param2) << 16) | (int(msg.param3) << 24)
             ok = mode in (self.guided_mode, self.mission_mode)
