@@ -46,7 +46,8 @@ def wait_log(proc: subprocess.Popen, log: Path, timeout: float = 30.0) -> dict[s
 
 
 def fly_over_mavlink(tmp: Path, sp: Any, *, avoid: bool = True, monitor: str | None = None,
-                     record: Path | None = None, px4: bool = False) -> tuple[Any, dict[str, Any], dict[str, Any]]:
+                     record: Path | None = None, px4: bool = False,
+                     collision_level: str = "advisory") -> tuple[Any, dict[str, Any], dict[str, Any]]:
     """The encounter flown by the vehicle process, perceived by the pipeline over the link."""
     from saa.onboard.align import StateBuffer
     from saa.onboard.session import run_onboard
@@ -62,7 +63,7 @@ def fly_over_mavlink(tmp: Path, sp: Any, *, avoid: bool = True, monitor: str | N
         # 17 deg set does): the encounter is short, so looming comes late
         cfg = PipelineConfig().with_stage("avoid", act_on="advisory")
         summary, figures = run_onboard(cam, tmp / "res", cfg, mavlink=f"udpin:127.0.0.1:{port}", avoid=avoid,
-                                       monitor=monitor, record=record, link_kw={"state": buf},
+                                       monitor=monitor, record=record, link_kw={"state": buf, "collision_level": collision_level},
                                        video=None, report=False, progress=False)
         vehicle = wait_log(proc, log)
     finally:
