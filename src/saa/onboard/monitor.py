@@ -3,8 +3,10 @@
 Starlette (routes) served by uvicorn on a background thread; the page
 (``static/monitor.html``) polls:
 
-- ``GET /frame.jpg``   the latest annotated frame (JPEG; the page loads the next one as
-  soon as one is shown, so its rate is the viewer's, never the pipeline's);
+- ``GET /frame.jpg?after=N``  the newest annotated frame (JPEG) once it is newer than
+  frame sequence number ``N`` (a long poll of up to 2 s; ``X-Seq`` names it): the page asks
+  for the next one as soon as one is shown, so it gets every frame the viewer can take and
+  no frame twice;
 - ``GET /state.json``  frame index and time, fps, stage timings, the track table (bearing,
   elevation, rates, status, alert level), the worst alert level, the avoidance command,
   the link's state, and the controls in force;
@@ -126,21 +128,21 @@ class Monitor:
     def _rate(ts: deque[float]) -> float | None:
         return round((len(ts) - 1) / (ts[-1] - ts[0]), 2) if len(ts) > 1 and ts[-1] > ts[0] else None
 
-    def jpeg(self) -> bytes:
-        """The newest frame annotated, as JPEG (encoded once per new frame)."""
+    def jpeg(self) -> tuple[int, bytes]:
+        """``(sequence number, JPEG)`` of the newest frame annotated (encoded once per new frame)."""
         from ..report.video import annotate
 
         latest, seq = self._latest, self._seq
         with self._lock:
             if self._jpeg[0] == seq or latest is None:
-                return self._jpeg[1]
+                return self._jpeg
             frame, result = latest
             img = annotate(frame.image, result, self.pipeline.camera) if self.pipeline is not None else frame.image
             ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, self.quality])
             self._jpeg = (seq, buf.tobytes() if ok else b"")
             self.frames_served += 1
             self._served.append(time.monotonic())
-            return self._jpeg[1]
+            return self._jpeg
 
     def state(self) -> dict[str, Any]:
         latest = self._latest
@@ -201,10 +203,17 @@ class Monitor:
             return FileResponse(STATIC, media_type="text/html")
 
         async def frame(request: Request) -> Response:
-            data = await asyncio.to_thread(self.jpeg)
-            if not data:
+            try:
+                after = int(request.query_params.get("after", "-1"))
+            except ValueError:
+                after = -1
+            t_end = time.monotonic() + 2.0               # a long poll: the next frame, or 204
+            while self._seq <= after and time.monotonic() < t_end:
+                await asyncio.sleep(0.005)
+            seq, data = await asyncio.to_thread(self.jpeg)
+            if not data or seq <= after:
                 return Response(status_code=204)
-            return Response(data, media_type="image/jpeg", headers={"Cache-Control": "no-store"})
+            return Response(data, media_type="image/jpeg", headers={"Cache-Control": "no-store", "X-Seq": str(seq)})
 
         async def state(request: Request) -> Response:
             return JSONResponse(self.state(), headers={"Cache-Control": "no-store"})
