@@ -19,7 +19,7 @@ install: $(STAMP)
 
 # the live monitor's browser test drives Debian's chromium through Playwright (no browser download)
 $(CHROMIUM):
-	apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends chromium
+	apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium
 
 demo: $(STAMP)
 	$(BIN)/saa demo --out demo_out
