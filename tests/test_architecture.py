@@ -10,7 +10,7 @@ from pathlib import Path
 import saa
 
 PKG = Path(saa.__file__).parent
-OUTSIDE = ("sim", "eval", "report", "cli", "bench", "io", "runner")
+OUTSIDE = ("sim", "eval", "report", "cli", "bench", "io", "runner", "onboard")
 CORE_PACKAGES = ("core", "stabilise", "enhance", "tbd", "detect", "track", "assess", "avoid", "pipeline")
 FORBIDDEN_THIRD_PARTY = ("matplotlib", "tqdm")
 
