@@ -110,9 +110,13 @@ def test_recorder_never_overwrites_and_bad_sources_exit_2(flight, tmp_path, caps
     assert (tmp_path / "busy" / "x").read_text() == "keep"
 
 
+def _index_rows(rec: Path) -> int:
+    return sum(p.read_text().count("\n") - 1 for p in (rec / "video").glob("*.csv"))
+
+
 def test_a_killed_recording_reads_up_to_its_last_complete_frame(tmp_path):
     src = tmp_path / "fl"
-    assert main(["simulate", "--out", str(src), "--size", "320x240", "--duration", "5", "--seed", "1",
+    assert main(["simulate", "--out", str(src), "--size", "320x240", "--duration", "10", "--seed", "1",
                  "--snr", "5"]) == 0
     out = tmp_path / "rec"
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
@@ -120,19 +124,16 @@ def test_a_killed_recording_reads_up_to_its_last_complete_frame(tmp_path):
                             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         t_end = time.monotonic() + 30
-        while time.monotonic() < t_end:
-            idx = out / "frames.csv"
-            if idx.is_file() and idx.read_text().count("\n") > 40:
-                break
+        while time.monotonic() < t_end and _index_rows(out) <= 100:
             time.sleep(0.05)
         proc.send_signal(signal.SIGKILL)
     finally:
         proc.wait()
-    rows = (out / "frames.csv").read_text().count("\n") - 1
-    assert 40 <= rows < 75
+    rows = _index_rows(out)
+    assert 100 < rows < 150
     got = list(open_source(out))
     orig = list(open_source(src))
-    assert len(got) >= 1 and len(got) <= rows
+    assert 64 <= len(got) <= rows                  # the first segment at least is complete
     for f in got:
         np.testing.assert_array_equal(f.image, orig[f.index].image)
         assert f.attitude == orig[f.index].attitude

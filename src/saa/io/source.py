@@ -33,10 +33,10 @@ IGNORED_NAMES = {".DS_Store", "Thumbs.db", "desktop.ini"}
 
 STATE_REQUIRED = ("frame", "time_s", "roll_rad", "pitch_rad", "yaw_rad")
 
-#: A flight recording (``saa record``, :mod:`saa.onboard.recorder`): the frames in this video
-#: file (FFV1, lossless grey) beside ``frames.csv`` (index, time), ``state.csv`` and ``meta.json``.
-RECORDING_VIDEO = "frames.mkv"
-RECORDING_INDEX = "frames.csv"
+#: A flight recording (``saa record``, :mod:`saa.onboard.recorder`): the frames in segments
+#: ``video/NNNNNN.mkv`` (FFV1, lossless grey), each with its index ``video/NNNNNN.csv``
+#: (frame, time_s), beside ``state.csv`` and ``meta.json``.
+RECORDING_DIR = "video"
 
 
 def to_grey(img: NDArray[np.generic], name: str) -> NDArray[np.uint8]:
@@ -370,29 +370,34 @@ class CameraSource(Source):
 
 
 class RecordingSource(Source):
-    """A flight recording: ``frames.mkv`` (FFV1, lossless) + ``frames.csv`` + ``state.csv`` + ``meta.json``.
+    """A flight recording: ``video/NNNNNN.mkv`` + ``.csv`` segments, ``state.csv``, ``meta.json``.
 
-    Each frame gets the index and time it had when it was recorded (``frames.csv``) and the
-    attitude it carried (the ``state.csv`` row of its index; none without one), so the
-    pipeline sees what it saw live. ``state`` (the attitude log the stabiliser interpolates)
-    is the recorded ``state.csv`` only when the live run had one (``meta.json``:
-    ``recorder.state_log``), as a flight folder's run does; a MAVLink-fed run had none.
-    A recording cut short (a kill) reads up to its last complete frame: the video and
-    ``frames.csv`` are read together and the shorter one ends it.
+    Each frame gets the index and time it had when it was recorded (the segment's ``.csv``)
+    and the attitude it carried (the ``state.csv`` row of its index; none without one), so
+    the pipeline sees what it saw live. ``state`` (the attitude log the stabiliser
+    interpolates) is the recorded ``state.csv`` only when the live run had one
+    (``meta.json``: ``recorder.state_log``), as a flight folder's run does; a MAVLink-fed
+    run had none. A recording cut short (a kill) reads up to its last complete frame: the
+    segments are read in order, each as far as both its video and its index go, and the
+    first segment that ends short ends the recording.
     """
 
     def __init__(self, path: str | Path, *, fps: float | None = None) -> None:
         self.path = Path(path)
-        self.video = self.path / RECORDING_VIDEO
         self.meta = read_meta(self.path)
-        index = self.path / RECORDING_INDEX
-        if not index.is_file():
-            raise InputError(f"{index}: missing (a recording needs its frame index)")
-        raw = read_columns(index, ("frame", "time_s"), what="frame index")
-        try:
-            self.index = [(int(f), float(t)) for f, t in zip(raw["frame"], raw["time_s"])]
-        except ValueError as exc:
-            raise InputError(f"{index}: not a number ({exc})") from None
+        self.segments = sorted((self.path / RECORDING_DIR).glob("*.mkv"))
+        if not self.segments:
+            raise InputError(f"{self.path / RECORDING_DIR}: no video segments")
+        self.index: list[list[tuple[int, float]]] = []
+        for seg in self.segments:
+            rows = seg.with_suffix(".csv")
+            if not rows.is_file():
+                raise InputError(f"{rows}: missing (each video segment needs its frame index)")
+            raw = read_columns(rows, ("frame", "time_s"), what="frame index")
+            try:
+                self.index.append([(int(f), float(t)) for f, t in zip(raw["frame"], raw["time_s"])])
+            except ValueError as exc:
+                raise InputError(f"{rows}: not a number ({exc})") from None
         state_path = self.path / "state.csv"
         with_rows = state_path.is_file() and state_path.read_text(encoding="utf-8").count("\n") > 1
         log = StateLog.read(state_path) if with_rows else None   # header only: no frame had an attitude
@@ -400,21 +405,20 @@ class RecordingSource(Source):
         rec = self.meta.get("recorder", {})
         self.state = log if isinstance(rec, dict) and rec.get("state_log") else None
         self.fps = float(fps if fps is not None else self.meta.get("fps", 15.0))  # type: ignore[arg-type]
-        self.n_frames = len(self.index)
+        self.n_frames = sum(len(rows) for rows in self.index)
         self.skipped = []
-        cap = self._open()
+        cap = self._open(self.segments[0])
         ok, img = cap.read()
         cap.release()
         if not ok or img is None:
-            raise InputError(f"{self.video}: no decodable frames")
+            raise InputError(f"{self.segments[0]}: no decodable frames")
         self._size = (img.shape[1], img.shape[0])
 
-    def _open(self) -> "cv2.VideoCapture":
-        if not self.video.is_file():
-            raise InputError(f"{self.video}: no such file")
-        cap = cv2.VideoCapture(str(self.video), cv2.CAP_FFMPEG)
+    @staticmethod
+    def _open(video: Path) -> "cv2.VideoCapture":
+        cap = cv2.VideoCapture(str(video), cv2.CAP_FFMPEG)
         if not cap.isOpened():
-            raise InputError(f"{self.video}: cannot open video (unsupported or corrupt)")
+            raise InputError(f"{video}: cannot open video (unsupported or corrupt)")
         cap.set(cv2.CAP_PROP_CONVERT_RGB, 0)        # FFV1 grey decodes to one channel as is
         return cap
 
@@ -422,22 +426,27 @@ class RecordingSource(Source):
         return self._size
 
     def __iter__(self) -> Iterator[Frame]:
-        cap = self._open()
         log = self.attitude_log
-        try:
-            for index, t in self.index:
-                ok, img = cap.read()
-                if not ok or img is None:
-                    break                            # cut short: up to the last complete frame
-                att = log.at_frame(index) if log is not None else None
-                yield Frame(index, t, to_grey(img, f"{self.video}#{index}"), att, f"{RECORDING_VIDEO}#{index}")
-        finally:
-            cap.release()
+        for seg, rows in zip(self.segments, self.index):
+            cap = self._open(seg)
+            n = 0
+            try:
+                for index, t in rows:
+                    ok, img = cap.read()
+                    if not ok or img is None:
+                        break
+                    n += 1
+                    att = log.at_frame(index) if log is not None else None
+                    yield Frame(index, t, to_grey(img, f"{seg}#{index}"), att, f"{seg.name}#{index}")
+            finally:
+                cap.release()
+            if n < len(rows):
+                return                               # cut short: up to the last complete frame
 
 
 def is_recording(path: Path) -> bool:
     """Whether ``path`` is a flight recording folder (:class:`RecordingSource`)."""
-    return (path / RECORDING_VIDEO).is_file() and not (path / "frames").is_dir()
+    return (path / RECORDING_DIR).is_dir() and (path / "meta.json").is_file() and not (path / "frames").is_dir()
 
 
 def open_source(spec: str | Path, *, fps: float | None = None, skip_bad_frames: bool = False) -> Source:

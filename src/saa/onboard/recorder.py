@@ -3,21 +3,25 @@
 ::
 
     FLIGHT/
-      frames.mkv    FFV1 (lossless 8-bit grey) through OpenCV's VideoWriter (FFmpeg)
-      frames.csv    frame,time_s              one row per recorded frame, in video order
-      state.csv     frame,time_s,roll_rad,pitch_rad,yaw_rad[,lat_deg,lon_deg,alt_m,...]
-                    one row per frame that carried an attitude (exact: floats as repr)
-      meta.json     the source's meta + "recorder": {video, codec, state_log, frames, dropped, ...}
+      video/000000.mkv  FFV1 (lossless 8-bit grey) through OpenCV's VideoWriter (FFmpeg),
+      video/000000.csv  frame,time_s: one row per frame of the segment, in video order
+      ...               segments of ``segment_frames`` frames
+      state.csv         frame,time_s,roll_rad,pitch_rad,yaw_rad[,lat_deg,lon_deg,alt_m,...]
+                        one row per frame that carried an attitude (exact: floats as repr)
+      meta.json         the source's meta + "recorder": {codec, state_log, frames, dropped, ...}
 
 A recording is a SOURCE (:class:`saa.io.source.RecordingSource`): the frames come back with
 the index, time and attitude they had, so ``saa run FLIGHT`` gives the results of the live
 run that made it, to the bit. The folder is written in place (not staged), so a recording
-stopped by a kill reads up to its last complete frame: each frame's rows are flushed after
-the frame went to the encoder, and the reader stops at the shorter of video and index.
+stopped by a kill reads up to its last complete frame: a segment's index rows are flushed
+after the frame went to the encoder, and the reader stops in the first segment whose video
+ends before its index (the muxer's unwritten buffer, at most about 1 MiB, is lost).
 
 The caller (the pipeline's loop) never waits: :meth:`FlightRecorder.__call__` puts the frame
-in a bounded queue (``queue_s`` seconds of frames) that a writer thread drains; a frame
-that finds the queue full is dropped and counted (``dropped``). A full disk (free space
+in a bounded queue (``queue_s`` seconds of frames) of one of ``writers`` writer threads,
+which take the segments in turn (OpenCV's FFV1 encoder uses one core; the writers encode
+two segments at once on two); a frame that finds its queue full is dropped and counted
+(``dropped``). A full disk (free space
 under ``min_free_bytes``, or an ``OSError`` while writing) stops the recording with one
 warning line and leaves what was written readable; processing goes on.
 """
@@ -41,7 +45,7 @@ import numpy as np
 from ..core.errors import InputError
 from ..core.frame import Frame
 from ..io.atomic import write_json
-from ..io.source import RECORDING_INDEX, RECORDING_VIDEO, StateLog
+from ..io.source import RECORDING_DIR, StateLog
 
 STATE_HEADER = ("frame", "time_s", "roll_rad", "pitch_rad", "yaw_rad")
 
@@ -77,16 +81,19 @@ class FlightRecorder:
         Stop (disk full) when the free space falls below this.
     block : bool
         Wait for room in the queue instead of dropping (converting a file, not a live feed).
+    writers, segment_frames : int
+        Writer threads, and frames per video segment (the writers take segments in turn).
     """
 
     def __init__(self, out: str | Path, size: tuple[int, int], fps: float, meta: dict[str, Any] | None = None,
                  *, state: StateLog | None = None, extras: Callable[[Frame], dict[str, float]] | None = None,
-                 queue_s: float = 3.0, min_free_bytes: int = 64 << 20, source: str = "", block: bool = False) -> None:
+                 queue_s: float = 3.0, min_free_bytes: int = 64 << 20, source: str = "", block: bool = False,
+                 writers: int = 2, segment_frames: int = 64) -> None:
         self.out = Path(out)
         if self.out.exists() and (not self.out.is_dir() or any(self.out.iterdir())):
             raise InputError(f"{self.out}: exists and is not an empty folder (a recording is never overwritten)")
         try:
-            self.out.mkdir(parents=True, exist_ok=True)
+            (self.out / RECORDING_DIR).mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise InputError(f"{self.out}: cannot create the folder ({exc.strerror})") from None
         self.size = (int(size[0]), int(size[1]))
@@ -95,33 +102,39 @@ class FlightRecorder:
         self.extras = extras
         self.min_free_bytes = int(min_free_bytes)
         self.block = block
+        self.segment_frames = int(segment_frames)
         self.frames = 0
+        self.offered = 0
         self.dropped = 0
         self.failed: str | None = None
         self.started = time.monotonic()
         self.write_s = 0.0
+        self._count_lock = threading.Lock()
         self._extra_cols = list(state.extra) if state is not None else (list(LINK_EXTRA) if extras else [])
         self._meta = dict(meta or {})
         self._meta["fps"] = self.fps
         self._rec: dict[str, Any] = {
-            "video": RECORDING_VIDEO, "codec": "FFV1", "container": "matroska", "source": str(source),
-            "state_log": state is not None, "started_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-            "complete": False,
+            "video": RECORDING_DIR, "codec": "FFV1", "container": "matroska", "segment_frames": self.segment_frames,
+            "source": str(source), "state_log": state is not None,
+            "started_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"), "complete": False,
         }
         self._write_meta()
-        self._writer = cv2.VideoWriter(str(self.out / RECORDING_VIDEO), cv2.CAP_FFMPEG, cv2.VideoWriter_fourcc(*"FFV1"),
-                                       self.fps, self.size, False)
-        if not self._writer.isOpened():
-            raise InputError(f"{self.out / RECORDING_VIDEO}: cannot open an FFV1 video writer")
-        self._index = open(self.out / RECORDING_INDEX, "w", encoding="utf-8", newline="")
-        self._index.write("frame,time_s\n")
         self._state = open(self.out / "state.csv", "w", encoding="utf-8", newline="")
         self._state.write(",".join(STATE_HEADER + tuple(self._extra_cols)) + "\n")
-        self._index.flush()
         self._state.flush()
-        self._q: queue.Queue[tuple[Frame, dict[str, float]] | None] = queue.Queue(maxsize=max(2, int(queue_s * fps)))
-        self._thread = threading.Thread(target=self._drain, name="saa-recorder", daemon=True)
-        self._thread.start()
+        self._probe = cv2.VideoWriter(str(self.out / RECORDING_DIR / ".probe.mkv"), cv2.CAP_FFMPEG,
+                                      cv2.VideoWriter_fourcc(*"FFV1"), self.fps, self.size, False)
+        ok = self._probe.isOpened()
+        self._probe.release()
+        (self.out / RECORDING_DIR / ".probe.mkv").unlink(missing_ok=True)
+        if not ok:
+            raise InputError(f"{self.out / RECORDING_DIR}: cannot open an FFV1 video writer")
+        depth = max(2, int(queue_s * fps / max(writers, 1)))
+        self._queues: list[queue.Queue[tuple[int, int, Frame] | None]] = [queue.Queue(maxsize=depth) for _ in range(writers)]
+        self._threads = [threading.Thread(target=self._drain, args=(q,), name=f"saa-recorder-{i}", daemon=True)
+                         for i, q in enumerate(self._queues)]
+        for th in self._threads:
+            th.start()
 
     # ------------------------------------------------------------------ the loop's side
     def __call__(self, frame: Frame, result: Any = None) -> None:
@@ -132,39 +145,72 @@ class FlightRecorder:
             self._fail(f"frame {frame.index} is {frame.image.shape[1]}x{frame.image.shape[0]}, "
                        f"the recording {self.size[0]}x{self.size[1]}")
             return
-        extra = self.extras(frame) if self.extras is not None else {}
+        seg, pos = divmod(self.offered, self.segment_frames)
+        self.offered += 1
         try:
-            self._q.put((frame, extra), block=self.block)
+            self._queues[seg % len(self._queues)].put((seg, pos, frame), block=self.block)
         except queue.Full:
             self.dropped += 1
+            return
+        row = self._state_row(frame, self.extras(frame) if self.extras is not None else {})
+        if row is not None:
+            try:
+                self._state.write(row)
+                self._state.flush()
+            except OSError as exc:
+                self._fail(f"state.csv: {exc.strerror or exc}; recording stopped at frame {frame.index}")
 
-    # ------------------------------------------------------------------ the writer thread
-    def _drain(self) -> None:
+    # ------------------------------------------------------------------ the writer threads
+    def _drain(self, q: "queue.Queue[tuple[int, int, Frame] | None]") -> None:
+        current: tuple[int, Any, Any] | None = None     # (segment, VideoWriter, index file)
         while True:
-            item = self._q.get()
-            if item is None:
-                return
-            if self.failed is not None:
-                continue                             # after a fault: empty the queue, write nothing
-            frame, extra = item
+            item = q.get()
+            if item is None or self.failed is not None:
+                if current is not None:                 # the segment stays readable
+                    self._end_segment(current)
+                    current = None
+                if item is None:
+                    return
+                continue
+            seg, pos, frame = item
             t0 = time.perf_counter()
             try:
+                if current is None or current[0] != seg:
+                    if current is not None:
+                        self._end_segment(current)
+                    current = self._begin_segment(seg)
                 if self.frames % 16 == 0 and shutil.disk_usage(self.out).free < self.min_free_bytes:
                     raise OSError(28, "No space left on device")
-                self._write(frame, extra)
+                current[1].write(frame.image)
+                current[2].write(f"{frame.index},{_num(frame.time_s)}\n")
+                current[2].flush()
+                if pos == self.segment_frames - 1:      # the segment's last frame: finish it now
+                    self._end_segment(current)
+                    current = None
+                with self._count_lock:
+                    self.frames += 1
             except OSError as exc:
                 self._fail(f"{exc.strerror or exc}; recording stopped at frame {frame.index}")
-            self.write_s += time.perf_counter() - t0
+            with self._count_lock:
+                self.write_s += time.perf_counter() - t0
 
-    def _write(self, frame: Frame, extra: dict[str, float]) -> None:
-        self._writer.write(frame.image)
-        self._index.write(f"{frame.index},{_num(frame.time_s)}\n")
-        row = self._state_row(frame, extra)
-        if row is not None:
-            self._state.write(row)
-        self._index.flush()
-        self._state.flush()
-        self.frames += 1
+    def _begin_segment(self, seg: int) -> tuple[int, Any, Any]:
+        base = self.out / RECORDING_DIR / f"{seg:06d}"
+        writer = cv2.VideoWriter(str(base.with_suffix(".mkv")), cv2.CAP_FFMPEG, cv2.VideoWriter_fourcc(*"FFV1"),
+                                 self.fps, self.size, False)
+        if not writer.isOpened():
+            raise OSError(f"{base}.mkv: cannot open an FFV1 video writer")
+        index = open(base.with_suffix(".csv"), "w", encoding="utf-8", newline="")
+        index.write("frame,time_s\n")
+        return seg, writer, index
+
+    @staticmethod
+    def _end_segment(current: tuple[int, Any, Any]) -> None:
+        current[1].release()
+        try:
+            current[2].close()
+        except OSError:
+            pass
 
     def _state_row(self, frame: Frame, extra: dict[str, float]) -> str | None:
         if self.state is not None:                   # the source's own log row, every column
@@ -188,18 +234,19 @@ class FlightRecorder:
     # ------------------------------------------------------------------ end
     def close(self) -> dict[str, Any]:
         """Write the queued frames, close the files, complete meta.json; the recorder's figures."""
-        self._q.put(None)
-        self._thread.join()
-        self._writer.release()
-        for f in (self._index, self._state):
-            try:
-                f.close()
-            except OSError as exc:
-                self._fail(f"{exc.strerror or exc}")
+        for q in self._queues:
+            q.put(None)
+        for th in self._threads:
+            th.join()
+        try:
+            self._state.close()
+        except OSError as exc:
+            self._fail(f"state.csv: {exc.strerror or exc}")
         wall = time.monotonic() - self.started
+        busy = self.write_s / len(self._threads)
         self._rec.update(frames=self.frames, dropped=self.dropped, complete=self.failed is None,
-                         fault=self.failed, wall_s=round(wall, 3),
-                         write_fps=round(self.frames / self.write_s, 2) if self.write_s > 0 else None)
+                         fault=self.failed, wall_s=round(wall, 3), writers=len(self._threads),
+                         write_fps=round(self.frames / busy, 2) if busy > 0 else None)
         try:
             self._write_meta()
         except OSError as exc:
