@@ -30,6 +30,7 @@ without raising (pymavlink's robust parsing; the I/O loop catches the rest).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import sys
 import threading
@@ -114,6 +115,7 @@ class MavlinkLink:
         self.received: Counter[str] = Counter()
         self.sent: Counter[str] = Counter()
         self.bad = 0
+        self.last_bad = ""
         self.losses = 0
         self.vehicle: tuple[int, int] | None = None
         self.vehicle_info: dict[str, int] = {}
@@ -173,7 +175,8 @@ class MavlinkLink:
         self._last_frame = now
         cmd = result.command
         for a in result.alerts:
-            if a.level not in self.collision_levels or now - self._last_collision.get(a.track_id, -math.inf) < self.collision_dt:
+            last = self._last_collision.get(a.track_id, -math.inf)
+            if a.level not in self.collision_levels or now - last < self.collision_dt:
                 continue
             self._last_collision[a.track_id] = now
             action = 0 if not cmd.active else (3 if abs(cmd.heading_cmd_deg) > 0 else 2 if cmd.climb_cmd_mps else 1)
@@ -259,6 +262,7 @@ class MavlinkLink:
 
     def _note_bad(self, why: str) -> None:
         self.bad += 1
+        self.last_bad = why
         self._recent.append(False)
 
     def _health(self, now: float) -> None:
@@ -313,8 +317,6 @@ class LinkedSource(Source):
         return self.inner.camera(hfov_deg)
 
     def __iter__(self) -> Iterator[Frame]:
-        import dataclasses
-
         stamp = getattr(self.inner, "capture_time", None)
         for frame in self.inner:
             t = stamp(frame) if stamp is not None else time.monotonic()

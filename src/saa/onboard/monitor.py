@@ -151,7 +151,10 @@ class Monitor:
         if p is not None:
             c = p.controls()
             out["controls"] = {"threshold": c["threshold"], "avoidance": c["avoidance"], "pending": c["pending"]}
-            out["timings_ms"] = {k: _num(v["ms_per_frame"], 2) for k, v in p.timings().items()}
+            try:                                         # the loop may add a stage's key meanwhile
+                out["timings_ms"] = {k: _num(v["ms_per_frame"], 2) for k, v in p.timings().items()}
+            except RuntimeError:
+                pass
         if self.link is not None:
             out["link"] = {"healthy": self.link.healthy, "url": self.link.url, "sent": dict(self.link.sent)}
         if latest is None:

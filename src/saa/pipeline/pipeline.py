@@ -253,22 +253,21 @@ class Pipeline:
     # ------------------------------------------------------------------ operator controls
     def set_threshold(self, value: float) -> None:
         """Operator control, from any thread: the detection threshold from the next frame on."""
-        v = float(value)
-        if not math.isfinite(v):
+        if not math.isfinite(float(value)):
             raise ValueError(f"threshold must be a finite number, got {value!r}")
         with self._control_lock:
-            self._pending["threshold"] = v
+            self._pending["threshold"] = float(value)
 
     def set_avoidance(self, on: bool) -> None:
-        """Operator control, from any thread: avoidance commands on or off from the next frame
-        on (off: every command is inactive; on again: the avoider starts afresh)."""
+        """Operator control, from any thread: avoidance on or off from the next frame on (off:
+        every command inactive; on again: the avoider starts afresh)."""
         if self.avoider is None and on:
             raise ValueError("avoidance is off in this pipeline's configuration")
         with self._control_lock:
             self._pending["avoidance"] = bool(on)
 
     def controls(self) -> dict[str, Any]:
-        """The controls in force (and those waiting for the next frame)."""
+        """The controls in force, and those waiting for the next frame (``pending``)."""
         with self._control_lock:
             pending = dict(self._pending)
         return {"threshold": self.detector.threshold, "avoidance": self.avoidance_on, "pending": pending}
@@ -276,11 +275,10 @@ class Pipeline:
     def _apply_controls(self) -> None:
         with self._control_lock:
             pending, self._pending = self._pending, {}
-        if "threshold" in pending:
-            self.detector.threshold = pending["threshold"]
-        if "avoidance" in pending and pending["avoidance"] != self.avoidance_on:
+        self.detector.threshold = pending.get("threshold", self.detector.threshold)
+        if pending.get("avoidance", self.avoidance_on) != self.avoidance_on:
             self.avoidance_on = pending["avoidance"]
-            if self.avoidance_on and self.avoider is not None:
+            if self.avoidance_on:
                 self.avoider.reset()
 
     # ------------------------------------------------------------------ live use
