@@ -178,3 +178,7 @@ def test_guided_conventions():
     assert g.step(0.1, on, pos, {}) == [] and len(g.step(0.2, on, pos, {})) == 1
     back = g.step(0.3, Command(), pos, {"autopilot": 3, "type": 1})
     assert back[0][1]["param2"] == 10.0 and not g.avoiding
+    g.step(1.0, on, pos, {})
+    g.forget()                                                         # the link lost mid-conflict
+    assert g.step(2.0, Command(), pos, {"autopilot": 12})[0][1]["param2"] == 4.0   # back: AUTO.MISSION
+    assert g.step(2.2, Command(), pos, {}) == []

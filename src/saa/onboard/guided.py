@@ -9,7 +9,8 @@ the conflict began (``heading_cmd_deg``, positive right) and a climb rate. It go
    ground speed ``V`` (at least 5 m/s), flat earth about the vehicle
    (``dlat = V lead cos(psi) / R``, ``dlon = V lead sin(psi) / (R cos(lat))``), altitude
    ``alt + climb * lead``, and the velocity ``(V cos psi, V sin psi, -climb)``;
-3. ``MAV_CMD_DO_SET_MODE`` back to the mission when the command goes inactive.
+3. ``MAV_CMD_DO_SET_MODE`` back to the mission when the command goes inactive (also when
+   the link came back after a loss during a conflict that has ended meanwhile).
 
 ========================  ====================  =====================  ==========================
 autopilot (HEARTBEAT)     guided mode           mission mode           setpoint fields used
@@ -79,6 +80,7 @@ class Guided:
         self.dt = 1.0 / setpoint_hz
         self.lead_s = lead_s
         self.avoiding = False
+        self.unreleased = False                      # the link was lost while avoiding
         self.course = 0.0
         self.last = -math.inf
         self.acks: list[tuple[int, int]] = []
@@ -86,7 +88,7 @@ class Guided:
 
     def step(self, now: float, cmd: Any, pos: tuple[float, ...] | None, info: dict[str, int]) -> list[Msg]:
         if not cmd.active:
-            return self.release(info) if self.avoiding else []
+            return self.release(info) if (self.avoiding or self.unreleased) else []
         if pos is None:
             return []                                # no position: nothing sensible to command
         (g2, g3), _, mask = modes(info)
@@ -105,12 +107,14 @@ class Guided:
 
     def release(self, info: dict[str, int]) -> list[Msg]:
         """Back to the mission."""
-        self.avoiding = False
+        self.avoiding = self.unreleased = False
         _, (m2, m3), _ = modes(info)
         return [set_mode(m2, m3)]
 
     def forget(self) -> None:
-        """The link is lost: nothing is sent; the next conflict starts again from step 1."""
+        """The link is lost: nothing is sent; the next active command starts again from step 1,
+        and an inactive one sends the vehicle back to its mission (it may still be guided)."""
+        self.unreleased = self.unreleased or self.avoiding
         self.avoiding = False
 
     def ack(self, command: int, result: int) -> None:

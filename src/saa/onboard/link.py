@@ -179,9 +179,10 @@ class MavlinkLink:
             if a.level not in self.collision_levels or now - last < self.collision_dt:
                 continue
             self._last_collision[a.track_id] = now
-            action = 0 if not cmd.active else (3 if abs(cmd.heading_cmd_deg) > 0 else 2 if cmd.climb_cmd_mps else 1)
+            # MAV_COLLISION_ACTION: REPORT (1), ASCEND_OR_DESCEND (2), MOVE_HORIZONTALLY (3)
+            action = 1 if not cmd.active else (3 if abs(cmd.heading_cmd_deg) > 0 else 2 if cmd.climb_cmd_mps else 1)
             ttc = a.ttc_s if a.ttc_s is not None and math.isfinite(a.ttc_s) else math.nan
-            self._out.append(("collision", dict(src=1, id=int(a.track_id), action=action or 1,
+            self._out.append(("collision", dict(src=1, id=int(a.track_id), action=action,
                                                 threat_level=2 if a.level == "warning" else 1,
                                                 time_to_minimum_delta=float(ttc), altitude_minimum_delta=math.nan,
                                                 horizontal_minimum_delta=math.nan)))
