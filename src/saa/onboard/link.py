@@ -40,7 +40,7 @@ from typing import Any, Iterator, TextIO
 
 from ..core.errors import InputError
 from ..core.frame import Frame
-from ..io.source import Source
+from ..io.source import CameraSource, Source
 from .align import StateBuffer, euler_from_quaternion
 from .guided import Guided
 
@@ -300,6 +300,7 @@ class LinkedSource(Source):
         self.fps = source.fps
         self.n_frames = source.n_frames
         self.state = None
+        self.live = isinstance(source, CameraSource) or bool(getattr(source, "live", False))
         self.no_attitude = 0
         self.captures: dict[int, float] = {}         # frame index -> capture time (the last 64)
 

@@ -218,7 +218,7 @@ def run(
     t_start = time.perf_counter()
     try:
         # a live camera: one frame of look-ahead (each further frame waits for the camera)
-        live = isinstance(src, CameraSource)
+        live = isinstance(src, CameraSource) or bool(getattr(src, "live", False))
         for frame, r in pipeline.iterate(src, lookahead=1 if live else 2):
             sinks.write(r, camera)
             if writer is not None:

@@ -188,6 +188,7 @@ class LinkedSimCamera(Source):
         self.fps = scenario.fps
         self.n_frames = scenario.n_frames
         self.state = None
+        self.live = True                              # a camera: one frame of look-ahead (saa.runner.job)
         self.skipped = []
         self.dropped = 0
         self.settle_s = settle_s
