@@ -33,6 +33,11 @@ IGNORED_NAMES = {".DS_Store", "Thumbs.db", "desktop.ini"}
 
 STATE_REQUIRED = ("frame", "time_s", "roll_rad", "pitch_rad", "yaw_rad")
 
+#: A flight recording (``saa record``, :mod:`saa.onboard.recorder`): the frames in segments
+#: ``video/NNNNNN.mkv`` (FFV1, lossless grey), each with its index ``video/NNNNNN.csv``
+#: (frame, time_s), beside ``state.csv`` and ``meta.json``.
+RECORDING_DIR = "video"
+
 
 def to_grey(img: NDArray[np.generic], name: str) -> NDArray[np.uint8]:
     """Convert a decoded image to 8-bit grey (colour via OpenCV's BGR weights)."""
@@ -112,6 +117,20 @@ class StateLog:
                         float(np.interp(t, self.time_s, yaw)))
 
 
+def read_meta(folder: Path) -> dict[str, object]:
+    """``folder/meta.json`` as a dict ({} without one); bad JSON is an :class:`InputError`."""
+    p = folder / "meta.json"
+    if not p.is_file():
+        return {}
+    try:
+        meta = json.loads(p.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as exc:
+        raise InputError(f"{p}: not valid JSON ({exc})") from None
+    if not isinstance(meta, dict):
+        raise InputError(f"{p}: must hold a JSON object")
+    return meta
+
+
 class Source:
     """Base class: iterate to get frames."""
 
@@ -171,16 +190,7 @@ class ImageFolderSource(Source):
         self._size: tuple[int, int] | None = None
 
     def _read_meta(self) -> dict[str, object]:
-        p = self.path / "meta.json"
-        if not p.is_file():
-            return {}
-        try:
-            meta = json.loads(p.read_text(encoding="utf-8"))
-        except (OSError, json.JSONDecodeError) as exc:
-            raise InputError(f"{p}: not valid JSON ({exc})") from None
-        if not isinstance(meta, dict):
-            raise InputError(f"{p}: must hold a JSON object")
-        return meta
+        return read_meta(self.path)
 
     def _list_frames(self) -> list[Path]:
         files = []
@@ -285,7 +295,7 @@ class CameraSource(Source):
     pipeline never lags without bound."""
 
     def __init__(self, device: int | str, *, fps: float | None = None, max_frames: int | None = None,
-                 capture: object | None = None) -> None:
+                 capture: object | None = None, stall_s: float = 5.0) -> None:
         self.path = Path(str(device))
         self.device = device
         # ``capture``: anything with OpenCV's read()/get()/isOpened()/release() (tests inject one)
@@ -299,6 +309,8 @@ class CameraSource(Source):
         self.skipped = []
         self.dropped = 0
         self.max_frames = max_frames
+        self.stall_s = float(stall_s)           # no frame for this long: the camera stopped delivering
+        self.stalled = False
         ok, img = self.cap.read()
         if not ok:
             raise InputError(f"camera {device}: no frames")
@@ -334,12 +346,19 @@ class CameraSource(Source):
         th = threading.Thread(target=grab, daemon=True)
         th.start()
         n = 0
+        last = time.monotonic()
         try:
             while not (stop.is_set() and q.empty()):
                 try:
-                    i, t, img = q.get(timeout=0.5)
+                    i, t, img = q.get(timeout=min(0.5, self.stall_s))
                 except queue.Empty:
+                    if time.monotonic() - last > self.stall_s:
+                        self.stalled = True
+                        warnings.warn(f"camera {self.device}: no frame for {self.stall_s:g} s; "
+                                      "the camera stopped delivering, the run ends here", stacklevel=2)
+                        break
                     continue
+                last = time.monotonic()
                 yield Frame(i, t, img, None, f"camera{self.device}#{i}")
                 n += 1
                 if self.max_frames is not None and n >= self.max_frames:
@@ -350,13 +369,95 @@ class CameraSource(Source):
             self.cap.release()
 
 
+class RecordingSource(Source):
+    """A flight recording: ``video/NNNNNN.mkv`` + ``.csv`` segments, ``state.csv``, ``meta.json``.
+
+    Each frame gets the index and time it had when it was recorded (the segment's ``.csv``)
+    and the attitude it carried (the ``state.csv`` row of its index; none without one), so
+    the pipeline sees what it saw live. ``state`` (the attitude log the stabiliser
+    interpolates) is the recorded ``state.csv`` only when the live run had one
+    (``meta.json``: ``recorder.state_log``), as a flight folder's run does; a MAVLink-fed
+    run had none. A recording cut short (a kill) reads up to its last complete frame: the
+    segments are read in order, each as far as both its video and its index go, and the
+    first segment that ends short ends the recording.
+    """
+
+    def __init__(self, path: str | Path, *, fps: float | None = None) -> None:
+        self.path = Path(path)
+        self.meta = read_meta(self.path)
+        self.segments = sorted((self.path / RECORDING_DIR).glob("*.mkv"))
+        if not self.segments:
+            raise InputError(f"{self.path / RECORDING_DIR}: no video segments")
+        self.index: list[list[tuple[int, float]]] = []
+        for seg in self.segments:
+            rows = seg.with_suffix(".csv")
+            if not rows.is_file():
+                raise InputError(f"{rows}: missing (each video segment needs its frame index)")
+            raw = read_columns(rows, ("frame", "time_s"), what="frame index")
+            try:
+                self.index.append([(int(f), float(t)) for f, t in zip(raw["frame"], raw["time_s"])])
+            except ValueError as exc:
+                raise InputError(f"{rows}: not a number ({exc})") from None
+        state_path = self.path / "state.csv"
+        with_rows = state_path.is_file() and state_path.read_text(encoding="utf-8").count("\n") > 1
+        log = StateLog.read(state_path) if with_rows else None   # header only: no frame had an attitude
+        self.attitude_log = log
+        rec = self.meta.get("recorder", {})
+        self.state = log if isinstance(rec, dict) and rec.get("state_log") else None
+        self.fps = float(fps if fps is not None else self.meta.get("fps", 15.0))  # type: ignore[arg-type]
+        self.n_frames = sum(len(rows) for rows in self.index)
+        self.skipped = []
+        cap = self._open(self.segments[0])
+        ok, img = cap.read()
+        cap.release()
+        if not ok or img is None:
+            raise InputError(f"{self.segments[0]}: no decodable frames")
+        self._size = (img.shape[1], img.shape[0])
+
+    @staticmethod
+    def _open(video: Path) -> "cv2.VideoCapture":
+        cap = cv2.VideoCapture(str(video), cv2.CAP_FFMPEG)
+        if not cap.isOpened():
+            raise InputError(f"{video}: cannot open video (unsupported or corrupt)")
+        cap.set(cv2.CAP_PROP_CONVERT_RGB, 0)        # FFV1 grey decodes to one channel as is
+        return cap
+
+    def frame_size(self) -> tuple[int, int]:
+        return self._size
+
+    def __iter__(self) -> Iterator[Frame]:
+        log = self.attitude_log
+        for seg, rows in zip(self.segments, self.index):
+            cap = self._open(seg)
+            n = 0
+            try:
+                for index, t in rows:
+                    ok, img = cap.read()
+                    if not ok or img is None:
+                        break
+                    n += 1
+                    att = log.at_frame(index) if log is not None else None
+                    yield Frame(index, t, to_grey(img, f"{seg}#{index}"), att, f"{seg.name}#{index}")
+            finally:
+                cap.release()
+            if n < len(rows):
+                return                               # cut short: up to the last complete frame
+
+
+def is_recording(path: Path) -> bool:
+    """Whether ``path`` is a flight recording folder (:class:`RecordingSource`)."""
+    return (path / RECORDING_DIR).is_dir() and (path / "meta.json").is_file() and not (path / "frames").is_dir()
+
+
 def open_source(spec: str | Path, *, fps: float | None = None, skip_bad_frames: bool = False) -> Source:
-    """Open a flight folder, image folder, video file, or ``camera:N`` live device."""
+    """Open a flight folder, flight recording, image folder, video file, or ``camera:N`` live device."""
     s = str(spec)
     if s.startswith("camera:"):
         dev = s.split(":", 1)[1]
         return CameraSource(int(dev) if dev.isdigit() else dev, fps=fps)
     p = Path(s)
+    if p.is_dir() and is_recording(p):
+        return RecordingSource(p, fps=fps)
     if p.is_dir():
         return ImageFolderSource(p, fps=fps, skip_bad_frames=skip_bad_frames)
     if p.is_file():
