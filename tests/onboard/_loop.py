@@ -50,7 +50,7 @@ def fly_over_mavlink(tmp: Path, sp: Any, *, avoid: bool = True, monitor: str | N
                      collision_level: str = "advisory") -> tuple[Any, dict[str, Any], dict[str, Any]]:
     """The encounter flown by the vehicle process, perceived by the pipeline over the link."""
     from saa.onboard.align import StateBuffer
-    from saa.onboard.session import run_onboard
+    from saa.onboard.system import run_onboard
     from saa.pipeline.config import PipelineConfig
     from saa.sim.mavlink_vehicle import LinkedSimCamera
 

@@ -20,7 +20,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 def cmd_record(args: argparse.Namespace) -> int:
-    from ..onboard.session import record
+    from ..onboard.system import record
 
     if args.fps is not None:
         check_range("--fps", args.fps, 0, 10000, lo_open=True)

@@ -124,7 +124,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.avoid and not args.mavlink:
         raise InputError("--avoid needs --mavlink")
     if args.mavlink or args.monitor or args.record:
-        from ..onboard.session import print_figures, run_onboard
+        from ..onboard.system import print_figures, run_onboard
 
         summary, figures = run_onboard(args.source, args.out, cfg, mavlink=args.mavlink, avoid=args.avoid,
                                        monitor=args.monitor, record=args.record, **kw)
