@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from saa.enhance import clutter as C
+from saa.enhance.clutter import cfar, gates, levels
 from saa.enhance.enhancer import EnhanceConfig, Enhancer
 from saa.enhance.morphology import bottom_hat, enhance
 from saa.core.errors import ConfigError
@@ -238,7 +239,7 @@ def test_gate_max_matches_loop_reference(rng, radius, guard):
     G = rng.random((13, 17)).astype(np.float32)
     r = int(np.ceil(radius / 4))
     g = min(int(np.ceil(guard / 4)), r - 1) if guard else 0
-    np.testing.assert_array_equal(C._gate_max(G, radius, guard, 2), _ring_max_loop(G, r, g))
+    np.testing.assert_array_equal(gates._gate_max(G, radius, guard, 2), _ring_max_loop(G, r, g))
 
 
 def _blob_sky(rng, shape=(128, 160), blob=None, contrast=40.0, cloud=None):
@@ -373,13 +374,13 @@ def test_kept_gates_hold_at_the_coarse_levels_too(rng):
     z = f.step(b, bottom_hat(b))
     cl = cfg.level_config()
     B = bottom_hat(b)
-    z0 = B * C._level_cfar(B, kept.mask0, cfg, {})
+    z0 = B * cfar._level_cfar(B, kept.mask0, cfg, {})
     q1 = cv2.pyrDown(b)
     q2 = cv2.pyrDown(q1)
-    zl = [bottom_hat(q) * C._level_cfar(bottom_hat(q), m, cl, {}) for q, m in zip((q1, q2), kept.coarse)]
+    zl = [bottom_hat(q) * cfar._level_cfar(bottom_hat(q), m, cl, {}) for q, m in zip((q1, q2), kept.coarse)]
     acc = np.maximum(zl[0], cv2.resize(zl[1], (zl[0].shape[1], zl[0].shape[0]),
                                        interpolation=cv2.INTER_LINEAR))
-    up = cv2.resize(C._peaks(acc), (320, 256), interpolation=cv2.INTER_NEAREST) - cfg.scale_offset
+    up = cv2.resize(levels._peaks(acc), (320, 256), interpolation=cv2.INTER_NEAREST) - cfg.scale_offset
     np.testing.assert_allclose(z, np.maximum(z0, up), rtol=1e-5, atol=1e-5)
     assert not np.allclose(z, C.clutter_measure(b, B, cfg))
     # the resolved-object strength kept for the refresh rule: max P(a_1) - delta where positive
@@ -415,7 +416,7 @@ def test_a_strong_resolved_object_refreshes_the_coarse_gates(rng):
             q1 = cv2.pyrDown(img)
             for m, m_first, q in zip(f._kept.coarse, first.coarse, (q1, cv2.pyrDown(q1))):
                 if refreshed:
-                    np.testing.assert_array_equal(m.m, C._level_mask(q, q.shape, cl).m)
+                    np.testing.assert_array_equal(m.m, gates._level_mask(q, q.shape, cl).m)
                 else:
                     assert m is m_first
             assert (f._kept.resolved_z > cfg.gate_refresh_z) == refreshed
@@ -469,8 +470,8 @@ def _spotted_level(rng, shape, spots):
 def test_peaks_above_equals_peaks_where_it_matters(rng, spots):
     """The bounding-box shortcut gives _peaks' values wherever they exceed delta."""
     a = _spotted_level(rng, (60, 80), spots)
-    full = C._peaks(a)
-    got = C._peaks_above(a, 3.0)
+    full = levels._peaks(a)
+    got = levels._peaks_above(a, 3.0)
     if got is None:
         assert (a <= 3.0).all() and (full <= 3.0).all()
         return
@@ -478,7 +479,7 @@ def test_peaks_above_equals_peaks_where_it_matters(rng, spots):
     np.testing.assert_array_equal(got > 3.0, hot)
     np.testing.assert_array_equal(got[hot], full[hot])
     # the point form used on the 2x2 fast path: the same pixels (row-major) and values
-    pts = C._peak_points(a, 3.0)
+    pts = levels._peak_points(a, 3.0)
     ys, xs = np.nonzero(hot)
     if pts is None:
         assert not hot.any()
@@ -493,9 +494,9 @@ def test_add_resolved_fast_path_equals_the_upsampled_maximum(rng, spots):
     """z = max(z, up_0(P(acc)) - delta) with up_0 the 2x2 block copy, written out directly."""
     acc = _spotted_level(rng, (30, 40), spots)
     z = rng.uniform(0, 4, (60, 80)).astype(np.float32)
-    P = C._peaks(acc)
+    P = levels._peaks(acc)
     ref = np.maximum(z, np.kron(P, np.ones((2, 2), np.float32)) - 3.0)
     got = z.copy()
-    strength = C._add_resolved(got, acc, 3.0)
+    strength = levels._add_resolved(got, acc, 3.0)
     np.testing.assert_array_equal(got, ref)
     assert strength == pytest.approx(max(float(P.max()) - 3.0, 0.0))

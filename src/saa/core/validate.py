@@ -1,8 +1,9 @@
-"""One place for value checks, so that every config and option fails the same way.
+"""One place for value checks, so that every config, option and image fails the same way.
 
-Each check raises :class:`saa.core.errors.ConfigError` whose message names the field,
+Each config check raises :class:`saa.core.errors.ConfigError` whose message names the field,
 the allowed range and the value received, e.g.
-``hmm.beta: must be in (0, 1), got 1.5``.
+``hmm.beta: must be in (0, 1), got 1.5``. The image checks (:func:`check_image`,
+:func:`as_float32`) raise ValueError (a wrong array handed to a stage is misuse, not input).
 """
 
 from __future__ import annotations
@@ -10,6 +11,10 @@ from __future__ import annotations
 import dataclasses
 import math
 from typing import Any, Iterable
+
+import cv2
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from .errors import ConfigError
 
@@ -59,6 +64,39 @@ def check_choice(name: str, value: Any, choices: Iterable[Any]) -> None:
     if value not in choices:
         allowed = "|".join(str(c) for c in choices)
         raise ConfigError(f"{name}: must be one of {allowed}, got {value!r}")
+
+
+def check_image(img: ArrayLike, *, name: str = "image") -> NDArray:
+    """``img`` as an array (not copied) if it is a non-empty 2-D real-valued image, else a
+    ValueError naming ``name``: the shape check, then the dtype (bool, integer or float).
+
+    Examples
+    --------
+    >>> check_image(np.zeros((2, 3), np.uint8)).shape
+    (2, 3)
+    >>> check_image(np.zeros((2, 3, 3)), name="Y")
+    Traceback (most recent call last):
+    ...
+    ValueError: Y must be a non-empty 2-D (H, W) array, got shape (2, 3, 3)
+    """
+    arr = np.asarray(img)
+    if arr.ndim != 2 or arr.size == 0:
+        raise ValueError(f"{name} must be a non-empty 2-D (H, W) array, got shape {arr.shape}")
+    if arr.dtype.kind not in "fiub":
+        raise ValueError(f"{name} must be a real-valued image, got dtype {arr.dtype}")
+    return arr
+
+
+def as_float32(img: ArrayLike, *, name: str = "image") -> NDArray[np.float32]:
+    """:func:`check_image`, then float32: the array itself when it is float32, else a new
+    array with the same values (uint8 converted by OpenCV: exact, and half the time of
+    ``astype``)."""
+    arr = check_image(img, name=name)
+    if arr.dtype == np.float32:
+        return arr
+    if arr.dtype == np.uint8:
+        return cv2.add(arr, 0.0, dtype=cv2.CV_32F)
+    return arr.astype(np.float32)
 
 
 def from_mapping(cls: type, data: dict[str, Any], prefix: str, base: Any | None = None) -> Any:

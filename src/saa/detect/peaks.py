@@ -32,6 +32,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from ..core.validate import as_float32
 
 __all__ = ["REFINE", "find_peaks", "refine_peak"]
 
@@ -113,11 +114,7 @@ def find_peaks(
     >>> xy.tolist(), s.tolist()
     ([[5.0, 10.0], [30.0, 30.0]], [1.0, 0.5])
     """
-    P = np.asarray(posterior)
-    if P.ndim != 2 or P.size == 0:
-        raise ValueError(f"posterior must be a non-empty 2-D image, got shape {P.shape}")
-    if P.dtype != np.float32:
-        P = P.astype(np.float32)
+    P = as_float32(posterior, name="posterior")
     H, W = P.shape
     small = min(H, W) < 16
     S = P.copy() if small else cv2.pyrDown(P)

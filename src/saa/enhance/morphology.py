@@ -45,7 +45,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..core.errors import ConfigError
-from ..core.validate import check_choice, check_range
+from ..core.validate import as_float32, check_choice, check_image, check_range
 
 __all__ = ["METHODS", "SE_CHOICES", "bottom_hat", "close_minus_open", "enhance", "top_hat"]
 
@@ -57,18 +57,16 @@ _HAT = {"bh": cv2.MORPH_BLACKHAT, "th": cv2.MORPH_TOPHAT}
 
 
 def _check_image(img: NDArray) -> NDArray:
-    """Validate a 2-D uint8 or float frame; float64 becomes float32 (values kept)."""
-    arr = np.asarray(img)
-    if arr.ndim != 2 or arr.shape[0] < 1 or arr.shape[1] < 1:
-        raise ValueError(f"image must be a 2-D (H, W) array, got shape {arr.shape}")
-    if arr.dtype == np.uint8 or arr.dtype == np.float32:
+    """A 2-D uint8 or float32 frame as it is, any other real frame as float32 (values kept;
+    :func:`saa.core.validate.as_float32`); a float frame other than float32 must be finite
+    (a float32 frame is taken as it is, without a pass over it)."""
+    arr = check_image(img)
+    if arr.dtype == np.uint8:
         return arr
-    if arr.dtype.kind == "f" or arr.dtype.kind in "iu" or arr.dtype == np.bool_:
-        out = arr.astype(np.float32)
-        if arr.dtype.kind == "f" and not np.isfinite(out).all():
-            raise ValueError("image contains NaN or infinite values")
-        return out
-    raise ValueError(f"image must be uint8 or float, got dtype {arr.dtype}")
+    out = as_float32(arr)
+    if out is not arr and arr.dtype.kind == "f" and not np.isfinite(out).all():
+        raise ValueError("image contains NaN or infinite values")
+    return out
 
 
 def _kernels(se: str, size_px: int) -> tuple[NDArray[np.uint8], ...]:

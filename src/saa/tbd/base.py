@@ -35,7 +35,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..core.errors import ConfigError
-from ..core.validate import check_choice, check_range
+from ..core.validate import as_float32, check_choice, check_range
 from .measurement import MeasurementConfig
 
 __all__ = [
@@ -180,16 +180,11 @@ def branch_kernels(cfg: TBDConfig) -> list[tuple[NDArray[np.float64], NDArray[np
 
 
 def check_frame(Y: NDArray, shape: tuple[int, int]) -> NDArray[np.float32]:
-    """The morphology output as float32 of the filter's shape, or a clear ValueError."""
-    arr = np.asarray(Y)
-    if arr.ndim != 2:
-        raise ValueError(f"Y must be a 2-D (H, W) image, got shape {arr.shape}")
+    """The morphology output as float32 of the filter's shape (:func:`saa.core.validate.as_float32`),
+    or a clear ValueError."""
+    arr = as_float32(Y, name="Y")
     if arr.shape != tuple(shape):
         raise ValueError(f"Y has shape {arr.shape}, but the filter was built for {tuple(shape)}")
-    if arr.dtype.kind not in "fiu":
-        raise ValueError(f"Y must be a real-valued image, got dtype {arr.dtype}")
-    if arr.dtype != np.float32:
-        arr = arr.astype(np.float32)
     return arr
 
 
