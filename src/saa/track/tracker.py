@@ -1,66 +1,33 @@
 """The track file manager: one extended Kalman filter per target (chapter sec. 10.5.2).
 
-Notes
------
-Per frame (``Tracker.step``):
+Per frame (:meth:`Tracker.step`, one method per step):
 
-1. Pixel detections (raw frame) are the measurements ``z = h(x) + v`` of each
-   target's line-of-sight state ``x = [a, a_dot, e, e_dot]`` (see
-   :mod:`saa.track.los`), ``v ~ N(0, sigma_px^2 I)``.
-2. Every track is predicted with the constant-velocity model, gated with the
-   Mahalanobis distance ``d < g``, ``g = sqrt(-2 ln(1 - p_gate))`` (2 dof), and
-   detections are assigned by global nearest neighbour: confirmed and coasting
-   tracks first, tentative ones on the detections left (so clutter-born
-   tentatives cannot steal an established target's detection).
-3. Assigned tracks get the extended Kalman update (:mod:`saa.track.kalman`).
-   Manoeuvre adaptation: a persistently large normalised innovation (see
-   ``manoeuvre_nis``) raises that track's process noise, so the line-of-sight
-   acceleration of a target close to CPA (``2 d v^2 / r^3``: 16 mrad/s^2 for a
-   50 m miss at 250 m and 50 m/s) does not lose the track.
-4. Life cycle: a detection no track claims (and not within
-   ``spawn_exclusion_px`` of a track that has one) starts a *tentative* track,
-   position from the inverse measurement, velocity 0 with one-sigma
-   ``init_rate_sigma_mradps``. A tentative track is *confirmed* once it has
-   ``confirm_m`` hits among its first ``confirm_n`` frames (M-of-N, birth frame
-   included) and deleted as soon as it can no longer reach that. A confirmed
-   track without a detection is *coasting* (predicted only); it is deleted after
-   ``max_coast_s`` without a detection, when its angle sigma exceeds
-   ``max_angle_sigma_mrad`` or when it leaves the image.
-5. IDs: confirmed tracks are numbered 1, 2, 3, ... in order of confirmation and
-   keep their number for life. Tentative tracks carry provisional negative ids
-   (-1, -2, ...) and are only reported when ``report_tentative`` is true.
+1. Measurements: pixel detections (raw frame) are ``z = h(x) + v`` of each target's
+   line-of-sight state ``x = [a, a_dot, e, e_dot]`` (:mod:`saa.track.los`),
+   ``v ~ N(0, sigma_px^2 I)``.
+2. Predict and associate: constant-velocity prediction, Mahalanobis gate ``d < g``,
+   ``g = sqrt(-2 ln(1 - p_gate))`` (2 dof), global nearest neighbour: confirmed and coasting
+   tracks first, tentative ones on the detections left (so clutter-born tentatives cannot
+   steal an established target's detection).
+3. Update: the extended Kalman update (:mod:`saa.track.kalman`); a persistently large
+   normalised innovation (``manoeuvre_nis``) raises that track's process noise, so the
+   line-of-sight acceleration near CPA (``2 d v^2 / r^3``: 16 mrad/s^2 for a 50 m miss at
+   250 m and 50 m/s) does not lose the track. M-of-N: a tentative track is confirmed once
+   it has ``confirm_m`` hits among its first ``confirm_n`` frames (birth frame included);
+   confirmed tracks are numbered 1, 2, 3, ... for life, tentative ones carry provisional
+   negative ids and are reported only when ``report_tentative``.
+4. Prune: a tentative track that can no longer reach M of N; a track whose angle sigma
+   exceeds ``max_angle_sigma_mrad``; a coasting track (confirmed, no detection) after
+   ``max_coast_s`` or when it leaves the image.
+5. Births: a detection no track claims (and not within ``spawn_exclusion_px`` of a track
+   that has one) starts a tentative track, position from the inverse measurement,
+   velocity 0 with one-sigma ``init_rate_sigma_mradps``.
 
-Reported :class:`saa.core.types.Track` fields:
-
-- ``xy``, ``bearing``, ``elevation``: the estimated line of sight at this frame,
-  in raw pixels and as the camera angles of eq. 10.4; ``angle_std`` their
-  one-sigma uncertainty (``G P G^T`` with ``G`` the Jacobian of eq. 10.4 with
-  respect to the state).
-- ``bearing_rate``, ``elevation_rate``: ``a_dot`` and ``e_dot``. With attitude
-  these are the rates of azimuth (from north, towards east) and elevation (up)
-  of the line of sight in the local level NED frame: the platform's own
-  rotation is removed, and a target on a collision course (constant velocity)
-  has both near zero. The line-of-sight angular speed is
-  ``sqrt((cos e * a_dot)^2 + e_dot^2)``. Without attitude they are the rates of
-  the eq. 10.4 camera angles (own rotation included). ``rate_std`` are
-  ``sqrt(P[1, 1])`` and ``sqrt(P[3, 3])``. The camera is taken to look along
-  the nose (``saa.core.geometry.R_BODY_FROM_CAM``); a fixed mounting offset (e.g.
-  a pitched-up camera) only turns the level frame by a constant rotation: the
-  rates stay free of own rotation and a collision course still has zero rate,
-  only the reported azimuth/elevation values are offset. A constant IMU bias
-  does the same; IMU noise adds to the angle noise of each frame.
-
-Stone Soup (``backend='stonesoup'``) supplies the predictor, the extended
-updater, the hypothesiser, the Mahalanobis measure and the GNN assignment.
-Written here because Stone Soup lacks them: the camera measurement model (pixel
-from angles through :class:`saa.core.camera.Camera` with attitude), the M-of-N track
-file manager with tentative/confirmed/coasting states and stable ids, and the
-batched numpy path (``backend='lean'``, the default) that does the same
-arithmetic 10-30 times faster: 1.4-2.7 ms/frame for 3 targets + 5 clutter
-detections against 13-40 ms with Stone Soup, 3.6-4 ms against 55-100 ms for
-10 + 20 (``saa bench --only tracking`` on a shared 2-core machine; Stone Soup's
-hypothesiser re-predicts each track once per detection and builds objects per
-pair: too slow for 30 fps once there is clutter).
+Stone Soup (``backend='stonesoup'``) supplies the predictor, the extended updater, the
+hypothesiser, the Mahalanobis measure and the GNN assignment; written here because Stone
+Soup lacks them: the camera measurement model, the M-of-N track file manager, and the
+batched numpy path (``backend='lean'``, the default), the same arithmetic 10-30 times
+faster (``saa bench --only tracking``; Stone Soup re-predicts each track once per detection).
 """
 
 from __future__ import annotations
@@ -77,7 +44,7 @@ from ..core.types import Detections, Track
 from ..core.validate import check_choice, check_range
 from . import kalman
 from .associate import gate_distance
-from .backend import make_backend, measure_fn
+from .backend import StepOutput, make_backend, measure_fn
 from .los import (
     angles_to_cam,
     boresight_azimuth,
@@ -301,11 +268,45 @@ class Tracker:
             Live confirmed and coasting tracks (plus tentative ones when
             ``report_tentative``), sorted by id.
 
+            Fields:
+
+            - ``xy``, ``bearing``, ``elevation``: the estimated line of sight at this frame,
+              in raw pixels and as the camera angles of eq. 10.4; ``angle_std`` their
+              one-sigma uncertainty (``G P G^T`` with ``G`` the Jacobian of eq. 10.4 with
+              respect to the state).
+            - ``bearing_rate``, ``elevation_rate``: ``a_dot`` and ``e_dot``. With attitude
+              these are the rates of azimuth (from north, towards east) and elevation (up)
+              of the line of sight in the local level NED frame: the platform's own
+              rotation is removed, and a target on a collision course (constant velocity)
+              has both near zero. The line-of-sight angular speed is
+              ``sqrt((cos e * a_dot)^2 + e_dot^2)``. Without attitude they are the rates of
+              the eq. 10.4 camera angles (own rotation included). ``rate_std`` are
+              ``sqrt(P[1, 1])`` and ``sqrt(P[3, 3])``. The camera is taken to look along
+              the nose (``saa.core.geometry.R_BODY_FROM_CAM``); a fixed mounting offset (e.g.
+              a pitched-up camera) only turns the level frame by a constant rotation: the
+              rates stay free of own rotation and a collision course still has zero rate,
+              only the reported azimuth/elevation values are offset. A constant IMU bias
+              does the same; IMU noise adds to the angle noise of each frame.
+
         Raises
         ------
         ValueError
             If ``time_s`` is not finite or goes backwards.
         """
+        t, dt = self._advance(time_s)
+        rot = self._rotation(attitude)
+        xy, score, amp, size = _measurements(detections)
+        recs = self._records
+        out = self._associate(recs, dt, xy, rot)
+        pix = measure_fn(self.camera, rot)(out.x) if recs else np.zeros((0, 2))
+        self._update(recs, out, score, amp, size, t, rot)
+        keep = self._prune(recs, out, pix, t)
+        keep.extend(self._births(recs, out, pix, xy, score, len(keep), t, rot))
+        self._records = keep
+        return self._report(rot)
+
+    def _advance(self, time_s: float) -> tuple[float, float]:
+        """``(t, dt)``: this frame's time and the step from the last one (0 on the first)."""
         t = float(time_s)
         if not math.isfinite(t):
             raise ValueError(f"Tracker.step: time_s must be finite, got {time_s!r}")
@@ -313,19 +314,13 @@ class Tracker:
             raise ValueError(f"Tracker.step: time went backwards ({t} < {self._last_t})")
         dt = 0.0 if self._last_t is None else t - self._last_t
         self._last_t = t
-        cfg = self.config
-        rot = self._rotation(attitude)
+        return t, dt
 
-        xy = np.asarray(detections.xy, dtype=float).reshape(-1, 2)
-        score = np.asarray(detections.score, dtype=float).reshape(-1)
-        ok = np.all(np.isfinite(xy), axis=1)
-        xy, score = xy[ok], score[ok]
-        amp = np.asarray(detections.amplitude, dtype=float).reshape(-1)[ok]
-        size = np.asarray(detections.size_px, dtype=float).reshape(-1)[ok]
-
-        recs = self._records
-        n = len(recs)
-        if n:
+    def _associate(self, recs: list[_Record], dt: float, xy: F64, rot: F64 | None) -> StepOutput:
+        """Predict every track by ``dt``, gate and assign the detections ``xy`` (confirmed and
+        coasting tracks first, then tentative ones) and update the assigned tracks: one call of
+        the backend (module docstring, steps 2-3)."""
+        if recs:
             x = np.stack([r.x for r in recs])
             P = np.stack([r.P for r in recs])
         else:
@@ -334,11 +329,15 @@ class Tracker:
         est = np.array([i for i, r in enumerate(recs) if r.confirmed], np.int64)
         ten = np.array([i for i, r in enumerate(recs) if not r.confirmed], np.int64)
         qs = np.array([r.q_scale for r in recs])
-        out = self._backend.step(x, P, dt, xy, self.camera, rot, (est, ten), self._gate, qs)
+        return self._backend.step(x, P, dt, xy, self.camera, rot, (est, ten), self._gate, qs)
 
+    def _update(self, recs: list[_Record], out: StepOutput, score: F64, amp: F64, size: F64,
+                t: float, rot: F64 | None) -> None:
+        """Each track's new state from ``out``, its hit / miss record, its process-noise
+        multiplier (manoeuvre adaptation) and M-of-N confirmation, which numbers the tracks
+        confirmed on this frame in the order of the track list."""
+        cfg = self.config
         az0 = boresight_azimuth(rot)
-        pix = measure_fn(self.camera, rot)(out.x) if n else np.zeros((0, 2))
-        keep: list[_Record] = []
         for i, r in enumerate(recs):
             r.x = out.x[i].copy()
             if rot is not None:
@@ -365,24 +364,40 @@ class Tracker:
                 r.score = r.amplitude = r.size_px = float("nan")
                 if r.confirmed and r.misses >= 2:
                     r.q_scale = min(cfg.max_q_scale, cfg.miss_boost * r.q_scale)
+            if not r.confirmed and sum(r.history[: cfg.confirm_n]) >= cfg.confirm_m:
+                r.track_id = self._next_id
+                self._next_id += 1
+
+    def _prune(self, recs: list[_Record], out: StepOutput, pix: F64, t: float) -> list[_Record]:
+        """The tracks that live on (module docstring, step 4): a tentative track that can still
+        reach M of N, an angle sigma within ``max_angle_sigma_mrad``, and, without a detection
+        on this frame, a coast within ``max_coast_s`` and a predicted position ``pix`` in the
+        image."""
+        cfg = self.config
+        keep: list[_Record] = []
+        for i, r in enumerate(recs):
             if not r.confirmed:
                 window = r.history[: cfg.confirm_n]
-                if sum(window) >= cfg.confirm_m:
-                    r.track_id = self._next_id
-                    self._next_id += 1
-                elif sum(window) + (cfg.confirm_n - len(window)) < cfg.confirm_m:
-                    continue  # cannot reach M of N any more
+                if sum(window) + (cfg.confirm_n - len(window)) < cfg.confirm_m:
+                    continue
             sig = math.sqrt(max(r.P[0, 0], r.P[2, 2]))
             if sig > 1e-3 * cfg.max_angle_sigma_mrad:
                 continue
-            if not hit:
+            if out.assign[i] < 0:
                 if r.confirmed and t - r.last_hit_s > cfg.max_coast_s:
                     continue
                 if not np.all(np.isfinite(pix[i])) or not bool(self.camera.contains(pix[i, 0], pix[i, 1])):
                     continue
             keep.append(r)
+        return keep
 
-        # births
+    def _births(self, recs: list[_Record], out: StepOutput, pix: F64, xy: F64, score: F64,
+                n_live: int, t: float, rot: F64 | None) -> list[_Record]:
+        """Tentative tracks for the detections no track claimed, strongest first, none within
+        ``spawn_exclusion_px`` of a track assigned on this frame or confirmed (``pix``: their
+        predicted positions) or of one born before it, up to ``max_tracks`` with the
+        ``n_live`` tracks kept."""
+        cfg = self.config
         claimed = np.zeros(len(xy), bool)
         claimed[out.assign[out.assign >= 0]] = True
         anchors = [pix[i] for i, r in enumerate(recs) if out.assign[i] >= 0 or r.confirmed]
@@ -391,15 +406,13 @@ class Tracker:
         ex2 = cfg.spawn_exclusion_px ** 2
         born: list[int] = []
         for j in np.argsort(-score, kind="stable"):
-            if claimed[j] or len(keep) + len(born) >= cfg.max_tracks:
+            if claimed[j] or n_live + len(born) >= cfg.max_tracks:
                 continue
             if len(anchors_arr) and np.min(np.sum((anchors_arr - xy[j]) ** 2, axis=1)) < ex2:
                 continue
             born.append(int(j))
             anchors_arr = np.vstack([anchors_arr, xy[j][None]])
-        keep.extend(self._new_records(xy[born], score[born], t, rot))
-        self._records = keep
-        return self._report(rot)
+        return self._new_records(xy[born], score[born], t, rot)
 
     def _report(self, rot: F64 | None) -> list[Track]:
         recs = [r for r in self._records if r.confirmed or self.config.report_tentative]
@@ -439,3 +452,13 @@ class Tracker:
             ))
         tracks.sort(key=lambda tr: (tr.track_id < 0, abs(tr.track_id)))
         return tracks
+
+
+def _measurements(detections: Detections) -> tuple[F64, F64, F64, F64]:
+    """``(xy, score, amplitude, size_px)`` of the detections with a finite position."""
+    xy = np.asarray(detections.xy, dtype=float).reshape(-1, 2)
+    score = np.asarray(detections.score, dtype=float).reshape(-1)
+    ok = np.all(np.isfinite(xy), axis=1)
+    amp = np.asarray(detections.amplitude, dtype=float).reshape(-1)[ok]
+    size = np.asarray(detections.size_px, dtype=float).reshape(-1)[ok]
+    return xy[ok], score[ok], amp, size
