@@ -43,7 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from .peaks import REFINE, find_peaks, refine_peak
+from .peaks import REFINE, find_peaks, greedy_suppress, refine_peak
 from .persistence import Persistence
 from .photometry import blob_photometry
 from .tiles import local_detections
@@ -234,12 +234,7 @@ def close_pairs(det: Detections, image: NDArray, *, tile_px: float, fraction: fl
     if len(det) <= 1:
         return det
     amp, _ = blob_photometry(image, det.xy)
-    keep: list[int] = []
-    for i in range(len(det)):                      # det is strongest first
-        near = [j for j in keep if np.max(np.abs(det.xy[i] - det.xy[j])) < tile_px]
-        if all(np.isfinite(amp[i]) and amp[i] >= fraction * amp[j] for j in near):
-            keep.append(i)
-            if len(keep) >= max_targets:
-                break
-    k = np.asarray(keep, np.int64)
+    keep = greedy_suppress(det.xy, range(len(det)), radius_px=tile_px, max_keep=max_targets,
+                           allow=lambda i, j: bool(np.isfinite(amp[i]) and amp[i] >= fraction * amp[j]))
+    k = np.asarray(keep, np.int64)                 # det is strongest first
     return Detections(det.xy[k], det.score[k], det.statistic, det.branch[k], det.amplitude[k], det.size_px[k])

@@ -20,6 +20,9 @@ the posterior (HMM belief, bank best branch's belief, or Viterbi ``max_r F``):
    the values; ``"centroid"`` the 3x3 centre of mass; ``"none"``. ``d`` is
    clipped to [-0.5, 0.5]; an axis at the image border is not refined.
 
+Declarations of the tile-local filter and close pairs are thinned by
+:func:`greedy_suppress` (strongest first, Chebyshev distance).
+
 Coordinates are those of the filter image (stabilised reference); the
 pipeline maps them to raw frame coordinates with ``Transform.to_raw``.
 """
@@ -27,6 +30,7 @@ pipeline maps them to raw frame coordinates with ``Transform.to_raw``.
 from __future__ import annotations
 
 import math
+from typing import Callable, Iterable
 
 import cv2
 import numpy as np
@@ -34,7 +38,7 @@ from numpy.typing import NDArray
 
 from ..core.validate import as_float32
 
-__all__ = ["REFINE", "find_peaks", "refine_peak"]
+__all__ = ["REFINE", "find_peaks", "greedy_suppress", "refine_peak"]
 
 REFINE = ("gaussian", "parabola", "centroid", "none")
 
@@ -141,3 +145,28 @@ def find_peaks(
     return xy, np.asarray(scores, np.float64)
 
 
+def greedy_suppress(xy: NDArray, order: Iterable[int], *, radius_px: float, max_keep: int,
+                    allow: Callable[[int, int], bool] | None = None) -> list[int]:
+    """Greedy suppression: the indices of ``order`` (strongest first) that are kept.
+
+    ``i`` is kept unless a kept ``j`` lies within Chebyshev distance
+    ``max |xy_i - xy_j| < radius_px`` and ``allow(i, j)`` is false (``allow`` None: a
+    near kept point always suppresses); at most ``max_keep`` are kept.
+
+    Examples
+    --------
+    >>> xy = np.array([[0.0, 0.0], [3.0, 0.0], [10.0, 0.0]])
+    >>> greedy_suppress(xy, [0, 1, 2], radius_px=5, max_keep=3)
+    [0, 2]
+    >>> greedy_suppress(xy, [0, 1, 2], radius_px=5, max_keep=3, allow=lambda i, j: i == 1)
+    [0, 1, 2]
+    """
+    keep: list[int] = []
+    for i in order:
+        i = int(i)
+        near = [j for j in keep if np.max(np.abs(xy[i] - xy[j])) < radius_px]
+        if all(allow is not None and allow(i, j) for j in near):
+            keep.append(i)
+            if len(keep) >= max_keep:
+                break
+    return keep

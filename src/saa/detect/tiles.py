@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from .peaks import refine_peak
+from .peaks import greedy_suppress, refine_peak
 from ..tbd.local import LocalTBDOutput
 from ..core.types import Detections
 
@@ -42,13 +42,7 @@ def local_detections(out: LocalTBDOutput, threshold: float, *, min_separation_px
     flat_xy = np.asarray(out.tile_xy).reshape(-1, 2)
     flat_br = np.asarray(out.tile_branch).ravel()
     sep = max(float(min_separation_px), float(out.tile_px if merge_px is None else merge_px))
-    keep: list[int] = []
-    for i in order:
-        p = flat_xy[i]
-        if all(np.max(np.abs(p - flat_xy[j])) >= sep for j in keep):
-            keep.append(int(i))
-            if len(keep) >= max_targets:
-                break
+    keep = greedy_suppress(flat_xy, order, radius_px=sep, max_keep=max_targets)
     P = out.posterior
     xy = np.array([refine_peak(P, int(flat_xy[i, 0]), int(flat_xy[i, 1]), method=refine)
                    for i in keep], np.float64)
