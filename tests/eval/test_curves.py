@@ -77,8 +77,6 @@ def test_pool_and_operating_point():
     p = SweepCounts.pool([a, b])
     assert p.n_truth == 20 and p.hits.tolist() == [20, 10, 0] and p.false_alarms.tolist() == [12, 2, 0]
     assert p.fa_per_hour.tolist() == pytest.approx([600.0, 100.0, 0.0])
-    pd, lo, hi, h = p.pd_at_fa_per_hour(150.0)
-    assert (pd, h) == (0.5, 0.5) and lo < 0.5 < hi
     with pytest.raises(ValueError):
         SweepCounts.pool([a, SweepCounts(th[:2], 1, np.zeros(2), np.zeros(2), 1, 1.0, np.zeros((0, 2)))])
 

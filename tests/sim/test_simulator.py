@@ -199,7 +199,6 @@ def test_closed_loop_command_turns_the_ownship() -> None:
     assert math.degrees(sim.ownship.heading) > 15.0 and sim.ownship.bank > 0
     assert hold.ownship.heading == 0.0
     assert tr[0].bearing_deg < -10.0  # the intruder moves left as we turn right
-    assert sim.ranges_m()[0] == pytest.approx(tr[0].range_m)
     plain = Simulator(scn, seed=1)
     for _ in range(45):
         p, _ = plain.step()

@@ -83,17 +83,6 @@ class Camera:
         f = (width / 2.0) / math.tan(math.radians(hfov_deg) / 2.0)
         return cls(width, height, f, f, (width - 1) / 2.0, (height - 1) / 2.0)
 
-    @classmethod
-    def from_matrix(
-        cls, K: ArrayLike, width: int, height: int, dist: ArrayLike = ()
-    ) -> "Camera":
-        """From a 3x3 OpenCV intrinsic matrix and distortion vector."""
-        K = np.asarray(K, dtype=float)
-        if K.shape != (3, 3):
-            raise ValueError(f"K must be 3x3, got shape {K.shape}")
-        d = tuple(np.asarray(dist, dtype=float).ravel().tolist())
-        return cls(width, height, K[0, 0], K[1, 1], K[0, 2], K[1, 2], d)
-
     # ------------------------------------------------------------------ properties
     @property
     def K(self) -> NDArray[np.float64]:
@@ -109,11 +98,6 @@ class Camera:
     def vfov_deg(self) -> float:
         """Vertical field of view (edge to edge, undistorted)."""
         return math.degrees(math.atan((self.cy + 0.5) / self.fy) + math.atan((self.height - 0.5 - self.cy) / self.fy))
-
-    @property
-    def ifov_rad(self) -> float:
-        """Angle subtended by one pixel at the principal point (rad/px)."""
-        return 1.0 / self.fx
 
     @property
     def shape(self) -> tuple[int, int]:

@@ -57,15 +57,6 @@ def ned_from_body(roll: float, pitch: float, yaw: float) -> NDArray[np.float64]:
     return rot_z(yaw) @ rot_y(pitch) @ rot_x(roll)
 
 
-def euler_from_matrix(R: ArrayLike) -> tuple[float, float, float]:
-    """Inverse of :func:`ned_from_body`: (roll, pitch, yaw) in radians."""
-    R = np.asarray(R, dtype=float)
-    pitch = float(np.arcsin(np.clip(-R[2, 0], -1.0, 1.0)))
-    roll = float(np.arctan2(R[2, 1], R[2, 2]))
-    yaw = float(np.arctan2(R[1, 0], R[0, 0]))
-    return roll, pitch, yaw
-
-
 def wrap_pi(a: ArrayLike) -> NDArray[np.float64]:
     """Wrap angles to [-pi, pi)."""
     a = np.asarray(a, dtype=float)

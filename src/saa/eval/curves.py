@@ -17,7 +17,6 @@ Counts are kept (:class:`SweepCounts`) so curves can be pooled over flights.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,7 +25,6 @@ from numpy.typing import NDArray
 from ..io.flight import Truth
 from .match import DEFAULT_GATE_PX, nearest_truth_distance, target_gates, visible_mask
 from .metrics import declaration_index
-from .stats import wilson
 
 
 @dataclass(frozen=True)
@@ -85,17 +83,6 @@ class SweepCounts:
         return cls(th, sum(i.n_truth for i in items), np.sum([i.hits for i in items], axis=0),
                    np.sum([i.false_alarms for i in items], axis=0), sum(i.n_frames for i in items),
                    sum(i.hours for i in items), np.vstack([i.decl_range_m for i in items]))
-
-    def pd_at_fa_per_hour(self, fa_h: float) -> tuple[float, float, float, float]:
-        """Detection probability at the lowest threshold whose false alarms per hour do not
-        exceed ``fa_h``; returns ``(pd, lo, hi, threshold)`` with the Wilson interval."""
-        ok = np.flatnonzero(self.fa_per_hour <= fa_h + 1e-12)
-        if ok.size == 0 or not self.n_truth:
-            return (math.nan, math.nan, math.nan, math.nan)
-        i = ok[0]
-        lo, hi = wilson(int(self.hits[i]), self.n_truth)
-        return (float(self.pd[i]), lo, hi, float(self.thresholds[i]))
-
 
 def thresholds_from_scores(scores: NDArray[np.float64], n: int = 60) -> NDArray[np.float64]:
     """A threshold grid over the observed scores: quantiles plus one above the maximum

@@ -126,10 +126,6 @@ class OwnShip:
 
     # ------------------------------------------------------------------ state
     @property
-    def altitude_m(self) -> float:
-        return float(-self.position[2])
-
-    @property
     def flight_path_angle(self) -> float:
         return math.asin(max(-1.0, min(1.0, self.climb_rate / self.speed)))
 

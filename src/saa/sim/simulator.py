@@ -178,10 +178,6 @@ class Simulator:
     def _t_last(self) -> float:
         return max(0, self.index - 1) * self.dt
 
-    def ranges_m(self) -> NDArray[np.float64]:
-        """(N,) own-ship to intruder distances at the last rendered frame."""
-        return np.linalg.norm(self.intruder_positions() - self.ownship.position, axis=1)
-
     # ------------------------------------------------------------------ stepping
     def frames(self) -> Iterator[tuple[Frame, list[TargetTruth]]]:
         """Yield ``(frame, truth)`` until the scenario's duration, holding the original course."""

@@ -31,7 +31,6 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..core.frame import Frame
-from ..core.types import Transform
 
 
 @dataclass(frozen=True)
@@ -152,12 +151,6 @@ class Estimator(abc.ABC):
     @abc.abstractmethod
     def has_reference(self) -> bool:
         """Whether a reference is set."""
-
-
-def transform_from_motion(m: Motion, centre: tuple[float, float], method: str) -> Transform:
-    """A :class:`~saa.core.types.Transform` (raw -> reference) from a :class:`Motion`."""
-    return Transform(rigid_raw_to_ref(m.tx, m.ty, m.theta, centre), bool(m.ok),
-                     float(np.clip(m.confidence, 0.0, 1.0)), method)
 
 
 # ---------------------------------------------------------------------- texture
