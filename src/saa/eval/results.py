@@ -14,7 +14,6 @@ strings) and raises :class:`saa.core.errors.InputError` naming the file on bad i
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,7 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..core.errors import InputError
-from ..io.table import read_columns
+from ..io.table import read_columns, read_json_object
 from ..io.flight import Truth
 
 DETECTION_COLUMNS = ("frame", "time_s", "x", "y", "score")
@@ -138,15 +137,8 @@ class Results:
             "alerts": (path / "alerts.csv", ALERT_COLUMNS),
         }
         tables = {k: read_table(p, req) if p.is_file() else None for k, (p, req) in opt.items()}
-        run: dict[str, Any] = {}
         rj = path / "run.json"
-        if rj.is_file():
-            try:
-                run = json.loads(rj.read_text(encoding="utf-8"))
-            except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-                raise InputError(f"{rj}: not valid JSON ({exc})") from None
-            if not isinstance(run, dict):
-                raise InputError(f"{rj}: expected a JSON object")
+        run = read_json_object(rj) if rj.is_file() else {}
         return cls(path, read_table(det, DETECTION_COLUMNS), tables["candidates"], tables["tracks"],
                    tables["alerts"], run)
 
@@ -193,13 +185,8 @@ def read_flight_truth(path: str | Path, results: Results | None = None) -> Fligh
     if truth is None:
         raise InputError(f"{folder}: no truth.csv (evaluation needs truth; a target-free flight "
                          "has a truth.csv with a header and no rows)")
-    meta: dict[str, Any] = {}
     mp = folder / "meta.json"
-    if mp.is_file():
-        try:
-            meta = json.loads(mp.read_text(encoding="utf-8"))
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise InputError(f"{mp}: not valid JSON ({exc})") from None
+    meta = read_json_object(mp) if mp.is_file() else {}
     run = results.run if results is not None else {}
     n = meta.get("n_frames") or run.get("n_frames") or run.get("frames")
     if not n:

@@ -1,16 +1,19 @@
-"""One CSV reader for the project's tables (state logs, truth, results).
+"""One CSV reader for the project's tables (state logs, truth, results), one JSON reader for
+the metadata beside them.
 
 :func:`read_columns` reads a CSV with a header into stripped string columns and
 turns every problem into a one-line :class:`~saa.core.errors.InputError` naming the
 file (and line): unreadable, not text, empty, missing required columns, a row
 with the wrong number of fields. Callers convert the columns they need.
+:func:`read_json_object` reads a ``meta.json`` / ``run.json`` the same way.
 """
 
 from __future__ import annotations
 
 import csv
+import json
 from pathlib import Path
-from typing import Sequence
+from typing import Any, Sequence
 
 from ..core.errors import InputError
 
@@ -52,3 +55,23 @@ def read_columns(path: str | Path, required: Sequence[str] = (), *, what: str = 
     return cols
 
 
+def read_json_object(path: str | Path) -> dict[str, Any]:
+    """The JSON object in ``path``, or an InputError naming the file (unreadable, not text,
+    not valid JSON, or JSON that is not an object).
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> p = pathlib.Path(tempfile.mkdtemp()) / "meta.json"
+    >>> _ = p.write_text('{"fps": 30}')
+    >>> read_json_object(p)
+    {'fps': 30}
+    """
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise InputError(f"{path}: not valid JSON ({exc})") from None
+    if not isinstance(data, dict):
+        raise InputError(f"{path}: must hold a JSON object")
+    return data
