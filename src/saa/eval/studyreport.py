@@ -185,69 +185,87 @@ def plots(cfg: StudyConfig, cells: list[CellResult], img: Path, prefix: str = "s
     import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
-    from .plots import _save, plot_bars
+    from .plots import plot_bars
 
     img.mkdir(parents=True, exist_ok=True)
-    written = []
-    combos = [(c, j) for c in cfg.clouds for j in cfg.jitter_px]
-    for what, ylabel in (("roc", "Pd"), ("declaration", "mean decl. range m")):
-        fig, axes = plt.subplots(len(combos), len(cfg.snr), figsize=(3.6 * len(cfg.snr), 2.6 * len(combos)),
-                                 squeeze=False, sharey=True, sharex=True)
-        for row, (cl, jit) in enumerate(combos):
-            for col, snr in enumerate(cfg.snr):
-                ax = axes[row][col]
-                floor = 1.0
-                for f in cfg.filters:
-                    cs = _sel(cells, filter=f, snr=snr, clouds=cl, jitter_px=jit)
-                    if not cs:
-                        continue
-                    s = cs[0].pooled_sweep()
-                    floor = 0.5 / s.hours
-                    y = s.pd if what == "roc" else s.mean_decl_range_m
-                    ax.plot(np.maximum(s.fa_per_hour, floor), y, marker=".", ms=2, label=f)
-                ax.set_xscale("log")
-                ax.grid(True, which="both", alpha=0.3)
-                ax.set_title(f"SNR {snr:g} ({20 * math.log10(snr):.0f} dB), clouds {cl:g}, jitter {jit:g}", fontsize=8)
-                if col == 0:
-                    ax.set_ylabel(ylabel, fontsize=8)
-                if row == len(combos) - 1:
-                    ax.set_xlabel(f"FA per hour (0 at {floor:.2g})", fontsize=8)
-        axes[0][0].legend(fontsize=7)
-        p = img / f"{prefix}_{what}.png"
-        _save(fig, p)
-        written.append(p)
-
-    def pd_series(group: str, values: tuple[float, ...], **fixed: float
-                  ) -> dict[str, tuple[list[float], list[float], list[float]]]:
-        series = {}
-        for f in cfg.filters:
-            v, lo, hi = [], [], []
-            for x in values:
-                cs = _sel(cells, filter=f, **{group: x}, **fixed)
-                evs, hits = [], []
-                for c in cs:
-                    i = operating_index(c.pooled_sweep(), fa_per_frame=cfg.fa_per_frame)
-                    evs += c.present
-                    hits += [i] * len(c.present)
-                est = _pd_mixed(evs, hits)
-                v.append(est[0]), lo.append(est[1]), hi.append(est[2])
-            series[f] = (v, lo, hi)
-        return series
-
+    written = [_curves(cfg, cells, img / f"{prefix}_{what}.png", what, ylabel)
+               for what, ylabel in (("roc", "Pd"), ("declaration", "mean decl. range m"))]
     c0, j0, s0 = min(cfg.clouds), min(cfg.jitter_px), max(cfg.snr)
     p = img / f"{prefix}_pd_vs_snr.png"
     plot_bars([f"SNR {s:g} ({20 * math.log10(s):.1f} dB)" for s in cfg.snr],
-              pd_series("snr", cfg.snr, clouds=c0, jitter_px=j0), p,
+              _pd_series(cfg, cells, "snr", cfg.snr, clouds=c0, jitter_px=j0), p,
               ylabel=f"Pd at FA <= {cfg.fa_per_frame:g}/frame",
               title=f"Detectability vs SNR (clouds {c0:g}, jitter {j0:g} px)")
     written.append(p)
     p = img / f"{prefix}_pd_vs_jitter.png"
-    plot_bars([f"jitter {j:g} px" for j in cfg.jitter_px], pd_series("jitter_px", cfg.jitter_px, clouds=c0, snr=s0),
+    plot_bars([f"jitter {j:g} px" for j in cfg.jitter_px],
+              _pd_series(cfg, cells, "jitter_px", cfg.jitter_px, clouds=c0, snr=s0),
               p, ylabel=f"Pd at FA <= {cfg.fa_per_frame:g}/frame",
               title=f"Jitter sensitivity (clouds {c0:g}, SNR {s0:g})")
     written.append(p)
+    p = img / f"{prefix}_fa_vs_clouds.png"
+    plot_bars([f"clouds {c:g}" for c in cfg.clouds], _fa_series(cfg, cells), p,
+              ylabel="false alarms per hour (target-free, default thr.)",
+              title="False alarms on target-free skies at the default thresholds")
+    written.append(p)
+    return written
+
+
+def _curves(cfg: StudyConfig, cells: list[CellResult], p: Path, what: str, ylabel: str) -> Path:
+    """One figure of ROC (``what = "roc"``) or declaration-range curves, a panel per cell."""
+    import matplotlib.pyplot as plt
+
+    from .plots import _save
+
+    combos = [(c, j) for c in cfg.clouds for j in cfg.jitter_px]
+    fig, axes = plt.subplots(len(combos), len(cfg.snr), figsize=(3.6 * len(cfg.snr), 2.6 * len(combos)),
+                             squeeze=False, sharey=True, sharex=True)
+    for row, (cl, jit) in enumerate(combos):
+        for col, snr in enumerate(cfg.snr):
+            ax = axes[row][col]
+            floor = 1.0
+            for f in cfg.filters:
+                cs = _sel(cells, filter=f, snr=snr, clouds=cl, jitter_px=jit)
+                if not cs:
+                    continue
+                s = cs[0].pooled_sweep()
+                floor = 0.5 / s.hours
+                y = s.pd if what == "roc" else s.mean_decl_range_m
+                ax.plot(np.maximum(s.fa_per_hour, floor), y, marker=".", ms=2, label=f)
+            ax.set_xscale("log")
+            ax.grid(True, which="both", alpha=0.3)
+            ax.set_title(f"SNR {snr:g} ({20 * math.log10(snr):.0f} dB), clouds {cl:g}, jitter {jit:g}", fontsize=8)
+            if col == 0:
+                ax.set_ylabel(ylabel, fontsize=8)
+            if row == len(combos) - 1:
+                ax.set_xlabel(f"FA per hour (0 at {floor:.2g})", fontsize=8)
+    axes[0][0].legend(fontsize=7)
+    _save(fig, p)
+    return p
+
+
+def _pd_series(cfg: StudyConfig, cells: list[CellResult], group: str, values: tuple[float, ...],
+               **fixed: float) -> dict[str, tuple[list[float], list[float], list[float]]]:
+    """Per filter, Pd at the study's operating point and its interval for each value of ``group``."""
+    series = {}
+    for f in cfg.filters:
+        v, lo, hi = [], [], []
+        for x in values:
+            cs = _sel(cells, filter=f, **{group: x}, **fixed)
+            evs, hits = [], []
+            for c in cs:
+                i = operating_index(c.pooled_sweep(), fa_per_frame=cfg.fa_per_frame)
+                evs += c.present
+                hits += [i] * len(c.present)
+            est = _pd_mixed(evs, hits)
+            v.append(est[0]), lo.append(est[1]), hi.append(est[2])
+        series[f] = (v, lo, hi)
+    return series
+
+
+def _fa_series(cfg: StudyConfig, cells: list[CellResult]) -> dict[str, tuple[list[float], list[float], list[float]]]:
+    """Per filter, false alarms per hour on the target-free skies of each cloud cover."""
     series = {}
     for f in cfg.filters:
         v, lo, hi = [], [], []
@@ -259,11 +277,7 @@ def plots(cfg: StudyConfig, cells: list[CellResult], img: Path, prefix: str = "s
             r = poisson_rate(n_fa, hours)
             v.append(r[0]), lo.append(r[1]), hi.append(r[2])
         series[f] = (v, lo, hi)
-    p = img / f"{prefix}_fa_vs_clouds.png"
-    plot_bars([f"clouds {c:g}" for c in cfg.clouds], series, p, ylabel="false alarms per hour (target-free, default thr.)",
-              title="False alarms on target-free skies at the default thresholds")
-    written.append(p)
-    return written
+    return series
 
 
 def _pd_mixed(evs: list[Any], idx: list[int], n_boot: int = 2000, seed: int = 0) -> tuple[float, float, float]:

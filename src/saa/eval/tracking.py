@@ -38,7 +38,7 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from ..core.types import Alert, Track
+from ..core.types import Alert, Detections, Track
 
 
 @dataclass(frozen=True)
@@ -136,6 +136,74 @@ def _set_metrics(frames: Sequence[TrackFrame], c_mrad: float, p: float) -> tuple
     return o_sum / n, g_sum / n
 
 
+@dataclass
+class _Tally:
+    """What :func:`evaluate_tracking` counts frame by frame (:func:`_tally`)."""
+
+    errs: list[tuple[float, float]] = field(default_factory=list)
+    switches: int = 0
+    fragments: int = 0
+    truth_frames: int = 0
+    events: list[tuple[float, str, int, int]] = field(default_factory=list)
+    track_frames: Counter[int] = field(default_factory=Counter)
+    track_owner: dict[int, Counter[int]] = field(default_factory=lambda: defaultdict(Counter))
+    warn_frames: dict[int, list[int]] = field(default_factory=lambda: defaultdict(list))  # track id -> frames
+    vis_frames: list[TrackFrame] = field(default_factory=list)
+
+
+def _tally(frames: Sequence[TrackFrame], gate: float) -> _Tally:
+    """Match the live tracks to the visible truth of each frame (``gate`` in radians) and count
+    angle errors, ID switches, fragments, track frames, owners and warnings."""
+    s = _Tally()
+    last_id: dict[int, int] = {}
+    was_matched: dict[int, bool] = {}
+    ever: set[int] = set()
+    for k, fr in enumerate(frames):
+        tracks = [t for t in fr.tracks if t.status in ("confirmed", "coasting")]
+        vis = [g for g in fr.truth if g.visible and math.isfinite(g.bearing)]
+        s.vis_frames.append(TrackFrame(fr.time_s, tracks, fr.alerts, vis))
+        s.truth_frames += len(vis)
+        for t in tracks:
+            s.track_frames[t.track_id] += 1
+        for a in fr.alerts:
+            if a.level == "warning":
+                s.warn_frames[a.track_id].append(k)
+        matched_now = set()
+        for i, j, eb, ee in _match(tracks, vis, gate):
+            tid, gid = tracks[i].track_id, vis[j].target_id
+            s.errs.append((eb, ee))
+            s.track_owner[tid][gid] += 1
+            matched_now.add(gid)
+            if gid in last_id and last_id[gid] != tid:
+                s.switches += 1
+                s.events.append((fr.time_s, "id_switch", gid, tid))
+            if gid in ever and not was_matched.get(gid, False):
+                s.fragments += 1
+                s.events.append((fr.time_s, "fragment", gid, tid))
+            last_id[gid] = tid
+            ever.add(gid)
+        for g in vis:
+            was_matched[g.target_id] = g.target_id in matched_now
+    return s
+
+
+def _first_warnings(frames: Sequence[TrackFrame], warn_frames: dict[int, list[int]],
+                    owner: dict[int, int]) -> tuple[dict[int, float], dict[int, float]]:
+    """Per target, the time of the first warning on a track it owns and its tCPA then."""
+    first: dict[int, float] = {}
+    tcpa: dict[int, float] = {}
+    for tid, ks in warn_frames.items():
+        gid = owner.get(tid)
+        if gid is None:
+            continue
+        k = ks[0]
+        if gid not in first or frames[k].time_s < first[gid]:
+            first[gid] = frames[k].time_s
+            tc = [g.tcpa_s for g in frames[k].truth if g.target_id == gid]
+            tcpa[gid] = float(tc[0]) if tc else float("nan")
+    return first, tcpa
+
+
 def evaluate_tracking(frames: Sequence[TrackFrame], *, gate_mrad: float = 10.0, c_mrad: float = 10.0,
                       p: float = 1.0, set_metrics: bool = True) -> TrackingMetrics:
     """Score a flight's tracks and alerts against its truth.
@@ -151,63 +219,18 @@ def evaluate_tracking(frames: Sequence[TrackFrame], *, gate_mrad: float = 10.0, 
     set_metrics : bool
         Compute OSPA/GOSPA (Stone Soup; slower).
     """
-    gate = 1e-3 * gate_mrad
-    errs: list[tuple[float, float]] = []
-    last_id: dict[int, int] = {}
-    was_matched: dict[int, bool] = {}
-    ever: set[int] = set()
-    switches = fragments = truth_frames = 0
-    events: list[tuple[float, str, int, int]] = []
-    track_frames: Counter[int] = Counter()
-    track_owner: dict[int, Counter[int]] = defaultdict(Counter)
-    warn_frames: dict[int, list[int]] = defaultdict(list)  # track id -> frame indices at warning
-    vis_frames = []
-    for k, fr in enumerate(frames):
-        tracks = [t for t in fr.tracks if t.status in ("confirmed", "coasting")]
-        vis = [g for g in fr.truth if g.visible and math.isfinite(g.bearing)]
-        vis_frames.append(TrackFrame(fr.time_s, tracks, fr.alerts, vis))
-        truth_frames += len(vis)
-        for t in tracks:
-            track_frames[t.track_id] += 1
-        for a in fr.alerts:
-            if a.level == "warning":
-                warn_frames[a.track_id].append(k)
-        matched_now = set()
-        for i, j, eb, ee in _match(tracks, vis, gate):
-            tid, gid = tracks[i].track_id, vis[j].target_id
-            errs.append((eb, ee))
-            track_owner[tid][gid] += 1
-            matched_now.add(gid)
-            if gid in last_id and last_id[gid] != tid:
-                switches += 1
-                events.append((fr.time_s, "id_switch", gid, tid))
-            if gid in ever and not was_matched.get(gid, False):
-                fragments += 1
-                events.append((fr.time_s, "fragment", gid, tid))
-            last_id[gid] = tid
-            ever.add(gid)
-        for g in vis:
-            was_matched[g.target_id] = g.target_id in matched_now
-
-    e = np.array(errs).reshape(-1, 2)
+    s = _tally(frames, 1e-3 * gate_mrad)
+    e = np.array(s.errs).reshape(-1, 2)
     rms = lambda a: float(np.sqrt(np.mean(a ** 2))) * 1e3 if len(a) else float("nan")  # noqa: E731
-    owner = {tid: c.most_common(1)[0][0] for tid, c in track_owner.items()
+    track_frames, warn_frames, truth_frames = s.track_frames, s.warn_frames, s.truth_frames
+    owner = {tid: c.most_common(1)[0][0] for tid, c in s.track_owner.items()
              if c.most_common(1)[0][1] >= 0.5 * track_frames[tid]}
     false_ids = [tid for tid in track_frames if tid not in owner]
     duration = (frames[-1].time_s - frames[0].time_s) if len(frames) > 1 else 0.0
     if len(frames) > 1:
         duration += (frames[-1].time_s - frames[0].time_s) / (len(frames) - 1)  # the last frame's interval
-    first: dict[int, float] = {}
-    tcpa: dict[int, float] = {}
-    for tid, ks in warn_frames.items():
-        gid = owner.get(tid)
-        if gid is None:
-            continue
-        k = ks[0]
-        if gid not in first or frames[k].time_s < first[gid]:
-            first[gid] = frames[k].time_s
-            tc = [g.tcpa_s for g in frames[k].truth if g.target_id == gid]
-            tcpa[gid] = float(tc[0]) if tc else float("nan")
+    first, tcpa = _first_warnings(frames, warn_frames, owner)
+    vis_frames, switches, fragments, events = s.vis_frames, s.switches, s.fragments, s.events
     ospa, gospa = _set_metrics(vis_frames, c_mrad, p) if set_metrics else (float("nan"), float("nan"))
     return TrackingMetrics(
         frames=len(frames), duration_s=duration, truth_frames=truth_frames, matched=len(e),
@@ -253,6 +276,34 @@ def _is_threat(spec: Any) -> bool:
     return abs(spec.hmd_m) < NMAC_H_M and abs(spec.vmd_m) < NMAC_V_M
 
 
+def _truth_detector(td: TruthDetectorConfig, sim: Any, rng: np.random.Generator) -> Any:
+    """The detections of one frame from its truth (:class:`TruthDetectorConfig`): a function
+    ``truth -> Detections`` drawing from ``rng``; the static clutter directions are drawn here."""
+    cam = sim.camera
+    static = rng.normal(size=(td.static_clutter, 3))
+    static[:, 0] = np.abs(static[:, 0]) * 8.0 + 4.0  # ahead (north, the initial heading), within view
+    static /= np.linalg.norm(static, axis=1, keepdims=True)
+    static_score = np.exp(rng.normal(1.0, 0.3, td.static_clutter))
+
+    def detect(truth: Any) -> Detections:
+        xy, sc = [], []
+        for g in truth:
+            if g.visible and math.isfinite(g.x) and rng.random() < td.pd:
+                xy.append([g.x + rng.normal(0, td.sigma_px), g.y + rng.normal(0, td.sigma_px)])
+                sc.append(g.snr * math.exp(rng.normal(0, td.score_noise)))
+        if td.static_clutter:
+            x, y, vis = cam.project(static @ sim.R_ned_from_cam)  # rows: R^T u
+            for j in np.flatnonzero(vis & (rng.random(td.static_clutter) < td.static_pd)):
+                xy.append([x[j] + rng.normal(0, td.sigma_px), y[j] + rng.normal(0, td.sigma_px)])
+                sc.append(static_score[j] * math.exp(rng.normal(0, td.score_noise)))
+        for _ in range(rng.poisson(td.clutter_per_frame)):
+            xy.append([rng.uniform(-0.5, cam.width - 0.5), rng.uniform(-0.5, cam.height - 0.5)])
+            sc.append(math.exp(rng.normal(1.0, 0.5)))
+        return Detections(np.array(xy).reshape(-1, 2), np.array(sc))
+
+    return detect
+
+
 def run_scenario(name: str, *, lens: str = "wide51", seed: int = 0, mode: str = "pipeline",
                  config: Any = None, truth_detector: TruthDetectorConfig = TruthDetectorConfig(),
                  duration_s: float | None = None, sink: Any = None,
@@ -287,7 +338,6 @@ def run_scenario(name: str, *, lens: str = "wide51", seed: int = 0, mode: str = 
     from ..pipeline.config import PipelineConfig
     from ..sim import Simulator, make_scenario
     from ..track import Tracker
-    from ..core.types import Detections
 
     cfg = config if config is not None else PipelineConfig()
     scn = make_scenario(name, lens=lens, duration_s=duration_s, **(overrides or {}))
@@ -302,29 +352,10 @@ def run_scenario(name: str, *, lens: str = "wide51", seed: int = 0, mode: str = 
         step = None
     else:
         tracker, assessor = Tracker(cfg.track, cam), Assessor(cfg.assess)
-        td = truth_detector
-        rng = np.random.default_rng(seed + 1)
-        static = rng.normal(size=(td.static_clutter, 3))
-        static[:, 0] = np.abs(static[:, 0]) * 8.0 + 4.0  # ahead (north, the initial heading), within view
-        static /= np.linalg.norm(static, axis=1, keepdims=True)
-        static_score = np.exp(rng.normal(1.0, 0.3, td.static_clutter))
+        detect = _truth_detector(truth_detector, sim, np.random.default_rng(seed + 1))
 
         def step(frame, truth):  # type: ignore[no-untyped-def]
-            xy, sc = [], []
-            for g in truth:
-                if g.visible and math.isfinite(g.x) and rng.random() < td.pd:
-                    xy.append([g.x + rng.normal(0, td.sigma_px), g.y + rng.normal(0, td.sigma_px)])
-                    sc.append(g.snr * math.exp(rng.normal(0, td.score_noise)))
-            if td.static_clutter:
-                x, y, vis = cam.project(static @ sim.R_ned_from_cam)  # rows: R^T u
-                for j in np.flatnonzero(vis & (rng.random(td.static_clutter) < td.static_pd)):
-                    xy.append([x[j] + rng.normal(0, td.sigma_px), y[j] + rng.normal(0, td.sigma_px)])
-                    sc.append(static_score[j] * math.exp(rng.normal(0, td.score_noise)))
-            for _ in range(rng.poisson(td.clutter_per_frame)):
-                xy.append([rng.uniform(-0.5, cam.width - 0.5), rng.uniform(-0.5, cam.height - 0.5)])
-                sc.append(math.exp(rng.normal(1.0, 0.5)))
-            det = Detections(np.array(xy).reshape(-1, 2), np.array(sc))
-            tracks = tracker.step(frame.time_s, det, frame.attitude)
+            tracks = tracker.step(frame.time_s, detect(truth), frame.attitude)
             return tracks, assessor.step(frame.time_s, tracks)
 
     for frame, truth in sim.frames():

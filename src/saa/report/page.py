@@ -11,7 +11,6 @@ from __future__ import annotations
 import base64
 import csv
 import html
-import json
 import math
 from pathlib import Path
 from typing import Any
@@ -19,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from ..io.atomic import AtomicFile
+from ..io.table import read_json_object
 
 
 def _read_csv(path: Path) -> dict[str, np.ndarray]:
@@ -58,7 +58,7 @@ def make_report(out: str | Path, truth: str | Path | None = None, *, gate_px: fl
     import matplotlib.pyplot as plt
 
     out = Path(out)
-    run = json.loads((out / "run.json").read_text()) if (out / "run.json").is_file() else {}
+    run = read_json_object(out / "run.json") if (out / "run.json").is_file() else {}
     fr = _read_csv(out / "frames.csv")
     det = _read_csv(out / "detections.csv")
     trk = _read_csv(out / "tracks.csv")
@@ -68,11 +68,24 @@ def make_report(out: str | Path, truth: str | Path | None = None, *, gate_px: fl
     if truth is not None:
         p = Path(truth)
         tru = _read_csv(p / "truth.csv" if p.is_dir() else p)
-    thr = _threshold(run)
 
     fig, axes = plt.subplots(4, 1, figsize=(11, 12), sharex=True, constrained_layout=True)
+    summary_rows = _statistic_panel(axes[0], run, fr, det, tru, gate_px, out)
+    _angle_panels(axes[1:3], trk, tru)
+    summary_rows += _alert_panel(axes[3], alr, cmd)
+    with AtomicFile(out / "report.png", "wb") as f:
+        fig.savefig(f, format="png", dpi=90)
+    plt.close(fig)
+    _write_page(out, run, summary_rows)
+    return ["report.png", "report.html"]
+
+
+def _statistic_panel(ax: Any, run: dict[str, Any], fr: dict[str, np.ndarray], det: dict[str, np.ndarray],
+                     tru: dict[str, np.ndarray], gate_px: float, out: Path) -> list[tuple[str, str]]:
+    """The test statistic, threshold, declarations and truth frames detected / missed; the
+    summary rows they give."""
+    thr = _threshold(run)
     t = fr.get("time_s", np.zeros(0))
-    ax = axes[0]
     ax.plot(t, fr.get("statistic", np.zeros(0)), lw=1, color="C0", label="test statistic $\\gamma_k$")
     if math.isfinite(thr):
         ax.axhline(thr, color="k", ls="--", lw=0.8, label=f"threshold {thr:.3g}")
@@ -85,7 +98,6 @@ def make_report(out: str | Path, truth: str | Path | None = None, *, gate_px: fl
         summary_rows.append(("first declaration", f"frame {int(det['frame'][0])}, t={dt[0]:.2f} s"))
     if tru and len(tru.get("frame", [])):
         vis = np.isfinite(tru["x"]) & (tru.get("visible", np.ones(len(tru["x"]))) > 0)
-        tf = np.unique(tru["frame"][vis]).astype(int)
         dmap: dict[int, list[tuple[float, float]]] = {}
         for f_, x_, y_ in zip(det.get("frame", []), det.get("x", []), det.get("y", [])):
             dmap.setdefault(int(f_), []).append((x_, y_))
@@ -103,13 +115,16 @@ def make_report(out: str | Path, truth: str | Path | None = None, *, gate_px: fl
             r0 = tru["range_m"][tru["frame"] == first]
             if len(r0):
                 summary_rows.append(("range at first declaration", f"{np.nanmin(r0):.0f} m"))
-        del tf
     ax.set_ylabel("statistic")
     ax.legend(loc="upper left", fontsize=8, ncol=3)
     ax.set_title(f"saa run: {run.get('source', out)}")
+    return summary_rows
 
-    for ax, col, tcol, name in ((axes[1], "bearing_deg", "bearing_deg", "bearing (deg)"),
-                                (axes[2], "elevation_deg", "elevation_deg", "elevation (deg)")):
+
+def _angle_panels(axes: Any, trk: dict[str, np.ndarray], tru: dict[str, np.ndarray]) -> None:
+    """Bearing and elevation over time per track, truth overlaid."""
+    for ax, col, tcol, name in ((axes[0], "bearing_deg", "bearing_deg", "bearing (deg)"),
+                                (axes[1], "elevation_deg", "elevation_deg", "elevation (deg)")):
         if len(trk.get("track_id", [])):
             for tid in np.unique(trk["track_id"]).astype(int):
                 m = trk["track_id"] == tid
@@ -123,7 +138,10 @@ def make_report(out: str | Path, truth: str | Path | None = None, *, gate_px: fl
         if ax.get_legend_handles_labels()[0]:
             ax.legend(loc="upper left", fontsize=7, ncol=6)
 
-    ax = axes[3]
+
+def _alert_panel(ax: Any, alr: dict[str, np.ndarray], cmd: dict[str, np.ndarray]) -> list[tuple[str, str]]:
+    """The alert levels per track and the heading command; the summary rows they give."""
+    rows: list[tuple[str, str]] = []
     lv = {"none": 0, "advisory": 1, "warning": 2}
     if len(alr.get("track_id", [])):
         for tid in np.unique(alr["track_id"]).astype(int):
@@ -131,7 +149,7 @@ def make_report(out: str | Path, truth: str | Path | None = None, *, gate_px: fl
             ax.step(alr["time_s"][m], [lv.get(str(v), 0) for v in alr["level"][m]], where="post", label=f"alert track {tid}")
         warn = alr["level"] == "warning"
         if warn.any():
-            summary_rows.append(("first warning", f"t={alr['time_s'][warn][0]:.2f} s (track {int(alr['track_id'][warn][0])})"))
+            rows.append(("first warning", f"t={alr['time_s'][warn][0]:.2f} s (track {int(alr['track_id'][warn][0])})"))
     ax.set_yticks([0, 1, 2], ["none", "advisory", "warning"])
     ax.set_ylabel("alert level")
     if len(cmd.get("time_s", [])):
@@ -140,14 +158,15 @@ def make_report(out: str | Path, truth: str | Path | None = None, *, gate_px: fl
         ax2.set_ylabel("heading cmd (deg)", color="C3")
         act = cmd["active"] > 0
         if act.any():
-            summary_rows.append(("first command", f"t={cmd['time_s'][act][0]:.2f} s, {cmd['heading_cmd_deg'][act][0]:+.1f} deg"))
+            rows.append(("first command", f"t={cmd['time_s'][act][0]:.2f} s, {cmd['heading_cmd_deg'][act][0]:+.1f} deg"))
     ax.set_xlabel("time (s)")
     if ax.get_legend_handles_labels()[0]:
         ax.legend(loc="upper left", fontsize=7)
+    return rows
 
-    with AtomicFile(out / "report.png", "wb") as f:
-        fig.savefig(f, format="png", dpi=90)
-    plt.close(fig)
+
+def _write_page(out: Path, run: dict[str, Any], summary_rows: list[tuple[str, str]]) -> None:
+    """``report.html``: the summary rows, the stage timings and ``report.png`` inlined."""
     png = base64.b64encode((out / "report.png").read_bytes()).decode()
     rows = "".join(f"<tr><th>{html.escape(k)}</th><td>{html.escape(v)}</td></tr>" for k, v in summary_rows)
     timings = run.get("timings", {})
@@ -159,4 +178,3 @@ def make_report(out: str | Path, truth: str | Path | None = None, *, gate_px: fl
             f"<img src='data:image/png;base64,{png}' style='width:100%'></body></html>")
     with AtomicFile(out / "report.html") as f:
         f.write(page)
-    return ["report.png", "report.html"]
