@@ -448,8 +448,6 @@ def run_clip(clip: "Clip", cfg: "PipelineConfig", *, artefacts: "ArtefactConfig 
     """
     if not (0.0 < scale <= 1.0):
         raise ValueError(f"scale must be in (0, 1], got {scale!r}")
-    import time
-
     from ..enhance.conditioning import ConditionedEnhancer
     from ..io.source import open_source
     from ..pipeline.pipeline import Pipeline
@@ -463,6 +461,30 @@ def run_clip(clip: "Clip", cfg: "PipelineConfig", *, artefacts: "ArtefactConfig 
     if artefacts is not None:
         pipe.enhancer = ConditionedEnhancer(cfg.enhance, artefacts)  # type: ignore[assignment]
     truth = _clip_truth(clip, scale, src.frame_size())
+    det_frame, det_xy, det_score, det_terrain, det_scene, n, ms = _declarations(
+        pipe, _clip_frames(src, scale), max_frames, declare)
+    n_frames = n if max_frames is not None else max(n, clip.n_frames)
+    score = score_clip(det_frame, det_xy, truth, n_frames=n_frames, fps=clip.fps, cfg=match,
+                       name=clip.sequence, sensor=clip.sensor, cls=clip.cls, det_scene=det_scene)
+    false = _false_flags(det_frame, det_xy, truth, match)
+    warm = int(round(match.warmup_s * clip.fps))
+    tf = false & det_terrain & (det_frame >= warm)
+    t_events = false_alarm_events(det_frame[tf], det_xy[tf], gate_px=match.gate_px, gap_frames=match.event_gap_frames)
+    t_sus = sum(1 for a, b, _, _ in t_events if (b - a + 1) >= match.sustained_s * clip.fps)
+    extra = {"terrain_fd": float(tf.sum()), "terrain_sustained": float(t_sus), "decoded_frames": float(n),
+             "ms_per_frame": ms, "distance_bin": clip.distance_bin}
+    score = ClipScore(**{**asdict(score), "extra": extra})
+    return ClipRun(score, det_frame, det_xy, det_scene, det_score, false, det_terrain, n, ms)
+
+
+def _declarations(pipe: Any, frames: Iterable[Any], max_frames: int | None, declare: str
+                  ) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_],
+                             NDArray[np.float64], int, float]:
+    """Run ``frames`` through ``pipe``: ``(frame, xy, score, terrain, scene, n, ms)`` of its
+    declarations (detections, or confirmed tracks with ``declare="tracks"``), the frames run
+    and the wall-clock milliseconds per frame (:func:`run_clip`)."""
+    import time
+
     fr: list[int] = []
     xy: list[NDArray[np.float64]] = []
     sc: list[NDArray[np.float64]] = []
@@ -471,7 +493,7 @@ def run_clip(clip: "Clip", cfg: "PipelineConfig", *, artefacts: "ArtefactConfig 
     to_scene = np.eye(3)                       # current reference -> the clip's first reference
     n = 0
     t0 = time.perf_counter()
-    for frame in _clip_frames(src, scale):
+    for frame in frames:
         if max_frames is not None and n >= max_frames:
             break
         r = pipe.step(frame)
@@ -497,23 +519,9 @@ def run_clip(clip: "Clip", cfg: "PipelineConfig", *, artefacts: "ArtefactConfig 
                 col = np.clip(np.round(ref[:, 0]).astype(int), 0, len(b) - 1)
                 terr.append(ref[:, 1] >= b[col] - pipe.skymasker.cfg.margin_px)
     ms = (time.perf_counter() - t0) * 1e3 / max(n, 1)
-    det_frame = np.asarray(fr, np.int64)
-    det_xy = np.vstack(xy) if xy else np.zeros((0, 2))
-    det_score = np.concatenate(sc) if sc else np.zeros(0)
-    det_terrain = np.concatenate(terr) if terr else np.zeros(0, bool)
-    det_scene = np.vstack(scene) if scene else np.zeros((0, 2))
-    n_frames = n if max_frames is not None else max(n, clip.n_frames)
-    score = score_clip(det_frame, det_xy, truth, n_frames=n_frames, fps=clip.fps, cfg=match,
-                       name=clip.sequence, sensor=clip.sensor, cls=clip.cls, det_scene=det_scene)
-    false = _false_flags(det_frame, det_xy, truth, match)
-    warm = int(round(match.warmup_s * clip.fps))
-    tf = false & det_terrain & (det_frame >= warm)
-    t_events = false_alarm_events(det_frame[tf], det_xy[tf], gate_px=match.gate_px, gap_frames=match.event_gap_frames)
-    t_sus = sum(1 for a, b, _, _ in t_events if (b - a + 1) >= match.sustained_s * clip.fps)
-    extra = {"terrain_fd": float(tf.sum()), "terrain_sustained": float(t_sus), "decoded_frames": float(n),
-             "ms_per_frame": ms, "distance_bin": clip.distance_bin}
-    score = ClipScore(**{**asdict(score), "extra": extra})
-    return ClipRun(score, det_frame, det_xy, det_scene, det_score, false, det_terrain, n, ms)
+    return (np.asarray(fr, np.int64), np.vstack(xy) if xy else np.zeros((0, 2)),
+            np.concatenate(sc) if sc else np.zeros(0), np.concatenate(terr) if terr else np.zeros(0, bool),
+            np.vstack(scene) if scene else np.zeros((0, 2)), n, ms)
 
 
 def _false_flags(det_frame: NDArray[np.int64], det_xy: NDArray[np.float64], truth: Truth,
