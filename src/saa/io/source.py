@@ -8,6 +8,7 @@ one-line message naming the file and the problem.
 
 from __future__ import annotations
 
+import json
 import math
 import queue
 import threading
@@ -24,7 +25,7 @@ from numpy.typing import NDArray
 from ..core.camera import Camera
 from ..core.errors import InputError
 from ..core.frame import Attitude, Frame
-from .table import read_columns, read_json_object
+from .table import read_columns
 
 IMAGE_EXTS = {".png", ".tif", ".tiff", ".bmp", ".pgm", ".ppm", ".jpg", ".jpeg"}
 VIDEO_EXTS = {".mp4", ".avi", ".mkv", ".mov", ".m4v", ".webm", ".mpg", ".mpeg", ".ts"}
@@ -171,7 +172,15 @@ class ImageFolderSource(Source):
 
     def _read_meta(self) -> dict[str, object]:
         p = self.path / "meta.json"
-        return read_json_object(p) if p.is_file() else {}
+        if not p.is_file():
+            return {}
+        try:
+            meta = json.loads(p.read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError) as exc:
+            raise InputError(f"{p}: not valid JSON ({exc})") from None
+        if not isinstance(meta, dict):
+            raise InputError(f"{p}: must hold a JSON object")
+        return meta
 
     def _list_frames(self) -> list[Path]:
         files = []
@@ -245,7 +254,7 @@ class VideoSource(Source):
         n = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
         cap.release()
         meta_path = self.path.with_suffix(".json")
-        self.meta = read_json_object(meta_path) if meta_path.is_file() else {}
+        self.meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
         self.fps = float(fps or self.meta.get("fps") or (vfps if vfps and vfps > 0 else 30.0))  # type: ignore[arg-type]
         self.n_frames = n if n > 0 else None
         state_path = self.path.with_name(self.path.stem + "_state.csv")
