@@ -18,8 +18,6 @@ README = ROOT / "README.md"
 
 #: Files being rewritten on other branches; their docstrings are fixed when those merge.
 PENDING = {
-    "src/saa/enhance/clutter.py",
-    "src/saa/track/tracker.py",
     "src/saa/sim/closedloop.py",
     "src/saa/pipeline/pipeline.py",
     "src/saa/pipeline/config.py",
