@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from saa.detect.detector import DEFAULT_THRESHOLDS, Detector, DetectorConfig
+from saa.detect.detector import Detector, DetectorConfig
+from saa.tbd.base import FILTERS
 from saa.detect.peaks import find_peaks, refine_peak
 from saa.core.errors import ConfigError
 from saa.tbd import TBDOutput
@@ -107,7 +108,9 @@ def test_does_not_modify_the_posterior():
 
 
 def test_default_threshold_per_filter():
-    for name, thr in DEFAULT_THRESHOLDS.items():
+    expected = {"hmm": 4.76, "viterbi": 6.95, "bank": 4.81, "local": 4.0}   # saa calibrate
+    assert {name: FILTERS.get(name).threshold for name in FILTERS.builtin} == expected
+    for name, thr in expected.items():
         assert Detector(filter=name).threshold == thr
     assert Detector(DetectorConfig(threshold=2.5), filter="hmm").threshold == 2.5
     with pytest.raises(ConfigError):

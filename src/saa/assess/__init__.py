@@ -2,10 +2,12 @@
 give each track an alert level.
 """
 
+from .base import AssessorProtocol
 from .assessor import LEVELS, AssessConfig, Assessor
 
 __all__ = [
     "AssessConfig",
     "Assessor",
+    "AssessorProtocol",
     "LEVELS",
 ]

@@ -2,11 +2,13 @@
 heading and climb command.
 """
 
+from .base import AvoiderProtocol
 from .avoider import AvoidConfig, Avoider, COMMAND_COLUMNS, command_row
 
 __all__ = [
     "AvoidConfig",
     "Avoider",
+    "AvoiderProtocol",
     "COMMAND_COLUMNS",
     "command_row",
 ]

@@ -85,9 +85,9 @@ def run(quick: bool = False) -> list[BenchRow]:
 
     def chains(parallel: bool, cfg: ClutterConfig = flight) -> tuple[Callable[[int], object], ...]:
         front = Enhancer(EnhanceConfig(clutter=cfg))          # the pipeline's enhance stage
-        front._clutter.parallel = parallel  # type: ignore[union-attr]
+        front.parallel = parallel
         loc = make_filter(TBDConfig(filter="local"), shape)
-        loc.parallel = parallel  # type: ignore[attr-defined]
+        loc.parallel = parallel
         bk = make_filter(TBDConfig(filter="bank"), shape)
         det_l, det_b = Detector(filter="local"), Detector(filter="bank")
         return (lambda k, dst=None: front.step(frames[k], out=dst),

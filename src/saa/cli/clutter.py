@@ -195,7 +195,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _main(args: argparse.Namespace) -> int:
-    from ..detect.detector import DEFAULT_THRESHOLDS, DetectorConfig
+    from ..detect.detector import DetectorConfig, default_threshold
     from ..sim import make_scenario
 
     try:
@@ -205,7 +205,7 @@ def _main(args: argparse.Namespace) -> int:
         raise InputError(f"--confirm: {exc}") from None
     confirm = (dc.confirm_frames, dc.confirm_window_frames)
     w, h = _size(args.size)
-    thr = {"before": DEFAULT_THRESHOLDS["bank"], "after": DEFAULT_THRESHOLDS["local"]}
+    thr = {"before": default_threshold("bank"), "after": default_threshold("local")}
     if args.thresholds:
         if len(args.thresholds) != 2:
             raise InputError("--thresholds: give two values (before after)")

@@ -15,7 +15,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from ..pipeline.config import FILTER_CHOICES
+from ..tbd.base import FILTERS
 from ..core.errors import InputError
 
 DEFAULT_DATASET = Path("../shared/data/real/halmstad_drone_detection")
@@ -37,7 +37,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
                    "(only those; the other filters still apply)")
     p.add_argument("--limit", type=int, metavar="N", help="at most N clips per sensor and class, spread evenly")
     p.add_argument("--max-frames", type=int, metavar="N", help="at most N frames per clip")
-    p.add_argument("--filter", choices=FILTER_CHOICES,
+    p.add_argument("--filter", choices=FILTERS,
                    help="detection chain: local (default, clutter-aware) or a chapter filter (hmm, viterbi, bank)")
     p.add_argument("--config", metavar="FILE", help="pipeline TOML configuration")
     p.add_argument("--set", action="append", default=[], metavar="STAGE.KEY=VALUE",

@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from ..pipeline.config import FILTER_CHOICES
+from ..tbd.base import FILTERS
 from ..core.errors import InputError
 from ..io.source import VIDEO_EXTS
 
@@ -15,7 +15,7 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("source", metavar="SOURCE", help="flight folder, image folder, video file, or camera:N")
     p.add_argument("--out", required=True, metavar="OUT", help="results folder")
     p.add_argument("--config", metavar="FILE", help="TOML configuration (see docs/architecture.md)")
-    p.add_argument("--filter", choices=FILTER_CHOICES,
+    p.add_argument("--filter", choices=FILTERS,
                    help="detection chain: local (default; clutter gates + tile-local HMM bank) or one of the "
                         "chapter's filters on the plain morphology output (hmm, viterbi, bank)")
     p.add_argument("--threshold", type=float, help="detection threshold on the test statistic")

@@ -112,6 +112,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..core.errors import ConfigError
 from ..tbd.base import TBDOutput
+from ..tbd.local import LocalTBDOutput
+from .base import DetectorProtocol
 from ..core.types import Detections, Transform, affine_points
 from ..core.validate import check_range
 
@@ -525,7 +527,7 @@ class DeclarationGate:
         a = np.nan_to_num(A, nan=0.0)
         return ok & (a >= fc * a[ok].max())
 
-    def step(self, out: TBDOutput, image: NDArray, detector: object, declared: Detections, *,
+    def step(self, out: TBDOutput, image: NDArray, detector: DetectorProtocol, declared: Detections, *,
              raw: NDArray | None = None, transform: Transform | None = None) -> Detections:
         """The gated detections of one frame (filter image coordinates).
 
@@ -547,12 +549,12 @@ class DeclarationGate:
         self._frame += 1
         if len(declared) == 0:
             return declared
-        dcfg = detector.cfg  # type: ignore[attr-defined]
-        if getattr(out, "tile_statistic", None) is not None:
+        dcfg = detector.cfg
+        if isinstance(out, LocalTBDOutput):
             ok, structure, A = self._measure_at(image, declared.xy, raw, transform)
             self._remember(declared.xy[structure], declared.xy[ok])
             return declared.select(self._strong(ok, A))
-        xy, score = detector.candidates(out, max(self.cfg.n_candidates, dcfg.max_targets))  # type: ignore[attr-defined]
+        xy, score = detector.candidates(out, max(self.cfg.n_candidates, dcfg.max_targets))
         if len(score) == 0:
             return declared
         ok, structure, A = self._measure_at(image, xy, raw, transform)

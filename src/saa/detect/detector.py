@@ -5,7 +5,8 @@ threshold (``gamma_k > threshold``); the locations are the posterior's peaks
 (:mod:`saa.detect.peaks`) or, for the tile-local filter, the tiles over the threshold
 (:mod:`saa.detect.tiles`).
 
-Default thresholds (``DEFAULT_THRESHOLDS``) come from :mod:`saa.eval.calibrate`,
+The default thresholds (``threshold`` of each filter in :data:`saa.tbd.base.FILTERS`) come
+from :mod:`saa.eval.calibrate`,
 for one false declaration per 10 flight hours at 15 frames/s: a Gumbel law
 fitted to block maxima (30 frames) of the statistic on target-free 1024x768
 frames, thresholded at the per-block exceedance 5.6e-5. Each default is the
@@ -37,107 +38,33 @@ false detections on a clear 8 s head-on flight (the end-to-end test's).
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
-
 import numpy as np
 from numpy.typing import NDArray
 
-from .peaks import REFINE, find_peaks, refine_peak
-from .persistence import Persistence
+from .base import DetectorConfig
+from .peaks import find_peaks, refine_peak
 from .photometry import blob_photometry
 from .tiles import local_detections
+from ..core.errors import ConfigError
 from ..tbd.base import FILTERS, TBDOutput
+from ..tbd.local import LocalTBDOutput
 from ..core.types import Detections
-from ..core.validate import check_choice, check_range
 
-__all__ = ["DEFAULT_THRESHOLDS", "Detector", "DetectorConfig", "find_peaks", "refine_peak"]
-
-#: Calibrated thresholds per filter (see module docstring; ``saa calibrate``).
-DEFAULT_THRESHOLDS: dict[str, float] = {"hmm": 4.76, "viterbi": 6.95, "bank": 4.81,
-                                         "local": 4.0}  # local: per tile (above)
+__all__ = ["Detector", "DetectorConfig", "default_threshold", "find_peaks", "refine_peak"]
 
 
-@dataclass(frozen=True)
-class DetectorConfig:
-    """Detector settings.
+def default_threshold(filter: str) -> float:
+    """The calibrated threshold of filter ``filter``'s statistic (:data:`saa.tbd.base.FILTERS`).
 
-    Attributes
-    ----------
-    threshold : float or None
-        Declare when ``statistic > threshold``; None: the calibrated default of
-        the filter the detector is built for (:data:`DEFAULT_THRESHOLDS`).
-    min_separation_px : float
-        Two declared targets are at least this far apart (Chebyshev distance, px).
-    max_targets : int
-        Most targets declared in one frame.
-    relative_score : float
-        Per-peak test for every peak after the first (module docstring).
-    refine : {"gaussian", "parabola", "centroid", "none"}
-        Sub-pixel refinement.
-    n_candidates : int
-        How many candidate peaks :meth:`Detector.candidates` returns.
-    close_pair_px : float
-        Tile-local filter, with the image (``step(out, image)``, as the pipeline calls it):
-        a declaration closer than one tile to a stronger one is kept, down to this
-        separation (Chebyshev, px), when its image contrast is at least
-        ``close_pair_contrast`` times the stronger one's (:func:`close_pairs`); without the
-        image, or with 0, one declaration per tile neighbourhood, as before.
-    close_pair_contrast : float
-        The contrast ratio of that test.
-    confirm_frames, confirm_window_frames, confirm_px, confirm_gap_frames
-        The persistence rule of :mod:`saa.detect.persistence`, applied by :class:`saa.pipeline.pipeline.Pipeline`
-        to the frame's declarations (after the declaration gate, when that is on): a new
-        point (no declared object within ``confirm_px``) is declared once it has been
-        declared on ``confirm_frames`` of the last ``confirm_window_frames`` frames within
-        ``confirm_px``; from then on it is declared whenever it is seen again within
-        ``confirm_px``, with gaps of up to ``confirm_gap_frames`` frames. ``confirm_frames
-        = 1`` switches the rule off. Default 2 of 3: 31 of the 33 false declarations on the
-        16 simulated target flights of the cloud study were single frames, a target's
-        neighbouring tile declaring a noise peak 29-64 px from it; the rule removed 32 of
-        them and no detection after the warm-up (``docs/clutter.md``, session 6).
-    recent_llr_min : float
-        Tile-local filter only (:func:`saa.detect.tiles.local_detections`): a tile declares only
-        while its recent evidence ``r_k^t = (r_{k-1}^t + ln N_k^t) / 2`` is at least this
-        (log likelihood ratio per frame). The statistic ``gamma_k^t`` remembers about
-        ``1 / (1 - beta)`` frames, so it outlives the evidence when a target leaves its tile
-        or is lost (a resolved aircraft gated near closest approach), and the tile then
-        declares the peak of a belief resting on noise, tens of pixels off. Measured on six
-        simulated flights (``docs/evaluation.md``): 1.0 removes 14 of 23 false declarations
-        and 4 of 2,206 true ones. ``-inf`` switches the test off.
+    Examples
+    --------
+    >>> default_threshold("bank")
+    4.81
     """
-
-    threshold: float | None = None
-    min_separation_px: float = 8.0
-    max_targets: int = 3
-    relative_score: float = 0.5
-    refine: str = "gaussian"
-    n_candidates: int = 5
-    recent_llr_min: float = 1.0
-    close_pair_px: float = 16.0
-    close_pair_contrast: float = 0.5
-    confirm_frames: int = 2
-    confirm_window_frames: int = 3
-    confirm_px: float = 12.0
-    confirm_gap_frames: int = 15
-
-    def __post_init__(self) -> None:
-        if self.threshold is not None:
-            check_range("threshold", self.threshold, -1e9, 1e9)
-        check_range("min_separation_px", self.min_separation_px, 1, 1000)
-        check_range("max_targets", self.max_targets, 1, 100, integer=True)
-        check_range("relative_score", self.relative_score, 0, 1)
-        check_choice("refine", self.refine, REFINE)
-        check_range("n_candidates", self.n_candidates, 1, 1000, integer=True)
-        check_range("recent_llr_min", self.recent_llr_min, -math.inf, 1e3)
-        check_range("close_pair_px", self.close_pair_px, 0.0, 1000.0)
-        check_range("close_pair_contrast", self.close_pair_contrast, 0.0, 1e3)
-        self.persistence()          # validates the confirm_* settings
-
-    def persistence(self) -> Persistence:
-        """A new :class:`saa.detect.persistence.Persistence` with the ``confirm_*`` settings."""
-        return Persistence(self.confirm_frames, self.confirm_window_frames, self.confirm_px,
-                           self.confirm_gap_frames)
+    spec = FILTERS.get(filter)
+    if spec.threshold is None:
+        raise ConfigError(f"detect.threshold: {spec._who()} has no default threshold; set one")
+    return spec.threshold
 
 
 class Detector:
@@ -147,16 +74,16 @@ class Detector:
     ----------
     cfg : DetectorConfig
         Settings.
-    filter : {"hmm", "viterbi", "bank"}
-        The filter feeding this detector; picks the default threshold when
-        ``cfg.threshold`` is None.
+    filter : str
+        The filter feeding this detector (:data:`saa.tbd.base.FILTERS`); picks the default
+        threshold when ``cfg.threshold`` is None.
     """
 
     def __init__(self, cfg: DetectorConfig | None = None, *, filter: str = "bank") -> None:
         self.cfg = cfg or DetectorConfig()
-        check_choice("filter", filter, FILTERS)
+        FILTERS.check("filter", filter)
         self.filter = filter
-        self.threshold = (DEFAULT_THRESHOLDS[filter] if self.cfg.threshold is None
+        self.threshold = (default_threshold(filter) if self.cfg.threshold is None
                           else float(self.cfg.threshold))
         self._last: tuple[TBDOutput, int, tuple[NDArray, NDArray]] | None = None
 
@@ -200,7 +127,7 @@ class Detector:
         if not stat > self.threshold:
             return Detections.empty(stat)
         c = self.cfg
-        if getattr(out, "tile_statistic", None) is not None:  # saa.tbd.local: per-tile test
+        if isinstance(out, LocalTBDOutput):                   # saa.tbd.local: per-tile test
             if image is not None and c.close_pair_px > 0:
                 near = local_detections(out, self.threshold, min_separation_px=c.min_separation_px,
                                         max_targets=3 * c.max_targets, refine=c.refine,

@@ -291,6 +291,7 @@ class ConditionedEnhancer:
         self._k = 0
 
     def reset(self) -> None:
+        """Forget every frame seen: the state right after construction."""
         self.base.reset()
         if self.polarity is not None:
             self.polarity.reset()
@@ -307,7 +308,17 @@ class ConditionedEnhancer:
         self._k += 1
         return d
 
+    @property
+    def parallel(self) -> bool:
+        """Whether the wrapped enhancer's clutter front end uses two threads (:attr:`Enhancer.parallel`)."""
+        return self.base.parallel
+
+    @parallel.setter
+    def parallel(self, on: bool) -> None:
+        self.base.parallel = on
+
     def step(self, image: NDArray, *, refresh: bool = False) -> NDArray[np.float32]:
+        """One frame (H, W) -> ``Y`` (H, W) float32 >= 0 (``refresh``: :meth:`Enhancer.step`)."""
         Y = (self.polarity.step(image) if self.polarity is not None
              else self.base.step(image, refresh=refresh))
         if self.cfg.grid:

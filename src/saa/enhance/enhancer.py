@@ -78,3 +78,19 @@ class Enhancer:
         """Forget the clutter front end's kept gates (the morphology keeps no state)."""
         if self._clutter is not None:
             self._clutter.reset()
+
+    @property
+    def clutter_enabled(self) -> bool:
+        """Whether the clutter front end runs after the morphology (``cfg.clutter.enabled``)."""
+        return self._clutter is not None
+
+    @property
+    def parallel(self) -> bool:
+        """Whether the clutter front end splits its passes over two threads (the same
+        results, :class:`saa.enhance.clutter.ClutterFilter`); always False without it."""
+        return bool(self._clutter.parallel) if self._clutter is not None else False
+
+    @parallel.setter
+    def parallel(self, on: bool) -> None:
+        if self._clutter is not None:
+            self._clutter.parallel = on

@@ -2,12 +2,11 @@
 configuration (:mod:`.config`) and the look-ahead worker process (:mod:`.forked`).
 """
 
-from .config import FILTER_CHOICES, PipelineConfig, load_config, dump_toml
+from .config import PipelineConfig, load_config, dump_toml
 from .pipeline import STAGES, FrameResult, Pipeline
 
 __all__ = [
     "dump_toml",
-    "FILTER_CHOICES",
     "FrameResult",
     "load_config",
     "Pipeline",

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import dataclasses
 import tomllib
-import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -38,7 +37,7 @@ from ..core.errors import ConfigError, InputError
 from ..detect.hold import HoldConfig
 from ..enhance.skymask import SkyMaskConfig
 from ..stabilise import StabiliseConfig
-from ..tbd import TBDConfig
+from ..tbd import FILTERS, TBDConfig
 from ..track import TrackerConfig
 from ..core.validate import check_choice, check_range, from_mapping, to_mapping
 
@@ -72,13 +71,6 @@ class CameraConfig:
         return None
 
 
-#: The track-before-detect chains: the chapter's three (bottom-hat + filter, unchanged for
-#: comparison) and the clutter-aware default (bottom-hat + clutter gates and CFAR +
-#: tile-local HMM bank; ``docs/clutter.md``).
-CHAPTER_FILTERS = ("hmm", "viterbi", "bank")
-FILTER_CHOICES = CHAPTER_FILTERS + ("local",)
-
-
 def _default_skymask() -> SkyMaskConfig:
     """The flight default recomputes the sky mask every second frame (and on every re-basing
     of the stabiliser): the mask moves by whole 8 px cells and is smoothed over frames anyway,
@@ -89,10 +81,6 @@ def _default_skymask() -> SkyMaskConfig:
 
 def _default_enhance() -> EnhanceConfig:
     return EnhanceConfig(clutter=ClutterConfig(enabled=True))
-
-
-def _default_tbd() -> TBDConfig:
-    return TBDConfig(filter="local")
 
 
 @dataclass(frozen=True)
@@ -120,7 +108,7 @@ class PipelineConfig:
     stabilise: StabiliseConfig = field(default_factory=StabiliseConfig)
     skymask: SkyMaskConfig = field(default_factory=_default_skymask)
     enhance: EnhanceConfig = field(default_factory=_default_enhance)
-    tbd: TBDConfig = field(default_factory=_default_tbd)
+    tbd: TBDConfig = field(default_factory=TBDConfig)
     detect: DetectorConfig = field(default_factory=DetectorConfig)
     track: TrackerConfig = field(default_factory=TrackerConfig)
     assess: AssessConfig = field(default_factory=AssessConfig)
@@ -156,12 +144,14 @@ class PipelineConfig:
         try:
             new = dataclasses.replace(sub, **changes)
         except ConfigError as exc:
-            raise ConfigError(f"{stage}.{exc}") from None
+            msg = str(exc)          # some configs name their fields with the stage already
+            raise ConfigError(msg if msg.startswith(f"{stage}.") else f"{stage}.{msg}") from None
         return dataclasses.replace(self, **{stage: new})
 
     def with_filter(self, name: str) -> "PipelineConfig":
         """The chain of filter ``name``: a chapter filter (hmm, viterbi, bank) runs on the
-        plain morphology output, as in the chapter; ``local`` runs behind the clutter front end.
+        plain morphology output, as in the chapter; ``local`` runs behind the clutter front end
+        (``clutter_front_end`` of its entry in :data:`saa.tbd.base.FILTERS`).
 
         Examples
         --------
@@ -169,8 +159,8 @@ class PipelineConfig:
         >>> cfg.tbd.filter, cfg.enhance.clutter.enabled
         ('bank', False)
         """
-        check_choice("tbd.filter", name, FILTER_CHOICES)
-        clutter = dataclasses.replace(self.enhance.clutter, enabled=(name == "local"))
+        FILTERS.check("tbd.filter", name)
+        clutter = dataclasses.replace(self.enhance.clutter, enabled=FILTERS.get(name).clutter_front_end)
         return self.with_stage("tbd", filter=name).with_stage("enhance", clutter=clutter)
 
     def for_compressed_video(self) -> "PipelineConfig":
@@ -245,39 +235,12 @@ def load_config(path: str | Path | None = None, overrides: dict[str, Any] | None
             raise InputError(f"{p}: cannot read ({exc.strerror})") from None
     if overrides:
         data = _merge(data, overrides)
-    data = _moved_keys(data, where)
     if base is not None:
         data = _merge(base.to_dict(), data)
     try:
         return from_mapping(PipelineConfig, data, "")
     except ConfigError as exc:
         raise ConfigError(f"{where}: {exc}") from None
-
-
-#: Keys that moved between stages: (old stage, key prefix, new stage).
-MOVED_KEYS = (("declare", "confirm_", "detect"),)     # session 6: the persistence rule
-
-
-def _moved_keys(data: dict[str, Any], where: str) -> dict[str, Any]:
-    """``data`` with keys of earlier versions moved to their stage now (:data:`MOVED_KEYS`),
-    with a warning; a key given in both places is an error."""
-    for old, prefix, new in MOVED_KEYS:
-        sec = data.get(old)
-        if not isinstance(sec, dict):
-            continue
-        keys = [k for k in sec if k.startswith(prefix)]
-        if not keys:
-            continue
-        data = dict(data)
-        sec, dst = dict(sec), dict(data.get(new) or {})
-        for k in keys:
-            if k in dst:
-                raise ConfigError(f"{where}: {old}.{k} and {new}.{k} both given ({old}.{k} is now {new}.{k})")
-            dst[k] = sec.pop(k)
-        warnings.warn(f"{where}: {', '.join(f'{old}.{k}' for k in keys)}: now in [{new}]; read there",
-                      stacklevel=3)
-        data[old], data[new] = sec, dst
-    return data
 
 
 def _merge(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:

@@ -44,9 +44,10 @@ def _threshold(run: dict[str, Any]) -> float:
     cfg = run.get("config", {})
     thr = cfg.get("detect", {}).get("threshold")
     if thr is None:
-        from ..detect.detector import DEFAULT_THRESHOLDS
+        from ..tbd.base import FILTERS
 
-        thr = DEFAULT_THRESHOLDS.get(cfg.get("tbd", {}).get("filter", "bank"), math.nan)
+        spec = FILTERS.builtin.get(cfg.get("tbd", {}).get("filter", "bank"))
+        thr = math.nan if spec is None or spec.threshold is None else spec.threshold
     return float(thr)
 
 

@@ -1,4 +1,5 @@
-"""The interface of the stabilise stage and the small geometry every method shares.
+"""The stabilise stage's role (:class:`StabiliserProtocol`), the interface of its motion
+estimators (:class:`Estimator`) and the small geometry every method shares.
 
 Motion model
 ------------
@@ -25,6 +26,7 @@ from __future__ import annotations
 import abc
 import math
 from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
 
 import cv2
 import numpy as np
@@ -152,6 +154,26 @@ class Estimator(abc.ABC):
     @abc.abstractmethod
     def has_reference(self) -> bool:
         """Whether a reference is set."""
+
+
+@runtime_checkable
+class StabiliserProtocol(Protocol):
+    """The role of a stabiliser: ``step(frame) -> (image, transform)``; ``reset()``.
+
+    ``image`` is the frame warped into the reference (uint8, the camera's shape) and
+    ``transform`` its raw -> reference :class:`~saa.core.types.Transform`, whose ``rebase``
+    is set on a frame that became the new reference (old -> new reference pixels). A frame
+    that cannot be matched is data (``ok=False``), never an exception; a frame of the wrong
+    size or type raises ValueError. ``reset()``: the next frame becomes the reference.
+    """
+
+    def step(self, frame: Frame) -> tuple[NDArray[np.uint8], Transform]:
+        """The stabilised image and its transform."""
+        ...
+
+    def reset(self) -> None:
+        """Forget the reference."""
+        ...
 
 
 def transform_from_motion(m: Motion, centre: tuple[float, float], method: str) -> Transform:

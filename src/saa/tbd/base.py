@@ -30,11 +30,13 @@ from __future__ import annotations
 
 import abc
 from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
 
 from ..core.errors import ConfigError
+from ..core.registry import Registry, Spec
 from ..core.validate import check_choice, check_range
 from .measurement import MeasurementConfig
 
@@ -44,6 +46,7 @@ __all__ = [
     "TBDConfig",
     "TBDFilter",
     "TBDOutput",
+    "TemporalFilter",
     "branch_kernels",
     "gaussian_kernel",
 ]
@@ -52,7 +55,17 @@ __all__ = [
 DIRECTIONS: tuple[tuple[str, tuple[int, int]], ...] = (
     ("right", (0, 1)), ("left", (0, -1)), ("down", (1, 0)), ("up", (-1, 0)),
 )
-FILTERS = ("hmm", "viterbi", "bank", "local")
+
+#: The temporal filters by name, with the default detection threshold of each statistic
+#: (:mod:`saa.detect.detector` says how they were calibrated; ``local``: per tile) and
+#: whether its chain runs behind the clutter front end; plug-ins: entry-point group
+#: ``saa.filters`` (:mod:`saa.core.registry`). A filter class is built as ``cls(cfg, shape)``.
+FILTERS = Registry("saa.filters", "filter", (
+    Spec("hmm", "saa.tbd.hmm:HMMFilter", 4.76),
+    Spec("viterbi", "saa.tbd.viterbi:ViterbiFilter", 6.95),
+    Spec("bank", "saa.tbd.bank:HMMFilterBank", 4.81),
+    Spec("local", "saa.tbd.local:LocalHMMFilter", 4.0, clutter_front_end=True),
+))
 
 
 @dataclass(frozen=True)
@@ -87,8 +100,9 @@ class TBDConfig:
 
     Attributes
     ----------
-    filter : {"hmm", "viterbi", "bank"}
-        Which filter :func:`saa.tbd.make_filter` builds.
+    filter : str
+        Which filter :func:`saa.tbd.make_filter` builds: "hmm", "viterbi", "bank", "local"
+        (the tile-local filter, the flight default) or a plug-in's (:data:`FILTERS`).
     beta : float
         HMM / bank statistic weighting, gamma_k = beta gamma_{k-1} + (1 - beta) ln N_k
         (chapter: 0.9).
@@ -116,7 +130,7 @@ class TBDConfig:
         ``filter="local"``: the symmetric HMM patch or the four bank patches.
     """
 
-    filter: str = "bank"
+    filter: str = "local"
     beta: float = 0.9
     viterbi_beta: float = 0.75
     patch_px: int = 5
@@ -131,7 +145,7 @@ class TBDConfig:
     local_patch: str = "hmm"
 
     def __post_init__(self) -> None:
-        check_choice("filter", self.filter, FILTERS)
+        FILTERS.check("filter", self.filter)
         check_range("beta", self.beta, 0, 1, lo_open=True, hi_open=True)
         check_range("viterbi_beta", self.viterbi_beta, 0, 1, lo_open=True, hi_open=True)
         check_range("patch_px", self.patch_px, 1, 15, integer=True)
@@ -204,10 +218,36 @@ def check_shape(shape: tuple[int, int]) -> tuple[int, int]:
     return H, W
 
 
-class TBDFilter(abc.ABC):
-    """Interface of a track-before-detect filter over an (H, W) pixel grid."""
+@runtime_checkable
+class TemporalFilter(Protocol):
+    """The role of a temporal (track-before-detect) filter over an (H, W) pixel grid.
+
+    ``parallel`` asks a filter that can split its work over a second thread to do so (the
+    same results); a filter without threads ignores it.
+    """
 
     shape: tuple[int, int]
+    parallel: bool
+
+    def step(self, Y: NDArray) -> TBDOutput:
+        """Process one frame of morphology output ``Y`` (H, W) float32 >= 0."""
+        ...
+
+    def reset(self) -> None:
+        """Return to the state right after construction."""
+        ...
+
+    def shift(self, matrix_2x3: NDArray) -> None:
+        """Move the state by the affine map old-reference -> new-reference pixels."""
+        ...
+
+
+class TBDFilter(abc.ABC):
+    """Base class of the built-in filters (:class:`TemporalFilter`), over an (H, W) pixel grid."""
+
+    shape: tuple[int, int]
+    #: Single-threaded filters ignore it (:class:`saa.tbd.local.LocalHMMFilter` does not).
+    parallel: bool = False
 
     @abc.abstractmethod
     def step(self, Y: NDArray) -> TBDOutput:

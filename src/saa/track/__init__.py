@@ -4,6 +4,7 @@ See :mod:`saa.track.tracker` for the method, the frames and what comes from
 Stone Soup.
 """
 
+from .base import TrackerProtocol
 from .tracker import Tracker, TrackerConfig
 
-__all__ = ["Tracker", "TrackerConfig"]
+__all__ = ["Tracker", "TrackerConfig", "TrackerProtocol"]
