@@ -9,10 +9,11 @@ from saa.core.camera import Camera
 from saa.pipeline.config import PipelineConfig
 from saa.detect.persistence import Persistence
 from saa.detect.declare import DeclarationGate, DeclareConfig
-from saa.detect.detector import DetectorConfig
+from saa.detect.detector import Detector, DetectorConfig
 from saa.core.errors import ConfigError
 from saa.core.frame import Frame
 from saa.pipeline.pipeline import Pipeline
+from saa.pipeline.stages import Stages
 from saa.stabilise.base import warp_to_reference
 from saa.tbd.base import TBDOutput
 from saa.core.types import Detections, Transform
@@ -89,13 +90,18 @@ def test_off_and_validation() -> None:
         DetectorConfig(confirm_frames=3, confirm_window_frames=2)
 
 
-class _Declares:
+class _Declares(Detector):
     """A stand-in detector stage: declares the listed points on each call, in turn."""
 
-    def __init__(self, frames: list[list[tuple[float, float]]]) -> None:
+    def __init__(self, cfg: DetectorConfig, frames: list[list[tuple[float, float]]]) -> None:
+        super().__init__(cfg, filter="local")
         self.frames, self.k = frames, 0
 
-    def __call__(self, out: TBDOutput, image: np.ndarray | None = None) -> Detections:
+    def reset(self) -> None:
+        super().reset()
+        self.k = 0
+
+    def step(self, out: TBDOutput, image: np.ndarray | None = None) -> Detections:
         pts = self.frames[min(self.k, len(self.frames) - 1)]
         self.k += 1
         return Detections(np.array(pts, np.float64).reshape(-1, 2), np.full(len(pts), 9.0), 9.0)
@@ -120,11 +126,11 @@ class _Shift:
         self.calls = 0
 
 
-def _pipeline(cfg: PipelineConfig, points: list[list[tuple[float, float]]]) -> Pipeline:
-    p = Pipeline(cfg.replace(track_enabled=False).with_stage("skymask", enabled=False),
-                 Camera.from_hfov(51.0, 160, 120))
-    p.detector.step = _Declares(points)  # type: ignore[method-assign]
-    return p
+def _pipeline(cfg: PipelineConfig, points: list[list[tuple[float, float]]],
+              stabiliser: _Shift | None = None) -> Pipeline:
+    return Pipeline(cfg.replace(track_enabled=False).with_stage("skymask", enabled=False),
+                    Camera.from_hfov(51.0, 160, 120),
+                    stages=Stages(detector=_Declares(cfg.detect, points), stabiliser=stabiliser))
 
 
 def _frame(k: int) -> Frame:
@@ -141,7 +147,7 @@ def test_pipeline_declares_a_new_point_from_its_second_frame() -> None:
     off = _pipeline(PipelineConfig().with_stage("detect", confirm_frames=1), pts)
     assert [len(off.step(_frame(k)).detections) for k in range(5)] == [1, 2, 1, 0, 1]
     p.reset()                                  # reset forgets the objects: confirm again
-    p.detector.step = _Declares(pts[2:])       # type: ignore[method-assign]
+    p.detector.frames = pts[2:]                # type: ignore[attr-defined]
     assert len(p.step(_frame(0)).detections) == 0
 
 
@@ -151,13 +157,11 @@ def test_pipeline_maps_the_persistence_memory_when_the_reference_is_rebased() ->
     first frame after it, at its new reference position; reported in raw px throughout."""
     raw = (50.0, 60.0)
     pts = [[(raw[0] + 0.0, raw[1])], [(raw[0] + 20.0, raw[1])], [(raw[0] + 20.0, raw[1])]]
-    p = _pipeline(PipelineConfig(), pts)
-    p.stabiliser = _Shift(0.0, 2, 20.0)        # type: ignore[assignment]
+    p = _pipeline(PipelineConfig(), pts, _Shift(0.0, 2, 20.0))
     got = [p.step(_frame(k)).detections.xy.round(1).tolist() for k in range(3)]
     assert got == [[], [[50.0, 60.0]], [[50.0, 60.0]]]
     # without the mapping the point would be 20 px from its earlier sighting: not confirmed
-    q = _pipeline(PipelineConfig(), pts)
-    q.stabiliser = _Shift(0.0, 2, 20.0)        # type: ignore[assignment]
+    q = _pipeline(PipelineConfig(), pts, _Shift(0.0, 2, 20.0))
     q.confirm.shift = lambda M: None           # type: ignore[method-assign]
     assert [len(q.step(_frame(k)).detections) for k in range(3)] == [0, 0, 1]
 

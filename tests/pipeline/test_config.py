@@ -66,13 +66,32 @@ def test_missing_and_invalid_files(tmp_path: Path) -> None:
         load_config(p)
 
 
-def test_keys_of_earlier_versions_move_to_their_stage_with_a_warning(tmp_path: Path) -> None:
-    """Session 5 wrote the persistence rule as declare.confirm_*; it is detect.confirm_* now."""
+def test_a_key_in_the_wrong_stage_is_an_error_naming_it(tmp_path: Path) -> None:
     p = tmp_path / "old.toml"
-    p.write_text("[declare]\nenabled = true\nconfirm_frames = 3\nconfirm_window_frames = 4\n")
-    with pytest.warns(UserWarning, match=r"declare.confirm_frames, declare.confirm_window_frames: now in \[detect\]"):
-        cfg = load_config(p)
-    assert (cfg.detect.confirm_frames, cfg.detect.confirm_window_frames) == (3, 4)
-    assert cfg.declare.enabled
-    with pytest.raises(ConfigError, match="both given"):
-        load_config(p, {"detect": {"confirm_frames": 2}})
+    p.write_text("[declare]\nenabled = true\nconfirm_frames = 3\n")
+    with pytest.raises(ConfigError, match=r"old.toml: declare.confirm_frames: unknown key"):
+        load_config(p)
+
+
+@pytest.mark.parametrize("stage,change,message", [
+    ("track", {"sigma_px": -1}, "track.sigma_px: must be in (0, 100], got -1"),
+    ("assess", {"up_frames": 0}, "assess.up_frames: must be in [1, 1000], got 0"),
+    ("tbd", {"beta": 2.0}, "tbd.beta: must be in (0, 1), got 2.0"),
+    ("detect", {"detector": "nope"}, "detect.detector: must be one of peaks"),
+])
+def test_with_stage_names_the_field_once(stage: str, change: dict, message: str) -> None:
+    with pytest.raises(ConfigError) as exc:
+        PipelineConfig().with_stage(stage, **change)
+    assert str(exc.value).startswith(message)
+
+
+def test_stage_defaults_agree_with_the_pipeline_defaults() -> None:
+    """A stage config built alone has the filter the default pipeline runs."""
+    from saa.detect.detector import Detector
+    from saa.tbd import TBDConfig, make_filter
+
+    cfg = PipelineConfig()
+    assert TBDConfig().filter == cfg.tbd.filter == "local"
+    assert cfg.enhance.clutter.enabled                      # the local filter's front end
+    assert type(make_filter(cfg.tbd, (32, 32))).__name__ == "LocalHMMFilter"
+    assert Detector(cfg.detect, filter=cfg.tbd.filter).threshold == 4.0

@@ -13,6 +13,7 @@ from saa.pipeline.config import PipelineConfig
 from saa.pipeline.forked import available
 from saa.core.frame import Frame
 from saa.pipeline.pipeline import TUNE_FRAMES, Pipeline
+from saa.pipeline.stages import Stages
 from saa.stabilise.base import warp_to_reference
 from saa.core.types import Transform
 
@@ -46,8 +47,7 @@ class ShiftStabiliser:
 
 def test_positions_are_reported_in_raw_frame_coordinates(rng: np.random.Generator) -> None:
     cam = Camera.from_hfov(51.0, 128, 96)
-    p = Pipeline(PipelineConfig(), cam)
-    p.stabiliser = ShiftStabiliser(7.0, -5.0)  # type: ignore[assignment]
+    p = Pipeline(PipelineConfig(), cam, stages=Stages(stabiliser=ShiftStabiliser(7.0, -5.0)))
     results = [p.step(f) for f in _frames(25, rng)]
     det = [r for r in results if len(r.detections)]
     assert det, "the SNR-7 dot must be declared"
@@ -59,8 +59,7 @@ def test_positions_are_reported_in_raw_frame_coordinates(rng: np.random.Generato
 
 def test_rebase_moves_the_belief_instead_of_restarting(rng: np.random.Generator) -> None:
     cam = Camera.from_hfov(51.0, 128, 96)
-    p = Pipeline(PipelineConfig(), cam)
-    p.stabiliser = ShiftStabiliser(0.0, 0.0)  # type: ignore[assignment]
+    p = Pipeline(PipelineConfig(), cam, stages=Stages(stabiliser=ShiftStabiliser(0.0, 0.0)))
     calls = []
     frames = _frames(12, rng)
     p.step(frames[0])
@@ -125,7 +124,7 @@ def test_worker_threads_give_the_sequential_results(rng: np.random.Generator) ->
     assert auto._tune is None and len(set(modes[TUNE_FRAMES - 1:])) == 1  # then one mode stays
     assert {"skymask", "enhance"} <= set(par.timings())
     assert par.tbd.parallel and not seq.tbd.parallel    # type: ignore[union-attr]
-    assert par.enhancer._clutter._pool is not None and seq.enhancer._clutter._pool is None  # type: ignore
+    assert par.enhancer.parallel and not seq.enhancer.parallel
     with pytest.raises(ValueError, match="threads"):
         Pipeline(PipelineConfig(), cam, threads="yes")  # type: ignore[arg-type]
 
@@ -142,8 +141,7 @@ def test_iterate_runs_the_front_ahead_with_the_step_results(rng: np.random.Gener
     frames = _frames(24, rng, shape=(256, 320), xy=(150.0, 60.0))
     for f in frames:
         f.image[200:] = rng.integers(0, 120, (56, 320), dtype=np.uint8)
-    seq = Pipeline(PipelineConfig(), cam, threads=False)
-    seq.stabiliser = ShiftStabiliser(2.0, -1.0)  # type: ignore[assignment]
+    seq = Pipeline(PipelineConfig(), cam, threads=False, stages=Stages(stabiliser=ShiftStabiliser(2.0, -1.0)))
     want = [_key(seq.step(f)) for f in frames]
     more = _frames(4, rng, shape=(256, 320), xy=(150.0, 60.0), t0=len(frames))
     want_more = [_key(seq.step(f)) for f in more]
@@ -151,8 +149,8 @@ def test_iterate_runs_the_front_ahead_with_the_step_results(rng: np.random.Gener
     if available():
         runs += [(True, "process", 1), (True, "process", 2)]
     for threads, ahead, lookahead in runs:
-        p = Pipeline(PipelineConfig(), cam, threads=threads, ahead=ahead)
-        p.stabiliser = ShiftStabiliser(2.0, -1.0)  # type: ignore[assignment]
+        p = Pipeline(PipelineConfig(), cam, threads=threads, ahead=ahead,
+                     stages=Stages(stabiliser=ShiftStabiliser(2.0, -1.0)))
         before = p.threads_on
         got = []
         for frame, r in p.iterate(frames, lookahead=lookahead):
@@ -172,11 +170,9 @@ def test_iterate_runs_the_front_ahead_with_the_step_results(rng: np.random.Gener
         # step() goes on from there
         assert [_key(p.step(f)) for f in more] == want_more, (ahead, lookahead)
         assert not multiprocessing.active_children()        # no worker process left
-    off = Pipeline(PipelineConfig(), cam, threads=False)
-    off.stabiliser = ShiftStabiliser(2.0, -1.0)  # type: ignore[assignment]
+    off = Pipeline(PipelineConfig(), cam, threads=False, stages=Stages(stabiliser=ShiftStabiliser(2.0, -1.0)))
     assert not off.pipelined and [_key(r) for r in off.run(frames[:5])] == want[:5]
-    p = Pipeline(PipelineConfig(), cam, threads=True)
-    p.stabiliser = ShiftStabiliser(2.0, -1.0)  # type: ignore[assignment]
+    p = Pipeline(PipelineConfig(), cam, threads=True, stages=Stages(stabiliser=ShiftStabiliser(2.0, -1.0)))
     assert p.pipelined and [_key(r) for r in p.run(frames[:5])] == want[:5]
     assert not Pipeline(PipelineConfig(), Camera.from_hfov(51.0, 128, 96), threads=True).pipelined
 

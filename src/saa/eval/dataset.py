@@ -453,15 +453,15 @@ def run_clip(clip: "Clip", cfg: "PipelineConfig", *, artefacts: "ArtefactConfig 
     from ..enhance.conditioning import ConditionedEnhancer
     from ..io.source import open_source
     from ..pipeline.pipeline import Pipeline
+    from ..pipeline.stages import Stages
 
     if declare not in ("detections", "tracks"):
         raise ValueError(f"declare must be 'detections' or 'tracks', got {declare!r}")
     cfg = cfg.replace(track_enabled=declare == "tracks", avoid_enabled=False, candidates_k=0)
     src = open_source(clip.video)
     w, h = _resized_size(*src.frame_size(), scale)
-    pipe = Pipeline(cfg, cfg.camera_for(None, w, h))
-    if artefacts is not None:
-        pipe.enhancer = ConditionedEnhancer(cfg.enhance, artefacts)  # type: ignore[assignment]
+    pipe = Pipeline(cfg, cfg.camera_for(None, w, h), stages=Stages(
+        enhancer=None if artefacts is None else ConditionedEnhancer(cfg.enhance, artefacts)))
     truth = _clip_truth(clip, scale, src.frame_size())
     fr: list[int] = []
     xy: list[NDArray[np.float64]] = []

@@ -16,8 +16,8 @@ instead of being restarted.
 frame); :meth:`Pipeline.run` iterates a source, with the next frames' front stages
 (stabilise, enhance) in a forked worker process (:mod:`saa.pipeline.forked`) or on a worker thread
 while this frame's back stages (from the sky mask on) run.
-The stages are built lazily on the first frame (the temporal filter needs the
-image size).
+The stages are built from the config, or given (:class:`~saa.pipeline.stages.Stages`);
+the temporal filter is built on the first frame (it needs the image size).
 """
 
 from __future__ import annotations
@@ -34,22 +34,16 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from ..enhance.conditioning import ConditionedEnhancer
-from ..assess.assessor import Assessor
-from ..avoid.avoider import Avoider
 from ..core.camera import Camera
-from .config import PipelineConfig
-from ..detect.declare import DeclarationGate
-from ..detect.detector import Detector
-from ..enhance.enhancer import Enhancer
 from ..core.frame import Frame
+from ..core.types import Alert, Command, Detections, Track, Transform
+from ..detect.declare import DeclarationGate
 from ..detect.hold import ResolvedHold
 from ..detect.photometry import blob_measure
-from ..enhance.skymask import SkyMasker
-from ..stabilise import Stabiliser
-from ..tbd import TBDFilter, make_filter
-from ..track import Tracker
-from ..core.types import Alert, Command, Detections, Track, Transform
+from ..enhance.enhancer import Enhancer
+from ..tbd import TBDOutput, make_filter
+from .config import PipelineConfig
+from .stages import Stages, StageTimer, build_stages
 
 STAGES = ("stabilise", "skymask", "enhance", "tbd", "detect", "track", "assess", "avoid")
 
@@ -178,6 +172,9 @@ class Pipeline:
     state : StateLog-like, optional
         The platform's attitude log (``state.csv``), for the inertial stabiliser's
         time alignment; without it the stabiliser uses each frame's attitude.
+    stages : Stages, optional
+        Replacement stages, one per role; those left None are built from ``cfg``
+        (:func:`saa.pipeline.stages.build_stages`).
     threads : bool or "auto"
         Worker threads: the sky mask runs on one while the enhancer runs (both only read
         the stabilised image), the detection candidates while tracking runs; the clutter front end and the tile-local filter split their
@@ -208,7 +205,7 @@ class Pipeline:
     """
 
     def __init__(self, cfg: PipelineConfig, camera: Camera, state: Any | None = None, *,
-                 threads: bool | str = "auto", ahead: str = "auto") -> None:
+                 stages: Stages | None = None, threads: bool | str = "auto", ahead: str = "auto") -> None:
         if threads not in (True, False, "auto"):
             raise ValueError(f"threads: must be true, false or 'auto', got {threads!r}")
         if ahead not in ("auto", "process", "thread"):
@@ -223,21 +220,21 @@ class Pipeline:
         self._ahead = False                  # inside iterate, the front stages one frame ahead
         self._pools: dict[str, ThreadPoolExecutor] = {}
         self.camera = camera
-        self.stabiliser = Stabiliser(cfg.stabilise, camera, state=state)
-        self.skymasker = SkyMasker(cfg.skymask)
-        self.enhancer: Enhancer | ConditionedEnhancer = (
-            ConditionedEnhancer(cfg.enhance, cfg.artefacts) if cfg.video_conditioning else Enhancer(cfg.enhance))
-        self.detector = Detector(cfg.detect, filter=cfg.tbd.filter)
+        built = build_stages(cfg, camera, state, stages=stages)
+        self.stabiliser = built.stabiliser
+        self.skymasker = built.skymasker
+        self.enhancer = built.enhancer
+        self.detector = built.detector
         self.gate = DeclarationGate(cfg.declare) if cfg.declare.enabled else None
         self.confirm = cfg.detect.persistence()     # k-of-n persistence of new declarations
         self.holder = ResolvedHold(cfg.hold) if (cfg.hold.enabled and cfg.track_enabled) else None
-        self.tracker = Tracker(cfg.track, camera) if cfg.track_enabled else None
-        self.assessor = Assessor(cfg.assess) if cfg.track_enabled else None
-        self.avoider = Avoider(cfg.avoid, camera) if (cfg.track_enabled and cfg.avoid_enabled) else None
-        self.tbd: TBDFilter | None = None
+        self.tracker = built.tracker
+        self.assessor = built.assessor
+        self.avoider = built.avoider
+        self.tbd = built.filter
         # with the front ahead (iterate), the sky mask runs in the back when the clutter front
-        # end makes the front the longer half (measured in docs/clutter.md, session 8)
-        self.mask_in_back = isinstance(self.enhancer, Enhancer) and self.enhancer._clutter is not None
+        # end makes the front the longer half (measured in docs/clutter.md)
+        self.mask_in_back = isinstance(self.enhancer, Enhancer) and self.enhancer.clutter_enabled
         self._use_threads(self._threads_on)
         self._zeros: NDArray[np.float32] | None = None
         self._ground: NDArray[np.uint8] | None = None
@@ -274,41 +271,38 @@ class Pipeline:
                 f"{frame.name or f'frame {frame.index}'}: size {w}x{h} differs from the camera's "
                 f"{self.camera.width}x{self.camera.height}"
             )
-        ms: dict[str, float] = {}
-        t = time.perf_counter
-
-        t0 = t()
-        image, transform = self.stabiliser.step(frame)
-        t1 = t(); ms["stabilise"] = (t1 - t0) * 1e3
+        timer = StageTimer()
+        with timer("stabilise"):
+            image, transform = self.stabiliser.step(frame)
         rebased = transform.rebase is not None
 
         if self.overlap:
             # the sky mask and the enhancer both only read the stabilised image: the mask runs
             # on a worker thread while the enhancer runs here (OpenCV and NumPy release the GIL)
             job = self._worker("skymask").submit(self.skymasker.step, image, refresh=rebased)
-            ms["skymask"] = 0.0
+            timer.start("skymask")
             try:
-                Y = self.enhancer.step(image, refresh=rebased)
+                with timer("enhance"):
+                    Y = self.enhancer.step(image, refresh=rebased)
             finally:                                   # never leave the mask job running
-                ta = t()
-                mask = job.result()
-            ms["enhance"] = (ta - t1) * 1e3
-            t2 = t(); ms["skymask"] = (t2 - ta) * 1e3       # the wait for the mask only
+                with timer("skymask"):                 # the wait for the mask only
+                    mask = job.result()
         elif self._ahead and self.mask_in_back:
             # ahead (iterate) with the clutter front end: the sky mask is the back's
             # (:meth:`_sky`), which has less to do per frame; the same results. ``out``: the
             # worker process's shared buffer for Y (:class:`_ForkAhead`)
             assert isinstance(self.enhancer, Enhancer)                # mask_in_back
-            Y = self.enhancer.step(image, refresh=rebased, out=out)
-            ms["enhance"] = (t() - t1) * 1e3
-            return _Front(image, transform, Y, None, ms)
+            with timer("enhance"):
+                Y = self.enhancer.step(image, refresh=rebased, out=out)
+            return _Front(image, transform, Y, None, timer.ms)
         else:
-            mask = self.skymasker.step(image, refresh=rebased)
-            t2 = t(); ms["skymask"] = (t2 - t1) * 1e3
-            Y = self.enhancer.step(image, refresh=rebased)
-        Y, sky = self._mask_ground(Y, mask)
-        t3 = t(); ms["enhance"] = ms.get("enhance", 0.0) + (t3 - t2) * 1e3
-        return _Front(image, transform, Y, sky, ms)
+            with timer("skymask"):
+                mask = self.skymasker.step(image, refresh=rebased)
+            with timer("enhance"):
+                Y = self.enhancer.step(image, refresh=rebased)
+        with timer("enhance"):
+            Y, sky = self._mask_ground(Y, mask)
+        return _Front(image, transform, Y, sky, timer.ms)
 
     def _mask_ground(self, Y: NDArray[np.float32], mask: NDArray[np.bool_]
                      ) -> tuple[NDArray[np.float32], float]:
@@ -323,9 +317,8 @@ class Pipeline:
         """``front`` with its sky mask applied, when the front left it to the back (ahead)."""
         if front.sky_fraction is not None:
             return front
-        t0 = time.perf_counter()
-        mask = self.skymasker.step(front.image, refresh=front.transform.rebase is not None)
-        front.ms["skymask"] = (time.perf_counter() - t0) * 1e3
+        with StageTimer(front.ms)("skymask"):
+            mask = self.skymasker.step(front.image, refresh=front.transform.rebase is not None)
         Y, sky = self._mask_ground(front.Y, mask)
         return dataclasses.replace(front, Y=Y, sky_fraction=sky)
 
@@ -333,9 +326,44 @@ class Pipeline:
         """The temporal filter, detection, tracking, assessment and avoidance of one frame whose
         :meth:`_front` is done (``t0``: when its processing started, for ``threads="auto"``)."""
         front = self._sky(front)
-        image, transform, Y, ms = front.image, front.transform, front.Y, front.ms
-        t = time.perf_counter
-        t3 = t()
+        timer = StageTimer(front.ms)
+        with timer("tbd"):
+            out = self._filter(front)
+        with timer("detect"):
+            detections, job = self._detect(frame, front, out)
+        tracks: list[Track] = []
+        alerts: list[Alert] = []
+        command = Command()
+        try:
+            with timer("track"):
+                if self.tracker is not None:
+                    tracks = self.tracker.step(frame.time_s, detections, frame.attitude)
+                    if self.holder is not None:
+                        self.holder.update(tracks)
+            with timer("assess"):
+                if self.assessor is not None:
+                    alerts = self.assessor.step(frame.time_s, tracks)
+            with timer("avoid"):
+                if self.avoider is not None:
+                    command = self.avoider.step(frame.time_s, tracks, alerts)
+        finally:
+            with timer("detect"):                      # the wait for the candidates
+                cand = job.result() if job is not None else None
+        with timer("detect"):                          # the candidates (without the worker)
+            candidates = self._candidates(out, cand, front.transform)
+
+        for k, v in timer.ms.items():
+            self.total_ms[k] += v
+        self.frames += 1
+        if self._tune is not None and not self._ahead:
+            self._tune_threads(time.perf_counter() - t0)
+        return FrameResult(frame.index, frame.time_s, front.transform, float(out.statistic), detections,
+                           candidates, tracks, alerts, command, timer.ms, front.sky_fraction)
+
+    def _filter(self, front: _Front) -> TBDOutput:
+        """The temporal filter's output on ``front.Y``, the declaration memories moved into a
+        new reference and the gate's rejected structures removed from ``Y`` first."""
+        transform, Y = front.transform, front.Y
         if transform.rebase is not None:       # carry the declaration memories into the new reference
             self.confirm.shift(transform.rebase)
             if self.gate is not None:
@@ -347,9 +375,14 @@ class Pipeline:
             self._use_threads(self._threads_on)
         elif transform.rebase is not None:
             self.tbd.shift(transform.rebase)
-        out = self.tbd.step(Y)
-        t4 = t(); ms["tbd"] = (t4 - t3) * 1e3
+        return self.tbd.step(Y)
 
+    def _detect(self, frame: Frame, front: _Front, out: TBDOutput
+                ) -> tuple[Detections, Future[Any] | None]:
+        """This frame's detections (raw-frame pixels): the detector, the declaration gate, the
+        persistence rule, the blobs' centroids and photometry, the held resolved targets; and
+        the candidates' job when it runs on a worker thread while tracking runs."""
+        image, transform = front.image, front.transform
         det_ref = self.detector.step(out, image)
         if self.gate is not None:
             det_ref = self.gate.step(out, image, self.detector, det_ref, raw=frame.image, transform=transform)
@@ -362,45 +395,20 @@ class Pipeline:
         detections = det_ref.with_xy(transform.to_raw(det_ref.xy)) if len(det_ref) else det_ref
         if self.holder is not None:           # high-contrast tracks the filter dropped: their blobs
             detections = self.holder.step(image, transform, detections, self.detector.threshold)
-        k_cand = self.cfg.candidates_k
         job = None
-        if k_cand and self._threads_on:
+        if self.cfg.candidates_k and self._threads_on:
             # the candidates (a search of the whole posterior) on the worker while tracking runs
-            job = self._worker("candidates").submit(self.detector.candidates, out, k_cand)
-        t5 = t(); ms["detect"] = (t5 - t4) * 1e3
+            job = self._worker("candidates").submit(self.detector.candidates, out, self.cfg.candidates_k)
+        return detections, job
 
-        tracks: list[Track] = []
-        alerts: list[Alert] = []
-        command = Command()
-        t8 = t5
-        try:
-            if self.tracker is not None:
-                tracks = self.tracker.step(frame.time_s, detections, frame.attitude)
-                if self.holder is not None:
-                    self.holder.update(tracks)
-            t6 = t(); ms["track"] = (t6 - t5) * 1e3
-            if self.assessor is not None:
-                alerts = self.assessor.step(frame.time_s, tracks)
-            t7 = t(); ms["assess"] = (t7 - t6) * 1e3
-            if self.avoider is not None:
-                command = self.avoider.step(frame.time_s, tracks, alerts)
-            t8 = t(); ms["avoid"] = (t8 - t7) * 1e3
-        finally:
-            cand = job.result() if job is not None else None
-        if k_cand:
-            cxy, cscore = cand if cand is not None else self.detector.candidates(out, k_cand)
-            candidates = Detections(transform.to_raw(cxy) if len(cscore) else cxy, cscore, out.statistic)
-        else:
-            candidates = Detections.empty(out.statistic)
-        ms["detect"] += (t() - t8) * 1e3               # the candidates (or the wait for them)
-
-        for k, v in ms.items():
-            self.total_ms[k] += v
-        self.frames += 1
-        if self._tune is not None and not self._ahead:
-            self._tune_threads(t() - t0)
-        return FrameResult(frame.index, frame.time_s, transform, float(out.statistic), detections,
-                           candidates, tracks, alerts, command, ms, front.sky_fraction)
+    def _candidates(self, out: TBDOutput, cand: Any, transform: Transform) -> Detections:
+        """The strongest ``candidates_k`` peaks (raw-frame pixels), from the worker's ``cand``
+        or computed here."""
+        k_cand = self.cfg.candidates_k
+        if not k_cand:
+            return Detections.empty(out.statistic)
+        cxy, cscore = cand if cand is not None else self.detector.candidates(out, k_cand)
+        return Detections(transform.to_raw(cxy) if len(cscore) else cxy, cscore, out.statistic)
 
     def _worker(self, name: str) -> ThreadPoolExecutor:
         """A one-thread pool per job kind ("candidates", "skymask", "front"), made on first
@@ -414,11 +422,8 @@ class Pipeline:
         """Switch every worker thread on or off (the filter's only from 256 x 256 pixels)."""
         self._threads_on = on
         self.overlap = on and self.cfg.skymask.enabled
-        base = getattr(self.enhancer, "base", self.enhancer)        # ConditionedEnhancer wraps one
-        clutter = getattr(base, "_clutter", None)                   # saa.enhance.clutter.ClutterFilter
-        if clutter is not None:
-            clutter.parallel = on
-        if self.tbd is not None and hasattr(self.tbd, "parallel"):
+        self.enhancer.parallel = on
+        if self.tbd is not None:
             h, w = self.camera.shape
             self.tbd.parallel = on and h * w >= 1 << 16
 
@@ -572,8 +577,3 @@ class Pipeline:
         out["total"] = entry(sum(self.total_ms.values()))
         out["wall"] = entry(self.wall_ms)
         return out
-
-    @property
-    def state_arrays(self) -> dict[str, NDArray[np.float32]]:
-        """Internal images for display (the last posterior), when available."""
-        return {}
