@@ -29,7 +29,7 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .validate import check_range
+from .validate import check_choice, check_range, note_allowed
 
 #: The chapter's two lenses: (hfov_deg, vfov_deg) nominal.
 LENSES: dict[str, tuple[float, float]] = {"wide51": (51.0, 40.0), "narrow17": (17.0, 13.0)}
@@ -211,3 +211,34 @@ class Camera:
                        float(cam["cy"]), tuple(cam.get("dist", ())))  # type: ignore[arg-type]
         h = hfov_deg if hfov_deg is not None else meta.get("hfov_deg", 51.0)
         return cls.from_hfov(float(h), width, height)  # type: ignore[arg-type]
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """Which camera model to build.
+
+    Attributes
+    ----------
+    lens : str
+        ``""`` (use the source's meta.json, else 51 deg), ``"wide51"`` or ``"narrow17"``.
+    hfov_deg : float
+        Horizontal field of view; 0 = from ``lens`` / meta.json. Wins over ``lens``.
+    """
+
+    lens: str = ""
+    hfov_deg: float = 0.0
+
+    def __post_init__(self) -> None:
+        check_choice("lens", self.lens, ("",) + tuple(LENSES))
+        if self.hfov_deg != 0.0:
+            check_range("hfov_deg", self.hfov_deg, 0, 180, lo_open=True, hi_open=True)
+        else:
+            note_allowed("hfov_deg", "0, or in (0, 180)")
+
+    def resolve_hfov(self) -> float | None:
+        """The field of view this config forces, or None to defer to the source."""
+        if self.hfov_deg:
+            return float(self.hfov_deg)
+        if self.lens:
+            return LENSES[self.lens][0]
+        return None

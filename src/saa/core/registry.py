@@ -25,6 +25,7 @@ from dataclasses import dataclass
 from typing import Any, Iterator, Sequence
 
 from .errors import ConfigError
+from .validate import note_allowed
 
 __all__ = ["Registry", "Spec"]
 
@@ -126,6 +127,7 @@ class Registry:
 
     def check(self, field: str, name: Any) -> None:
         """Raise ConfigError naming ``field`` unless ``name`` is known (built-in first)."""
+        note_allowed(field, f"one of {'|'.join(self.builtin)} or a plug-in's ({self.group})")
         if name in self:
             return
         raise ConfigError(f"{field}: must be one of {'|'.join(self.names())}, got {name!r}")

@@ -2,14 +2,45 @@
 
 Each check raises :class:`saa.core.errors.ConfigError` whose message names the field,
 the allowed range and the value received, e.g.
-``hmm.beta: must be in (0, 1), got 1.5``.
+``hmm.beta: must be in (0, 1), got 1.5``. The checks are also the one source of the
+allowed ranges that ``saa config --defaults`` prints: inside :func:`recording`, each check
+notes the range it tests (:mod:`saa.pipeline.reference`).
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
-from typing import Any, Iterable
+from typing import Any, Iterable, Iterator
+
+#: The open :func:`recording` blocks (innermost last).
+_RECORDERS: list[dict[str, str]] = []
+
+
+@contextlib.contextmanager
+def recording() -> Iterator[dict[str, str]]:
+    """Collect ``{name: allowed}`` from every check made inside the block (first one wins).
+
+    Examples
+    --------
+    >>> with recording() as seen:
+    ...     check_range("beta", 0.5, 0, 1, lo_open=True, hi_open=True)
+    >>> seen
+    {'beta': 'in (0, 1)'}
+    """
+    seen: dict[str, str] = {}
+    _RECORDERS.append(seen)
+    try:
+        yield seen
+    finally:
+        _RECORDERS.remove(seen)
+
+
+def note_allowed(name: str, allowed: str) -> None:
+    """Tell an open :func:`recording` what ``name`` may be (for checks made elsewhere)."""
+    if _RECORDERS:
+        _RECORDERS[-1].setdefault(name, allowed)
 
 from .errors import ConfigError
 
@@ -39,6 +70,7 @@ def check_range(
     lo_s = "-inf" if lo is None else f"{lo:g}"
     hi_s = "inf" if hi is None else f"{hi:g}"
     allowed = f"{lb}{lo_s}, {hi_s}{rb}"
+    note_allowed(name, f"integer in {allowed}" if integer else f"in {allowed}")
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ConfigError(f"{name}: must be a number in {allowed}, got {value!r}")
     if integer and int(value) != value:
@@ -56,8 +88,9 @@ def check_range(
 def check_choice(name: str, value: Any, choices: Iterable[Any]) -> None:
     """Raise ConfigError unless ``value`` is one of ``choices``."""
     choices = tuple(choices)
+    allowed = "|".join(str(c) for c in choices)
+    note_allowed(name, "one of " + "|".join('""' if c == "" else str(c) for c in choices))
     if value not in choices:
-        allowed = "|".join(str(c) for c in choices)
         raise ConfigError(f"{name}: must be one of {allowed}, got {value!r}")
 
 

@@ -26,7 +26,7 @@ from .peaks import REFINE
 from .persistence import Persistence
 from ..core.registry import Registry, Spec
 from ..core.types import Detections
-from ..core.validate import check_choice, check_range
+from ..core.validate import check_choice, check_range, note_allowed
 from ..tbd.base import TBDOutput
 
 __all__ = ["DETECTORS", "DetectorConfig", "DetectorProtocol"]
@@ -44,8 +44,8 @@ class DetectorConfig:
     Attributes
     ----------
     threshold : float or None
-        Declare when ``statistic > threshold``; None: the calibrated default of
-        the filter the detector is built for (:data:`DEFAULT_THRESHOLDS`).
+        Declare when ``statistic > threshold``; None: the calibrated default of the filter
+        the detector is built for (``threshold`` of its :data:`saa.tbd.base.FILTERS` entry).
     min_separation_px : float
         Two declared targets are at least this far apart (Chebyshev distance, px).
     max_targets : int
@@ -57,24 +57,22 @@ class DetectorConfig:
     n_candidates : int
         How many candidate peaks :meth:`Detector.candidates` returns.
     close_pair_px : float
-        Tile-local filter, with the image (``step(out, image)``, as the pipeline calls it):
-        a declaration closer than one tile to a stronger one is kept, down to this
-        separation (Chebyshev, px), when its image contrast is at least
-        ``close_pair_contrast`` times the stronger one's (:func:`close_pairs`); without the
-        image, or with 0, one declaration per tile neighbourhood, as before.
+        Tile-local filter only, with the image: a declaration closer than one tile to a
+        stronger one is kept, down to this separation (Chebyshev, px), when its image contrast
+        is at least ``close_pair_contrast`` times the stronger one's. The image is
+        ``step(out, image)``'s, as the pipeline calls it (:func:`close_pairs`); without it, or
+        with 0, one declaration per tile neighbourhood.
     close_pair_contrast : float
-        The contrast ratio of that test.
-    confirm_frames, confirm_window_frames, confirm_px, confirm_gap_frames
-        The persistence rule of :mod:`saa.detect.persistence`, applied by :class:`saa.pipeline.pipeline.Pipeline`
-        to the frame's declarations (after the declaration gate, when that is on): a new
-        point (no declared object within ``confirm_px``) is declared once it has been
-        declared on ``confirm_frames`` of the last ``confirm_window_frames`` frames within
-        ``confirm_px``; from then on it is declared whenever it is seen again within
-        ``confirm_px``, with gaps of up to ``confirm_gap_frames`` frames. ``confirm_frames
-        = 1`` switches the rule off. Default 2 of 3: 31 of the 33 false declarations on the
-        16 simulated target flights of the cloud study were single frames, a target's
-        neighbouring tile declaring a noise peak 29-64 px from it; the rule removed 32 of
-        them and no detection after the warm-up (``docs/clutter.md``, session 6).
+        Tile-local filter only: the contrast ratio of the close-pair test (``close_pair_px``).
+    confirm_frames : int
+        Persistence rule: a new point is declared once seen on this many of the last
+        ``confirm_window_frames`` frames (1: the rule is off).
+    confirm_window_frames : int
+        Persistence rule: the window of frames of ``confirm_frames``.
+    confirm_px : float
+        Persistence rule: sightings within this distance are one point (px).
+    confirm_gap_frames : int
+        Persistence rule: a declared point stays declared through gaps of up to this many frames.
     detector : str
         Which detector the pipeline builds: "peaks" (:class:`saa.detect.detector.Detector`)
         or a plug-in's (:data:`DETECTORS`).
@@ -87,6 +85,23 @@ class DetectorConfig:
         declares the peak of a belief resting on noise, tens of pixels off. Measured on six
         simulated flights (``docs/evaluation.md``): 1.0 removes 14 of 23 false declarations
         and 4 of 2,206 true ones. ``-inf`` switches the test off.
+
+    Notes
+    -----
+    The persistence rule (:mod:`saa.detect.persistence`) is applied by
+    :class:`saa.pipeline.pipeline.Pipeline` to the frame's declarations (after the
+    declaration gate, when that is on): a new point (no declared object within
+    ``confirm_px``) is declared once it has been declared on ``confirm_frames`` of the last
+    ``confirm_window_frames`` frames within ``confirm_px``; from then on it is declared
+    whenever it is seen again within ``confirm_px``, with gaps of up to
+    ``confirm_gap_frames`` frames. Default 2 of 3: 31 of the 33 false declarations on the 16
+    simulated target flights of the cloud study were single frames, a target's neighbouring
+    tile declaring a noise peak 29-64 px from it; the rule removed 32 of them and no
+    detection after the warm-up (``docs/clutter.md``).
+
+    ``recent_llr_min``, ``close_pair_px`` and ``close_pair_contrast`` apply only to the
+    tile-local filter's output (:func:`saa.detect.tiles.local_detections`); they are rules of
+    the detector, which applies them, so they stay in this table.
     """
 
     threshold: float | None = None
@@ -107,6 +122,8 @@ class DetectorConfig:
     def __post_init__(self) -> None:
         if self.threshold is not None:
             check_range("threshold", self.threshold, -1e9, 1e9)
+        else:
+            note_allowed("threshold", "not set, or in [-1e+09, 1e+09]")
         check_range("min_separation_px", self.min_separation_px, 1, 1000)
         check_range("max_targets", self.max_targets, 1, 100, integer=True)
         check_range("relative_score", self.relative_score, 0, 1)

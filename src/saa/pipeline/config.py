@@ -28,7 +28,7 @@ from typing import Any
 from ..enhance.conditioning import ArtefactConfig
 from ..assess.assessor import AssessConfig
 from ..avoid.avoider import AvoidConfig
-from ..core.camera import LENSES, Camera
+from ..core.camera import LENSES, Camera, CameraConfig
 from ..enhance.clutter import ClutterConfig
 from ..detect.declare import DeclareConfig
 from ..detect.detector import DetectorConfig
@@ -39,36 +39,7 @@ from ..enhance.skymask import SkyMaskConfig
 from ..stabilise import StabiliseConfig
 from ..tbd import FILTERS, TBDConfig
 from ..track import TrackerConfig
-from ..core.validate import check_choice, check_range, from_mapping, to_mapping
-
-
-@dataclass(frozen=True)
-class CameraConfig:
-    """Which camera model to build.
-
-    Attributes
-    ----------
-    lens : str
-        ``""`` (use the source's meta.json, else 51 deg), ``"wide51"`` or ``"narrow17"``.
-    hfov_deg : float
-        Horizontal field of view; 0 = from ``lens`` / meta.json. Wins over ``lens``.
-    """
-
-    lens: str = ""
-    hfov_deg: float = 0.0
-
-    def __post_init__(self) -> None:
-        check_choice("lens", self.lens, ("",) + tuple(LENSES))
-        if self.hfov_deg != 0.0:
-            check_range("hfov_deg", self.hfov_deg, 0, 180, lo_open=True, hi_open=True)
-
-    def resolve_hfov(self) -> float | None:
-        """The field of view this config forces, or None to defer to the source."""
-        if self.hfov_deg:
-            return float(self.hfov_deg)
-        if self.lens:
-            return LENSES[self.lens][0]
-        return None
+from ..core.validate import check_range, from_mapping, to_mapping
 
 
 def _default_skymask() -> SkyMaskConfig:
@@ -85,8 +56,45 @@ def _default_enhance() -> EnhanceConfig:
 
 @dataclass(frozen=True)
 class PipelineConfig:
-    """All stages. ``track_enabled``/``avoid_enabled`` switch the later stages off.
+    """All stages, one table each. ``track_enabled``/``avoid_enabled`` switch the later stages off.
 
+    Attributes
+    ----------
+    camera : CameraConfig
+        The camera model: lens or field of view (:class:`saa.core.camera.CameraConfig`).
+    stabilise : StabiliseConfig
+        Image stabilisation (:mod:`saa.stabilise`).
+    skymask : SkyMaskConfig
+        Sky / ground segmentation; the temporal filter sees the sky only (:mod:`saa.enhance.skymask`).
+    enhance : EnhanceConfig
+        Morphology and the clutter front end (:mod:`saa.enhance`).
+    tbd : TBDConfig
+        The temporal (track-before-detect) filter (:mod:`saa.tbd`).
+    detect : DetectorConfig
+        Thresholds, peaks and the persistence rule of the declarations (:mod:`saa.detect`).
+    track : TrackerConfig
+        Angle-only tracking (:mod:`saa.track`).
+    assess : AssessConfig
+        Threat assessment: alert levels per track (:mod:`saa.assess`).
+    avoid : AvoidConfig
+        The avoidance command (:mod:`saa.avoid`).
+    artefacts : ArtefactConfig
+        Compressed video conditioning, used with ``video_conditioning`` (:mod:`saa.enhance.conditioning`).
+    declare : DeclareConfig
+        The image gate on declared peaks, for compressed footage (:mod:`saa.detect.declare`).
+    hold : HoldConfig
+        Resolved aircraft held on their blob when the filter drops them (:mod:`saa.detect.hold`).
+    track_enabled : bool
+        Run tracking, assessment and avoidance after detection.
+    avoid_enabled : bool
+        Run avoidance (with ``track_enabled``).
+    video_conditioning : bool
+        Condition the morphology output for compressed video (``artefacts``).
+    candidates_k : int
+        How many candidate peaks each frame reports regardless of the threshold (for evaluation; 0: none).
+
+    Notes
+    -----
     ``declare`` (off by default; on for compressed real footage) is the image gate of
     :mod:`saa.detect.declare` on the declared peaks.
     ``hold`` (:mod:`saa.detect.hold`) keeps measuring a high-contrast confirmed target on its blob

@@ -69,24 +69,43 @@ class StabiliseConfig:
     min_texture_snr : float
         Reference structure / noise (:func:`~saa.stabilise.base.texture_snr`) at or
         below which a sky is featureless; about 1 on blue sky, tens with clouds.
-    prc_rotation, prc_strips, prc_min_ncc :
-        Projection correlation: estimate rotation from ``prc_strips`` strips per
-        axis; strips whose normalised correlation is at or below ``prc_min_ncc``
-        are unmatched.
-    max_shift_px, detrend_sigma_px :
-        Correlation search range; high-pass scale of the projections.
-    flow_level, flow_features, flow_win_px, flow_inlier_px, flow_min_inliers :
-        Optical flow: pyramid level tracked on, corners detected on the
-        reference, Lucas-Kanade window, consensus threshold (full-resolution
-        pixels), fewest consistent vectors for a valid estimate.
-    imu_offset_s :
-        IMU time minus camera time of the same instant.
-    image_sigma_px, imu_sigma_px, auto_gate_px :
-        Fusion weights of the two estimates; largest disagreement (after the
-        learnt offset) before an image match is rejected.
-    rebase_shift_px, rebase_angle_deg, rebase_confidence, max_failures :
-        Reference update: accumulated motion, image confidence and run of
-        failed frames that re-base the reference.
+    prc_rotation : bool
+        Projection correlation: estimate the rotation as well (from strips of the image).
+    prc_strips : int
+        Projection correlation: strips per axis for the rotation estimate.
+    prc_min_ncc : float
+        Projection correlation: a strip whose normalised correlation is at or below this is unmatched.
+    max_shift_px : float
+        Largest shift the correlation searches (px).
+    detrend_sigma_px : float
+        High-pass scale of the projections before they are correlated (px).
+    flow_level : int
+        Optical flow: the pyramid level the features are tracked on.
+    flow_features : int
+        Optical flow: corners detected on the reference.
+    flow_win_px : int
+        Optical flow: side of the Lucas-Kanade window (px).
+    flow_inlier_px : float
+        Optical flow: consensus threshold of a motion vector (full-resolution px).
+    flow_min_inliers : int
+        Optical flow: fewest consistent vectors for a valid estimate.
+    imu_offset_s : float
+        IMU time minus camera time of the same instant (s).
+    image_sigma_px : float
+        Fusion: one-sigma error of an image estimate at confidence 1 (px).
+    imu_sigma_px : float
+        Fusion: one-sigma error of the inertial estimate (px).
+    auto_gate_px : float
+        Largest disagreement of the image and inertial estimates (after the learnt offset)
+        before the image match is rejected (px).
+    rebase_shift_px : float
+        Accumulated shift that re-bases the reference (px).
+    rebase_angle_deg : float
+        Accumulated rotation that re-bases the reference (deg).
+    rebase_confidence : float
+        An image confidence below this re-bases the reference (the scene has changed).
+    max_failures : int
+        A run of this many frames no method could match re-bases the reference.
     """
 
     method: str = "auto"
