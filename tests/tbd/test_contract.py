@@ -9,7 +9,7 @@ import pytest
 
 from saa.enhance.morphology import bottom_hat
 from saa.core.errors import ConfigError
-from saa.tbd import FILTERS, TBDConfig, TBDFilter, TBDOutput, make_filter
+from saa.tbd import FILTERS, TBDConfig, TBDFilter, TBDOutput, TemporalFilter, make_filter
 
 SHAPE = (24, 32)
 
@@ -36,14 +36,14 @@ def _sky(rng, shape, n, snr, *, sigma=2.0, speed_px=0.3):
         yield np.clip(np.round(img), 0, 255).astype(np.uint8)
 
 
-@pytest.fixture(params=FILTERS)
+@pytest.fixture(params=list(FILTERS.builtin))
 def name(request):
     return request.param
 
 
 def test_output_shape_and_types(name):
     f = make_filter(TBDConfig(filter=name), SHAPE)
-    assert isinstance(f, TBDFilter) and f.shape == SHAPE
+    assert isinstance(f, TBDFilter) and isinstance(f, TemporalFilter) and f.shape == SHAPE
     out = f.step(_frames(0)[0])
     assert isinstance(out, TBDOutput)
     assert out.posterior.shape == SHAPE and out.posterior.dtype == np.float32
