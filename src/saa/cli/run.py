@@ -14,7 +14,7 @@ from ..io.source import VIDEO_EXTS
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("source", metavar="SOURCE", help="flight folder, image folder, video file, or camera:N")
     p.add_argument("--out", required=True, metavar="OUT", help="results folder")
-    p.add_argument("--config", metavar="FILE", help="TOML configuration (see docs/architecture.md)")
+    p.add_argument("--config", metavar="FILE", help="TOML configuration (every key: saa config --defaults, docs/config.md)")
     p.add_argument("--filter", choices=FILTERS,
                    help="detection chain: local (default; clutter gates + tile-local HMM bank) or one of the "
                         "chapter's filters on the plain morphology output (hmm, viterbi, bank)")

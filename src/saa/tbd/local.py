@@ -24,7 +24,7 @@ at once: tile t declares when ``gamma_k^t > threshold`` and ``r_k^t >= r_min``
 :attr:`saa.detect.detector.DetectorConfig.recent_llr_min`); the location is the tile's
 belief peak; declarations closer than ``min_separation_px`` are merged, the
 strongest kept. The threshold is calibrated for the maximum over the
-``T`` tiles (:data:`saa.detect.detector.DEFAULT_THRESHOLDS`).
+``T`` tiles (the ``threshold`` of ``local`` in :data:`saa.tbd.base.FILTERS`).
 
 ``local_patch = "hmm"`` uses the symmetric patch of :class:`~saa.tbd.hmm.HMMFilter`;
 ``"bank"`` runs the four biased patches of :class:`~saa.tbd.bank.HMMFilterBank`
