@@ -12,8 +12,10 @@ from saa.core.camera import Camera
 from saa.pipeline.config import PipelineConfig
 from saa.pipeline.forked import available
 from saa.core.frame import Frame
-from saa.pipeline.pipeline import TUNE_FRAMES, Pipeline
+from saa.pipeline.pipeline import STAGES, TUNE_FRAMES, Pipeline
 from saa.pipeline.stages import Stages
+from saa.tbd import TBDConfig
+from saa.tbd.local import LocalHMMFilter
 from saa.stabilise.base import warp_to_reference
 from saa.core.types import Transform
 
@@ -57,18 +59,32 @@ def test_positions_are_reported_in_raw_frame_coordinates(rng: np.random.Generato
     assert cxy == pytest.approx([60.0, 40.0], abs=0.6)
 
 
+class CountingFilter(LocalHMMFilter):
+    """The tile-local filter, counting the re-basings it is moved by."""
+
+    def __init__(self, cfg: TBDConfig, shape: tuple[int, int]) -> None:
+        super().__init__(cfg, shape)
+        self.shifts: list[np.ndarray] = []
+
+    def shift(self, matrix_2x3: np.ndarray) -> None:
+        self.shifts.append(matrix_2x3)
+        super().shift(matrix_2x3)
+
+
 def test_rebase_moves_the_belief_instead_of_restarting(rng: np.random.Generator) -> None:
     cam = Camera.from_hfov(51.0, 128, 96)
-    p = Pipeline(PipelineConfig(), cam, stages=Stages(stabiliser=ShiftStabiliser(0.0, 0.0)))
-    calls = []
-    frames = _frames(12, rng)
-    p.step(frames[0])
-    assert p.tbd is not None
-    orig = p.tbd.shift
-    p.tbd.shift = lambda m: (calls.append(m), orig(m))  # type: ignore[method-assign]
-    for f in frames[1:]:
-        p.step(f)
-    assert len(calls) == 1
+    cfg = PipelineConfig()
+    given = CountingFilter(cfg.tbd, cam.shape)
+    p = Pipeline(cfg, cam, stages=Stages(stabiliser=ShiftStabiliser(0.0, 0.0), filter=given))
+    plain = Pipeline(cfg, cam, stages=Stages(stabiliser=ShiftStabiliser(0.0, 0.0)))
+    for f in _frames(12, rng):
+        assert p.step(f).statistic == plain.step(f).statistic
+    assert p.tbd is given and len(given.shifts) == 1
+
+
+def test_stages_must_play_their_role() -> None:
+    with pytest.raises(TypeError, match="Stages.detector: ShiftStabiliser is not a DetectorProtocol"):
+        Stages(detector=ShiftStabiliser(0.0, 0.0))  # type: ignore[arg-type]
 
 
 def test_reset_restores_initial_behaviour_and_is_deterministic(rng: np.random.Generator) -> None:
@@ -250,3 +266,14 @@ def test_iterate_raises_a_frame_error_in_its_turn(rng: np.random.Generator) -> N
     next(it)
     it.close()                       # the look-ahead frame's job is cancelled or waited for
     assert calls["start"] == calls["end"] >= 1
+
+
+def test_every_stage_is_timed_in_data_flow_order(rng: np.random.Generator) -> None:
+    cam = Camera.from_hfov(51.0, 128, 96)
+    for threads in (False, True):                        # True: the sky mask beside the enhancer
+        p = Pipeline(PipelineConfig(), cam, threads=threads)
+        for f in _frames(3, rng):
+            r = p.step(f)
+            assert list(r.ms) == list(STAGES) and all(v >= 0 for v in r.ms.values())
+        assert set(p.timings()) == set(STAGES) | {"total", "wall"}
+        assert p.timings()["total"]["ms_per_frame"] == pytest.approx(sum(p.total_ms.values()) / 3)
