@@ -37,11 +37,15 @@ from numpy.typing import NDArray
 from ..core.camera import Camera
 from ..core.frame import Frame
 from ..core.types import Alert, Command, Detections, Track, Transform
+from ..detect.base import DetectorProtocol
 from ..detect.declare import DeclarationGate
 from ..detect.hold import ResolvedHold
 from ..detect.photometry import blob_measure
+from ..enhance.base import EnhancerProtocol
 from ..enhance.enhancer import Enhancer
-from ..tbd import TBDOutput, make_filter
+from ..enhance.skymask import SkyMasker
+from ..stabilise import StabiliserProtocol
+from ..tbd import TBDOutput, TemporalFilter, make_filter
 from .config import PipelineConfig
 from .stages import Stages, StageTimer, build_stages
 
@@ -221,17 +225,19 @@ class Pipeline:
         self._pools: dict[str, ThreadPoolExecutor] = {}
         self.camera = camera
         built = build_stages(cfg, camera, state, stages=stages)
-        self.stabiliser = built.stabiliser
-        self.skymasker = built.skymasker
-        self.enhancer = built.enhancer
-        self.detector = built.detector
+        assert (built.stabiliser is not None and built.skymasker is not None        # built
+                and built.enhancer is not None and built.detector is not None)
+        self.stabiliser: StabiliserProtocol = built.stabiliser
+        self.skymasker: SkyMasker = built.skymasker
+        self.enhancer: EnhancerProtocol = built.enhancer
+        self.detector: DetectorProtocol = built.detector
         self.gate = DeclarationGate(cfg.declare) if cfg.declare.enabled else None
         self.confirm = cfg.detect.persistence()     # k-of-n persistence of new declarations
         self.holder = ResolvedHold(cfg.hold) if (cfg.hold.enabled and cfg.track_enabled) else None
         self.tracker = built.tracker
         self.assessor = built.assessor
         self.avoider = built.avoider
-        self.tbd = built.filter
+        self.tbd: TemporalFilter | None = built.filter
         # with the front ahead (iterate), the sky mask runs in the back when the clutter front
         # end makes the front the longer half (measured in docs/clutter.md)
         self.mask_in_back = isinstance(self.enhancer, Enhancer) and self.enhancer.clutter_enabled
