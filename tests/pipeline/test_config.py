@@ -94,4 +94,4 @@ def test_stage_defaults_agree_with_the_pipeline_defaults() -> None:
     assert TBDConfig().filter == cfg.tbd.filter == "local"
     assert cfg.enhance.clutter.enabled                      # the local filter's front end
     assert type(make_filter(cfg.tbd, (32, 32))).__name__ == "LocalHMMFilter"
-    assert Detector(cfg.detect, filter=cfg.tbd.filter).threshold == 4.0
+    assert Detector().threshold == Detector(cfg.detect, filter=cfg.tbd.filter).threshold == 4.0

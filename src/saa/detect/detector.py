@@ -79,7 +79,7 @@ class Detector:
         threshold when ``cfg.threshold`` is None.
     """
 
-    def __init__(self, cfg: DetectorConfig | None = None, *, filter: str = "bank") -> None:
+    def __init__(self, cfg: DetectorConfig | None = None, *, filter: str = "local") -> None:
         self.cfg = cfg or DetectorConfig()
         FILTERS.check("filter", filter)
         self.filter = filter
