@@ -12,7 +12,10 @@ from saa.core.camera import Camera
 from saa.pipeline.config import PipelineConfig
 from saa.pipeline.forked import available
 from saa.core.frame import Frame
-from saa.pipeline.pipeline import TUNE_FRAMES, Pipeline
+from saa.pipeline.pipeline import STAGES, TUNE_FRAMES, Pipeline
+from saa.pipeline.stages import Stages
+from saa.tbd import TBDConfig
+from saa.tbd.local import LocalHMMFilter
 from saa.stabilise.base import warp_to_reference
 from saa.core.types import Transform
 
@@ -46,8 +49,7 @@ class ShiftStabiliser:
 
 def test_positions_are_reported_in_raw_frame_coordinates(rng: np.random.Generator) -> None:
     cam = Camera.from_hfov(51.0, 128, 96)
-    p = Pipeline(PipelineConfig(), cam)
-    p.stabiliser = ShiftStabiliser(7.0, -5.0)  # type: ignore[assignment]
+    p = Pipeline(PipelineConfig(), cam, stages=Stages(stabiliser=ShiftStabiliser(7.0, -5.0)))
     results = [p.step(f) for f in _frames(25, rng)]
     det = [r for r in results if len(r.detections)]
     assert det, "the SNR-7 dot must be declared"
@@ -57,19 +59,32 @@ def test_positions_are_reported_in_raw_frame_coordinates(rng: np.random.Generato
     assert cxy == pytest.approx([60.0, 40.0], abs=0.6)
 
 
+class CountingFilter(LocalHMMFilter):
+    """The tile-local filter, counting the re-basings it is moved by."""
+
+    def __init__(self, cfg: TBDConfig, shape: tuple[int, int]) -> None:
+        super().__init__(cfg, shape)
+        self.shifts: list[np.ndarray] = []
+
+    def shift(self, matrix_2x3: np.ndarray) -> None:
+        self.shifts.append(matrix_2x3)
+        super().shift(matrix_2x3)
+
+
 def test_rebase_moves_the_belief_instead_of_restarting(rng: np.random.Generator) -> None:
     cam = Camera.from_hfov(51.0, 128, 96)
-    p = Pipeline(PipelineConfig(), cam)
-    p.stabiliser = ShiftStabiliser(0.0, 0.0)  # type: ignore[assignment]
-    calls = []
-    frames = _frames(12, rng)
-    p.step(frames[0])
-    assert p.tbd is not None
-    orig = p.tbd.shift
-    p.tbd.shift = lambda m: (calls.append(m), orig(m))  # type: ignore[method-assign]
-    for f in frames[1:]:
-        p.step(f)
-    assert len(calls) == 1
+    cfg = PipelineConfig()
+    given = CountingFilter(cfg.tbd, cam.shape)
+    p = Pipeline(cfg, cam, stages=Stages(stabiliser=ShiftStabiliser(0.0, 0.0), filter=given))
+    plain = Pipeline(cfg, cam, stages=Stages(stabiliser=ShiftStabiliser(0.0, 0.0)))
+    for f in _frames(12, rng):
+        assert p.step(f).statistic == plain.step(f).statistic
+    assert p.tbd is given and len(given.shifts) == 1
+
+
+def test_stages_must_play_their_role() -> None:
+    with pytest.raises(TypeError, match="Stages.detector: ShiftStabiliser is not a DetectorProtocol"):
+        Stages(detector=ShiftStabiliser(0.0, 0.0))  # type: ignore[arg-type]
 
 
 def test_reset_restores_initial_behaviour_and_is_deterministic(rng: np.random.Generator) -> None:
@@ -125,7 +140,7 @@ def test_worker_threads_give_the_sequential_results(rng: np.random.Generator) ->
     assert auto._tune is None and len(set(modes[TUNE_FRAMES - 1:])) == 1  # then one mode stays
     assert {"skymask", "enhance"} <= set(par.timings())
     assert par.tbd.parallel and not seq.tbd.parallel    # type: ignore[union-attr]
-    assert par.enhancer._clutter._pool is not None and seq.enhancer._clutter._pool is None  # type: ignore
+    assert par.enhancer.parallel and not seq.enhancer.parallel
     with pytest.raises(ValueError, match="threads"):
         Pipeline(PipelineConfig(), cam, threads="yes")  # type: ignore[arg-type]
 
@@ -142,8 +157,7 @@ def test_iterate_runs_the_front_ahead_with_the_step_results(rng: np.random.Gener
     frames = _frames(24, rng, shape=(256, 320), xy=(150.0, 60.0))
     for f in frames:
         f.image[200:] = rng.integers(0, 120, (56, 320), dtype=np.uint8)
-    seq = Pipeline(PipelineConfig(), cam, threads=False)
-    seq.stabiliser = ShiftStabiliser(2.0, -1.0)  # type: ignore[assignment]
+    seq = Pipeline(PipelineConfig(), cam, threads=False, stages=Stages(stabiliser=ShiftStabiliser(2.0, -1.0)))
     want = [_key(seq.step(f)) for f in frames]
     more = _frames(4, rng, shape=(256, 320), xy=(150.0, 60.0), t0=len(frames))
     want_more = [_key(seq.step(f)) for f in more]
@@ -151,8 +165,8 @@ def test_iterate_runs_the_front_ahead_with_the_step_results(rng: np.random.Gener
     if available():
         runs += [(True, "process", 1), (True, "process", 2)]
     for threads, ahead, lookahead in runs:
-        p = Pipeline(PipelineConfig(), cam, threads=threads, ahead=ahead)
-        p.stabiliser = ShiftStabiliser(2.0, -1.0)  # type: ignore[assignment]
+        p = Pipeline(PipelineConfig(), cam, threads=threads, ahead=ahead,
+                     stages=Stages(stabiliser=ShiftStabiliser(2.0, -1.0)))
         before = p.threads_on
         got = []
         for frame, r in p.iterate(frames, lookahead=lookahead):
@@ -172,11 +186,9 @@ def test_iterate_runs_the_front_ahead_with_the_step_results(rng: np.random.Gener
         # step() goes on from there
         assert [_key(p.step(f)) for f in more] == want_more, (ahead, lookahead)
         assert not multiprocessing.active_children()        # no worker process left
-    off = Pipeline(PipelineConfig(), cam, threads=False)
-    off.stabiliser = ShiftStabiliser(2.0, -1.0)  # type: ignore[assignment]
+    off = Pipeline(PipelineConfig(), cam, threads=False, stages=Stages(stabiliser=ShiftStabiliser(2.0, -1.0)))
     assert not off.pipelined and [_key(r) for r in off.run(frames[:5])] == want[:5]
-    p = Pipeline(PipelineConfig(), cam, threads=True)
-    p.stabiliser = ShiftStabiliser(2.0, -1.0)  # type: ignore[assignment]
+    p = Pipeline(PipelineConfig(), cam, threads=True, stages=Stages(stabiliser=ShiftStabiliser(2.0, -1.0)))
     assert p.pipelined and [_key(r) for r in p.run(frames[:5])] == want[:5]
     assert not Pipeline(PipelineConfig(), Camera.from_hfov(51.0, 128, 96), threads=True).pipelined
 
@@ -254,3 +266,14 @@ def test_iterate_raises_a_frame_error_in_its_turn(rng: np.random.Generator) -> N
     next(it)
     it.close()                       # the look-ahead frame's job is cancelled or waited for
     assert calls["start"] == calls["end"] >= 1
+
+
+def test_every_stage_is_timed_in_data_flow_order(rng: np.random.Generator) -> None:
+    cam = Camera.from_hfov(51.0, 128, 96)
+    for threads in (False, True):                        # True: the sky mask beside the enhancer
+        p = Pipeline(PipelineConfig(), cam, threads=threads)
+        for f in _frames(3, rng):
+            r = p.step(f)
+            assert list(r.ms) == list(STAGES) and all(v >= 0 for v in r.ms.values())
+        assert set(p.timings()) == set(STAGES) | {"total", "wall"}
+        assert p.timings()["total"]["ms_per_frame"] == pytest.approx(sum(p.total_ms.values()) / 3)

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import dataclasses
 import tomllib
-import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -29,7 +28,7 @@ from typing import Any
 from ..enhance.conditioning import ArtefactConfig
 from ..assess.assessor import AssessConfig
 from ..avoid.avoider import AvoidConfig
-from ..core.camera import LENSES, Camera
+from ..core.camera import LENSES, Camera, CameraConfig
 from ..enhance.clutter import ClutterConfig
 from ..detect.declare import DeclareConfig
 from ..detect.detector import DetectorConfig
@@ -38,45 +37,9 @@ from ..core.errors import ConfigError, InputError
 from ..detect.hold import HoldConfig
 from ..enhance.skymask import SkyMaskConfig
 from ..stabilise import StabiliseConfig
-from ..tbd import TBDConfig
+from ..tbd import FILTERS, TBDConfig
 from ..track import TrackerConfig
-from ..core.validate import check_choice, check_range, from_mapping, to_mapping
-
-
-@dataclass(frozen=True)
-class CameraConfig:
-    """Which camera model to build.
-
-    Attributes
-    ----------
-    lens : str
-        ``""`` (use the source's meta.json, else 51 deg), ``"wide51"`` or ``"narrow17"``.
-    hfov_deg : float
-        Horizontal field of view; 0 = from ``lens`` / meta.json. Wins over ``lens``.
-    """
-
-    lens: str = ""
-    hfov_deg: float = 0.0
-
-    def __post_init__(self) -> None:
-        check_choice("lens", self.lens, ("",) + tuple(LENSES))
-        if self.hfov_deg != 0.0:
-            check_range("hfov_deg", self.hfov_deg, 0, 180, lo_open=True, hi_open=True)
-
-    def resolve_hfov(self) -> float | None:
-        """The field of view this config forces, or None to defer to the source."""
-        if self.hfov_deg:
-            return float(self.hfov_deg)
-        if self.lens:
-            return LENSES[self.lens][0]
-        return None
-
-
-#: The track-before-detect chains: the chapter's three (bottom-hat + filter, unchanged for
-#: comparison) and the clutter-aware default (bottom-hat + clutter gates and CFAR +
-#: tile-local HMM bank; ``docs/clutter.md``).
-CHAPTER_FILTERS = ("hmm", "viterbi", "bank")
-FILTER_CHOICES = CHAPTER_FILTERS + ("local",)
+from ..core.validate import check_range, from_mapping, to_mapping
 
 
 def _default_skymask() -> SkyMaskConfig:
@@ -91,14 +54,47 @@ def _default_enhance() -> EnhanceConfig:
     return EnhanceConfig(clutter=ClutterConfig(enabled=True))
 
 
-def _default_tbd() -> TBDConfig:
-    return TBDConfig(filter="local")
-
-
 @dataclass(frozen=True)
 class PipelineConfig:
-    """All stages. ``track_enabled``/``avoid_enabled`` switch the later stages off.
+    """All stages, one table each. ``track_enabled``/``avoid_enabled`` switch the later stages off.
 
+    Attributes
+    ----------
+    camera : CameraConfig
+        The camera model: lens or field of view (:class:`saa.core.camera.CameraConfig`).
+    stabilise : StabiliseConfig
+        Image stabilisation (:mod:`saa.stabilise`).
+    skymask : SkyMaskConfig
+        Sky / ground segmentation; the temporal filter sees the sky only (:mod:`saa.enhance.skymask`).
+    enhance : EnhanceConfig
+        Morphology and the clutter front end (:mod:`saa.enhance`).
+    tbd : TBDConfig
+        The temporal (track-before-detect) filter (:mod:`saa.tbd`).
+    detect : DetectorConfig
+        Thresholds, peaks and the persistence rule of the declarations (:mod:`saa.detect`).
+    track : TrackerConfig
+        Angle-only tracking (:mod:`saa.track`).
+    assess : AssessConfig
+        Threat assessment: alert levels per track (:mod:`saa.assess`).
+    avoid : AvoidConfig
+        The avoidance command (:mod:`saa.avoid`).
+    artefacts : ArtefactConfig
+        Compressed video conditioning, used with ``video_conditioning`` (:mod:`saa.enhance.conditioning`).
+    declare : DeclareConfig
+        The image gate on declared peaks, for compressed footage (:mod:`saa.detect.declare`).
+    hold : HoldConfig
+        Resolved aircraft held on their blob when the filter drops them (:mod:`saa.detect.hold`).
+    track_enabled : bool
+        Run tracking, assessment and avoidance after detection.
+    avoid_enabled : bool
+        Run avoidance (with ``track_enabled``).
+    video_conditioning : bool
+        Condition the morphology output for compressed video (``artefacts``).
+    candidates_k : int
+        How many candidate peaks each frame reports regardless of the threshold (for evaluation; 0: none).
+
+    Notes
+    -----
     ``declare`` (off by default; on for compressed real footage) is the image gate of
     :mod:`saa.detect.declare` on the declared peaks.
     ``hold`` (:mod:`saa.detect.hold`) keeps measuring a high-contrast confirmed target on its blob
@@ -120,7 +116,7 @@ class PipelineConfig:
     stabilise: StabiliseConfig = field(default_factory=StabiliseConfig)
     skymask: SkyMaskConfig = field(default_factory=_default_skymask)
     enhance: EnhanceConfig = field(default_factory=_default_enhance)
-    tbd: TBDConfig = field(default_factory=_default_tbd)
+    tbd: TBDConfig = field(default_factory=TBDConfig)
     detect: DetectorConfig = field(default_factory=DetectorConfig)
     track: TrackerConfig = field(default_factory=TrackerConfig)
     assess: AssessConfig = field(default_factory=AssessConfig)
@@ -156,12 +152,14 @@ class PipelineConfig:
         try:
             new = dataclasses.replace(sub, **changes)
         except ConfigError as exc:
-            raise ConfigError(f"{stage}.{exc}") from None
+            msg = str(exc)          # some configs name their fields with the stage already
+            raise ConfigError(msg if msg.startswith(f"{stage}.") else f"{stage}.{msg}") from None
         return dataclasses.replace(self, **{stage: new})
 
     def with_filter(self, name: str) -> "PipelineConfig":
         """The chain of filter ``name``: a chapter filter (hmm, viterbi, bank) runs on the
-        plain morphology output, as in the chapter; ``local`` runs behind the clutter front end.
+        plain morphology output, as in the chapter; ``local`` runs behind the clutter front end
+        (``clutter_front_end`` of its entry in :data:`saa.tbd.base.FILTERS`).
 
         Examples
         --------
@@ -169,8 +167,8 @@ class PipelineConfig:
         >>> cfg.tbd.filter, cfg.enhance.clutter.enabled
         ('bank', False)
         """
-        check_choice("tbd.filter", name, FILTER_CHOICES)
-        clutter = dataclasses.replace(self.enhance.clutter, enabled=(name == "local"))
+        FILTERS.check("tbd.filter", name)
+        clutter = dataclasses.replace(self.enhance.clutter, enabled=FILTERS.get(name).clutter_front_end)
         return self.with_stage("tbd", filter=name).with_stage("enhance", clutter=clutter)
 
     def for_compressed_video(self) -> "PipelineConfig":
@@ -245,39 +243,12 @@ def load_config(path: str | Path | None = None, overrides: dict[str, Any] | None
             raise InputError(f"{p}: cannot read ({exc.strerror})") from None
     if overrides:
         data = _merge(data, overrides)
-    data = _moved_keys(data, where)
     if base is not None:
         data = _merge(base.to_dict(), data)
     try:
         return from_mapping(PipelineConfig, data, "")
     except ConfigError as exc:
         raise ConfigError(f"{where}: {exc}") from None
-
-
-#: Keys that moved between stages: (old stage, key prefix, new stage).
-MOVED_KEYS = (("declare", "confirm_", "detect"),)     # session 6: the persistence rule
-
-
-def _moved_keys(data: dict[str, Any], where: str) -> dict[str, Any]:
-    """``data`` with keys of earlier versions moved to their stage now (:data:`MOVED_KEYS`),
-    with a warning; a key given in both places is an error."""
-    for old, prefix, new in MOVED_KEYS:
-        sec = data.get(old)
-        if not isinstance(sec, dict):
-            continue
-        keys = [k for k in sec if k.startswith(prefix)]
-        if not keys:
-            continue
-        data = dict(data)
-        sec, dst = dict(sec), dict(data.get(new) or {})
-        for k in keys:
-            if k in dst:
-                raise ConfigError(f"{where}: {old}.{k} and {new}.{k} both given ({old}.{k} is now {new}.{k})")
-            dst[k] = sec.pop(k)
-        warnings.warn(f"{where}: {', '.join(f'{old}.{k}' for k in keys)}: now in [{new}]; read there",
-                      stacklevel=3)
-        data[old], data[new] = sec, dst
-    return data
 
 
 def _merge(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
