@@ -87,24 +87,31 @@ class Detections:
 
 @dataclass(frozen=True)
 class Transform:
-    """Image motion estimate: an affine map from raw-frame pixels to reference pixels.
+    """Image motion estimate: a map from raw-frame pixels to reference pixels.
 
-    ``ref = M @ [x, y, 1]``. A failed estimate is data (``ok=False``), not an error.
+    ``matrix`` is a (2, 3) affine map (``ref = M [x, y, 1]``) or a (3, 3)
+    homography (``ref ~ H [x, y, 1]``, divided by the third coordinate): a
+    distant scene seen by a camera that rotates by ``R`` moves by
+    ``H = K R K^-1``, which no affine map matches at the corners of a wide lens.
+    A failed estimate is data (``ok=False``), not an error.
 
     Attributes
     ----------
-    matrix : (2, 3) float64
-        Raw -> reference (stabilised) affine map.
+    matrix : (2, 3) or (3, 3) float64
+        Raw -> reference (stabilised) map.
     ok : bool
         Whether the estimate is trusted.
     confidence : float
         0..1 confidence of the method that produced it.
     method : str
         'prc', 'flow', 'imu', 'none', or a combination such as 'flow+imu'.
-    rebase : (2, 3) float64 or None
+    rebase : (2, 3) or (3, 3) float64 or None
         Set on frames where the reference frame was changed: maps old-reference
         pixels to new-reference pixels, so temporal filters can move their belief
         instead of restarting.
+    reason : str
+        Why this source was used (e.g. 'imu agrees', 'imu fault: sign error', 'featureless, imu
+        unverified'); empty when there was no choice to make.
     """
 
     matrix: NDArray[np.float64] = field(default_factory=lambda: np.eye(2, 3))
@@ -112,16 +119,22 @@ class Transform:
     confidence: float = 1.0
     method: str = "none"
     rebase: NDArray[np.float64] | None = None
+    reason: str = ""
 
     @classmethod
     def identity(cls, method: str = "none") -> "Transform":
         return cls(np.eye(2, 3), True, 1.0, method)
 
     @property
+    def homography(self) -> NDArray[np.float64]:
+        """The raw -> reference map as a 3x3 matrix (an affine one gets the row [0, 0, 1])."""
+        return as_homography(self.matrix)
+
+    @property
     def inverse_matrix(self) -> NDArray[np.float64]:
-        """Reference -> raw affine map (2, 3)."""
-        A = np.vstack([self.matrix, [0.0, 0.0, 1.0]])
-        return np.linalg.inv(A)[:2]
+        """Reference -> raw map, of the same shape as ``matrix``."""
+        inv = np.linalg.inv(as_homography(self.matrix))
+        return inv[:2] if np.shape(self.matrix) == (2, 3) else inv / inv[2, 2]
 
     def to_ref(self, xy: ArrayLike) -> NDArray[np.float64]:
         """Raw-frame pixels ``(N, 2)`` to reference pixels."""
@@ -133,8 +146,9 @@ class Transform:
 
     @property
     def shift_xy(self) -> tuple[float, float]:
-        """The translation part (dx, dy) of raw -> reference."""
-        return float(self.matrix[0, 2]), float(self.matrix[1, 2])
+        """The translation part (dx, dy) of raw -> reference (at the pixel origin)."""
+        H = self.homography
+        return float(H[0, 2] / H[2, 2]), float(H[1, 2] / H[2, 2])
 
 
 @dataclass(frozen=True)
@@ -217,8 +231,38 @@ class Command:
     reason: str = ""
 
 
+def as_homography(matrix: ArrayLike) -> NDArray[np.float64]:
+    """A (2, 3) affine or (3, 3) homography as a new 3x3 matrix."""
+    M = np.asarray(matrix, dtype=np.float64)
+    if M.shape == (3, 3):
+        return M.copy()
+    if M.shape != (2, 3):
+        raise ValueError(f"expected a (2, 3) affine or (3, 3) homography, got shape {M.shape}")
+    return np.vstack([M, [0.0, 0.0, 1.0]])
+
+
+def is_affine(matrix: ArrayLike) -> bool:
+    """Whether a (2, 3) or (3, 3) map is affine (a 3x3 with last row proportional to [0, 0, 1])."""
+    M = np.asarray(matrix, dtype=np.float64)
+    return M.shape == (2, 3) or (M[2, 0] == 0.0 and M[2, 1] == 0.0)
+
+
 def affine_points(matrix_2x3: ArrayLike, xy: ArrayLike) -> NDArray[np.float64]:
-    """``M [x, y, 1]^T`` for each point: ``(N, 2)`` pixels through a ``(2, 3)`` affine map."""
-    M = np.asarray(matrix_2x3, dtype=np.float64).reshape(2, 3)
+    """Points ``(N, 2)`` through a ``(2, 3)`` affine map or a ``(3, 3)`` homography.
+
+    Affine: ``M [x, y, 1]^T``. Homography: ``q = H [x, y, 1]^T``, then ``(q_0, q_1) / q_2``.
+
+    Examples
+    --------
+    >>> affine_points([[1, 0, 2], [0, 1, -1]], [[1.0, 1.0]])
+    array([[3., 0.]])
+    >>> affine_points([[2, 0, 0], [0, 2, 0], [0, 0, 2]], [[1.0, 1.0]])
+    array([[1., 1.]])
+    """
+    M = np.asarray(matrix_2x3, dtype=np.float64)
     p = np.asarray(xy, dtype=float).reshape(-1, 2)
+    if M.shape == (3, 3):
+        q = p @ M[:, :2].T + M[:, 2]
+        return q[:, :2] / q[:, 2:3]
+    M = M.reshape(2, 3)
     return p @ M[:, :2].T + M[:, 2]

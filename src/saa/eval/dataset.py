@@ -40,7 +40,7 @@ from numpy.typing import ArrayLike, NDArray
 from ..core.errors import InputError
 from ..io.flight import Truth
 from ..io.halmstad import is_label_csv, labels_for_video, read_labels
-from ..core.types import Detections, affine_points
+from ..core.types import Detections, affine_points, as_homography
 from ..core.validate import check_range
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -477,7 +477,7 @@ def run_clip(clip: "Clip", cfg: "PipelineConfig", *, artefacts: "ArtefactConfig 
         r = pipe.step(frame)
         n += 1
         if r.transform.rebase is not None:
-            to_scene = to_scene @ np.linalg.inv(np.vstack([r.transform.rebase, [0.0, 0.0, 1.0]]))
+            to_scene = to_scene @ np.linalg.inv(as_homography(r.transform.rebase))
         d = r.detections
         if declare == "tracks":
             conf = [t for t in r.tracks if t.status == "confirmed"]
@@ -488,7 +488,7 @@ def run_clip(clip: "Clip", cfg: "PipelineConfig", *, artefacts: "ArtefactConfig 
             xy.append(d.xy)
             sc.append(d.score)
             ref = r.transform.to_ref(d.xy)
-            scene.append(affine_points(to_scene[:2], ref))
+            scene.append(affine_points(to_scene, ref))
             b = pipe.skymasker.boundary_px
             if b is None:
                 terr.append(np.zeros(len(d), bool))

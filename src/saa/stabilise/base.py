@@ -48,6 +48,9 @@ class Motion:
         0..1, the method's own trust in the estimate.
     ok : bool
         Whether the method produced a usable estimate at all.
+    R : (3, 3) float64 or None
+        The camera rotation reference -> raw (rays ``v = R u``,
+        :mod:`saa.stabilise.rotation`) where the method estimates one.
     """
 
     tx: float = 0.0
@@ -55,6 +58,7 @@ class Motion:
     theta: float = 0.0
     confidence: float = 0.0
     ok: bool = False
+    R: NDArray[np.float64] | None = None
 
 
 def rigid_ref_to_raw(tx: float, ty: float, theta: float, centre: tuple[float, float]) -> NDArray[np.float64]:
@@ -107,13 +111,18 @@ def invert(A: ArrayLike) -> NDArray[np.float64]:
 def warp_to_reference(image: NDArray[np.uint8], matrix: ArrayLike) -> NDArray[np.uint8]:
     """Warp a raw frame into reference coordinates (bilinear, border replicated).
 
-    ``out(M p) = image(p)`` for the raw -> reference matrix ``M`` (OpenCV's
-    forward convention of :func:`cv2.warpAffine`). A pure identity returns a copy.
+    ``out(M p) = image(p)`` for the raw -> reference map ``M``, a (2, 3) affine
+    (:func:`cv2.warpAffine`) or a (3, 3) homography (:func:`cv2.warpPerspective`;
+    OpenCV's forward convention). A pure identity returns a copy.
     """
     M = np.asarray(matrix, dtype=np.float64)
+    h, w = image.shape[:2]
+    if M.shape == (3, 3):
+        if np.array_equal(M, np.eye(3)):
+            return image.copy()
+        return cv2.warpPerspective(image, M, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     if np.array_equal(M, np.eye(2, 3)):
         return image.copy()
-    h, w = image.shape[:2]
     return cv2.warpAffine(image, M, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
 
 

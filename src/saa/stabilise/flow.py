@@ -56,6 +56,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..core.frame import Frame
 from .base import Estimator, Motion, texture_snr
+from .rotation import rigid_of_rotation, robust_rotation
 
 
 def solve_rigid(p_ref: ArrayLike, p_raw: ArrayLike, centre: tuple[float, float],
@@ -188,14 +189,19 @@ class FlowEstimator(Estimator):
         Fewer consistent vectors than this is a failed estimate.
     min_texture_snr : float
         Reference structure at or below which the sky is featureless.
+    K : (3, 3) float64, optional
+        Camera intrinsics: with them the vectors are fitted by a camera rotation
+        (:func:`~saa.stabilise.rotation.robust_rotation`, ``Motion.R`` set); without,
+        by the rigid eq. 10.3 motion.
     """
 
     name = "flow"
 
     def __init__(self, centre: tuple[float, float], *, level: int = 1, max_features: int = 150,
                  win_px: int = 15, inlier_px: float = 1.0, min_inliers: int = 12,
-                 min_texture_snr: float = 2.0) -> None:
+                 min_texture_snr: float = 2.0, K: NDArray[np.float64] | None = None) -> None:
         self.centre = centre
+        self.K = None if K is None else np.asarray(K, dtype=np.float64)
         self.level = level
         self.max_features = max_features
         self.win_px = win_px
@@ -254,7 +260,12 @@ class FlowEstimator(Estimator):
         # cv2.pyrDown keeps the even pixels: small pixel x is full-resolution pixel s * x
         P = self._pts.reshape(-1, 2)[good].astype(np.float64) * s
         Q = nxt.reshape(-1, 2)[good].astype(np.float64) * s
-        (tx, ty, th), inl = robust_rigid(P, Q, self.centre, inlier_px=self.inlier_px)
+        R = None
+        if self.K is not None:
+            R, inl = robust_rotation(P, Q, self.K, inlier_px=self.inlier_px)
+            tx, ty, th = rigid_of_rotation(R, self.K) if R is not None else (float("nan"),) * 3
+        else:
+            (tx, ty, th), inl = robust_rigid(P, Q, self.centre, inlier_px=self.inlier_px)
         self.n_inliers = int(inl.sum())
         if not np.isfinite(tx) or self.n_inliers < self.min_inliers:
             return Motion(confidence=0.0, ok=False)
@@ -262,4 +273,4 @@ class FlowEstimator(Estimator):
         tex_conf = float(np.clip((self.texture - self.min_texture_snr) / (2.0 * self.min_texture_snr), 0.0, 1.0))
         count_conf = min(1.0, self.n_inliers / (3.0 * self.min_inliers))
         conf = count_conf * min(1.0, frac / 0.3) * tex_conf
-        return Motion(tx, ty, th, conf, ok=bool(conf > 0.0))
+        return Motion(tx, ty, th, conf, ok=bool(conf > 0.0), R=R)

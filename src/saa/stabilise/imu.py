@@ -22,6 +22,13 @@ stage's :class:`~saa.core.types.Transform` is affine, so the homography is repla
 by the rigid motion (rotation + translation) that fits it in the least-squares
 sense on a grid over the frame (the same solver as the optical-flow method).
 
+Rotation model (:mod:`saa.stabilise.rotation`): the camera rotation reference
+-> raw is ``R = R_cn(a_k) R_cn(a_0)^T`` itself; with a calibrated mount
+(``mount``, 3x3 orthogonal, camera axes, from ``saa calibrate-imu``) and gyro
+bias ``b`` (rad/s, camera axes) its rotation vector is corrected to
+``r = mount rotvec(R) - b (t_k - t_0)``. ``mount`` may be improper (det -1): an
+IMU axis whose sign is reversed.
+
 Time alignment: the attitude is taken at ``t + offset_s`` (a configurable
 IMU-to-camera offset) by linear interpolation of a log (``StateLog.at_time``),
 or, when only per-frame attitudes are known, of the last frames (with
@@ -40,6 +47,7 @@ from ..core.camera import Camera
 from ..core.frame import Attitude, Frame
 from ..core.geometry import R_BODY_FROM_CAM, ned_from_body
 from .base import Estimator, Motion, grid_points
+from .rotation import rotation_from_rotvec, rotvec
 
 
 class AttitudeLog(Protocol):
@@ -86,6 +94,17 @@ def attitude_motion(camera: Camera, att: Attitude, ref_att: Attitude, *,
     return solve_rigid(g, q, (camera.cx, camera.cy))
 
 
+def rigid_fit(camera: Camera, R: NDArray[np.float64], *, n_grid: int = 6) -> tuple[float, float, float]:
+    """Least-squares rigid motion (tx, ty, theta) reference -> raw of the camera rotation ``R``
+    (``H_raw<-ref = K R K^-1`` on an ``n_grid`` x ``n_grid`` grid): the rigid model's input."""
+    from .flow import solve_rigid  # one solver for both methods
+
+    K = camera.K
+    H = K @ R @ np.linalg.inv(K)
+    g = grid_points(camera.width, camera.height, n_grid, 0.0)
+    return solve_rigid(g, apply_homography(H, g), (camera.cx, camera.cy))
+
+
 class IMUEstimator(Estimator):
     """Image motion from the platform attitude relative to the reference attitude.
 
@@ -98,18 +117,28 @@ class IMUEstimator(Estimator):
         per-frame ``Frame.attitude`` is used.
     offset_s : float
         IMU time minus camera time of the same instant (s).
+    mount : (3, 3) float64, optional
+        Camera-from-IMU correction of rotation vectors (camera axes; identity by default).
+    bias_rad_s : (3,) float64, optional
+        Gyro bias (rad/s, camera axes) removed from the relative rotation.
     """
 
     name = "imu"
 
-    def __init__(self, camera: Camera, *, log: AttitudeLog | None = None, offset_s: float = 0.0) -> None:
+    def __init__(self, camera: Camera, *, log: AttitudeLog | None = None, offset_s: float = 0.0,
+                 mount: NDArray[np.float64] | None = None, bias_rad_s: NDArray[np.float64] | None = None) -> None:
         self.camera = camera
         self.log = log
         self.offset_s = offset_s
+        self.mount = np.eye(3) if mount is None else np.asarray(mount, dtype=np.float64).reshape(3, 3)
+        self.bias = np.zeros(3) if bias_rad_s is None else np.asarray(bias_rad_s, dtype=np.float64).reshape(3)
+        self._plain = bool(np.array_equal(self.mount, np.eye(3)) and not self.bias.any())
         self.reset()
 
     def reset(self) -> None:
         self._ref: Attitude | None = None
+        self._ref_t = 0.0
+        self._ref_C: NDArray[np.float64] | None = None
         self._hist: deque[tuple[float, Attitude]] = deque(maxlen=3)
         self._last_t: float | None = None
 
@@ -140,12 +169,28 @@ class IMUEstimator(Estimator):
 
     def set_reference(self, frame: Frame) -> bool:
         att = self.attitude(frame)
+        if att is not None and not np.isfinite([att.roll, att.pitch, att.yaw]).all():
+            att = None
         self._ref = att
+        self._ref_t = frame.time_s
+        self._ref_C = None if att is None else cam_from_ned(att)
         return att is not None
 
-    def measure(self, frame: Frame) -> Motion:
+    def rotation(self, frame: Frame) -> NDArray[np.float64] | None:
+        """Camera rotation reference -> raw (mount and bias corrected); None when unknown."""
         att = self.attitude(frame)
-        if att is None or self._ref is None:
+        if att is None or self._ref_C is None or not np.isfinite([att.roll, att.pitch, att.yaw]).all():
+            return None
+        R = cam_from_ned(att) @ self._ref_C.T
+        if self._plain:
+            return R
+        r = self.mount @ rotvec(R)
+        r = r - self.bias * (frame.time_s - self._ref_t)
+        return rotation_from_rotvec(r)
+
+    def measure(self, frame: Frame) -> Motion:
+        R = self.rotation(frame)
+        if R is None or self._ref is None:
             return Motion()
-        tx, ty, th = attitude_motion(self.camera, att, self._ref)
-        return Motion(tx, ty, th, 1.0, True)
+        tx, ty, th = rigid_fit(self.camera, R)
+        return Motion(tx, ty, th, 1.0, True, R=R)

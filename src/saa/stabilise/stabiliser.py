@@ -2,21 +2,31 @@
 
 ``Stabiliser(StabiliseConfig, camera).step(frame) -> (stabilised uint8 image, Transform)``.
 
+Motion model (``model``): ``"rotation"`` (default) corrects by the homography
+``H = K R^T K^-1`` of a 3-DOF camera rotation (:mod:`.rotation`; exact for a
+distant scene at any field of view); every method feeds it: flow fits ``R``
+to its vectors, the IMU gives ``R`` itself, projection correlation's
+translation and roll become the rotation that moves the principal point and
+rolls about it. ``"rigid"`` keeps the 2x3 translation + roll map (the
+chapter's; cheaper to warp), exact enough while ``f a (r/f)^2`` stays small
+(turn ``a``, radius ``r``): the ``floor`` column of ``saa stabilisation``.
+
 Selection (``method``):
 
 - ``"prc"``, ``"flow"``: the image method alone; a frame it cannot match keeps
   the last trusted correction and is flagged ``ok=False``.
 - ``"imu"``: the attitude relative to the reference attitude.
-- ``"auto"``: the image method ``auto_image`` when its confidence reaches
-  ``min_confidence``; otherwise the inertial estimate (featureless blue sky,
-  cloud-free frames, a lost match). Where both exist, the image estimate must
-  agree with the inertial one: ``d = m_img - (m_imu + b)`` with ``b`` a slowly
-  learnt offset (``b += 0.1 (m_img - m_imu - b)`` on agreeing frames; it absorbs
-  IMU bias and cloud drift) and ``|d_t| <= auto_gate_px``, else the image match
-  is taken for a false one and the inertial estimate is used. With ``combine``
-  the two are fused by inverse-variance weights, ``w_img = conf /
-  image_sigma_px^2`` and ``w_imu = 1 / imu_sigma_px^2``, per parameter (tx, ty,
-  theta), the inertial one corrected by ``b``.
+- ``"auto"``: fusion that verifies (:mod:`.monitor`). On frames with texture
+  (image confidence >= ``min_confidence``) the IMU rotation is compared with
+  the image one; agreeing, the two are fused by inverse-variance weights
+  (``combine``: ``w_img = conf / image_sigma_px^2``, ``w_imu = 1 /
+  imu_sigma_px^2``, per parameter, the inertial one corrected by a slowly
+  learnt offset ``b += 0.1 (m_img - m_imu - b)``); a single disagreement with
+  a verified IMU rejects the image match (``|d| > auto_gate_px``); persistent
+  disagreement is an IMU fault, diagnosed and warned about once, and from then
+  on the image estimate is used. On featureless frames the IMU is used alone:
+  "verified" when it agreed earlier, "unverified" when it never could be
+  checked, not at all after a fault. ``Transform.reason`` says which and why.
 - ``"none"``: identity.
 
 Reference update. All methods compare each frame with one shared reference
@@ -43,13 +53,18 @@ from numpy.typing import NDArray
 from ..core.camera import Camera
 from ..core.frame import Frame
 from ..core.types import Transform
+from ..core.errors import ConfigError
 from ..core.validate import check_choice, check_range
-from .base import Estimator, Motion, invert, rigid_raw_to_ref, warp_to_reference
+from .base import Estimator, Motion, rigid_raw_to_ref, warp_to_reference
 from .flow import FlowEstimator
 from .imu import AttitudeLog, IMUEstimator
+from .monitor import ImuMonitor
 from .prc import PRCEstimator
+from .rotation import raw_to_ref, rigid_of_rotation, rotation_from_rigid, rotation_from_rotvec, rotvec
 
 METHODS = ("auto", "prc", "flow", "imu", "none")
+MODELS = ("rotation", "rigid")
+IDENTITY_MOUNT = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
 
 
 @dataclass(frozen=True)
@@ -79,8 +94,19 @@ class StabiliseConfig:
         Optical flow: pyramid level tracked on, corners detected on the
         reference, Lucas-Kanade window, consensus threshold (full-resolution
         pixels), fewest consistent vectors for a valid estimate.
+    model : {"rotation", "rigid"}
+        The motion model (see the module docstring).
     imu_offset_s :
         IMU time minus camera time of the same instant.
+    imu_mount : 9 floats
+        Camera-from-IMU correction of rotation vectors, row-major 3x3 orthogonal
+        (det -1 allowed: a reversed axis); from ``saa calibrate-imu``.
+    imu_bias_rad_s : 3 floats
+        Gyro bias removed from the inertial rotation (rad/s, camera axes).
+    verify_gate_px, verify_frames, fault_frames :
+        IMU check (:class:`~saa.stabilise.monitor.ImuMonitor`): agreement gate,
+        agreeing frames that verify it, disagreeing frames of the last 12 that
+        declare a fault.
     image_sigma_px, imu_sigma_px, auto_gate_px :
         Fusion weights of the two estimates; largest disagreement (after the
         learnt offset) before an image match is rejected.
@@ -90,6 +116,7 @@ class StabiliseConfig:
     """
 
     method: str = "auto"
+    model: str = "rotation"
     auto_image: str = "prc"
     combine: bool = True
     min_confidence: float = 0.3
@@ -108,6 +135,11 @@ class StabiliseConfig:
     flow_min_inliers: int = 12
     # inertial
     imu_offset_s: float = 0.0
+    imu_mount: tuple[float, ...] = IDENTITY_MOUNT
+    imu_bias_rad_s: tuple[float, ...] = (0.0, 0.0, 0.0)
+    verify_gate_px: float = 2.0
+    verify_frames: int = 10
+    fault_frames: int = 8
     image_sigma_px: float = 0.1
     imu_sigma_px: float = 0.3
     auto_gate_px: float = 2.0
@@ -120,6 +152,7 @@ class StabiliseConfig:
     def __post_init__(self) -> None:
         p = "stabilise."
         check_choice(p + "method", self.method, METHODS)
+        check_choice(p + "model", self.model, MODELS)
         check_choice(p + "auto_image", self.auto_image, ("prc", "flow"))
         check_choice(p + "combine", self.combine, (True, False))
         check_choice(p + "prc_rotation", self.prc_rotation, (True, False))
@@ -142,11 +175,32 @@ class StabiliseConfig:
         check_range(p + "rebase_angle_deg", self.rebase_angle_deg, 0, 180, lo_open=True)
         check_range(p + "rebase_confidence", self.rebase_confidence, 0, 1)
         check_range(p + "max_failures", self.max_failures, 1, None, integer=True)
+        check_range(p + "verify_gate_px", self.verify_gate_px, 0, None, lo_open=True)
+        check_range(p + "verify_frames", self.verify_frames, 1, 10000, integer=True)
+        check_range(p + "fault_frames", self.fault_frames, 1, 12, integer=True)
+        object.__setattr__(self, "imu_mount", _floats(p + "imu_mount", self.imu_mount, 9))
+        object.__setattr__(self, "imu_bias_rad_s", _floats(p + "imu_bias_rad_s", self.imu_bias_rad_s, 3))
+        check_range(p + "imu_bias_rad_s (norm)", float(np.linalg.norm(self.imu_bias_rad_s)), 0, 1)
+        M = np.array(self.imu_mount).reshape(3, 3)
+        err = float(np.abs(M @ M.T - np.eye(3)).max())
+        if err > 1e-3:
+            raise ConfigError(f"{p}imu_mount: must be an orthogonal 3x3 matrix (M M^T = I within 1e-3), "
+                              f"got {list(self.imu_mount)} (error {err:.3g})")
+
+    @property
+    def mount_matrix(self) -> NDArray[np.float64]:
+        """``imu_mount`` as a 3x3 array."""
+        return np.array(self.imu_mount, dtype=np.float64).reshape(3, 3)
 
 
-def _fuse(a: Motion, wa: float, b: Motion, wb: float) -> tuple[float, float, float]:
-    s = wa + wb
-    return ((wa * a.tx + wb * b.tx) / s, (wa * a.ty + wb * b.ty) / s, (wa * a.theta + wb * b.theta) / s)
+def _floats(name: str, value: object, n: int) -> tuple[float, ...]:
+    try:
+        v = tuple(float(x) for x in value)  # type: ignore[attr-defined]
+    except (TypeError, ValueError):
+        raise ConfigError(f"{name}: must be a list of {n} numbers, got {value!r}") from None
+    if len(v) != n or not all(math.isfinite(x) for x in v):
+        raise ConfigError(f"{name}: must be a list of {n} finite numbers, got {value!r}")
+    return v
 
 
 class Stabiliser:
@@ -161,6 +215,13 @@ class Stabiliser:
     state : AttitudeLog, optional
         An attitude log (e.g. :class:`saa.io.source.StateLog`) for time-aligned
         interpolation; without it ``Frame.attitude`` is used.
+
+    Attributes
+    ----------
+    warnings : list of str
+        One line per IMU fault found (also logged once on logger ``"saa"``).
+    monitor : ImuMonitor or None
+        The IMU check of ``method="auto"``.
 
     Examples
     --------
@@ -177,6 +238,8 @@ class Stabiliser:
         self.config = config
         self.camera = camera
         self.centre = (camera.cx, camera.cy)
+        self.K = camera.K
+        self.rotation = config.model == "rotation"
         c = config
         self._img: Estimator | None = None
         self._imu: IMUEstimator | None = None
@@ -188,25 +251,41 @@ class Stabiliser:
         elif image_method == "flow":
             self._img = FlowEstimator(self.centre, level=c.flow_level, max_features=c.flow_features,
                                       win_px=c.flow_win_px, inlier_px=c.flow_inlier_px,
-                                      min_inliers=c.flow_min_inliers, min_texture_snr=c.min_texture_snr)
+                                      min_inliers=c.flow_min_inliers, min_texture_snr=c.min_texture_snr,
+                                      K=self.K if self.rotation else None)
         if c.method in ("imu", "auto"):
-            self._imu = IMUEstimator(camera, log=state, offset_s=c.imu_offset_s)
+            self._imu = IMUEstimator(camera, log=state, offset_s=c.imu_offset_s, mount=c.mount_matrix,
+                                     bias_rad_s=np.array(c.imu_bias_rad_s))
+        rho = math.sqrt((camera.width ** 2 + camera.height ** 2) / 12.0)
+        self.monitor = (ImuMonitor(camera.fx, roll_px=rho, gate_px=c.verify_gate_px, verify_frames=c.verify_frames,
+                                   fault_frames=c.fault_frames) if c.method == "auto" else None)
         self.reset()
+
+    @property
+    def warnings(self) -> list[str]:
+        return list(self.monitor.warnings) if self.monitor is not None else []
 
     # ------------------------------------------------------------------ state
     def reset(self) -> None:
-        """Forget the reference: the next frame becomes the new reference."""
+        """Forget the reference and the IMU check: the next frame becomes the new reference."""
         for e in (self._img, self._imu):
             if e is not None:
                 e.reset()
+        if self.monitor is not None:
+            self.monitor.reset()
         self._has_ref = False
-        self._held = np.eye(2, 3)
+        self._held = self._eye()
         self._failures = 0
         self._offset = np.zeros(3)
+        self._ref_t = 0.0
+        self._epoch = 0
         self.n_rebases = 0
         self.n_gated = 0
         self.n_failed = 0
         self.last_choice = "none"
+
+    def _eye(self) -> NDArray[np.float64]:
+        return np.eye(3) if self.rotation else np.eye(2, 3)
 
     @property
     def reference_set(self) -> bool:
@@ -217,9 +296,11 @@ class Stabiliser:
             if e is not None:
                 e.set_reference(frame)
         self._has_ref = True
-        self._held = np.eye(2, 3)
+        self._held = self._eye()
         self._failures = 0
-        self._offset = np.zeros(3)  # learnt image - inertial offset (tx, ty, theta)
+        self._offset = np.zeros(3)  # learnt image - inertial offset (parameter space)
+        self._ref_t = frame.time_s
+        self._epoch += 1
 
     def _check(self, frame: Frame) -> None:
         img = frame.image
@@ -229,7 +310,72 @@ class Stabiliser:
             raise ValueError(f"Stabiliser: frame {frame.name or frame.index}: image is {img.shape[1]}x{img.shape[0]}, "
                              f"camera is {self.camera.width}x{self.camera.height}")
 
+    # ------------------------------------------------------------------ parameters
+    def _rot(self, m: Motion) -> NDArray[np.float64]:
+        """Rotation vector of a motion (its R, or the rotation of its rigid part)."""
+        R = m.R if m.R is not None else rotation_from_rigid(m.tx, m.ty, m.theta, self.K)
+        return rotvec(R)
+
+    def _params(self, m: Motion) -> NDArray[np.float64]:
+        """The model's parameters: the rotation vector, or (tx, ty, theta)."""
+        return self._rot(m) if self.rotation else np.array([m.tx, m.ty, m.theta])
+
+    def _px(self, d: NDArray[np.float64]) -> float:
+        """Size of a parameter difference in pixels at the principal point."""
+        return float(self.camera.fx * np.linalg.norm(d)) if self.rotation else math.hypot(d[0], d[1])
+
+    def _matrix(self, p: NDArray[np.float64]) -> NDArray[np.float64]:
+        if self.rotation:
+            return raw_to_ref(self.K, rotation_from_rotvec(p))
+        return rigid_raw_to_ref(float(p[0]), float(p[1]), float(p[2]), self.centre)
+
+    def _rigid(self, p: NDArray[np.float64]) -> tuple[float, float, float]:
+        if self.rotation:
+            return rigid_of_rotation(rotation_from_rotvec(p), self.K)
+        return float(p[0]), float(p[1]), float(p[2])
+
     # ------------------------------------------------------------------ step
+    def _choose(self, frame: Frame, m_img: Motion, m_imu: Motion
+                ) -> tuple[NDArray[np.float64] | None, float, str, str]:
+        """(parameters, confidence, method name, reason) of this frame's estimate."""
+        c = self.config
+        img_ok = m_img.ok and m_img.confidence >= c.min_confidence
+        img_name = self._img.name if self._img is not None else "none"
+        if c.method != "auto":
+            if img_ok:
+                return self._params(m_img), m_img.confidence, img_name, ""
+            if m_imu.ok:
+                return self._params(m_imu), m_imu.confidence, "imu", ""
+            return None, 0.0, self._method_name(), "no match" if self._img is not None else "no attitude"
+        mon = self.monitor
+        assert mon is not None
+        if img_ok and m_imu.ok:
+            p_img, p_imu = self._params(m_img), self._params(m_imu)
+            agree = mon.compare(frame.time_s, self._ref_t, self._epoch, self._rot(m_img), self._rot(m_imu))
+            if mon.state == "fault":
+                return p_img, m_img.confidence, img_name, f"imu fault: {mon.fault}"
+            d = p_img - p_imu - self._offset
+            if not agree and mon.state == "verified" and self._px(d) > c.auto_gate_px:
+                self.n_gated += 1
+                return p_imu + self._offset, m_imu.confidence, "imu", "image rejected: disagrees with verified imu"
+            if not agree:
+                return p_img, m_img.confidence, img_name, f"imu disagrees ({mon.state})"
+            self._offset += 0.1 * d
+            if c.combine:
+                w_img = m_img.confidence / c.image_sigma_px ** 2
+                w_imu = 1.0 / c.imu_sigma_px ** 2
+                p = (w_img * p_img + w_imu * (p_imu + self._offset)) / (w_img + w_imu)
+                return p, m_img.confidence, f"{img_name}+imu", f"imu agrees ({mon.state})"
+            return p_img, m_img.confidence, img_name, f"imu agrees ({mon.state})"
+        if img_ok:
+            return self._params(m_img), m_img.confidence, img_name, "no imu attitude"
+        if m_imu.ok:
+            if mon.state == "fault":
+                return None, 0.0, "imu", f"featureless; imu not used (fault: {mon.fault})"
+            return (self._params(m_imu) + self._offset, m_imu.confidence, "imu",
+                    "featureless; imu verified" if mon.state == "verified" else "featureless; imu unverified")
+        return None, 0.0, self._method_name(), "featureless; no imu attitude"
+
     def estimate(self, frame: Frame) -> Transform:
         """The raw -> reference transform of ``frame`` (updates the reference); no warp."""
         self._check(frame)
@@ -237,57 +383,36 @@ class Stabiliser:
         if c.method == "none":
             self.last_choice = "none"
             return Transform.identity("none")
+        if self.monitor is not None and self._imu is not None:
+            att = self._imu.attitude(frame)
+            self.monitor.observe_attitude(None if att is None else (att.roll, att.pitch, att.yaw))
         if not self._has_ref:
             self._set_reference(frame)
             self.last_choice = "reference"
-            return Transform(np.eye(2, 3), True, 1.0, self._method_name())
+            return Transform(self._eye(), True, 1.0, self._method_name(), reason="reference")
         m_img = self._img.measure(frame) if self._img is not None else Motion()
         m_imu = self._imu.measure(frame) if self._imu is not None else Motion()
-        img_ok = m_img.ok and m_img.confidence >= c.min_confidence
-        both = img_ok and c.method == "auto" and m_imu.ok
-        if both:  # gross-error check of the image match against the inertial estimate
-            d = np.array([m_img.tx - m_imu.tx, m_img.ty - m_imu.ty, m_img.theta - m_imu.theta]) - self._offset
-            if math.hypot(d[0], d[1]) > c.auto_gate_px:
-                img_ok = both = False
-                self.n_gated += 1
-            else:
-                self._offset += 0.1 * d
-        chosen: tuple[float, float, float] | None = None
-        conf = 0.0
-        name = self._method_name()
-        if img_ok:
-            assert self._img is not None
-            chosen, conf, name = (m_img.tx, m_img.ty, m_img.theta), m_img.confidence, self._img.name
-            if both and c.combine:
-                w_img = m_img.confidence / c.image_sigma_px ** 2
-                w_imu = 1.0 / c.imu_sigma_px ** 2
-                o = self._offset
-                imu_c = Motion(m_imu.tx + o[0], m_imu.ty + o[1], m_imu.theta + o[2], 1.0, True)
-                chosen = _fuse(m_img, w_img, imu_c, w_imu)
-                name = f"{self._img.name}+imu"
-        elif m_imu.ok:
-            o = self._offset
-            chosen, conf, name = (m_imu.tx + o[0], m_imu.ty + o[1], m_imu.theta + o[2]), m_imu.confidence, "imu"
+        chosen, conf, name, reason = self._choose(frame, m_img, m_imu)
         self.last_choice = name if chosen is not None else "failed"
         if chosen is None:
             self._failures += 1
             self.n_failed += 1
             if self._failures >= c.max_failures:  # lost: start again from this frame, best guess relation
-                rebase = invert(self._held)
+                rebase = _inverse(self._held)
                 self._set_reference(frame)
                 self.n_rebases += 1
-                return Transform(np.eye(2, 3), False, 0.0, name, rebase)
-            return Transform(self._held.copy(), False, 0.0, name)
-        M = rigid_raw_to_ref(*chosen, self.centre)
+                return Transform(self._eye(), False, 0.0, name, rebase, reason)
+            return Transform(self._held.copy(), False, 0.0, name, reason=reason)
+        M = self._matrix(chosen)
         self._held = M
         self._failures = 0
-        tx, ty, th = chosen
-        low_conf = img_ok and m_img.confidence < c.rebase_confidence
+        tx, ty, th = self._rigid(chosen)
+        low_conf = name != "imu" and m_img.ok and m_img.confidence < c.rebase_confidence
         if (math.hypot(tx, ty) > c.rebase_shift_px or abs(th) > math.radians(c.rebase_angle_deg) or low_conf):
             self._set_reference(frame)
             self.n_rebases += 1
-            return Transform(np.eye(2, 3), True, conf, name, invert(M))
-        return Transform(M, True, conf, name)
+            return Transform(self._eye(), True, conf, name, _inverse(M), reason)
+        return Transform(M, True, conf, name, reason=reason)
 
     def step(self, frame: Frame) -> tuple[NDArray[np.uint8], Transform]:
         """Stabilised image (the frame warped into the reference) and its transform."""
@@ -299,3 +424,11 @@ class Stabiliser:
         if m == "auto":
             return self._img.name if self._img is not None else "imu"
         return m
+
+
+def _inverse(M: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Inverse of a (2, 3) affine or (3, 3) homography (same shape, ``H[2, 2] = 1``)."""
+    if M.shape == (2, 3):
+        return np.linalg.inv(np.vstack([M, [0.0, 0.0, 1.0]]))[:2]
+    inv = np.linalg.inv(M)
+    return inv / inv[2, 2]

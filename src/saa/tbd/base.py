@@ -219,16 +219,28 @@ class TBDFilter(abc.ABC):
 
     @abc.abstractmethod
     def shift(self, matrix_2x3: NDArray) -> None:
-        """Move the state by the affine map old-reference -> new-reference pixels."""
+        """Move the state by the map old-reference -> new-reference pixels ((2, 3) affine or (3, 3)
+        homography, see :func:`warp_state`)."""
 
 
-def warp_state(img: NDArray[np.float32], matrix_2x3: NDArray) -> NDArray[np.float32]:
-    """``out(p) = img(M^-1 p)``: bilinear, zero outside (shared by the filters' ``shift``)."""
+def warp_state(img: NDArray[np.float32], matrix: NDArray) -> NDArray[np.float32]:
+    """``out(p) = img(M^-1 p)``: bilinear, zero outside (shared by the filters' ``shift``).
+
+    ``matrix`` is a (2, 3) affine map (:func:`cv2.warpAffine`, the fast path) or a
+    (3, 3) homography (:func:`cv2.warpPerspective`; one with last row ``[0, 0, 1]``
+    takes the affine path, bit for bit the same as its 2x3 form).
+    """
     import cv2
 
-    M = np.asarray(matrix_2x3, dtype=np.float64)
-    if M.shape != (2, 3) or not np.isfinite(M).all():
-        raise ValueError(f"matrix_2x3 must be a finite (2, 3) affine map, got shape {M.shape}")
+    M = np.asarray(matrix, dtype=np.float64)
+    if M.shape not in ((2, 3), (3, 3)) or not np.isfinite(M).all():
+        raise ValueError(f"matrix must be a finite (2, 3) affine map or (3, 3) homography, got shape {M.shape}")
     H, W = img.shape
+    if M.shape == (3, 3):
+        if M[2, 0] == 0.0 and M[2, 1] == 0.0 and M[2, 2] != 0.0:
+            M = M[:2] / M[2, 2]
+        else:
+            return cv2.warpPerspective(img, M, (W, H), flags=cv2.INTER_LINEAR,
+                                       borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)
     return cv2.warpAffine(img, M, (W, H), flags=cv2.INTER_LINEAR,
                           borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)

@@ -409,8 +409,13 @@ class LocalHMMFilter(TBDFilter):
         for g in self.grids:
             # canvas map: shift by the pad offset on both sides
             # canvas c = p + off:  c' = A c + (t + off - A off)
-            Mc = M.copy()
-            Mc[:, 2] = M[:, 2] + g.off - M[:, :2] @ np.array([g.off, g.off], np.float64)
+            if M.shape == (3, 3):  # homography: Mc = T(off) M T(-off)
+                T = np.array([[1.0, 0.0, g.off], [0.0, 1.0, g.off], [0.0, 0.0, 1.0]])
+                Ti = np.array([[1.0, 0.0, -g.off], [0.0, 1.0, -g.off], [0.0, 0.0, 1.0]])
+                Mc = T @ M @ Ti
+            else:
+                Mc = M.copy()
+                Mc[:, 2] = M[:, 2] + g.off - M[:, :2] @ np.array([g.off, g.off], np.float64)
             for u in g.u:
                 w = warp_state(u, Mc)
                 s = g.sums(w)

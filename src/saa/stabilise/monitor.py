@@ -1,0 +1,230 @@
+"""Checking the IMU against the image: agreement, verification and fault diagnosis.
+
+On every frame with texture both the image and the IMU give the camera
+rotation reference -> raw, as rotation vectors ``r_img`` and ``r_imu``
+(:mod:`saa.stabilise.rotation`). Their disagreement at the principal point is
+``d = |W (r_img - r_imu)|`` pixels with ``W = diag(f, f, rho)`` (pitch and yaw
+move the principal point by ``f`` px/rad, roll moves a point at the RMS radius
+``rho`` of the frame by ``rho`` px/rad); ``d <= gate_px`` is an agreeing frame.
+
+States: ``unverified`` until ``verify_frames`` agreeing frames; ``verified``
+after; ``fault`` once ``fault_frames`` of the last ``fault_window`` textured
+frames disagree (from either state). A fault is diagnosed once, on the
+stored samples, by the model that explains the disagreement best
+(:func:`diagnose`), and reported once as a warning (``logging`` logger
+``"saa"`` and :attr:`ImuMonitor.warnings`). Missing attitudes (dropped values)
+are counted on every frame and reported the same way; attitudes repeated
+exactly from the previous frame name a fault "frozen" when a disagreement comes
+with them (a slow IMU also repeats values, and agrees).
+
+Diagnosis models, each fitted by least squares to ``e = r_img - r_imu``:
+
+- axes: ``r_img = A r_imu`` (A 3x3); A's nearest orthogonal matrix, in body
+  axes (roll x, pitch y, yaw z), names a sign error (det -1: reversed axes), a
+  mounting rotation (a signed axis permutation) or a boresight error (a small
+  rotation, its angle);
+- time offset: ``e = delta * dr_imu/dt`` (``delta`` > 0: the IMU lags);
+- bias: ``e = b (t - t_ref)`` (an integrated gyro bias, rad/s).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections import deque
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..core.geometry import R_BODY_FROM_CAM
+
+LOG = logging.getLogger("saa")
+STATES = ("unverified", "verified", "fault")
+_AXES = ("roll", "pitch", "yaw")
+
+
+def _rms(e: NDArray[np.float64]) -> float:
+    return float(np.sqrt(np.mean(np.sum(e ** 2, axis=-1)))) if e.size else 0.0
+
+
+def _signed_permutation(O: NDArray[np.float64]) -> NDArray[np.float64] | None:
+    P = np.round(O)
+    ok = (np.abs(O - P).max() < 0.35 and np.all(np.abs(P).sum(axis=0) == 1)
+          and np.all(np.abs(P).sum(axis=1) == 1))
+    return P if ok else None
+
+
+def name_axes(A: NDArray[np.float64]) -> str:
+    """Words for a camera-axes correction ``r_img = A r_imu`` (see the module docstring)."""
+    U, _, Vt = np.linalg.svd(A)
+    O_cam = U @ Vt
+    O = R_BODY_FROM_CAM @ O_cam @ R_BODY_FROM_CAM.T  # body axes
+    P = _signed_permutation(O)
+    if np.linalg.det(O) < 0:
+        if P is not None and np.array_equal(np.abs(P), np.eye(3)):
+            bad = [_AXES[i] for i in range(3) if P[i, i] < 0]
+            return "sign error: " + " and ".join(bad) + " reversed"
+        return "sign error: axes reversed and permuted"
+    ang = math.degrees(math.acos(float(np.clip((np.trace(O) - 1.0) / 2.0, -1.0, 1.0))))
+    if P is not None and not np.array_equal(P, np.eye(3)):
+        w = np.array([O[2, 1] - O[1, 2], O[0, 2] - O[2, 0], O[1, 0] - O[0, 1]])
+        ax = _AXES[int(np.argmax(np.abs(w)))] if np.linalg.norm(w) > 1e-6 else "an axis"
+        return f"mounting rotation: axes permuted ({ang:.0f} deg about {ax})"
+    return f"mounting (boresight) error of {ang:.1f} deg"
+
+
+def diagnose(t: NDArray[np.float64], t_ref: NDArray[np.float64], epoch: NDArray[np.int64],
+             r_img: NDArray[np.float64], r_imu: NDArray[np.float64], f_px: float) -> tuple[str, dict[str, float]]:
+    """The fault that best explains ``r_img - r_imu`` over N samples, and each model's RMS (px).
+
+    Returns ``(name, residuals)``; ``name`` is "" when no model explains at
+    least half of the disagreement (then it says so with the RMS).
+    """
+    e = r_img - r_imu
+    base = _rms(e) * f_px
+    res: dict[str, float] = {"none": base}
+    names: dict[str, str] = {}
+    n = len(e)
+    if n >= 6:
+        A_t, *_ = np.linalg.lstsq(r_imu, r_img, rcond=None)
+        A = A_t.T
+        res["axes"] = _rms(r_img - r_imu @ A.T) * f_px
+        names["axes"] = name_axes(A)
+    # time offset: finite differences within each reference epoch
+    rdot = np.full_like(r_imu, np.nan)
+    for ep in np.unique(epoch):
+        i = np.flatnonzero(epoch == ep)
+        if len(i) >= 3 and np.ptp(t[i]) > 0:
+            rdot[i] = np.gradient(r_imu[i], t[i], axis=0)
+    okd = np.isfinite(rdot).all(axis=1)
+    if okd.sum() >= 6:
+        den = float(np.sum(rdot[okd] ** 2))
+        if den > 0:
+            delta = float(np.sum(e[okd] * rdot[okd]) / den)
+            res["offset"] = _rms(e[okd] - delta * rdot[okd]) * f_px * math.sqrt(okd.mean())  # per sample
+            res["offset"] = math.sqrt(res["offset"] ** 2 + (_rms(e[~okd]) * f_px) ** 2 * (~okd).mean())
+            lag = "IMU lags the camera" if delta > 0 else "IMU leads the camera"
+            names["offset"] = f"time offset of about {1e3 * delta:+.0f} ms ({lag})"
+    dt = (t - t_ref)[:, None]
+    if n >= 6 and float(np.sum(dt ** 2)) > 0:
+        b = (dt * e).sum(axis=0) / float(np.sum(dt ** 2))
+        res["bias"] = _rms(e - dt * b) * f_px
+        names["bias"] = f"bias: attitude drifting {math.degrees(float(np.linalg.norm(b))):.2f} deg/s"
+    cands = [k for k in names if res[k] < 0.5 * base]
+    if not cands:
+        return "", res
+    best = min(cands, key=lambda k: res[k])
+    return names[best], res
+
+
+class ImuMonitor:
+    """Verification state of the IMU against the image (see the module docstring).
+
+    Parameters
+    ----------
+    f_px : float
+        Focal length (px): turns rotation vectors into pixels.
+    roll_px : float
+        RMS radius of the frame (px): the size of a roll difference.
+    gate_px : float
+        Largest agreeing disagreement.
+    verify_frames : int
+        Agreeing textured frames that verify the IMU.
+    fault_frames, fault_window : int
+        A fault is declared when ``fault_frames`` of the last ``fault_window`` textured
+        frames disagree.
+    missing_frac, missing_window : float, int
+        Dropped or frozen values are reported when they make up ``missing_frac`` of the
+        last ``missing_window`` frames.
+    """
+
+    def __init__(self, f_px: float, *, roll_px: float | None = None, gate_px: float = 2.0, verify_frames: int = 10, fault_frames: int = 8,
+                 fault_window: int = 12, missing_frac: float = 0.1, missing_window: int = 30,
+                 keep: int = 120) -> None:
+        self.f_px = float(f_px)
+        self.W = np.array([f_px, f_px, f_px if roll_px is None else roll_px], dtype=np.float64)
+        self.gate_px = gate_px
+        self.verify_frames = verify_frames
+        self.fault_frames = fault_frames
+        self.missing_frac = missing_frac
+        self.keep = keep
+        self._recent: deque[bool] = deque(maxlen=fault_window)
+        self._avail: deque[int] = deque(maxlen=missing_window)   # 0 fine, 1 missing, 2 repeated
+        self.reset()
+
+    def reset(self) -> None:
+        self.state = "unverified"
+        self.fault = ""
+        self.n_agree = 0
+        self.n_compared = 0
+        self.warnings: list[str] = []
+        self._recent.clear()
+        self._avail.clear()
+        self._samples: deque[tuple[float, float, int, NDArray[np.float64], NDArray[np.float64]]] = \
+            deque(maxlen=self.keep)
+        self._last_att: tuple[float, float, float] | None = None
+        self._reported: set[str] = set()
+        self.residuals: dict[str, float] = {}
+
+    def _warn(self, key: str, text: str) -> None:
+        if key in self._reported:
+            return
+        self._reported.add(key)
+        msg = f"stabilise: IMU {text}"
+        self.warnings.append(msg)
+        LOG.warning(msg)
+
+    def observe_attitude(self, att: tuple[float, float, float] | None) -> None:
+        """Count a frame's IMU record: missing (None or NaN), repeated exactly, or fine."""
+        if att is None or not np.isfinite(att).all():
+            code = 1
+        elif self._last_att is not None and tuple(att) == self._last_att:
+            code = 2
+        else:
+            code = 0
+        if code != 1 and att is not None:
+            self._last_att = tuple(float(a) for a in att)  # type: ignore[assignment]
+        self._avail.append(code)
+        n = len(self._avail)
+        if n >= self._avail.maxlen:  # type: ignore[operator]
+            miss = sum(1 for c in self._avail if c == 1)
+            rep = sum(1 for c in self._avail if c == 2)
+            if miss >= self.missing_frac * n:
+                self._warn("dropout", f"fault: dropped values ({miss} of the last {n} frames without attitude); "
+                                      "the image estimate is used where they are missing")
+
+    def compare(self, t: float, t_ref: float, epoch: int, r_img: NDArray[np.float64],
+                r_imu: NDArray[np.float64]) -> bool:
+        """Record one textured frame; True when the two agree. May declare a fault."""
+        d = float(np.linalg.norm(self.W * (r_img - r_imu)))
+        agree = d <= self.gate_px
+        self.n_compared += 1
+        self._samples.append((t, t_ref, epoch, np.asarray(r_img, float), np.asarray(r_imu, float)))
+        self._recent.append(not agree)
+        if agree:
+            self.n_agree += 1
+        if self.state == "unverified" and self.n_agree >= self.verify_frames and sum(self._recent) == 0:
+            self.state = "verified"
+        if self.state != "fault" and sum(self._recent) >= self.fault_frames:
+            self.state = "fault"
+            self._declare()
+        return agree
+
+    def _declare(self) -> None:
+        s = list(self._samples)
+        t, tr, ep = (np.array([x[i] for x in s]) for i in range(3))
+        ri, rm = np.array([x[3] for x in s]), np.array([x[4] for x in s])
+        name, self.residuals = diagnose(t, tr, ep.astype(np.int64), ri, rm, self.f_px)
+        rep = sum(1 for c in self._avail if c == 2)
+        if rep >= 3 * self.missing_frac * len(self._avail) > 0:  # the disagreement comes with a stuck record
+            name = f"frozen values ({rep} of the last {len(self._avail)} frames repeat the previous attitude)"
+        if not name:
+            name = f"disagrees with the image (RMS {self.residuals['none']:.1f} px, cause not identified)"
+        self.fault = name
+        self._warn("fault", f"fault: {name}; using the image estimate (see `saa calibrate-imu`)")
+
+    def summary(self) -> dict[str, Any]:
+        """State, fault and counts (for run reports)."""
+        return {"state": self.state, "fault": self.fault, "compared": self.n_compared, "agreed": self.n_agree,
+                "residuals_px": dict(self.residuals)}
