@@ -32,6 +32,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--imu-noise", type=float, metavar="DEG", help="IMU attitude white noise (deg)")
     p.add_argument("--imu-bias", type=float, metavar="DEG", help="IMU attitude bias standard deviation (deg)")
     p.add_argument("--imu-offset", type=float, metavar="S", help="IMU record lag behind the frames (s)")
+    p.add_argument("--imu-fault", metavar="FAULT", help="inject an IMU fault: sign-roll, sign-pitch, sign-roll-pitch, "
+                   "mount-90, offset-S (e.g. offset-0.08), bias, dropout, frozen")
     p.set_defaults(func=run_cli)
 
 
@@ -60,7 +62,7 @@ def run_cli(args: argparse.Namespace) -> int:
         hfov_deg=args.hfov, duration_s=args.duration, fps=args.fps, width=width, height=height,
         contrast=args.contrast, wingspan_m=args.wingspan, visibility_m=args.visibility,
         horizon=True if args.horizon else None, vignetting=args.vignetting, imu_noise_deg=args.imu_noise,
-        imu_bias_deg=args.imu_bias, imu_offset_s=args.imu_offset,
+        imu_bias_deg=args.imu_bias, imu_offset_s=args.imu_offset, imu_fault=args.imu_fault,
     )
     out = write_flight(scn, args.out, seed=args.seed, progress=sys.stderr.isatty())
     print(f"wrote {out} ({scn.n_frames} frames, scenario {scn.name}, seed {args.seed})")

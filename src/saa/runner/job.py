@@ -40,7 +40,7 @@ from ..pipeline.pipeline import FrameResult, Pipeline
 DETECTIONS_HEADER = ("frame", "time_s", "x", "y", "score", "statistic", "branch", "bearing_deg", "elevation_deg")
 CANDIDATES_HEADER = ("frame", "time_s", "rank", "x", "y", "score", "statistic")
 FRAMES_HEADER = ("frame", "time_s", "statistic", "n_detections", "stab_method", "stab_ok",
-                 "stab_confidence", "dx_px", "dy_px", "sky_fraction", "ms")
+                 "stab_confidence", "dx_px", "dy_px", "sky_fraction", "ms", "stab_reason")
 TRACKS_HEADER = ("frame", "time_s", "track_id", "x", "y", "bearing_deg", "elevation_deg",
                  "bearing_rate_dps", "elevation_rate_dps", "status", "bearing_rate_std_dps",
                  "elevation_rate_std_dps", "hits", "misses", "age", "score")
@@ -116,7 +116,7 @@ class ResultSinks:
         tr = r.transform
         dx, dy = tr.shift_xy
         s["frames.csv"].write((r.index, t, r.statistic, len(r.detections), tr.method, int(bool(tr.ok)),
-                               float(tr.confidence), dx, dy, r.sky_fraction, sum(r.ms.values())))
+                               float(tr.confidence), dx, dy, r.sky_fraction, sum(r.ms.values()), tr.reason))
         if "tracks.csv" in s:
             for k in r.tracks:
                 s["tracks.csv"].write((r.index, t, k.track_id, float(k.xy[0]), float(k.xy[1]), _deg(k.bearing),
@@ -268,6 +268,8 @@ def run(
         "fps_end_to_end": summary.fps,
         "timings": summary.timings,
         "config": cfg.to_dict(),
+        "stabilise_imu": (pipeline.stabiliser.monitor.summary() if pipeline.stabiliser.monitor is not None
+                          else None),
     }
     with AtomicFile(out / "config.toml") as f:
         f.write(dump_toml(cfg))

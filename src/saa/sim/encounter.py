@@ -118,7 +118,9 @@ class Scenario:
     cos^4 fall-off (0 = none, 1 = full), ``psf_sigma_px`` the optical blur.
     Platform: ``jitter_px`` RMS image motion of the attitude jitter (pixels at the principal
     point), IMU white noise and bias (standard deviations, degrees) and time offset of the
-    attitude record (``imu_offset_s > 0``: the record lags the image).
+    attitude record (``imu_offset_s > 0``: the record lags the image); ``jitter_walk_px`` adds a
+    random walk of pitch and yaw (RMS step per frame, px), ``roll_osc_deg``/``roll_osc_hz`` a roll
+    oscillation; ``imu_fault`` injects a fault into the record (:data:`saa.sim.platform.IMU_FAULTS`).
     Rendering: ``snr`` holds every target's peak SNR (see :mod:`saa.sim.sensor`) at this value;
     ``None`` uses physical contrast.
     """
@@ -155,6 +157,10 @@ class Scenario:
     imu_noise_deg: float = 0.02
     imu_bias_deg: float = 0.1
     imu_offset_s: float = 0.0
+    jitter_walk_px: float = 0.0
+    roll_osc_deg: float = 0.0
+    roll_osc_hz: float = 0.3
+    imu_fault: str = ""
     snr: float | None = None
     ownship_limits: OwnShipLimits = field(default_factory=OwnShipLimits)
 
@@ -192,6 +198,12 @@ class Scenario:
         check_range("scenario.imu_noise_deg", self.imu_noise_deg, 0, 10)
         check_range("scenario.imu_bias_deg", self.imu_bias_deg, 0, 10)
         check_range("scenario.imu_offset_s", self.imu_offset_s, -1, 1)
+        check_range("scenario.jitter_walk_px", self.jitter_walk_px, 0, 50)
+        check_range("scenario.roll_osc_deg", self.roll_osc_deg, 0, 20)
+        check_range("scenario.roll_osc_hz", self.roll_osc_hz, 0, 10)
+        from .platform import check_fault  # the fault names live with the IMU model
+
+        check_fault("scenario.imu_fault", self.imu_fault)
         if self.snr is not None:
             check_range("scenario.snr", self.snr, 0, 1000)
         if self.read_noise_grey == 0 and self.shot_gain == 0 and self.snr is not None:

@@ -17,7 +17,19 @@ motion of ``jitter_px`` pixels at the principal point.
 IMU record for frame ``k`` at time ``t_k`` (time offset ``d``: the record lags
 the image by ``d`` seconds; negative leads)::
 
-    a_imu(t_k) = a_true(t_k - d) + b + e_k,   b ~ N(0, s_b^2) once,  e_k ~ N(0, s_e^2)
+    a_imu(t_k) = F(a_true(t_k - d), t_k) + b + e_k,   b ~ N(0, s_b^2) once,  e_k ~ N(0, s_e^2)
+
+Random walk (:class:`Walk`): pitch and yaw take independent Gaussian steps of
+``step_px / f`` rad RMS per frame, linearly interpolated between 4 knots per
+frame, plus a roll oscillation ``A sin(2 pi f_r t + phi)``.
+
+IMU faults ``F`` (``IMU_FAULTS``): ``sign-roll``, ``sign-pitch``,
+``sign-roll-pitch`` (angles reported with the wrong sign), ``mount-90``
+(the unit mounted turned 90 deg about yaw: ``R_reported = R_true Rz(90 deg)``),
+``offset-S`` (an extra record lag of S seconds, e.g. ``offset-0.08``),
+``bias`` (an uncompensated gyro bias: the attitude drifts by
+``(0.3, -0.4, 0.5)`` deg/s), ``dropout`` (25 % of records missing, NaN, in
+bursts of 3 frames) and ``frozen`` (the record stuck for 2 s in every 4 s).
 """
 
 from __future__ import annotations
@@ -26,6 +38,85 @@ import math
 
 import numpy as np
 from numpy.typing import NDArray
+
+from ..core.errors import ConfigError
+from ..core.geometry import euler_from_matrix, ned_from_body, rot_z
+
+IMU_FAULTS = ("sign-roll", "sign-pitch", "sign-roll-pitch", "mount-90", "offset-S", "bias", "dropout", "frozen")
+BIAS_DPS = (0.3, -0.4, 0.5)
+
+
+def check_fault(name: str, fault: str) -> None:
+    """Raise ConfigError unless ``fault`` is "" or one of :data:`IMU_FAULTS` (``offset-S``: a number)."""
+    if fault == "" or fault in IMU_FAULTS and fault != "offset-S":
+        return
+    if fault.startswith("offset-"):
+        try:
+            v = float(fault[len("offset-"):])
+        except ValueError:
+            v = math.nan
+        if math.isfinite(v) and abs(v) <= 1.0:
+            return
+    raise ConfigError(f"{name}: must be one of {', '.join(IMU_FAULTS)} (offset-S with |S| <= 1 s), got {fault!r}")
+
+
+def fault_offset_s(fault: str) -> float:
+    """The extra record lag of an ``offset-S`` fault (0 otherwise)."""
+    return float(fault[len("offset-"):]) if fault.startswith("offset-") else 0.0
+
+
+def apply_fault(fault: str, att: NDArray[np.float64], t: float, k: int) -> NDArray[np.float64]:
+    """The attitude (roll, pitch, yaw) rad the faulty IMU reports for true ``att`` at time ``t``, frame ``k``.
+
+    ``frozen`` is applied by :class:`Imu` (it needs the last record); NaN marks a dropped record.
+    """
+    a = np.asarray(att, dtype=float).copy()
+    if fault == "sign-roll":
+        a[0] = -a[0]
+    elif fault == "sign-pitch":
+        a[1] = -a[1]
+    elif fault == "sign-roll-pitch":
+        a[:2] = -a[:2]
+    elif fault == "mount-90":
+        a = np.array(euler_from_matrix(ned_from_body(*a) @ rot_z(math.pi / 2)))
+    elif fault == "bias":
+        a = a + np.radians(BIAS_DPS) * t
+    elif fault == "dropout" and (k // 3) % 4 == 3:
+        a[:] = np.nan
+    return a
+
+
+class Walk:
+    """Random walk of pitch and yaw plus a roll oscillation (rad), see the module docstring.
+
+    Examples
+    --------
+    >>> w = Walk(2e-3, 0.01, 0.3, 15.0, 10.0, np.random.default_rng(0))
+    >>> w.at(np.array([0.0])).shape
+    (3, 1)
+    """
+
+    def __init__(self, step_rad: float, roll_amp_rad: float, roll_hz: float, fps: float, duration_s: float,
+                 rng: np.random.Generator) -> None:
+        dt = 0.25 / fps
+        n = int(math.ceil((duration_s + 4.0) / dt)) + 2
+        self.t = np.arange(n) * dt - 2.0  # from 2 s before the start
+        steps = rng.standard_normal((2, n)) * step_rad * 0.5  # 4 knots per frame: sqrt(4) * 0.5 = 1 step
+        self.walk = np.cumsum(steps, axis=1)
+        self.walk -= self.walk[:, [int(2.0 / dt)]]
+        self.roll_amp = roll_amp_rad
+        self.roll_hz = roll_hz
+        self.roll_phase = float(rng.uniform(0, 2 * math.pi))
+
+    def at(self, t: float | NDArray[np.float64]) -> NDArray[np.float64]:
+        """(3,) or (3, N) (roll, pitch, yaw) offsets at time(s) ``t``."""
+        tt = np.asarray(t, dtype=float)
+        flat = tt.reshape(-1)
+        out = np.empty((3, flat.size))
+        out[0] = self.roll_amp * np.sin(2 * math.pi * self.roll_hz * flat + self.roll_phase)
+        out[1] = np.interp(flat, self.t, self.walk[0])
+        out[2] = np.interp(flat, self.t, self.walk[1])
+        return out[:, 0] if tt.ndim == 0 else out.reshape((3,) + tt.shape)
 
 
 class Jitter:
@@ -78,12 +169,21 @@ class Imu:
     rng : numpy.random.Generator
     """
 
-    def __init__(self, noise_rad: float, bias_rad: float, offset_s: float, rng: np.random.Generator) -> None:
+    def __init__(self, noise_rad: float, bias_rad: float, offset_s: float, rng: np.random.Generator,
+                 fault: str = "") -> None:
+        check_fault("imu fault", fault)
         self.noise = float(noise_rad)
-        self.offset_s = float(offset_s)
+        self.fault = fault
+        self.offset_s = float(offset_s) + fault_offset_s(fault)
         self.rng = rng
         self.bias = rng.normal(0.0, 1.0, 3) * float(bias_rad)
+        self._last: NDArray[np.float64] | None = None
 
-    def measure(self, true_attitude: NDArray[np.float64]) -> NDArray[np.float64]:
-        """``true + bias + noise`` (3,) radians (the caller samples ``true`` at ``t - offset``)."""
-        return np.asarray(true_attitude, dtype=float) + self.bias + self.rng.normal(0.0, 1.0, 3) * self.noise
+    def measure(self, true_attitude: NDArray[np.float64], t: float = 0.0, k: int = 0) -> NDArray[np.float64]:
+        """``F(true) + bias + noise`` (3,) radians (the caller samples ``true`` at ``t - offset``)."""
+        e = self.bias + self.rng.normal(0.0, 1.0, 3) * self.noise
+        a = apply_fault(self.fault, np.asarray(true_attitude, dtype=float), t, k) + e
+        if self.fault == "frozen" and t % 4.0 >= 2.0 and self._last is not None:
+            return self._last.copy()
+        self._last = a.copy()
+        return a

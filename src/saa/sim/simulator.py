@@ -48,7 +48,7 @@ from ..io.source import Source
 from ..core.validate import check_range
 from .encounter import IntruderTrajectory, Scenario, make_ownship, place_intruder, planned_heading_cmd
 from .ownship import OwnShip
-from .platform import Imu, Jitter
+from .platform import Imu, Jitter, Walk
 from .sensor import Sensor, snr_db
 from .sky import SkyCanvas
 from .target import patch_bounds, project_bars, render_coverage
@@ -134,7 +134,12 @@ class Simulator:
         self.ownship: OwnShip = make_ownship(scn)
         self.intruders: list[IntruderTrajectory] = [place_intruder(scn, s) for s in scn.intruders]
         self.jitter = Jitter(scn.jitter_px / self.camera.fx, r_jit)
-        self.imu = Imu(math.radians(scn.imu_noise_deg), math.radians(scn.imu_bias_deg), scn.imu_offset_s, r_imu)
+        r_walk = np.random.Generator(np.random.PCG64(np.random.SeedSequence([self.seed, 4])))
+        self.walk = (Walk(scn.jitter_walk_px / self.camera.fx, math.radians(scn.roll_osc_deg), scn.roll_osc_hz,
+                          scn.fps, scn.duration_s, r_walk)
+                     if scn.jitter_walk_px > 0 or scn.roll_osc_deg > 0 else None)
+        self.imu = Imu(math.radians(scn.imu_noise_deg), math.radians(scn.imu_bias_deg), scn.imu_offset_s, r_imu,
+                       fault=scn.imu_fault)
         self.sky = SkyCanvas(scn, self.camera, r_sky, math.radians(scn.own_heading_deg))
         self.sensor = Sensor(self.camera, scn.read_noise_grey, scn.shot_gain, scn.vignetting, r_noise)
         self.R_body_from_cam = rot_y(math.radians(scn.camera_pitch_deg)) @ R_BODY_FROM_CAM
@@ -229,7 +234,12 @@ class Simulator:
         else:
             slope = (att[-1] - att[-2]) / (ts[-1] - ts[-2])
             own = att[-1] + slope * (t - ts[-1])
-        return own + self.jitter.at(t)
+        return own + self._motion(t)
+
+    def _motion(self, t: float) -> NDArray[np.float64]:
+        """Platform attitude disturbance (jitter, random walk, roll oscillation) at ``t`` (rad)."""
+        d = self.jitter.at(t)
+        return d if self.walk is None else d + self.walk.at(t)
 
     def _render(self) -> tuple[Frame, list[TargetTruth]]:
         scn, cam, k = self.scenario, self.camera, self.index
@@ -239,8 +249,7 @@ class Simulator:
         att_own = np.array([roll, pitch, own.heading])
         self._hist_t.append(t)
         self._hist_att.append(att_own)
-        jit = self.jitter.at(t)
-        true_att = att_own + jit
+        true_att = att_own + self._motion(t)
         R_ned_from_cam = ned_from_body(*true_att) @ self.R_body_from_cam
         self.R_ned_from_cam = R_ned_from_cam
         R_cam_from_ned = R_ned_from_cam.T
@@ -253,15 +262,16 @@ class Simulator:
         if self.intruders:
             np.minimum(self.min_range_m, [r.range_m for r in rows], out=self.min_range_m)
         image = self.sensor.expose(bg)
-        imu = self.imu.measure(self._imu_true(t - self.imu.offset_s))
-        imu[2] = float(wrap_pi(imu[2]))
+        imu = self.imu.measure(self._imu_true(t - self.imu.offset_s), t, k)
+        imu[2] = float(wrap_pi(imu[2])) if np.isfinite(imu[2]) else math.nan
         v = own.velocity
         self.state_rows.append([
             k, t, imu[0], imu[1], imu[2], true_att[0], true_att[1], float(wrap_pi(true_att[2])),
             cam_pos[0], cam_pos[1], -cam_pos[2], v[0], v[1], v[2] + 0.0, math.degrees(own.bank),
             math.degrees(float(wrap_pi(self._cmd[0]))), self._cmd[1]])
         self.truth.extend(rows)
-        frame = Frame(k, t, image, Attitude(float(imu[0]), float(imu[1]), float(imu[2])), f"sim:{scn.name}#{k}")
+        att = Attitude(float(imu[0]), float(imu[1]), float(imu[2])) if np.isfinite(imu).all() else None
+        frame = Frame(k, t, image, att, f"sim:{scn.name}#{k}")
         return frame, rows
 
     def _target(self, i: int, traj: IntruderTrajectory, t: float, bg: NDArray[np.float32],
@@ -361,7 +371,8 @@ def flight_meta(sim: Simulator) -> dict[str, Any]:
         "scenario": scn.to_dict(),
         "intruders": [{"target_id": i + 1, "tcpa_s": tr.t_cpa, "position_cpa_ned_m": tr.p_cpa.tolist(),
                        "heading_cpa_deg": math.degrees(tr.psi_cpa)} for i, tr in enumerate(sim.intruders)],
-        "imu": {"bias_rad": sim.imu.bias.tolist(), "noise_rad": sim.imu.noise, "offset_s": sim.imu.offset_s},
+        "imu": {"bias_rad": sim.imu.bias.tolist(), "noise_rad": sim.imu.noise, "offset_s": sim.imu.offset_s,
+                **({"fault": sim.imu.fault} if sim.imu.fault else {})},
         "snr_definition": "peak |target contrast| (grey, noise-free) / noise sd of the background at that pixel; "
                           "snr_db = 20 log10(snr)",
     }

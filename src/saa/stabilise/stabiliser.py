@@ -117,7 +117,7 @@ class StabiliseConfig:
 
     method: str = "auto"
     model: str = "rotation"
-    auto_image: str = "prc"
+    auto_image: str = "flow"
     combine: bool = True
     min_confidence: float = 0.3
     min_texture_snr: float = 2.0
