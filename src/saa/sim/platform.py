@@ -26,6 +26,7 @@ frame, plus a roll oscillation ``A sin(2 pi f_r t + phi)``.
 IMU faults ``F`` (``IMU_FAULTS``): ``sign-roll``, ``sign-pitch``,
 ``sign-roll-pitch`` (angles reported with the wrong sign), ``mount-90``
 (the unit mounted turned 90 deg about yaw: ``R_reported = R_true Rz(90 deg)``),
+``boresight-D`` (turned by D deg about the roll axis: ``R_true Rx(D)``),
 ``offset-S`` (an extra record lag of S seconds, e.g. ``offset-0.08``),
 ``bias`` (an uncompensated gyro bias: the attitude drifts by
 ``(0.3, -0.4, 0.5)`` deg/s), ``dropout`` (25 % of records missing, NaN, in
@@ -40,24 +41,27 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..core.errors import ConfigError
-from ..core.geometry import euler_from_matrix, ned_from_body, rot_z
+from ..core.geometry import euler_from_matrix, ned_from_body, rot_x, rot_z
 
-IMU_FAULTS = ("sign-roll", "sign-pitch", "sign-roll-pitch", "mount-90", "offset-S", "bias", "dropout", "frozen")
+IMU_FAULTS = ("sign-roll", "sign-pitch", "sign-roll-pitch", "mount-90", "boresight-D", "offset-S", "bias", "dropout",
+              "frozen")
 BIAS_DPS = (0.3, -0.4, 0.5)
 
 
 def check_fault(name: str, fault: str) -> None:
     """Raise ConfigError unless ``fault`` is "" or one of :data:`IMU_FAULTS` (``offset-S``: a number)."""
-    if fault == "" or fault in IMU_FAULTS and fault != "offset-S":
+    if fault == "" or fault in IMU_FAULTS and fault not in ("offset-S", "boresight-D"):
         return
-    if fault.startswith("offset-"):
-        try:
-            v = float(fault[len("offset-"):])
-        except ValueError:
-            v = math.nan
-        if math.isfinite(v) and abs(v) <= 1.0:
-            return
-    raise ConfigError(f"{name}: must be one of {', '.join(IMU_FAULTS)} (offset-S with |S| <= 1 s), got {fault!r}")
+    for head, lim in (("offset-", 1.0), ("boresight-", 20.0)):
+        if fault.startswith(head):
+            try:
+                v = float(fault[len(head):])
+            except ValueError:
+                v = math.nan
+            if math.isfinite(v) and abs(v) <= lim:
+                return
+    raise ConfigError(f"{name}: must be one of {', '.join(IMU_FAULTS)} (offset-S with |S| <= 1 s, boresight-D "
+                      f"with |D| <= 20 deg), got {fault!r}")
 
 
 def fault_offset_s(fault: str) -> float:
@@ -79,6 +83,9 @@ def apply_fault(fault: str, att: NDArray[np.float64], t: float, k: int) -> NDArr
         a[:2] = -a[:2]
     elif fault == "mount-90":
         a = np.array(euler_from_matrix(ned_from_body(*a) @ rot_z(math.pi / 2)))
+    elif fault.startswith("boresight-"):
+        d = math.radians(float(fault[len("boresight-"):]))
+        a = np.array(euler_from_matrix(ned_from_body(*a) @ rot_x(d)))
     elif fault == "bias":
         a = a + np.radians(BIAS_DPS) * t
     elif fault == "dropout" and (k // 3) % 4 == 3:
