@@ -5,6 +5,8 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+
+from saa.core.types import affine_points
 import pytest
 
 from saa.bench.stabilise import jitter_flight
@@ -51,7 +53,7 @@ def test_contract(cloudy, method):
     st, out = run(cloudy, cfg)
     for (img, tf), f in zip(out, cloudy.frames):
         assert img.dtype == np.uint8 and img.shape == f.image.shape
-        assert tf.matrix.shape == (2, 3) and 0.0 <= tf.confidence <= 1.0
+        assert tf.matrix.shape in ((2, 3), (3, 3)) and 0.0 <= tf.confidence <= 1.0
         assert f.image.flags.writeable  # input untouched (and still ours)
     # reset restores the initial behaviour; same input, same output (deterministic)
     st.reset()
@@ -59,7 +61,7 @@ def test_contract(cloudy, method):
     for (a, ta), (b, tb) in zip(out, again):
         assert np.array_equal(a, b) and np.array_equal(ta.matrix, tb.matrix) and ta.ok == tb.ok
     fresh = [Stabiliser(cfg, cloudy.camera).step(f) for f in cloudy.frames[:1]]
-    assert np.array_equal(fresh[0][1].matrix, np.eye(2, 3))
+    assert np.array_equal(fresh[0][1].homography, np.eye(3))
 
 
 def test_inputs_are_not_mutated(cloudy):
@@ -94,7 +96,7 @@ def test_blue_sky_image_methods_say_so_and_auto_falls_back(blue):
 
 def test_auto_combines_image_and_imu_on_clouds(cloudy):
     _, out = run(cloudy, StabiliseConfig(method="auto"))
-    assert {tf.method for _, tf in out[1:]} == {"prc+imu"}
+    assert {tf.method for _, tf in out[1:]} == {"flow+imu"}
     _, out = run(cloudy, StabiliseConfig(method="auto", combine=False, auto_image="flow"))
     assert {tf.method for _, tf in out[1:]} == {"flow"}
 
@@ -109,7 +111,7 @@ def test_positions_in_the_stabilised_frame_map_back_to_raw(cloudy):
     yy, xx = np.mgrid[0:raw.shape[0], 0:raw.shape[1]]
     raw -= 80.0 * np.exp(-((xx - xy_raw[0]) ** 2 + (yy - xy_raw[1]) ** 2) / (2 * 1.2 ** 2))
     img, tf = st.step(Frame(f.index, f.time_s, np.clip(raw, 0, 255).astype(np.uint8), f.attitude))
-    assert tf.ok and not np.allclose(tf.matrix, np.eye(2, 3))
+    assert tf.ok and not np.allclose(tf.homography, np.eye(3))
     # locate the dot in the stabilised frame: intensity-weighted centroid of the dip near its peak
     ref_guess = tf.to_ref(xy_raw)[0]
     x0, y0 = (int(round(v)) for v in ref_guess)
@@ -161,9 +163,9 @@ def test_rebase_on_a_slow_turn_maps_old_reference_to_new(method, tol):
         assert tf.ok
         if tf.rebase is None:
             continue
-        assert np.array_equal(tf.matrix, np.eye(2, 3))
+        assert np.array_equal(tf.homography, np.eye(3))
         # old reference (frame prev) -> new reference (frame k), against the truth
-        got = g @ tf.rebase[:, :2].T + tf.rebase[:, 2]
+        got = affine_points(tf.rebase, g)
         assert np.sqrt(np.mean(np.sum((got - best_rigid(fl, prev, k, g)) ** 2, axis=1))) < tol
         prev = k
     # between re-bases, each frame maps into its reference
@@ -210,10 +212,11 @@ def test_config_from_toml_table_rejects_unknown_keys():
 
 
 def test_auto_rejects_an_image_match_the_imu_contradicts(cloudy):
-    """A confident but false image match (a stub that jumps 10 px on one frame) is gated out."""
+    """A confident but false image match (a stub that jumps 10 px on one frame) is gated out
+    once the IMU has been verified (here after 3 agreeing frames)."""
     from saa.stabilise.base import Motion
 
-    st = Stabiliser(StabiliseConfig(method="auto"), cloudy.camera)
+    st = Stabiliser(StabiliseConfig(method="auto", verify_frames=3), cloudy.camera)
     real = st._img.measure
 
     def fooled(frame):
@@ -223,5 +226,6 @@ def test_auto_rejects_an_image_match_the_imu_contradicts(cloudy):
     st._img.measure = fooled
     out = [st.step(f)[1] for f in cloudy.frames]
     assert out[5].method == "imu" and out[5].ok and st.n_gated == 1
-    assert {tf.method for tf in out[1:5] + out[6:]} == {"prc+imu"}
+    assert {tf.method for tf in out[1:5] + out[6:]} == {"flow+imu"}
+    assert out[5].reason == "image rejected: disagrees with verified imu"
     assert residual_px(cloudy, out) < 0.5

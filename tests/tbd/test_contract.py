@@ -121,7 +121,7 @@ def test_shift_moves_the_belief(name):
     moved = f.step(Y)
     assert abs(moved.location_xy[0] - (x - 3 + 1)) <= 1 and abs(moved.location_xy[1] - (y + 2)) <= 1
     with pytest.raises(ValueError):
-        f.shift(np.eye(3))
+        f.shift(np.eye(4))
 
 
 def test_identity_shift_changes_nothing(name):

@@ -331,12 +331,18 @@ IMAGE_GOAL_PX, IMU_GOAL_PX = 0.3, 0.5
 FOG_IMU_DEG = 0.005
 
 
-def _row(sky: str, label: str, seq: TruthSequence, method: str, judge: bool) -> dict[str, Any]:
+#: The issue's goal on a walking, rolling camera (px RMS over the whole frame, corners included).
+WALK_GOAL_PX = 0.1
+
+
+def _row(sky: str, label: str, seq: TruthSequence, method: str, judge: bool, **cfg: Any) -> dict[str, Any]:
     from ..stabilise import StabiliseConfig
 
-    r = residuals(seq, StabiliseConfig(method=method))
+    r = residuals(seq, StabiliseConfig(method=method, **cfg))
     goal, passed = "", None
-    if judge:
+    if judge == "walk":
+        goal, passed = f"< {WALK_GOAL_PX:g} px", bool(r["rms_px"] < WALK_GOAL_PX)
+    elif judge:
         chosen = r["methods"]
         share_imu = chosen.get("imu", 0) / max(1, sum(chosen.values()))
         if method in ("prc", "flow"):
@@ -378,7 +384,68 @@ def residual_study(n_frames: int = 90, seed: int = 0, *, source: str = "sim") ->
         seq = sim_sequence("cloudy", n_frames, seed).with_imu(FOG_IMU_DEG, 0.1, seed)
         for method in ("prc", "flow", "imu", "auto"):
             rows.append(_row("cloudy", f"{method} (drift, {fog})", seq, method, judge=False))
+        rows += walk_study(n_frames, seed)
     return rows
+
+
+def walk_sequence(n_frames: int, seed: int, *, fog: bool = True, **overrides: Any) -> TruthSequence:
+    """The issue's flight: cloudy sky, a 2 px/frame random walk of pitch and yaw plus 0.6 deg of roll at
+    0.3 Hz, no cloud drift; with ``fog`` the IMU record is replaced by a navigation-grade one
+    (:data:`FOG_IMU_DEG`), else the simulator's IMU model (and its fault) records it."""
+    kw: dict[str, Any] = dict(cloud_drift_dps=0.0, jitter_walk_px=2.0, roll_osc_deg=0.6, roll_osc_hz=0.3)
+    kw.update(overrides)
+    seq = sim_sequence("cloudy", n_frames, seed, **kw)
+    if fog:
+        seq = seq.with_imu(FOG_IMU_DEG, 0.1, seed)
+    seq.note = seq.note.replace("cloud drift", "walk 2 px/frame + 0.6 deg roll, cloud drift")
+    return seq
+
+
+def walk_study(n_frames: int, seed: int) -> list[dict[str, Any]]:
+    """Rows "walk": each method under the rotation model (judged against :data:`WALK_GOAL_PX`) and
+    under the rigid 2x3 model (unjudged: what the perspective of the lens costs it)."""
+    seq = walk_sequence(n_frames, seed)
+    rows = [_row("walk", m, seq, m, judge="walk") for m in ("prc", "flow", "imu", "auto")]
+    rows += [_row("walk", f"{m} (rigid)", seq, m, judge=False, model="rigid") for m in ("prc", "flow", "imu")]
+    return rows
+
+
+#: IMU faults of the fault study (``saa stabilisation --faults``).
+FAULTS = ("", "sign-roll", "sign-roll-pitch", "mount-90", "boresight-2", "offset-0.08", "bias", "dropout",
+          "frozen")
+
+
+def fault_study(n_frames: int = 120, seed: int = 0) -> list[dict[str, Any]]:
+    """Each IMU fault on the walk flight (cloudy, with the simulator's IMU model plus the fault):
+    the warning ``auto`` gives, the IMU state, how often the image estimate was used, the residual."""
+    from collections import Counter
+
+    from ..stabilise import StabiliseConfig, Stabiliser
+
+    out = []
+    for fault in FAULTS:
+        seq = walk_sequence(n_frames, seed, fog=False, imu_fault=fault, imu_noise_deg=FOG_IMU_DEG)
+        st = Stabiliser(StabiliseConfig(method="auto"), seq.camera)
+        r = residuals(seq, StabiliseConfig(method="auto"))
+        reasons: Counter[str] = Counter()
+        for f in seq.frames:
+            reasons[st.step(f)[1].reason.split(":")[0].split(" (")[0]] += 1
+        image = sum(v for k, v in reasons.items() if not k.startswith("featureless"))
+        out.append({"fault": fault or "none", "state": st.monitor.state if st.monitor else "",
+                    "warnings": st.warnings, "rms_px": r["rms_px"], "methods": r["methods"],
+                    "reasons": dict(reasons), "frames": len(seq.frames), "image_frames": image})
+    return out
+
+
+def format_fault_table(rows: list[dict[str, Any]]) -> str:
+    """The fault study as text: one line per fault, its warning below."""
+    lines = [f"{'fault':<16} {'imu state':<11} {'rms px':>7}  chosen", "-" * 90]
+    for r in rows:
+        chosen = ", ".join(f"{k} {v}" for k, v in sorted(r["methods"].items(), key=lambda kv: -kv[1]))
+        lines.append(f"{r['fault']:<16} {r['state']:<11} {r['rms_px']:7.3f}  {chosen}")
+        for w in r["warnings"] or ["(no warning)"]:
+            lines.append(f"{'':<16} {w}")
+    return "\n".join(lines)
 
 
 def format_residual_table(rows: list[dict[str, Any]]) -> str:

@@ -23,6 +23,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--source", choices=("sim", "builtin"), default="sim",
                    help="flights from saa.sim (default) or the built-in jitter generator")
     p.add_argument("--out", metavar="DIR", help="also write residuals.csv and residuals.json here")
+    p.add_argument("--faults", action="store_true",
+                   help="instead: the IMU fault study (each simulated fault, the warning auto gives, residual)")
     p.set_defaults(func=run_cli)
 
 
@@ -34,6 +36,18 @@ def run_cli(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else None
     if out is not None and out.exists() and not out.is_dir():
         raise InputError(f"{out}: exists and is not a folder")
+    if args.faults:
+        from ..bench.stabilise import fault_study, format_fault_table
+
+        frows = fault_study(args.frames, args.seed)
+        print(f"IMU fault study: walk flight, {args.frames} frames, seed {args.seed}, method auto")
+        print(format_fault_table(frows))
+        if out is not None:
+            from ..io.atomic import write_json
+
+            out.mkdir(parents=True, exist_ok=True)
+            write_json(out / "faults.json", {"frames": args.frames, "seed": args.seed, "rows": frows})
+        return 0
     rows = residual_study(args.frames, args.seed, source=args.source)
     print(f"residual image motion after correction, {args.frames} frames per flight, seed {args.seed}")
     for note in dict.fromkeys(r["note"] for r in rows):

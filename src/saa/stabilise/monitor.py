@@ -9,8 +9,8 @@ move the principal point by ``f`` px/rad, roll moves a point at the RMS radius
 
 States: ``unverified`` until ``verify_frames`` agreeing frames; ``verified``
 after; ``fault`` once ``fault_frames`` of the last ``fault_window`` textured
-frames disagree (from either state). A fault is diagnosed once, on the
-stored samples, by the model that explains the disagreement best
+frames disagree (from either state); from then on the image is used. The
+fault is diagnosed once ``diagnose_samples`` textured frames are stored, by the model that explains the disagreement best
 (:func:`diagnose`), and reported once as a warning (``logging`` logger
 ``"saa"`` and :attr:`ImuMonitor.warnings`). Missing attitudes (dropped values)
 are counted on every frame and reported the same way; attitudes repeated
@@ -61,12 +61,14 @@ def name_axes(A: NDArray[np.float64]) -> str:
     O_cam = U @ Vt
     O = R_BODY_FROM_CAM @ O_cam @ R_BODY_FROM_CAM.T  # body axes
     P = _signed_permutation(O)
+    if P is not None and np.array_equal(np.abs(P), np.eye(3)) and not np.array_equal(P, np.eye(3)):
+        bad = [_AXES[i] for i in range(3) if P[i, i] < 0]
+        return "sign error: " + " and ".join(bad) + " reversed"
     if np.linalg.det(O) < 0:
-        if P is not None and np.array_equal(np.abs(P), np.eye(3)):
-            bad = [_AXES[i] for i in range(3) if P[i, i] < 0]
-            return "sign error: " + " and ".join(bad) + " reversed"
         return "sign error: axes reversed and permuted"
     ang = math.degrees(math.acos(float(np.clip((np.trace(O) - 1.0) / 2.0, -1.0, 1.0))))
+    if P is None and ang > 20.0:
+        return ""  # no plausible mount: neither an axis permutation nor a small boresight error
     if P is not None and not np.array_equal(P, np.eye(3)):
         w = np.array([O[2, 1] - O[1, 2], O[0, 2] - O[2, 0], O[1, 0] - O[0, 1]])
         ax = _AXES[int(np.argmax(np.abs(w)))] if np.linalg.norm(w) > 1e-6 else "an axis"
@@ -90,20 +92,25 @@ def diagnose(t: NDArray[np.float64], t_ref: NDArray[np.float64], epoch: NDArray[
         A_t, *_ = np.linalg.lstsq(r_imu, r_img, rcond=None)
         A = A_t.T
         res["axes"] = _rms(r_img - r_imu @ A.T) * f_px
-        names["axes"] = name_axes(A)
-    # time offset: finite differences within each reference epoch
+        if name_axes(A):
+            names["axes"] = name_axes(A)
+    # time offset: finite differences within each reference epoch; the reference's own lag is a
+    # constant per epoch, so e and dr/dt are centred per epoch
     rdot = np.full_like(r_imu, np.nan)
+    ec = np.full_like(e, np.nan)
     for ep in np.unique(epoch):
         i = np.flatnonzero(epoch == ep)
         if len(i) >= 3 and np.ptp(t[i]) > 0:
-            rdot[i] = np.gradient(r_imu[i], t[i], axis=0)
+            g = np.gradient(r_imu[i], t[i], axis=0)
+            rdot[i] = g - g.mean(axis=0)
+            ec[i] = e[i] - e[i].mean(axis=0)
     okd = np.isfinite(rdot).all(axis=1)
     if okd.sum() >= 6:
         den = float(np.sum(rdot[okd] ** 2))
         if den > 0:
-            delta = float(np.sum(e[okd] * rdot[okd]) / den)
-            res["offset"] = _rms(e[okd] - delta * rdot[okd]) * f_px * math.sqrt(okd.mean())  # per sample
-            res["offset"] = math.sqrt(res["offset"] ** 2 + (_rms(e[~okd]) * f_px) ** 2 * (~okd).mean())
+            delta = float(np.sum(ec[okd] * rdot[okd]) / den)
+            res["offset"] = math.sqrt(((_rms(ec[okd] - delta * rdot[okd]) * f_px) ** 2 * okd.sum()
+                                       + (_rms(e[~okd]) * f_px) ** 2 * (~okd).sum()) / n)
             lag = "IMU lags the camera" if delta > 0 else "IMU leads the camera"
             names["offset"] = f"time offset of about {1e3 * delta:+.0f} ms ({lag})"
     dt = (t - t_ref)[:, None]
@@ -115,6 +122,9 @@ def diagnose(t: NDArray[np.float64], t_ref: NDArray[np.float64], epoch: NDArray[
     if not cands:
         return "", res
     best = min(cands, key=lambda k: res[k])
+    simple = [k for k in cands if k != "axes"]  # 1 or 3 parameters against 9: the axes must do much better
+    if best == "axes" and simple and res["axes"] > 0.5 * min(res[k] for k in simple):
+        best = min(simple, key=lambda k: res[k])
     return names[best], res
 
 
@@ -134,6 +144,8 @@ class ImuMonitor:
     fault_frames, fault_window : int
         A fault is declared when ``fault_frames`` of the last ``fault_window`` textured
         frames disagree.
+    diagnose_samples : int
+        Textured frames stored before the fault is named and reported.
     missing_frac, missing_window : float, int
         Dropped or frozen values are reported when they make up ``missing_frac`` of the
         last ``missing_window`` frames.
@@ -141,7 +153,7 @@ class ImuMonitor:
 
     def __init__(self, f_px: float, *, roll_px: float | None = None, gate_px: float = 2.0, verify_frames: int = 10, fault_frames: int = 8,
                  fault_window: int = 12, missing_frac: float = 0.1, missing_window: int = 30,
-                 keep: int = 120) -> None:
+                 keep: int = 120, diagnose_samples: int = 45) -> None:
         self.f_px = float(f_px)
         self.W = np.array([f_px, f_px, f_px if roll_px is None else roll_px], dtype=np.float64)
         self.gate_px = gate_px
@@ -149,6 +161,7 @@ class ImuMonitor:
         self.fault_frames = fault_frames
         self.missing_frac = missing_frac
         self.keep = keep
+        self.diagnose_samples = diagnose_samples
         self._recent: deque[bool] = deque(maxlen=fault_window)
         self._avail: deque[int] = deque(maxlen=missing_window)   # 0 fine, 1 missing, 2 repeated
         self.reset()
@@ -208,6 +221,9 @@ class ImuMonitor:
             self.state = "verified"
         if self.state != "fault" and sum(self._recent) >= self.fault_frames:
             self.state = "fault"
+            self._n_at_fault = len(self._samples)
+        if self.state == "fault" and not self.fault and (
+                len(self._samples) >= self.diagnose_samples or len(self._samples) == self.keep):
             self._declare()
         return agree
 
@@ -217,7 +233,7 @@ class ImuMonitor:
         ri, rm = np.array([x[3] for x in s]), np.array([x[4] for x in s])
         name, self.residuals = diagnose(t, tr, ep.astype(np.int64), ri, rm, self.f_px)
         rep = sum(1 for c in self._avail if c == 2)
-        if rep >= 3 * self.missing_frac * len(self._avail) > 0:  # the disagreement comes with a stuck record
+        if rep >= max(3, 0.5 * sum(self._recent)):  # the disagreement comes with a stuck record
             name = f"frozen values ({rep} of the last {len(self._avail)} frames repeat the previous attitude)"
         if not name:
             name = f"disagrees with the image (RMS {self.residuals['none']:.1f} px, cause not identified)"

@@ -21,8 +21,9 @@ Selection (``method``):
   the image one; agreeing, the two are fused by inverse-variance weights
   (``combine``: ``w_img = conf / image_sigma_px^2``, ``w_imu = 1 /
   imu_sigma_px^2``, per parameter, the inertial one corrected by a slowly
-  learnt offset ``b += 0.1 (m_img - m_imu - b)``); a single disagreement with
-  a verified IMU rejects the image match (``|d| > auto_gate_px``); persistent
+  learnt offset ``b += 0.1 (m_img - m_imu - b)``); an isolated disagreement
+  with a verified IMU rejects the image match (``|d| > auto_gate_px``, the
+  previous textured frame agreed); a second in a row does not; persistent
   disagreement is an IMU fault, diagnosed and warned about once, and from then
   on the image estimate is used. On featureless frames the IMU is used alone:
   "verified" when it agreed earlier, "unverified" when it never could be
@@ -279,6 +280,7 @@ class Stabiliser:
         self._offset = np.zeros(3)
         self._ref_t = 0.0
         self._epoch = 0
+        self._last_disagree = False
         self.n_rebases = 0
         self.n_gated = 0
         self.n_failed = 0
@@ -353,9 +355,11 @@ class Stabiliser:
             p_img, p_imu = self._params(m_img), self._params(m_imu)
             agree = mon.compare(frame.time_s, self._ref_t, self._epoch, self._rot(m_img), self._rot(m_imu))
             if mon.state == "fault":
-                return p_img, m_img.confidence, img_name, f"imu fault: {mon.fault}"
+                return p_img, m_img.confidence, img_name, f"imu fault: {mon.fault or 'persistent disagreement'}"
             d = p_img - p_imu - self._offset
-            if not agree and mon.state == "verified" and self._px(d) > c.auto_gate_px:
+            isolated = not self._last_disagree
+            self._last_disagree = not agree
+            if not agree and isolated and mon.state == "verified" and self._px(d) > c.auto_gate_px:
                 self.n_gated += 1
                 return p_imu + self._offset, m_imu.confidence, "imu", "image rejected: disagrees with verified imu"
             if not agree:
@@ -371,7 +375,7 @@ class Stabiliser:
             return self._params(m_img), m_img.confidence, img_name, "no imu attitude"
         if m_imu.ok:
             if mon.state == "fault":
-                return None, 0.0, "imu", f"featureless; imu not used (fault: {mon.fault})"
+                return None, 0.0, "imu", f"featureless; imu not used (fault: {mon.fault or 'persistent disagreement'})"
             return (self._params(m_imu) + self._offset, m_imu.confidence, "imu",
                     "featureless; imu verified" if mon.state == "verified" else "featureless; imu unverified")
         return None, 0.0, self._method_name(), "featureless; no imu attitude"
