@@ -17,7 +17,7 @@ from ..core.errors import InputError
 #: Subcommand modules, in the order shown by ``saa --help``.
 COMMANDS = (
     "run", "simulate", "evaluate", "study", "scenarios", "closedloop", "dataset",
-    "bench", "demo", "calibrate", "stabilisation", "clutter",
+    "bench", "demo", "calibrate", "calibrate-imu", "stabilisation", "clutter",
 )
 
 
@@ -32,7 +32,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for name in COMMANDS:
         try:
-            mod = importlib.import_module(f"saa.cli.{name}")
+            mod = importlib.import_module(f"saa.cli.{name.replace('-', '_')}")
         except ModuleNotFoundError as exc:
             if exc.name == f"saa.cli.{name}":
                 continue  # subcommand not built yet
