@@ -25,6 +25,10 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--out", metavar="DIR", help="also write residuals.csv and residuals.json here")
     p.add_argument("--faults", action="store_true",
                    help="instead: the IMU fault study (each simulated fault, the warning auto gives, residual)")
+    p.add_argument("--detection", action="store_true",
+                   help="instead: Pd and false declarations of the whole pipeline on still, walking and empty "
+                        "cloudy flights, with each IMU fault (slow: about 15 pipeline runs)")
+    p.add_argument("--seconds", type=float, default=12.0, help="flight length of --detection (default 12 s)")
     p.set_defaults(func=run_cli)
 
 
@@ -36,6 +40,20 @@ def run_cli(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else None
     if out is not None and out.exists() and not out.is_dir():
         raise InputError(f"{out}: exists and is not a folder")
+    if args.detection:
+        from ..bench.stabilise_detect import detection_study, format_detection_table
+
+        if not 2.0 <= args.seconds <= 600.0:
+            raise InputError(f"--seconds: must be in [2, 600], got {args.seconds}")
+        drows = detection_study(args.seconds, args.seed)
+        print(f"detection study: cloudy head-on (SNR 5) and empty flights, {args.seconds:g} s, seed {args.seed}")
+        print(format_detection_table(drows))
+        if out is not None:
+            from ..io.atomic import write_json
+
+            out.mkdir(parents=True, exist_ok=True)
+            write_json(out / "detection.json", {"seconds": args.seconds, "seed": args.seed, "rows": drows})
+        return 0
     if args.faults:
         from ..bench.stabilise import fault_study, format_fault_table
 
