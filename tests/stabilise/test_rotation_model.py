@@ -12,8 +12,16 @@ from saa.core.errors import ConfigError
 from saa.core.types import Transform, affine_points
 from saa.stabilise import StabiliseConfig, Stabiliser
 from saa.stabilise.monitor import diagnose, name_axes
-from saa.stabilise.rotation import (kabsch, project, raw_to_ref, rays, rigid_of_rotation, robust_rotation,
-                                    rotation_from_rigid, rotation_from_rotvec)
+from saa.stabilise.rotation import (
+    kabsch,
+    project,
+    raw_to_ref,
+    rays,
+    rigid_of_rotation,
+    robust_rotation,
+    rotation_from_rigid,
+    rotation_from_rotvec,
+)
 from saa.tbd.base import warp_state
 
 CAM = Camera.from_hfov(51, 320, 240)
@@ -65,7 +73,7 @@ def test_warp_state_homography_matches_a_loop_and_affine_path_is_bitwise(rng):
     for (y, x) in [(5, 7), (12, 20), (18, 3)]:  # out(p) = img(H^-1 p), bilinear
         q = Hi @ [x, y, 1.0]
         u, v = q[0] / q[2], q[1] / q[2]
-        x0, y0 = int(math.floor(u)), int(math.floor(v))
+        x0, y0 = math.floor(u), math.floor(v)
         a, b = u - x0, v - y0
         ref = ((1 - a) * (1 - b) * img[y0, x0] + a * (1 - b) * img[y0, x0 + 1] + (1 - a) * b * img[y0 + 1, x0]
                + a * b * img[y0 + 1, x0 + 1])
@@ -93,7 +101,7 @@ def test_diagnosis_names_offset_and_bias(rng):
     tr = t[(ep * 6)]
     w = np.cumsum(np.cumsum(rng.normal(0, 0.001, (200, 3)), axis=0), axis=0)  # smooth attitude, 30 Hz knots
     tk = np.arange(200) / 30.0 - 1.0
-    at = lambda s: np.stack([np.interp(s, tk, w[:, i]) for i in range(3)], axis=1)  # noqa: E731
+    at = lambda s: np.stack([np.interp(s, tk, w[:, i]) for i in range(3)], axis=1)
     r_img = at(t) - at(tr)
     r_imu = at(t - 0.08) - at(tr - 0.08)  # the record lags by 80 ms
     name, _ = diagnose(t, tr, ep, r_img, r_imu, 300.0)
@@ -149,3 +157,17 @@ def test_calibration_recovers_known_mount_errors():
     c = calibrate(frames, cam)
     assert abs(c.offset_s - 0.08) < 0.01
     assert "[stabilise]" in c.toml() and "imu_offset_s = 0.0" in c.toml()
+
+
+def test_warp_takes_the_affine_path_only_where_it_is_exact(rng):
+    import cv2
+
+    from saa.stabilise.base import affine_within, warp_to_reference
+
+    img = cv2.GaussianBlur(rng.uniform(0, 255, (240, 320)).astype(np.float32), (0, 0), 3).astype(np.uint8)
+    roll = raw_to_ref(CAM.K, rotation_from_rotvec([0.0, 0.0, 0.01]))  # a pure roll is affine
+    assert affine_within(roll, 320, 240) is not None
+    ref = cv2.warpPerspective(img, roll, (320, 240), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    assert np.abs(warp_to_reference(img, roll).astype(int) - ref).max() <= 1
+    pan = raw_to_ref(CAM.K, rotation_from_rotvec([0.0, 0.01, 0.0]))  # a pan bends the map: not affine
+    assert affine_within(pan, 320, 240) is None

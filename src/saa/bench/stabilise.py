@@ -392,7 +392,7 @@ def walk_sequence(n_frames: int, seed: int, *, fog: bool = True, **overrides: An
     """The issue's flight: cloudy sky, a 2 px/frame random walk of pitch and yaw plus 0.6 deg of roll at
     0.3 Hz, no cloud drift; with ``fog`` the IMU record is replaced by a navigation-grade one
     (:data:`FOG_IMU_DEG`), else the simulator's IMU model (and its fault) records it."""
-    kw: dict[str, Any] = dict(cloud_drift_dps=0.0, jitter_walk_px=2.0, roll_osc_deg=0.6, roll_osc_hz=0.3)
+    kw: dict[str, Any] = {"cloud_drift_dps": 0.0, "jitter_walk_px": 2.0, "roll_osc_deg": 0.6, "roll_osc_hz": 0.3}
     kw.update(overrides)
     seq = sim_sequence("cloudy", n_frames, seed, **kw)
     if fog:

@@ -32,7 +32,7 @@ def _render(seconds: float, seed: int, snr: float, *, walk: bool, intruder: bool
     from ..io.flight import Truth
     from ..sim import Simulator, make_scenario
 
-    kw: dict[str, Any] = dict(clouds=0.5, cloud_drift_dps=0.0, duration_s=seconds, imu_noise_deg=0.005)
+    kw: dict[str, Any] = {"clouds": 0.5, "cloud_drift_dps": 0.0, "duration_s": seconds, "imu_noise_deg": 0.005}
     if walk:
         kw.update(jitter_walk_px=2.0, roll_osc_deg=0.6)
     else:

@@ -120,10 +120,32 @@ def warp_to_reference(image: NDArray[np.uint8], matrix: ArrayLike) -> NDArray[np
     if M.shape == (3, 3):
         if np.array_equal(M, np.eye(3)):
             return image.copy()
-        return cv2.warpPerspective(image, M, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        A = affine_within(M, w, h)
+        if A is None:
+            return cv2.warpPerspective(image, M, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        M = A
     if np.array_equal(M, np.eye(2, 3)):
         return image.copy()
     return cv2.warpAffine(image, M, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+
+
+def affine_within(H: NDArray[np.float64], width: int, height: int, tol_px: float = 0.01
+                  ) -> NDArray[np.float64] | None:
+    """The affine map through ``H``'s images of three frame corners when it stays within
+    ``tol_px`` of ``H`` at the fourth corner, the centre and the edge midpoints (the fast,
+    exact-enough warp: :func:`cv2.warpAffine`), else None.
+
+    The perspective part of ``H = K R^T K^-1`` bends the map by about
+    ``f a (r / f)^2`` over radius ``r`` for a turn ``a``; it vanishes for a pure roll.
+    """
+    x1, y1 = width - 1.0, height - 1.0
+    src = np.array([[0, 0], [x1, 0], [0, y1], [x1, y1], [x1 / 2, y1 / 2], [x1 / 2, 0], [0, y1 / 2],
+                    [x1, y1 / 2], [x1 / 2, y1]])
+    q = src @ H[:, :2].T + H[:, 2]
+    dst = q[:, :2] / q[:, 2:3]
+    A = np.linalg.solve(np.hstack([src[:3], np.ones((3, 1))]), dst[:3]).T  # (2, 3) through three corners
+    err = src[3:] @ A[:, :2].T + A[:, 2] - dst[3:]
+    return A if float(np.abs(err).max()) <= tol_px else None
 
 
 def grid_points(width: int, height: int, n: int = 8, margin_frac: float = 0.05) -> NDArray[np.float64]:

@@ -26,8 +26,8 @@ frames of motion; pairs the flow cannot match (featureless sky) are skipped.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass, field
-from typing import Iterable
 
 import numpy as np
 from numpy.typing import NDArray

@@ -202,7 +202,6 @@ class ImuMonitor:
         n = len(self._avail)
         if n >= self._avail.maxlen:  # type: ignore[operator]
             miss = sum(1 for c in self._avail if c == 1)
-            rep = sum(1 for c in self._avail if c == 2)
             if miss >= self.missing_frac * n:
                 self._warn("dropout", f"fault: dropped values ({miss} of the last {n} frames without attitude); "
                                       "the image estimate is used where they are missing")

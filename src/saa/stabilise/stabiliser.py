@@ -52,16 +52,22 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..core.camera import Camera
+from ..core.errors import ConfigError
 from ..core.frame import Frame
 from ..core.types import Transform
-from ..core.errors import ConfigError
 from ..core.validate import check_choice, check_range
 from .base import Estimator, Motion, rigid_raw_to_ref, warp_to_reference
 from .flow import FlowEstimator
 from .imu import AttitudeLog, IMUEstimator
 from .monitor import ImuMonitor
 from .prc import PRCEstimator
-from .rotation import raw_to_ref, rigid_of_rotation, rotation_from_rigid, rotation_from_rotvec, rotvec
+from .rotation import (
+    raw_to_ref,
+    rigid_of_rotation,
+    rotation_from_rigid,
+    rotation_from_rotvec,
+    rotvec,
+)
 
 METHODS = ("auto", "prc", "flow", "imu", "none")
 MODELS = ("rotation", "rigid")
