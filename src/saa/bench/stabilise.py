@@ -146,11 +146,13 @@ def run(quick: bool) -> list[BenchRow]:
     rows = []
     repeat = 15 if quick else 90
     for label, cfg in (
-        ("prc (translation) + warp", StabiliseConfig(method="prc", prc_rotation=False)),
-        ("prc (translation + rotation) + warp", StabiliseConfig(method="prc")),
-        ("flow (LK level 1) + warp", StabiliseConfig(method="flow")),
-        ("imu + warp", StabiliseConfig(method="imu")),
-        ("auto (prc+imu) + warp", StabiliseConfig(method="auto")),
+        ("prc rigid (translation) + warpAffine", StabiliseConfig(method="prc", model="rigid", prc_rotation=False)),
+        ("prc rigid (translation + roll) + warpAffine", StabiliseConfig(method="prc", model="rigid")),
+        ("prc rotation (2 pre-aligned passes) + warp", StabiliseConfig(method="prc")),
+        ("flow rigid + warpAffine", StabiliseConfig(method="flow", model="rigid")),
+        ("flow rotation + warp", StabiliseConfig(method="flow")),
+        ("imu rotation + warp", StabiliseConfig(method="imu")),
+        ("auto (flow+imu, checked) + warp", StabiliseConfig(method="auto")),
     ):
         st = Stabiliser(cfg, fl.camera)
         st.step(fl.frames[0])
@@ -162,7 +164,7 @@ def run(quick: bool) -> list[BenchRow]:
 
         ms = time_ms(one, repeat=repeat, warmup=3)
         cpu = _cpu_ms(one, repeat)
-        goal = {"prc": "goal >= 500 fps", "flow": "goal >= 100 fps"}.get(cfg.method, "")
+        goal = "goal <= 2 ms"
         rows.append(BenchRow("stabilise", label, ms, note=f"cpu {cpu:.2f} ms ({1e3 / cpu:.0f} fps) {goal}".rstrip()))
     img = fl.frames[1].image
     M = np.array([[1.0, 0.001, 2.3], [-0.001, 1.0, 1.7]])
@@ -172,6 +174,14 @@ def run(quick: bool) -> list[BenchRow]:
 
     rows.append(BenchRow("stabilise", "warpAffine alone (bilinear, replicate)", time_ms(warp, repeat=repeat),
                          note=f"cpu {_cpu_ms(warp, repeat):.2f} ms"))
+    H = np.array([[1.0, 0.001, 2.3], [-0.001, 1.0, 1.7], [2e-6, -1e-6, 1.0]])
+
+    def warp_h() -> None:
+        cv2.warpPerspective(img, H, (img.shape[1], img.shape[0]), flags=cv2.INTER_LINEAR,
+                            borderMode=cv2.BORDER_REPLICATE)
+
+    rows.append(BenchRow("stabilise", "warpPerspective alone (bilinear, replicate)", time_ms(warp_h, repeat=repeat),
+                         note=f"cpu {_cpu_ms(warp_h, repeat):.2f} ms"))
     return rows
 
 

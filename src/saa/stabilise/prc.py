@@ -460,6 +460,17 @@ class PRCEstimator(Estimator):
         conf = ncc_conf * tex_conf
         return Motion(tx, ty, th, conf, ok=bool(conf > 0.0))
 
+    def measure_aligned(self, image: NDArray[np.uint8]) -> Motion:
+        """Motion of an image already warped close to the reference (a small residual), measured
+        from zero with the tight tolerances; the estimator's frame-to-frame state is left alone."""
+        if self._ref is None:
+            return Motion()
+        m = self._once(image, (0.0, 0.0), 0.05)
+        if m.ok and max(abs(m.tx), abs(m.ty)) > 0.3:
+            m2 = self._once(image, (m.tx, m.ty), 0.05)
+            m = m2 if m2.ok else m
+        return m
+
     def measure(self, frame: Frame) -> Motion:
         if self._ref is None:
             return Motion()

@@ -7,7 +7,10 @@ Motion model (``model``): ``"rotation"`` (default) corrects by the homography
 distant scene at any field of view); every method feeds it: flow fits ``R``
 to its vectors, the IMU gives ``R`` itself, projection correlation's
 translation and roll become the rotation that moves the principal point and
-rolls about it. ``"rigid"`` keeps the 2x3 translation + roll map (the
+rolls about it; under this model projection correlation measures the frame
+after warping it by the previous frame's rotation (``prc_prealign``), so that it
+only sees a small residual, which projections measure well (the perspective
+and roll of a large motion smear them). ``"rigid"`` keeps the 2x3 translation + roll map (the
 chapter's; cheaper to warp), exact enough while ``f a (r/f)^2`` stays small
 (turn ``a``, radius ``r``): the ``floor`` column of ``saa stabilisation``.
 
@@ -91,6 +94,10 @@ class StabiliseConfig:
     min_texture_snr : float
         Reference structure / noise (:func:`~saa.stabilise.base.texture_snr`) at or
         below which a sky is featureless; about 1 on blue sky, tens with clouds.
+    prc_prealign, prc_passes :
+        Under the rotation model, measure projection correlation on the frame
+        warped by the previous frame's rotation (one more warp per frame), and
+        again ``prc_passes - 1`` times on the frame warped by the new estimate.
     prc_rotation, prc_strips, prc_min_ncc :
         Projection correlation: estimate rotation from ``prc_strips`` strips per
         axis; strips whose normalised correlation is at or below ``prc_min_ncc``
@@ -130,6 +137,8 @@ class StabiliseConfig:
     min_texture_snr: float = 2.0
     # projection correlation
     prc_rotation: bool = True
+    prc_prealign: bool = True
+    prc_passes: int = 2
     prc_strips: int = 3
     prc_min_ncc: float = 0.5
     max_shift_px: float = 64.0
@@ -163,6 +172,8 @@ class StabiliseConfig:
         check_choice(p + "auto_image", self.auto_image, ("prc", "flow"))
         check_choice(p + "combine", self.combine, (True, False))
         check_choice(p + "prc_rotation", self.prc_rotation, (True, False))
+        check_choice(p + "prc_prealign", self.prc_prealign, (True, False))
+        check_range(p + "prc_passes", self.prc_passes, 1, 4, integer=True)
         check_range(p + "min_confidence", self.min_confidence, 0, 1)
         check_range(p + "min_texture_snr", self.min_texture_snr, 0, None)
         check_range(p + "prc_strips", self.prc_strips, 1, 16, integer=True)
@@ -284,6 +295,7 @@ class Stabiliser:
         self._held = self._eye()
         self._failures = 0
         self._offset = np.zeros(3)
+        self._last_p = np.zeros(3)
         self._ref_t = 0.0
         self._epoch = 0
         self._last_disagree = False
@@ -307,6 +319,7 @@ class Stabiliser:
         self._held = self._eye()
         self._failures = 0
         self._offset = np.zeros(3)  # learnt image - inertial offset (parameter space)
+        self._last_p = np.zeros(3)
         self._ref_t = frame.time_s
         self._epoch += 1
 
@@ -386,6 +399,27 @@ class Stabiliser:
                     "featureless; imu verified" if mon.state == "verified" else "featureless; imu unverified")
         return None, 0.0, self._method_name(), "featureless; no imu attitude"
 
+    def _measure_image(self, frame: Frame) -> Motion:
+        """The image method's motion; projection correlation pre-aligned under the rotation model."""
+        img = self._img
+        if img is None:
+            return Motion()
+        if not (isinstance(img, PRCEstimator) and self.rotation and self.config.prc_prealign):
+            return img.measure(frame)
+        R0 = rotation_from_rotvec(self._last_p)
+        aligned = frame.image if not self._last_p.any() else warp_to_reference(frame.image, raw_to_ref(self.K, R0))
+        m = img.measure_aligned(aligned)
+        if not m.ok:
+            return m
+        R = R0 @ rotation_from_rigid(m.tx, m.ty, m.theta, self.K)  # raw = R0 (aligned), aligned = Rm (ref)
+        for _ in range(self.config.prc_passes - 1):
+            m2 = img.measure_aligned(warp_to_reference(frame.image, raw_to_ref(self.K, R)))
+            if not m2.ok:
+                break
+            R = R @ rotation_from_rigid(m2.tx, m2.ty, m2.theta, self.K)
+        tx, ty, th = rigid_of_rotation(R, self.K)
+        return Motion(tx, ty, th, m.confidence, True, R=R)
+
     def estimate(self, frame: Frame) -> Transform:
         """The raw -> reference transform of ``frame`` (updates the reference); no warp."""
         self._check(frame)
@@ -400,7 +434,7 @@ class Stabiliser:
             self._set_reference(frame)
             self.last_choice = "reference"
             return Transform(self._eye(), True, 1.0, self._method_name(), reason="reference")
-        m_img = self._img.measure(frame) if self._img is not None else Motion()
+        m_img = self._measure_image(frame)
         m_imu = self._imu.measure(frame) if self._imu is not None else Motion()
         chosen, conf, name, reason = self._choose(frame, m_img, m_imu)
         self.last_choice = name if chosen is not None else "failed"
@@ -415,6 +449,7 @@ class Stabiliser:
             return Transform(self._held.copy(), False, 0.0, name, reason=reason)
         M = self._matrix(chosen)
         self._held = M
+        self._last_p = np.asarray(chosen, dtype=np.float64).copy()
         self._failures = 0
         tx, ty, th = self._rigid(chosen)
         low_conf = name != "imu" and m_img.ok and m_img.confidence < c.rebase_confidence
