@@ -19,8 +19,8 @@ def test_goals_on_simulated_jitter():
         assert rows[("blue", m)]["ok_frac"] == 0.0
     for m in ("auto", "auto (FOG 0.005deg)"):  # fallback to inertial on every blue-sky frame
         assert set(rows[("blue", m)]["methods"]) == {"imu"}
-        assert set(rows[("cloudy", m)]["methods"]) <= {"flow+imu", "flow"}
-        assert rows[("cloudy", m)]["methods"].get("flow+imu", 0) >= 0.5 * sum(rows[("cloudy", m)]["methods"].values())
+        assert set(rows[("cloudy", m)]["methods"]) <= {"prc+imu", "prc"}
+        assert rows[("cloudy", m)]["methods"].get("prc+imu", 0) >= 0.5 * sum(rows[("cloudy", m)]["methods"].values())
     for sky in ("cloudy", "blue"):
         assert rows[(sky, "imu (FOG 0.005deg)")]["rms_px"] < IMU_GOAL_PX
         # the simulator's own IMU (0.02 deg white noise) is ~0.37 px per axis: worse than the FOG one

@@ -131,7 +131,7 @@ class StabiliseConfig:
 
     method: str = "auto"
     model: str = "rotation"
-    auto_image: str = "flow"
+    auto_image: str = "prc"
     combine: bool = True
     min_confidence: float = 0.3
     min_texture_snr: float = 2.0
