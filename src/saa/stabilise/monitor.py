@@ -5,7 +5,12 @@ rotation reference -> raw, as rotation vectors ``r_img`` and ``r_imu``
 (:mod:`saa.stabilise.rotation`). Their disagreement at the principal point is
 ``d = |W (r_img - r_imu)|`` pixels with ``W = diag(f, f, rho)`` (pitch and yaw
 move the principal point by ``f`` px/rad, roll moves a point at the RMS radius
-``rho`` of the frame by ``rho`` px/rad); ``d <= gate_px`` is an agreeing frame.
+``rho`` of the frame by ``rho`` px/rad), after removing a slowly learnt offset
+``o`` (``o += 0.1 (e - o)`` on agreeing frames, ``e = r_img - r_imu``, reset with
+each reference): drifting clouds and a small gyro bias move the image apart
+from the IMU slowly, and that is no fault. ``d <= gate_px`` is an agreeing
+frame, unless the offset grows faster than ``max_drift_dps`` (a gyro bias
+beyond any plausible cloud drift), measured once the reference is 1 s old.
 
 States: ``unverified`` until ``verify_frames`` agreeing frames; ``verified``
 after; ``fault`` once ``fault_frames`` of the last ``fault_window`` textured
@@ -146,6 +151,8 @@ class ImuMonitor:
         frames disagree.
     diagnose_samples : int
         Textured frames stored before the fault is named and reported.
+    max_drift_dps : float
+        Largest drift of image against IMU (deg/s) that is not a fault.
     missing_frac, missing_window : float, int
         Dropped or frozen values are reported when they make up ``missing_frac`` of the
         last ``missing_window`` frames.
@@ -153,7 +160,7 @@ class ImuMonitor:
 
     def __init__(self, f_px: float, *, roll_px: float | None = None, gate_px: float = 2.0, verify_frames: int = 10, fault_frames: int = 8,
                  fault_window: int = 12, missing_frac: float = 0.1, missing_window: int = 30,
-                 keep: int = 120, diagnose_samples: int = 45) -> None:
+                 keep: int = 120, diagnose_samples: int = 45, max_drift_dps: float = 0.2) -> None:
         self.f_px = float(f_px)
         self.W = np.array([f_px, f_px, f_px if roll_px is None else roll_px], dtype=np.float64)
         self.gate_px = gate_px
@@ -162,6 +169,7 @@ class ImuMonitor:
         self.missing_frac = missing_frac
         self.keep = keep
         self.diagnose_samples = diagnose_samples
+        self.max_drift = math.radians(max_drift_dps)
         self._recent: deque[bool] = deque(maxlen=fault_window)
         self._avail: deque[int] = deque(maxlen=missing_window)   # 0 fine, 1 missing, 2 repeated
         self.reset()
@@ -179,6 +187,8 @@ class ImuMonitor:
         self._last_att: tuple[float, float, float] | None = None
         self._reported: set[str] = set()
         self.residuals: dict[str, float] = {}
+        self._o = np.zeros(3)
+        self._o_epoch = -1
 
     def _warn(self, key: str, text: str) -> None:
         if key in self._reported:
@@ -209,8 +219,16 @@ class ImuMonitor:
     def compare(self, t: float, t_ref: float, epoch: int, r_img: NDArray[np.float64],
                 r_imu: NDArray[np.float64]) -> bool:
         """Record one textured frame; True when the two agree. May declare a fault."""
-        d = float(np.linalg.norm(self.W * (r_img - r_imu)))
+        e = np.asarray(r_img, float) - np.asarray(r_imu, float)
+        if epoch != self._o_epoch:
+            self._o, self._o_epoch = np.zeros(3), epoch
+        d = float(np.linalg.norm(self.W * (e - self._o)))
         agree = d <= self.gate_px
+        if agree:
+            self._o += 0.1 * (e - self._o)
+        age = t - t_ref
+        if age >= 1.0 and float(np.linalg.norm(self._o)) > self.max_drift * age:
+            agree = False
         self.n_compared += 1
         self._samples.append((t, t_ref, epoch, np.asarray(r_img, float), np.asarray(r_imu, float)))
         self._recent.append(not agree)
