@@ -152,7 +152,7 @@ def run(quick: bool) -> list[BenchRow]:
         ("flow rigid + warpAffine", StabiliseConfig(method="flow", model="rigid")),
         ("flow rotation + warp", StabiliseConfig(method="flow")),
         ("imu rotation + warp", StabiliseConfig(method="imu")),
-        ("auto (flow+imu, checked) + warp", StabiliseConfig(method="auto")),
+        ("auto (prc+imu, checked) + warp", StabiliseConfig(method="auto")),
     ):
         st = Stabiliser(cfg, fl.camera)
         st.step(fl.frames[0])

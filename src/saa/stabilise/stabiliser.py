@@ -97,7 +97,8 @@ class StabiliseConfig:
     prc_prealign, prc_passes :
         Under the rotation model, measure projection correlation on the frame
         warped by the previous frame's rotation (one more warp per frame), and
-        again ``prc_passes - 1`` times on the frame warped by the new estimate.
+        again (up to ``prc_passes - 1`` times) on the frame warped by the new
+        estimate while the last residual exceeds 0.3 px.
     prc_rotation, prc_strips, prc_min_ncc :
         Projection correlation: estimate rotation from ``prc_strips`` strips per
         axis; strips whose normalised correlation is at or below ``prc_min_ncc``
@@ -413,9 +414,12 @@ class Stabiliser:
             return m
         R = R0 @ rotation_from_rigid(m.tx, m.ty, m.theta, self.K)  # raw = R0 (aligned), aligned = Rm (ref)
         for _ in range(self.config.prc_passes - 1):
+            if math.hypot(m.tx, m.ty) < 0.3:  # a residual this small leaves < 0.03 px of perspective
+                break
             m2 = img.measure_aligned(warp_to_reference(frame.image, raw_to_ref(self.K, R)))
             if not m2.ok:
                 break
+            m = m2
             R = R @ rotation_from_rigid(m2.tx, m2.ty, m2.theta, self.K)
         tx, ty, th = rigid_of_rotation(R, self.K)
         return Motion(tx, ty, th, m.confidence, True, R=R)
