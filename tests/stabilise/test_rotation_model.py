@@ -171,3 +171,15 @@ def test_warp_takes_the_affine_path_only_where_it_is_exact(rng):
     assert np.abs(warp_to_reference(img, roll).astype(int) - ref).max() <= 1
     pan = raw_to_ref(CAM.K, rotation_from_rotvec([0.0, 0.01, 0.0]))  # a pan bends the map: not affine
     assert affine_within(pan, 320, 240) is None
+
+
+def test_monitor_reports_dropped_values_once_and_not_for_a_source_without_imu():
+    from saa.stabilise.monitor import ImuMonitor
+
+    mon = ImuMonitor(300.0)
+    for _ in range(60):
+        mon.observe_attitude(None)
+    assert mon.warnings == []
+    for k in range(60):
+        mon.observe_attitude(None if k % 4 == 3 else (0.0, 0.0, 0.001 * k))
+    assert len(mon.warnings) == 1 and "dropped values" in mon.warnings[0]

@@ -199,8 +199,11 @@ class ImuMonitor:
         LOG.warning(msg)
 
     def observe_attitude(self, att: tuple[float, float, float] | None) -> None:
-        """Count a frame's IMU record: missing (None or NaN), repeated exactly, or fine."""
+        """Count a frame's IMU record: missing (None or NaN), repeated exactly, or fine. Records
+        missing before the first one arrives are not counted (a source without an IMU)."""
         if att is None or not np.isfinite(att).all():
+            if self._last_att is None:
+                return  # no IMU record yet (a source without one): nothing is dropped
             code = 1
         elif self._last_att is not None and tuple(att) == self._last_att:
             code = 2
