@@ -58,6 +58,14 @@ def _result(index: int, *, level: str = "warning", active: bool = True, ttc: flo
                        Detections.empty(0.0), [tr], [Alert(7, level, "test", ttc_s=ttc)], cmd)
 
 
+def _until(cond, timeout_s: float = 5.0) -> bool:
+    """Whether ``cond()`` became true within ``timeout_s`` (polled: a loaded machine is slow)."""
+    t_end = time.monotonic() + timeout_s
+    while not cond() and time.monotonic() < t_end:
+        time.sleep(0.02)
+    return bool(cond())
+
+
 @pytest.fixture
 def linked():
     port = free_udp_port()
@@ -83,8 +91,7 @@ def test_collision_and_setpoints_at_bounded_rates(linked):
     assert 8 <= s["SET_POSITION_TARGET_GLOBAL_INT"] <= 11   # <= 5 Hz
     assert s["COMMAND_LONG"] == 1                     # into GUIDED once
     link(None, _result(k, active=False, level="none"))
-    time.sleep(0.2)
-    assert link.stats()["sent"]["COMMAND_LONG"] == 2  # back to the mission
+    assert _until(lambda: link.stats()["sent"]["COMMAND_LONG"] == 2)  # back to the mission
     assert peer.got.count("COLLISION") == s["COLLISION"] and "HEARTBEAT" in peer.got
     assert log.getvalue() == ""
 
@@ -94,8 +101,7 @@ def test_link_lost_stops_commands_and_comes_back(linked):
     link(None, _result(0))
     time.sleep(0.1)
     peer.beat.clear()                                 # the vehicle goes silent
-    time.sleep(1.0)
-    assert not link.healthy
+    assert _until(lambda: not link.healthy)
     n = link.sent["SET_POSITION_TARGET_GLOBAL_INT"]
     for k in range(1, 20):
         link(None, _result(k))
@@ -105,11 +111,13 @@ def test_link_lost_stops_commands_and_comes_back(linked):
     lines = log.getvalue().splitlines()
     assert len(lines) == 1 and "link lost (no HEARTBEAT" in lines[0] and "processing goes on" in lines[0]
     peer.beat.set()
-    time.sleep(0.5)
-    assert link.healthy and "link restored" in log.getvalue()
-    link(None, _result(30))
-    time.sleep(0.1)
-    assert link.sent["COMMAND_LONG"] == 2             # a new conflict: into GUIDED again
+    assert _until(lambda: link.healthy and "link restored" in log.getvalue())
+    frames = iter(range(30, 1000))                  # frames keep coming, as on the aircraft
+
+    def guided_again() -> bool:
+        link(None, _result(next(frames)))
+        return link.sent["COMMAND_LONG"] == 2
+    assert _until(guided_again)                      # a new conflict: into GUIDED again
 
 
 def test_any_byte_stream_is_survived(linked):

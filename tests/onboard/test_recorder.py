@@ -6,6 +6,7 @@ import signal
 import subprocess
 import sys
 import time
+import csv
 from pathlib import Path
 
 import numpy as np
@@ -28,9 +29,14 @@ def flight(tmp_path_factory):
     return out
 
 
-def _rows(path: Path, drop_last: bool = False) -> list[str]:
+def _rows(path: Path, drop_ms: bool = False) -> list[str]:
+    """The CSV's lines; ``drop_ms``: without the ``ms`` column (wall-clock time)."""
     lines = path.read_text().splitlines()
-    return [ln.rsplit(",", 1)[0] for ln in lines] if drop_last else lines
+    if not drop_ms:
+        return lines
+    rows = list(csv.reader(lines))
+    i = rows[0].index("ms")
+    return [",".join(r[:i] + r[i + 1:]) for r in rows]
 
 
 def test_run_on_a_recording_gives_the_live_results_to_the_bit(flight, tmp_path, capsys):

@@ -44,7 +44,7 @@ def test_is_a_stabiliser_with_images_and_transforms(make, texture):
     assert isinstance(st, StabiliserProtocol)
     for f, (img, tf) in zip(_frames(texture), _run(st, _frames(texture))):
         assert img.shape == f.image.shape and img.dtype == np.uint8
-        assert isinstance(tf, Transform) and tf.matrix.shape == (2, 3) and np.isfinite(tf.matrix).all()
+        assert isinstance(tf, Transform) and tf.matrix.shape in ((2, 3), (3, 3)) and np.isfinite(tf.matrix).all()
         assert 0.0 <= tf.confidence <= 1.0
 
 
@@ -88,5 +88,5 @@ def test_same_input_same_output_and_input_untouched(make, texture):
 
 def test_first_frame_is_the_reference(make, texture):
     img, tf = make().step(_frames(texture)[0])
-    np.testing.assert_array_equal(tf.matrix, np.eye(2, 3))
+    np.testing.assert_array_equal(tf.matrix, np.eye(*tf.matrix.shape))
     assert tf.ok and tf.rebase is None

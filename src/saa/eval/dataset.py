@@ -40,7 +40,7 @@ from numpy.typing import ArrayLike, NDArray
 from ..core.errors import InputError
 from ..io.flight import Truth
 from ..io.halmstad import is_label_csv, labels_for_video, read_labels
-from ..core.types import Detections, affine_points
+from ..core.types import Detections, affine_points, as_homography
 from ..core.validate import check_range
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -499,7 +499,7 @@ def _declarations(pipe: Any, frames: Iterable[Any], max_frames: int | None, decl
         r = pipe.step(frame)
         n += 1
         if r.transform.rebase is not None:
-            to_scene = to_scene @ np.linalg.inv(np.vstack([r.transform.rebase, [0.0, 0.0, 1.0]]))
+            to_scene = to_scene @ np.linalg.inv(as_homography(r.transform.rebase))
         d = r.detections
         if declare == "tracks":
             conf = [t for t in r.tracks if t.status == "confirmed"]
@@ -510,7 +510,7 @@ def _declarations(pipe: Any, frames: Iterable[Any], max_frames: int | None, decl
             xy.append(d.xy)
             sc.append(d.score)
             ref = r.transform.to_ref(d.xy)
-            scene.append(affine_points(to_scene[:2], ref))
+            scene.append(affine_points(to_scene, ref))
             b = pipe.skymasker.boundary_px
             if b is None:
                 terr.append(np.zeros(len(d), bool))

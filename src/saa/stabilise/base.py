@@ -49,6 +49,9 @@ class Motion:
         0..1, the method's own trust in the estimate.
     ok : bool
         Whether the method produced a usable estimate at all.
+    R : (3, 3) float64 or None
+        The camera rotation reference -> raw (rays ``v = R u``,
+        :mod:`saa.stabilise.rotation`) where the method estimates one.
     """
 
     tx: float = 0.0
@@ -56,6 +59,7 @@ class Motion:
     theta: float = 0.0
     confidence: float = 0.0
     ok: bool = False
+    R: NDArray[np.float64] | None = None
 
 
 def rigid_ref_to_raw(tx: float, ty: float, theta: float, centre: tuple[float, float]) -> NDArray[np.float64]:
@@ -108,14 +112,41 @@ def invert(A: ArrayLike) -> NDArray[np.float64]:
 def warp_to_reference(image: NDArray[np.uint8], matrix: ArrayLike) -> NDArray[np.uint8]:
     """Warp a raw frame into reference coordinates (bilinear, border replicated).
 
-    ``out(M p) = image(p)`` for the raw -> reference matrix ``M`` (OpenCV's
-    forward convention of :func:`cv2.warpAffine`). A pure identity returns a copy.
+    ``out(M p) = image(p)`` for the raw -> reference map ``M``, a (2, 3) affine
+    (:func:`cv2.warpAffine`) or a (3, 3) homography (:func:`cv2.warpPerspective`;
+    OpenCV's forward convention). A pure identity returns a copy.
     """
     M = np.asarray(matrix, dtype=np.float64)
+    h, w = image.shape[:2]
+    if M.shape == (3, 3):
+        if np.array_equal(M, np.eye(3)):
+            return image.copy()
+        A = affine_within(M, w, h)
+        if A is None:
+            return cv2.warpPerspective(image, M, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        M = A
     if np.array_equal(M, np.eye(2, 3)):
         return image.copy()
-    h, w = image.shape[:2]
     return cv2.warpAffine(image, M, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+
+
+def affine_within(H: NDArray[np.float64], width: int, height: int, tol_px: float = 0.01
+                  ) -> NDArray[np.float64] | None:
+    """The affine map through ``H``'s images of three frame corners when it stays within
+    ``tol_px`` of ``H`` at the fourth corner, the centre and the edge midpoints (the fast,
+    exact-enough warp: :func:`cv2.warpAffine`), else None.
+
+    The perspective part of ``H = K R^T K^-1`` bends the map by about
+    ``f a (r / f)^2`` over radius ``r`` for a turn ``a``; it vanishes for a pure roll.
+    """
+    x1, y1 = width - 1.0, height - 1.0
+    src = np.array([[0, 0], [x1, 0], [0, y1], [x1, y1], [x1 / 2, y1 / 2], [x1 / 2, 0], [0, y1 / 2],
+                    [x1, y1 / 2], [x1 / 2, y1]])
+    q = src @ H[:, :2].T + H[:, 2]
+    dst = q[:, :2] / q[:, 2:3]
+    A = np.linalg.solve(np.hstack([src[:3], np.ones((3, 1))]), dst[:3]).T  # (2, 3) through three corners
+    err = src[3:] @ A[:, :2].T + A[:, 2] - dst[3:]
+    return A if float(np.abs(err).max()) <= tol_px else None
 
 
 def grid_points(width: int, height: int, n: int = 8, margin_frac: float = 0.05) -> NDArray[np.float64]:
