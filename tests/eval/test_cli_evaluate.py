@@ -86,7 +86,7 @@ def test_bad_input_exits_2(tmp_path, capsys, case):
         args[3] = str(tmp_path)
     assert main(args) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and err[0].startswith("saa evaluate: error:")
+    assert len(err) == 1 and err[0].startswith("saa evaluate: ")
     if case != "no_out":
         assert not (tmp_path / "out" / "metrics.json").exists() or case == "unpaired"
 

@@ -13,7 +13,9 @@ from ..io.source import VIDEO_EXTS
 
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("source", metavar="SOURCE", help="flight folder, image folder, video file, or camera:N")
-    p.add_argument("--out", required=True, metavar="OUT", help="results folder")
+    p.add_argument("--out", required=True, metavar="OUT",
+                   help="results folder (an earlier one is replaced as a whole; anything else is refused)")
+    p.add_argument("--force", action="store_true", help="replace whatever is at --out")
     p.add_argument("--config", metavar="FILE", help="TOML configuration (see docs/architecture.md)")
     p.add_argument("--filter", choices=FILTER_CHOICES,
                    help="detection chain: local (default; clutter gates + tile-local HMM bank) or one of the "
@@ -72,7 +74,9 @@ def build_config(args: argparse.Namespace, **extra: Any):  # type: ignore[no-unt
     if args.detect_below_horizon:
         o.setdefault("skymask", {})["detect_below_horizon"] = True
     if args.fps is not None:
-        check_range("--fps", args.fps, 0, 10000, lo_open=True)
+        from ..io.meta import MAX_FPS, MIN_FPS
+
+        check_range("--fps", args.fps, MIN_FPS, MAX_FPS)
     if args.max_frames is not None:
         check_range("--max-frames", args.max_frames, 1, None, integer=True)
     for k, v in extra.items():
@@ -103,7 +107,7 @@ def cmd_detect(args: argparse.Namespace) -> int:
     cfg = build_config(args)
     cfg = cfg.replace(avoid_enabled=False, track_enabled=not args.no_track)
     summary = run(args.source, args.out, cfg, fps=args.fps, skip_bad_frames=args.skip_bad_frames,
-                  progress=args.progress, max_frames=args.max_frames)
+                  progress=args.progress, max_frames=args.max_frames, force=args.force)
     _print_summary(summary)
     return 0
 
@@ -115,7 +119,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     video = None if args.video == "none" else args.video
     summary = run(args.source, args.out, cfg, fps=args.fps, skip_bad_frames=args.skip_bad_frames,
                   progress=args.progress, video=video, report=not args.no_report, truth=args.truth,
-                  max_frames=args.max_frames)
+                  max_frames=args.max_frames, force=args.force)
     _print_summary(summary)
     return 0
 

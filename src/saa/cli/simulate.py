@@ -14,7 +14,10 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
                        description="Simulate a named encounter scenario and write a flight folder with truth.")
     p.add_argument("--scenario", default="head-on", help="scenario name (see --list; default head-on)")
     p.add_argument("--list", action="store_true", help="print the named scenarios and exit")
-    p.add_argument("--out", metavar="FLIGHT", help="flight folder to write (replaced only when complete)")
+    p.add_argument("--out", metavar="FLIGHT",
+                   help="flight folder to write (an earlier simulated flight is replaced when complete; "
+                        "anything else there is refused)")
+    p.add_argument("--force", action="store_true", help="replace whatever is at --out")
     p.add_argument("--seed", type=int, default=0, help="random seed (same seed, same bytes)")
     p.add_argument("--snr", type=float, help="hold every target's peak SNR at this value (4 = 12 dB)")
     p.add_argument("--clouds", type=float, help="cloud coverage fraction 0..1")
@@ -62,6 +65,6 @@ def run_cli(args: argparse.Namespace) -> int:
         horizon=True if args.horizon else None, vignetting=args.vignetting, imu_noise_deg=args.imu_noise,
         imu_bias_deg=args.imu_bias, imu_offset_s=args.imu_offset,
     )
-    out = write_flight(scn, args.out, seed=args.seed, progress=sys.stderr.isatty())
+    out = write_flight(scn, args.out, seed=args.seed, progress=sys.stderr.isatty(), force=args.force)
     print(f"wrote {out} ({scn.n_frames} frames, scenario {scn.name}, seed {args.seed})")
     return 0

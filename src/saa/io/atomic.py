@@ -10,11 +10,11 @@ from __future__ import annotations
 import csv
 import json
 import os
-import shutil
-import tempfile
 from pathlib import Path
 from types import TracebackType
 from typing import IO, Any, Iterable, Sequence
+
+from .outdir import StagedOutput
 
 
 class AtomicFile:
@@ -42,15 +42,21 @@ class AtomicFile:
         if "b" in self.mode:
             self._fh = open(self.tmp, self.mode)
         else:
-            self._fh = open(self.tmp, self.mode, newline=self.newline, encoding="utf-8")
+            # a path that is not UTF-8 (a surrogate in the text) is written escaped, not an error
+            self._fh = open(self.tmp, self.mode, newline=self.newline, encoding="utf-8",
+                            errors="backslashreplace")
         return self._fh
 
     def __exit__(self, et: type[BaseException] | None, ev: BaseException | None, tb: TracebackType | None) -> None:
         assert self._fh is not None
-        self._fh.close()
-        if et is None:
-            os.replace(self.tmp, self.path)
-        else:
+        try:
+            self._fh.close()                      # may raise (disk full on the last flush)
+            if et is None:
+                os.replace(self.tmp, self.path)
+        except BaseException:
+            self.tmp.unlink(missing_ok=True)
+            raise
+        if et is not None:
             self.tmp.unlink(missing_ok=True)
 
 
@@ -135,32 +141,6 @@ def _clean(obj: Any) -> Any:
     return obj
 
 
-class StagedDir:
-    """Build a folder under a temporary name beside ``path``; move it into place on success.
-
-    Used for whole flight folders (``saa simulate``): an interrupted simulation leaves
-    no folder that looks complete. An existing target is replaced only on success.
-    """
-
-    def __init__(self, path: str | os.PathLike[str]) -> None:
-        self.path = Path(path)
-        self.tmp: Path | None = None
-
-    def __enter__(self) -> Path:
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.tmp = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.", suffix=".partial", dir=self.path.parent))
-        return self.tmp
-
-    def __exit__(self, et: type[BaseException] | None, ev: BaseException | None, tb: TracebackType | None) -> None:
-        assert self.tmp is not None
-        if et is not None:
-            shutil.rmtree(self.tmp, ignore_errors=True)
-            return
-        if self.path.exists():
-            old = self.path.with_name(f".{self.path.name}.old")
-            shutil.rmtree(old, ignore_errors=True)
-            os.replace(self.path, old)
-            os.replace(self.tmp, self.path)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(self.tmp, self.path)
+#: A folder built under a temporary name and swapped into place on success
+#: (:class:`saa.io.outdir.StagedOutput`; the name is kept for its callers).
+StagedDir = StagedOutput

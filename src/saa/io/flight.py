@@ -21,7 +21,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..core.errors import InputError
+from .. import __version__
 from .atomic import CsvSink, StagedDir, write_json
+from .outdir import claim_output
 from .table import read_columns
 
 TRUTH_REQUIRED = ("frame", "time_s", "target_id", "x", "y", "range_m")
@@ -91,6 +93,10 @@ class Truth:
 class FlightWriter:
     """Write a flight folder frame by frame; the folder appears only when complete.
 
+    ``meta.json`` gets ``saa_version`` and ``written_by``; an existing folder at ``path``
+    is replaced only when it is empty or a flight written by the same ``written_by``
+    (:func:`saa.io.outdir.claim_output`), anything else only with ``force``.
+
     Examples
     --------
     >>> import tempfile, pathlib, numpy as np
@@ -110,9 +116,12 @@ class FlightWriter:
         truth_extra: Sequence[str] = (),
         with_state: bool = False,
         with_truth: bool = False,
+        written_by: str = "saa",
+        force: bool = False,
     ) -> None:
-        self.path = Path(path)
-        self.meta = meta
+        self.path = claim_output(path, manifest="meta.json", writers=(written_by,), force=force,
+                                 what="flight folder written by " + written_by)
+        self.meta = {**meta, "saa_version": __version__, "written_by": written_by}
         self._staged = StagedDir(self.path)
         self.state_header = tuple(STATE_HEADER) + tuple(state_extra)
         self.truth_header = tuple(TRUTH_REQUIRED) + tuple(truth_extra)
@@ -131,9 +140,12 @@ class FlightWriter:
         """Write the next frame as a lossless PNG (fast compression level)."""
         if image.dtype != np.uint8 or image.ndim != 2:
             raise ValueError("frames must be 2-D uint8")
-        ok = cv2.imwrite(str(self.tmp / "frames" / f"{self.n:06d}.png"), image, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+        ok, buf = cv2.imencode(".png", image, [cv2.IMWRITE_PNG_COMPRESSION, 1])
         if not ok:
-            raise OSError(f"{self.tmp}: cannot write frame {self.n}")
+            raise ValueError(f"frame {self.n}: cannot encode as PNG")
+        # written by Python, so any path the file system takes works (not only UTF-8 ones)
+        with open(self.tmp / "frames" / f"{self.n:06d}.png", "wb") as fh:
+            fh.write(buf.tobytes())
         self.n += 1
 
     def add_state(self, row: Iterable[Any]) -> None:

@@ -12,8 +12,8 @@ import json
 import math
 import queue
 import threading
+import logging
 import time
-import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator
@@ -25,7 +25,14 @@ from numpy.typing import NDArray
 from ..core.camera import Camera
 from ..core.errors import InputError
 from ..core.frame import Attitude, Frame
+from .meta import camera_from_meta, check_fps, read_meta
+from .paths import cv_path
 from .table import read_columns
+
+log = logging.getLogger(__name__)
+
+#: The smallest frame the pipeline takes (its filters need a few pixels each way).
+MIN_FRAME_PX = 8
 
 IMAGE_EXTS = {".png", ".tif", ".tiff", ".bmp", ".pgm", ".ppm", ".jpg", ".jpeg"}
 VIDEO_EXTS = {".mp4", ".avi", ".mkv", ".mov", ".m4v", ".webm", ".mpg", ".mpeg", ".ts"}
@@ -52,6 +59,15 @@ def to_grey(img: NDArray[np.generic], name: str) -> NDArray[np.uint8]:
     return np.ascontiguousarray(img)
 
 
+def check_frame_size(img: NDArray[np.generic], name: str) -> tuple[int, int]:
+    """``(width, height)`` of a frame, checked against :data:`MIN_FRAME_PX`."""
+    h, w = img.shape[:2]
+    if w < MIN_FRAME_PX or h < MIN_FRAME_PX:
+        raise InputError(f"{name}: frame size {w}x{h} is below the smallest the pipeline takes, "
+                         f"{MIN_FRAME_PX}x{MIN_FRAME_PX}")
+    return (w, h)
+
+
 @dataclass(frozen=True)
 class StateLog:
     """Platform state per frame from ``state.csv`` (attitude in radians).
@@ -70,6 +86,12 @@ class StateLog:
     pitch: NDArray[np.float64]
     yaw: NDArray[np.float64]
     extra: dict[str, NDArray[np.float64]] = field(default_factory=dict)
+    path: str = "state.csv"
+    #: Intervals (start, end) in seconds with no rows, set by :meth:`check_covers`.
+    gaps: tuple[tuple[float, float], ...] = ()
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_yaw_unwrapped", np.unwrap(self.yaw))
 
     @classmethod
     def read(cls, path: str | Path) -> "StateLog":
@@ -90,12 +112,49 @@ class StateLog:
             cols[h] = out
         if not cols["frame"]:
             raise InputError(f"{path}: no rows")
-        fr = np.asarray(cols["frame"], dtype=np.int64)
-        if np.any(np.diff(fr) <= 0):
-            raise InputError(f"{path}: frame column must be strictly increasing")
+        frame_f = np.asarray(cols["frame"])
+        bad = np.flatnonzero(frame_f != np.round(frame_f))
+        if bad.size:
+            raise InputError(f"{path}: line {bad[0] + 2}: column frame: not an integer: {frame_f[bad[0]]:g}")
+        fr = frame_f.astype(np.int64)
+        t = np.asarray(cols["time_s"])
+        for name, v in (("frame", fr), ("time_s", t)):
+            back = np.flatnonzero(np.diff(v) <= 0)
+            if back.size:
+                raise InputError(f"{path}: line {back[0] + 3}: column {name}: must be strictly increasing "
+                                 f"({v[back[0] + 1]:g} after {v[back[0]]:g})")
         extra = {h: np.asarray(v) for h, v in cols.items() if h not in STATE_REQUIRED}
-        return cls(fr, np.asarray(cols["time_s"]), np.asarray(cols["roll_rad"]),
-                   np.asarray(cols["pitch_rad"]), np.asarray(cols["yaw_rad"]), extra)
+        return cls(fr, t, np.asarray(cols["roll_rad"]),
+                   np.asarray(cols["pitch_rad"]), np.asarray(cols["yaw_rad"]), extra, str(path))
+
+    def check_covers(self, t_first: float, t_last: float, fps: float) -> list[tuple[float, float]]:
+        """Check that the log covers the frames' times ``[t_first, t_last]`` (within one frame
+        period at each end); return its gaps: intervals between consecutive rows longer than
+        :meth:`gap_tolerance_s`, where :meth:`at_time` answers None (the frames there are not
+        stabilised inertially).
+
+        Raises
+        ------
+        InputError
+            The log starts after the first frame or ends before the last one.
+        """
+        period = 1.0 / fps
+        if self.time_s[0] > t_first + period or self.time_s[-1] < t_last - period:
+            raise InputError(f"{self.path}: covers {self.time_s[0]:.3f}-{self.time_s[-1]:.3f} s "
+                             f"but the frames run {t_first:.3f}-{t_last:.3f} s")
+        tol = self.gap_tolerance_s(fps)
+        dt = np.diff(self.time_s)
+        idx = np.flatnonzero(dt > tol)
+        gaps = [(float(self.time_s[i]), float(self.time_s[i + 1])) for i in idx]
+        object.__setattr__(self, "gaps", tuple(gaps))
+        return gaps
+
+    def gap_tolerance_s(self, fps: float) -> float:
+        """The longest interval between rows that is interpolated across: two frame periods,
+        or three of the log's median row intervals, whichever is longer."""
+        dt = np.diff(self.time_s)
+        med = float(np.median(dt)) if dt.size else 0.0
+        return max(2.0 / fps, 3.0 * med)
 
     def at_frame(self, index: int) -> Attitude | None:
         """The attitude logged for frame ``index`` (None if that frame has no row)."""
@@ -104,9 +163,13 @@ class StateLog:
             return Attitude(float(self.roll[i]), float(self.pitch[i]), float(self.yaw[i]))
         return None
 
-    def at_time(self, t: float) -> Attitude:
-        """Attitude linearly interpolated at time ``t`` (yaw unwrapped first)."""
-        yaw = np.unwrap(self.yaw)
+    def at_time(self, t: float) -> Attitude | None:
+        """Attitude linearly interpolated at time ``t`` (yaw unwrapped first); None inside a
+        gap of the log (:meth:`check_covers`)."""
+        for a, b in self.gaps:
+            if a < t < b:
+                return None
+        yaw = self._yaw_unwrapped  # type: ignore[attr-defined]
         return Attitude(float(np.interp(t, self.time_s, self.roll)),
                         float(np.interp(t, self.time_s, self.pitch)),
                         float(np.interp(t, self.time_s, yaw)))
@@ -121,6 +184,10 @@ class Source:
     fps: float = 15.0
     n_frames: int | None = None
     skipped: list[str]
+    #: Frames the container announced but that could not be decoded (videos).
+    missing: int = 0
+    #: Where ``meta`` came from (named by errors about it).
+    meta_path: str = "meta.json"
 
     def __iter__(self) -> Iterator[Frame]:  # pragma: no cover - interface
         raise NotImplementedError
@@ -128,7 +195,7 @@ class Source:
     def camera(self, hfov_deg: float | None = None) -> Camera:
         """The camera: full intrinsics from meta.json if given, else the field of view."""
         w, h = self.frame_size()
-        return Camera.from_meta(self.meta, w, h, hfov_deg)
+        return camera_from_meta(self.meta, w, h, hfov_deg, self.meta_path)
 
     def frame_size(self) -> tuple[int, int]:  # pragma: no cover - interface
         raise NotImplementedError
@@ -158,10 +225,9 @@ class ImageFolderSource(Source):
             raise InputError(f"{self.path}: not a folder")
         frames_dir = self.path / "frames"
         self.frames_dir = frames_dir if frames_dir.is_dir() else self.path
-        self.meta = self._read_meta()
-        self.fps = float(fps if fps is not None else self.meta.get("fps", 15.0))  # type: ignore[arg-type]
-        if not (self.fps > 0 and math.isfinite(self.fps)):
-            raise InputError(f"{self.path}: fps must be positive, got {self.fps}")
+        self.meta_path = str(self.path / "meta.json")
+        self.meta = read_meta(self.path / "meta.json")
+        self.fps = check_fps("--fps", "", fps) if fps is not None else float(self.meta.get("fps", 15.0))  # type: ignore[arg-type]
         state_path = self.path / "state.csv"
         self.state = StateLog.read(state_path) if state_path.is_file() else None
         self.files = self._list_frames()
@@ -169,18 +235,6 @@ class ImageFolderSource(Source):
         self.skip_bad_frames = skip_bad_frames
         self.skipped = []
         self._size: tuple[int, int] | None = None
-
-    def _read_meta(self) -> dict[str, object]:
-        p = self.path / "meta.json"
-        if not p.is_file():
-            return {}
-        try:
-            meta = json.loads(p.read_text(encoding="utf-8"))
-        except (OSError, json.JSONDecodeError) as exc:
-            raise InputError(f"{p}: not valid JSON ({exc})") from None
-        if not isinstance(meta, dict):
-            raise InputError(f"{p}: must hold a JSON object")
-        return meta
 
     def _list_frames(self) -> list[Path]:
         files = []
@@ -199,16 +253,24 @@ class ImageFolderSource(Source):
         return files
 
     def frame_size(self) -> tuple[int, int]:
+        """The size of the first frame (the first decodable one with ``skip_bad_frames``)."""
         if self._size is None:
-            img = self._read(self.files[0])
-            if img is None:
-                raise InputError(f"{self.files[0]}: cannot decode image (corrupt or truncated)")
-            self._size = (img.shape[1], img.shape[0])
+            for p in self.files if self.skip_bad_frames else self.files[:1]:
+                img = self._read(p)
+                if img is not None:
+                    self._size = check_frame_size(img, str(p))
+                    break
+            else:
+                what = "no frame decodes" if self.skip_bad_frames else "cannot decode image (corrupt or truncated)"
+                raise InputError(f"{self.files[0] if not self.skip_bad_frames else self.frames_dir}: {what}")
         return self._size
 
     @staticmethod
     def _read(p: Path) -> NDArray[np.uint8] | None:
-        data = np.fromfile(p, dtype=np.uint8)
+        try:
+            data = np.fromfile(p, dtype=np.uint8)
+        except OSError:
+            return None
         if data.size == 0:
             return None
         img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
@@ -227,7 +289,7 @@ class ImageFolderSource(Source):
                 problem = f"frame size {img.shape[1]}x{img.shape[0]} differs from the first frame's {w}x{h}"
             if problem is not None:
                 if self.skip_bad_frames:
-                    warnings.warn(f"{p}: {problem}; skipped", stacklevel=2)
+                    log.warning("%s: %s; skipped", p, problem)
                     self.skipped.append(p.name)
                     continue
                 raise InputError(f"{p}: {problem}")
@@ -236,47 +298,110 @@ class ImageFolderSource(Source):
 
 
 class VideoSource(Source):
-    """A video file decoded with OpenCV (FFmpeg backend); colour converted to grey."""
+    """A video file decoded with OpenCV (FFmpeg backend); colour converted to grey.
+
+    The frames decoded are checked against the container's frame count (from its index, or
+    its duration times its rate): a shortfall (a truncated or corrupt file) is an error at
+    the end of the iteration, or with ``skip_bad_frames`` a warning and ``missing``. With
+    ``skip_bad_frames`` an undecodable frame (the first one too) is skipped and decoding
+    goes on after it.
+    """
+
+    #: Undecodable frames in a row after which the rest of the file counts as lost.
+    MAX_BAD_RUN = 25
 
     def __init__(self, path: str | Path, *, fps: float | None = None, skip_bad_frames: bool = False) -> None:
         self.path = Path(path)
         if not self.path.is_file():
             raise InputError(f"{self.path}: no such file")
-        cap = cv2.VideoCapture(str(self.path))
-        if not cap.isOpened():
-            raise InputError(f"{self.path}: cannot open video (unsupported or corrupt)")
-        ok, img = cap.read()
-        if not ok or img is None:
-            cap.release()
-            raise InputError(f"{self.path}: video has no decodable frames")
+        self.skip_bad_frames = skip_bad_frames
+        self.skipped = []
+        self.missing = 0
+        with cv_path(self.path) as p:
+            cap = cv2.VideoCapture(p)
+            try:
+                if not cap.isOpened():
+                    raise InputError(f"{self.path}: cannot open video (unsupported, truncated or corrupt)")
+                img = self._first_frame(cap)
+                vfps = cap.get(cv2.CAP_PROP_FPS)
+                n = cap.get(cv2.CAP_PROP_FRAME_COUNT)
+            finally:
+                cap.release()
         self._first = to_grey(img, str(self.path))
-        vfps = cap.get(cv2.CAP_PROP_FPS)
-        n = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
-        cap.release()
+        self._size = check_frame_size(self._first, str(self.path))
         meta_path = self.path.with_suffix(".json")
-        self.meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
-        self.fps = float(fps or self.meta.get("fps") or (vfps if vfps and vfps > 0 else 30.0))  # type: ignore[arg-type]
-        self.n_frames = n if n > 0 else None
+        self.meta_path = str(meta_path)
+        self.meta = read_meta(meta_path)
+        if fps is not None:
+            self.fps = check_fps("--fps", "", fps)
+        elif "fps" in self.meta:
+            self.fps = float(self.meta["fps"])  # type: ignore[arg-type]
+        elif vfps and math.isfinite(vfps) and vfps > 0:
+            self.fps = check_fps(str(self.path), "frame rate of the container (give --fps)", vfps)
+        else:
+            self.fps = 30.0
+            log.warning("%s: the container states no frame rate; assuming 30 fps (give --fps)", self.path)
+        self.n_frames = int(n) if n and math.isfinite(n) and n > 0 else None
         state_path = self.path.with_name(self.path.stem + "_state.csv")
         self.state = StateLog.read(state_path) if state_path.is_file() else None
-        self.skipped = []
+
+    def _first_frame(self, cap: cv2.VideoCapture) -> NDArray[np.generic]:
+        tries = self.MAX_BAD_RUN if self.skip_bad_frames else 1
+        for _ in range(tries):
+            ok, img = cap.read()
+            if ok and img is not None:
+                return img
+        raise InputError(f"{self.path}: video has no decodable frames")
 
     def frame_size(self) -> tuple[int, int]:
-        return (self._first.shape[1], self._first.shape[0])
+        return self._size
 
     def __iter__(self) -> Iterator[Frame]:
-        cap = cv2.VideoCapture(str(self.path))
-        try:
-            i = 0
-            while True:
-                ok, img = cap.read()
-                if not ok or img is None:
-                    break
-                grey = to_grey(img, f"{self.path}#{i}")
-                yield Frame(i, i / self.fps, grey, self._attitude(i), f"{self.path.name}#{i}")
-                i += 1
-        finally:
-            cap.release()
+        w, h = self._size
+        with cv_path(self.path) as p:
+            cap = cv2.VideoCapture(p)
+            try:
+                i = 0
+                bad_run = 0
+                while self.n_frames is None or i < self.n_frames or bad_run == 0:
+                    ok, img = cap.read()
+                    name = f"{self.path.name}#{i}"
+                    problem = None
+                    if not ok or img is None:
+                        if self.n_frames is None or i >= self.n_frames or not self.skip_bad_frames:
+                            break
+                        problem = "cannot decode frame"
+                    elif img.shape[:2] != (h, w):
+                        problem = f"frame size {img.shape[1]}x{img.shape[0]} differs from the first frame's {w}x{h}"
+                        if not self.skip_bad_frames:
+                            raise InputError(f"{self.path}: frame {i}: {problem}")
+                    if problem is not None:
+                        bad_run += 1
+                        self.skipped.append(name)
+                        log.warning("%s: frame %d: %s; skipped", self.path, i, problem)
+                        i += 1
+                        if bad_run >= self.MAX_BAD_RUN:
+                            break
+                        continue
+                    bad_run = 0
+                    yield Frame(i, i / self.fps, to_grey(img, f"{self.path}#{i}"), self._attitude(i), name)
+                    i += 1
+            finally:
+                cap.release()
+        self._account(i)
+
+    def _account(self, read: int) -> None:
+        """Compare the frames read with the container's count (class docstring)."""
+        n = self.n_frames
+        if n is None or read >= n:
+            return
+        lost = n - read
+        msg = (f"{self.path}: the video ended after {read} of the {n} frames its container announces "
+               f"({n / self.fps:.2f} s at {self.fps:g} fps): truncated or corrupt")
+        if not self.skip_bad_frames:
+            raise InputError(msg + " (--skip-bad-frames processes what decodes)")
+        self.missing = lost
+        log.warning("%s; %d frame(s) missing", msg, lost)
 
 
 class CameraSource(Source):

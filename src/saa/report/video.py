@@ -6,6 +6,7 @@ Lossless (FFV1 in Matroska, ``annotated.mkv``) or high quality (MPEG-4 Part 2,
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 from pathlib import Path
@@ -15,6 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..core.camera import Camera
+from ..io.paths import cv_path
 from ..pipeline.pipeline import FrameResult
 
 LEVEL_BGR = {"none": (80, 200, 80), "advisory": (0, 200, 255), "warning": (0, 0, 255)}
@@ -68,11 +70,13 @@ class AnnotatedVideo:
         self.path = Path(out) / f"annotated{ext}"
         self.tmp = Path(out) / f".annotated.partial{ext}"
         self.camera = camera
-        self.writer = cv2.VideoWriter(str(self.tmp), cv2.VideoWriter_fourcc(*fourcc), float(fps),
+        self._names = contextlib.ExitStack()       # a UTF-8 name for the file while it is written
+        self.writer = cv2.VideoWriter(self._names.enter_context(cv_path(self.tmp)), cv2.VideoWriter_fourcc(*fourcc), float(fps),
                                       (camera.width, camera.height), True)
         if quality == "high":
             self.writer.set(cv2.VIDEOWRITER_PROP_QUALITY, 95)
         if not self.writer.isOpened():
+            self._names.close()
             raise OSError(f"{self.path}: cannot open a {fourcc} video writer")
 
     def write(self, image: NDArray[np.uint8], r: FrameResult) -> None:
@@ -80,9 +84,11 @@ class AnnotatedVideo:
 
     def close(self) -> str:
         self.writer.release()
+        self._names.close()
         os.replace(self.tmp, self.path)
         return self.path.name
 
     def abort(self) -> None:
         self.writer.release()
+        self._names.close()
         self.tmp.unlink(missing_ok=True)

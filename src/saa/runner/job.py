@@ -14,12 +14,17 @@ Results folder (``../shared/DESIGN.md``)::
     commands.csv    frame,time_s,heading_cmd_deg,climb_cmd_mps,active,track_id,gamma_deg,waypoint_bearing_deg,reason
     run.json        config, version, git commit, source, timings (fps per stage), counts
 
-Every file is written under a ``.partial`` name and renamed when the run ends
-well; a failed run leaves no file that looks complete.
+The folder is built beside ``OUT`` and swapped into place as a whole when the run ends
+well (:class:`saa.io.outdir.StagedOutput`); a failed or interrupted run leaves the previous
+``OUT`` as it was, and ``OUT`` is only ever a results folder of saa's own
+(:func:`saa.io.outdir.claim_output`). The source is checked as a whole before the first
+frame (:func:`check_source`). Every warning of the run is logged and listed in
+``run.json["warnings"]`` (:mod:`.warnlog`).
 """
 
 from __future__ import annotations
 
+import logging
 import math
 import subprocess
 import sys
@@ -34,8 +39,12 @@ from ..avoid.avoider import COMMAND_COLUMNS, command_row
 from ..pipeline.config import PipelineConfig, dump_toml
 from ..core.errors import InputError
 from ..io.atomic import AtomicFile, CsvSink, write_json
+from ..io.outdir import StagedOutput, claim_output
 from ..io.source import CameraSource, Source, open_source
 from ..pipeline.pipeline import FrameResult, Pipeline
+from .warnlog import WarningList, collecting
+
+log = logging.getLogger(__name__)
 
 DETECTIONS_HEADER = ("frame", "time_s", "x", "y", "score", "statistic", "branch", "bearing_deg", "elevation_deg")
 CANDIDATES_HEADER = ("frame", "time_s", "rank", "x", "y", "score", "statistic")
@@ -65,6 +74,8 @@ class RunSummary:
     timings: dict[str, dict[str, float]] = field(default_factory=dict)
     files: list[str] = field(default_factory=list)
     statistic: list[float] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+    missing: int = 0
 
 
 def git_commit() -> str:
@@ -139,6 +150,177 @@ class ResultSinks:
             s.abort()
 
 
+def check_source(src: Source, cfg: PipelineConfig, max_frames: int | None = None) -> None:
+    """Check the source's state log against its frames and the config, before the first frame.
+
+    ``--stabilise imu`` needs a state log; a log must cover the frames' times (an error) and
+    its gaps longer than :meth:`StateLog.gap_tolerance_s` are warnings (the frames in them are
+    not stabilised inertially).
+    """
+    if cfg.stabilise.method == "imu" and src.state is None:
+        raise InputError(f"{src.path}: --stabilise imu needs a state log (state.csv in the flight folder, "
+                         "or VIDEO_state.csv beside a video)")
+    if src.state is None:
+        return
+    n = src.n_frames
+    if n is not None and max_frames is not None:
+        n = min(n, max_frames)
+    t_last = (n - 1) / src.fps if n else 0.0
+    gaps = src.state.check_covers(0.0, t_last, src.fps)
+    tol = src.state.gap_tolerance_s(src.fps)
+    for a, b in gaps:
+        log.warning("%s: time_s: no rows from %.3f s to %.3f s (a gap over the %.3f s tolerance); "
+                    "frames there are not stabilised inertially", src.state.path, a, b, tol)
+
+
+@dataclass
+class _Job:
+    """What :func:`run`'s set-up prepares for its loop and its finish."""
+
+    src: Source
+    cfg: PipelineConfig
+    camera: Any
+    out: Path
+    staged: StagedOutput
+    tmp: Path
+    pipeline: Pipeline
+    sinks: ResultSinks
+    summary: RunSummary
+    warnings: WarningList
+    writer: Any = None
+    bar: Any = None
+
+    def abort(self) -> None:
+        self.sinks.abort()
+        if self.writer is not None:
+            self.writer.abort()
+        self.staged.abort()
+
+
+def _source_paths(source: str | Path | Source) -> list[str]:
+    if isinstance(source, Source):
+        return [] if isinstance(source, CameraSource) else [str(source.path)]
+    return [] if str(source).startswith("camera:") else [str(source)]
+
+
+def _set_up(source: str | Path | Source, out: str | Path, cfg: PipelineConfig, *, fps: float | None,
+            skip_bad_frames: bool, progress: bool | None, video: str | None, max_frames: int | None,
+            force: bool, warnings: WarningList) -> _Job:
+    """Check the output folder and the whole source, open the staging folder and the sinks."""
+    out_path = claim_output(out, manifest="run.json", sources=_source_paths(source), force=force,
+                            what="results folder")
+    src = source if isinstance(source, Source) else open_source(source, fps=fps, skip_bad_frames=skip_bad_frames)
+    w, h = src.frame_size()
+    camera = cfg.camera_for(src.camera(), w, h)
+    check_source(src, cfg, max_frames)
+    pipeline = Pipeline(cfg, camera, state=src.state)
+    staged = StagedOutput(out_path)
+    tmp = staged.__enter__()
+    try:
+        sinks = ResultSinks(tmp, tracking=cfg.track_enabled, avoidance=cfg.track_enabled and cfg.avoid_enabled)
+    except BaseException:
+        staged.abort()
+        raise
+    job = _Job(src, cfg, camera, out_path, staged, tmp, pipeline, sinks, RunSummary(out=out_path), warnings)
+    try:
+        if video:
+            from ..report.video import AnnotatedVideo
+
+            job.writer = AnnotatedVideo(tmp, camera, fps=src.fps, quality=video)
+    except BaseException:
+        job.abort()
+        raise
+    if sys.stderr.isatty() if progress is None else progress:
+        from tqdm import tqdm
+
+        job.bar = tqdm(total=src.n_frames if max_frames is None else min(max_frames, src.n_frames or max_frames),
+                       unit="frame", desc="saa", dynamic_ncols=True)
+    return job
+
+
+def _loop(job: _Job, max_frames: int | None, on_result: Callable[[FrameResult], None] | None) -> None:
+    """Every frame through the pipeline into the sinks."""
+    summary, bar = job.summary, job.bar
+    t_start = time.perf_counter()
+    # a live camera: one frame of look-ahead (each further frame waits for the camera)
+    live = isinstance(job.src, CameraSource)
+    for frame, r in job.pipeline.iterate(job.src, lookahead=1 if live else 2):
+        job.sinks.write(r, job.camera)
+        if job.writer is not None:
+            job.writer.write(frame.image, r)
+        summary.frames += 1
+        summary.statistic.append(r.statistic)
+        if len(r.detections):
+            summary.detections += len(r.detections)
+            if summary.first_detection_frame < 0:
+                summary.first_detection_frame = r.index
+        if summary.first_warning_frame < 0 and any(a.level == "warning" for a in r.alerts):
+            summary.first_warning_frame = r.index
+        if summary.first_command_frame < 0 and r.command.active:
+            summary.first_command_frame = r.index
+        if on_result is not None:
+            on_result(r)
+        if bar is not None:
+            bar.update(1)
+            if summary.frames % 10 == 0:
+                el = time.perf_counter() - t_start
+                bar.set_postfix(fps=f"{summary.frames / el:.1f}", det=summary.detections)
+        if max_frames is not None and summary.frames >= max_frames:
+            break
+    if summary.frames == 0:
+        raise InputError(f"{job.src.path}: no usable frames")
+    summary.wall_s = time.perf_counter() - t_start
+    summary.fps = summary.frames / summary.wall_s if summary.wall_s > 0 else float("inf")
+
+
+def _finish(job: _Job, *, report: bool, truth: str | Path | None) -> None:
+    """Close the sinks, write config.toml, run.json and the report, swap the folder into place."""
+    src, summary, cfg = job.src, job.summary, job.cfg
+    summary.skipped = list(src.skipped)
+    summary.missing = int(getattr(src, "missing", 0))
+    summary.timings = job.pipeline.timings()
+    summary.files = job.sinks.close()
+    if job.writer is not None:
+        summary.files.append(job.writer.close())
+    summary.warnings = list(job.warnings.messages)
+    info = {
+        "saa_version": __version__,
+        "written_by": "saa run",
+        "git_commit": git_commit(),
+        "python": sys.version.split()[0],
+        "source": str(src.path),
+        "source_meta": src.meta,
+        "camera": job.camera.to_dict(),
+        "fps_source": src.fps,
+        "frames": summary.frames,
+        "frames_announced": src.n_frames,
+        "skipped_frames": len(summary.skipped),
+        "skipped_names": summary.skipped,
+        "missing_frames": summary.missing,
+        "dropped_frames": int(getattr(src, "dropped", 0)),
+        "detections": summary.detections,
+        "first_detection_frame": summary.first_detection_frame,
+        "first_warning_frame": summary.first_warning_frame,
+        "first_command_frame": summary.first_command_frame,
+        "wall_s": summary.wall_s,
+        "fps_end_to_end": summary.fps,
+        "timings": summary.timings,
+        "warnings": summary.warnings,
+        "warnings_count": job.warnings.count,
+        "config": cfg.to_dict(),
+    }
+    with AtomicFile(job.tmp / "config.toml") as f:
+        f.write(dump_toml(cfg))
+    write_json(job.tmp / "run.json", info)
+    summary.files += ["config.toml", "run.json"]
+    if report:
+        from ..report.page import make_report
+
+        truth_path = Path(truth) if truth else (src.path / "truth.csv" if (src.path / "truth.csv").is_file() else None)
+        summary.files += make_report(job.tmp, truth_path)
+    job.staged.commit()
+
+
 def run(
     source: str | Path | Source,
     out: str | Path,
@@ -152,6 +334,7 @@ def run(
     truth: str | Path | None = None,
     max_frames: int | None = None,
     on_result: Callable[[FrameResult], None] | None = None,
+    force: bool = False,
 ) -> RunSummary:
     """Run the pipeline over ``source`` and write the results folder ``out``.
 
@@ -160,13 +343,15 @@ def run(
     source : path, ``camera:N`` or Source
         Flight folder, image folder, video file or live camera.
     out : path
-        Results folder (created; existing result files are replaced only on success).
+        Results folder: created, or replaced as a whole on success when it is an earlier
+        results folder (or empty); anything else there is refused unless ``force``.
     cfg : PipelineConfig
         Defaults when None.
     fps : float, optional
         Frame rate override.
     skip_bad_frames : bool
-        Skip unreadable frames with a warning (counted in run.json) instead of failing.
+        Skip unreadable frames (and a video's missing tail) with a warning, counted in
+        run.json, instead of failing.
     progress : bool, optional
         Progress bar; default: only when stderr is a terminal.
     video : {None, "lossless", "high"}
@@ -180,102 +365,20 @@ def run(
         Stop after this many frames.
     on_result : callable, optional
         Called with every FrameResult (live displays, closed loop).
+    force : bool
+        Replace whatever is at ``out``.
     """
     cfg = cfg or PipelineConfig()
-    src = source if isinstance(source, Source) else open_source(source, fps=fps, skip_bad_frames=skip_bad_frames)
-    w, h = src.frame_size()
-    camera = cfg.camera_for(src.camera(), w, h)
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise InputError(f"{out}: exists and is not a folder")
-    out.mkdir(parents=True, exist_ok=True)
-    pipeline = Pipeline(cfg, camera, state=src.state)
-    summary = RunSummary(out=out)
-    sinks = ResultSinks(out, tracking=cfg.track_enabled, avoidance=cfg.track_enabled and cfg.avoid_enabled)
-    writer = None
-    if video:
-        from ..report.video import AnnotatedVideo
-
-        writer = AnnotatedVideo(out, camera, fps=src.fps, quality=video)
-    show = sys.stderr.isatty() if progress is None else progress
-    bar = None
-    if show:
-        from tqdm import tqdm
-
-        bar = tqdm(total=src.n_frames if max_frames is None else min(max_frames, src.n_frames or max_frames),
-                   unit="frame", desc="saa", dynamic_ncols=True)
-    t_start = time.perf_counter()
-    try:
-        # a live camera: one frame of look-ahead (each further frame waits for the camera)
-        live = isinstance(src, CameraSource)
-        for frame, r in pipeline.iterate(src, lookahead=1 if live else 2):
-            sinks.write(r, camera)
-            if writer is not None:
-                writer.write(frame.image, r)
-            summary.frames += 1
-            summary.statistic.append(r.statistic)
-            if len(r.detections):
-                summary.detections += len(r.detections)
-                if summary.first_detection_frame < 0:
-                    summary.first_detection_frame = r.index
-            if summary.first_warning_frame < 0 and any(a.level == "warning" for a in r.alerts):
-                summary.first_warning_frame = r.index
-            if summary.first_command_frame < 0 and r.command.active:
-                summary.first_command_frame = r.index
-            if on_result is not None:
-                on_result(r)
-            if bar is not None:
-                bar.update(1)
-                if summary.frames % 10 == 0:
-                    el = time.perf_counter() - t_start
-                    bar.set_postfix(fps=f"{summary.frames / el:.1f}", det=summary.detections)
-            if max_frames is not None and summary.frames >= max_frames:
-                break
-        if summary.frames == 0:
-            raise InputError(f"{src.path}: no usable frames")
-    except BaseException:
-        sinks.abort()
-        if writer is not None:
-            writer.abort()
-        raise
-    finally:
-        if bar is not None:
-            bar.close()
-    summary.wall_s = time.perf_counter() - t_start
-    summary.fps = summary.frames / summary.wall_s if summary.wall_s > 0 else float("inf")
-    summary.skipped = list(src.skipped)
-    summary.timings = pipeline.timings()
-    summary.files = sinks.close()
-    if writer is not None:
-        summary.files.append(writer.close())
-    info = {
-        "saa_version": __version__,
-        "git_commit": git_commit(),
-        "python": sys.version.split()[0],
-        "source": str(src.path),
-        "source_meta": src.meta,
-        "camera": camera.to_dict(),
-        "fps_source": src.fps,
-        "frames": summary.frames,
-        "skipped_frames": len(summary.skipped),
-        "skipped_names": summary.skipped,
-        "dropped_frames": int(getattr(src, "dropped", 0)),
-        "detections": summary.detections,
-        "first_detection_frame": summary.first_detection_frame,
-        "first_warning_frame": summary.first_warning_frame,
-        "first_command_frame": summary.first_command_frame,
-        "wall_s": summary.wall_s,
-        "fps_end_to_end": summary.fps,
-        "timings": summary.timings,
-        "config": cfg.to_dict(),
-    }
-    with AtomicFile(out / "config.toml") as f:
-        f.write(dump_toml(cfg))
-    write_json(out / "run.json", info)
-    summary.files += ["config.toml", "run.json"]
-    if report:
-        from ..report.page import make_report
-
-        truth_path = Path(truth) if truth else (src.path / "truth.csv" if (src.path / "truth.csv").is_file() else None)
-        summary.files += make_report(out, truth_path)
-    return summary
+    with collecting() as warnings:
+        job = _set_up(source, out, cfg, fps=fps, skip_bad_frames=skip_bad_frames, progress=progress,
+                      video=video, max_frames=max_frames, force=force, warnings=warnings)
+        try:
+            _loop(job, max_frames, on_result)
+            _finish(job, report=report, truth=truth)
+        except BaseException:
+            job.abort()
+            raise
+        finally:
+            if job.bar is not None:
+                job.bar.close()
+    return job.summary

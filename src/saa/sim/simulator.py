@@ -367,10 +367,12 @@ def flight_meta(sim: Simulator) -> dict[str, Any]:
     }
 
 
-def write_flight(scenario: Scenario, out: str | Path, *, seed: int = 0, progress: bool = False) -> Path:
+def write_flight(scenario: Scenario, out: str | Path, *, seed: int = 0, progress: bool = False,
+                 force: bool = False) -> Path:
     """Simulate ``scenario`` and write a flight folder (frames, meta.json, state.csv, truth.csv).
 
-    The folder appears only when complete. Same scenario and seed give the same bytes.
+    The folder appears only when complete, and replaces only an earlier simulated flight
+    (or an empty folder; anything with ``force``). Same scenario and seed give the same bytes.
     """
     from ..io.flight import FlightWriter
 
@@ -382,7 +384,8 @@ def write_flight(scenario: Scenario, out: str | Path, *, seed: int = 0, progress
 
         bar = tqdm(total=sim.n_frames, desc=f"simulate {scenario.name}", unit="frame")
     with FlightWriter(out, meta=flight_meta(sim), with_state=True, with_truth=True,
-                      state_extra=STATE_EXTRA, truth_extra=TRUTH_EXTRA) as fw:
+                      state_extra=STATE_EXTRA, truth_extra=TRUTH_EXTRA, written_by="saa simulate",
+                      force=force) as fw:
         for frame, truth in sim.frames():
             fw.add_frame(frame.image)
             fw.add_state(sim.state_rows[-1])
