@@ -154,10 +154,12 @@ def test_corrupt_frame_fails_cleanly_or_is_skipped(flight: Path, tmp_path: Path,
     err = _err(capsys)
     assert "000012.png" in err and "corrupt" in err
     _no_results(out)
-    with pytest.warns(UserWarning, match="000012.png"):
-        assert main(["detect", str(f), "--out", str(out), "--quiet", "--skip-bad-frames"]) == 0
+    assert main(["detect", str(f), "--out", str(out), "--quiet", "--skip-bad-frames"]) == 0
+    warned = [ln for ln in capsys.readouterr().err.splitlines() if "warning" in ln]
+    assert len(warned) == 1 and warned[0].startswith("saa detect: warning: ") and "000012.png" in warned[0]
     run = json.loads((out / "run.json").read_text())
     assert run["skipped_frames"] == 1 and run["frames"] == 29
+    assert len(run["warnings"]) == 1 and "000012.png" in run["warnings"][0]
 
 
 def test_mixed_frame_sizes(flight: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -60,9 +60,9 @@ def test_flight_writer_is_atomic(tmp_path: Path) -> None:
     assert not out.exists() and not list(tmp_path.iterdir())
     with FlightWriter(out, meta={"fps": 5.0}, with_truth=True, truth_extra=("snr",)) as fw:
         fw.add_frame(np.zeros((4, 4), np.uint8))
-        fw.add_truth([0, 0.0, 1, 1.5, "", 900.0, 3.0])
+        fw.add_truth([0, 0.0, 1, "", "", 900.0, 3.0])
     t = Truth.read(out)
-    assert len(t) == 1 and np.isnan(t.y[0]) and t.extra["snr"][0] == 3.0
+    assert len(t) == 1 and np.isnan(t.x[0]) and np.isnan(t.y[0]) and t.extra["snr"][0] == 3.0
     src = ImageFolderSource(out)
     assert src.fps == 5.0 and src.meta["n_frames"] == 1
 

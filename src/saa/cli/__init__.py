@@ -120,8 +120,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         old_term = signal.signal(signal.SIGTERM, _on_sigterm)
     except ValueError:                  # not the main thread (an embedding program's worker)
         pass
+    from ..runner.warnlog import collecting
+
     try:
-        rc = args.func(args)
+        with collecting():
+            rc = args.func(args)
     except KeyboardInterrupt as exc:
         what = "terminated" if isinstance(exc, Terminated) else "interrupted"
         print(f"saa {cmd}: {what}; no output was committed", file=sys.stderr)
@@ -137,12 +140,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             line = f"text that is not UTF-8 ({exc})"
         else:
             line = f"{type(exc).__name__}: out of memory or too deeply nested input"
-        print(f"saa {cmd}: {line}", file=sys.stderr)
+        print(f"saa {cmd}: {' '.join(line.split(chr(10)))}", file=sys.stderr)
         return 2
     except Exception as exc:  # noqa: BLE001 - a bug: one line, the traceback under --debug
         if debug:
             traceback.print_exc()
-        print(f"saa {cmd}: internal error: {type(exc).__name__}: {exc} (run with --debug for the traceback)",
+        text = " ".join(str(exc).split())[:300]
+        print(f"saa {cmd}: internal error: {type(exc).__name__}: {text} (run with --debug for the traceback)",
               file=sys.stderr)
         return 1
     finally:

@@ -29,6 +29,7 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .errors import ConfigError
 from .validate import check_range
 
 #: The chapter's two lenses: (hfov_deg, vfov_deg) nominal.
@@ -73,7 +74,12 @@ class Camera:
         check_range("camera.height", self.height, 1, None, integer=True)
         check_range("camera.fx", self.fx, 0, None, lo_open=True)
         check_range("camera.fy", self.fy, 0, None, lo_open=True)
-        object.__setattr__(self, "dist", tuple(float(d) for d in self.dist))
+        dist = tuple(float(d) for d in self.dist)
+        for name, v in (("fx", self.fx), ("fy", self.fy), ("cx", self.cx), ("cy", self.cy)) + tuple(
+                (f"dist[{i}]", d) for i, d in enumerate(dist)):
+            if not math.isfinite(v):
+                raise ConfigError(f"camera.{name}: must be a finite number, got {v}")
+        object.__setattr__(self, "dist", dist)
 
     # ------------------------------------------------------------------ builders
     @classmethod

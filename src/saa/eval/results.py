@@ -101,7 +101,15 @@ def read_table(path: str | Path, required: tuple[str, ...]) -> Table:
             text[h] = np.asarray(vals, dtype=str)
     for h in required:
         if h in ("frame", "x", "y", "time_s") and np.isnan(num[h]).any():
-            raise InputError(f"{path}: column {h}: empty value")
+            raise InputError(f"{path}: line {int(np.flatnonzero(np.isnan(num[h]))[0]) + 2}: column {h}: empty value")
+    for h, v in num.items():
+        if np.isinf(v).any():
+            raise InputError(f"{path}: line {int(np.flatnonzero(np.isinf(v))[0]) + 2}: column {h}: not finite")
+    if "frame" in num:
+        f = num["frame"]
+        bad = np.flatnonzero(~np.isnan(f) & ((f < 0) | (f != np.round(f))))
+        if bad.size:
+            raise InputError(f"{path}: line {int(bad[0]) + 2}: column frame: not a frame number: {f[bad[0]]:g}")
     return Table(num, text, str(path))
 
 
@@ -217,4 +225,33 @@ def read_flight_truth(path: str | Path, results: Results | None = None) -> Fligh
     if not n or not fps:
         raise InputError(f"{folder}: cannot tell the number of frames and the frame rate "
                          "(no meta.json with n_frames and fps)")
+    check_truth_against(truth, truth_file, int(n), meta, run, str(mp if mp.is_file() else folder))
     return FlightTruth(truth, int(n), float(fps), folder.name)
+
+
+def _number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def check_truth_against(truth: Truth, truth_file: Path, n_frames: int, meta: dict[str, Any],
+                        run: dict[str, Any], where: str) -> None:
+    """Check that truth belongs to the flight and the results to the same flight.
+
+    Truth frames must lie in ``[0, n_frames)``; the results' frame count (``run.json``
+    ``frames``) must equal the flight's, and the results' frame size (``run.json``
+    ``camera``) the flight's (``meta.json`` ``camera`` or ``width``/``height``).
+    """
+    if len(truth) and int(truth.frame.max()) >= n_frames:
+        i = int(np.argmax(truth.frame))
+        raise InputError(f"{truth_file}: line {i + 2}: column frame: {int(truth.frame[i])} is past the flight's "
+                         f"last frame {n_frames - 1}")
+    rf = run.get("frames")
+    if _number(rf) and run.get("frames") != n_frames and meta.get("n_frames") is not None:
+        raise InputError(f"{where}: n_frames: the flight has {n_frames} frames but the results cover {int(rf)} "
+                         "(results of another flight, or a run cut short with --max-frames)")
+    rc, mc = run.get("camera"), meta.get("camera")
+    if isinstance(rc, dict) and isinstance(mc, dict):
+        for k in ("width", "height"):
+            if _number(rc.get(k)) and _number(mc.get(k)) and rc[k] != mc[k]:
+                raise InputError(f"{where}: camera.{k}: the flight's frames are {mc.get('width')}x{mc.get('height')} "
+                                 f"but the results' {rc.get('width')}x{rc.get('height')} (results of another flight)")

@@ -137,7 +137,12 @@ def _clean(obj: Any) -> Any:
     if isinstance(obj, float) and not math.isfinite(obj):
         return None
     if isinstance(obj, Path):
-        return str(obj)
+        obj = str(obj)
+    if isinstance(obj, str):
+        try:
+            obj.encode("utf-8")
+        except UnicodeEncodeError:     # a path that is not UTF-8: its bytes written as \xNN
+            obj = obj.encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace")
     return obj
 
 

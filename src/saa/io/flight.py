@@ -85,9 +85,34 @@ class Truth:
                     out.append(math.nan)
             data[h] = out
         arr = {h: np.asarray(v, dtype=float) for h, v in data.items()}
+        _check_truth(path, arr)
         extra = {h: v for h, v in arr.items() if h not in TRUTH_REQUIRED}
         return cls(arr["frame"].astype(np.int64), arr["time_s"], arr["target_id"].astype(np.int64),
                    arr["x"], arr["y"], arr["range_m"], extra)
+
+
+def _check_truth(path: Path, arr: dict[str, NDArray[np.float64]]) -> None:
+    """frame, target_id: integers >= 0; time_s, range_m finite; x, y finite or both empty
+    (the target out of view); no column infinite."""
+    def fail(col: str, i: int, problem: str) -> None:
+        raise InputError(f"{path}: line {i + 2}: column {col}: {problem}")
+
+    for h, v in arr.items():
+        bad = np.flatnonzero(np.isinf(v))
+        if bad.size:
+            fail(h, int(bad[0]), "not finite")
+    for h in ("frame", "target_id"):
+        v = arr[h]
+        bad = np.flatnonzero(np.isnan(v) | (v < 0) | (v != np.round(v)) | (v > 2 ** 53))
+        if bad.size:
+            fail(h, int(bad[0]), f"must be an integer >= 0, got {v[bad[0]]:g}")
+    for h in ("time_s", "range_m"):
+        bad = np.flatnonzero(np.isnan(arr[h]))
+        if bad.size:
+            fail(h, int(bad[0]), "empty or not a number")
+    bad = np.flatnonzero(np.isnan(arr["x"]) != np.isnan(arr["y"]))
+    if bad.size:
+        fail("x" if np.isnan(arr["x"][bad[0]]) else "y", int(bad[0]), "empty while the other coordinate is not")
 
 
 class FlightWriter:

@@ -32,7 +32,7 @@ from .table import read_columns
 log = logging.getLogger(__name__)
 
 #: The smallest frame the pipeline takes (its filters need a few pixels each way).
-MIN_FRAME_PX = 8
+MIN_FRAME_PX = 4
 
 IMAGE_EXTS = {".png", ".tif", ".tiff", ".bmp", ".pgm", ".ppm", ".jpg", ".jpeg"}
 VIDEO_EXTS = {".mp4", ".avi", ".mkv", ".mov", ".m4v", ".webm", ".mpg", ".mpeg", ".ts"}
@@ -358,14 +358,13 @@ class VideoSource(Source):
 
     def __iter__(self) -> Iterator[Frame]:
         w, h = self._size
+        bad: list[tuple[int, str]] = []           # the current run of undecodable frames
+        i = 0
         with cv_path(self.path) as p:
             cap = cv2.VideoCapture(p)
             try:
-                i = 0
-                bad_run = 0
-                while self.n_frames is None or i < self.n_frames or bad_run == 0:
+                while self.n_frames is None or i < self.n_frames or not bad:
                     ok, img = cap.read()
-                    name = f"{self.path.name}#{i}"
                     problem = None
                     if not ok or img is None:
                         if self.n_frames is None or i >= self.n_frames or not self.skip_bad_frames:
@@ -376,19 +375,29 @@ class VideoSource(Source):
                         if not self.skip_bad_frames:
                             raise InputError(f"{self.path}: frame {i}: {problem}")
                     if problem is not None:
-                        bad_run += 1
-                        self.skipped.append(name)
-                        log.warning("%s: frame %d: %s; skipped", self.path, i, problem)
+                        bad.append((i, problem))
+                        self.skipped.append(f"{self.path.name}#{i}")
                         i += 1
-                        if bad_run >= self.MAX_BAD_RUN:
+                        if len(bad) >= self.MAX_BAD_RUN:
                             break
                         continue
-                    bad_run = 0
-                    yield Frame(i, i / self.fps, to_grey(img, f"{self.path}#{i}"), self._attitude(i), name)
+                    self._warn_skipped(bad)
+                    yield Frame(i, i / self.fps, to_grey(img, f"{self.path}#{i}"), self._attitude(i),
+                                f"{self.path.name}#{i}")
                     i += 1
             finally:
                 cap.release()
+        self._warn_skipped(bad)
         self._account(i)
+
+    def _warn_skipped(self, bad: list[tuple[int, str]]) -> None:
+        """One warning for a run of skipped frames."""
+        if not bad:
+            return
+        a, b = bad[0][0], bad[-1][0]
+        which = f"frame {a}" if a == b else f"frames {a}-{b}"
+        log.warning("%s: %s: %s; skipped", self.path, which, bad[0][1])
+        bad.clear()
 
     def _account(self, read: int) -> None:
         """Compare the frames read with the container's count (class docstring)."""

@@ -241,6 +241,8 @@ def load_config(path: str | Path | None = None, overrides: dict[str, Any] | None
             raise InputError(f"{p}: no such config file") from None
         except tomllib.TOMLDecodeError as exc:
             raise InputError(f"{p}: not valid TOML ({exc})") from None
+        except UnicodeDecodeError:
+            raise InputError(f"{p}: not UTF-8 text (a TOML file is UTF-8)") from None
         except OSError as exc:
             raise InputError(f"{p}: cannot read ({exc.strerror})") from None
     if overrides:

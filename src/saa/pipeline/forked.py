@@ -215,7 +215,8 @@ class Forked:
 
     # ------------------------------------------------------------------ child side
     def _serve(self, fn: Callable, final: Callable[[], Any] | None, conn: Any) -> None:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)     # Ctrl-C is the parent's to handle
+        signal.signal(signal.SIGINT, signal.SIG_IGN)     # Ctrl-C and SIGTERM are the parent's to
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)    # handle (the pipe's end stops the child)
         self._conn.close()
         while True:
             try:

@@ -9,7 +9,8 @@ Any code emits a warning in one of two ways, and both land here while a run coll
 :func:`collecting` attaches a handler to the ``saa`` logger and routes
 :func:`warnings.warn` into it (text only, no source line), so each warning is one record;
 the command line prints the records as ``saa CMD: warning: ...``
-(:func:`saa.cli.setup_logging`) and the runner writes the collected list into
+(:func:`saa.cli.setup_logging`) and collects around the whole command, and the runner
+writes the collected list (a nested collector starts from the outer one's) into
 ``run.json["warnings"]``. Code running in a forked worker process (the pipeline's front
 stages) logs in that process: its warnings reach stderr but not the list.
 """
@@ -47,7 +48,10 @@ class WarningList(logging.Handler):
             self.messages.append(str(record.msg))
 
 
-def _show(message: Any, category: type[Warning], filename: str, lineno: int, file: Any = None,
+_active: list[WarningList] = []
+
+
+def show_as_log(message: Any, category: type[Warning], filename: str, lineno: int, file: Any = None,
           line: str | None = None) -> None:
     text = str(message)
     if category not in (UserWarning, RuntimeWarning):
@@ -59,6 +63,9 @@ def _show(message: Any, category: type[Warning], filename: str, lineno: int, fil
 def collecting() -> Iterator[WarningList]:
     """Collect the run's warnings into the yielded handler's ``messages`` (module docstring)."""
     handler = WarningList()
+    if _active:            # nested (the command line collects around the run): start from its list
+        handler.messages = list(_active[-1].messages)
+        handler.count = _active[-1].count
     root = logging.getLogger(LOGGER)
     root.addHandler(handler)
     if root.level == logging.NOTSET or root.level > logging.WARNING:
@@ -69,11 +76,20 @@ def collecting() -> Iterator[WarningList]:
     old_show = warnings.showwarning
     with warnings.catch_warnings():
         warnings.simplefilter("always", UserWarning)
-        warnings.showwarning = _show
+        warnings.showwarning = show_as_log
+        outer = _active[-1] if _active else None
+        if outer is not None:
+            root.removeHandler(outer)          # one record is counted once
+        _active.append(handler)
         try:
             yield handler
         finally:
+            _active.pop()
             warnings.showwarning = old_show
             root.removeHandler(handler)
+            if outer is not None:
+                outer.messages[:] = handler.messages
+                outer.count = handler.count
+                root.addHandler(outer)
             if old_level is not None:
                 root.setLevel(old_level)
