@@ -115,5 +115,5 @@ def test_study_cli_bad_input(tmp_path, capsys, argv):
         rc = exc.code
     assert rc == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "error" in err[0]
+    assert len(err) == 1 and err[0].startswith("saa study: ") and "Traceback" not in err[0]
     assert not (tmp_path / "o").exists()

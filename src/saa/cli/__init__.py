@@ -70,6 +70,10 @@ def build_parser() -> argparse.ArgumentParser:
     for p in sub.choices.values():
         p.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
                        help="show the traceback of an error")
+        opts = {o for a in p._actions for o in a.option_strings}
+        if "--out" in opts and "--force" not in opts:   # every command that writes a folder
+            p.add_argument("--force", action="store_true",
+                           help="write into --out even when it holds files that are not this command's")
     return parser
 
 

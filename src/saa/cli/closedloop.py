@@ -60,9 +60,9 @@ def run_cli(args: argparse.Namespace) -> int:
     if args.fps is not None and not 0 < args.fps <= 120:
         raise InputError(f"--fps: must be in (0, 120], got {args.fps}")
     cfg = load_config(args.config)
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise InputError(f"{out}: exists and is not a folder")
+    from ..io.outdir import claim_folder
+
+    out = claim_folder(args.out, "closedloop.json", force=args.force)
 
     t0 = time.perf_counter()
     runs: dict[str, Any] = {}

@@ -210,7 +210,9 @@ def _main(args: argparse.Namespace) -> int:
         if len(args.thresholds) != 2:
             raise InputError("--thresholds: give two values (before after)")
         thr = dict(zip(("before", "after"), args.thresholds))
-    out = Path(args.out)
+    from ..io.outdir import claim_folder
+
+    out = claim_folder(args.out, "study.json", force=args.force)
     out.mkdir(parents=True, exist_ok=True)
     flights = []
     for cover in args.covers:

@@ -171,9 +171,9 @@ def cmd_dataset(args: argparse.Namespace) -> int:
         match = BoxMatchConfig(margin_px=args.margin, gate_px=args.gate, warmup_s=args.warmup)
     except ValueError as exc:
         raise InputError(str(exc)) from None
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise InputError(f"{out}: exists and is not a folder")
+    from ..io.outdir import claim_folder
+
+    out = claim_folder(args.out, "summary.json", force=args.force)
     label = args.label or out.name
 
     jobs = [(c, cfg, art, match, args.max_frames, args.declare, args.scale) for c in clips]

@@ -33,12 +33,12 @@ def cmd_demo(args: argparse.Namespace) -> int:
     scn = make_scenario(args.scenario)
     t0 = time.perf_counter()
     print(f"simulating '{scn.name}' ({scn.duration_s:.0f} s at {scn.fps:g} fps, {scn.width}x{scn.height}) ...")
-    write_flight(scn, flight, seed=args.seed, progress=None)  # type: ignore[arg-type]
+    write_flight(scn, flight, seed=args.seed, progress=None, force=args.force)  # type: ignore[arg-type]
     t_sim = time.perf_counter() - t0
     print(f"  {flight} written in {t_sim:.1f} s")
     print("running the pipeline (stabilise, enhance, track-before-detect, detect, track, assess, avoid) ...")
     summary = run(flight, results, PipelineConfig(), video=None if args.video == "none" else args.video,
-                  report=True, progress=None)
+                  report=True, progress=None, force=args.force)
     truth = Truth.read(flight / "truth.csv")
     print()
     print(f"== saa demo: {scn.name} ==")

@@ -31,9 +31,9 @@ def run_cli(args: argparse.Namespace) -> int:
 
     if args.frames < 3 or args.frames > 100000:
         raise InputError(f"--frames: must be in [3, 100000], got {args.frames}")
-    out = Path(args.out) if args.out else None
-    if out is not None and out.exists() and not out.is_dir():
-        raise InputError(f"{out}: exists and is not a folder")
+    from ..io.outdir import claim_folder
+
+    out = claim_folder(args.out, "residuals.json", force=args.force) if args.out is not None else None
     rows = residual_study(args.frames, args.seed, source=args.source)
     print(f"residual image motion after correction, {args.frames} frames per flight, seed {args.seed}")
     for note in dict.fromkeys(r["note"] for r in rows):

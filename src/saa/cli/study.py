@@ -82,9 +82,9 @@ def run_cli(args: argparse.Namespace) -> int:
         make_scenario(cfg.scenario)
     except (ConfigError, ValueError) as exc:
         raise InputError(f"study: {exc}") from None
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise InputError(f"{out}: exists and is not a folder")
+    from ..io.outdir import claim_folder
+
+    out = claim_folder(args.out, "study.json", force=args.force)
     t0 = time.perf_counter()
     cache = out / "runs.pkl"
     if args.from_runs:

@@ -38,13 +38,15 @@ def _debris_name(out: Path, kind: str, pid: int | None = None) -> Path:
     return out.with_name(f".{out.name}.{os.getpid() if pid is None else pid}.{kind}")
 
 
-def is_own_output(folder: Path, manifest: str, writers: Sequence[str] | None = None) -> bool:
-    """Whether ``folder/manifest`` is a manifest written by saa (and by one of ``writers``)."""
+def is_own_output(folder: Path, manifest: str, writers: Sequence[str] | None = None, *,
+                  stamped: bool = True) -> bool:
+    """Whether ``folder/manifest`` is a manifest written by saa (and by one of ``writers``);
+    ``stamped=False``: any JSON object there (the study-type commands' manifests)."""
     try:
         data = json.loads((folder / manifest).read_text(encoding="utf-8"))
-    except (OSError, ValueError):
+    except (OSError, ValueError, RecursionError):
         return False
-    if not isinstance(data, dict) or "saa_version" not in data:
+    if not isinstance(data, dict) or (stamped and "saa_version" not in data):
         return False
     return writers is None or data.get("written_by") in writers
 
@@ -85,7 +87,7 @@ def clean_debris(out: Path) -> None:
 
 def claim_output(out: str | os.PathLike[str], *, manifest: str, writers: Sequence[str] | None = None,
                  sources: Sequence[str | os.PathLike[str]] = (), force: bool = False,
-                 what: str = "output folder") -> Path:
+                 what: str = "output folder", stamped: bool = True) -> Path:
     """Check ``out`` as a command's output folder (module docstring); return it as a Path.
 
     Raises
@@ -131,10 +133,18 @@ def claim_output(out: str | os.PathLike[str], *, manifest: str, writers: Sequenc
             empty = not any(full.iterdir())
         except OSError as exc:
             raise InputError(f"{path}: cannot read the folder ({exc.strerror})") from None
-        if not empty and not is_own_output(full, manifest, writers):
+        if not empty and not is_own_output(full, manifest, writers, stamped=stamped):
             raise InputError(f"{path}: holds files that are not a saa {what} (no {manifest} written by saa); "
                              "choose a new folder, or add --force to replace it")
     return path
+
+
+def claim_folder(out: str | os.PathLike[str], manifest: str, *, force: bool = False,
+                 sources: Sequence[str | os.PathLike[str]] = ()) -> Path:
+    """:func:`claim_output` for a command that writes its named files into ``out`` (a study,
+    a benchmark): ``out`` must be new, empty, or hold that command's ``manifest``."""
+    return claim_output(out, manifest=manifest, sources=sources, force=force, stamped=False,
+                        what=f"output folder of this command")
 
 
 # ---------------------------------------------------------------------------- swap
