@@ -111,28 +111,39 @@ def main(argv: Sequence[str] | None = None) -> int:
             stream.reconfigure(errors="surrogateescape")  # type: ignore[union-attr]
         except (AttributeError, ValueError):
             pass
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    if not getattr(args, "func", None):
-        parser.print_help()
-        return 2
-    cmd = args.command
-    debug = bool(getattr(args, "debug", False))
-    handler = setup_logging(cmd, debug)
     old_term = None
     try:
         old_term = signal.signal(signal.SIGTERM, _on_sigterm)
     except ValueError:                  # not the main thread (an embedding program's worker)
         pass
-    from ..runner.warnlog import collecting
-
+    cmd = "?"
     try:
-        with collecting():
-            rc = args.func(args)
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        if not getattr(args, "func", None):
+            parser.print_help()
+            return 2
+        cmd = args.command
+        return _run(args)
     except KeyboardInterrupt as exc:
         what = "terminated" if isinstance(exc, Terminated) else "interrupted"
         print(f"saa {cmd}: {what}; no output was committed", file=sys.stderr)
         return 143 if isinstance(exc, Terminated) else 130
+    finally:
+        if old_term is not None:
+            signal.signal(signal.SIGTERM, old_term)
+
+
+def _run(args: argparse.Namespace) -> int:
+    """The subcommand, its errors as one line (module docstring)."""
+    from ..runner.warnlog import collecting
+
+    cmd = args.command
+    debug = bool(getattr(args, "debug", False))
+    handler = setup_logging(cmd, debug)
+    try:
+        with collecting():
+            rc = args.func(args)
     except (InputError, OSError, UnicodeError, MemoryError, RecursionError) as exc:
         if debug:
             traceback.print_exc()
@@ -155,8 +166,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
     finally:
         logging.getLogger("saa").removeHandler(handler)
-        if old_term is not None:
-            signal.signal(signal.SIGTERM, old_term)
     return int(rc or 0)
 
 
