@@ -132,8 +132,9 @@ def test_signals_at_random_points_then_rerun(tmp_path: Path) -> None:
     """SIGINT, SIGTERM and SIGKILL at random moments of ``saa run``; then a clean re-run."""
     f = dot_flight(tmp_path / "f", n=40, shape=(48, 64))
     out = tmp_path / "out"
-    cmd = [*SAA, "run", str(f), "--out", str(out), "--quiet"]
-    assert subprocess.run(cmd, env=ENV, capture_output=True).returncode == 0
+    args = ["run", str(f), "--out", str(out), "--quiet", "--no-report"]
+    cmd = [*SAA, *args]
+    assert main(args) == 0
     before = _snapshot(out)
     rng = random.Random(22)
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
@@ -153,8 +154,7 @@ def test_signals_at_random_points_then_rerun(tmp_path: Path) -> None:
             assert p.returncode in (130, 143) and len(lines) == 1, lines
         assert _snapshot(out) == before                  # the earlier output, byte for byte
         assert not any(n.endswith(".partial") for n in os.listdir(out))
-    r = subprocess.run(cmd, env=ENV, capture_output=True)
-    assert r.returncode == 0, r.stderr
+    assert main(args) == 0
     assert _debris(tmp_path) == []                       # the re-run cleaned the killed runs' debris
     assert json.loads((out / "run.json").read_text())["frames"] == 40
 
