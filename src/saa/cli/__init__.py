@@ -37,7 +37,7 @@ from ..core.errors import InputError  # noqa: E402
 #: Subcommand modules, in the order shown by ``saa --help``.
 COMMANDS = (
     "run", "simulate", "evaluate", "study", "scenarios", "closedloop", "dataset",
-    "bench", "demo", "calibrate", "stabilisation", "clutter",
+    "bench", "demo", "calibrate", "stabilisation", "clutter", "soak",
 )
 
 
