@@ -191,8 +191,8 @@ def test_user_folder_replaced_only_with_force(flight, tmp_path, capsys) -> None:
 
 def test_detect_into_run_folder_replaces_it_whole(flight, tmp_path) -> None:
     out = tmp_path / "o"
-    assert main(["run", str(flight), "--out", str(out), "--quiet"]) == 0
-    assert (out / "annotated.mkv").is_file() and (out / "report.html").is_file()
+    assert main(["run", str(flight), "--out", str(out), "--quiet", "--no-report"]) == 0
+    assert (out / "annotated.mkv").is_file() and (out / "commands.csv").is_file()
     assert main(["detect", str(flight), "--out", str(out), "--quiet", "--no-track"]) == 0
     assert sorted(p.name for p in out.iterdir()) == ["candidates.csv", "config.toml", "detections.csv",
                                                      "frames.csv", "run.json"]

@@ -67,7 +67,11 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
         raise InputError(f"--duration: must be a positive number of seconds, got {args.duration}")
     cfg = load_config(args.config)
     results = []
-    with StagedDir(Path(args.out)) as tmp:
+    from ..io.outdir import claim_output
+
+    out = claim_output(args.out, manifest="scenarios.json", stamped=False, force=args.force,
+                       what="output folder of saa scenarios")
+    with StagedDir(out) as tmp:
         for name in names:
             t0 = time.perf_counter()
             (tmp / name).mkdir()

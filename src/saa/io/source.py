@@ -437,6 +437,7 @@ class CameraSource(Source):
         if not ok:
             raise InputError(f"camera {device}: no frames")
         self._first = to_grey(img, str(device))
+        check_frame_size(self._first, f"camera {device}")
 
     def frame_size(self) -> tuple[int, int]:
         return (self._first.shape[1], self._first.shape[0])
