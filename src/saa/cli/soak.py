@@ -24,6 +24,11 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.set_defaults(func=run_cli)
 
 
+def _sample_line(s: dict[str, float]) -> None:
+    print(f"frame {int(s['frame'])}: {s['rss_mib']:.1f} MiB (+{s['children_rss_mib']:.1f} MiB worker), "
+          f"{int(s['non_finite_frames'])} non-finite, {s['wall_s']:.0f} s", flush=True)
+
+
 def run_cli(args: argparse.Namespace) -> int:
     from ..core.validate import check_range
     from ..io.meta import MAX_FPS, MIN_FPS
@@ -38,7 +43,7 @@ def run_cli(args: argparse.Namespace) -> int:
         raise InputError(f"--size: expected WxH such as 160x120, got {args.size!r}") from None
     r = soak(args.out, frames=args.frames, size=(w, h), fps=args.fps, scenario=args.scenario, seed=args.seed,
              sample_every=args.sample_every, max_growth_mib=args.max_growth, progress=args.progress,
-             force=args.force)
+             force=args.force, report=None if args.progress is False else _sample_line)
     print(f"{r['frames']} frames ({w}x{h}) in {r['wall_s']:.0f} s ({r['fps_end_to_end']:.0f} fps); resident memory "
           f"{r['rss_start_mib']:.1f} MiB after {args.sample_every} frames, {r['rss_end_mib']:.1f} MiB at the end "
           f"({r['growth_mib']:+.1f} MiB; limit {r['max_growth_mib']:g}); non-finite frames: {r['non_finite_frames']}")

@@ -15,7 +15,7 @@ import math
 import os
 import time
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Callable, Iterator
 
 import numpy as np
 
@@ -59,8 +59,12 @@ def _finite(r: FrameResult) -> bool:
 
 def soak(out: str | Path, *, frames: int = 54000, size: tuple[int, int] = (160, 120), fps: float = 15.0,
          scenario: str = "head-on", seed: int = 0, sample_every: int = 1000, max_growth_mib: float = 20.0,
-         cfg: PipelineConfig | None = None, progress: bool | None = None, force: bool = False) -> dict[str, Any]:
-    """Run the soak (module docstring); write ``OUT/soak.json`` beside the results and return it."""
+         cfg: PipelineConfig | None = None, progress: bool | None = None, force: bool = False,
+         report: Callable[[dict[str, float]], None] | None = None) -> dict[str, Any]:
+    """Run the soak (module docstring); write ``OUT/soak.json`` beside the results and return it.
+
+    ``report`` is called with every memory sample as it is taken.
+    """
     from ..sim import make_scenario
     from ..sim.simulator import SimSource
 
@@ -86,7 +90,10 @@ def soak(out: str | Path, *, frames: int = 54000, size: tuple[int, int] = (160, 
             bad.append(r.index)
         if count[0] == 1 or count[0] % sample_every == 0:
             own, kids = memory_mib()
-            samples.append({"frame": count[0], "rss_mib": own, "children_rss_mib": kids})
+            samples.append({"frame": count[0], "rss_mib": own, "children_rss_mib": kids,
+                            "non_finite_frames": len(bad), "wall_s": time.perf_counter() - t0})
+            if report is not None:
+                report(samples[-1])
 
     t0 = time.perf_counter()
     summary = run(src, out, cfg, progress=progress, on_result=on_result, max_frames=frames, force=force)
