@@ -27,7 +27,7 @@ from saa.io.meta import camera_from_meta, check_meta, read_meta
 from saa.io.source import MIN_FRAME_PX, STATE_REQUIRED, ImageFolderSource, StateLog
 from saa.pipeline.config import PipelineConfig, load_config
 
-SETTINGS = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+SETTINGS = settings(max_examples=40, deadline=None, database=None, suppress_health_check=[HealthCheck.too_slow])
 
 # ---------------------------------------------------------------------------- pieces
 NUMBER_TEXT = st.one_of(
@@ -163,7 +163,7 @@ def meta_json(draw: st.DrawFn) -> bytes:
     return text.encode()
 
 
-@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=30, deadline=None, database=None, suppress_health_check=[HealthCheck.too_slow])
 @given(meta_json(), st.sampled_from([(64, 48), (320, 240)]))
 def test_meta_json(data: bytes, size: tuple[int, int]) -> None:
     p = _file("meta.json", data)

@@ -215,6 +215,9 @@ class StagedOutput:
 
     def abort(self) -> None:
         _remove(self.tmp)
+        old = _debris_name(self.path, OLD)
+        if (old.exists() or old.is_symlink()) and not (self.path.exists() or self.path.is_symlink()):
+            os.replace(old, self.path)            # interrupted between the two renames: put it back
 
     def __exit__(self, et: type[BaseException] | None, ev: BaseException | None, tb: TracebackType | None) -> None:
         if et is None:
