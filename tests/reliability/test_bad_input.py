@@ -269,3 +269,12 @@ def test_evaluate_refuses_another_flights_results(flight, tmp_path, capsys) -> N
     capsys.readouterr()
     assert main(["evaluate", str(out), "--truth", str(flight), "--no-plots"]) == 2
     _one_line(capsys, "evaluate", "n_frames")
+
+
+def test_evaluate_refuses_results_of_another_frame_size(flight, tmp_path, capsys) -> None:
+    other = dot_flight(tmp_path / "other", n=12, shape=(40, 64))
+    out = tmp_path / "o"
+    assert main(["detect", str(other), "--out", str(out), "--quiet"]) == 0
+    capsys.readouterr()
+    assert main(["evaluate", str(out), "--truth", str(flight), "--no-plots"]) == 2
+    _one_line(capsys, "evaluate", "camera.height")

@@ -225,8 +225,23 @@ def read_flight_truth(path: str | Path, results: Results | None = None) -> Fligh
     if not n or not fps:
         raise InputError(f"{folder}: cannot tell the number of frames and the frame rate "
                          "(no meta.json with n_frames and fps)")
-    check_truth_against(truth, truth_file, int(n), meta, run, str(mp if mp.is_file() else folder))
+    check_truth_against(truth, truth_file, int(n), meta, run, str(mp if mp.is_file() else folder),
+                        frame_size=_first_frame_size(folder) if results is not None else None)
     return FlightTruth(truth, int(n), float(fps), folder.name)
+
+
+def _first_frame_size(folder: Path) -> tuple[int, int] | None:
+    """(width, height) of a flight folder's first frame, or None."""
+    import cv2
+
+    frames = folder / "frames"
+    if not frames.is_dir():
+        return None
+    first = min((p for p in frames.iterdir() if not p.name.startswith(".")), default=None)
+    if first is None:
+        return None
+    img = cv2.imdecode(np.fromfile(first, np.uint8), cv2.IMREAD_UNCHANGED)
+    return None if img is None else (int(img.shape[1]), int(img.shape[0]))
 
 
 def _number(v: Any) -> bool:
@@ -234,12 +249,12 @@ def _number(v: Any) -> bool:
 
 
 def check_truth_against(truth: Truth, truth_file: Path, n_frames: int, meta: dict[str, Any],
-                        run: dict[str, Any], where: str) -> None:
+                        run: dict[str, Any], where: str, frame_size: tuple[int, int] | None = None) -> None:
     """Check that truth belongs to the flight and the results to the same flight.
 
     Truth frames must lie in ``[0, n_frames)``; the results' frame count (``run.json``
     ``frames``) must equal the flight's, and the results' frame size (``run.json``
-    ``camera``) the flight's (``meta.json`` ``camera`` or ``width``/``height``).
+    ``camera``) the flight's (``meta.json`` ``camera``, else ``frame_size``: its first frame's).
     """
     if len(truth) and int(truth.frame.max()) >= n_frames:
         i = int(np.argmax(truth.frame))
@@ -250,6 +265,8 @@ def check_truth_against(truth: Truth, truth_file: Path, n_frames: int, meta: dic
         raise InputError(f"{where}: n_frames: the flight has {n_frames} frames but the results cover {int(rf)} "
                          "(results of another flight, or a run cut short with --max-frames)")
     rc, mc = run.get("camera"), meta.get("camera")
+    if not isinstance(mc, dict) and frame_size is not None:
+        mc = {"width": frame_size[0], "height": frame_size[1]}
     if isinstance(rc, dict) and isinstance(mc, dict):
         for k in ("width", "height"):
             if _number(rc.get(k)) and _number(mc.get(k)) and rc[k] != mc[k]:
