@@ -262,19 +262,12 @@ def test_evaluate_checks_truth(flight, tmp_path, capsys, rows, needle) -> None:
     assert not (out / "metrics.json").exists()
 
 
-def test_evaluate_refuses_another_flights_results(flight, tmp_path, capsys) -> None:
-    other = dot_flight(tmp_path / "other", n=8, shape=(48, 64))
+@pytest.mark.parametrize("n, shape, needle", [(8, (48, 64), "n_frames"), (12, (40, 64), "camera.height")])
+def test_evaluate_refuses_another_flights_results(flight, tmp_path, capsys, n, shape, needle) -> None:
+    """Results of a flight with another frame count, or another frame size."""
+    other = dot_flight(tmp_path / "other", n=n, shape=shape)
     out = tmp_path / "o"
     assert main(["detect", str(other), "--out", str(out), "--quiet"]) == 0
     capsys.readouterr()
     assert main(["evaluate", str(out), "--truth", str(flight), "--no-plots"]) == 2
-    _one_line(capsys, "evaluate", "n_frames")
-
-
-def test_evaluate_refuses_results_of_another_frame_size(flight, tmp_path, capsys) -> None:
-    other = dot_flight(tmp_path / "other", n=12, shape=(40, 64))
-    out = tmp_path / "o"
-    assert main(["detect", str(other), "--out", str(out), "--quiet"]) == 0
-    capsys.readouterr()
-    assert main(["evaluate", str(out), "--truth", str(flight), "--no-plots"]) == 2
-    _one_line(capsys, "evaluate", "camera.height")
+    _one_line(capsys, "evaluate", needle)
