@@ -9,7 +9,6 @@ motion. See :func:`saa.bench.stabilise.residuals` for the definitions.
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 from ..core.errors import InputError
 

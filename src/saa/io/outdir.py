@@ -144,7 +144,7 @@ def claim_folder(out: str | os.PathLike[str], manifest: str, *, force: bool = Fa
     """:func:`claim_output` for a command that writes its named files into ``out`` (a study,
     a benchmark): ``out`` must be new, empty, or hold that command's ``manifest``."""
     return claim_output(out, manifest=manifest, sources=sources, force=force, stamped=False,
-                        what=f"output folder of this command")
+                        what="output folder of this command")
 
 
 # ---------------------------------------------------------------------------- swap

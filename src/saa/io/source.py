@@ -8,7 +8,6 @@ one-line message naming the file and the problem.
 
 from __future__ import annotations
 
-import json
 import math
 import queue
 import threading
