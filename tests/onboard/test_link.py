@@ -98,13 +98,19 @@ def test_collision_and_setpoints_at_bounded_rates(linked):
 
 def test_link_lost_stops_commands_and_comes_back(linked):
     peer, link, log, _ = linked
-    link(None, _result(0))
-    time.sleep(0.1)
+    frames = iter(range(1000))                        # frames keep coming, as on the aircraft
+
+    def guided(n: int):
+        def sent() -> bool:
+            link(None, _result(next(frames)))
+            return link.sent["COMMAND_LONG"] >= n
+        return sent
+    assert _until(guided(1))                          # the conflict: into GUIDED (once a position is in)
     peer.beat.clear()                                 # the vehicle goes silent
     assert _until(lambda: not link.healthy)
     n = link.sent["SET_POSITION_TARGET_GLOBAL_INT"]
-    for k in range(1, 20):
-        link(None, _result(k))
+    for _ in range(20):
+        link(None, _result(next(frames)))
         time.sleep(0.02)
     time.sleep(0.1)
     assert link.sent["SET_POSITION_TARGET_GLOBAL_INT"] == n            # commands stopped
@@ -112,12 +118,7 @@ def test_link_lost_stops_commands_and_comes_back(linked):
     assert len(lines) == 1 and "link lost (no HEARTBEAT" in lines[0] and "processing goes on" in lines[0]
     peer.beat.set()
     assert _until(lambda: link.healthy and "link restored" in log.getvalue())
-    frames = iter(range(30, 1000))                  # frames keep coming, as on the aircraft
-
-    def guided_again() -> bool:
-        link(None, _result(next(frames)))
-        return link.sent["COMMAND_LONG"] == 2
-    assert _until(guided_again)                      # a new conflict: into GUIDED again
+    assert _until(guided(2))                          # a new conflict: into GUIDED again
 
 
 def test_any_byte_stream_is_survived(linked):
@@ -164,7 +165,7 @@ def test_unreachable_endpoint_and_port_in_use(tmp_path, capsys):
     fl = dot_flight(tmp_path / "fl", n=4)
     rc = main(["run", str(fl), "--out", str(tmp_path / "out"), "--mavlink", f"tcp:127.0.0.1:{closed}", "--quiet"])
     err = capsys.readouterr().err.strip().splitlines()
-    assert rc == 2 and err[-1].startswith("saa run: error: mavlink tcp:127.0.0.1:") and len(err) == 1
+    assert rc == 2 and err[-1].startswith("saa run: mavlink tcp:127.0.0.1:") and len(err) == 1
     assert not (tmp_path / "out").exists()
     assert main(["run", str(fl), "--out", str(tmp_path / "out"), "--avoid"]) == 2
 

@@ -112,7 +112,7 @@ def test_recorder_never_overwrites_and_bad_sources_exit_2(flight, tmp_path, caps
     assert main(["record", str(flight), "--out", str(tmp_path / "busy")]) == 2
     assert main(["record", str(tmp_path / "nope"), "--out", str(tmp_path / "r2")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 2 and all(line.startswith("saa record: error: ") for line in err)
+    assert len(err) == 2 and all(line.startswith("saa record: ") for line in err)
     assert (tmp_path / "busy" / "x").read_text() == "keep"
 
 

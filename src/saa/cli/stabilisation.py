@@ -9,7 +9,6 @@ motion. See :func:`saa.bench.stabilise.residuals` for the definitions.
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 from ..core.errors import InputError
 
@@ -37,9 +36,10 @@ def run_cli(args: argparse.Namespace) -> int:
 
     if args.frames < 3 or args.frames > 100000:
         raise InputError(f"--frames: must be in [3, 100000], got {args.frames}")
-    out = Path(args.out) if args.out else None
-    if out is not None and out.exists() and not out.is_dir():
-        raise InputError(f"{out}: exists and is not a folder")
+    from ..io.outdir import claim_folder
+
+    manifest = "detection.json" if args.detection else "faults.json" if args.faults else "residuals.json"
+    out = claim_folder(args.out, manifest, force=args.force) if args.out is not None else None
     if args.detection:
         from ..bench.stabilise_detect import detection_study, format_detection_table
 

@@ -1,5 +1,6 @@
 """Faults while running: a camera that stops delivering; the pipeline's operator controls."""
 
+import json
 import threading
 import time
 
@@ -41,10 +42,10 @@ class HangingCapture:
 
 def test_a_camera_that_stops_delivering_ends_the_run_with_a_warning(tmp_path):
     src = CameraSource(0, capture=HangingCapture(12), stall_s=0.4)
-    with pytest.warns(UserWarning, match="no frame for 0.4 s; the camera stopped delivering"):
-        summary = run(src, tmp_path / "out", PipelineConfig(), progress=False)
+    summary = run(src, tmp_path / "out", PipelineConfig(), progress=False)
     assert src.stalled and 1 <= summary.frames <= 12
-    assert (tmp_path / "out" / "run.json").is_file()               # results committed: a safe end
+    info = json.loads((tmp_path / "out" / "run.json").read_text())  # results committed: a safe end
+    assert any("no frame for 0.4 s; the camera stopped delivering" in w for w in info["warnings"])
 
 
 def test_operator_controls_apply_at_the_next_frame():
