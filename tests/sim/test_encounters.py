@@ -111,7 +111,6 @@ def test_conditional_tables_match_counts(name, var, request):
 
 
 def test_transition_follows_its_table(uncor):
-    m = uncor
     tn = m.transition
     rng = np.random.default_rng(8)
     bins0 = m.sample_bins(rng)
@@ -130,8 +129,7 @@ def test_transition_follows_its_table(uncor):
     assert _chi2_ok(np.bincount(out, minlength=tn.r[k_next]), tn.probabilities(k_next, j))
 
 
-def test_rate_held_when_its_bin_stays_and_not_resampled(uncor):
-    m = uncor
+def test_rate_held_when_its_bin_stays_and_not_resampled():
     m2 = load_model("uncor")
     m2.resample = np.zeros_like(m2.resample)
     rng = np.random.default_rng(1)

@@ -16,7 +16,7 @@ from ..core.errors import InputError
 
 #: Subcommand modules, in the order shown by ``saa --help``.
 COMMANDS = (
-    "run", "simulate", "evaluate", "study", "scenarios", "closedloop", "dataset",
+    "run", "simulate", "evaluate", "study", "scenarios", "closedloop", "sensor_model", "dataset",
     "bench", "demo", "calibrate", "stabilisation", "clutter",
 )
 

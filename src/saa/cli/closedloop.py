@@ -1,8 +1,14 @@
 """``saa closedloop``: Monte-Carlo closed-loop encounters, with and without avoidance.
 
-Each sampled encounter is flown open loop (course held) and closed loop (every
-frame rendered from the current geometry and processed by the whole pipeline,
-whose command steers the own-ship). Prints a table and writes
+``--model cor|uncor``: encounters sampled from the MIT LL encounter models, flown
+at ``--fidelity full`` (every frame rendered and processed by the whole pipeline)
+or ``fast`` (the fitted sensor of ``saa sensor-model``), with ``--dynamics pointmass``
+or ``jsbsim``, on this machine's cores or a Dask cluster (``--scheduler``). Rows go
+to ``OUT/encounters.csv`` as they arrive (a rerun with the same options resumes);
+``OUT/table.csv`` is the table in encounter order and ``OUT/closedloop.json`` the
+summary (risk ratio, LoWC ratio, intervals, induced NMACs, breakdowns).
+
+``--set NAME``: the hand-chosen sets of :mod:`saa.sim.closedloop_sets`; writes
 ``OUT/closedloop.json``, ``OUT/miss_distance.png`` and ``OUT/trajectories.png``.
 """
 
@@ -25,19 +31,40 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser("closedloop", help="closed-loop encounter batches: NMAC, risk ratio, well clear")
     p.add_argument("--set", dest="sets", action="append", metavar="NAME",
                    help=f"encounter set (repeatable; default: all of {', '.join(ENCOUNTER_SETS)})")
+    p.add_argument("--model", choices=("cor", "uncor"), help="sample the MIT LL encounter model instead of sets")
+    p.add_argument("--fidelity", choices=("full", "fast"), default="full",
+                   help="--model: whole pipeline on rendered frames (default) or the fitted sensor")
+    p.add_argument("--dynamics", choices=("pointmass", "jsbsim"), default="pointmass",
+                   help="--model: own-ship dynamics (default pointmass)")
+    p.add_argument("--sensor-model", metavar="FILE", help="--fidelity fast: JSON of saa sensor-model "
+                   "(default: the one shipped in saa/data)")
+    p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="--model: run on this Dask cluster")
+    p.add_argument("--lens", default="wide51", help="--model: camera lens (default wide51)")
+    p.add_argument("--all-encounters", action="store_true",
+                   help="--model: every sampled encounter (default: only those with an NMAC risk: "
+                        "hmd < 500 ft and vmd < 100 ft at CPA)")
+    p.add_argument("--hmd-max-ft", type=float, default=500.0, help="--model uncor: hmd drawn in [0, this]")
+    p.add_argument("--vmd-max-ft", type=float, default=100.0, help="--model uncor: vmd drawn in [-this, this]")
+    p.add_argument("--compare", metavar="DIR", help="--model: agreement of this run's table with DIR/table.csv "
+                   "(same encounters, e.g. fast against full)")
+    p.add_argument("--chunk", type=int, default=0, help="--model: encounters per task (default: n / (8 workers))")
     p.add_argument("--n", type=int, default=20, help="encounters per set (default 20)")
     p.add_argument("--seed", type=int, default=1, help="batch seed (default 1)")
     p.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
     p.add_argument("--perception", choices=("pipeline", "truth"), default="pipeline",
                    help="the whole pipeline on rendered frames (default), or ideal tracks from truth")
     p.add_argument("--config", metavar="FILE", help="pipeline config TOML (the [avoid] table tunes the law)")
-    p.add_argument("--fps", type=float, help="frame rate override (default: the set's, 15 Hz)")
+    p.add_argument("--fps", type=float, help="frame rate (default: the set's, 15 Hz; --model: 15 full, 5 fast)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--out", required=True, metavar="OUT", help="output folder")
     p.set_defaults(func=run_cli)
 
 
 def run_cli(args: argparse.Namespace) -> int:
+    if args.model:
+        from .closedloop_model import run_model_cli
+
+        return run_model_cli(args)
     from ..pipeline.config import load_config
     from ..sim.closedloop import (
         ENCOUNTER_SETS,

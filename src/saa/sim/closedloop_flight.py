@@ -112,11 +112,12 @@ class World:
     closed-form paths (:func:`saa.sim.encounter.place_intruder`).
     """
 
-    def __init__(self, scenario: Scenario) -> None:
+    def __init__(self, scenario: Scenario, intruders: Sequence[Any] | None = None, ship: Any = None) -> None:
         self.scenario = scenario
-        self.ship = make_ownship(scenario)
+        self.ship = make_ownship(scenario) if ship is None else ship
         self.course = self.ship.heading
-        self.intruders: list[IntruderTrajectory] = [place_intruder(scenario, s) for s in scenario.intruders]
+        self.intruders: list[IntruderTrajectory] = (
+            [place_intruder(scenario, s) for s in scenario.intruders] if intruders is None else list(intruders))
         self.time_s = 0.0
 
     def intruder_states(self) -> list[tuple[NDArray[np.float64], NDArray[np.float64]]]:
@@ -148,17 +149,24 @@ def truth_perceiver(spec: EncounterSpec, avoid_cfg: AvoidConfig | None = None, *
     return perceive
 
 
-def fly(spec: EncounterSpec, perceive: PerceiveFn | None) -> EncounterRun:
+def fly(spec: EncounterSpec, perceive: PerceiveFn | None, world: World | None = None,
+        prefix: "EncounterRun | None" = None, k0: int = 0) -> EncounterRun:
     """Fly one encounter at the scenario's frame rate.
 
     ``perceive=None`` is the open loop (no avoidance, course held). Otherwise the
     command returned for frame ``k`` is applied over the interval to frame ``k+1``.
+    ``world`` (default: ``World(spec.scenario)``) brings other intruder paths or dynamics.
+    ``prefix`` and ``k0``: frames ``0..k0-1`` are taken from ``prefix`` (an open-loop
+    run), and ``world`` must hold the state of frame ``k0``: exact when no perception
+    could have acted before ``k0`` (the command is then the open loop's).
     """
     scn = spec.scenario
-    world = World(scn)
+    world = World(scn) if world is None else world
     dt = 1.0 / scn.fps
     trace = _Trace(scn.n_frames)
-    for k in range(scn.n_frames):
+    if prefix is not None and k0 > 0:
+        trace.ts[:k0], trace.own[:k0], trace.intr[:k0] = prefix.t[:k0], prefix.own[:k0], prefix.intr[:k0]
+    for k in range(k0 if prefix is not None else 0, scn.n_frames):
         t = k * dt
         world.time_s = t
         cmd = perceive(t, k, world) if perceive is not None else None
@@ -235,18 +243,24 @@ def _nan_none(v: float) -> float | None:
     return None if not math.isfinite(v) else float(v)
 
 
-def fly_pipeline(spec: EncounterSpec, cfg: "PipelineConfig | None" = None) -> EncounterRun:
+def fly_pipeline(spec: EncounterSpec, cfg: "PipelineConfig | None" = None, intruders: Sequence[Any] | None = None,
+                 ship: Any = None) -> EncounterRun:
     """Fly one encounter with the whole pipeline in the loop.
 
     Each frame is rendered by :class:`saa.sim.Simulator` from the current
     geometry and processed by :class:`saa.pipeline.pipeline.Pipeline`; its command acts
-    over the next frame interval (``Simulator.step(command)``).
+    over the next frame interval (``Simulator.step(command)``). ``intruders`` and
+    ``ship`` replace the simulator's intruder paths and own-ship (same interfaces).
     """
     from ..pipeline.config import PipelineConfig
     from ..pipeline.pipeline import Pipeline
     from .simulator import Simulator
 
     sim = Simulator(spec.scenario, seed=spec.seed)
+    if intruders is not None:
+        sim.intruders = list(intruders)
+    if ship is not None:
+        sim.ownship = ship
     pipe = Pipeline(cfg or PipelineConfig(), sim.camera)
     trace = _Trace(sim.n_frames)
     cmd: Command | None = None

@@ -136,3 +136,156 @@ def format_table(results: dict[str, dict[str, Any]]) -> str:
         )
     return "\n".join(lines)
 
+
+
+# --------------------------------------------------------------------------- model batches (rows)
+def _b(v: Any) -> bool:
+    return v is True or str(v) == "True"
+
+
+def _f(v: Any) -> float:
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def ratio_interval(k_with: float, k_without: float, n: int, weights: NDArray | None = None,
+                   with_: NDArray | None = None, without: NDArray | None = None,
+                   seed: int = 0) -> tuple[float, float]:
+    """95 % interval of a risk ratio ``P(with) / P(without)`` over paired encounters.
+
+    Unweighted: the Wilson interval of ``k_with / k_without``, read as the fraction of
+    the unmitigated events that remain (exact when the events with the system are a
+    subset of those without, i.e. no induced events; an induced event makes it a
+    little narrow). Weighted: the percentile bootstrap of the ratio of weighted sums,
+    resampling encounters (:func:`saa.eval.stats.bootstrap` over indices).
+    """
+    from ..eval.stats import bootstrap
+
+    if k_without <= 0:
+        return (math.nan, math.nan)
+    if weights is None:
+        lo, hi = wilson(min(k_with, k_without), k_without)
+        scale = max(1.0, k_with / k_without)  # more events with the system than without
+        return (lo * scale, hi * scale)
+    w, a, b = np.asarray(weights, float), np.asarray(with_, float), np.asarray(without, float)
+
+    def stat(idx: NDArray) -> float:
+        i = idx.astype(int)
+        den = float(np.sum(w[i] * b[i]))
+        return float(np.sum(w[i] * a[i])) / den if den > 0 else math.nan
+
+    _, lo, hi = bootstrap(np.arange(n, dtype=float), stat, n_boot=1000, seed=seed)
+    return (lo, hi)
+
+
+def model_summary(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Risk ratio, LoWC ratio (with intervals), induced NMACs and alert timing of a row table.
+
+    Rates are weighted by the rows' ``weight`` (1 for the correlated model); the
+    ``*_count`` keys are unweighted counts.
+    """
+    n = len(rows)
+    w = np.array([_f(r["weight"]) for r in rows]) if n else np.zeros(0)
+    weighted = bool(n and not np.allclose(w, w[0]))
+    wn = w / w.sum() if n else w
+    cols = {k: np.array([_b(r[k]) for r in rows], bool) for k in ("nmac_without", "nmac_with", "lowc_without",
+                                                                   "lowc_with")}
+    out: dict[str, Any] = {"encounters": n, "weighted": weighted}
+    for k, v in cols.items():
+        out[k] = float(np.sum(wn * v)) if n else math.nan
+        out[k + "_count"] = int(v.sum())
+        out[k + "_ci95"] = list(wilson(int(v.sum()), n)) if n else [math.nan, math.nan]
+    for ev, key in (("nmac", "risk_ratio"), ("lowc", "lowc_ratio")):
+        a, b = cols[f"{ev}_with"], cols[f"{ev}_without"]
+        out[key] = out[f"{ev}_with"] / out[f"{ev}_without"] if n and out[f"{ev}_without"] > 0 else math.nan
+        out[key + "_ci"] = list(ratio_interval(int(a.sum()), int(b.sum()), n, w if weighted else None, a, b))
+    out["induced_nmac"] = int(np.sum(cols["nmac_with"] & ~cols["nmac_without"]))
+    out["induced_lowc"] = int(np.sum(cols["lowc_with"] & ~cols["lowc_without"]))
+    t = np.array([_f(r["tcpa_at_first_cmd_s"]) for r in rows]) if n else np.zeros(0)
+    alerted = np.isfinite(t)
+    out["alerted_fraction"] = float(alerted.mean()) if n else math.nan
+    out["alert_tcpa_s"] = {"median": float(np.median(t[alerted])) if alerted.any() else math.nan,
+                           "p10": float(np.percentile(t[alerted], 10)) if alerted.any() else math.nan}
+    out["alert_before_pilot_response"] = float(np.mean(t[alerted] >= 12.5)) if alerted.any() else math.nan
+    return out
+
+
+def approach_class(deg: float) -> str:
+    """Relative heading at CPA folded to 0-180: head-on >= 135, crossing 45-135, overtaking < 45."""
+    a = abs(((deg + 180.0) % 360.0) - 180.0)
+    return "head-on" if a >= 135 else ("crossing" if a >= 45 else "overtaking")
+
+
+def closing_class(v: float) -> str:
+    for hi in (50, 100, 150):
+        if v < hi:
+            return f"<{hi} m/s"
+    return ">=150 m/s"
+
+
+BREAKDOWNS = {
+    "approach": lambda r: approach_class(_f(r["approach_deg"])),
+    "closing": lambda r: closing_class(_f(r["closing_mps"])),
+    "layer": lambda r: f"L{int(_f(r['layer']))}",
+    "category": lambda r: str(r["category"]),
+}
+
+
+def breakdown(rows: Sequence[dict[str, Any]]) -> dict[str, dict[str, dict[str, Any]]]:
+    """:func:`model_summary` of the rows of each class of each breakdown."""
+    out: dict[str, dict[str, dict[str, Any]]] = {}
+    for name, key in BREAKDOWNS.items():
+        groups: dict[str, list[dict[str, Any]]] = {}
+        for r in rows:
+            groups.setdefault(key(r), []).append(r)
+        out[name] = {g: model_summary(v) for g, v in sorted(groups.items())}
+    return out
+
+
+def format_model_table(summary: dict[str, Any], parts: dict[str, dict[str, dict[str, Any]]]) -> str:
+    """Markdown table: the batch, then every breakdown class."""
+    head = ("| class | N | NMAC w/o | NMAC with | risk ratio (95 %) | LoWC w/o | LoWC with | LoWC ratio (95 %) "
+            "| induced | alerted | alert >= 12.5 s |")
+    lines = [head, "|" + "---|" * 11]
+
+    def row(label: str, s: dict[str, Any]) -> str:
+        def rr(k: str) -> str:
+            v, ci = s[k], s[k + "_ci"]
+            return "n/a" if not math.isfinite(v) else f"{v:.3f} ({ci[0]:.3f}-{ci[1]:.3f})"
+
+        ab = s["alert_before_pilot_response"]
+        return (f"| {label} | {s['encounters']} | {s['nmac_without_count']} | {s['nmac_with_count']} | "
+                f"{rr('risk_ratio')} | {s['lowc_without_count']} | {s['lowc_with_count']} | {rr('lowc_ratio')} | "
+                f"{s['induced_nmac']} | {s['alerted_fraction']:.2f} | {'-' if ab != ab else f'{ab:.2f}'} |")
+
+    lines.append(row("all", summary))
+    for name, groups in parts.items():
+        for g, s in groups.items():
+            lines.append(row(f"{name}: {g}", s))
+    return "\n".join(lines)
+
+
+def agreement(rows: Sequence[dict[str, Any]], ref: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Per-encounter agreement of two tables of the same encounters (e.g. fast against full).
+
+    For each outcome (NMAC with, LoWC with, alerted): the 2x2 counts (this run's outcome
+    against the reference's) over the encounters both tables hold, and the fraction equal.
+    """
+    a = {int(r["index"]): r for r in rows}
+    b = {int(r["index"]): r for r in ref}
+    common = sorted(set(a) & set(b))
+    out: dict[str, Any] = {"encounters": len(common)}
+    for key, get in (("nmac_with", lambda r: _b(r["nmac_with"])), ("lowc_with", lambda r: _b(r["lowc_with"])),
+                     ("alerted", lambda r: math.isfinite(_f(r["tcpa_at_first_cmd_s"])))):
+        t = np.zeros((2, 2), int)
+        for i in common:
+            t[int(get(a[i])), int(get(b[i]))] += 1
+        out[key] = {"this_yes_ref_yes": int(t[1, 1]), "this_yes_ref_no": int(t[1, 0]),
+                    "this_no_ref_yes": int(t[0, 1]), "this_no_ref_no": int(t[0, 0]),
+                    "agree": float(np.trace(t) / len(common)) if common else math.nan}
+    dt = [_f(a[i]["tcpa_at_first_cmd_s"]) - _f(b[i]["tcpa_at_first_cmd_s"]) for i in common]
+    dt = [x for x in dt if math.isfinite(x)]
+    out["alert_time_diff_s"] = {"median": float(np.median(dt)) if dt else math.nan, "n": len(dt)}
+    return out

@@ -3,7 +3,8 @@
 A model file (format in ``shared/data/encounter-models/README.md``) holds an
 *initial* network (the state of the encounter at its start or at closest
 approach) and a *transition* network (each time step's rates from the state at
-the step before; its count line holds the tables of the ``(t+1)`` variables only). :func:`load_model` reads one into an :class:`EncounterModel`.
+the step before; its count line holds the tables of the ``(t+1)`` variables
+only). :func:`load_model` reads one into an :class:`EncounterModel`.
 
 Sampling (ancestral, in a topological order of the graph): variable ``i`` with
 parents ``pa(i)`` draws bin ``b`` with probability ``(N_i[b, j] + alpha) / sum_b``,

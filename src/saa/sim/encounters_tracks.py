@@ -57,15 +57,29 @@ class TabulatedTrajectory:
     def __init__(self, spec: IntruderSpec, t: NDArray, pos: NDArray, vel: NDArray, heading: NDArray,
                  turn_rate: NDArray) -> None:
         self.spec = spec
-        self.t, self.pos, self.vel, self.heading, self.turn_rate = t, pos, vel, np.unwrap(heading), turn_rate
+        self.t = np.asarray(t, float)
+        self.pos, self.vel = np.asarray(pos, float), np.asarray(vel, float)
+        self.heading, self.turn_rate = np.unwrap(heading), np.asarray(turn_rate, float)
         self.t_cpa = float(spec.tcpa_s)
+        #: one table (T, 8): position, velocity, heading, turn rate, interpolated together
+        self._tab = np.column_stack([self.pos, self.vel, self.heading, self.turn_rate])
+        self._dt = float(self.t[1] - self.t[0]) if len(self.t) > 1 else 1.0
+
+    def _row(self, t: float) -> NDArray[np.float64]:
+        """Linear interpolation at ``t`` (clamped to the ends); the grid is uniform."""
+        x = (t - self.t[0]) / self._dt
+        k = int(min(max(math.floor(x), 0), len(self.t) - 2)) if len(self.t) > 1 else 0
+        f = min(max(x - k, 0.0), 1.0) if len(self.t) > 1 else 0.0
+        return self._tab[k] + f * (self._tab[k + 1] - self._tab[k]) if len(self.t) > 1 else self._tab[0]
+
+    def positions(self, t: NDArray[np.float64]) -> NDArray[np.float64]:
+        """(N, 3) positions at the times ``t`` (vectorised)."""
+        return np.column_stack([np.interp(t, self.t, self.pos[:, j]) for j in range(3)])
 
     def state(self, t: float) -> tuple[NDArray[np.float64], NDArray[np.float64], tuple[float, float, float]]:
-        p = np.array([np.interp(t, self.t, self.pos[:, k]) for k in range(3)])
-        v = np.array([np.interp(t, self.t, self.vel[:, k]) for k in range(3)])
-        psi = float(np.interp(t, self.t, self.heading))
-        w = float(np.interp(t, self.t, self.turn_rate))
-        speed = float(np.linalg.norm(v))
+        r = self._row(t)
+        p, v, psi, w = r[0:3], r[3:6], float(r[6]), float(r[7])
+        speed = math.sqrt(float(v @ v))
         bank = math.atan(w * speed / G_MPS2)
         pitch = math.asin(max(-1.0, min(1.0, -v[2] / speed))) if speed > 0 else 0.0
         return p, v, (bank, pitch, psi)

@@ -1,0 +1,151 @@
+"""Closed-loop batches of encounter-model samples: one row per encounter.
+
+Encounter ``i`` of batch ``seed`` is :func:`saa.sim.encounters_tracks.sample_encounter`
+(seeded by ``(seed, i)``), flown without avoidance and with it by the chosen
+dynamics (``pointmass``: :class:`saa.sim.ownship.OwnShip`; ``jsbsim``:
+:class:`saa.sim.jsbsim_ownship.JsbsimOwnShip`) and fidelity (``full``: every frame
+rendered and processed by the whole pipeline; ``fast``: the fitted sensor of
+:mod:`saa.sim.sensormodel`). A row holds the encounter's description and both
+flights' separation; it depends on ``(seed, i)`` and the options only, so the
+table is the same whatever runs it.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+from ..avoid.avoider import Avoider
+import numpy as np
+
+from .closedloop_flight import EncounterRun, World, fly, fly_pipeline
+from .closedloop_metrics import separation
+from .closedloop_sets import EncounterSpec
+from .encounters import load_model
+from .encounters_tracks import FT, ModelEncounter, sample_encounter
+from .encounter import make_ownship
+
+PILOT_RESPONSE_S = 12.5
+
+COLUMNS = [
+    "index", "seed", "model", "lens", "t_cpa_s", "hmd_m", "vmd_m", "approach_deg", "closing_mps",
+    "own_speed_mps", "own_alt_m", "layer", "airspace", "category", "weight", "wingspan_m",
+    "nmac_without", "nmac_with", "lowc_without", "lowc_with", "miss_h_without_m", "miss_v_without_m",
+    "miss_h_with_m", "miss_v_with_m", "min_range_without_m", "min_range_with_m", "t_first_cmd_s",
+    "tcpa_at_first_cmd_s", "max_heading_cmd_deg",
+]
+
+
+@dataclass(frozen=True)
+class BatchOptions:
+    """What a batch flies (every worker gets a copy)."""
+
+    model: str = "cor"
+    seed: int = 1
+    fidelity: str = "fast"
+    dynamics: str = "pointmass"
+    lens: str = "wide51"
+    fps: float = 15.0
+    nmac_risk: bool = True
+    hmd_max_ft: float = 500.0
+    vmd_max_ft: float = 100.0
+    model_folder: str | None = None
+    sensor: dict[str, Any] = field(default_factory=dict)
+    config: Any = None
+
+
+@functools.lru_cache(maxsize=4)
+def _model(name: str, folder: str | None) -> Any:
+    return load_model(name, folder)
+
+
+def sample(opts: BatchOptions, index: int) -> ModelEncounter:
+    return sample_encounter(_model(opts.model, opts.model_folder), index, opts.seed, lens=opts.lens, fps=opts.fps,
+                            hmd_max_m=opts.hmd_max_ft * FT, vmd_max_m=opts.vmd_max_ft * FT,
+                            nmac_risk=opts.nmac_risk)
+
+
+def make_ship(enc: ModelEncounter, dynamics: str) -> Any:
+    scn = enc.scenario()
+    if dynamics == "pointmass":
+        return make_ownship(scn)
+    if dynamics == "jsbsim":
+        from .jsbsim_ownship import JsbsimOwnShip
+
+        return JsbsimOwnShip([0.0, 0.0, -enc.own_alt_m], enc.own_speed_mps, 0.0)
+    raise ValueError(f"dynamics must be 'pointmass' or 'jsbsim', got {dynamics!r}")
+
+
+def fly_encounter(opts: BatchOptions, index: int) -> dict[str, Any]:
+    """The row of encounter ``index``: its description and both flights' separation."""
+    from ..pipeline.config import PipelineConfig
+
+    enc = sample(opts, index)
+    scn = enc.scenario()
+    spec = EncounterSpec(opts.model, index, enc.seed, scn, enc.closing_mps)
+    without = (straight_open_loop(spec, enc) if opts.dynamics == "pointmass" else
+               fly(spec, None, World(scn, [enc.trajectory()], make_ship(enc, opts.dynamics))))
+    cfg = opts.config or PipelineConfig()
+    if opts.fidelity == "full":
+        with_ = fly_pipeline(spec, cfg, intruders=[enc.trajectory()], ship=make_ship(enc, opts.dynamics))
+    elif opts.fidelity == "fast":
+        from .sensormodel import FittedPerception, load_sensor_model
+
+        if opts.lens not in opts.sensor:
+            raise ValueError(f"fast fidelity: no sensor model for lens {opts.lens!r}")
+        cam = scn.camera()
+        sm = load_sensor_model(opts.sensor[opts.lens])
+        fp = FittedPerception(cam, Avoider(cfg.avoid, cam), sm, seed=enc.seed, fps=scn.fps, n_frames=scn.n_frames)
+
+        def perceive(t: float, k: int, world: World) -> Any:
+            p, v = world.intruder_states()[0]
+            return fp.step(t, world.ship.position, world.ship.velocity, world.ship.attitude(), p, v)
+
+        ship, k0 = make_ship(enc, opts.dynamics), 0
+        if opts.dynamics == "pointmass":  # start where the sensor could first see it (exact, see fly)
+            r_far = sm.range_at(1e-4)
+            far = np.linalg.norm(without.intr - without.own, axis=1) > r_far
+            k0 = int(np.argmin(far)) if not far.all() else len(far) - 1
+            ship.position = without.own[k0].copy()
+        with_ = fly(spec, perceive, World(scn, [enc.trajectory()], ship), prefix=without, k0=k0)
+    else:
+        raise ValueError(f"fidelity must be 'full' or 'fast', got {opts.fidelity!r}")
+    row = enc.describe()
+    row.update({
+        "nmac_without": without.sep.nmac, "nmac_with": with_.sep.nmac,
+        "lowc_without": without.sep.lowc, "lowc_with": with_.sep.lowc,
+        "miss_h_without_m": round(without.sep.miss_h_m, 3), "miss_v_without_m": round(without.sep.miss_v_m, 3),
+        "miss_h_with_m": round(with_.sep.miss_h_m, 3), "miss_v_with_m": round(with_.sep.miss_v_m, 3),
+        "min_range_without_m": round(without.sep.min_range_m, 3), "min_range_with_m": round(with_.sep.min_range_m, 3),
+        "t_first_cmd_s": _r(with_.t_first_cmd_s), "tcpa_at_first_cmd_s": _r(with_.tcpa_at_first_cmd_s),
+        "max_heading_cmd_deg": round(float(abs(with_.heading_cmd_deg).max()) if len(with_.t) else 0.0, 3),
+    })
+    return row
+
+
+def straight_open_loop(spec: EncounterSpec, enc: ModelEncounter) -> EncounterRun:
+    """The point-mass own-ship without avoidance: straight and level at its speed (closed form).
+
+    :class:`saa.sim.ownship.OwnShip` holding its starting heading, level, never banks,
+    so its path is ``(V t, 0, -h)``; the test suite checks this against :func:`fly`.
+    """
+    scn = spec.scenario
+    t = np.arange(scn.n_frames) / scn.fps
+    own = np.column_stack([enc.own_speed_mps * t, np.zeros_like(t), np.full_like(t, -enc.own_alt_m)])
+    intr = enc.trajectory().positions(t)
+    return EncounterRun(spec, False, t, own, intr, np.zeros(len(t)), np.zeros(len(t), bool),
+                        separation(t, own, intr), math.nan, 0.0, len(t))
+
+
+def _r(v: float) -> float | str:
+    return round(v, 3) if math.isfinite(v) else ""
+
+
+def fly_chunk(job: tuple[BatchOptions, list[int]]) -> tuple[list[dict[str, Any]], float]:
+    """Rows of a list of encounter indices, and the seconds they took (a Dask task)."""
+    opts, idx = job
+    t0 = time.perf_counter()
+    return [fly_encounter(opts, i) for i in idx], time.perf_counter() - t0

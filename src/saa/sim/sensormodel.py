@@ -1,0 +1,180 @@
+"""The fast fidelity's sensor: the pipeline's measured detection performance.
+
+:func:`measure_pipeline` flies sampled encounters open loop with the whole
+pipeline on rendered frames and records, per frame, the true range and whether a
+confirmed track lies within ``match_px`` of the intruder's image position, the
+bearing and elevation errors of that track, and the times of the first such
+track and of the first active command. :func:`fit_sensor_model` fits:
+
+- ``Pd(r) = 1 / (1 + exp(a + b ln r))`` (logistic regression in log range, maximum
+  likelihood over the frames with the intruder in the image);
+- ``angle_sd_rad``: the RMS of the matched tracks' bearing and elevation errors;
+- ``latency_s``: the median delay from the first matched track to the first
+  active command (the assessor's confirmation and looming time).
+
+:class:`FittedPerception` plays it back: a frame with the intruder in view is a
+detection with probability ``Pd(r)`` (independent frames); a track exists from the
+first detection and coasts ``coast_s`` after the last; a warning is raised once
+the track is ``latency_s`` old and the straight-line predicted horizontal miss is
+below ``warn_miss_m``. The avoider acts on these tracks and alerts as on the
+pipeline's. SNR is not a covariate: at fixed contrast it is a function of range.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+from typing import Any, Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.optimize import minimize
+
+from ..core.camera import Camera
+from ..core.types import Alert, Command, Track
+from .closedloop_flight import los_from_truth
+
+
+@dataclass(frozen=True)
+class SensorModel:
+    """Fitted detection model of one lens."""
+
+    lens: str
+    a: float
+    b: float
+    angle_sd_rad: float
+    latency_s: float
+    warn_miss_m: float = 300.0
+    coast_s: float = 1.0
+    frames: int = 0
+    encounters: int = 0
+    r50_m: float = math.nan
+
+    def pd(self, r: NDArray[np.float64] | float) -> NDArray[np.float64]:
+        z = self.a + self.b * np.log(np.maximum(np.asarray(r, float), 1.0))
+        return 1.0 / (1.0 + np.exp(np.clip(z, -50, 50)))
+
+    def range_at(self, p: float) -> float:
+        """The range where ``Pd = p`` (beyond it, less): ``(ln(1/p - 1) - a) / b`` in log range."""
+        return float(math.exp((math.log(1.0 / p - 1.0) - self.a) / self.b)) if self.b > 0 else math.inf
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def load_sensor_model(d: dict[str, Any]) -> SensorModel:
+    keys = SensorModel.__dataclass_fields__
+    return SensorModel(**{k: v for k, v in d.items() if k in keys})
+
+
+def fit_logistic(log_r: NDArray[np.float64], hit: NDArray[np.bool_]) -> tuple[float, float]:
+    """Maximum-likelihood ``(a, b)`` of ``P(hit) = 1 / (1 + exp(a + b log_r))``."""
+    y = hit.astype(float)
+
+    def nll(p: NDArray[np.float64]) -> tuple[float, NDArray[np.float64]]:
+        z = p[0] + p[1] * log_r
+        # -log L = sum( log(1 + e^z) - (1 - y) z )  with P(hit) = 1/(1+e^z)
+        f = float(np.sum(np.logaddexp(0.0, z) - (1.0 - y) * z))
+        s = 1.0 / (1.0 + np.exp(-z)) - (1.0 - y)
+        return f, np.array([s.sum(), (s * log_r).sum()])
+
+    res = minimize(nll, np.array([-7.0, 1.0]), jac=True, method="BFGS")
+    return float(res.x[0]), float(res.x[1])
+
+
+def measure_pipeline(enc: Any, cfg: Any = None, match_px: float = 15.0) -> dict[str, Any]:
+    """Per-frame detection record of one encounter flown open loop with the whole pipeline."""
+    from ..pipeline.config import PipelineConfig
+    from ..pipeline.pipeline import Pipeline
+    from .simulator import Simulator
+
+    sim = Simulator(enc.scenario(), seed=enc.seed)
+    sim.intruders = [enc.trajectory()]
+    pipe = Pipeline(cfg or PipelineConfig(), sim.camera)
+    rng, hit, err = [], [], []
+    t_track = t_cmd = math.nan
+    while not sim.done:
+        frame, truth = sim.step(None)
+        out = pipe.step(frame)
+        tr = truth[0]
+        if math.isnan(t_cmd) and out.command.active:
+            t_cmd = frame.time_s
+        if not tr.in_image:
+            continue
+        best = None
+        for t in out.tracks:
+            d = math.hypot(t.xy[0] - tr.x, t.xy[1] - tr.y)
+            if t.status == "confirmed" and d <= match_px and (best is None or d < best[0]):
+                best = (d, t)
+        rng.append(tr.range_m)
+        hit.append(best is not None)
+        if best is not None:
+            t = best[1]
+            err.append((t.bearing - math.radians(tr.bearing_deg), t.elevation - math.radians(tr.elevation_deg)))
+            if math.isnan(t_track):
+                t_track = frame.time_s
+    return {"index": enc.index, "lens": enc.lens, "range_m": rng, "hit": hit, "angle_err": err,
+            "t_track": t_track, "t_cmd": t_cmd}
+
+
+def fit_sensor_model(records: Sequence[dict[str, Any]], lens: str) -> SensorModel:
+    """Fit :class:`SensorModel` from :func:`measure_pipeline` records of one lens."""
+    recs = [r for r in records if r["lens"] == lens]
+    r = np.concatenate([np.asarray(x["range_m"], float) for x in recs]) if recs else np.zeros(0)
+    h = np.concatenate([np.asarray(x["hit"], bool) for x in recs]) if recs else np.zeros(0, bool)
+    if len(r) < 10 or h.all() or not h.any():
+        raise ValueError(f"sensor model {lens}: need frames both with and without a track ({len(r)} frames)")
+    a, b = fit_logistic(np.log(np.maximum(r, 1.0)), h)
+    errs = np.array([e for x in recs for e in x["angle_err"]], float).reshape(-1, 2)
+    sd = float(np.sqrt(np.mean(errs**2))) if len(errs) else 1e-3
+    lat = [x["t_cmd"] - x["t_track"] for x in recs if np.isfinite(x["t_cmd"]) and np.isfinite(x["t_track"])
+           and x["t_cmd"] >= x["t_track"]]
+    return SensorModel(lens, a, b, sd, float(np.median(lat)) if lat else 0.0, frames=len(r),
+                       encounters=len(recs), r50_m=float(math.exp(-a / b)) if b != 0 else math.nan)
+
+
+@dataclass
+class FittedPerception:
+    """Tracks and alerts drawn from a :class:`SensorModel` (see the module notes)."""
+
+    camera: Camera
+    avoider: Any
+    model: SensorModel
+    seed: int = 0
+    fps: float = 15.0
+    n_frames: int = 10_000
+    draws: NDArray[np.float64] = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        # one row of uniforms per frame, so a flight started at a later frame sees the same draws
+        self.draws = np.random.default_rng(self.seed).random((self.n_frames + 1, 3))
+        self.avoider.reset()
+        self.t_first = math.nan
+        self.t_last = -math.inf
+
+    def step(self, time_s: float, own_pos: NDArray, own_vel: NDArray, attitude: tuple[float, float, float],
+             intr_pos: NDArray, intr_vel: NDArray) -> Command:
+        b, e, r, vis = los_from_truth(self.camera, own_pos, attitude, intr_pos)
+        u = self.draws[min(int(round(time_s * self.fps)), self.n_frames)]
+        if vis and u[0] < float(self.model.pd(r)):
+            if math.isnan(self.t_first):
+                self.t_first = time_s
+            self.t_last = time_s
+        tracks: list[Track] = []
+        alerts: list[Alert] = []
+        if vis and time_s - self.t_last <= self.model.coast_s:
+            sd = self.model.angle_sd_rad
+            b += sd * math.sqrt(-2 * math.log(max(u[1], 1e-300))) * math.cos(2 * math.pi * u[2])
+            e += sd * math.sqrt(-2 * math.log(max(u[1], 1e-300))) * math.sin(2 * math.pi * u[2])
+            x, y = self.camera.los_to_pixel(b, e)
+            tracks.append(Track(1, np.array([float(x), float(y)]), b, e, 0.0, 0.0, np.zeros(2), "confirmed"))
+            d = np.asarray(intr_pos, float) - np.asarray(own_pos, float)
+            v = np.asarray(intr_vel, float) - np.asarray(own_vel, float)
+            vh2 = float(v[0] ** 2 + v[1] ** 2)
+            tc = -float(d[0] * v[0] + d[1] * v[1]) / vh2 if vh2 > 0 else -1.0
+            if tc > 0:
+                miss = float(np.hypot(d[0] + v[0] * tc, d[1] + v[1] * tc))
+                old = time_s - self.t_first >= self.model.latency_s
+                level = "warning" if (miss < self.model.warn_miss_m and old) else "none"
+                alerts.append(Alert(1, level, f"sensor model: predicted miss {miss:.0f} m", ttc_s=tc))
+        return self.avoider.step(time_s, tracks, alerts)
