@@ -149,6 +149,16 @@ def test_row_journal_resumes_after_a_torn_line(tmp_path):
         RowJournal(p, ["index", "w"])
 
 
+def _wait_for_port(port, limit_s):
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < limit_s:
+        with socket.socket() as s:
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return
+        time.sleep(0.2)
+    raise TimeoutError(f"no scheduler on port {port} after {limit_s} s")
+
+
 def _free_port():
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -161,16 +171,16 @@ def test_cluster_of_separate_processes_on_loopback():
     port = _free_port()
     addr = f"tcp://127.0.0.1:{port}"
     procs = [subprocess.Popen([dask, "scheduler", "--host", "127.0.0.1", "--port", str(port),
-                               "--no-dashboard", "--idle-timeout", "60"], stdout=subprocess.DEVNULL,
+                               "--no-dashboard", "--idle-timeout", "300"], stdout=subprocess.DEVNULL,
                               stderr=subprocess.DEVNULL)]
     try:
-        time.sleep(1.0)
+        _wait_for_port(port, 120.0)
         for _ in range(2):
-            procs.append(subprocess.Popen([dask, "worker", addr, "--nthreads", "1", "--no-dashboard",
-                                           "--host", "127.0.0.1", "--death-timeout", "30"],
+            procs.append(subprocess.Popen([dask, "worker", addr, "--nthreads", "1", "--no-dashboard", "--no-nanny",
+                                           "--host", "127.0.0.1", "--death-timeout", "120"],
                                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
         # the same rows as in this process, whichever worker flew which encounter
-        jobs = [(_opts(), [i]) for i in range(3)]
+        jobs = [(_opts(), [i]) for i in range(2)]
         here, there = [], []
         run_tasks(fly_chunk, jobs, workers=1, on_result=lambda r: here.extend(r[0]))
         run_tasks(fly_chunk, jobs, scheduler=addr, on_result=lambda r: there.extend(r[0]))

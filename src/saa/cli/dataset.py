@@ -178,14 +178,9 @@ def cmd_dataset(args: argparse.Namespace) -> int:
 
     jobs = [(c, cfg, art, match, args.max_frames, args.declare, args.scale) for c in clips]
     runs = []
-    if args.workers == 1:
-        it = map(_work, jobs)
-        pool = None
-    else:
-        import multiprocessing as mp
+    from ..sim.executor import map_ordered
 
-        pool = mp.get_context("fork").Pool(args.workers)
-        it = pool.imap(_work, jobs)
+    it = map_ordered(_work, jobs, workers=args.workers)
     try:
         for k, r in enumerate(it, 1):
             runs.append(r)
@@ -194,9 +189,7 @@ def cmd_dataset(args: argparse.Namespace) -> int:
                 print(f"[{k}/{len(jobs)}] {s.name}: Pd {100 * s.pd:.1f}%  false {s.false_detections}  "
                       f"events {s.fa_events} (scene {s.fa_events_scene})  sustained {s.sustained_events}  {r.ms_per_frame:.1f} ms/frame", flush=True)
     finally:
-        if pool is not None:
-            pool.close()
-            pool.join()
+        it.close()
 
     scores = [r.score for r in runs]
     rows = summarise(scores, goals=GOALS)

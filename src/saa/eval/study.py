@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import math
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any, Iterator
 
@@ -240,11 +239,12 @@ def run_flights(cfg: StudyConfig, progress: bool = False) -> Iterator[FlightRun]
                 print(f"  flight {k + 1}/{len(js)} {r.flight.name} {r.seconds:.1f} s", flush=True)
             yield r
         return
-    with ProcessPoolExecutor(max_workers=cfg.workers) as ex:
-        for k, r in enumerate(ex.map(_run_job, [(cfg, j) for j in js])):
-            if progress:
-                print(f"  flight {k + 1}/{len(js)} {r.flight.name} {r.seconds:.1f} s", flush=True)
-            yield r
+    from ..sim.executor import map_ordered
+
+    for k, r in enumerate(map_ordered(_run_job, [(cfg, j) for j in js], workers=cfg.workers)):
+        if progress:
+            print(f"  flight {k + 1}/{len(js)} {r.flight.name} {r.seconds:.1f} s", flush=True)
+        yield r
 
 
 # --------------------------------------------------------------------------- analysis

@@ -1,6 +1,7 @@
 """Run independent tasks in this process or on Dask, and journal their rows as they arrive.
 
-:func:`run_tasks` maps a picklable function over tasks: in this process for one
+Used by ``saa closedloop``, ``saa sensor-model``, ``saa study`` and ``saa dataset``.
+:func:`run_tasks` (completion order) and :func:`map_ordered` (task order) map a picklable function over tasks: in this process for one
 worker and no scheduler; otherwise on Dask (``dask.distributed``): an existing
 cluster given by its scheduler address (``tcp://HOST:PORT``), or a local cluster
 of ``workers`` single-threaded worker processes. Results come back in completion
@@ -18,8 +19,9 @@ from __future__ import annotations
 
 import csv
 import io
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any, Callable, Iterable, Iterator, Sequence
 
 
 def run_tasks(fn: Callable[[Any], Any], tasks: Sequence[Any], *, workers: int = 1, scheduler: str | None = None,
@@ -31,21 +33,45 @@ def run_tasks(fn: Callable[[Any], Any], tasks: Sequence[Any], *, workers: int = 
         for t in tasks:
             on_result(fn(t))
         return
-    from dask.distributed import Client, LocalCluster, as_completed
+    from dask.distributed import Client, as_completed
 
-    cluster = None
-    if scheduler is None:
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                               host="127.0.0.1", silence_logs=40)
+    with _cluster(workers, scheduler) as addr, Client(addr) as client:
+        futures = client.map(fn, list(tasks), pure=False)
+        for fut in as_completed(futures):
+            on_result(fut.result())
+            fut.release()
+
+
+def map_ordered(fn: Callable[[Any], Any], tasks: Sequence[Any], *, workers: int = 1,
+                scheduler: str | None = None) -> Iterator[Any]:
+    """``fn(task)`` for every task, yielded in task order (same placement as :func:`run_tasks`)."""
+    if scheduler is None and workers <= 1:
+        for t in tasks:
+            yield fn(t)
+        return
+    from dask.distributed import Client
+
+    with _cluster(workers, scheduler) as addr, Client(addr) as client:
+        futures = client.map(fn, list(tasks), pure=False)
+        for fut in futures:
+            yield fut.result()
+            fut.release()
+
+
+@contextmanager
+def _cluster(workers: int, scheduler: str | None) -> Iterator[Any]:
+    """The scheduler to talk to: the given address, or a local cluster closed on exit."""
+    if scheduler is not None:
+        yield scheduler
+        return
+    from dask.distributed import LocalCluster
+
+    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                           host="127.0.0.1", silence_logs=40)
     try:
-        with Client(scheduler if scheduler is not None else cluster) as client:
-            futures = client.map(fn, list(tasks), pure=False)
-            for fut in as_completed(futures):
-                on_result(fut.result())
-                fut.release()
+        yield cluster
     finally:
-        if cluster is not None:
-            cluster.close()
+        cluster.close()
 
 
 def chunks(items: Sequence[Any], size: int) -> list[list[Any]]:
