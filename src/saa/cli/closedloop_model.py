@@ -80,11 +80,12 @@ def run_model_cli(args: argparse.Namespace) -> int:
     todo = [i for i in range(args.n) if i not in journal.done()]
     size = args.chunk or max(1, min(200, math.ceil(len(todo) / (8 * args.workers)))) if todo else 1
     jobs = [(opts, c) for c in chunks(todo, size)]
-    t0, busy, done = time.perf_counter(), [0.0], [args.n - len(todo)]
+    t0, busy, cpu, done = time.perf_counter(), [0.0], [0.0], [args.n - len(todo)]
 
-    def on_result(res: tuple[list[dict[str, Any]], float]) -> None:
+    def on_result(res: tuple[list[dict[str, Any]], float, float]) -> None:
         journal.add(res[0])
         busy[0] += res[1]
+        cpu[0] += res[2]
         done[0] += len(res[0])
         print(f"\r{done[0]}/{args.n} encounters", end="", file=sys.stderr, flush=True)
 
@@ -102,6 +103,8 @@ def run_model_cli(args: argparse.Namespace) -> int:
     result.update({
         "breakdown": parts, "options": meta, "command": "saa " + " ".join(sys.argv[1:]),
         "wall_s": round(wall, 1), "flown_now": len(todo), "task_busy_s": round(busy[0], 1),
+        "task_cpu_s": round(cpu[0], 1),
+        "cpu_s_per_encounter": round(cpu[0] / len(todo), 4) if todo else None,
         "encounters_per_s": round(len(todo) / wall, 3) if todo and wall > 0 else None,
         "workers": args.workers, "scheduler": args.scheduler, "cpu_count": os.cpu_count(),
         "sensor_model": sensor.get(args.lens), "definitions": DEFINITIONS,

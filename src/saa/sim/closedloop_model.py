@@ -144,8 +144,9 @@ def _r(v: float) -> float | str:
     return round(v, 3) if math.isfinite(v) else ""
 
 
-def fly_chunk(job: tuple[BatchOptions, list[int]]) -> tuple[list[dict[str, Any]], float]:
-    """Rows of a list of encounter indices, and the seconds they took (a Dask task)."""
+def fly_chunk(job: tuple[BatchOptions, list[int]]) -> tuple[list[dict[str, Any]], float, float]:
+    """Rows of a list of encounter indices, and the wall and CPU seconds they took (a Dask task)."""
     opts, idx = job
-    t0 = time.perf_counter()
-    return [fly_encounter(opts, i) for i in idx], time.perf_counter() - t0
+    t0, c0 = time.perf_counter(), time.process_time()
+    rows = [fly_encounter(opts, i) for i in idx]
+    return rows, time.perf_counter() - t0, time.process_time() - c0
