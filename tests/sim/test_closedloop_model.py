@@ -231,3 +231,22 @@ def test_cli_closedloop_model_bad_input(tmp_path, capsys):
                  "--out", str(tmp_path / "x")]) == 2
     assert "no.json" in capsys.readouterr().err
     assert main(["closedloop", "--model", "cor", "--scheduler", "127.0.0.1:1", "--out", str(tmp_path / "x")]) == 2
+
+
+def test_fitted_table_is_the_hit_rate_per_range_bin():
+    from saa.sim.sensormodel import RANGE_EDGES_M, fit_sensor_model
+
+    rng = np.random.default_rng(2)
+    r = rng.uniform(0, 2400, 6000)
+    truth = np.where(r < 500, 0.2, 0.9)  # not monotone in range: lost when resolved
+    hit = rng.random(r.size) < truth
+    rec = {"lens": "wide51", "range_m": list(r), "hit": list(hit), "angle_err": [(1e-3, -1e-3)] * 10,
+           "t_track": 1.0, "t_cmd": 3.5, "index": 0}
+    sm = fit_sensor_model([rec], "wide51")
+    for c, p in zip(sm.table_range_m, sm.table_pd):
+        i = int(np.digitize(c, RANGE_EDGES_M)) - 1
+        sel = (r >= RANGE_EDGES_M[i]) & (r < RANGE_EDGES_M[i + 1])
+        assert p == pytest.approx(hit[sel].mean())  # the obvious per-bin count
+    assert sm.pd(125.0) == pytest.approx(sm.table_pd[0]) and sm.pd(10_000.0) == pytest.approx(sm.table_pd[-1])
+    assert sm.latency_s == 2.5 and sm.angle_sd_rad == pytest.approx(1e-3)
+    assert sm.range_at(0.95) < 3000.0 and sm.range_at(0.1) == math.inf

@@ -74,19 +74,22 @@ def run_cli(args: argparse.Namespace) -> int:
         sm = fit_sensor_model(recs, args.lens)
     except ValueError as e:
         raise InputError(str(e)) from None
+    from ..sim.sensormodel import RANGE_EDGES_M
+
     r = np.concatenate([np.asarray(x["range_m"], float) for x in recs])
     h = np.concatenate([np.asarray(x["hit"], bool) for x in recs])
-    edges = np.array([0, 250, 500, 750, 1000, 1250, 1500, 2000, 2500, 3000, 5000, 1e9])
+    edges = np.array(RANGE_EDGES_M + (1e9,))
     k = np.digitize(r, edges) - 1
     bins = [{"range_lo_m": float(edges[i]), "range_hi_m": float(edges[i + 1]), "frames": int((k == i).sum()),
-             "hit_rate": float(h[k == i].mean()) if (k == i).any() else None,
-             "model_pd": float(sm.pd(np.median(r[k == i]))) if (k == i).any() else None}
+             "hits": int(h[k == i].sum()), "hit_rate": float(h[k == i].mean()) if (k == i).any() else None,
+             "model_pd": float(sm.pd(0.5 * (edges[i] + edges[i + 1]))) if (k == i).any() else None}
             for i in range(len(edges) - 1)]
     write_json(out, {"lenses": {args.lens: sm.to_dict()}, "bins": bins,
                      "command": "saa " + " ".join(sys.argv[1:]),
                      "encounters": [{k2: x[k2] for k2 in ("index", "t_track", "t_cmd")} for x in recs],
                      "wall_s": round(time.perf_counter() - t0, 1)})
-    print(f"{args.lens}: Pd 50 % at {sm.r50_m:.0f} m (slope b = {sm.b:.2f}), angle sd {sm.angle_sd_rad * 1e3:.2f} mrad, "
+    print(f"{args.lens}: Pd by range " + ", ".join(f"{c:.0f} m {p:.2f}" for c, p in zip(sm.table_range_m, sm.table_pd))
+          + f"; logistic Pd 50 % at {sm.r50_m:.0f} m (b = {sm.b:.2f}); angle sd {sm.angle_sd_rad * 1e3:.2f} mrad, "
           f"latency {sm.latency_s:.2f} s, from {sm.frames} frames of {sm.encounters} encounters")
     print(f"wrote {out}")
     return 0

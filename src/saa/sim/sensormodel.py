@@ -6,8 +6,12 @@ confirmed track lies within ``match_px`` of the intruder's image position, the
 bearing and elevation errors of that track, and the times of the first such
 track and of the first active command. :func:`fit_sensor_model` fits:
 
-- ``Pd(r) = 1 / (1 + exp(a + b ln r))`` (logistic regression in log range, maximum
-  likelihood over the frames with the intruder in the image);
+- ``Pd(r)``: the hit rate per range bin (``RANGE_EDGES_M``, bins of >= 20 frames),
+  linear between bin centres, held beyond the ends: the measured Pd is not monotone
+  (the pipeline loses resolved targets inside ~500 m), so this table is what the
+  fast mode uses; ``1 / (1 + exp(a + b ln r))`` (logistic regression in log range,
+  maximum likelihood over the frames with the intruder in the image) is reported
+  beside it;
 - ``angle_sd_rad``: the RMS of the matched tracks' bearing and elevation errors;
 - ``latency_s``: the median delay from the first matched track to the first
   active command (the assessor's confirmation and looming time).
@@ -49,13 +53,25 @@ class SensorModel:
     frames: int = 0
     encounters: int = 0
     r50_m: float = math.nan
+    table_range_m: tuple[float, ...] = ()
+    table_pd: tuple[float, ...] = ()
 
     def pd(self, r: NDArray[np.float64] | float) -> NDArray[np.float64]:
+        """Pd at range ``r``: the measured table (linear between bin centres, held beyond the
+        ends) when there is one, else the logistic."""
+        if self.table_range_m:
+            return np.interp(np.asarray(r, float), self.table_range_m, self.table_pd)
         z = self.a + self.b * np.log(np.maximum(np.asarray(r, float), 1.0))
         return 1.0 / (1.0 + np.exp(np.clip(z, -50, 50)))
 
     def range_at(self, p: float) -> float:
-        """The range where ``Pd = p`` (beyond it, less): ``(ln(1/p - 1) - a) / b`` in log range."""
+        """A range beyond which ``Pd < p`` (inf when there is none)."""
+        if self.table_range_m:
+            t = np.asarray(self.table_pd)
+            if t[-1] >= p:
+                return math.inf
+            k = int(np.nonzero(t >= p)[0].max()) + 1 if (t >= p).any() else 0
+            return float(self.table_range_m[k])
         return float(math.exp((math.log(1.0 / p - 1.0) - self.a) / self.b)) if self.b > 0 else math.inf
 
     def to_dict(self) -> dict[str, Any]:
@@ -125,12 +141,24 @@ def fit_sensor_model(records: Sequence[dict[str, Any]], lens: str) -> SensorMode
     if len(r) < 10 or h.all() or not h.any():
         raise ValueError(f"sensor model {lens}: need frames both with and without a track ({len(r)} frames)")
     a, b = fit_logistic(np.log(np.maximum(r, 1.0)), h)
+    k = np.digitize(r, RANGE_EDGES_M) - 1
+    centres, rates = [], []
+    for i in range(len(RANGE_EDGES_M) - 1):
+        if (k == i).sum() >= MIN_BIN_FRAMES:
+            centres.append(float(0.5 * (RANGE_EDGES_M[i] + RANGE_EDGES_M[i + 1])))
+            rates.append(float(h[k == i].mean()))
     errs = np.array([e for x in recs for e in x["angle_err"]], float).reshape(-1, 2)
     sd = float(np.sqrt(np.mean(errs**2))) if len(errs) else 1e-3
     lat = [x["t_cmd"] - x["t_track"] for x in recs if np.isfinite(x["t_cmd"]) and np.isfinite(x["t_track"])
            and x["t_cmd"] >= x["t_track"]]
     return SensorModel(lens, a, b, sd, float(np.median(lat)) if lat else 0.0, frames=len(r),
-                       encounters=len(recs), r50_m=float(math.exp(-a / b)) if b != 0 else math.nan)
+                       encounters=len(recs), r50_m=float(math.exp(-a / b)) if b != 0 else math.nan,
+                       table_range_m=tuple(centres), table_pd=tuple(rates))
+
+
+#: Range bins of the measured Pd table (m) and the frames a bin needs to enter it.
+RANGE_EDGES_M = (0.0, 250.0, 500.0, 750.0, 1000.0, 1250.0, 1500.0, 2000.0, 2500.0, 3000.0, 5000.0)
+MIN_BIN_FRAMES = 20
 
 
 @dataclass
