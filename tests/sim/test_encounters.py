@@ -111,6 +111,7 @@ def test_conditional_tables_match_counts(name, var, request):
 
 
 def test_transition_follows_its_table(uncor):
+    m = uncor
     tn = m.transition
     rng = np.random.default_rng(8)
     bins0 = m.sample_bins(rng)

@@ -13,15 +13,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Sequence
+from typing import Any, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
 
 from ..eval.stats import wilson
-
-if TYPE_CHECKING:
-    from .closedloop_flight import EncounterRun
 
 FT = 0.3048
 NMAC_H_M = 500 * FT
@@ -87,8 +84,9 @@ def _ratio(a: float, b: float) -> float:
     return a / b if b > 0 else math.nan
 
 
-def summarise(pairs: Sequence[tuple[EncounterRun, EncounterRun]]) -> dict[str, Any]:
-    """Rates, risk ratio and distributions of a list of (without, with) runs.
+def summarise(pairs: Sequence[tuple[Any, Any]]) -> dict[str, Any]:
+    """Rates, risk ratio and distributions of a list of (without, with) runs
+    (:class:`saa.sim.closedloop_flight.EncounterRun`).
 
     ``nmac_with`` / ``nmac_without`` (and ``lowc_*``) are rates (fractions of the
     encounters); the ``*_count`` keys are the counts; ``*_ci95`` Wilson intervals.
