@@ -112,6 +112,11 @@ def run_model_cli(args: argparse.Namespace) -> int:
     if args.compare:
         result["agreement"] = _agreement(rows, Path(args.compare))
     write_json(out / "closedloop.json", result)
+    if not args.no_plots and rows:
+        from ..sim.closedloop_plots import plot_model_rows
+
+        plot_model_rows(rows, str(out / "miss_distance.png"),
+                        f"{args.model}, {args.fidelity}, {args.dynamics}, seed {args.seed}")
     print(format_model_table(summary, parts))
     if args.compare:
         print(format_agreement(result["agreement"], args.compare))

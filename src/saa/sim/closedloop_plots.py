@@ -70,3 +70,43 @@ def plot_trajectories(results: dict[str, list[tuple[EncounterRun, EncounterRun]]
     plt.close(fig)
 
 
+
+
+def plot_model_rows(rows: list[dict], path: str, title: str = "") -> None:
+    """Model batch: CDFs of the horizontal and vertical miss with and without avoidance, and the
+    time to CPA at the first command against the 12.5 s pilot response."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    def col(k: str) -> np.ndarray:
+        v = []
+        for r in rows:
+            try:
+                v.append(float(r[k]))
+            except (TypeError, ValueError):
+                v.append(np.nan)
+        return np.asarray(v)
+
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.8))
+    for ax, (k, lim, lab) in zip(axes[:2], (("miss_h", NMAC_H_M, "horizontal"), ("miss_v", NMAC_V_M, "vertical"))):
+        for which, style in (("without", "--"), ("with", "-")):
+            v = np.sort(col(f"{k}_{which}_m"))
+            ax.step(v, np.arange(1, v.size + 1) / max(v.size, 1), style, where="post", label=f"{which} avoidance")
+        ax.axvline(lim, color="r", lw=0.8, label=f"NMAC {lab} ({lim:.0f} m)")
+        ax.set_xlabel(f"{lab} miss at CPA (m)")
+        ax.set_ylabel("fraction of encounters")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    t = col("tcpa_at_first_cmd_s")
+    t = t[np.isfinite(t)]
+    axes[2].hist(t, bins=20, color="C0")
+    axes[2].axvline(12.5, color="r", lw=0.8, label="12.5 s pilot response")
+    axes[2].set_xlabel("time to CPA at the first command (s)")
+    axes[2].set_ylabel("encounters")
+    axes[2].legend(fontsize=7)
+    fig.suptitle(f"{title} (N={len(rows)})", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
