@@ -15,7 +15,7 @@ from typing import Callable
 import numpy as np
 
 #: Modules listed by ``saa bench``, in order.
-MODULES = ("core", "clutter", "stabilise", "sim", "tracking", "pipeline")
+MODULES = ("core", "clutter", "stabilise", "sim", "tracking", "pipeline", "classifier")
 
 
 @dataclass(frozen=True)

@@ -17,7 +17,7 @@ from ..core.errors import InputError
 #: Subcommand modules, in the order shown by ``saa --help``.
 COMMANDS = (
     "run", "simulate", "evaluate", "study", "scenarios", "closedloop", "dataset",
-    "bench", "demo", "calibrate", "stabilisation", "clutter",
+    "bench", "demo", "calibrate", "stabilisation", "clutter", "train",
 )
 
 

@@ -499,23 +499,37 @@ class DeclarationGate:
     def measure(self, image: NDArray, xy: ArrayLike
                 ) -> tuple[NDArray[np.bool_], NDArray[np.bool_], NDArray[np.float64]]:
         """``(declare, structure, A)``: :meth:`passes` and the amplitudes ``A`` (NaN: not measured)."""
+        ok, structure, fig = self.figures(image, xy)
+        return ok, structure, fig["A"]
+
+    def figures(self, image: NDArray, xy: ArrayLike, *, all_lines: bool = False
+                ) -> tuple[NDArray[np.bool_], NDArray[np.bool_], dict[str, NDArray[np.float64]]]:
+        """``(declare, structure, figures)``: :meth:`passes` and every measured figure of the
+        module docstring, per peak: ``A, sigma, E, ext, n, G, L`` (NaN: not measured; ``L``
+        is measured only on the bright, isolated peaks unless ``all_lines``)."""
         c = self.cfg
         wins = _windows(image, xy, c.window_px, "DeclarationGate.measure")   # each window fitted once
         A, sigma, E, ext, n, G = _figures(wins, c.extent_fraction, soft=c.soft_area_px > 0)
         A0 = np.nan_to_num(A, nan=-1.0)
         bright = (A0 >= c.min_contrast_grey) & (A0 >= c.min_snr * np.nan_to_num(sigma, nan=np.inf))
         isolated = (np.nan_to_num(E, nan=np.inf) < c.ring_fraction * A0) & ~ext
-        if c.line_fraction > 0 and (bright & isolated).any():
-            L = np.zeros(len(A0))
-            cand = np.flatnonzero(bright & isolated)
+        L = np.full(len(A0), np.nan)
+        if all_lines:
+            cand = np.flatnonzero(np.isfinite(A))
             L[cand] = _line_levels([wins[i] for i in cand], c.window_px // 2, c.line_inner_px)
-            line = (L >= c.line_fraction * A0) & (L >= c.line_snr * np.nan_to_num(sigma, nan=np.inf))
+        if c.line_fraction > 0 and (bright & isolated).any():
+            cand = np.flatnonzero(bright & isolated)
+            if not all_lines:
+                L[cand] = _line_levels([wins[i] for i in cand], c.window_px // 2, c.line_inner_px)
+            L0 = np.nan_to_num(L, nan=0.0)
+            line = (L0 >= c.line_fraction * A0) & (L0 >= c.line_snr * np.nan_to_num(sigma, nan=np.inf))
             isolated &= ~line
         if c.soft_area_px > 0:
             soft = (np.nan_to_num(n, nan=0.0) >= c.soft_area_px) & (np.nan_to_num(G, nan=np.inf) < c.soft_steepness * A0)
             isolated &= ~soft
         structure = bright & ~isolated
-        return bright & isolated, structure, A
+        fig = {"A": A, "sigma": sigma, "E": E, "ext": ext.astype(np.float64), "n": n, "G": G, "L": L}
+        return bright & isolated, structure, fig
 
     def _strong(self, ok: NDArray[np.bool_], A: NDArray[np.float64]) -> NDArray[np.bool_]:
         """``ok`` less the passing peaks under ``f_c`` times the strongest passing amplitude."""

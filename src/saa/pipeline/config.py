@@ -31,6 +31,7 @@ from ..assess.assessor import AssessConfig
 from ..avoid.avoider import AvoidConfig
 from ..core.camera import LENSES, Camera
 from ..enhance.clutter import ClutterConfig
+from ..detect.classifier import ClassifierConfig
 from ..detect.declare import DeclareConfig
 from ..detect.detector import DetectorConfig
 from ..enhance.enhancer import EnhanceConfig
@@ -100,7 +101,8 @@ class PipelineConfig:
     """All stages. ``track_enabled``/``avoid_enabled`` switch the later stages off.
 
     ``declare`` (off by default; on for compressed real footage) is the image gate of
-    :mod:`saa.detect.declare` on the declared peaks.
+    :mod:`saa.detect.declare` on the declared peaks; ``classifier.enabled`` puts the learned
+    candidate classifier of :mod:`saa.detect.classifier` in its place.
     ``hold`` (:mod:`saa.detect.hold`) keeps measuring a high-contrast confirmed target on its blob
     when the temporal filter drops it (a resolved aircraft near closest approach); off for
     compressed real footage, where a held structure would bypass the declaration gate.
@@ -127,6 +129,7 @@ class PipelineConfig:
     avoid: AvoidConfig = field(default_factory=AvoidConfig)
     artefacts: ArtefactConfig = field(default_factory=lambda: ArtefactConfig(polarity="auto"))
     declare: DeclareConfig = field(default_factory=DeclareConfig)
+    classifier: ClassifierConfig = field(default_factory=ClassifierConfig)
     hold: HoldConfig = field(default_factory=HoldConfig)
     track_enabled: bool = True
     avoid_enabled: bool = True

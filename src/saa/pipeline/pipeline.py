@@ -39,6 +39,7 @@ from ..assess.assessor import Assessor
 from ..avoid.avoider import Avoider
 from ..core.camera import Camera
 from .config import PipelineConfig
+from ..detect.classifier import CandidateClassifier
 from ..detect.declare import DeclarationGate
 from ..detect.detector import Detector
 from ..enhance.enhancer import Enhancer
@@ -228,7 +229,8 @@ class Pipeline:
         self.enhancer: Enhancer | ConditionedEnhancer = (
             ConditionedEnhancer(cfg.enhance, cfg.artefacts) if cfg.video_conditioning else Enhancer(cfg.enhance))
         self.detector = Detector(cfg.detect, filter=cfg.tbd.filter)
-        self.gate = DeclarationGate(cfg.declare) if cfg.declare.enabled else None
+        self.gate = None if not cfg.declare.enabled else (     # the rule gate or the learned one
+            CandidateClassifier(cfg.declare, cfg.classifier) if cfg.classifier.enabled else DeclarationGate(cfg.declare))
         self.confirm = cfg.detect.persistence()     # k-of-n persistence of new declarations
         self.holder = ResolvedHold(cfg.hold) if (cfg.hold.enabled and cfg.track_enabled) else None
         self.tracker = Tracker(cfg.track, camera) if cfg.track_enabled else None

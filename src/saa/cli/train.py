@@ -1,0 +1,116 @@
+"""``saa train``: make the candidate classifier's training data, fit it, score it.
+
+``saa train synth --out DIR`` renders synthetic clips with real-scene clutter
+(:mod:`saa.sim.clutter`) in the Halmstad layout; ``saa train extract --cache DIR`` records the labelled candidates of the Halmstad clips
+(:mod:`saa.eval.candidates`; one ``.npz`` per clip, clips already there are kept);
+``saa train fit --cache DIR --out MODEL.npz`` fits the boosted trees on the training split
+and picks the threshold on the validation split (:mod:`saa.eval.learn`; needs the
+``train`` extra: ``pip install -e .[train]``); ``saa train score --cache DIR`` replays the
+rule gate and a model on each split and class.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from ..core.errors import InputError
+
+DEFAULT_DATASET = Path("../shared/data/real/halmstad_drone_detection")
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser("train", help="candidate classifier: extract labelled candidates, fit, score",
+                       description=__doc__.split("\n\n")[0])
+    verbs = p.add_subparsers(dest="verb", metavar="VERB")
+    e = verbs.add_parser("extract", help="record the labelled candidates of the clips")
+    e.add_argument("dataset", nargs="?", metavar="DATASET_DIR", help=f"default {DEFAULT_DATASET}")
+    e.add_argument("--cache", required=True, metavar="DIR", help="cache folder (one .npz per clip)")
+    e.add_argument("--sensor", choices=("V", "IR"), action="append", help="sensor(s) (default both)")
+    e.add_argument("--splits", default="train,val,test", help="splits to extract (default all)")
+    e.add_argument("--clips", help="comma-separated clip names (only those)")
+    e.add_argument("--max-frames", type=int, default=None, metavar="N", help="at most N frames per clip")
+    e.add_argument("--scale", type=float, default=1.0, help="resize the clips by S (0 < S <= 1)")
+    e.add_argument("--quiet", action="store_true")
+    y = verbs.add_parser("synth", help="render synthetic clips with real-scene clutter (Halmstad layout)")
+    y.add_argument("--out", required=True, metavar="DIR")
+    y.add_argument("--clips", type=int, default=8, help="clips per kind (default 8)")
+    y.add_argument("--seed", type=int, default=0)
+    y.add_argument("--frames", type=int, default=120)
+    f = verbs.add_parser("fit", help="fit the model on the training split; threshold on validation")
+    f.add_argument("--cache", required=True, metavar="DIR", action="append", help="cache folder(s)")
+    f.add_argument("--out", required=True, metavar="MODEL.npz")
+    f.add_argument("--seed", type=int, default=0)
+    f.add_argument("--trees", type=int, default=150)
+    f.add_argument("--depth", type=int, default=3)
+    f.add_argument("--sensor", choices=("V", "IR"), action="append", help="training clips' sensor(s)")
+    f.add_argument("--fixture", metavar="FILE.npz", help="also write a small fixture of held-out "
+                   "candidates with the model's scores on it (for the tests)")
+    s = verbs.add_parser("score", help="replay the rule gate and a model per split and class")
+    s.add_argument("--cache", required=True, metavar="DIR", action="append")
+    s.add_argument("--model", default="", metavar="MODEL.npz", help="default: the shipped model")
+    s.add_argument("--threshold", type=float, default=None, help="default: the model's own")
+    s.add_argument("--splits", default="train,val,test")
+    s.add_argument("--roc", metavar="FILE.csv", help="write Pd and false detections per 10 min per threshold")
+    p.set_defaults(func=cmd_train)
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    if args.verb == "extract":
+        return _extract(args)
+    if args.verb == "synth":
+        from ..sim.clutter import write_dataset
+
+        if args.clips < 1 or args.frames < 10:
+            raise InputError("saa train synth: --clips must be >= 1 and --frames >= 10")
+        names = write_dataset(args.out, clips_per_kind=args.clips, seed=args.seed, frames=args.frames)
+        print(f"{len(names)} clips in {args.out}")
+        return 0
+    if args.verb == "fit":
+        from ..eval.learn import fit_cache
+
+        meta = fit_cache([Path(c) for c in args.cache], Path(args.out),
+                         seed=args.seed, trees=args.trees, depth=args.depth, sensors=args.sensor,
+                         fixture=Path(args.fixture) if args.fixture else None)
+        print(json.dumps(meta, indent=1))
+        return 0
+    if args.verb == "score":
+        from ..eval.learn import score_report
+
+        print(score_report([Path(c) for c in args.cache], args.model, threshold=args.threshold,
+                           splits=args.splits.split(","), roc=Path(args.roc) if args.roc else None))
+        return 0
+    raise InputError("saa train: give a verb: extract, fit or score")
+
+
+def _extract(args: argparse.Namespace) -> int:
+    import cv2
+
+    from ..eval.candidates import extract_clip, save_clip, split_of
+    from ..io.halmstad import read_sequences
+    from ..pipeline.config import PipelineConfig
+
+    cv2.setNumThreads(1)
+    if not (0.0 < args.scale <= 1.0):
+        raise InputError(f"--scale: must be in (0, 1], got {args.scale}")
+    if args.max_frames is not None and args.max_frames < 1:
+        raise InputError(f"--max-frames: must be >= 1, got {args.max_frames}")
+    clips = read_sequences(Path(args.dataset) if args.dataset else DEFAULT_DATASET)
+    splits = set(args.splits.split(","))
+    names = set(args.clips.split(",")) if args.clips else None
+    clips = [c for c in clips if (not args.sensor or c.sensor in args.sensor) and split_of(c.sequence) in splits
+             and (names is None or c.sequence in names)]
+    cache = Path(args.cache)
+    cache.mkdir(parents=True, exist_ok=True)
+    cfg = PipelineConfig().for_compressed_video()
+    for k, c in enumerate(clips, 1):
+        out = cache / f"{c.sequence}.npz"
+        if out.exists():
+            continue
+        r = extract_clip(c, cfg, max_frames=args.max_frames, scale=args.scale)
+        save_clip(r, out)
+        if not args.quiet:
+            print(f"[{k}/{len(clips)}] {c.sequence} ({split_of(c.sequence)}): {len(r.frame)} candidates, "
+                  f"{int(r.label.sum())} positive, {r.n_frames} frames", flush=True)
+    return 0

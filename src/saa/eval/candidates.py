@@ -1,0 +1,196 @@
+"""Training data for the candidate classifier: every classified candidate of a clip, labelled.
+
+:func:`extract_clip` runs a Halmstad clip through the compressed-video profile with the
+rule gate's declarations (so the filter sees what it sees in use) and records, on every
+declared frame, the first ``n_candidates`` peaks: their features
+(:func:`saa.detect.classifier.candidate_features`), the rule gate's verdict and which of them
+it declared. A candidate is *positive* when it matches a labelled object of its frame under
+the dataset's match rule (:func:`saa.eval.dataset.match_boxes`: inside the box enlarged by
+8 px, or within 15 px of its centre); every other candidate is a *hard negative*: the peaks
+the filter actually offers on scene structures, clouds and codec residue, from frames with
+and without targets. The cache is one ``.npz`` per clip (:func:`save_clip`), resumable.
+
+**Splits, by clip** (:func:`split_of`): ``h = int(sha256(name)[:8], 16) mod 10``;
+``h < 3``: *held-out* (no decision looks at it: only the final tables), ``h = 3``:
+*validation* (the decision threshold), otherwise *training*. Frames of one clip never
+fall on two sides.
+
+:func:`score_frames` declares, frame by frame, what the rule gate or the classifier at a
+threshold would declare among the recorded candidates (:func:`saa.detect.classifier.select_declared`),
+and counts Pd and false detections as :func:`saa.eval.dataset.score_clip` does (after the
+1 s warm-up). It replays the recorded candidates: the filter's feedback (structures
+removed from its input) and the 2-of-3 persistence rule are not replayed; ``saa dataset
+--set classifier.enabled=true`` measures the whole pipeline.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Iterable
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..detect.classifier import FEATURES, CandidateClassifier, ClassifierConfig, TreeModel, select_declared
+from .dataset import _boxes, _clip_frames, _clip_truth, _resized_size, match_boxes
+
+if TYPE_CHECKING:  # pragma: no cover
+    from ..io.halmstad import Clip
+    from ..pipeline.config import PipelineConfig
+
+SPLITS = ("train", "val", "test")
+
+
+def split_of(name: str) -> str:
+    """``"test"`` (held out), ``"val"`` or ``"train"`` for clip ``name`` (module docstring).
+
+    >>> split_of("V_DRONE_041") in SPLITS
+    True
+    """
+    h = int(hashlib.sha256(name.encode("utf-8")).hexdigest()[:8], 16) % 10
+    return "test" if h < 3 else "val" if h == 3 else "train"
+
+
+@dataclass
+class ClipCandidates:
+    """The recorded candidates of one clip and its truth (raw-frame pixels)."""
+
+    name: str
+    sensor: str
+    cls: str
+    fps: float
+    n_frames: int
+    frame: NDArray[np.int64]        # (N,) frame of each candidate
+    xy: NDArray[np.float64]         # (N, 2) raw-frame position
+    score: NDArray[np.float64]      # (N,) filter score (best first within a frame)
+    X: NDArray[np.float32]          # (N, F) features
+    rule_ok: NDArray[np.bool_]      # (N,) passes the rule gate
+    rule_declared: NDArray[np.bool_]  # (N,) declared by the rule gate
+    label: NDArray[np.bool_]        # (N,) matches a labelled object
+    truth_frame: NDArray[np.int64]  # (M,) labelled objects
+    truth_box: NDArray[np.float64]  # (M, 4) cx, cy, w, h
+
+    @property
+    def split(self) -> str:
+        return split_of(self.name)
+
+
+def extract_clip(clip: "Clip", cfg: "PipelineConfig", *, max_frames: int | None = None, scale: float = 1.0,
+                 n_candidates: int = 5) -> ClipCandidates:
+    """Run ``clip`` (resized by ``scale``) through ``cfg`` with a recording classifier stage."""
+    from ..io.source import open_source
+    from ..pipeline.pipeline import Pipeline
+
+    cfg = cfg.replace(track_enabled=False, avoid_enabled=False, candidates_k=0)
+    src = open_source(clip.video)
+    w, h = _resized_size(*src.frame_size(), scale)
+    pipe = Pipeline(cfg, cfg.camera_for(None, w, h))
+    stage = CandidateClassifier(cfg.declare, ClassifierConfig(enabled=True, n_candidates=n_candidates),
+                                model=TreeModel.constant())
+    stage.recorder = []
+    pipe.gate = stage
+    truth = _clip_truth(clip, scale, src.frame_size())
+    boxes = _boxes(truth)
+    rows: list[tuple] = []
+    n = 0
+    for frame in _clip_frames(src, scale):
+        if max_frames is not None and n >= max_frames:
+            break
+        k = len(stage.recorder)
+        r = pipe.step(frame)
+        n += 1
+        for f, xy, score, X, ok, dec, _ in stage.recorder[k:]:
+            raw = r.transform.to_raw(xy)
+            lab = match_boxes(raw, boxes[truth.frame == r.index]).any(axis=0)
+            rows.append((np.full(len(score), r.index), raw, score, X, ok, dec, lab))
+        del stage.recorder[k:]
+    keep = truth.frame < n
+    cat = (lambda i, shape, dt: np.concatenate([r[i] for r in rows]).astype(dt) if rows
+           else np.zeros(shape, dt))
+    return ClipCandidates(clip.sequence, clip.sensor, clip.cls, clip.fps, n,
+                          cat(0, (0,), np.int64), cat(1, (0, 2), np.float64), cat(2, (0,), np.float64),
+                          cat(3, (0, len(FEATURES)), np.float32), cat(4, (0,), bool), cat(5, (0,), bool),
+                          cat(6, (0,), bool), truth.frame[keep].astype(np.int64), boxes[keep])
+
+
+def save_clip(c: ClipCandidates, path: str | Path) -> None:
+    """Write ``c`` to ``path`` (``.npz``; written whole, then renamed)."""
+    p = Path(path)
+    tmp = p.with_name(p.name + ".tmp.npz")
+    np.savez_compressed(tmp, name=c.name, sensor=c.sensor, cls=c.cls, fps=c.fps, n_frames=c.n_frames,
+                        frame=c.frame, xy=c.xy, score=c.score, X=c.X, rule_ok=c.rule_ok,
+                        rule_declared=c.rule_declared, label=c.label, truth_frame=c.truth_frame,
+                        truth_box=c.truth_box, features=np.array(FEATURES))
+    tmp.replace(p)
+
+
+def load_clip(path: str | Path) -> ClipCandidates:
+    with np.load(path, allow_pickle=False) as z:
+        if tuple(str(s) for s in z["features"]) != FEATURES:
+            raise ValueError(f"{path}: extracted with other features; extract again")
+        return ClipCandidates(str(z["name"]), str(z["sensor"]), str(z["cls"]), float(z["fps"]), int(z["n_frames"]),
+                              z["frame"], z["xy"], z["score"], z["X"], z["rule_ok"], z["rule_declared"],
+                              z["label"], z["truth_frame"], z["truth_box"])
+
+
+def load_cache(folder: str | Path) -> list[ClipCandidates]:
+    """Every clip of a cache folder, by name."""
+    return [load_clip(p) for p in sorted(Path(folder).glob("*.npz")) if not p.name.endswith(".tmp.npz")]
+
+
+@dataclass(frozen=True)
+class FrameScore:
+    """Counts over clips: labelled (frame, object) pairs, those detected, false detections."""
+
+    objects: int
+    detected: int
+    false: int
+    frames: int
+    fps: float
+
+    @property
+    def pd(self) -> float:
+        return self.detected / self.objects if self.objects else float("nan")
+
+    @property
+    def fd_per_10min(self) -> float:
+        return 600.0 * self.false * self.fps / self.frames if self.frames else float("nan")
+
+
+def declared_mask(c: ClipCandidates, p: NDArray[np.float64] | None, threshold: float, *,
+                  relative_contrast: float = 0.25, relative_score: float = 0.5, max_targets: int = 3
+                  ) -> NDArray[np.bool_]:
+    """Per candidate: declared by the rule gate (``p`` None) or by ``p >= threshold``."""
+    if p is None:
+        return c.rule_declared.copy()
+    out = np.zeros(len(c.frame), bool)
+    A = np.expm1(c.X[:, FEATURES.index("logA")].astype(np.float64))
+    starts = np.flatnonzero(np.r_[True, np.diff(c.frame) != 0])
+    ends = np.r_[starts[1:], len(c.frame)]
+    for a, b in zip(starts, ends):
+        idx = select_declared(p[a:b] >= threshold, A[a:b], c.score[a:b], relative_contrast=relative_contrast,
+                              relative_score=relative_score, max_targets=max_targets)
+        out[a + idx] = True
+    return out
+
+
+def score_frames(clips: Iterable[ClipCandidates], declared: Iterable[NDArray[np.bool_]], *,
+                 warmup_s: float = 1.0, margin_px: float = 8.0, gate_px: float = 15.0) -> FrameScore:
+    """Pd and false detections of the ``declared`` candidates of each clip (module docstring)."""
+    obj = det = false = frames = 0
+    fps = 30.0
+    for c, d in zip(clips, declared):
+        warm = int(round(warmup_s * c.fps))
+        fps = c.fps
+        frames += max(c.n_frames - warm, 0)
+        live = d & (c.frame >= warm)
+        false += int((live & ~c.label).sum())
+        tsel = c.truth_frame >= warm
+        obj += int(tsel.sum())
+        for f, box in zip(c.truth_frame[tsel], c.truth_box[tsel]):
+            m = live & (c.frame == f)
+            if m.any() and match_boxes(c.xy[m], box[None], margin_px=margin_px, gate_px=gate_px).any():
+                det += 1
+    return FrameScore(obj, det, false, frames, fps)

@@ -1,0 +1,81 @@
+"""The classifier's training path on a tiny synthetic set: render, extract, fit, export,
+replay; the split rule; the replayed scores against a count by hand."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from saa.detect.classifier import FEATURES, TreeModel
+from saa.eval.candidates import (ClipCandidates, declared_mask, extract_clip, load_cache, save_clip, score_frames,
+                                 split_of)
+
+
+def test_split_rule_is_a_hash_of_the_name():
+    import hashlib
+
+    names = [f"V_DRONE_{i:03d}" for i in range(400)]
+    for n in names[:20]:
+        h = int(hashlib.sha256(n.encode()).hexdigest()[:8], 16) % 10
+        assert split_of(n) == ("test" if h < 3 else "val" if h == 3 else "train")
+    share = np.mean([split_of(n) == "test" for n in names])
+    assert 0.22 < share < 0.38
+
+
+def _clip(frames, xy, label, declared, truth_frame, truth_box, n_frames=60):
+    N = len(frames)
+    return ClipCandidates("V_X_001", "V", "DRONE", 30.0, n_frames, np.asarray(frames), np.asarray(xy, float),
+                          np.linspace(1, 0.5, N), np.zeros((N, len(FEATURES)), np.float32), np.ones(N, bool),
+                          np.asarray(declared), np.asarray(label), np.asarray(truth_frame),
+                          np.asarray(truth_box, float))
+
+
+def test_replayed_score_counts_by_hand():
+    # objects on frames 40, 41, 42 (after the 30-frame warm-up) and 10 (warm-up, not counted)
+    tf = [10, 40, 41, 42]
+    tb = [[50, 50, 10, 10]] * 4
+    c = _clip([10, 40, 41, 41, 50], [[50, 50], [52, 51], [200, 200], [49, 50], [300, 10]],
+              [True, True, False, True, False], [True, True, True, True, True], tf, tb)
+    s = score_frames([c], [c.rule_declared])
+    assert (s.objects, s.detected, s.false, s.frames) == (3, 2, 2, 30)
+    assert s.pd == pytest.approx(2 / 3) and s.fd_per_10min == pytest.approx(600 * 2 * 30 / 30)
+    p = np.array([0.9, 0.9, 0.2, 0.9, 0.6])
+    d = declared_mask(c, p, 0.5, relative_contrast=0.0, relative_score=0.0)
+    assert d.tolist() == [True, True, False, True, True]
+
+
+@pytest.mark.slow
+def test_training_path_end_to_end(tmp_path):
+    """Render one clip of each kind, extract its candidates through the video profile,
+    fit a small model, check the export against scikit-learn and replay it."""
+    pytest.importorskip("sklearn")
+    from sklearn.ensemble import GradientBoostingClassifier
+
+    from saa.eval.learn import export_trees, fit
+    from saa.io.halmstad import read_sequences
+    from saa.pipeline.config import PipelineConfig
+    from saa.sim.clutter import write_dataset
+
+    names = write_dataset(tmp_path / "ds", clips_per_kind=1, seed=3, frames=40, width=192, height=144)
+    clips = read_sequences(tmp_path / "ds")
+    assert sorted(c.sequence for c in clips) == sorted(names)
+    cfg = PipelineConfig().for_compressed_video()
+    got = [extract_clip(c, cfg) for c in clips]
+    (tmp_path / "cache").mkdir()
+    for g in got:
+        save_clip(g, tmp_path / "cache" / f"{g.name}.npz")
+    back = load_cache(tmp_path / "cache")
+    assert [b.name for b in back] == sorted(names)
+    assert all(np.array_equal(a.X, b.X) for a, b in zip(sorted(got, key=lambda g: g.name), back))
+    none = [b for b in back if b.cls == "NONE"][0]
+    assert len(none.truth_frame) == 0 and not none.label.any()
+    X = np.concatenate([b.X for b in back])
+    y = np.concatenate([b.label for b in back])
+    assert y.any() and not y.all()                # targets found, and hard negatives
+    g = GradientBoostingClassifier(n_estimators=10, max_depth=2, init="zero", random_state=0).fit(X, y)
+    m = export_trees(g)
+    assert np.allclose(m.predict(X), g.predict_proba(X)[:, 1], atol=1e-12)
+    model = fit(back, trees=5, depth=2)
+    assert isinstance(model, TreeModel) and model.predict(X).shape == (len(X),)
+    s = score_frames(back, [declared_mask(b, model.predict(b.X), 0.5) for b in back])
+    assert s.objects == sum(int((b.truth_frame >= 30).sum()) for b in back)
