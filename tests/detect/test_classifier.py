@@ -7,12 +7,13 @@ from __future__ import annotations
 from importlib import resources
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
 from saa.core.errors import ConfigError, InputError
-from saa.detect.classifier import (FEATURES, LAGS, PATCH, RINGS, CandidateClassifier, ClassifierConfig, TreeModel,
-                                   candidate_features, select_declared)
+from saa.detect.candfeatures import FEATURES, LAGS, PATCH, RINGS, features, patch_stack
+from saa.detect.classifier import CandidateClassifier, ClassifierConfig, TreeModel, select_declared
 from saa.detect.declare import DeclarationGate
 
 FIXTURE = Path(__file__).parent / "data" / "classifier_fixture.npz"
@@ -102,55 +103,80 @@ def test_selection_is_the_rule_gates():
 
 def _sky_with(xy: list[tuple[int, int]], amp: float = -40.0, shape=(120, 160), seed: int = 0) -> np.ndarray:
     rng = np.random.default_rng(seed)
-    img = 150.0 + rng.normal(0, 2.0, shape)
+    img = 150.0 + rng.normal(0, 2.0, shape) + 0.1 * np.arange(shape[1])[None, :]
     for x, y in xy:
         img[y - 1:y + 2, x - 1:x + 2] += amp
     return np.clip(img, 0, 255).astype(np.uint8)
 
 
-def _rings_reference(img: np.ndarray, x: int, y: int) -> tuple[np.ndarray, float]:
-    """Ring means of c / A by a loop over the patch's pixels (module docstring)."""
+def _reference(patch: np.ndarray) -> dict[str, object]:
+    """The features' definitions, pixel by pixel (saa.detect.candfeatures docstring)."""
     h = PATCH // 2
-    P = img[y - h:y + h, x - h:x + h].astype(float)
-    R = P - np.median(P)
-    c5 = R[h - 2:h + 3, h - 2:h + 3]
-    s = 1.0 if c5.mean() >= 0 else -1.0
-    C = s * R
-    A = max(C[h - 2:h + 3, h - 2:h + 3].max(), 1.0)
-    sums, counts = np.zeros(len(RINGS) - 1), np.zeros(len(RINGS) - 1)
-    for i in range(PATCH):
-        for j in range(PATCH):
-            r = np.hypot(i - h, j - h)
-            for k in range(len(RINGS) - 1):
-                if RINGS[k] <= r < RINGS[k + 1]:
-                    sums[k] += C[i, j]
-                    counts[k] += 1
-    return sums / counts / A, s
+    P = patch.astype(float)
+    ring_px = [(i, j) for i in range(PATCH) for j in range(PATCH) if max(abs(i - h), abs(j - h)) >= h - 3]
+    D = np.array([[1.0, j - h, i - h] for i, j in ring_px])
+    coef = np.linalg.lstsq(D, np.array([P[i, j] for i, j in ring_px]), rcond=None)[0]
+    r = np.array([[P[i, j] - (coef[0] + coef[1] * (j - h) + coef[2] * (i - h)) for j in range(PATCH)]
+                  for i in range(PATCH)])
+    rr = np.array([r[i, j] for i, j in ring_px])
+    sigma = 1.4826 * np.median(np.abs(rr - np.median(rr)))
+    s = 1.0 if r[h - 2:h + 3, h - 2:h + 3].mean() >= 0 else -1.0
+    c = s * r
+    A = max(c[h - 2:h + 3, h - 2:h + 3].max(), 1.0)
+    rings = []
+    for a, b in zip(RINGS[:-1], RINGS[1:]):
+        v = [c[i, j] for i in range(PATCH) for j in range(PATCH) if a <= np.hypot(i - h, j - h) < b]
+        rings.append(np.mean(v) / A)
+    levels = []
+    for k in range(32):
+        t = 2 * np.pi * k / 32
+        samples = []
+        for rad in range(12, h):
+            best = 0.0
+            for off in (-1, 0, 1):       # one pixel either side, across the ray
+                x = int(np.rint(np.cos(t) * rad - np.sin(t) * off)) + h
+                y = int(np.rint(np.sin(t) * rad + np.cos(t) * off)) + h
+                best = max(best, abs(c[min(max(y, 0), PATCH - 1), min(max(x, 0), PATCH - 1)]))
+            samples.append(best)
+        levels.append(np.percentile(samples, 10))
+    return {"A": A, "sigma": sigma, "s": s, "rings": np.array(rings), "line": max(levels) / A,
+            "excess": np.abs(rr).max() / A}
 
 
 def test_features_follow_their_definitions():
     img = _sky_with([(60, 50), (110, 70)])
+    cv2.line(img, (110, 72), (110, 110), 120, 1)                    # a mast under the second dot
     xy = np.array([[60.0, 50.0], [110.0, 70.0]])
-    ok, _, fig = DeclarationGate().figures(img, xy, all_lines=True)
-    X = candidate_features(img, xy, np.array([2.0, 0.5]), 4.0, fig, ok)
+    stack = patch_stack([img, None, None], xy)
+    X = features(stack, np.array([2.0, 0.5]), 4.0)
     assert X.shape == (2, len(FEATURES))
     col = {n: i for i, n in enumerate(FEATURES)}
-    for i, (x, y) in enumerate([(60, 50), (110, 70)]):
-        rings, s = _rings_reference(img, x, y)
-        got = X[i, col["ring0"]:col["ring0"] + len(RINGS) - 1]
-        assert np.allclose(got, rings, atol=1e-5)
-        assert X[i, col["polarity"]] == s == -1.0
-    assert np.allclose(X[:, col["logA"]], np.log1p(fig["A"]), atol=1e-5)
+    for i in range(2):
+        ref = _reference(stack[i, 0])
+        assert X[i, col["logA"]] == pytest.approx(np.log1p(ref["A"]), abs=1e-5)
+        assert X[i, col["snr"]] == pytest.approx(ref["A"] / ref["sigma"], rel=1e-5)
+        assert X[i, col["ring_excess"]] == pytest.approx(ref["excess"], rel=1e-5)
+        assert np.allclose(X[i, col["ring0"]:col["ring0"] + len(RINGS) - 1], ref["rings"], atol=1e-5)
+        assert X[i, col["line"]] == pytest.approx(ref["line"], rel=1e-5)
+        assert X[i, col["polarity"]] == ref["s"] == -1.0
+    assert X[1, col["line"]] > 5 * X[0, col["line"]]               # the mast is a line
     assert X[1, col["score_rel"]] == pytest.approx(0.25) and X[1, col["rank"]] == 1
     assert (X[:, col["centre_lag1"]:] == -1).all()                 # no history: -1
+
+
+def test_patch_stack_replicates_the_border():
+    img = (np.arange(60 * 80) % 251).reshape(60, 80).astype(np.uint8)
+    st = patch_stack([img], [[2.0, 30.0], [40.0, 30.0]])
+    h = PATCH // 2
+    assert np.array_equal(st[1, 0], img[30 - h:30 + h, 40 - h:40 + h])
+    ref = img[np.ix_(np.clip(np.arange(30 - h, 30 + h), 0, 59), np.clip(np.arange(2 - h, 2 + h), 0, 79))]
+    assert np.array_equal(st[0, 0], ref)
 
 
 def test_motion_features_tell_a_static_peak_from_a_moving_one():
     still = [_sky_with([(60, 50), (100 + 2 * k, 60)], seed=k) for k in range(4)]
     xy = np.array([[60.0, 50.0], [106.0, 60.0]])                   # both where they are now
-    img = still[3]
-    ok, _, fig = DeclarationGate().figures(img, xy, all_lines=True)
-    X = candidate_features(img, xy, np.array([1.0, 1.0]), 1.0, fig, ok, {1: still[2], 3: still[0]})
+    X = features(patch_stack([still[3], still[2], still[0]], xy), np.array([1.0, 1.0]), 1.0)
     col = {n: i for i, n in enumerate(FEATURES)}
     assert X[0, col["centre_lag3"]] > 0.8 and X[0, col["shift_lag3"]] == 0 and X[0, col["ncc_lag3"]] > 0.9
     assert X[1, col["centre_lag3"]] < 0.5                           # it was 6 px away 3 frames ago
@@ -191,8 +217,8 @@ def test_stage_declares_what_the_model_accepts_and_records_the_rule_verdict():
     gate_says = DeclarationGate().step(out, img, det, declared)
     got = rec.step(out, img, det, declared)
     assert np.array_equal(got.xy, gate_says.xy)               # recording declares the rule verdict
-    frame, rxy, score, X, r_ok, r_dec, p = rec.recorder[0]
-    assert frame == 0 and X.shape == (3, len(FEATURES)) and np.allclose(p, 0.1)
+    frame, rxy, score, stat, stack, r_ok, r_dec = rec.recorder[0]
+    assert frame == 0 and stat == 5.0 and stack.shape == (3, 1 + len(LAGS), PATCH, PATCH)
     assert r_dec.sum() == len(gate_says)
     assert len(yes.step(out, img, det, Detections.empty(0.0))) == 0    # nothing declared: nothing
 

@@ -1,10 +1,9 @@
 """Candidate classifier cost at 1024x768 (``saa bench --only classifier``).
 
-One declared frame's work for 32 candidate peaks: the rule gate's figures (with the line
-test on every peak), the features of :func:`saa.detect.classifier.candidate_features`
-(patches, rings, motion against two earlier frames) and the shipped model's trees; the
-baseline is the rule gate's own test of the same peaks (:meth:`DeclarationGate.measure`,
-stabilised frame only). The note splits the classifier's time into figures, features and trees.
+One declared frame's work for 32 candidate peaks: their patch stacks (now, 1 and 3 frames
+ago), the features of :func:`saa.detect.candfeatures.features` and the shipped model's
+trees; the baseline is the rule gate's own test of the same peaks
+(:meth:`DeclarationGate.measure`, stabilised frame only). The note splits the time.
 """
 
 from __future__ import annotations
@@ -32,35 +31,26 @@ def _scene(seed: int = 0) -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
 
 
 def run(quick: bool) -> list[BenchRow]:
-    from ..detect.classifier import TreeModel, candidate_features
+    from ..detect.candfeatures import features, patch_stack
+    from ..detect.classifier import TreeModel
     from ..detect.declare import DeclarationGate
 
     frames, xy, score = _scene()
     gate = DeclarationGate()
     model = TreeModel.load()
-    hist = {1: frames[2], 3: frames[0]}
-    img = frames[3]
+    images = [frames[3], frames[2], frames[0]]               # now, 1 and 3 frames ago
     repeat = 10 if quick else 40
-
-    def figures() -> object:
-        return gate.figures(img, xy, all_lines=True)
-
-    ok, _, fig = gate.figures(img, xy, all_lines=True)
-
-    def features() -> object:
-        return candidate_features(img, xy, score, 3.0, fig, ok, hist)
-
-    X = candidate_features(img, xy, score, 3.0, fig, ok, hist)
+    stack = patch_stack(images, xy)
+    X = features(stack, score, 3.0)
 
     def whole() -> object:
-        o, _, f = gate.figures(img, xy, all_lines=True)
-        return model.predict(candidate_features(img, xy, score, 3.0, f, o, hist))
+        return model.predict(features(patch_stack(images, xy), score, 3.0))
 
     t_all = time_ms(whole, repeat=repeat)
-    t_fig = time_ms(figures, repeat=repeat)
-    t_feat = time_ms(features, repeat=repeat)
+    t_cut = time_ms(lambda: patch_stack(images, xy), repeat=repeat)
+    t_feat = time_ms(lambda: features(stack, score, 3.0), repeat=repeat)
     t_tree = time_ms(lambda: model.predict(X), repeat=repeat)
-    t_rule = time_ms(lambda: gate.measure(img, xy), repeat=repeat)
+    t_rule = time_ms(lambda: gate.measure(frames[3], xy), repeat=repeat)
     return [BenchRow("classifier", f"classify {N} candidates ({len(model.feature)} trees, depth {model.depth})",
-                     t_all, t_rule, note=f"figures {t_fig:.2f} + features {t_feat:.2f} + trees {t_tree:.2f} ms; "
-                     f"baseline: the rule gate's test of the same peaks")]
+                     t_all, t_rule, note=f"patches {t_cut:.2f} + features {t_feat:.2f} + trees {t_tree:.2f} ms; "
+                     f"baseline: the rule gate's test of the same peaks (stabilised frame only)")]

@@ -22,7 +22,7 @@ DEFAULT_DATASET = Path("../shared/data/real/halmstad_drone_detection")
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser("train", help="candidate classifier: extract labelled candidates, fit, score",
-                       description=__doc__.split("\n\n")[0])
+                       description="Make the candidate classifier's training data, fit it, score it.")
     verbs = p.add_subparsers(dest="verb", metavar="VERB")
     e = verbs.add_parser("extract", help="record the labelled candidates of the clips")
     e.add_argument("dataset", nargs="?", metavar="DATASET_DIR", help=f"default {DEFAULT_DATASET}")
@@ -51,7 +51,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     s.add_argument("--cache", required=True, metavar="DIR", action="append")
     s.add_argument("--model", default="", metavar="MODEL.npz", help="default: the shipped model")
     s.add_argument("--threshold", type=float, default=None, help="default: the model's own")
-    s.add_argument("--splits", default="train,val,test")
+    s.add_argument("--splits", default="train,val", help="splits to score (default train,val; the held-out "
+                   "split only when asked: --splits test)")
     s.add_argument("--roc", metavar="FILE.csv", help="write Pd and false detections per 10 min per threshold")
     p.set_defaults(func=cmd_train)
 
@@ -81,7 +82,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         print(score_report([Path(c) for c in args.cache], args.model, threshold=args.threshold,
                            splits=args.splits.split(","), roc=Path(args.roc) if args.roc else None))
         return 0
-    raise InputError("saa train: give a verb: extract, fit or score")
+    raise InputError("give a verb: synth, extract, fit or score (saa train --help)")
 
 
 def _extract(args: argparse.Namespace) -> int:

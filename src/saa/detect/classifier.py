@@ -4,26 +4,20 @@ The temporal filter says *where* the evidence is; the classifier says whether th
 there looks like an airborne object. :class:`CandidateClassifier` takes the place of the
 rule gate (:class:`saa.detect.declare.DeclarationGate`, whose memory of rejected
 structures it keeps): on a frame the detector declares, each of the first ``n_candidates``
-peaks gets a feature vector (:func:`candidate_features`) and a probability ``p`` from a
+peaks gets a feature vector (:func:`saa.detect.candfeatures.features`) and a probability ``p`` from a
 boosted-tree model (:class:`TreeModel`); the peaks with ``p >= threshold`` are declared
 under the gate's selection rules (:func:`select_declared`). A target is declared when the
 filter's statistic crosses its threshold *and* the classifier agrees.
 
-**Features** (per candidate at ``(x, y)``, all in the stabilised frame):
+**Features**: a 40 x 40 patch stack from the stabilised frames (now, 1 and 3 frames ago,
+both polarities by the centre's sign) and the filter's evidence (score, rank, statistic),
+turned into :data:`saa.detect.candfeatures.FEATURES` (the rule gate's measurements among
+them, computed for all candidates at once; :mod:`saa.detect.candfeatures`).
 
-* the rule gate's figures in its 41 px window (``A``, ``sigma``, ``E``, extent, ``n``,
-  ``G``, ``L``; :meth:`DeclarationGate.figures`) as ``log(1 + A)``, ``A / sigma``,
-  ``E / A``, extent, ``log(1 + n)``, ``G / A``, ``L / A`` and the rule's verdict;
-* the filter's evidence: ``log`` score, score over the frame's best, rank, ``log(1 + gamma)``;
-* a 32 x 32 patch ``r = I - median(I)``, polarity ``s`` of its 5 x 5 centre and contrast
-  ``c = s r``: the mean of ``c / A`` on rings of radius 0-1.5-3-5-8-12-16 px, the fractions
-  of the patch with ``c >= A / 2`` and ``c <= -A / 2`` (a structure of either sign), the
-  second-moment elongation of ``{c >= A / 2}``, ``s``, and the patch's mean and MAD / 255;
-* motion over the last frames (the same reference, so a static structure stays in place):
-  for lags 1 and 3, the centre contrast there over ``A``, the largest ``|c - c_lag|`` of the
-  9 x 9 centre over ``A``, and the displacement and correlation of the best match of the
-  9 x 9 centre within +-6 px (``cv2.matchTemplate``, normalised cross-correlation).
-  Missing history (the first frames, after a re-basing) gives the value -1.
+**Structures.** A candidate the classifier rejects but that is bright (``A >= a_min`` and
+``A >= k sigma``, the rule gate's thresholds) counts as a structure sighting; three in place
+remove it from the filter's input for a while, as the rule gate does (``combine = "and"``:
+the rule gate's structures).
 
 The model is trained by ``saa train`` (:mod:`saa.eval.candidates`, :mod:`saa.eval.learn`)
 and shipped as ``saa/data/candidate_classifier.npz`` (``docs/classifier.md``: data,
@@ -37,7 +31,6 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
-import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -45,24 +38,15 @@ from ..core.errors import ConfigError, InputError
 from ..core.types import Detections, Transform
 from ..core.validate import check_range
 from ..tbd.base import TBDOutput
+from .candfeatures import FEATURES, LAGS, features, patch_stack
 from .declare import DeclarationGate, DeclareConfig
 
-__all__ = ["CandidateClassifier", "ClassifierConfig", "FEATURES", "TreeModel", "candidate_features",
-           "select_declared", "DEFAULT_MODEL"]
+__all__ = ["CandidateClassifier", "ClassifierConfig", "FEATURES", "TreeModel", "select_declared", "DEFAULT_MODEL"]
 
 #: The shipped model (package data).
 DEFAULT_MODEL = "candidate_classifier.npz"
 
-RINGS = (0.0, 1.5, 3.0, 5.0, 8.0, 12.0, 16.5)
-LAGS = (1, 3)
-PATCH = 32
-FEATURES = (
-    ("logA", "snr", "ring_excess", "extent", "log_area", "steepness", "line", "rule_ok",
-     "log_score", "score_rel", "rank", "log_stat")
-    + tuple(f"ring{i}" for i in range(len(RINGS) - 1))
-    + ("frac_pos", "frac_neg", "elongation", "polarity", "sky_level", "sky_mad")
-    + tuple(f"{k}_lag{l}" for l in LAGS for k in ("centre", "diff", "shift", "ncc"))
-)
+COMBINE = ("replace", "and")
 
 
 @dataclass(frozen=True)
@@ -79,12 +63,19 @@ class ClassifierConfig:
         Least ``p`` for a declaration.
     n_candidates : int
         Candidate peaks classified per declared frame (best first).
+    combine : str
+        ``"replace"``: a candidate is declared when ``p >= threshold``; ``"and"``: when it
+        also passes the rule gate (:meth:`DeclarationGate.step`'s tests, both frames).
+    threshold_from_model : bool
+        Use the threshold recorded with the model (``saa train fit``) instead of ``threshold``.
     """
 
     enabled: bool = False
     model: str = ""
     threshold: float = 0.5
     n_candidates: int = 5
+    combine: str = "replace"
+    threshold_from_model: bool = True
 
     def __post_init__(self) -> None:
         if not isinstance(self.enabled, bool):
@@ -93,6 +84,10 @@ class ClassifierConfig:
             raise ConfigError(f"model: must be a path string, got {self.model!r}")
         check_range("threshold", self.threshold, 0, 1)
         check_range("n_candidates", self.n_candidates, 1, 100, integer=True)
+        if self.combine not in COMBINE:
+            raise ConfigError(f"combine: must be one of {', '.join(COMBINE)}, got {self.combine!r}")
+        if not isinstance(self.threshold_from_model, bool):
+            raise ConfigError(f"threshold_from_model: must be true or false, got {self.threshold_from_model!r}")
 
 
 class TreeModel:
@@ -188,125 +183,6 @@ def select_declared(ok: NDArray[np.bool_], A: NDArray[np.float64], score: NDArra
     return idx[score[idx] >= relative_score * score[idx[0]]][:max_targets]
 
 
-def _ring_masks() -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    """``(W, yy, xx)``: ring-membership weights ``(R, P*P)`` (each row sums to 1) and the
-    pixel offsets of a ``PATCH`` x ``PATCH`` patch from its centre pixel."""
-    yy, xx = np.mgrid[0:PATCH, 0:PATCH].astype(np.float64) - PATCH // 2
-    r = np.hypot(xx, yy).ravel()
-    W = np.stack([(r >= a) & (r < b) for a, b in zip(RINGS[:-1], RINGS[1:])]).astype(np.float64)
-    return W / W.sum(axis=1, keepdims=True), yy.ravel(), xx.ravel()
-
-
-_RING_W, _YY, _XX = _ring_masks()
-
-
-def _patches(image: NDArray, xy: NDArray[np.float64], half: int) -> NDArray[np.float32]:
-    """``(N, 2 half, 2 half)`` float32 patches centred on the rounded ``xy`` (edge-replicated)."""
-    img = np.asarray(image)
-    pad = cv2.copyMakeBorder(img, half, half, half, half, cv2.BORDER_REPLICATE)
-    c = np.rint(xy).astype(np.intp)
-    c[:, 0] = np.clip(c[:, 0], 0, img.shape[1] - 1)
-    c[:, 1] = np.clip(c[:, 1], 0, img.shape[0] - 1)
-    out = np.empty((len(c), 2 * half, 2 * half), np.float32)
-    for i, (x, y) in enumerate(c):          # pad coords: x + half is the centre pixel
-        out[i] = pad[y:y + 2 * half, x:x + 2 * half]
-    return out
-
-
-def candidate_features(image: NDArray, xy: ArrayLike, score: ArrayLike, statistic: float,
-                       figures: dict[str, NDArray[np.float64]], rule_ok: ArrayLike,
-                       history: dict[int, NDArray] | None = None) -> NDArray[np.float32]:
-    """The ``(N, len(FEATURES))`` feature matrix of the candidates at ``xy`` (module docstring).
-
-    ``figures`` and ``rule_ok`` are :meth:`DeclarationGate.figures` of the same peaks (with
-    ``all_lines``); ``history`` maps a lag in frames to the stabilised frame that long ago
-    in the same reference (missing lags give -1)."""
-    xy = np.asarray(xy, np.float64).reshape(-1, 2)
-    N = len(xy)
-    score = np.asarray(score, np.float64).reshape(N)
-    F = np.full((N, len(FEATURES)), -1.0, np.float64)
-    if N == 0:
-        return F.astype(np.float32)
-    A = np.nan_to_num(figures["A"], nan=0.0)
-    Ap = np.maximum(A, 1.0)
-    sig = np.nan_to_num(figures["sigma"], nan=np.inf)
-    F[:, 0] = np.log1p(np.maximum(A, 0.0))
-    F[:, 1] = np.minimum(Ap / np.maximum(sig, 0.25), 200.0)
-    F[:, 2] = np.minimum(np.nan_to_num(figures["E"], nan=1e3) / Ap, 20.0)
-    F[:, 3] = figures["ext"]
-    F[:, 4] = np.log1p(np.nan_to_num(figures["n"], nan=0.0))
-    F[:, 5] = np.minimum(np.nan_to_num(figures["G"], nan=0.0) / Ap, 10.0)
-    F[:, 6] = np.minimum(np.nan_to_num(figures["L"], nan=0.0) / Ap, 10.0)
-    F[:, 7] = np.asarray(rule_ok, np.float64)
-    best = max(float(score.max()), 1e-300)
-    F[:, 8] = np.log(np.maximum(score, 1e-300))
-    F[:, 9] = score / best
-    F[:, 10] = np.arange(N)
-    F[:, 11] = np.log1p(max(float(statistic), 0.0))
-
-    half = PATCH // 2
-    P = _patches(image, xy, half).reshape(N, -1).astype(np.float64)
-    med = np.median(P, axis=1, keepdims=True)
-    R = P - med
-    centre = (np.abs(_YY) <= 2) & (np.abs(_XX) <= 2)
-    s = np.where(R[:, centre].mean(axis=1) >= 0.0, 1.0, -1.0)
-    C = R * s[:, None]
-    Ac = np.maximum(C[:, centre].max(axis=1), 1.0)
-    j = 12
-    F[:, j:j + len(RINGS) - 1] = (C @ _RING_W.T) / Ac[:, None]
-    j += len(RINGS) - 1
-    pos = C >= 0.5 * Ac[:, None]
-    F[:, j] = pos.mean(axis=1)
-    F[:, j + 1] = (C <= -0.5 * Ac[:, None]).mean(axis=1)
-    w = pos.astype(np.float64)
-    m = np.maximum(w.sum(axis=1), 1.0)
-    mx, my = (w @ _XX) / m, (w @ _YY) / m
-    sxx = (w @ (_XX ** 2)) / m - mx ** 2
-    syy = (w @ (_YY ** 2)) / m - my ** 2
-    sxy = (w @ (_XX * _YY)) / m - mx * my
-    tr, det = sxx + syy, sxx * syy - sxy ** 2
-    disc = np.sqrt(np.maximum(tr * tr / 4 - det, 0.0))
-    F[:, j + 2] = np.sqrt((tr / 2 + disc + 0.25) / (np.maximum(tr / 2 - disc, 0.0) + 0.25))
-    F[:, j + 3] = s
-    F[:, j + 4] = med[:, 0] / 255.0
-    F[:, j + 5] = np.median(np.abs(R), axis=1) / 255.0
-    j += 6
-    for lag in LAGS:
-        old = None if history is None else history.get(lag)
-        if old is not None:
-            F[:, j:j + 4] = _motion(C, s, Ac, _patches(old, xy, half))
-        j += 4
-    return F.astype(np.float32)
-
-
-def _motion(C: NDArray[np.float64], s: NDArray[np.float64], Ac: NDArray[np.float64],
-            old: NDArray[np.float32]) -> NDArray[np.float64]:
-    """Per candidate: centre contrast in ``old`` over ``A``, the largest ``|c - c_old|`` of
-    the 9 x 9 centre over ``A``, and the shift and NCC of the centre's best match in ``old``."""
-    N = len(C)
-    half = PATCH // 2
-    out = np.empty((N, 4))
-    Ro = old.reshape(N, -1).astype(np.float64)
-    Co = (Ro - np.median(Ro, axis=1, keepdims=True)) * s[:, None]
-    c5 = (np.abs(_YY) <= 2) & (np.abs(_XX) <= 2)
-    c9 = (np.abs(_YY) <= 4) & (np.abs(_XX) <= 4)
-    out[:, 0] = Co[:, c5].max(axis=1) / Ac
-    out[:, 1] = np.abs(C[:, c9] - Co[:, c9]).max(axis=1) / Ac
-    Cp = C.reshape(N, PATCH, PATCH).astype(np.float32)
-    Op = Co.reshape(N, PATCH, PATCH).astype(np.float32)
-    for i in range(N):
-        tpl = Cp[i, half - 4:half + 5, half - 4:half + 5]
-        area = Op[i, half - 10:half + 11, half - 10:half + 11]
-        if float(tpl.std()) < 1e-6 or float(area.std()) < 1e-6:
-            out[i, 2:] = (0.0, 0.0)
-            continue
-        res = cv2.matchTemplate(area, tpl, cv2.TM_CCOEFF_NORMED)
-        _, best, _, (bx, by) = cv2.minMaxLoc(res)
-        out[i, 2] = float(np.hypot(bx - 6, by - 6))
-        out[i, 3] = float(best)
-    return out
-
-
 class CandidateClassifier(DeclarationGate):
     """Declare the candidate peaks the classifier calls aircraft-like; remember the
     structures (rule structures it also rejects) as the rule gate does.
@@ -326,6 +202,9 @@ class CandidateClassifier(DeclarationGate):
         super().__init__(declare)
         self.ccfg = cfg or ClassifierConfig()
         self.model = model if model is not None else TreeModel.load(self.ccfg.model)
+        c = self.ccfg
+        self.p_min = float(self.model.meta.get("threshold", c.threshold)) if c.threshold_from_model else c.threshold
+        self.combine = str(self.model.meta.get("combine", c.combine)) if c.threshold_from_model else c.combine
         self._hist: list[NDArray] = []        # stabilised frames, newest last, this reference
         #: with a list here, every classified frame appends ``(frame, xy, score, X, rule_ok,
         #: rule_declared, p)`` (``saa train extract``); the rule gate's verdict is then declared
@@ -338,9 +217,6 @@ class CandidateClassifier(DeclarationGate):
     def rebase(self, matrix_2x3: NDArray) -> None:
         super().rebase(matrix_2x3)
         self._hist.clear()                    # earlier frames are in the old reference
-
-    def _history(self) -> dict[int, NDArray]:
-        return {lag: self._hist[-lag] for lag in LAGS if lag <= len(self._hist)}
 
     def _push(self, image: NDArray) -> None:
         keep = max(LAGS)
@@ -366,22 +242,28 @@ class CandidateClassifier(DeclarationGate):
             xy, score = detector.candidates(out, max(self.ccfg.n_candidates, dcfg.max_targets))  # type: ignore[attr-defined]
             if len(score) == 0:
                 return declared
-            rule_ok, structure, fig = self.figures(image, xy, all_lines=True)
-            X = candidate_features(image, xy, score, float(out.statistic), fig, rule_ok, self._history())
+            stack = patch_stack([image] + [self._hist[-lag] if lag <= len(self._hist) else None for lag in LAGS], xy)
+            X = features(stack, score, float(out.statistic))
             p = self.model.predict(X)
-            ok = p >= self.ccfg.threshold
+            ok = p >= self.p_min
             sel = dict(relative_contrast=self.cfg.relative_contrast, relative_score=dcfg.relative_score,
                        max_targets=dcfg.max_targets)
+            A = np.expm1(X[:, 0].astype(np.float64))
             if self.recorder is not None:       # record, and declare the rule gate's verdict
                 r_ok, structure, A = self._measure_at(image, xy, raw, transform)
                 idx = select_declared(r_ok, A, score, **sel)
                 flag = np.zeros(len(score), bool)
                 flag[idx] = True
-                self.recorder.append((self._frame - 1, xy, score, X, r_ok, flag, p))
+                self.recorder.append((self._frame - 1, xy, score, float(out.statistic), stack, r_ok, flag))
                 ok = r_ok
             else:
-                structure = structure & ~ok
-                idx = select_declared(ok, fig["A"], score, **sel)
+                c = self.cfg                    # bright but rejected: a structure (as the rule gate's)
+                structure = ~ok & (A >= c.min_contrast_grey) & (X[:, 1] >= c.min_snr)
+                if self.combine == "and":
+                    r_ok, r_structure, _ = self._measure_at(image, xy, raw, transform)
+                    ok &= r_ok
+                    structure = r_structure & ~ok
+                idx = select_declared(ok, A, score, **sel)
             self._remember(xy[structure], xy[ok])
             if len(idx) == 0:
                 return Detections.empty(declared.statistic)

@@ -3,7 +3,7 @@
 :func:`extract_clip` runs a Halmstad clip through the compressed-video profile with the
 rule gate's declarations (so the filter sees what it sees in use) and records, on every
 declared frame, the first ``n_candidates`` peaks: their features
-(:func:`saa.detect.classifier.candidate_features`), the rule gate's verdict and which of them
+(:func:`saa.detect.candfeatures.features`) and patch stacks, the rule gate's verdict and which of them
 it declared. A candidate is *positive* when it matches a labelled object of its frame under
 the dataset's match rule (:func:`saa.eval.dataset.match_boxes`: inside the box enlarged by
 8 px, or within 15 px of its centre); every other candidate is a *hard negative*: the peaks
@@ -33,7 +33,8 @@ from typing import TYPE_CHECKING, Iterable
 import numpy as np
 from numpy.typing import NDArray
 
-from ..detect.classifier import FEATURES, CandidateClassifier, ClassifierConfig, TreeModel, select_declared
+from ..detect.candfeatures import FEATURES, LAGS, PATCH, VERSION, features
+from ..detect.classifier import CandidateClassifier, ClassifierConfig, TreeModel, select_declared
 from .dataset import _boxes, _clip_frames, _clip_truth, _resized_size, match_boxes
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -71,6 +72,8 @@ class ClipCandidates:
     label: NDArray[np.bool_]        # (N,) matches a labelled object
     truth_frame: NDArray[np.int64]  # (M,) labelled objects
     truth_box: NDArray[np.float64]  # (M, 4) cx, cy, w, h
+    stack: NDArray[np.uint8]        # (N, 1 + lags, P, P) patch stacks
+    statistic: NDArray[np.float64]  # (N,) the filter's statistic on the candidate's frame
 
     @property
     def split(self) -> str:
@@ -101,10 +104,11 @@ def extract_clip(clip: "Clip", cfg: "PipelineConfig", *, max_frames: int | None 
         k = len(stage.recorder)
         r = pipe.step(frame)
         n += 1
-        for f, xy, score, X, ok, dec, _ in stage.recorder[k:]:
+        for f, xy, score, stat, stack, ok, dec in stage.recorder[k:]:
             raw = r.transform.to_raw(xy)
             lab = match_boxes(raw, boxes[truth.frame == r.index]).any(axis=0)
-            rows.append((np.full(len(score), r.index), raw, score, X, ok, dec, lab))
+            rows.append((np.full(len(score), r.index), raw, score, features(stack, score, stat), ok, dec, lab,
+                         stack, np.full(len(score), stat)))
         del stage.recorder[k:]
     keep = truth.frame < n
     cat = (lambda i, shape, dt: np.concatenate([r[i] for r in rows]).astype(dt) if rows
@@ -112,7 +116,8 @@ def extract_clip(clip: "Clip", cfg: "PipelineConfig", *, max_frames: int | None 
     return ClipCandidates(clip.sequence, clip.sensor, clip.cls, clip.fps, n,
                           cat(0, (0,), np.int64), cat(1, (0, 2), np.float64), cat(2, (0,), np.float64),
                           cat(3, (0, len(FEATURES)), np.float32), cat(4, (0,), bool), cat(5, (0,), bool),
-                          cat(6, (0,), bool), truth.frame[keep].astype(np.int64), boxes[keep])
+                          cat(6, (0,), bool), truth.frame[keep].astype(np.int64), boxes[keep],
+                          cat(7, (0, 1 + len(LAGS), PATCH, PATCH), np.uint8), cat(8, (0,), np.float64))
 
 
 def save_clip(c: ClipCandidates, path: str | Path) -> None:
@@ -122,17 +127,30 @@ def save_clip(c: ClipCandidates, path: str | Path) -> None:
     np.savez_compressed(tmp, name=c.name, sensor=c.sensor, cls=c.cls, fps=c.fps, n_frames=c.n_frames,
                         frame=c.frame, xy=c.xy, score=c.score, X=c.X, rule_ok=c.rule_ok,
                         rule_declared=c.rule_declared, label=c.label, truth_frame=c.truth_frame,
-                        truth_box=c.truth_box, features=np.array(FEATURES))
+                        truth_box=c.truth_box, stack=c.stack, statistic=c.statistic, features=np.array(FEATURES),
+                        version=VERSION)
     tmp.replace(p)
 
 
 def load_clip(path: str | Path) -> ClipCandidates:
+    """A clip written by :func:`save_clip`; its features are computed again from the
+    stored patch stacks when they were extracted with other features."""
     with np.load(path, allow_pickle=False) as z:
-        if tuple(str(s) for s in z["features"]) != FEATURES:
-            raise ValueError(f"{path}: extracted with other features; extract again")
-        return ClipCandidates(str(z["name"]), str(z["sensor"]), str(z["cls"]), float(z["fps"]), int(z["n_frames"]),
-                              z["frame"], z["xy"], z["score"], z["X"], z["rule_ok"], z["rule_declared"],
-                              z["label"], z["truth_frame"], z["truth_box"])
+        c = ClipCandidates(str(z["name"]), str(z["sensor"]), str(z["cls"]), float(z["fps"]), int(z["n_frames"]),
+                           z["frame"], z["xy"], z["score"], z["X"], z["rule_ok"], z["rule_declared"],
+                           z["label"], z["truth_frame"], z["truth_box"], z["stack"], z["statistic"])
+        same = tuple(str(s) for s in z["features"]) == FEATURES and int(z["version"]) == VERSION
+    return c if same else recompute(c)
+
+
+def recompute(c: ClipCandidates) -> ClipCandidates:
+    """``c`` with its features computed from its patch stacks, frame by frame (as in use)."""
+    X = np.zeros((len(c.frame), len(FEATURES)), np.float32)
+    starts = np.flatnonzero(np.r_[True, np.diff(c.frame) != 0]) if len(c.frame) else np.zeros(0, int)
+    for a, b in zip(starts, np.r_[starts[1:], len(c.frame)]):
+        X[a:b] = features(c.stack[a:b], c.score[a:b], float(c.statistic[a]))
+    c.X = X
+    return c
 
 
 def load_cache(folder: str | Path) -> list[ClipCandidates]:
@@ -159,10 +177,11 @@ class FrameScore:
         return 600.0 * self.false * self.fps / self.frames if self.frames else float("nan")
 
 
-def declared_mask(c: ClipCandidates, p: NDArray[np.float64] | None, threshold: float, *,
+def declared_mask(c: ClipCandidates, p: NDArray[np.float64] | None, threshold: float, *, combine: str = "replace",
                   relative_contrast: float = 0.25, relative_score: float = 0.5, max_targets: int = 3
                   ) -> NDArray[np.bool_]:
-    """Per candidate: declared by the rule gate (``p`` None) or by ``p >= threshold``."""
+    """Per candidate: declared by the rule gate (``p`` None) or by ``p >= threshold``
+    (``combine="and"``: and the rule gate's tests)."""
     if p is None:
         return c.rule_declared.copy()
     out = np.zeros(len(c.frame), bool)
@@ -170,7 +189,10 @@ def declared_mask(c: ClipCandidates, p: NDArray[np.float64] | None, threshold: f
     starts = np.flatnonzero(np.r_[True, np.diff(c.frame) != 0])
     ends = np.r_[starts[1:], len(c.frame)]
     for a, b in zip(starts, ends):
-        idx = select_declared(p[a:b] >= threshold, A[a:b], c.score[a:b], relative_contrast=relative_contrast,
+        ok = p[a:b] >= threshold
+        if combine == "and":
+            ok &= c.rule_ok[a:b]
+        idx = select_declared(ok, A[a:b], c.score[a:b], relative_contrast=relative_contrast,
                               relative_score=relative_score, max_targets=max_targets)
         out[a + idx] = True
     return out

@@ -11,9 +11,11 @@ scikit-learn. scikit-learn is the ``train`` extra.
 **Weights.** Each clip's positives and its negatives carry a total weight of 1 each
 (a long clip with many candidates counts as much as a short one; the classes balance).
 
-**Threshold.** The smallest ``t`` on a grid (0.05 .. 0.95) whose replayed false
-detections on the validation clips (:func:`saa.eval.candidates.score_frames`) are no more
-than the rule gate's there, and, among those, the one of largest Pd.
+**Operating point.** Over ``combine`` (the classifier alone, or with the rule gate) and a
+threshold grid 0.05 .. 0.95, replayed on the validation clips
+(:func:`saa.eval.candidates.score_frames`): among the points whose Pd is at least the rule
+gate's there, the one with the fewest false detections; when there is none, the largest Pd
+at no more false detections than the rule gate's.
 """
 
 from __future__ import annotations
@@ -86,17 +88,24 @@ def fit(clips: Sequence[ClipCandidates], *, seed: int = 0, trees: int = 150, dep
     return export_trees(gbc)
 
 
-def choose_threshold(model: TreeModel, clips: Sequence[ClipCandidates]) -> tuple[float, list[dict[str, float]]]:
-    """The threshold of the module docstring on ``clips`` and the curve it was read from."""
+def choose_threshold(model: TreeModel, clips: Sequence[ClipCandidates]
+                     ) -> tuple[str, float, list[dict[str, Any]]]:
+    """``(combine, threshold, curve)``: the operating point of the module docstring on ``clips``."""
     ps = [model.predict(c.X) for c in clips]
     rule = score_frames(clips, [declared_mask(c, None, 0.0) for c in clips])
     curve = []
-    for t in GRID:
-        s = score_frames(clips, [declared_mask(c, p, t) for c, p in zip(clips, ps)])
-        curve.append({"threshold": float(t), "pd": s.pd, "false": s.false})
-    ok = [r for r in curve if r["false"] <= rule.false] or [curve[-1]]
-    best = max(ok, key=lambda r: (r["pd"], -r["threshold"]))
-    return best["threshold"], curve
+    for combine in ("replace", "and"):
+        for t in GRID:
+            s = score_frames(clips, [declared_mask(c, p, t, combine=combine) for c, p in zip(clips, ps)])
+            curve.append({"combine": combine, "threshold": float(t), "pd": s.pd, "false": s.false})
+    ok = [r for r in curve if r["pd"] >= rule.pd]
+    if ok:                                 # as many detections as the rules, fewest false ones
+        best = min(ok, key=lambda r: (r["false"], -r["pd"], r["threshold"]))
+    else:                                  # else: most detections at no more false ones
+        ok = [r for r in curve if r["false"] <= rule.false] or curve
+        best = max(ok, key=lambda r: (r["pd"], -r["false"]))
+    curve.append({"combine": "rule", "threshold": float("nan"), "pd": rule.pd, "false": rule.false})
+    return best["combine"], best["threshold"], curve
 
 
 def fit_cache(caches: Sequence[Path], out: Path, *, seed: int = 0, trees: int = 150, depth: int = 3,
@@ -112,8 +121,8 @@ def fit_cache(caches: Sequence[Path], out: Path, *, seed: int = 0, trees: int = 
     if not train or not val:
         raise InputError(f"{', '.join(map(str, caches))}: needs training and validation clips ({len(train)}, {len(val)})")
     model = fit(train, seed=seed, trees=trees, depth=depth)
-    thr, curve = choose_threshold(model, val)
-    model.meta = {"threshold": thr, "seed": seed, "trees": trees, "depth": depth,
+    combine, thr, curve = choose_threshold(model, val)
+    model.meta = {"threshold": thr, "combine": combine, "seed": seed, "trees": trees, "depth": depth,
                   "train_clips": sorted(c.name for c in train), "val_clips": sorted(c.name for c in val),
                   "train_candidates": int(sum(len(c.label) for c in train)),
                   "train_positive": int(sum(int(c.label.sum()) for c in train)), "val_curve": curve}
@@ -130,12 +139,13 @@ def fit_cache(caches: Sequence[Path], out: Path, *, seed: int = 0, trees: int = 
 
 
 def score_report(caches: Sequence[Path], model_path: str = "", *, threshold: float | None = None,
-                 splits: Sequence[str] = ("train", "val", "test"), roc: Path | None = None) -> str:
+                 splits: Sequence[str] = ("train", "val"), roc: Path | None = None) -> str:
     """The replayed table (markdown): per cache, split, sensor and class, the rule gate
     and the classifier at its threshold (Pd, false detections per 10 min)."""
     model = TreeModel.load(model_path)
     t = float(model.meta.get("threshold", 0.5)) if threshold is None else threshold
-    lines = [f"threshold {t:g}", "",
+    combine = str(model.meta.get("combine", "replace"))
+    lines = [f"threshold {t:g}, combine {combine}", "",
              "| cache | split | sensor | class | clips | Pd rule | FD/10 min rule | Pd classifier | FD/10 min classifier |",
              "|---|---|---|---|---|---|---|---|---|"]
     roc_rows = []
@@ -148,12 +158,12 @@ def score_report(caches: Sequence[Path], model_path: str = "", *, threshold: flo
                 groups.setdefault((c.split, c.sensor, cls), []).append(c)
         for (sp, sensor, cls), g in sorted(groups.items()):
             a = score_frames(g, [declared_mask(c, None, 0.0) for c in g])
-            b = score_frames(g, [declared_mask(c, ps[c.name], t) for c in g])
+            b = score_frames(g, [declared_mask(c, ps[c.name], t, combine=combine) for c in g])
             lines.append(f"| {cache.name} | {sp} | {sensor} | {cls} | {len(g)} | {a.pd:.3f} | {a.fd_per_10min:.1f} "
                          f"| {b.pd:.3f} | {b.fd_per_10min:.1f} |")
             if roc is not None and cls == "ALL":
                 for tt in GRID:
-                    s = score_frames(g, [declared_mask(c, ps[c.name], tt) for c in g])
+                    s = score_frames(g, [declared_mask(c, ps[c.name], tt, combine=combine) for c in g])
                     roc_rows.append([cache.name, sp, sensor, float(tt), s.pd, s.fd_per_10min])
                 roc_rows.append([cache.name, sp, sensor, "rule", a.pd, a.fd_per_10min])
     if roc is not None:
