@@ -8,6 +8,8 @@ trees; the baseline is the rule gate's own test of the same peaks
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from . import BenchRow, time_ms
@@ -46,11 +48,13 @@ def run(quick: bool) -> list[BenchRow]:
     def whole() -> object:
         return model.predict(features(patch_stack(images, xy), score, 3.0))
 
+    c0 = time.process_time()
     t_all = time_ms(whole, repeat=repeat)
+    cpu = (time.process_time() - c0) * 1e3 / (repeat + 3)
     t_cut = time_ms(lambda: patch_stack(images, xy), repeat=repeat)
     t_feat = time_ms(lambda: features(stack, score, 3.0), repeat=repeat)
     t_tree = time_ms(lambda: model.predict(X), repeat=repeat)
     t_rule = time_ms(lambda: gate.measure(frames[3], xy), repeat=repeat)
     return [BenchRow("classifier", f"classify {N} candidates ({len(model.feature)} trees, depth {model.depth})",
-                     t_all, t_rule, note=f"patches {t_cut:.2f} + features {t_feat:.2f} + trees {t_tree:.2f} ms; "
+                     t_all, t_rule, note=f"cpu {cpu:.2f} ms; patches {t_cut:.2f} + features {t_feat:.2f} + trees {t_tree:.2f} ms; "
                      f"baseline: the rule gate's test of the same peaks (stabilised frame only)")]
