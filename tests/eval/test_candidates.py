@@ -27,7 +27,7 @@ def _clip(frames, xy, label, declared, truth_frame, truth_box, n_frames=60):
     return ClipCandidates("V_X_001", "V", "DRONE", 30.0, n_frames, np.asarray(frames), np.asarray(xy, float),
                           np.linspace(1, 0.5, N), np.zeros((N, len(FEATURES)), np.float32), np.ones(N, bool),
                           np.asarray(declared), np.asarray(label), np.asarray(truth_frame),
-                          np.asarray(truth_box, float))
+                          np.asarray(truth_box, float), np.zeros((N, 3, 40, 40), np.uint8), np.ones(N))
 
 
 def test_replayed_score_counts_by_hand():

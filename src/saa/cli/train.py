@@ -51,6 +51,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     s.add_argument("--cache", required=True, metavar="DIR", action="append")
     s.add_argument("--model", default="", metavar="MODEL.npz", help="default: the shipped model")
     s.add_argument("--threshold", type=float, default=None, help="default: the model's own")
+    s.add_argument("--combine", choices=("replace", "and"), default=None, help="default: the model's own")
     s.add_argument("--splits", default="train,val", help="splits to score (default train,val; the held-out "
                    "split only when asked: --splits test)")
     s.add_argument("--roc", metavar="FILE.csv", help="write Pd and false detections per 10 min per threshold")
@@ -79,7 +80,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     if args.verb == "score":
         from ..eval.learn import score_report
 
-        print(score_report([Path(c) for c in args.cache], args.model, threshold=args.threshold,
+        print(score_report([Path(c) for c in args.cache], args.model, threshold=args.threshold, combine=args.combine,
                            splits=args.splits.split(","), roc=Path(args.roc) if args.roc else None))
         return 0
     raise InputError("give a verb: synth, extract, fit or score (saa train --help)")

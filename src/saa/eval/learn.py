@@ -139,12 +139,13 @@ def fit_cache(caches: Sequence[Path], out: Path, *, seed: int = 0, trees: int = 
 
 
 def score_report(caches: Sequence[Path], model_path: str = "", *, threshold: float | None = None,
+                 combine: str | None = None,
                  splits: Sequence[str] = ("train", "val"), roc: Path | None = None) -> str:
     """The replayed table (markdown): per cache, split, sensor and class, the rule gate
     and the classifier at its threshold (Pd, false detections per 10 min)."""
     model = TreeModel.load(model_path)
     t = float(model.meta.get("threshold", 0.5)) if threshold is None else threshold
-    combine = str(model.meta.get("combine", "replace"))
+    combine = str(model.meta.get("combine", "replace")) if combine is None else combine
     lines = [f"threshold {t:g}, combine {combine}", "",
              "| cache | split | sensor | class | clips | Pd rule | FD/10 min rule | Pd classifier | FD/10 min classifier |",
              "|---|---|---|---|---|---|---|---|---|"]
