@@ -101,13 +101,15 @@ def patch_stack(images: list[NDArray | None], xy: ArrayLike) -> NDArray[np.uint8
 
 
 def _contrast(P: NDArray[np.float64], s: NDArray[np.float64] | None = None
-              ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    """``(c, s, r, sigma)`` of flattened patches ``P`` (N, P*P) (module docstring)."""
+              ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64] | None]:
+    """``(c, s, r, sigma)`` of flattened patches ``P`` (N, P*P) (module docstring); with the
+    polarity ``s`` given (a lag's patch), ``sigma`` is not needed and is None."""
     g = _G
     r = P - (P[:, g["ring"]] @ g["fit"]) @ g["basis"]
-    rr = r[:, g["ring"]]
-    sigma = 1.4826 * np.median(np.abs(rr - np.median(rr, axis=1, keepdims=True)), axis=1)
+    sigma = None
     if s is None:
+        rr = r[:, g["ring"]]
+        sigma = 1.4826 * np.median(np.abs(rr - np.median(rr, axis=1, keepdims=True)), axis=1)
         s = np.where(r[:, g["c5"]].mean(axis=1) >= 0.0, 1.0, -1.0)
     return r * s[:, None], s, r, sigma
 
@@ -123,6 +125,7 @@ def features(stack: ArrayLike, score: ArrayLike, statistic: float) -> NDArray[np
     g = _G
     P = S[:, 0].reshape(N, -1).astype(np.float64)
     c, s, r, sigma = _contrast(P)
+    assert sigma is not None
     A = np.maximum(c[:, g["c5"]].max(axis=1), 1.0)
     An = A[:, None]
     score = np.asarray(score, np.float64).reshape(N)
@@ -139,7 +142,7 @@ def features(stack: ArrayLike, score: ArrayLike, statistic: float) -> NDArray[np
     gy[:, 1:-1, :] = (C2[:, 2:, :] - C2[:, :-2, :]) / 2
     F[:, 5] = np.hypot(gx, gy).reshape(N, -1)[:, g["c9"]].max(axis=1) / A
     samp = np.abs(c)[:, g["rays"]].max(axis=3)                    # (N, RAYS, radii)
-    F[:, 6] = np.percentile(samp, 10, axis=2).max(axis=1) / A
+    F[:, 6] = _tenth(samp).max(axis=1) / A
     F[:, 7] = np.log(np.maximum(score, 1e-300))
     F[:, 8] = score / max(float(score.max()), 1e-300)
     F[:, 9] = np.arange(N)
@@ -162,6 +165,20 @@ def features(stack: ArrayLike, score: ArrayLike, statistic: float) -> NDArray[np
             F[have, j:j + 4] = _motion(c[have], s[have], A[have], old[have].astype(np.float64))
         j += 4
     return F.astype(np.float32)
+
+
+def _tenth(v: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``np.percentile(v, 10, axis=-1)`` (linear) from the two smallest values only."""
+    n = v.shape[-1]
+    pos = 0.1 * (n - 1)
+    k = int(np.floor(pos))
+    part = np.partition(v, (k, k + 1) if k + 1 < n else (k,), axis=-1)
+    a = part[..., k]
+    if k + 1 >= n:
+        return a
+    b = part[..., k + 1]
+    t = pos - k
+    return b - (b - a) * (1.0 - t) if t >= 0.5 else a + (b - a) * t
 
 
 def _elongation(mask: NDArray[np.bool_]) -> NDArray[np.float64]:
