@@ -22,6 +22,10 @@ the rule gate's structures).
 The model is trained by ``saa train`` (:mod:`saa.eval.candidates`, :mod:`saa.eval.learn`)
 and shipped as ``saa/data/candidate_classifier.npz`` (``docs/classifier.md``: data,
 splits, metrics). Inference is NumPy only: ``depth`` vectorised steps down all trees.
+Off by default (``classifier.enabled``): replayed on the held-out visible clips, no
+threshold of the model alone beats the rule gate at its false-detection level (Pd 0.764
+at 33 false declarations per 10 min against 0.756 at 13), and the operating point the
+validation clips choose (with the rule gate, p >= 0.05) declares what the gate declares.
 """
 
 from __future__ import annotations
