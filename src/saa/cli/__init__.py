@@ -37,7 +37,7 @@ from ..core.errors import InputError  # noqa: E402
 #: Subcommand modules, in the order shown by ``saa --help``.
 COMMANDS = (
     "run", "record", "simulate", "evaluate", "study", "scenarios", "closedloop", "sensor_model", "dataset",
-    "bench", "demo", "calibrate", "calibrate-imu", "stabilisation", "clutter", "config", "soak",
+    "bench", "demo", "calibrate", "calibrate-imu", "stabilisation", "clutter", "config", "soak", "train",
 )
 
 

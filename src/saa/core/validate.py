@@ -16,6 +16,12 @@ import dataclasses
 import math
 from typing import Any, Iterable, Iterator
 
+import cv2
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .errors import ConfigError
+
 #: The open :func:`recording` blocks (innermost last).
 _RECORDERS: list[dict[str, str]] = []
 
@@ -43,12 +49,6 @@ def note_allowed(name: str, allowed: str) -> None:
     """Tell an open :func:`recording` what ``name`` may be (for checks made elsewhere)."""
     if _RECORDERS:
         _RECORDERS[-1].setdefault(name, allowed)
-
-import cv2
-import numpy as np
-from numpy.typing import ArrayLike, NDArray
-
-from .errors import ConfigError
 
 
 def check_range(

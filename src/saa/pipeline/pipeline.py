@@ -37,6 +37,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..core.camera import Camera
+from ..detect.classifier import CandidateClassifier
 from ..core.frame import Frame
 from ..core.types import Alert, Command, Detections, Track, Transform
 from ..detect.base import DetectorProtocol
@@ -233,7 +234,8 @@ class Pipeline:
         self.skymasker: SkyMasker = built.skymasker
         self.enhancer: EnhancerProtocol = built.enhancer
         self.detector: DetectorProtocol = built.detector
-        self.gate = DeclarationGate(cfg.declare) if cfg.declare.enabled else None
+        self.gate = None if not cfg.declare.enabled else (     # the rule gate or the learned one
+            CandidateClassifier(cfg.declare, cfg.classifier) if cfg.classifier.enabled else DeclarationGate(cfg.declare))
         self.confirm = cfg.detect.persistence()     # k-of-n persistence of new declarations
         self.holder = ResolvedHold(cfg.hold) if (cfg.hold.enabled and cfg.track_enabled) else None
         self.tracker = built.tracker
