@@ -16,19 +16,8 @@ from saa.cli import build_parser
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
 
-#: Files being rewritten on other branches; their docstrings are fixed when those merge.
-PENDING = {
-    "src/saa/sim/closedloop.py",
-    "src/saa/pipeline/pipeline.py",
-    "src/saa/pipeline/config.py",
-    "src/saa/runner/job.py",
-    "src/saa/stabilise/__init__.py",
-    "src/saa/stabilise/base.py",
-    "src/saa/stabilise/flow.py",
-    "src/saa/stabilise/imu.py",
-    "src/saa/stabilise/prc.py",
-    "src/saa/stabilise/stabiliser.py",
-}
+#: Files exempt from the checks (none).
+PENDING: set[str] = set()
 
 MAX_MODULE_DOCSTRING_LINES = 40
 SESSION = re.compile(r"\bsession\b", re.IGNORECASE)

@@ -180,23 +180,13 @@ class PipelineConfig:
         declared through the image gate of :mod:`saa.detect.declare` (isolated, contrasted peaks
         only; scene structures removed from the filter's input).
 
-        Measured on 8 visible Halmstad clips (``saa dataset --sensor V --limit 2``): this
-        profile 73-77 % of labelled frames detected, the flight default (tile-local chain,
-        tuned on lossless simulated frames) 0 %: codec smoothing leaves its measurement
-        model almost no noise to scale by. The declaration gate then took the same clips
-        from 81 % and 43 false-alarm events per minute to 92 % and 0.8 (``docs/evaluation.md``).
-        The gate's line test (mast and lamp heads) and the sky mask's ``sky_line_from_top``
-        (a smooth field under trees) took all 112 visible clips from 67.4 % and 5.5 events
-        per minute to 74.0 % and 4.3 (thermal unchanged: 46.9 -> 47.0 %).
-        The gate's relative-contrast rule and its measurement in the decoded frame as well
-        (session 4): 74.0 % and 4.3 -> 74.7 % and 3.0 (thermal 47.0 -> 47.3 %, 2.1 -> 1.8).
-        The persistence rule (:mod:`saa.detect.persistence`, a new point declared once seen on 2 of 3
-        frames; since session 6 ``detect.confirm_*``, on in every profile) and the gate's
-        memory carried over re-based references (session 5):
-        74.7 % and 3.0 -> 73.4 % and 2.0 (``docs/evaluation.md``). The gate's soft-blob test,
-        its ring test at a quarter and its codec floor at 10 grey levels (session 9): 73.4 %
-        and 2.0 -> 73.0 % and 1.0 (0.7 chained in scene coordinates); thermal 47.0 % and
-        1.5 -> 45.5 % and 0.75.
+        Why each part is there (each measured with and without it on the Halmstad clips,
+        ``docs/evaluation.md``): the flight default's tile-local chain, tuned on lossless
+        frames, detects 0 % of the labelled frames of visible clips (codec smoothing leaves its
+        measurement model almost no noise to scale by) where this profile detects 73 %; the
+        declaration gate, the sky mask's ``sky_line_from_top`` and the persistence rule
+        (:mod:`saa.detect.persistence`) bring the false-alarm events down to about one per
+        minute on the 112 visible clips (``saa dataset --sensor V``).
         """
         cfg = self.with_filter("bank").replace(video_conditioning=True)
         return (cfg.with_stage("declare", enabled=True)

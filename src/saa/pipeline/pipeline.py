@@ -533,9 +533,9 @@ class Pipeline:
         frames around it; a live camera wants one (each further frame waits for the camera:
         :func:`saa.runner.job.run` passes 1 for one). In a worker process the two stages
         have an interpreter lock each: on a thread they slowed each other by 27-43 % per
-        frame (measured in ``docs/clutter.md``, session 8). Meanwhile every stage's own
+        frame (measured in ``docs/clutter.md``). Meanwhile every stage's own
         worker threads are off (and the ``threads="auto"`` trial of :meth:`step` waits):
-        with two cores they only compete with the other stage (session 7). The front stages
+        with two cores they only compete with the other stage. The front stages
         never read what the back stages write, so the order of the results and the results
         themselves are unchanged (after the last frame the pipeline takes over the worker's
         front stages, so :meth:`step` goes on from their state); an error in a frame is

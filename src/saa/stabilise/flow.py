@@ -1,10 +1,8 @@
 """Optical-flow stabilisation, chapter section 10.4.2.1 (eqs. 10.2 and 10.3).
 
-Local motion vectors come from sparse features: corners of the (reduced)
-reference frame (:func:`cv2.goodFeaturesToTrack`), tracked into each new frame
-by pyramidal Lucas-Kanade (:func:`cv2.calcOpticalFlowPyrLK`). Tracking always
-runs from the reference, not frame to frame, so errors do not accumulate;
-features are detected again only when the reference changes.
+Local motion vectors: corners of the (reduced) reference (:func:`cv2.goodFeaturesToTrack`)
+tracked into each frame by pyramidal Lucas-Kanade (:func:`cv2.calcOpticalFlowPyrLK`), always
+from the reference (errors do not accumulate); detected again when the reference changes.
 
 Global motion (eqs. 10.2, 10.3, written with x = j right, y = i down). A point
 ``(x, y)`` at radius ``r`` and angle ``theta`` from the rotation centre
@@ -38,12 +36,8 @@ with the platform motion. A two-point RANSAC (fixed seed: deterministic) finds
 the largest consistent set, then the closed form is re-solved on it and
 refined by iteratively re-weighted least squares with Tukey's biweight.
 
-References
-----------
-B. D. Lucas and T. Kanade, "An iterative image registration technique...",
-IJCAI 1981; J.-Y. Bouguet, "Pyramidal implementation of the Lucas Kanade
-feature tracker", Intel 2000; M. A. Fischler and R. C. Bolles, "Random sample
-consensus", CACM 24(6), 1981.
+References: Lucas and Kanade, IJCAI 1981; Bouguet, Intel 2000 (pyramidal LK); Fischler
+and Bolles, CACM 24(6), 1981 (RANSAC).
 """
 
 from __future__ import annotations

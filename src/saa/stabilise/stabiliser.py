@@ -1,8 +1,6 @@
 """The stabilise stage: pick a method, correct the frame, keep the reference fresh.
 
-``Stabiliser(StabiliseConfig, camera).step(frame) -> (stabilised uint8 image, Transform)``.
-
-Motion model (``model``): ``"rotation"`` (default) corrects by the homography
+``Stabiliser(StabiliseConfig, camera).step(frame) -> (stabilised uint8 image, Transform)``. Motion model (``model``): ``"rotation"`` (default) corrects by the homography
 ``H = K R^T K^-1`` of a 3-DOF camera rotation (:mod:`.rotation`; exact for a
 distant scene at any field of view); every method feeds it: flow fits ``R``
 to its vectors, the IMU gives ``R`` itself, projection correlation's
@@ -33,17 +31,12 @@ Selection (``method``):
   checked, not at all after a fault. ``Transform.reason`` says which and why.
 - ``"none"``: identity.
 
-Reference update. All methods compare each frame with one shared reference
-frame (image projections, features and attitude of the same frame). It is
-re-based to the current frame when the accumulated motion exceeds
-``rebase_shift_px`` or ``rebase_angle_deg`` (slow turns, drift), when an image
-method's confidence falls below ``rebase_confidence`` (the scene has changed)
-or after ``max_failures`` frames in a row that no method could match. On that
-frame ``Transform.matrix`` is the identity (the frame *is* the new reference)
-and ``Transform.rebase`` maps old-reference pixels to new-reference pixels, the
-inverse of the raw -> old-reference estimate, so that temporal filters can move
-their belief rather than restart. After failures that relation is only the
-last trusted estimate and the transform says ``ok=False``.
+Reference update: every method compares each frame with one shared reference, re-based to
+the current frame when the accumulated motion exceeds ``rebase_shift_px`` or
+``rebase_angle_deg``, when image confidence falls below ``rebase_confidence`` or after
+``max_failures`` unmatched frames. On that frame ``Transform.matrix`` is the identity and
+``Transform.rebase`` maps old-reference to new-reference pixels, so the temporal filters move
+their belief rather than restart (after failures it is the last trusted estimate, ``ok=False``).
 """
 
 from __future__ import annotations
