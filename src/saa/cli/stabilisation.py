@@ -31,6 +31,15 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.set_defaults(func=run_cli)
 
 
+def _write(out, name: str, data: dict) -> None:  # type: ignore[no-untyped-def]
+    """``data`` as ``out/name`` (JSON), when an output folder was given."""
+    if out is not None:
+        from ..io.atomic import write_json
+
+        out.mkdir(parents=True, exist_ok=True)
+        write_json(out / name, data)
+
+
 def run_cli(args: argparse.Namespace) -> int:
     from ..bench.stabilise import format_residual_table, residual_study
 
@@ -48,11 +57,7 @@ def run_cli(args: argparse.Namespace) -> int:
         drows = detection_study(args.seconds, args.seed)
         print(f"detection study: cloudy head-on (SNR 5) and empty flights, {args.seconds:g} s, seed {args.seed}")
         print(format_detection_table(drows))
-        if out is not None:
-            from ..io.atomic import write_json
-
-            out.mkdir(parents=True, exist_ok=True)
-            write_json(out / "detection.json", {"seconds": args.seconds, "seed": args.seed, "rows": drows})
+        _write(out, "detection.json", {"seconds": args.seconds, "seed": args.seed, "rows": drows})
         return 0
     if args.faults:
         from ..bench.stabilise import fault_study, format_fault_table
@@ -60,11 +65,7 @@ def run_cli(args: argparse.Namespace) -> int:
         frows = fault_study(args.frames, args.seed)
         print(f"IMU fault study: walk flight, {args.frames} frames, seed {args.seed}, method auto")
         print(format_fault_table(frows))
-        if out is not None:
-            from ..io.atomic import write_json
-
-            out.mkdir(parents=True, exist_ok=True)
-            write_json(out / "faults.json", {"frames": args.frames, "seed": args.seed, "rows": frows})
+        _write(out, "faults.json", {"frames": args.frames, "seed": args.seed, "rows": frows})
         return 0
     rows = residual_study(args.frames, args.seed, source=args.source)
     print(f"residual image motion after correction, {args.frames} frames per flight, seed {args.seed}")

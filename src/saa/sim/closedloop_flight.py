@@ -36,6 +36,23 @@ from .encounter import IntruderTrajectory, Scenario, make_ownship, place_intrude
 if TYPE_CHECKING:
     from ..pipeline.config import PipelineConfig
 
+def predicted_miss(own_pos, own_vel, intr_pos, intr_vel) -> tuple[float, float]:
+    """``(t_c, miss)``: the time to horizontal closest approach at constant velocities
+    (``t_c = -d.v / |v|^2``, negative when opening) and the horizontal miss distance then
+    (``|d + v t_c|``), from the relative position ``d`` and velocity ``v`` (NED, m and m/s).
+
+    Examples
+    --------
+    >>> predicted_miss((0, 0, 0), (50, 0, 0), (1000, 100, 0), (-50, 0, 0))
+    (10.0, 100.0)
+    """
+    d = np.asarray(intr_pos, float) - np.asarray(own_pos, float)
+    v = np.asarray(intr_vel, float) - np.asarray(own_vel, float)
+    vh2 = float(v[0] ** 2 + v[1] ** 2)
+    tc = -float(d[0] * v[0] + d[1] * v[1]) / vh2 if vh2 > 0 else -1.0
+    return tc, (float(np.hypot(d[0] + v[0] * tc, d[1] + v[1] * tc)) if tc > 0 else math.inf)
+
+
 def los_from_truth(camera: Camera, own_pos: NDArray, attitude: tuple[float, float, float],
                    target_pos: NDArray) -> tuple[float, float, float, bool]:
     """(bearing, elevation, range, in_view) of a target from the own-ship state."""
@@ -92,12 +109,8 @@ class TruthPerception:
             e += float(self.rng.normal(0.0, self.angle_noise_rad))
             x, y = self.camera.los_to_pixel(b, e)
             tracks.append(Track(1, np.array([float(x), float(y)]), b, e, 0.0, 0.0, np.zeros(2), "confirmed"))
-            d = np.asarray(intr_pos, float) - np.asarray(own_pos, float)
-            v = np.asarray(intr_vel, float) - np.asarray(own_vel, float)
-            vh2 = float(v[0] ** 2 + v[1] ** 2)
-            tc = -float(d[0] * v[0] + d[1] * v[1]) / vh2 if vh2 > 0 else -1.0
+            tc, miss = predicted_miss(own_pos, own_vel, intr_pos, intr_vel)
             if tc > 0:
-                miss = float(np.hypot(d[0] + v[0] * tc, d[1] + v[1] * tc))
                 level = "warning" if miss < self.warn_miss_m else "none"
                 alerts.append(Alert(1, level, f"truth: predicted miss {miss:.0f} m", ttc_s=tc))
         return self.avoider.step(time_s, tracks, alerts)

@@ -36,7 +36,7 @@ from scipy.optimize import minimize
 
 from ..core.camera import Camera
 from ..core.types import Alert, Command, Track
-from .closedloop_flight import los_from_truth
+from .closedloop_flight import los_from_truth, predicted_miss
 
 
 @dataclass(frozen=True)
@@ -196,12 +196,8 @@ class FittedPerception:
             e += sd * math.sqrt(-2 * math.log(max(u[1], 1e-300))) * math.sin(2 * math.pi * u[2])
             x, y = self.camera.los_to_pixel(b, e)
             tracks.append(Track(1, np.array([float(x), float(y)]), b, e, 0.0, 0.0, np.zeros(2), "confirmed"))
-            d = np.asarray(intr_pos, float) - np.asarray(own_pos, float)
-            v = np.asarray(intr_vel, float) - np.asarray(own_vel, float)
-            vh2 = float(v[0] ** 2 + v[1] ** 2)
-            tc = -float(d[0] * v[0] + d[1] * v[1]) / vh2 if vh2 > 0 else -1.0
+            tc, miss = predicted_miss(own_pos, own_vel, intr_pos, intr_vel)
             if tc > 0:
-                miss = float(np.hypot(d[0] + v[0] * tc, d[1] + v[1] * tc))
                 old = time_s - self.t_first >= self.model.latency_s
                 level = "warning" if (miss < self.model.warn_miss_m and old) else "none"
                 alerts.append(Alert(1, level, f"sensor model: predicted miss {miss:.0f} m", ttc_s=tc))
