@@ -141,10 +141,32 @@ def _work(job: tuple[Any, Any, Any, Any, int | None, str, float]) -> Any:
     return run_clip(clip, cfg, artefacts=art, match=match, max_frames=max_frames, declare=declare, scale=scale)
 
 
+def _write_results(out: Path, runs: list, rows: list, summary: dict) -> None:
+    """``clips.csv``, ``summary.csv``, ``detections.csv`` and ``summary.json`` of a dataset run."""
+    from ..io.atomic import write_csv, write_json
+
+    scores = [r.score for r in runs]
+    out.mkdir(parents=True, exist_ok=True)
+    clip_rows = [s.as_row() for s in scores]
+    cols = list(clip_rows[0].keys())
+    write_csv(out / "clips.csv", cols, [[r.get(c, "") for c in cols] for r in clip_rows])
+    scol = ["run", "sensor", "cls", "clips", "eval_min", "pd", "fd_per_min", "fa_per_min", "fa_per_min_scene", "sustained",
+            "terrain_fd", "terrain_sustained", "clips_pd_ge_goal", "delay_median_s", "never_declared"]
+    write_csv(out / "summary.csv", scol, [[r[c] for c in scol] for r in rows])
+    det_rows = []
+    for r in runs:
+        for f, (x, y), (u, v), sc, fa, te in zip(r.det_frame, r.det_xy, r.det_scene, r.det_score, r.det_false,
+                                                 r.det_terrain):
+            det_rows.append([r.score.name, int(f), round(float(x), 2), round(float(y), 2), float(sc), int(fa), int(te),
+                             round(float(u), 2), round(float(v), 2)])
+    write_csv(out / "detections.csv", ["sequence", "frame", "x", "y", "score", "false", "terrain", "scene_x", "scene_y"],
+              det_rows)
+    write_json(out / "summary.json", summary)
+
+
 def cmd_dataset(args: argparse.Namespace) -> int:
     from ..enhance.conditioning import ArtefactConfig
     from ..eval.dataset import BoxMatchConfig, markdown_table, summarise
-    from ..io.atomic import write_csv, write_json
     from ..io.halmstad import read_sequences
     from ..core.validate import to_mapping
 
@@ -201,30 +223,13 @@ def cmd_dataset(args: argparse.Namespace) -> int:
     mismatched = [f"{r.score.name} ({r.decoded_frames} decoded, {c.n_frames} listed)"
                   for r, c in zip(runs, clips) if args.max_frames is None and r.decoded_frames != c.n_frames]
 
-    out.mkdir(parents=True, exist_ok=True)
-    clip_rows = [s.as_row() for s in scores]
-    cols = list(clip_rows[0].keys())
-    write_csv(out / "clips.csv", cols, [[r.get(c, "") for c in cols] for r in clip_rows])
-    scol = ["run", "sensor", "cls", "clips", "eval_min", "pd", "fd_per_min", "fa_per_min", "fa_per_min_scene", "sustained",
-            "terrain_fd", "terrain_sustained", "clips_pd_ge_goal", "delay_median_s", "never_declared"]
-    write_csv(out / "summary.csv", scol, [[r[c] for c in scol] for r in rows])
-    det_rows = []
-    for r in runs:
-        for f, (x, y), (u, v), sc, fa, te in zip(r.det_frame, r.det_xy, r.det_scene, r.det_score, r.det_false,
-                                                 r.det_terrain):
-            det_rows.append([r.score.name, int(f), round(float(x), 2), round(float(y), 2), float(sc), int(fa), int(te),
-                             round(float(u), 2), round(float(v), 2)])
-    write_csv(out / "detections.csv", ["sequence", "frame", "x", "y", "score", "false", "terrain", "scene_x", "scene_y"],
-              det_rows)
-    write_json(out / "summary.json", {
-        "label": label, "dataset": str(ds), "clips": len(clips), "rows": rows,
-        "condition": args.condition, "declare": args.declare, "artefacts": to_mapping(art) if art else None,
-        "config": cfg.to_dict(), "match": to_mapping(match), "max_frames": args.max_frames,
-        "limit": args.limit, "sensors": args.sensor or ["V", "IR"], "frame_count_mismatches": mismatched,
-        "scale": args.scale,
-        "ms_per_frame_mean": sum(r.ms_per_frame for r in runs) / len(runs),
-        "command": "saa dataset " + " ".join(_argv_echo(args)),
-    })
+    _write_results(out, runs, rows, dict(
+        label=label, dataset=str(ds), clips=len(clips), rows=rows, condition=args.condition, declare=args.declare,
+        artefacts=to_mapping(art) if art else None, config=cfg.to_dict(), match=to_mapping(match),
+        max_frames=args.max_frames, limit=args.limit, sensors=args.sensor or ["V", "IR"],
+        frame_count_mismatches=mismatched, scale=args.scale,
+        ms_per_frame_mean=sum(r.ms_per_frame for r in runs) / len(runs),
+        command="saa dataset " + " ".join(_argv_echo(args))))
     print(markdown_table(rows, [c for c in TABLE_COLUMNS if c != "run"]))
     if mismatched:
         print(f"frame counts differ from sequences.csv: {', '.join(mismatched[:5])}")
