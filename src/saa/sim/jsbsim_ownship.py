@@ -22,6 +22,7 @@ the encounter's 2-5 km make the curvature negligible). The class duck-types
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -51,6 +52,7 @@ class JsbsimOwnShip:
         fdm.set_debug_level(0)
         if not fdm.load_model(aircraft):
             raise RuntimeError(f"JSBSim: cannot load aircraft {aircraft!r}")
+        fdm.set_output_filename(0, os.devnull)   # the aircraft's output directive: no CSV in the cwd
         self.position: NDArray[np.float64] = np.asarray(position_ned, float).reshape(3).copy()
         alt_ft = -self.position[2] / FT
         fdm["ic/h-sl-ft"] = alt_ft
