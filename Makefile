@@ -11,7 +11,8 @@ CHROMIUM := /usr/bin/chromium
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
 
-$(STAMP): $(BIN)/python pyproject.toml
+# README.md: the package metadata (src/saa.egg-info/PKG-INFO) carries a copy of it
+$(STAMP): $(BIN)/python pyproject.toml README.md
 	$(BIN)/python -m pip install -q -e ".[test]"
 	touch $(STAMP)
 
