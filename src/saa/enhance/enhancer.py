@@ -55,7 +55,10 @@ class Enhancer:
     def __init__(self, cfg: EnhanceConfig | None = None) -> None:
         self.cfg = cfg or EnhanceConfig()
         c = self.cfg
-        morph = functools.partial(_FUNCS[c.method], se=c.se, size_px=c.size_px)
+        # the coarse levels' morphology: a uint8 level stays uint8 (the same values; the
+        # front end's products take it as it is, :func:`saa.enhance.clutter.levels._level_input`)
+        morph = functools.partial(_morph, se=c.se, size_px=c.size_px, want=_WANT[c.method],
+                                  as_float=False)
         self._clutter = (ClutterFilter(c.clutter, se=c.se, size_px=c.size_px, morph=morph)
                          if c.clutter.enabled else None)
 

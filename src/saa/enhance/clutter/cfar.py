@@ -130,11 +130,12 @@ def cfar_normalise(Y: NDArray, mask: NDArray | None = None, *, window_px: int = 
 @dataclass(frozen=True)
 class _Mask:
     """The gates of one level (edge, texture, border): ``m`` at half resolution with its
-    quarter-resolution area average ``ms`` and its (H/2, W) widening ``mh`` (``half``: the
-    fast path of :func:`_gain_half`, made by :func:`saa.enhance.clutter.gates._level_mask`), or ``m`` at full resolution (the generic path). On the
-    fast path also what the CFAR needs of the gates alone, made once per gate update: the
-    clear-sky count ``tot_m = sum ms`` and the ring count ``den = max(ring(ms), 1e-3 (wd^2 -
-    gd^2))``."""
+    quarter-resolution area average ``ms``, its (H/2, W) widening ``mh`` and its full-resolution
+    0/255 form ``m8`` (``half``: the fast path of :func:`_gain_half` and :func:`_z_half`, made
+    by :func:`saa.enhance.clutter.gates._level_mask`), or ``m`` at full resolution (the generic
+    path). On the fast path also what the CFAR needs of the gates alone, made once per gate
+    update: the clear-sky count ``tot_m = sum ms`` and the ring count ``den = max(ring(ms),
+    1e-3 (wd^2 - gd^2))``."""
 
     half: bool
     m: NDArray[np.float32]
@@ -142,6 +143,7 @@ class _Mask:
     mh: NDArray[np.float32] | None = None
     tot_m: float = 0.0
     den: NDArray[np.float32] | None = None
+    m8: NDArray[np.uint8] | None = None
 
 
 def _level_cfar(Y: NDArray, mask: _Mask, c: ClutterConfig, buf: dict | None,
@@ -153,29 +155,20 @@ def _level_cfar(Y: NDArray, mask: _Mask, c: ClutterConfig, buf: dict | None,
     return _gain_half(Y, mask, c, buf, pool)
 
 
-def _gain_half(Y: NDArray, mask: _Mask, c: ClutterConfig,
-               buf: dict[str, NDArray[np.float32]] | None = None,
-               pool: ThreadPoolExecutor | None = None) -> NDArray[np.float32]:
-    """The censored CFAR gain with the gates kept at half resolution (same result as the
-    generic path, fewer full-resolution passes): valid when the gates' grids nest exactly in
-    the half-res grid (:func:`saa.enhance.clutter.gates._fast_path`: image sides divisible by ``2^levels`` and the CFAR
-    factor, even border, ``cfar_decimate`` 2 or 4)."""
-    H, W = Y.shape
-    h2, w2 = H // 2, W // 2
-    m, mh = mask.m, mask.mh
-    if buf is None:
-        buf = {}
-    for name in ("y2", "inv"):
-        if name not in buf or buf[name].shape != Y.shape:
-            buf[name] = np.empty(Y.shape, np.float32)
-    Y2 = buf["y2"]
-    # a uint8 Y (the enhancer's morphology of a uint8 frame): its squares are exact in float32
-    in_two(pool, H, lambda a, e: cv2.multiply(Y[a:e], Y[a:e], dst=Y2[a:e], dtype=cv2.CV_32F),
-           align=2)
-    y2s = cv2.resize(Y2, (w2, h2), interpolation=cv2.INTER_AREA)
-    cv2.multiply(y2s, m, dst=y2s)            # = area(m_full Y^2): m_full is constant on 2x2 blocks
-    d = c.cfar_decimate
-    if d == 4:
+def _buffer(buf: dict, name: str, shape: tuple[int, ...], dtype: type) -> NDArray:
+    """The scratch array ``buf[name]`` of that shape and dtype (made when missing or stale)."""
+    a = buf.get(name)
+    if a is None or a.shape != shape or a.dtype != dtype:
+        a = buf[name] = np.empty(shape, dtype)
+    return a
+
+
+def _inv_scale(y2s: NDArray[np.float32], mask: _Mask, c: ClutterConfig, size: tuple[int, int],
+               dst: NDArray[np.float32]) -> NDArray[np.float32]:
+    """``1 / max(s, s_floor)`` at full resolution ``size = (W, H)`` into ``dst``, from
+    ``area(m Y^2)`` at half resolution ``y2s`` and the gates' counts (the fast path)."""
+    W, H = size
+    if c.cfar_decimate == 4:
         y2s = cv2.resize(y2s, (W // 4, H // 4), interpolation=cv2.INTER_AREA)
     tot_m = mask.tot_m
     g_rms = float(np.sqrt(cv2.sumElems(y2s)[0] / tot_m)) if tot_m > 0 else 0.0
@@ -184,7 +177,26 @@ def _gain_half(Y: NDArray, mask: _Mask, c: ClutterConfig,
     num = _ring_mean(y2s, wd, gd)
     var = cv2.divide(num, mask.den)
     cv2.max(var, floor * floor, dst=var)
-    inv = cv2.resize(cv2.pow(var, -0.5), (W, H), dst=buf["inv"], interpolation=cv2.INTER_LINEAR)
+    return cv2.resize(cv2.pow(var, -0.5), (W, H), dst=dst, interpolation=cv2.INTER_LINEAR)
+
+
+def _gain_half(Y: NDArray, mask: _Mask, c: ClutterConfig,
+               buf: dict[str, NDArray] | None = None,
+               pool: ThreadPoolExecutor | None = None) -> NDArray[np.float32]:
+    """The censored CFAR gain with the gates kept at half resolution (same result as the
+    generic path, fewer full-resolution passes): valid when the gates' grids nest exactly in
+    the half-res grid (:func:`saa.enhance.clutter.gates._fast_path`: image sides divisible by ``2^levels`` and the CFAR
+    factor, even border, ``cfar_decimate`` 2 or 4)."""
+    H, W = Y.shape
+    mh = mask.mh
+    buf = {} if buf is None else buf
+    Y2 = _buffer(buf, "y2", Y.shape, np.float32)
+    # a uint8 Y (the enhancer's morphology of a uint8 frame): its squares are exact in float32
+    in_two(pool, H, lambda a, e: cv2.multiply(Y[a:e], Y[a:e], dst=Y2[a:e], dtype=cv2.CV_32F),
+           align=2)
+    y2s = cv2.resize(Y2, (W // 2, H // 2), interpolation=cv2.INTER_AREA)
+    cv2.multiply(y2s, mask.m, dst=y2s)       # = area(m_full Y^2): m_full is constant on 2x2 blocks
+    inv = _inv_scale(y2s, mask, c, (W, H), _buffer(buf, "inv", Y.shape, np.float32))
     # inv *= m_full: m is constant on 2x2 blocks, so it is widened only (h2, W) and broadcast
     # over each row pair (the same products as with the full-resolution mask, one pass less)
 
@@ -194,3 +206,30 @@ def _gain_half(Y: NDArray, mask: _Mask, c: ClutterConfig,
 
     in_two(pool, H, gate, align=2)
     return inv
+
+
+def _z_half(Y: NDArray[np.uint8], mask: _Mask, c: ClutterConfig, buf: dict,
+            pool: ThreadPoolExecutor | None, z: NDArray[np.float32]) -> NDArray[np.float32]:
+    """``z = g Y`` of a uint8 ``Y`` on the fast path, into ``z``: :func:`_gain_half` and the
+    product fused, to the bit the same values with two full-resolution float passes fewer.
+
+    With the gates ``m`` in {0, 1} and ``Y_m = min(Y, 255 m)`` (``Y`` on clear sky, 0 in
+    clutter): ``area(m Y^2) = area(Y_m^2)`` at half resolution (``m`` is constant on 2x2
+    blocks, and the sums of four squares of 8-bit values are exact in float32), and
+    ``Y (inv m) = inv Y_m`` (both ``inv Y`` where ``m = 1`` and +0 where ``m = 0``; ``inv``
+    is finite and positive), so the gain image ``inv m`` is never made."""
+    H, W = Y.shape
+    m8 = mask.m8
+    Ym = _buffer(buf, "ym", Y.shape, np.uint8)
+    Y2 = _buffer(buf, "y2", Y.shape, np.float32)
+
+    def sky(a: int, e: int) -> None:          # rows a..e-1: Y_m and its squares
+        cv2.min(Y[a:e], m8[a:e], dst=Ym[a:e])
+        cv2.multiply(Ym[a:e], Ym[a:e], dst=Y2[a:e], dtype=cv2.CV_32F)
+
+    in_two(pool, H, sky, align=2)
+    y2s = cv2.resize(Y2, (W // 2, H // 2), interpolation=cv2.INTER_AREA)
+    _inv_scale(y2s, mask, c, (W, H), z)
+    in_two(pool, H, lambda a, e: cv2.multiply(z[a:e], Ym[a:e], dst=z[a:e], dtype=cv2.CV_32F),
+           align=2)
+    return z

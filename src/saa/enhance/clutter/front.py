@@ -18,10 +18,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..morphology import bottom_hat
-from .cfar import _level_cfar, _Mask
+from .cfar import _Mask
 from .config import ClutterConfig
 from .gates import _level_mask
-from .levels import _add_resolved, _apply, _coarse_levels, _level_input
+from .levels import _add_resolved, _coarse_levels, _level_input, _level_z
 
 __all__ = ["ClutterFilter", "clutter_measure"]
 
@@ -88,11 +88,11 @@ def _front(img: NDArray, Y: NDArray, c: ClutterConfig,
            out: NDArray[np.float32] | None = None) -> tuple[NDArray[np.float32], _Kept]:
     """``(z, kept)`` of :func:`clutter_measure`: the gates of every level computed on this
     frame when ``kept`` is None, else those given (the caller checks their shapes); the
-    CFAR scales always on this frame; ``z`` written into ``out`` when it fits (:func:`saa.enhance.clutter.levels._apply`)."""
+    CFAR scales always on this frame; ``z`` written into ``out`` when it fits (:func:`saa.enhance.clutter.levels._level_z`)."""
     def level0(p: ThreadPoolExecutor | None) -> tuple[NDArray[np.float32], _Mask]:
         Yl = _level_input(img, Y, c, se, size_px)
         m0 = _level_mask(img, Yl.shape, c) if kept is None else kept.mask0
-        return _apply(Yl, _level_cfar(Yl, m0, c, buf, p), p, out), m0
+        return _level_z(Yl, m0, c, buf, p, out), m0
 
     if not c.scales:
         z, m0 = level0(pool)

@@ -38,7 +38,7 @@ from numpy.typing import NDArray
 from ...core.threads import in_two
 from ...core.validate import as_float32, check_image
 from ..morphology import bottom_hat
-from .cfar import _level_cfar, _Mask
+from .cfar import _level_cfar, _Mask, _z_half
 from .config import ClutterConfig, _level_config
 from .gates import _level_mask
 
@@ -74,6 +74,20 @@ def _apply(Y: NDArray, g: NDArray[np.float32], pool: ThreadPoolExecutor | None,
     return z
 
 
+def _level_z(Y: NDArray, mask: _Mask, c: ClutterConfig, buf: dict | None,
+             pool: ThreadPoolExecutor | None, out: NDArray[np.float32] | None = None
+             ) -> NDArray[np.float32]:
+    """``z = g Y`` of one level given its gates (a new array, or ``out`` as :func:`_apply`):
+    for a uint8 ``Y`` on the fast path the gain and the product fused
+    (:func:`saa.enhance.clutter.cfar._z_half`: the same values), else :func:`_apply` of the gain."""
+    if not (mask.half and Y.dtype == np.uint8):
+        return _apply(Y, _level_cfar(Y, mask, c, buf, pool), pool, out)
+    ok = (out is not None and out.shape == Y.shape and out.dtype == np.float32
+          and out.flags.c_contiguous and out.flags.writeable)
+    z = out if ok else np.empty(Y.shape, np.float32)
+    return _z_half(Y, mask, c, {} if buf is None else buf, pool, z)
+
+
 def _coarse_levels(img: NDArray, c: ClutterConfig, morph: Callable[[NDArray], NDArray[np.float32]],
                    se: str, size_px: int, _buf: dict | None,
                    masks: list["_Mask"] | None = None
@@ -95,7 +109,7 @@ def _coarse_levels(img: NDArray, c: ClutterConfig, morph: Callable[[NDArray], ND
         sub = None if _buf is None else _buf.setdefault(f"level{level}", {})
         Yl = _level_input(q, morph(q), cl, se, size_px)
         ml = _level_mask(q, Yl.shape, cl) if masks is None else masks[level - 1]
-        zl = _apply(Yl, _level_cfar(Yl, ml, cl, sub, None), None)
+        zl = _level_z(Yl, ml, cl, sub, None)
         out[level - 1] = ml
         if acc is not None:
             finer = cv2.resize(acc, (zl.shape[1], zl.shape[0]), interpolation=cv2.INTER_LINEAR)
