@@ -21,6 +21,7 @@ References: Finn & Johnson, RCA Review 1968 (cell-averaging CFAR); Rohling, IEEE
 
 from __future__ import annotations
 
+import functools
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
@@ -130,20 +131,32 @@ def cfar_normalise(Y: NDArray, mask: NDArray | None = None, *, window_px: int = 
 @dataclass(frozen=True)
 class _Mask:
     """The gates of one level (edge, texture, border): ``m`` at half resolution with its
-    quarter-resolution area average ``ms``, its (H/2, W) widening ``mh`` and its full-resolution
-    0/255 form ``m8`` (``half``: the fast path of :func:`_gain_half` and :func:`_z_half`, made
-    by :func:`saa.enhance.clutter.gates._level_mask`), or ``m`` at full resolution (the generic
-    path). On the fast path also what the CFAR needs of the gates alone, made once per gate
-    update: the clear-sky count ``tot_m = sum ms`` and the ring count ``den = max(ring(ms),
-    1e-3 (wd^2 - gd^2))``."""
+    quarter-resolution area average ``ms`` (``half``: the fast path of :func:`_gain_half` and
+    :func:`_z_half`, made by :func:`saa.enhance.clutter.gates._level_mask`), or ``m`` at full
+    resolution (the generic path). On the fast path also what the CFAR needs of the gates
+    alone, made once per gate update: the clear-sky count ``tot_m = sum ms`` and the ring
+    count ``den = max(ring(ms), 1e-3 (wd^2 - gd^2))``; and, made on first use, the (H/2, W)
+    widening ``mh`` of ``m`` (:func:`_gain_half`) and its full-resolution 0/255 form ``m8``
+    (:func:`_z_half`)."""
 
     half: bool
     m: NDArray[np.float32]
     ms: NDArray[np.float32] | None = None
-    mh: NDArray[np.float32] | None = None
     tot_m: float = 0.0
     den: NDArray[np.float32] | None = None
-    m8: NDArray[np.uint8] | None = None
+
+    @functools.cached_property
+    def mh(self) -> NDArray[np.float32]:
+        """``m`` widened to the full width (each value repeated over its 2 columns)."""
+        h2, w2 = self.m.shape
+        return cv2.resize(self.m, (2 * w2, h2), interpolation=cv2.INTER_NEAREST)
+
+    @functools.cached_property
+    def m8(self) -> NDArray[np.uint8]:
+        """``255 m`` at full resolution, uint8 (each value repeated over its 2x2 block)."""
+        h2, w2 = self.m.shape
+        return cv2.resize(cv2.compare(self.m, 0.0, cv2.CMP_GT), (2 * w2, 2 * h2),
+                          interpolation=cv2.INTER_NEAREST)
 
 
 def _level_cfar(Y: NDArray, mask: _Mask, c: ClutterConfig, buf: dict | None,

@@ -230,6 +230,4 @@ def _level_mask(img: NDArray, shape: tuple[int, int], c: ClutterConfig) -> _Mask
     wd, gd = _cfar_windows(c.cfar_window_px, c.cfar_guard_px, c.cfar_decimate)
     den = _ring_mean(ms, wd, gd)
     cv2.max(den, 1e-3 * (wd * wd - gd * gd), dst=den)
-    m8 = cv2.resize(cv2.compare(m, 0.0, cv2.CMP_GT), (W, H), interpolation=cv2.INTER_NEAREST)
-    return _Mask(True, m, ms, cv2.resize(m, (W, h2), interpolation=cv2.INTER_NEAREST),
-                 float(cv2.sumElems(ms)[0]), den, m8)
+    return _Mask(True, m, ms, float(cv2.sumElems(ms)[0]), den)
