@@ -43,6 +43,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from ..core.buffers import Reusable
 from ..core.threads import in_two
 from ._buffers import aligned_empty
 from .base import (
@@ -225,11 +226,14 @@ class _Grid:
         np.multiply(u3, self._rows(t), out=u3)
 
     def tile_product(self, u: NDArray[np.float32], t: NDArray,
-                     pool: ThreadPoolExecutor | None = None) -> NDArray[np.float32]:
-        """A new canvas ``u * expand(t)`` (the same products, by a broadcast multiply);
-        with ``pool``, the lower tile rows on its worker thread."""
+                     pool: ThreadPoolExecutor | None = None,
+                     out: NDArray[np.float32] | None = None) -> NDArray[np.float32]:
+        """The canvas ``u * expand(t)`` (the same products, by a broadcast multiply), a new
+        array or ``out`` (float32, the canvas shape); with ``pool``, the lower tile rows on
+        its worker thread."""
         f = self._rows(t)
-        out = np.empty(self.cshape, np.float32)
+        if out is None:
+            out = np.empty(self.cshape, np.float32)
         shape = (self.ty, self.tile, self.cshape[1])
         u3, o3 = u.reshape(shape), out.reshape(shape)
         in_two(pool, self.ty, lambda a, e: np.multiply(u3[a:e], f[a:e], out=o3[a:e]))
@@ -339,6 +343,8 @@ class LocalHMMFilter(TBDFilter):
         self._birth = c.mixing / float(n * n)
         self._b = aligned_empty(self.shape)
         self._scale_buf: dict[str, NDArray[np.float32]] = {}
+        # the posterior canvas of each tiling, reused while no caller holds an earlier output
+        self._post = [Reusable() for _ in self.grids]
         self.reset()
 
     @property
@@ -444,7 +450,7 @@ class LocalHMMFilter(TBDFilter):
         gmax = max(float(g.gamma.max()) for g in self.grids)
         stats, xys, brs, lns, pks, lnavg = [], [], [], [], [], []
         post = None
-        for g in self.grids:
+        for gi, g in enumerate(self.grids):
             best_r = None if len(g.u) == 1 else np.argmax(g.gamma, axis=0)
             stat = _best(g.gamma, best_r)
             top = np.argsort(-stat, kind="stable")[:TOP_TILES]
@@ -469,7 +475,8 @@ class LocalHMMFilter(TBDFilter):
                 tot = float(np.sum(w * g.image_sums(g.u[r0], normalised=True)))    # each tile's belief sums to 1
                 if tot > 0 and math.isfinite(tot):
                     w = w / tot
-                post = g.crop(g.tile_product(g.u[r0], w, self._worker() if self.parallel else None))
+                post = g.crop(g.tile_product(g.u[r0], w, self._worker() if self.parallel else None,
+                                             self._post[gi].get(g.cshape)))
             stats.append(stat[top])
             xys.append(xy)
             pks.append(pk)

@@ -17,6 +17,7 @@ from typing import Callable
 import numpy as np
 from numpy.typing import NDArray
 
+from ...core.buffers import Reusable
 from ..morphology import bottom_hat
 from .cfar import _Mask
 from .config import ClutterConfig
@@ -141,15 +142,19 @@ class ClutterFilter:
         self.se, self.size_px, self.morph = se, size_px, morph
         self.parallel = parallel
         self._buf: dict = {}
+        self._z = Reusable()                      # the output z, reused once let go
         self._pool: ThreadPoolExecutor | None = None
         self.reset()
 
     def step(self, img: NDArray, Y: NDArray, *, refresh: bool = False,
              out: NDArray[np.float32] | None = None) -> NDArray[np.float32]:
-        """The clutter-normalised output of one frame (a new array, or ``out`` when it is a
-        C-contiguous float32 array of the shape: written there, no copy); ``refresh`` forces
-        new gates (``gate_every``)."""
+        """The clutter-normalised output of one frame: written into ``out`` when it is a
+        C-contiguous float32 array of the shape (no copy), else into an array that no caller
+        holds (:class:`saa.core.buffers.Reusable`: the caller owns it until it lets it go);
+        ``refresh`` forces new gates (``gate_every``)."""
         Y = np.asarray(Y)
+        if out is None:
+            out = self._z.get(Y.shape[:2])
         par = bool(self.parallel)
         if par and self._pool is None:
             self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="saa-clutter")
