@@ -304,8 +304,9 @@ def sky_mask(image: NDArray[np.uint8], *, cfg: "SkyMaskConfig | None" = None) ->
 class SkyMasker:
     """Stateful sky mask: EMA of groundness over frames, recomputed every ``update_every``.
 
-    ``step(image uint8 (H, W)) -> mask (H, W) bool`` (True = sky, detections allowed);
-    ``boundary_px`` holds the last per-column boundary row (W,) float32.
+    ``step(image uint8 (H, W)) -> mask (H, W) bool`` (True = sky, detections allowed; a
+    read-only array, the same one while the mask is unchanged); ``boundary_px`` holds the last
+    per-column boundary row (W,) float32.
     """
 
     def __init__(self, cfg: SkyMaskConfig | None = None) -> None:
@@ -331,7 +332,10 @@ class SkyMasker:
         h, w = image.shape
         if not c.enabled:
             self._n += 1
-            return np.ones((h, w), bool)
+            if self._out is None or self._out.shape != (h, w):
+                self._out = np.ones((h, w), bool)
+                self._out.flags.writeable = False
+            return self._out
         if refresh:
             self._n = 0
         if self._mask is not None and self._mask.shape == (h, w) and self._n % c.update_every:
@@ -390,7 +394,7 @@ class SkyMasker:
         return (a * g + (1.0 - a) * prev).astype(np.float32)
 
     def _mask_out(self) -> NDArray[np.bool_]:
-        """A new copy of the mask with the border strip cleared (built once per mask)."""
+        """The mask with the border strip cleared, read-only (built once per mask)."""
         assert self._mask is not None
         if self._out is None:
             out = np.ones_like(self._mask) if self.cfg.detect_below_horizon else self._mask.copy()
@@ -400,8 +404,9 @@ class SkyMasker:
                 out[-b:] = False
                 out[:, :b] = False
                 out[:, -b:] = False
+            out.flags.writeable = False
             self._out = out
-        return self._out.copy()
+        return self._out
 
 
 def _median1d(b: NDArray[np.float32], k: int) -> NDArray[np.float32]:

@@ -248,6 +248,7 @@ class Pipeline:
         self._use_threads(self._threads_on)
         self._zeros: NDArray[np.float32] | None = None
         self._ground: NDArray[np.uint8] | None = None
+        self._sky_kept: tuple[NDArray[np.bool_] | None, float] = (None, 1.0)   # (mask, sky fraction)
         self.total_ms: dict[str, float] = defaultdict(float)
         self.wall_ms = 0.0
         self.frames = 0
@@ -350,12 +351,19 @@ class Pipeline:
 
     def _mask_ground(self, Y: NDArray[np.float32], mask: NDArray[np.bool_]
                      ) -> tuple[NDArray[np.float32], float]:
-        """``(Y, sky fraction)``: ``Y`` zeroed outside the sky ``mask`` (:meth:`_zero_ground`)."""
-        m8 = mask.view(np.uint8)
-        n_sky = cv2.countNonZero(m8)
-        if n_sky < mask.size:
-            Y = self._zero_ground(Y, m8)
-        return Y, n_sky / mask.size
+        """``(Y, sky fraction)``: ``Y`` zeroed outside the sky ``mask`` (:meth:`_zero_ground`).
+        The fraction and the ground are kept for a read-only ``mask`` handed out again (the
+        :class:`saa.enhance.skymask.SkyMasker` hands out the same one while it is unchanged)."""
+        if mask is not self._sky_kept[0] or mask.flags.writeable:
+            m8 = mask.view(np.uint8)
+            n_sky = cv2.countNonZero(m8)
+            if self._ground is None or self._ground.shape != mask.shape:
+                self._ground = np.empty(mask.shape, np.uint8)
+            cv2.compare(m8, 0, cv2.CMP_EQ, dst=self._ground)    # 255 on the ground
+            self._sky_kept = (mask, n_sky / mask.size)
+        if self._sky_kept[1] < 1.0:
+            Y = self._zero_ground(Y, self._ground)
+        return Y, self._sky_kept[1]
 
     def _sky(self, front: _Front) -> _Front:
         """``front`` with its sky mask applied, when the front left it to the back (ahead)."""
@@ -500,16 +508,14 @@ class Pipeline:
         """Whether the worker threads are in use now."""
         return self._threads_on
 
-    def _zero_ground(self, Y: NDArray[np.float32], m8: NDArray[np.uint8]) -> NDArray[np.float32]:
-        """``Y`` with the pixels outside the sky mask zeroed, in place: the enhancer returns a
-        new array every frame, owned here (no per-frame allocation; only the ground is written)."""
+    def _zero_ground(self, Y: NDArray[np.float32], ground: NDArray[np.uint8]) -> NDArray[np.float32]:
+        """``Y`` zeroed where ``ground`` (255), in place: the enhancer's output is owned here
+        for the frame (no per-frame allocation; only the ground is written)."""
         if self._zeros is None or self._zeros.shape != Y.shape:
             self._zeros = np.zeros(Y.shape, np.float32)
-            self._ground = np.empty(Y.shape, np.uint8)
         if not (Y.dtype == np.float32 and Y.flags.writeable and Y.flags.c_contiguous):
             Y = np.array(Y, np.float32)
-        cv2.compare(m8, 0, cv2.CMP_EQ, dst=self._ground)    # 255 on the ground
-        cv2.copyTo(self._zeros, self._ground, Y)
+        cv2.copyTo(self._zeros, ground, Y)
         return Y
 
     def run(self, frames: Iterable[Frame], *, lookahead: int = 2) -> Iterator[FrameResult]:
