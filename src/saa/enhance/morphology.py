@@ -53,7 +53,6 @@ SE_CHOICES = ("lines", "square")
 METHODS = ("bottom_hat", "top_hat", "cmo")
 
 _BORDER = cv2.BORDER_REPLICATE
-_HAT = {"bh": cv2.MORPH_BLACKHAT, "th": cv2.MORPH_TOPHAT}
 
 
 def _check_image(img: NDArray) -> NDArray:
@@ -107,15 +106,24 @@ def _morph(img: NDArray, se: str, size_px: int, want: str, *, as_float: bool = T
     src = _check_image(img)
     out = None
     for k in _kernels(se, size_px):
-        # closing = erode(dilate(Y)), opening = dilate(erode(Y)); OpenCV's black-hat and
-        # top-hat give closing - Y and Y - opening in one call (the same values)
+        # closing = erode(dilate(Y)), opening = dilate(erode(Y))
         if want == "cmo":
             part = cv2.subtract(cv2.morphologyEx(src, cv2.MORPH_CLOSE, k, borderType=_BORDER),
                                 cv2.morphologyEx(src, cv2.MORPH_OPEN, k, borderType=_BORDER))
+            out = part if out is None else cv2.min(out, part, dst=out)
+        elif want == "bh":
+            part = cv2.morphologyEx(src, cv2.MORPH_CLOSE, k, borderType=_BORDER)
+            out = part if out is None else cv2.min(out, part, dst=out)
         else:
-            part = cv2.morphologyEx(src, _HAT[want], k, borderType=_BORDER)
-        out = part if out is None else cv2.min(out, part, dst=out)
+            part = cv2.morphologyEx(src, cv2.MORPH_OPEN, k, borderType=_BORDER)
+            out = part if out is None else cv2.max(out, part, dst=out)
     assert out is not None
+    # min_i (C_i - Y) = min_i C_i - Y and min_i (Y - O_i) = Y - max_i O_i, to the bit (the
+    # rounded difference is monotonic in each operand): one subtraction for all elements
+    if want == "bh":
+        out = cv2.subtract(out, src, dst=out)
+    elif want == "th":
+        out = cv2.subtract(src, out, dst=out)
     if out.dtype == np.uint8 and not as_float:
         return out
     if out.dtype == np.uint8:                 # exact, and half the time of astype
