@@ -500,3 +500,49 @@ def test_add_resolved_fast_path_equals_the_upsampled_maximum(rng, spots):
     strength = levels._add_resolved(got, acc, 3.0)
     np.testing.assert_array_equal(got, ref)
     assert strength == pytest.approx(max(float(P.max()) - 3.0, 0.0))
+
+
+# --- the fused fast path: z = g Y without the gain image -----------------------------------------
+
+
+@pytest.mark.parametrize("shape", [(96, 128), (256, 320)])
+@pytest.mark.parametrize("decimate", [2, 4])
+def test_fused_z_equals_the_gain_times_y_to_the_bit(rng, shape, decimate):
+    """For a uint8 Y on the fast path, z from :func:`cfar._z_half` (the gates applied to Y as a
+    0/255 mask) equals Y times the gain :func:`cfar._gain_half` to the bit, on a worker thread
+    too, and the generic path's gain (full-resolution gates) within rounding."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    H, W = shape
+    img = _sky(rng, shape=shape, target=(30, 40), cloud=(W // 2, 10, W, H // 2))
+    Y = enhance(img, as_float=False)
+    cfg = C.ClutterConfig(enabled=True, scales=0, cfar_decimate=decimate)
+    mask = gates._level_mask(img, Y.shape, cfg)
+    assert mask.half and 0.0 < mask.m.mean() < 1.0          # gated and clear sky both
+    want = Y.astype(np.float32) * cfar._gain_half(Y, mask, cfg, {})
+    np.testing.assert_array_equal(cfar._z_half(Y, mask, cfg, {}, None, np.empty(Y.shape, np.float32)), want)
+    with ThreadPoolExecutor(1) as pool:
+        z = cfar._z_half(Y, mask, cfg, {}, pool, np.full(Y.shape, np.nan, np.float32))
+    np.testing.assert_array_equal(z, want)
+    m_full = cv2.resize(mask.m, (W, H), interpolation=cv2.INTER_NEAREST)
+    np.testing.assert_array_equal(mask.m8, (255 * m_full).astype(np.uint8))
+    slow = _cfar_reference(Y.astype(np.float32), _mask_reference(img, cfg), cfg)
+    np.testing.assert_allclose(z, slow, rtol=1e-4, atol=1e-5)
+    assert ((z == 0) == (slow == 0)).all()
+
+
+def test_front_end_output_is_reused_only_once_let_go(rng):
+    """:class:`ClutterFilter` writes each frame's z into an array no caller holds: a kept z is
+    never overwritten, one let go is written again."""
+    f = C.ClutterFilter(C.ClutterConfig(enabled=True))
+    imgs = [_sky(rng, shape=(96, 128), target=(30 + k, 40)) for k in range(3)]
+    z0 = f.step(imgs[0], bottom_hat(imgs[0]))
+    keep, addr0 = z0.copy(), z0.__array_interface__["data"][0]
+    z1 = f.step(imgs[1], bottom_hat(imgs[1]))
+    assert z1 is not z0 and np.array_equal(z0, keep)        # z0 still held: not written
+    np.testing.assert_array_equal(z1, C.clutter_measure(imgs[1], bottom_hat(imgs[1]), f.cfg))
+    del z0
+    z2 = f.step(imgs[2], bottom_hat(imgs[2]))
+    assert z2.__array_interface__["data"][0] == addr0       # z0 let go: its array again
+    np.testing.assert_array_equal(z2, C.clutter_measure(imgs[2], bottom_hat(imgs[2]), f.cfg))
+    assert not np.array_equal(z1, z2)

@@ -153,3 +153,21 @@ def test_bad_image_raises(bad):
 def test_bad_size_raises():
     with pytest.raises(ConfigError, match="size_px"):
         bottom_hat(np.zeros((5, 5), np.uint8), size_px=4)
+
+
+@pytest.mark.parametrize("kind", ["bh", "th"])
+@pytest.mark.parametrize("dtype", [np.uint8, np.float32])
+def test_one_subtraction_equals_the_per_element_differences_to_the_bit(rng, kind, dtype):
+    """``min_i (C_i - Y) = min_i C_i - Y`` (and ``min_i (Y - O_i) = Y - max_i O_i``) exactly:
+    the per-element differences in the image's own dtype, from scipy's closings and openings."""
+    img = rng.integers(0, 256, size=(40, 52)).astype(dtype)
+    if dtype == np.float32:
+        img = (img + rng.random(img.shape, dtype=np.float32) * np.float32(0.999)).astype(np.float32)
+    parts = []
+    for size in ((1, 5), (5, 1)):
+        if kind == "bh":
+            parts.append(ndi.grey_closing(img, size=size, mode="nearest") - img)
+        else:
+            parts.append(img - ndi.grey_opening(img, size=size, mode="nearest"))
+    want = np.minimum(parts[0], parts[1]).astype(np.float32)
+    np.testing.assert_array_equal(FUNCS[kind](img), want)

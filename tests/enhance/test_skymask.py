@@ -224,3 +224,18 @@ def test_line_from_the_top_leaves_a_found_horizon_alone(rng: np.random.Generator
         g, _ = groundness(img, sky_line_from_top=flag)
         b[flag] = float(np.median(ground_supported(g, _column_boundary(g, 4.0).astype(np.float32), 0.6)))
     assert b[True] < b[False]                 # what the fallback avoids
+
+
+def test_mask_is_read_only_and_the_same_array_while_unchanged(rng: np.random.Generator) -> None:
+    img, _ = scene(rng)
+    m = SkyMasker(SkyMaskConfig(update_every=2))
+    a = m.step(img)
+    assert not a.flags.writeable and m.step(img) is a          # frame 2 reuses the mask
+    with pytest.raises(ValueError):
+        a[0, 0] = True
+    other, _ = scene(rng, row0=60.0)
+    for _ in range(4):
+        b = m.step(other)
+    assert b is not a and not np.array_equal(a, b) and not b.flags.writeable
+    off = SkyMasker(SkyMaskConfig(enabled=False))
+    assert off.step(img) is off.step(img) and off.step(img).all()

@@ -277,3 +277,23 @@ def test_every_stage_is_timed_in_data_flow_order(rng: np.random.Generator) -> No
             assert list(r.ms) == list(STAGES) and all(v >= 0 for v in r.ms.values())
         assert set(p.timings()) == set(STAGES) | {"total", "wall"}
         assert p.timings()["total"]["ms_per_frame"] == pytest.approx(sum(p.total_ms.values()) / 3)
+
+
+def test_ground_zeroing_follows_each_mask(rng: np.random.Generator) -> None:
+    """``Y`` is zeroed outside each frame's sky mask: the kept sky fraction and ground serve a
+    read-only mask handed out again, a new or writeable mask (changed in place) is read anew."""
+    p = Pipeline(PipelineConfig(), Camera.from_hfov(51.0, 64, 48))
+    Y = rng.random((48, 64)).astype(np.float32) + 0.5
+    top = np.zeros((48, 64), bool)
+    top[:12] = True
+    top.flags.writeable = False
+    for mask, frac in ((top, 0.25), (top, 0.25), (np.ones((48, 64), bool), 1.0)):
+        z, sky = p._mask_ground(Y.copy(), mask)
+        assert sky == frac
+        np.testing.assert_array_equal(z, np.where(mask, Y, 0.0))
+    live = np.ones((48, 64), bool)                  # writeable: changed in place between frames
+    for rows in (48, 30, 10):
+        live[rows:] = False
+        z, sky = p._mask_ground(Y.copy(), live)
+        assert sky == rows / 48
+        np.testing.assert_array_equal(z, np.where(live, Y, 0.0))

@@ -314,3 +314,23 @@ def test_posterior_sums_to_one_over_the_image(rng):
         out = f.step(Y)
         assert abs(float(out.posterior.astype(np.float64).sum()) - 1.0) < 1e-5
     assert out.location_xy == (40.0, 30.0)
+
+
+def test_kept_outputs_keep_their_posterior(rng):
+    """The posterior canvases are reused only once no output holds them: every kept output's
+    posterior stays what it was, and equals a fresh filter's run to the bit."""
+    cfg = TBDConfig(filter="local", tile_px=16)
+    Ys = [_noise(rng, (48, 64)) for _ in range(6)]
+    for Y in Ys:
+        Y[20, 30] += 5.0
+    f, g = LocalHMMFilter(cfg, (48, 64)), LocalHMMFilter(cfg, (48, 64))
+    kept = []
+    for k, Y in enumerate(Ys):
+        out = f.step(Y)
+        if k % 2 == 0:
+            kept.append((out, out.posterior.copy()))        # every other output kept
+        ref = g.step(Y).posterior.copy()                   # the other filter's let go at once
+        np.testing.assert_array_equal(out.posterior, ref)
+        del out
+    for out, post in kept:
+        np.testing.assert_array_equal(out.posterior, post)
