@@ -8,8 +8,14 @@ Rows (the baseline of each is the chapter's corresponding work in the same run):
   every frame), with new gates on every frame (``gate_every = 1``), and with new
   coarse-level gates on every frame (as while a resolved aircraft is in view,
   ``gate_refresh_z = 0``); baseline: the bottom-hat itself;
+* ``full-level CFAR and product``: ``z = g Y`` of the full level from its kept gates, fused
+  (:func:`saa.enhance.clutter.cfar._z_half`: the gates applied to the uint8 ``Y``, no gain
+  image); baseline: the gain image :func:`~saa.enhance.clutter.cfar._gain_half`, then the
+  product (the same values, two full-resolution float passes more);
 * ``local filter``: :class:`saa.tbd.local.LocalHMMFilter` step; baseline: the
-  chapter's HMM filter bank step;
+  chapter's HMM filter bank step; and the step with its outputs let go (the posterior canvas
+  reused, :class:`saa.core.buffers.Reusable`) against the step whose last three outputs are
+  kept (a new canvas, and its page faults, on every frame);
 * ``chain``: bottom-hat + front end + local filter + detection; baseline:
   bottom-hat + bank + detection (the detection core's 150 fps goal), each on one core;
 * ``chain, worker threads``: the same with the stages' worker threads on (the
@@ -31,12 +37,16 @@ their share), median of the passes.
 from __future__ import annotations
 
 import dataclasses
+from collections import deque
 from typing import Callable
 
 import numpy as np
 
 from . import BenchRow, time_ahead, time_per_frame
 from ..enhance.clutter import ClutterConfig, ClutterFilter
+from ..enhance.clutter.cfar import _gain_half, _z_half
+from ..enhance.clutter.gates import _level_mask
+from ..enhance.clutter.levels import _apply
 from ..pipeline.config import PipelineConfig
 from ..detect.detector import Detector
 from ..enhance.enhancer import EnhanceConfig, Enhancer
@@ -82,6 +92,14 @@ def run(quick: bool = False) -> list[BenchRow]:
     local = make_filter(TBDConfig(filter="local"), shape)
     t_bank = timed(lambda k: bank.step(B[k]))
     t_local = timed(lambda k: local.step(Z[k]))
+    held: deque = deque(maxlen=3)                 # a caller that keeps its last three outputs
+    t_local_kept = timed(lambda k: held.append(local.step(Z[k])))
+    held.clear()
+    masks = [_level_mask(f, f.shape, flight) for f in frames]
+    zbuf = np.empty(shape, np.float32)
+    scratch: dict = {}
+    t_z = timed(lambda k: _z_half(B8[k], masks[k], flight, scratch, None, zbuf))
+    t_gz = timed(lambda k: _apply(B8[k], _gain_half(B8[k], masks[k], flight, scratch), None, zbuf))
 
     def chains(parallel: bool, cfg: ClutterConfig = flight) -> tuple[Callable[[int], object], ...]:
         front = Enhancer(EnhanceConfig(clutter=cfg))          # the pipeline's enhance stage
@@ -117,7 +135,12 @@ def run(quick: bool = False) -> list[BenchRow]:
                  "every level's gates on every frame; baseline as above"),
         BenchRow(GROUP, "front end, coarse gates every frame", t_front["resolved"], t_bh,
                  "as while a resolved aircraft is in view (gate_refresh_z = 0); baseline as above"),
+        BenchRow(GROUP, "full-level CFAR and product z = g Y (fused)", t_z, t_gz,
+                 "kept gates, uint8 Y; baseline: the gain image, then the product (same values)"),
         BenchRow(GROUP, "tile-local HMM step", t_local, t_bank, "baseline: chapter bank step"),
+        BenchRow(GROUP, "tile-local HMM step, outputs let go", t_local, t_local_kept,
+                 "posterior canvas reused; baseline: the last three outputs kept (a new canvas "
+                 "every frame)"),
         BenchRow(GROUP, "BH + front + local + detect, one core", t_new, t_chap,
                  "baseline: BH + bank + detect; goal 6.7 ms (150 fps)"),
         BenchRow(GROUP, "BH + front + local + detect, worker threads", t_par, t_chap,
