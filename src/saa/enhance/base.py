@@ -2,12 +2,14 @@
 
 An enhancer offers::
 
-    step(image, *, refresh=False) -> Y     # (H, W) uint8 -> (H, W) float32 >= 0, a new array
+    step(image, *, refresh=False) -> Y     # (H, W) uint8 -> (H, W) float32 >= 0, the caller's
     reset()                                # forget every frame seen
     parallel                               # bool: may split its work over two threads
 
-``refresh`` says the stabiliser re-based its reference on this frame (an enhancer that
-keeps per-scene state, such as the clutter front end's gates, computes it again).
+``Y`` belongs to the caller (a new array, or one handed out before that no caller holds any
+more: :class:`saa.core.buffers.Reusable`). ``refresh`` says the stabiliser re-based its
+reference on this frame (an enhancer that keeps per-scene state, such as the clutter front
+end's gates, computes it again).
 ``parallel`` gives the same results either way; the pipeline sets it (off while it runs
 the front stages one frame ahead). Implementations: :class:`saa.enhance.enhancer.Enhancer`
 and :class:`saa.enhance.conditioning.ConditionedEnhancer` (compressed video).
