@@ -68,6 +68,26 @@ def _frames(n: int) -> list[np.ndarray]:
     return out
 
 
+def _pass_rows(frames: list[np.ndarray], B8: list[np.ndarray], Z: list[np.ndarray], local: object,
+               flight: ClutterConfig, timed: Callable[[Callable[[int], object]], float],
+               t_local: float) -> tuple[BenchRow, BenchRow]:
+    """The fused full-level ``z = g Y`` against the gain image then the product, and the local
+    filter's step with its outputs let go (``t_local``) against one whose outputs are kept."""
+    held: deque = deque(maxlen=3)                 # a caller that keeps its last three outputs
+    t_kept = timed(lambda k: held.append(local.step(Z[k])))        # type: ignore[attr-defined]
+    held.clear()
+    masks = [_level_mask(f, f.shape, flight) for f in frames]
+    zbuf = np.empty(frames[0].shape, np.float32)
+    scratch: dict = {}
+    t_z = timed(lambda k: _z_half(B8[k], masks[k], flight, scratch, None, zbuf))
+    t_gz = timed(lambda k: _apply(B8[k], _gain_half(B8[k], masks[k], flight, scratch), None, zbuf))
+    return (BenchRow(GROUP, "full-level CFAR and product z = g Y (fused)", t_z, t_gz,
+                     "kept gates, uint8 Y; baseline: the gain image, then the product (same values)"),
+            BenchRow(GROUP, "tile-local HMM step, outputs let go", t_local, t_kept,
+                     "posterior canvas reused; baseline: the last three outputs kept (a new "
+                     "canvas every frame)"))
+
+
 def run(quick: bool = False) -> list[BenchRow]:
     frames = _frames(4 if quick else 16)
     n = len(frames)
@@ -92,14 +112,7 @@ def run(quick: bool = False) -> list[BenchRow]:
     local = make_filter(TBDConfig(filter="local"), shape)
     t_bank = timed(lambda k: bank.step(B[k]))
     t_local = timed(lambda k: local.step(Z[k]))
-    held: deque = deque(maxlen=3)                 # a caller that keeps its last three outputs
-    t_local_kept = timed(lambda k: held.append(local.step(Z[k])))
-    held.clear()
-    masks = [_level_mask(f, f.shape, flight) for f in frames]
-    zbuf = np.empty(shape, np.float32)
-    scratch: dict = {}
-    t_z = timed(lambda k: _z_half(B8[k], masks[k], flight, scratch, None, zbuf))
-    t_gz = timed(lambda k: _apply(B8[k], _gain_half(B8[k], masks[k], flight, scratch), None, zbuf))
+    passes_rows = _pass_rows(frames, B8, Z, local, flight, timed, t_local)
 
     def chains(parallel: bool, cfg: ClutterConfig = flight) -> tuple[Callable[[int], object], ...]:
         front = Enhancer(EnhanceConfig(clutter=cfg))          # the pipeline's enhance stage
@@ -135,12 +148,9 @@ def run(quick: bool = False) -> list[BenchRow]:
                  "every level's gates on every frame; baseline as above"),
         BenchRow(GROUP, "front end, coarse gates every frame", t_front["resolved"], t_bh,
                  "as while a resolved aircraft is in view (gate_refresh_z = 0); baseline as above"),
-        BenchRow(GROUP, "full-level CFAR and product z = g Y (fused)", t_z, t_gz,
-                 "kept gates, uint8 Y; baseline: the gain image, then the product (same values)"),
+        passes_rows[0],
         BenchRow(GROUP, "tile-local HMM step", t_local, t_bank, "baseline: chapter bank step"),
-        BenchRow(GROUP, "tile-local HMM step, outputs let go", t_local, t_local_kept,
-                 "posterior canvas reused; baseline: the last three outputs kept (a new canvas "
-                 "every frame)"),
+        passes_rows[1],
         BenchRow(GROUP, "BH + front + local + detect, one core", t_new, t_chap,
                  "baseline: BH + bank + detect; goal 6.7 ms (150 fps)"),
         BenchRow(GROUP, "BH + front + local + detect, worker threads", t_par, t_chap,
