@@ -104,11 +104,47 @@ def test_diagnosis_names_offset_and_bias(rng):
     at = lambda s: np.stack([np.interp(s, tk, w[:, i]) for i in range(3)], axis=1)
     r_img = at(t) - at(tr)
     r_imu = at(t - 0.08) - at(tr - 0.08)  # the record lags by 80 ms
-    name, _ = diagnose(t, tr, ep, r_img, r_imu, 300.0)
+    name, res = diagnose(t, tr, ep, r_img, r_imu, 300.0)
     assert "time offset" in name and "lags" in name
+    # sampled at 15 fps, the shifted record is interpolated between frames: the value is "about"
+    assert 40 <= int(name.split("about ")[1].split(" ms")[0]) <= 100 and res["offset"] < 0.5 * res["none"]
+    name, _ = diagnose(t, tr, ep, r_img, at(t + 0.05) - at(tr + 0.05), 300.0)  # and an IMU that leads
+    assert "leads" in name
     b = np.radians([0.3, -0.4, 0.5])
     name, _ = diagnose(t, tr, ep, r_img, r_img + b * (t - tr)[:, None], 300.0)
     assert name.startswith("bias") and "0.71 deg/s" in name
+
+
+def test_mount_rotation_matches_procrustes_and_ignores_offset_and_drift(rng):
+    """The linearised fit against orthogonal Procrustes (SVD) on the same vectors, written out."""
+    from saa.core.geometry import rot_x, rot_z
+    from saa.stabilise.monitor import mount_rotation
+
+    n = 90
+    t = np.arange(n) / 15.0
+    ep = np.arange(n) // 30
+    a = np.cumsum(rng.normal(0, 0.004, (n, 3)), axis=0)
+    M = rot_z(np.radians(0.7)) @ rot_x(np.radians(1.8))
+    b = a @ M.T
+    U, _, Vt = np.linalg.svd((b - b.mean(0)).T @ (a - a.mean(0)))
+    M_ref = U @ Vt
+    ang_ref = np.degrees(np.arccos((np.trace(M_ref) - 1) / 2))
+    W = np.array([300.0, 300.0, 150.0])
+    drift = np.outer(t - t[ep * 30], [1e-3, -2e-3, 5e-4]) + 0.01 * ep[:, None]  # offset + drift per epoch
+    ang, chi2, _ = mount_rotation(t, ep, b + drift + rng.normal(0, 1e-5, (n, 3)), a, W)
+    assert abs(ang - ang_ref) < 0.05 and chi2 > 1e3
+    ang0, chi0, _ = mount_rotation(t, ep, a + drift + rng.normal(0, 1e-4, (n, 3)), a, W)
+    assert ang0 < 0.5 and chi0 < 25.0
+
+
+def test_auto_warns_of_a_boresight_error_and_not_of_a_good_mount():
+    for fault, warned in (("boresight-2", True), ("", False)):
+        cam, frames = _flight(fault, 8.0)
+        st = Stabiliser(StabiliseConfig(method="auto"), cam)
+        for f in frames:
+            st.estimate(f)
+        assert st.monitor.state == "verified"
+        assert any("boresight" in w for w in st.warnings) == warned, (fault, st.monitor.mount_deg, st.warnings)
 
 
 def test_config_validates_mount():

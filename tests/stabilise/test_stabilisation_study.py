@@ -29,3 +29,18 @@ def test_goals_on_simulated_jitter():
     drift = {k[1].split(" (")[0]: v for k, v in rows.items() if "drift" in k[1]}
     assert drift["prc"]["rms_px"] < drift["prc"]["rms_att_px"]
     assert drift["imu"]["rms_att_px"] < drift["imu"]["rms_px"]
+
+
+def test_fault_summary_counts_the_warnings_that_name_each_fault():
+    from saa.bench.stabilise import fault_named, format_fault_summary
+
+    def row(fault, warnings, rms):
+        return {"fault": fault, "warnings": warnings, "rms_px": rms}
+
+    s0 = [row("none", [], 0.1), row("bias", ["stabilise: IMU fault: bias: attitude drifting 0.71 deg/s"], 0.2)]
+    s1 = [row("none", ["stabilise: IMU mounting (boresight) error of about 1.2 deg"], 0.3),
+          row("bias", ["stabilise: IMU fault: disagrees with the image (cause not identified)"], 0.4)]
+    assert [fault_named(r) for r in s0] == [True, True] and [fault_named(r) for r in s1] == [False, False]
+    text = format_fault_summary({0: s0, 1: s1})
+    assert "none                 1/2          0.200   0.300" in text
+    assert "bias                 1/2          0.300   0.400" in text

@@ -447,6 +447,30 @@ def fault_study(n_frames: int = 120, seed: int = 0) -> list[dict[str, Any]]:
     return out
 
 
+#: Words the warning about each fault must hold to name it (``None``: no warning at all).
+FAULT_WORDS = {"none": None, "sign-roll": "roll reversed", "sign-roll-pitch": "roll and pitch reversed",
+               "mount-90": "90 deg about yaw", "boresight-2": "boresight", "offset-0.08": "time offset",
+               "bias": "bias", "dropout": "dropped values", "frozen": "frozen values"}
+
+
+def fault_named(row: dict[str, Any]) -> bool:
+    """Whether a fault-study row's warnings name its fault (and a sound IMU gets none)."""
+    words = FAULT_WORDS[row["fault"]]
+    return not row["warnings"] if words is None else any(words in w for w in row["warnings"])
+
+
+def format_fault_summary(by_seed: dict[int, list[dict[str, Any]]]) -> str:
+    """The fault study over several seeds: per fault, on how many the warning named it, and the residual."""
+    seeds = sorted(by_seed)
+    lines = [f"{'fault':<16} {'named':>7} {'rms px median':>14} {'max':>7}", "-" * 48]
+    for i, fault in enumerate(r["fault"] for r in by_seed[seeds[0]]):
+        rows = [by_seed[s][i] for s in seeds]
+        rms = np.array([r["rms_px"] for r in rows])
+        k = sum(fault_named(r) for r in rows)
+        lines.append(f"{fault:<16} {f'{k}/{len(rows)}':>7} {np.median(rms):14.3f} {rms.max():7.3f}")
+    return "\n".join(lines)
+
+
 def format_fault_table(rows: list[dict[str, Any]]) -> str:
     """The fault study as text: one line per fault, its warning below."""
     lines = [f"{'fault':<16} {'imu state':<11} {'rms px':>7}  chosen", "-" * 90]

@@ -19,6 +19,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
                                    "on simulated cloudy and blue-sky flights with known jitter.")
     p.add_argument("--frames", type=int, default=90, help="frames per flight (default 90, 6 s at 15 fps)")
     p.add_argument("--seed", type=int, default=0, help="random seed")
+    p.add_argument("--seeds", type=int, default=1, metavar="N",
+                   help="--faults over the N seeds SEED..SEED+N-1, with a summary of how often each fault "
+                        "was named (held-out flights: the monitor was set on seed 0)")
     p.add_argument("--source", choices=("sim", "builtin"), default="sim",
                    help="flights from saa.sim (default) or the built-in jitter generator")
     p.add_argument("--out", metavar="DIR", help="also write residuals.csv and residuals.json here")
@@ -62,10 +65,22 @@ def run_cli(args: argparse.Namespace) -> int:
     if args.faults:
         from ..bench.stabilise import fault_study, format_fault_table
 
-        frows = fault_study(args.frames, args.seed)
-        print(f"IMU fault study: walk flight, {args.frames} frames, seed {args.seed}, method auto")
-        print(format_fault_table(frows))
-        _write(out, "faults.json", {"frames": args.frames, "seed": args.seed, "rows": frows})
+        from ..bench.stabilise import fault_named, format_fault_summary
+
+        if not 1 <= args.seeds <= 1000:
+            raise InputError(f"--seeds: must be in [1, 1000], got {args.seeds}")
+        by_seed = {}
+        for seed in range(args.seed, args.seed + args.seeds):
+            by_seed[seed] = frows = fault_study(args.frames, seed)
+            print(f"IMU fault study: walk flight, {args.frames} frames, seed {seed}, method auto")
+            print(format_fault_table(frows))
+        if args.seeds > 1:
+            print(f"over seeds {args.seed}..{args.seed + args.seeds - 1}: named = the warning names the fault "
+                  "(none: no warning)")
+            print(format_fault_summary(by_seed))
+        named = all(fault_named(r) for rows in by_seed.values() for r in rows)
+        _write(out, "faults.json", {"frames": args.frames, "seeds": sorted(by_seed), "all_named": named,
+                                    "rows": {str(k): v for k, v in by_seed.items()}})
         return 0
     rows = residual_study(args.frames, args.seed, source=args.source)
     print(f"residual image motion after correction, {args.frames} frames per flight, seed {args.seed}")

@@ -28,8 +28,21 @@ Diagnosis models, each fitted by least squares to ``e = r_img - r_imu``:
   axes (roll x, pitch y, yaw z), names a sign error (det -1: reversed axes), a
   mounting rotation (a signed axis permutation) or a boresight error (a small
   rotation, its angle);
-- time offset: ``e = delta * dr_imu/dt`` (``delta`` > 0: the IMU lags);
+- time offset: ``r_img(t) = r_imu(t + delta)`` within each reference epoch
+  (interpolated; ``delta`` on a 10 ms grid, > 0: the IMU lags);
 - bias: ``e = b (t - t_ref)`` (an integrated gyro bias, rad/s).
+
+A small mounting rotation ``M`` (a boresight error) keeps the two within the
+gate, since it errs by only ``|M - I| |r|``; it is looked for while the IMU
+agrees (:func:`mount_rotation`, every ``mount_every`` textured frames once
+``diagnose_samples`` are stored): ``r_img - r_imu = d x r_imu`` fitted by
+weighted least squares on the rotation vectors detrended per reference epoch
+(the offset and the slow drift removed), and reported once as a warning when
+``|d| >= mount_warn_deg`` and ``d`` is significant, ``d^T C^-1 d >= mount_chi2``
+(``C`` its covariance from the fit's residual; the residuals are correlated in
+time, so the bound sits well above the 3-dof 0.1 % point, 16.3). A flight with
+little rotation cannot show it and stays silent. The IMU stays in use (the
+error is a few per cent of the motion): ``saa calibrate-imu`` measures the correction.
 """
 
 from __future__ import annotations
@@ -47,6 +60,7 @@ from ..core.geometry import R_BODY_FROM_CAM
 LOG = logging.getLogger("saa")
 STATES = ("unverified", "verified", "fault")
 _AXES = ("roll", "pitch", "yaw")
+OFFSET_GRID_S = np.round(np.arange(-0.3, 0.3001, 0.01), 3)   # time offsets tried by the diagnosis (s)
 
 
 def _rms(e: NDArray[np.float64]) -> float:
@@ -99,25 +113,31 @@ def diagnose(t: NDArray[np.float64], t_ref: NDArray[np.float64], epoch: NDArray[
         res["axes"] = _rms(r_img - r_imu @ A.T) * f_px
         if name_axes(A):
             names["axes"] = name_axes(A)
-    # time offset: finite differences within each reference epoch; the reference's own lag is a
-    # constant per epoch, so e and dr/dt are centred per epoch
-    rdot = np.full_like(r_imu, np.nan)
-    ec = np.full_like(e, np.nan)
-    for ep in np.unique(epoch):
-        i = np.flatnonzero(epoch == ep)
-        if len(i) >= 3 and np.ptp(t[i]) > 0:
-            g = np.gradient(r_imu[i], t[i], axis=0)
-            rdot[i] = g - g.mean(axis=0)
-            ec[i] = e[i] - e[i].mean(axis=0)
-    okd = np.isfinite(rdot).all(axis=1)
-    if okd.sum() >= 6:
-        den = float(np.sum(rdot[okd] ** 2))
-        if den > 0:
-            delta = float(np.sum(ec[okd] * rdot[okd]) / den)
-            res["offset"] = math.sqrt(((_rms(ec[okd] - delta * rdot[okd]) * f_px) ** 2 * okd.sum()
-                                       + (_rms(e[~okd]) * f_px) ** 2 * (~okd).sum()) / n)
-            lag = "IMU lags the camera" if delta > 0 else "IMU leads the camera"
-            names["offset"] = f"time offset of about {1e3 * delta:+.0f} ms ({lag})"
+    # time offset: the IMU's rotation vectors re-sampled at t + delta within each reference epoch
+    # (linear interpolation), for delta on a grid; each epoch is centred (the reference's own lag
+    # is a constant per epoch); samples the shift takes outside their epoch keep their plain error
+    best = (math.inf, 0.0)
+    for delta in OFFSET_GRID_S:
+        sq, m = 0.0, 0
+        for ep in np.unique(epoch):
+            i = np.flatnonzero(epoch == ep)
+            ts = t[i] + delta
+            inside = (ts >= t[i].min()) & (ts <= t[i].max())
+            if len(i) >= 4 and inside.sum() >= 3:
+                sh = np.column_stack([np.interp(ts[inside], t[i], r_imu[i, c]) for c in range(3)])
+                ei = r_img[i][inside] - sh
+                sq += float(np.sum((ei - ei.mean(axis=0)) ** 2))
+                m += int(inside.sum())
+        if m >= max(6, n // 2):
+            rest = n - m
+            val = (sq + float(np.sum(e ** 2)) * rest / n) / n
+            if val < best[0]:
+                best = (val, delta)
+    if math.isfinite(best[0]) and best[1] != 0.0:
+        res["offset"] = math.sqrt(best[0]) * f_px
+        delta = best[1]
+        lag = "IMU lags the camera" if delta > 0 else "IMU leads the camera"
+        names["offset"] = f"time offset of about {1e3 * delta:+.0f} ms ({lag})"
     dt = (t - t_ref)[:, None]
     if n >= 6 and float(np.sum(dt ** 2)) > 0:
         b = (dt * e).sum(axis=0) / float(np.sum(dt ** 2))
@@ -131,6 +151,45 @@ def diagnose(t: NDArray[np.float64], t_ref: NDArray[np.float64], epoch: NDArray[
     if best == "axes" and simple and res["axes"] > 0.5 * min(res[k] for k in simple):
         best = min(simple, key=lambda k: res[k])
     return names[best], res
+
+
+def _detrend(t: NDArray[np.float64], epoch: NDArray[np.int64], x: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``x`` less its least-squares line in ``t`` within each epoch; epochs of < 4 samples are dropped."""
+    out = []
+    for ep in np.unique(epoch):
+        i = np.flatnonzero(epoch == ep)
+        if len(i) < 4:
+            continue
+        G = np.column_stack([np.ones(len(i)), t[i] - t[i].mean()])
+        coef, *_ = np.linalg.lstsq(G, x[i], rcond=None)
+        out.append(x[i] - G @ coef)
+    return np.concatenate(out) if out else np.zeros((0, 3))
+
+
+def mount_rotation(t: NDArray[np.float64], epoch: NDArray[np.int64], r_img: NDArray[np.float64],
+                   r_imu: NDArray[np.float64], W: NDArray[np.float64]) -> tuple[float, float, float]:
+    """The small rotation ``d`` (rotation vector) that best maps ``r_imu`` onto ``r_img``,
+    ``r_img - r_imu = d x r_imu``, fitted by weighted least squares (weights ``W``, as the gate
+    weighs) on the vectors detrended per epoch: ``(angle_deg, chi2, rms_after_px)``, where
+    ``chi2 = d^T C^-1 d`` with ``C`` the covariance of ``d`` from the fit's own residual."""
+    a, b = _detrend(t, epoch, r_imu), _detrend(t, epoch, r_img)
+    n = len(a)
+    if n < 6:
+        return 0.0, 0.0, 0.0
+    # d x a = -[a]x d: rows of J_k = -[a_k]x, weighted by W
+    J = np.zeros((n, 3, 3))
+    J[:, 0, 1], J[:, 0, 2] = a[:, 2], -a[:, 1]
+    J[:, 1, 0], J[:, 1, 2] = -a[:, 2], a[:, 0]
+    J[:, 2, 0], J[:, 2, 1] = a[:, 1], -a[:, 0]
+    Jw = (W[None, :, None] * J).reshape(-1, 3)
+    ew = (W * (b - a)).reshape(-1)
+    d, *_ = np.linalg.lstsq(Jw, ew, rcond=None)
+    res = ew - Jw @ d
+    dof = max(len(ew) - 3, 1)
+    s2 = float(res @ res) / dof
+    N = Jw.T @ Jw
+    chi2 = float(d @ N @ d) / s2 if s2 > 0 else 0.0
+    return math.degrees(float(np.linalg.norm(d))), chi2, math.sqrt(float(res @ res) / n)
 
 
 class ImuMonitor:
@@ -156,11 +215,15 @@ class ImuMonitor:
     missing_frac, missing_window : float, int
         Dropped or frozen values are reported when they make up ``missing_frac`` of the
         last ``missing_window`` frames.
+    mount_warn_deg, mount_chi2, mount_every : float, float, int
+        The mounting-rotation check (module docstring): smallest angle reported, the
+        significance it needs, and how often (textured frames) it runs.
     """
 
     def __init__(self, f_px: float, *, roll_px: float | None = None, gate_px: float = 2.0, verify_frames: int = 10, fault_frames: int = 8,
                  fault_window: int = 12, missing_frac: float = 0.1, missing_window: int = 30,
-                 keep: int = 120, diagnose_samples: int = 45, max_drift_dps: float = 0.2) -> None:
+                 keep: int = 120, diagnose_samples: int = 45, max_drift_dps: float = 0.2,
+                 mount_warn_deg: float = 1.0, mount_chi2: float = 25.0, mount_every: int = 15) -> None:
         self.f_px = float(f_px)
         self.W = np.array([f_px, f_px, f_px if roll_px is None else roll_px], dtype=np.float64)
         self.gate_px = gate_px
@@ -170,6 +233,7 @@ class ImuMonitor:
         self.keep = keep
         self.diagnose_samples = diagnose_samples
         self.max_drift = math.radians(max_drift_dps)
+        self.mount_warn_deg, self.mount_chi2, self.mount_every = mount_warn_deg, mount_chi2, mount_every
         self._recent: deque[bool] = deque(maxlen=fault_window)
         self._avail: deque[int] = deque(maxlen=missing_window)   # 0 fine, 1 missing, 2 repeated
         self.reset()
@@ -189,6 +253,7 @@ class ImuMonitor:
         self.residuals: dict[str, float] = {}
         self._o = np.zeros(3)
         self._o_epoch = -1
+        self.mount_deg = self.mount_significance = 0.0
 
     def _warn(self, key: str, text: str) -> None:
         if key in self._reported:
@@ -245,7 +310,21 @@ class ImuMonitor:
         if self.state == "fault" and not self.fault and (
                 len(self._samples) >= self.diagnose_samples or len(self._samples) == self.keep):
             self._declare()
+        elif (self.state == "verified" and "mount" not in self._reported and self.n_compared % self.mount_every == 0
+              and len(self._samples) >= self.diagnose_samples):
+            self._check_mount()
         return agree
+
+    def _check_mount(self) -> None:
+        s = list(self._samples)
+        t, ep = np.array([x[0] for x in s]), np.array([x[2] for x in s], dtype=np.int64)
+        ri, rm = np.array([x[3] for x in s]), np.array([x[4] for x in s])
+        ang, chi2, _ = mount_rotation(t, ep, ri, rm, self.W)
+        self.mount_deg, self.mount_significance = ang, chi2
+        if ang >= self.mount_warn_deg and chi2 >= self.mount_chi2:
+            self._warn("mount", f"mounting (boresight) error of about {ang:.1f} deg (the IMU agrees within the gate "
+                                "and stays in use); see `saa calibrate-imu`")
+
 
     def _declare(self) -> None:
         s = list(self._samples)
@@ -263,4 +342,4 @@ class ImuMonitor:
     def summary(self) -> dict[str, Any]:
         """State, fault and counts (for run reports)."""
         return {"state": self.state, "fault": self.fault, "compared": self.n_compared, "agreed": self.n_agree,
-                "residuals_px": dict(self.residuals)}
+                "residuals_px": dict(self.residuals), "mount_deg": round(self.mount_deg, 3)}
