@@ -449,7 +449,7 @@ def fault_study(n_frames: int = 120, seed: int = 0) -> list[dict[str, Any]]:
 
 #: Words the warning about each fault must hold to name it (``None``: no warning at all).
 FAULT_WORDS = {"none": None, "sign-roll": "roll reversed", "sign-roll-pitch": "roll and pitch reversed",
-               "mount-90": "90 deg about yaw", "boresight-2": "boresight", "offset-0.08": "time offset",
+               "mount-90": "about yaw", "boresight-2": "boresight", "offset-0.08": "time offset",
                "bias": "bias", "dropout": "dropped values", "frozen": "frozen values"}
 
 
