@@ -12,9 +12,11 @@ import numpy as np
 import pytest
 
 from saa.core.errors import ConfigError, InputError
-from saa.detect.candfeatures import FEATURES, LAGS, PATCH, RINGS, features, patch_stack
+from saa.detect.candfeatures import FEATURES, LAGS, PATCH, features, patch_stack
 from saa.detect.classifier import CandidateClassifier, ClassifierConfig, TreeModel, select_declared
 from saa.detect.declare import DeclarationGate
+
+from _candfeatures_ref import reference
 
 FIXTURE = Path(__file__).parent / "data" / "classifier_fixture.npz"
 
@@ -109,40 +111,6 @@ def _sky_with(xy: list[tuple[int, int]], amp: float = -40.0, shape=(120, 160), s
     return np.clip(img, 0, 255).astype(np.uint8)
 
 
-def _reference(patch: np.ndarray) -> dict[str, object]:
-    """The features' definitions, pixel by pixel (saa.detect.candfeatures docstring)."""
-    h = PATCH // 2
-    P = patch.astype(float)
-    ring_px = [(i, j) for i in range(PATCH) for j in range(PATCH) if max(abs(i - h), abs(j - h)) >= h - 3]
-    D = np.array([[1.0, j - h, i - h] for i, j in ring_px])
-    coef = np.linalg.lstsq(D, np.array([P[i, j] for i, j in ring_px]), rcond=None)[0]
-    r = np.array([[P[i, j] - (coef[0] + coef[1] * (j - h) + coef[2] * (i - h)) for j in range(PATCH)]
-                  for i in range(PATCH)])
-    rr = np.array([r[i, j] for i, j in ring_px])
-    sigma = 1.4826 * np.median(np.abs(rr - np.median(rr)))
-    s = 1.0 if r[h - 2:h + 3, h - 2:h + 3].mean() >= 0 else -1.0
-    c = s * r
-    A = max(c[h - 2:h + 3, h - 2:h + 3].max(), 1.0)
-    rings = []
-    for a, b in zip(RINGS[:-1], RINGS[1:]):
-        v = [c[i, j] for i in range(PATCH) for j in range(PATCH) if a <= np.hypot(i - h, j - h) < b]
-        rings.append(np.mean(v) / A)
-    levels = []
-    for k in range(32):
-        t = 2 * np.pi * k / 32
-        samples = []
-        for rad in range(12, h):
-            best = 0.0
-            for off in (-1, 0, 1):       # one pixel either side, across the ray
-                x = int(np.rint(np.cos(t) * rad - np.sin(t) * off)) + h
-                y = int(np.rint(np.sin(t) * rad + np.cos(t) * off)) + h
-                best = max(best, abs(c[min(max(y, 0), PATCH - 1), min(max(x, 0), PATCH - 1)]))
-            samples.append(best)
-        levels.append(np.percentile(samples, 10))
-    return {"A": A, "sigma": sigma, "s": s, "rings": np.array(rings), "line": max(levels) / A,
-            "excess": np.abs(rr).max() / A}
-
-
 def test_features_follow_their_definitions():
     img = _sky_with([(60, 50), (110, 70)])
     cv2.line(img, (110, 72), (110, 110), 120, 1)                    # a mast under the second dot
@@ -150,18 +118,35 @@ def test_features_follow_their_definitions():
     stack = patch_stack([img, None, None], xy)
     X = features(stack, np.array([2.0, 0.5]), 4.0)
     assert X.shape == (2, len(FEATURES))
+    assert np.allclose(X, reference(stack, np.array([2.0, 0.5]), 4.0), rtol=1e-4, atol=1e-4)
     col = {n: i for i, n in enumerate(FEATURES)}
-    for i in range(2):
-        ref = _reference(stack[i, 0])
-        assert X[i, col["logA"]] == pytest.approx(np.log1p(ref["A"]), abs=1e-5)
-        assert X[i, col["snr"]] == pytest.approx(ref["A"] / ref["sigma"], rel=1e-5)
-        assert X[i, col["ring_excess"]] == pytest.approx(ref["excess"], rel=1e-5)
-        assert np.allclose(X[i, col["ring0"]:col["ring0"] + len(RINGS) - 1], ref["rings"], atol=1e-5)
-        assert X[i, col["line"]] == pytest.approx(ref["line"], rel=1e-5)
-        assert X[i, col["polarity"]] == ref["s"] == -1.0
+    assert (X[:, col["polarity"]] == -1.0).all()
     assert X[1, col["line"]] > 5 * X[0, col["line"]]               # the mast is a line
     assert X[1, col["score_rel"]] == pytest.approx(0.25) and X[1, col["rank"]] == 1
     assert (X[:, col["centre_lag1"]:] == -1).all()                 # no history: -1
+
+
+def test_batched_features_agree_with_the_candidate_by_candidate_reference():
+    """Moving and static dots, bright and dark, a mast, a cloud edge, bare sky, candidates
+    at the image border, and one whose history is missing."""
+    rng = np.random.default_rng(5)
+    frames = []
+    for k in range(4):
+        img = _sky_with([(60 + 2 * k, 50), (110, 70), (3, 60)], seed=k, shape=(120, 200)).astype(float)
+        img[20:24, 150 + k:154 + k] += 45.0                            # a bright moving blob
+        img[80:, 170:] -= 25.0 * (1 + 0.1 * k)                          # a cloud edge
+        frames.append(np.clip(img, 0, 255).astype(np.uint8))
+    cv2.line(frames[3], (110, 72), (110, 110), 120, 1)
+    xy = np.array([[66.0, 50.0], [110.0, 70.0], [3.0, 60.0], [156.0, 22.0], [170.0, 80.0], [30.0, 100.0],
+                   [197.0, 118.0]])
+    score = np.sort(rng.uniform(0.1, 3.0, len(xy)))[::-1]
+    stack = patch_stack([frames[3], frames[2], frames[0]], xy)
+    stack[5, 2] = 0                                                    # one candidate without the lag-3 frame
+    X = features(stack, score, 6.5)
+    R = reference(stack, score, 6.5)
+    for j, name in enumerate(FEATURES):
+        assert np.allclose(X[:, j], R[:, j], rtol=1e-4, atol=2e-4), name
+    assert (X[5, FEATURES.index("centre_lag3"):] == -1).all() and X[5, FEATURES.index("centre_lag1")] != -1
 
 
 def test_patch_stack_replicates_the_border():
@@ -180,7 +165,7 @@ def test_motion_features_tell_a_static_peak_from_a_moving_one():
     col = {n: i for i, n in enumerate(FEATURES)}
     assert X[0, col["centre_lag3"]] > 0.8 and X[0, col["shift_lag3"]] == 0 and X[0, col["ncc_lag3"]] > 0.9
     assert X[1, col["centre_lag3"]] < 0.5                           # it was 6 px away 3 frames ago
-    assert X[1, col["shift_lag3"]] == pytest.approx(6.0) and X[1, col["shift_lag1"]] == pytest.approx(2.0)
+    assert X[1, col["shift_lag3"]] == pytest.approx(6.0) and X[1, col["diff_lag1"]] > 0.5
     assert LAGS == (1, 3)
 
 

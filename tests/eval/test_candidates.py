@@ -42,6 +42,13 @@ def test_replayed_score_counts_by_hand():
     p = np.array([0.9, 0.9, 0.2, 0.9, 0.6])
     d = declared_mask(c, p, 0.5, relative_contrast=0.0, relative_score=0.0)
     assert d.tolist() == [True, True, False, True, True]
+    c.statistic = np.array([5.0, 3.2, 4.5, 4.5, 3.9])         # per frame: 10, 40, 41, 41, 50
+    d = declared_mask(c, p, 0.5, relative_contrast=0.0, relative_score=0.0, filter_threshold=4.0)
+    assert d.tolist() == [True, False, False, True, False]     # frames 40 and 50 are under 4.0
+    assert declared_mask(c, None, 0.0, filter_threshold=4.0).tolist() == [True, False, True, True, False]
+    s = score_frames([c], [declared_mask(c, None, 0.0, filter_threshold=4.0)])
+    assert (s.detected, s.false) == (1, 1)
+    assert s.fd_per_hour == pytest.approx(3600 * 30 / 30) and s.fd_per_frame == pytest.approx(1 / 30)
 
 
 @pytest.mark.slow
@@ -51,7 +58,7 @@ def test_training_path_end_to_end(tmp_path):
     pytest.importorskip("sklearn")
     from sklearn.ensemble import GradientBoostingClassifier
 
-    from saa.eval.learn import export_trees, fit
+    from saa.eval.learn import GRID, choose_threshold, export_trees, fit, score_report
     from saa.io.halmstad import read_sequences
     from saa.pipeline.config import PipelineConfig
     from saa.sim.clutter import write_dataset
@@ -79,3 +86,18 @@ def test_training_path_end_to_end(tmp_path):
     assert isinstance(model, TreeModel) and model.predict(X).shape == (len(X),)
     s = score_frames(back, [declared_mask(b, model.predict(b.X), 0.5) for b in back])
     assert s.objects == sum(int((b.truth_frame >= 30).sum()) for b in back)
+    # the operating point: no more false detections than the rule gate at the reference threshold
+    combine, t, gf, curve = choose_threshold(model, back, filter_grid=(3.0, 4.0), default_filter=4.81)
+    rule = [r for r in curve if r["combine"] == "rule" and r["filter_threshold"] == 4.81][0]
+    best = [r for r in curve if (r["combine"], r["threshold"], r["filter_threshold"]) == (combine, t, gf)][0]
+    assert gf in (3.0, 4.0) and best["false"] <= rule["false"]
+    assert all(r["pd"] <= best["pd"] for r in curve if r["combine"] != "rule" and r["false"] <= rule["false"]
+               and r["filter_threshold"] in (3.0, 4.0))
+    model.meta = {"threshold": t, "combine": combine, "filter_threshold": gf}
+    model.save(tmp_path / "m.npz")
+    table = score_report([tmp_path / "cache"], str(tmp_path / "m.npz"), default_filter=4.81,
+                         splits=("train", "val", "test"), roc=tmp_path / "roc.csv", filter_grid=(3.0, 4.0),
+                         plot=tmp_path / "roc.png")
+    assert "| cache |" in table and (tmp_path / "roc.png").stat().st_size > 1000
+    rows = (tmp_path / "roc.csv").read_text().splitlines()
+    assert rows[0].startswith("cache,split,sensor,filter_threshold") and len(rows) > 1 + 2 * len(GRID)

@@ -32,12 +32,18 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     e.add_argument("--clips", help="comma-separated clip names (only those)")
     e.add_argument("--max-frames", type=int, default=None, metavar="N", help="at most N frames per clip")
     e.add_argument("--scale", type=float, default=1.0, help="resize the clips by S (0 < S <= 1)")
+    e.add_argument("--filter-threshold", type=float, default=None, metavar="G",
+                   help="the temporal filter's threshold during extraction (default: the calibrated one); "
+                   "a lower one records the candidates of every higher threshold as well")
     e.add_argument("--quiet", action="store_true")
     y = verbs.add_parser("synth", help="render synthetic clips with real-scene clutter (Halmstad layout)")
     y.add_argument("--out", required=True, metavar="DIR")
     y.add_argument("--clips", type=int, default=8, help="clips per kind (default 8)")
     y.add_argument("--seed", type=int, default=0)
     y.add_argument("--frames", type=int, default=120)
+    y.add_argument("--kinds", help="comma-separated kinds (default all: NONE,POINT,AIRPLANE,HELICOPTER,BIRD)")
+    y.add_argument("--snr", type=float, default=None, help="fix the point targets' SNR (default drawn in 2-6)")
+    y.add_argument("--coverage", help="comma-separated cloud covers, taken in turn (default drawn in 0-0.7)")
     f = verbs.add_parser("fit", help="fit the model on the training split; threshold on validation")
     f.add_argument("--cache", required=True, metavar="DIR", action="append", help="cache folder(s)")
     f.add_argument("--out", required=True, metavar="MODEL.npz")
@@ -47,6 +53,10 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     f.add_argument("--sensor", choices=("V", "IR"), action="append", help="training clips' sensor(s)")
     f.add_argument("--fixture", metavar="FILE.npz", help="also write a small fixture of held-out "
                    "candidates with the model's scores on it (for the tests)")
+    f.add_argument("--filter-grid", metavar="G,G,...", help="temporal-filter thresholds the operating point may "
+                   "use (each at least the extraction's; default: the extraction's own)")
+    f.add_argument("--default-filter", type=float, default=None, metavar="G",
+                   help="the rule gate's filter threshold, the reference (default: the bank's calibrated one)")
     s = verbs.add_parser("score", help="replay the rule gate and a model per split and class")
     s.add_argument("--cache", required=True, metavar="DIR", action="append")
     s.add_argument("--model", default="", metavar="MODEL.npz", help="default: the shipped model")
@@ -54,7 +64,13 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     s.add_argument("--combine", choices=("replace", "and"), default=None, help="default: the model's own")
     s.add_argument("--splits", default="train,val", help="splits to score (default train,val; the held-out "
                    "split only when asked: --splits test)")
-    s.add_argument("--roc", metavar="FILE.csv", help="write Pd and false detections per 10 min per threshold")
+    s.add_argument("--filter-threshold", type=float, default=None, metavar="G",
+                   help="the classifier's filter threshold (default: the model's own)")
+    s.add_argument("--default-filter", type=float, default=None, metavar="G",
+                   help="the rule gate's filter threshold (default: the bank's calibrated one)")
+    s.add_argument("--filter-grid", metavar="G,G,...", help="filter thresholds of the --roc / --plot curves")
+    s.add_argument("--roc", metavar="FILE.csv", help="write Pd and false detections per hour per threshold")
+    s.add_argument("--plot", metavar="FILE.png", help="plot those curves")
     p.set_defaults(func=cmd_train)
 
 
@@ -64,9 +80,23 @@ def cmd_train(args: argparse.Namespace) -> int:
     if args.verb == "synth":
         from ..sim.clutter import write_dataset
 
+        from ..sim.clutter import KINDS
+
         if args.clips < 1 or args.frames < 10:
             raise InputError("saa train synth: --clips must be >= 1 and --frames >= 10")
-        names = write_dataset(args.out, clips_per_kind=args.clips, seed=args.seed, frames=args.frames)
+        kinds = tuple(args.kinds.split(",")) if args.kinds else KINDS
+        if any(k not in KINDS for k in kinds):
+            raise InputError(f"saa train synth: --kinds: each of {', '.join(KINDS)}, got {args.kinds}")
+        try:
+            cov = tuple(float(v) for v in args.coverage.split(",")) if args.coverage else None
+        except ValueError:
+            raise InputError(f"saa train synth: --coverage: numbers, got {args.coverage}") from None
+        if cov and not all(0.0 <= v <= 0.9 for v in cov):
+            raise InputError(f"saa train synth: --coverage: values in [0, 0.9], got {args.coverage}")
+        if args.snr is not None and not args.snr > 0:
+            raise InputError(f"saa train synth: --snr: must be > 0, got {args.snr}")
+        names = write_dataset(args.out, clips_per_kind=args.clips, seed=args.seed, frames=args.frames,
+                              kinds=kinds, snr=args.snr, coverage=cov)
         print(f"{len(names)} clips in {args.out}")
         return 0
     if args.verb == "fit":
@@ -74,16 +104,37 @@ def cmd_train(args: argparse.Namespace) -> int:
 
         meta = fit_cache([Path(c) for c in args.cache], Path(args.out),
                          seed=args.seed, trees=args.trees, depth=args.depth, sensors=args.sensor,
-                         fixture=Path(args.fixture) if args.fixture else None)
+                         fixture=Path(args.fixture) if args.fixture else None,
+                         filter_grid=_grid(args.filter_grid), default_filter=_default_filter(args.default_filter))
         print(json.dumps(meta, indent=1))
         return 0
     if args.verb == "score":
         from ..eval.learn import score_report
 
         print(score_report([Path(c) for c in args.cache], args.model, threshold=args.threshold, combine=args.combine,
-                           splits=args.splits.split(","), roc=Path(args.roc) if args.roc else None))
+                           filter_threshold=args.filter_threshold,
+                           default_filter=_default_filter(args.default_filter), splits=args.splits.split(","),
+                           roc=Path(args.roc) if args.roc else None, filter_grid=_grid(args.filter_grid),
+                           plot=Path(args.plot) if args.plot else None))
         return 0
     raise InputError("give a verb: synth, extract, fit or score (saa train --help)")
+
+
+def _grid(text: str | None) -> tuple[float, ...]:
+    if not text:
+        return ()
+    try:
+        return tuple(sorted(float(v) for v in text.split(",")))
+    except ValueError:
+        raise InputError(f"--filter-grid: comma-separated numbers, got {text}") from None
+
+
+def _default_filter(value: float | None) -> float:
+    """The rule gate's filter threshold: ``value``, else the bank's calibrated one (the
+    compressed-video profile's filter)."""
+    from ..detect.detector import default_threshold
+
+    return float(value) if value is not None else default_threshold("bank")
 
 
 def _extract(args: argparse.Namespace) -> int:
@@ -106,6 +157,8 @@ def _extract(args: argparse.Namespace) -> int:
     cache = Path(args.cache)
     cache.mkdir(parents=True, exist_ok=True)
     cfg = PipelineConfig().for_compressed_video()
+    if args.filter_threshold is not None:
+        cfg = cfg.with_stage("detect", threshold=args.filter_threshold)
     for k, c in enumerate(clips, 1):
         out = cache / f"{c.sequence}.npz"
         if out.exists():

@@ -176,19 +176,34 @@ class FrameScore:
     def fd_per_10min(self) -> float:
         return 600.0 * self.false * self.fps / self.frames if self.frames else float("nan")
 
+    @property
+    def fd_per_hour(self) -> float:
+        return 6.0 * self.fd_per_10min
+
+    @property
+    def fd_per_frame(self) -> float:
+        return self.false / self.frames if self.frames else float("nan")
+
 
 def declared_mask(c: ClipCandidates, p: NDArray[np.float64] | None, threshold: float, *, combine: str = "replace",
-                  relative_contrast: float = 0.25, relative_score: float = 0.5, max_targets: int = 3
-                  ) -> NDArray[np.bool_]:
+                  relative_contrast: float = 0.25, relative_score: float = 0.5, max_targets: int = 3,
+                  filter_threshold: float | None = None) -> NDArray[np.bool_]:
     """Per candidate: declared by the rule gate (``p`` None) or by ``p >= threshold``
-    (``combine="and"``: and the rule gate's tests)."""
+    (``combine="and"``: and the rule gate's tests); with ``filter_threshold``, only on the
+    frames whose filter statistic exceeds it (the candidates a detector with that threshold
+    offers, when the clip was extracted at a threshold no higher)."""
+    live = np.ones(len(c.frame), bool) if filter_threshold is None else c.statistic > filter_threshold
     if p is None:
-        return c.rule_declared.copy()
+        return c.rule_declared & live
     out = np.zeros(len(c.frame), bool)
+    if len(out) == 0:
+        return out
     A = np.expm1(c.X[:, FEATURES.index("logA")].astype(np.float64))
     starts = np.flatnonzero(np.r_[True, np.diff(c.frame) != 0])
     ends = np.r_[starts[1:], len(c.frame)]
     for a, b in zip(starts, ends):
+        if not live[a]:
+            continue
         ok = p[a:b] >= threshold
         if combine == "and":
             ok &= c.rule_ok[a:b]

@@ -88,30 +88,52 @@ def fit(clips: Sequence[ClipCandidates], *, seed: int = 0, trees: int = 150, dep
     return export_trees(gbc)
 
 
-def choose_threshold(model: TreeModel, clips: Sequence[ClipCandidates]
-                     ) -> tuple[str, float, list[dict[str, Any]]]:
-    """``(combine, threshold, curve)``: the operating point of the module docstring on ``clips``."""
+def _curve(clips: Sequence[ClipCandidates], ps: Sequence[NDArray[np.float64]], filter_grid: Sequence[float | None]
+           ) -> list[dict[str, Any]]:
+    """Pd and false detections of the rule gate and of every (filter threshold, combine,
+    threshold) point, replayed on ``clips``."""
+    rows = []
+    for g in filter_grid:
+        r = score_frames(clips, [declared_mask(c, None, 0.0, filter_threshold=g) for c in clips])
+        rows.append({"filter_threshold": g if g is None else float(g), "combine": "rule", "threshold": float("nan"), "pd": r.pd,
+                     "false": r.false, "fd_per_hour": r.fd_per_hour, "frames": r.frames})
+        for combine in ("replace", "and"):
+            for t in GRID:
+                sc = score_frames(clips, [declared_mask(c, p, t, combine=combine, filter_threshold=g)
+                                          for c, p in zip(clips, ps)])
+                rows.append({"filter_threshold": g if g is None else float(g), "combine": combine, "threshold": float(t), "pd": sc.pd,
+                             "false": sc.false, "fd_per_hour": sc.fd_per_hour, "frames": sc.frames})
+    return rows
+
+
+def choose_threshold(model: TreeModel, clips: Sequence[ClipCandidates], *, filter_grid: Sequence[float] = (),
+                     default_filter: float | None = None) -> tuple[str, float, float | None, list[dict[str, Any]]]:
+    """``(combine, threshold, filter_threshold, curve)`` on ``clips`` (the validation split):
+    the rule gate at ``default_filter`` (the detector's calibrated threshold) is the
+    reference; among the points (filter threshold in ``filter_grid``, combine, threshold) with
+    no more false detections than it, the largest Pd (ties: fewer false detections, the
+    higher filter threshold, the higher ``p`` threshold); when none, the fewest false
+    detections. An empty ``filter_grid`` keeps the extraction's threshold."""
     ps = [model.predict(c.X) for c in clips]
-    rule = score_frames(clips, [declared_mask(c, None, 0.0) for c in clips])
-    curve = []
-    for combine in ("replace", "and"):
-        for t in GRID:
-            s = score_frames(clips, [declared_mask(c, p, t, combine=combine) for c, p in zip(clips, ps)])
-            curve.append({"combine": combine, "threshold": float(t), "pd": s.pd, "false": s.false})
-    ok = [r for r in curve if r["pd"] >= rule.pd]
-    if ok:                                 # as many detections as the rules, fewest false ones
-        best = min(ok, key=lambda r: (r["false"], -r["pd"], r["threshold"]))
-    else:                                  # else: most detections at no more false ones
-        ok = [r for r in curve if r["false"] <= rule.false] or curve
-        best = max(ok, key=lambda r: (r["pd"], -r["false"]))
-    curve.append({"combine": "rule", "threshold": float("nan"), "pd": rule.pd, "false": rule.false})
-    return best["combine"], best["threshold"], curve
+    grid: list[float | None] = list(filter_grid) or [None]
+    ref = default_filter if default_filter is not None else grid[-1]
+    curve = _curve(clips, ps, grid + ([ref] if ref not in grid else []))
+    rule = next(r for r in curve if r["combine"] == "rule" and r["filter_threshold"] == ref)
+    pts = [r for r in curve if r["combine"] != "rule" and r["filter_threshold"] in grid]
+    ok = [r for r in pts if r["false"] <= rule["false"]]
+    if ok:
+        best = max(ok, key=lambda r: (r["pd"], -r["false"], r["filter_threshold"] or 0.0, r["threshold"]))
+    else:
+        best = min(pts, key=lambda r: (r["false"], -r["pd"]))
+    return best["combine"], best["threshold"], best["filter_threshold"], curve
 
 
 def fit_cache(caches: Sequence[Path], out: Path, *, seed: int = 0, trees: int = 150, depth: int = 3,
-              sensors: Sequence[str] | None = None, fixture: Path | None = None) -> dict[str, Any]:
-    """``saa train fit``: fit on the caches' training clips, threshold on their validation
-    clips, save the model (with its metadata) to ``out``; returns the metadata."""
+              sensors: Sequence[str] | None = None, fixture: Path | None = None,
+              filter_grid: Sequence[float] = (), default_filter: float | None = None) -> dict[str, Any]:
+    """``saa train fit``: fit on the caches' training clips, choose the operating point on
+    their validation clips (:func:`choose_threshold`), save the model (with its metadata) to
+    ``out``; returns the metadata."""
     clips = [c for cache in caches for c in load_cache(cache)]
     if not clips:
         raise InputError(f"{', '.join(map(str, caches))}: no extracted clips (run saa train extract first)")
@@ -121,9 +143,9 @@ def fit_cache(caches: Sequence[Path], out: Path, *, seed: int = 0, trees: int = 
     if not train or not val:
         raise InputError(f"{', '.join(map(str, caches))}: needs training and validation clips ({len(train)}, {len(val)})")
     model = fit(train, seed=seed, trees=trees, depth=depth)
-    combine, thr, curve = choose_threshold(model, val)
-    model.meta = {"threshold": thr, "combine": combine, "seed": seed, "trees": trees, "depth": depth,
-                  "train_clips": sorted(c.name for c in train), "val_clips": sorted(c.name for c in val),
+    combine, thr, g, curve = choose_threshold(model, val, filter_grid=filter_grid, default_filter=default_filter)
+    model.meta = {"threshold": thr, "combine": combine, "filter_threshold": g, "seed": seed, "trees": trees,
+                  "depth": depth, "train_clips": sorted(c.name for c in train), "val_clips": sorted(c.name for c in val),
                   "train_candidates": int(sum(len(c.label) for c in train)),
                   "train_positive": int(sum(int(c.label.sum()) for c in train)), "val_curve": curve}
     if fixture is not None:
@@ -138,40 +160,101 @@ def fit_cache(caches: Sequence[Path], out: Path, *, seed: int = 0, trees: int = 
     return {k: v for k, v in model.meta.items() if k not in ("train_clips", "val_clips", "val_curve")}
 
 
+def _groups(clips: Sequence[ClipCandidates], by_class: bool) -> dict[tuple[str, str, str], list[ClipCandidates]]:
+    groups: dict[tuple[str, str, str], list[ClipCandidates]] = {}
+    for c in clips:
+        for cls in ((c.cls, "ALL") if by_class else ("ALL",)):
+            groups.setdefault((c.split, c.sensor, cls), []).append(c)
+    return dict(sorted(groups.items()))
+
+
 def score_report(caches: Sequence[Path], model_path: str = "", *, threshold: float | None = None,
-                 combine: str | None = None,
-                 splits: Sequence[str] = ("train", "val"), roc: Path | None = None) -> str:
-    """The replayed table (markdown): per cache, split, sensor and class, the rule gate
-    and the classifier at its threshold (Pd, false detections per 10 min)."""
+                 combine: str | None = None, filter_threshold: float | None = None,
+                 default_filter: float | None = None, splits: Sequence[str] = ("train", "val"),
+                 roc: Path | None = None, filter_grid: Sequence[float] = (), plot: Path | None = None) -> str:
+    """The replayed table (markdown): per cache, split, sensor and class, the rule gate at
+    ``default_filter`` and the classifier at its operating point (its threshold, combine and
+    filter threshold; each overridable): Pd, false detections per hour and per frame.
+    ``roc``: a CSV of every (filter threshold in ``filter_grid``, ``p`` threshold) point
+    of the classifier and the rule gate per cache, split and sensor; ``plot``: those curves."""
     model = TreeModel.load(model_path)
-    t = float(model.meta.get("threshold", 0.5)) if threshold is None else threshold
-    combine = str(model.meta.get("combine", "replace")) if combine is None else combine
-    lines = [f"threshold {t:g}, combine {combine}", "",
-             "| cache | split | sensor | class | clips | Pd rule | FD/10 min rule | Pd classifier | FD/10 min classifier |",
-             "|---|---|---|---|---|---|---|---|---|"]
-    roc_rows = []
+    meta = model.meta
+    t = float(meta.get("threshold", 0.5)) if threshold is None else threshold
+    combine = str(meta.get("combine", "replace")) if combine is None else combine
+    g = meta.get("filter_threshold") if filter_threshold is None else filter_threshold
+    lines = [f"classifier: threshold {t:g}, combine {combine}, filter threshold {g}; rule gate: filter threshold "
+             f"{default_filter}", "",
+             "| cache | split | sensor | class | clips | Pd rule | FD/h rule | FD/frame rule "
+             "| Pd classifier | FD/h classifier | FD/frame classifier |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    roc_rows: list[list[Any]] = []
     for cache in caches:
         clips = [c for c in load_cache(cache) if c.split in splits]
         ps = {c.name: model.predict(c.X) for c in clips}
-        groups: dict[tuple[str, str, str], list[ClipCandidates]] = {}
-        for c in clips:
-            for cls in (c.cls, "ALL"):
-                groups.setdefault((c.split, c.sensor, cls), []).append(c)
-        for (sp, sensor, cls), g in sorted(groups.items()):
-            a = score_frames(g, [declared_mask(c, None, 0.0) for c in g])
-            b = score_frames(g, [declared_mask(c, ps[c.name], t, combine=combine) for c in g])
-            lines.append(f"| {cache.name} | {sp} | {sensor} | {cls} | {len(g)} | {a.pd:.3f} | {a.fd_per_10min:.1f} "
-                         f"| {b.pd:.3f} | {b.fd_per_10min:.1f} |")
-            if roc is not None and cls == "ALL":
-                for tt in GRID:
-                    s = score_frames(g, [declared_mask(c, ps[c.name], tt, combine=combine) for c in g])
-                    roc_rows.append([cache.name, sp, sensor, float(tt), s.pd, s.fd_per_10min])
-                roc_rows.append([cache.name, sp, sensor, "rule", a.pd, a.fd_per_10min])
+        for (sp, sensor, cls), grp in _groups(clips, True).items():
+            a = score_frames(grp, [declared_mask(c, None, 0.0, filter_threshold=default_filter) for c in grp])
+            b = score_frames(grp, [declared_mask(c, ps[c.name], t, combine=combine, filter_threshold=g) for c in grp])
+            lines.append(f"| {cache.name} | {sp} | {sensor} | {cls} | {len(grp)} | {a.pd:.3f} | {a.fd_per_hour:.0f} "
+                         f"| {a.fd_per_frame:.1e} | {b.pd:.3f} | {b.fd_per_hour:.0f} | {b.fd_per_frame:.1e} |")
+            if roc is not None or plot is not None:
+                if cls != "ALL":
+                    continue
+                for row in _curve(grp, [ps[c.name] for c in grp], list(filter_grid) or [g]):
+                    if row["combine"] in ("rule", combine):
+                        roc_rows.append([cache.name, sp, sensor, row["filter_threshold"], row["combine"],
+                                         row["threshold"], row["pd"], row["fd_per_hour"], row["frames"]])
+    header = ["cache", "split", "sensor", "filter_threshold", "test", "threshold", "pd", "fd_per_hour", "frames"]
     if roc is not None:
         from ..io.atomic import write_csv
 
-        write_csv(roc, ["cache", "split", "sensor", "threshold", "pd", "fd_per_10min"], roc_rows)
+        write_csv(roc, header, roc_rows)
+    if plot is not None:
+        plot_roc_grid([dict(zip(header, r)) for r in roc_rows], plot)
     return "\n".join(lines)
+
+
+def plot_roc_grid(rows: Sequence[dict[str, Any]], path: Path) -> None:
+    """One panel per (cache, split, sensor): Pd against false detections per hour, the
+    classifier's curve over its ``p`` threshold per filter threshold, the rule gate a point
+    per filter threshold (zero false detections drawn at a floor below the axis' least)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ..io.atomic import AtomicFile
+
+    panels = sorted({(r["cache"], r["split"], r["sensor"]) for r in rows})
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.6), squeeze=False)
+    for ax, key in zip(axes[0], panels):
+        sel = [r for r in rows if (r["cache"], r["split"], r["sensor"]) == key]
+        pos = [r["fd_per_hour"] for r in sel if r["fd_per_hour"] > 0]
+        floor = min(pos) / 3 if pos else 1.0
+        gs = sorted({r["filter_threshold"] for r in sel})
+        for k, gv in enumerate(gs):
+            colour = plt.cm.viridis(k / max(len(gs) - 1, 1))
+            cl = sorted([r for r in sel if r["filter_threshold"] == gv and r["test"] != "rule"],
+                        key=lambda r: r["threshold"])
+            ax.plot([max(r["fd_per_hour"], floor) for r in cl], [r["pd"] for r in cl], "-", color=colour,
+                    label=f"classifier, gamma > {gv:g}")
+            for r in sel:
+                if r["filter_threshold"] == gv and r["test"] == "rule":
+                    ax.plot(max(r["fd_per_hour"], floor), r["pd"], "s", color=colour, mfc="none", ms=8,
+                            label=f"rule gate, gamma > {gv:g}")
+        ax.set_xscale("log")
+        ax.axvline(floor * 1.5, color="0.8", lw=0.8)
+        ax.set_xlabel("false detections per hour (0 drawn left of the grey line)")
+        ax.set_ylabel("Pd (labelled frames)")
+        ax.set_title(" / ".join(key), fontsize=9)
+        ax.grid(alpha=0.3)
+    axes[0][0].legend(fontsize=6, loc="lower right")
+    import io
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100, bbox_inches="tight")
+    plt.close(fig)
+    with AtomicFile(path, "wb") as f:
+        f.write(buf.getvalue())
 
 
 def model_summary(path: str | Path) -> str:

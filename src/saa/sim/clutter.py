@@ -29,7 +29,7 @@ on it as on the real clips.
 from __future__ import annotations
 
 import csv
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import cv2
@@ -249,18 +249,29 @@ SEQ_COLUMNS = ("sequence", "sensor", "cls", "distance_bin", "inter_bin_number", 
 
 
 def write_dataset(out: str | Path, *, clips_per_kind: int = 8, seed: int = 0, frames: int = 120,
-                  width: int = 640, height: int = 512) -> list[str]:
-    """Render ``clips_per_kind`` clips of every kind of :data:`KINDS` into ``out`` in the
+                  width: int = 640, height: int = 512, kinds: tuple[str, ...] = KINDS,
+                  snr: float | None = None, coverage: tuple[float, ...] | None = None) -> list[str]:
+    """Render ``clips_per_kind`` clips of every kind of ``kinds`` into ``out`` in the
     Halmstad layout (module docstring); returns the clip names. Clip ``i`` of a kind has the
-    seed ``seed * 100000 + 1000 * kind_index + i``."""
+    seed ``seed * 100000 + 1000 * kind_index + i`` (``kind_index`` in :data:`KINDS`).
+    ``snr`` fixes the point targets' SNR, ``coverage`` draws the cloud cover from its values
+    (a held-out test set of one condition, e.g. ``snr=2.5``, ``coverage=(0.6, 0.7)``)."""
+    bad = [k for k in kinds if k not in KINDS]
+    if bad:
+        raise ValueError(f"kinds: {bad} not among {KINDS}")
     root = Path(out)
     (root / "Video_V").mkdir(parents=True, exist_ok=True)
     (root / "labels_csv" / "V").mkdir(parents=True, exist_ok=True)
     rows, names = [], []
-    for ki, kind in enumerate(KINDS):
+    for kind in kinds:
+        ki = KINDS.index(kind)
         for i in range(clips_per_kind):
             s = seed * 100000 + 1000 * ki + i
             spec = random_spec(kind, s, frames=frames, width=width, height=height)
+            if snr is not None:
+                spec = replace(spec, snr=float(snr))
+            if coverage:
+                spec = replace(spec, coverage=float(coverage[i % len(coverage)]))
             name = f"V_SYN{kind}_{s:06d}"
             imgs, labels = render_clip(spec)
             video = root / "Video_V" / f"{name}.mp4"
