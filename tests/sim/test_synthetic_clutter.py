@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from saa.sim.clutter import ClipSpec, random_spec, render_clip
 
@@ -31,3 +32,18 @@ def test_labels_cover_the_drawn_target():
             assert len(dark), kind
             inside = (np.abs(dark[:, 1] - cx) <= w / 2 + 2) & (np.abs(dark[:, 0] - cy) <= h / 2 + 2)
             assert inside.mean() > 0.95, (kind, inside.mean())
+
+
+def test_a_test_set_of_one_condition(tmp_path):
+    """``kinds``, ``snr`` and ``coverage`` fix what a held-out synthetic set holds."""
+    import csv
+
+    from saa.sim.clutter import write_dataset
+
+    names = write_dataset(tmp_path, clips_per_kind=2, seed=7, frames=10, width=96, height=80,
+                          kinds=("NONE", "POINT"), snr=2.5, coverage=(0.6, 0.7))
+    assert names == ["V_SYNNONE_700000", "V_SYNNONE_700001", "V_SYNPOINT_701000", "V_SYNPOINT_701001"]
+    rows = list(csv.DictReader(open(tmp_path / "sequences.csv", encoding="utf-8")))
+    assert [r["distance_bin"] for r in rows] == ["COV60", "COV70", "COV60", "COV70"]
+    with pytest.raises(ValueError, match="kinds"):
+        write_dataset(tmp_path, kinds=("CLOUD",))

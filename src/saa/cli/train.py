@@ -71,6 +71,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     s.add_argument("--filter-grid", metavar="G,G,...", help="filter thresholds of the --roc / --plot curves")
     s.add_argument("--roc", metavar="FILE.csv", help="write Pd and false detections per hour per threshold")
     s.add_argument("--plot", metavar="FILE.png", help="plot those curves")
+    s.add_argument("--pool", action="store_true", help="score the splits as one (a test set no fit saw, "
+                   "e.g. saa train synth --seed 7)")
     p.set_defaults(func=cmd_train)
 
 
@@ -115,7 +117,7 @@ def cmd_train(args: argparse.Namespace) -> int:
                            filter_threshold=args.filter_threshold,
                            default_filter=_default_filter(args.default_filter), splits=args.splits.split(","),
                            roc=Path(args.roc) if args.roc else None, filter_grid=_grid(args.filter_grid),
-                           plot=Path(args.plot) if args.plot else None))
+                           plot=Path(args.plot) if args.plot else None, pool=args.pool))
         return 0
     raise InputError("give a verb: synth, extract, fit or score (saa train --help)")
 

@@ -45,7 +45,8 @@ from ..tbd.base import TBDOutput
 from .candfeatures import FEATURES, LAGS, features, patch_stack
 from .declare import DeclarationGate, DeclareConfig
 
-__all__ = ["CandidateClassifier", "ClassifierConfig", "FEATURES", "TreeModel", "select_declared", "DEFAULT_MODEL"]
+__all__ = ["CandidateClassifier", "ClassifierConfig", "FEATURES", "TreeModel", "classifier_filter_threshold",
+           "select_declared", "DEFAULT_MODEL"]
 
 #: The shipped model (package data).
 DEFAULT_MODEL = "candidate_classifier.npz"
@@ -71,7 +72,11 @@ class ClassifierConfig:
         ``"replace"``: a candidate is declared when ``p >= threshold``; ``"and"``: when it
         also passes the rule gate (:meth:`DeclarationGate.step`'s tests, both frames).
     threshold_from_model : bool
-        Use the threshold recorded with the model (``saa train fit``) instead of ``threshold``.
+        Use the operating point recorded with the model (``saa train fit``: threshold, combine,
+        filter threshold) instead of ``threshold``, ``combine`` and ``filter_threshold``.
+    filter_threshold : float or None
+        The temporal filter's threshold while the classifier declares (the pipeline sets
+        ``detect.threshold`` to it when that is not set); None: the detector's own.
     """
 
     enabled: bool = False
@@ -80,6 +85,7 @@ class ClassifierConfig:
     n_candidates: int = 5
     combine: str = "replace"
     threshold_from_model: bool = True
+    filter_threshold: float | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.enabled, bool):
@@ -92,6 +98,10 @@ class ClassifierConfig:
         check_choice("combine", self.combine, COMBINE)
         if not isinstance(self.threshold_from_model, bool):
             raise ConfigError(f"threshold_from_model: must be true or false, got {self.threshold_from_model!r}")
+        if self.filter_threshold is not None:
+            check_range("filter_threshold", self.filter_threshold, -1e9, 1e9)
+        else:
+            note_allowed("filter_threshold", "not set, or in [-1e+09, 1e+09]")
 
 
 class TreeModel:
@@ -158,6 +168,15 @@ class TreeModel:
                            names, json.loads(str(z["meta"])))
         except (OSError, KeyError, ValueError) as exc:
             raise InputError(f"{path or DEFAULT_MODEL}: not a candidate classifier model ({exc})") from None
+
+
+def classifier_filter_threshold(cfg: ClassifierConfig) -> float | None:
+    """The temporal filter's threshold the classifier declares with: the model's recorded
+    one (``threshold_from_model``), else ``cfg.filter_threshold``; None: the detector's own."""
+    if cfg.threshold_from_model:
+        g = TreeModel.load(cfg.model).meta.get("filter_threshold")
+        return None if g is None else float(g)
+    return cfg.filter_threshold
 
 
 def _depth(left: NDArray, right: NDArray) -> int:

@@ -11,11 +11,13 @@ scikit-learn. scikit-learn is the ``train`` extra.
 **Weights.** Each clip's positives and its negatives carry a total weight of 1 each
 (a long clip with many candidates counts as much as a short one; the classes balance).
 
-**Operating point.** Over ``combine`` (the classifier alone, or with the rule gate) and a
-threshold grid 0.05 .. 0.95, replayed on the validation clips
-(:func:`saa.eval.candidates.score_frames`): among the points whose Pd is at least the rule
-gate's there, the one with the fewest false detections; when there is none, the largest Pd
-at no more false detections than the rule gate's.
+**Operating point** (:func:`choose_threshold`). Over the temporal filter's threshold (a
+grid at or above the extraction's), ``combine`` (the classifier alone, or with the rule gate)
+and a ``p`` threshold grid 0.05 .. 0.95, replayed on the validation clips
+(:func:`saa.eval.candidates.score_frames`): the largest Pd at no more false detections than
+the rule gate at the detector's calibrated threshold, then the highest ``p`` threshold of
+that point's plateau. :func:`score_report` replays a model per split, sensor and class
+and writes the ROC (Pd against false detections per hour, per filter threshold).
 """
 
 from __future__ import annotations
@@ -32,6 +34,8 @@ from ..detect.classifier import FEATURES, TreeModel
 from .candidates import ClipCandidates, declared_mask, load_cache, score_frames
 
 GRID = tuple(np.round(np.arange(0.05, 0.96, 0.05), 2))
+#: Pd given up on the validation clips for the highest ``p`` threshold of the best point's plateau.
+PD_SLACK = 0.01
 
 
 def export_trees(gbc: Any) -> TreeModel:
@@ -112,8 +116,9 @@ def choose_threshold(model: TreeModel, clips: Sequence[ClipCandidates], *, filte
     the rule gate at ``default_filter`` (the detector's calibrated threshold) is the
     reference; among the points (filter threshold in ``filter_grid``, combine, threshold) with
     no more false detections than it, the largest Pd (ties: fewer false detections, the
-    higher filter threshold, the higher ``p`` threshold); when none, the fewest false
-    detections. An empty ``filter_grid`` keeps the extraction's threshold."""
+    higher filter threshold), then, at its filter threshold and combine, the highest ``p``
+    threshold within ``PD_SLACK`` of that Pd (a small validation set measures false detections
+    coarsely: the stricter point of a plateau); when none, the fewest false detections. An empty ``filter_grid`` keeps the extraction's threshold."""
     ps = [model.predict(c.X) for c in clips]
     grid: list[float | None] = list(filter_grid) or [None]
     ref = default_filter if default_filter is not None else grid[-1]
@@ -123,6 +128,9 @@ def choose_threshold(model: TreeModel, clips: Sequence[ClipCandidates], *, filte
     ok = [r for r in pts if r["false"] <= rule["false"]]
     if ok:
         best = max(ok, key=lambda r: (r["pd"], -r["false"], r["filter_threshold"] or 0.0, r["threshold"]))
+        near = [r for r in ok if r["filter_threshold"] == best["filter_threshold"] and r["combine"] == best["combine"]
+                and r["pd"] >= best["pd"] - PD_SLACK]
+        best = max(near, key=lambda r: r["threshold"])        # the most conservative point of the plateau
     else:
         best = min(pts, key=lambda r: (r["false"], -r["pd"]))
     return best["combine"], best["threshold"], best["filter_threshold"], curve
@@ -160,23 +168,26 @@ def fit_cache(caches: Sequence[Path], out: Path, *, seed: int = 0, trees: int = 
     return {k: v for k, v in model.meta.items() if k not in ("train_clips", "val_clips", "val_curve")}
 
 
-def _groups(clips: Sequence[ClipCandidates], by_class: bool) -> dict[tuple[str, str, str], list[ClipCandidates]]:
+def _groups(clips: Sequence[ClipCandidates], by_class: bool, pool: bool = False
+            ) -> dict[tuple[str, str, str], list[ClipCandidates]]:
     groups: dict[tuple[str, str, str], list[ClipCandidates]] = {}
     for c in clips:
         for cls in ((c.cls, "ALL") if by_class else ("ALL",)):
-            groups.setdefault((c.split, c.sensor, cls), []).append(c)
+            groups.setdefault(("all" if pool else c.split, c.sensor, cls), []).append(c)
     return dict(sorted(groups.items()))
 
 
 def score_report(caches: Sequence[Path], model_path: str = "", *, threshold: float | None = None,
                  combine: str | None = None, filter_threshold: float | None = None,
                  default_filter: float | None = None, splits: Sequence[str] = ("train", "val"),
-                 roc: Path | None = None, filter_grid: Sequence[float] = (), plot: Path | None = None) -> str:
+                 roc: Path | None = None, filter_grid: Sequence[float] = (), plot: Path | None = None,
+                 pool: bool = False) -> str:
     """The replayed table (markdown): per cache, split, sensor and class, the rule gate at
     ``default_filter`` and the classifier at its operating point (its threshold, combine and
     filter threshold; each overridable): Pd, false detections per hour and per frame.
     ``roc``: a CSV of every (filter threshold in ``filter_grid``, ``p`` threshold) point
-    of the classifier and the rule gate per cache, split and sensor; ``plot``: those curves."""
+    of the classifier and the rule gate per cache, split and sensor; ``plot``: those curves.
+    ``pool``: the splits scored as one (``"all"``: a test set that no fit ever saw)."""
     model = TreeModel.load(model_path)
     meta = model.meta
     t = float(meta.get("threshold", 0.5)) if threshold is None else threshold
@@ -191,7 +202,7 @@ def score_report(caches: Sequence[Path], model_path: str = "", *, threshold: flo
     for cache in caches:
         clips = [c for c in load_cache(cache) if c.split in splits]
         ps = {c.name: model.predict(c.X) for c in clips}
-        for (sp, sensor, cls), grp in _groups(clips, True).items():
+        for (sp, sensor, cls), grp in _groups(clips, True, pool).items():
             a = score_frames(grp, [declared_mask(c, None, 0.0, filter_threshold=default_filter) for c in grp])
             b = score_frames(grp, [declared_mask(c, ps[c.name], t, combine=combine, filter_threshold=g) for c in grp])
             lines.append(f"| {cache.name} | {sp} | {sensor} | {cls} | {len(grp)} | {a.pd:.3f} | {a.fd_per_hour:.0f} "

@@ -98,7 +98,8 @@ class PipelineConfig:
     -----
     ``declare`` (off by default; on for compressed real footage) is the image gate of
     :mod:`saa.detect.declare` on the declared peaks; ``classifier.enabled`` puts the learned
-    candidate classifier of :mod:`saa.detect.classifier` in its place.
+    candidate classifier of :mod:`saa.detect.classifier` in its place, and (``detect.threshold``
+    not set) the temporal filter's threshold at the classifier's operating point.
     ``hold`` (:mod:`saa.detect.hold`) keeps measuring a high-contrast confirmed target on its blob
     when the temporal filter drops it (a resolved aircraft near closest approach); off for
     compressed real footage, where a held structure would bypass the declaration gate.

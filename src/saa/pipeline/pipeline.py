@@ -37,7 +37,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..core.camera import Camera
-from ..detect.classifier import CandidateClassifier
+from ..detect.classifier import CandidateClassifier, classifier_filter_threshold
 from ..core.frame import Frame
 from ..core.types import Alert, Command, Detections, Track, Transform
 from ..detect.base import DetectorProtocol
@@ -218,6 +218,10 @@ class Pipeline:
         if ahead not in ("auto", "process", "thread"):
             raise ValueError(f"ahead: must be 'auto', 'process' or 'thread', got {ahead!r}")
         self.ahead = ahead
+        if cfg.declare.enabled and cfg.classifier.enabled and cfg.detect.threshold is None:
+            g = classifier_filter_threshold(cfg.classifier)     # the classifier's operating point
+            if g is not None:
+                cfg = cfg.with_stage("detect", threshold=g)
         self.cfg = cfg
         self.threads: bool | str = threads
         self._threads_on = threads is True
