@@ -220,3 +220,22 @@ def test_pipeline_switch():
     for k in range(5):
         p.step(Frame(k, k / 30, _sky_with([(60 + k, 50)], seed=k)))
     assert type(Pipeline(PipelineConfig().for_compressed_video(), Camera.from_hfov(51.0, 160, 120)).gate) is DeclarationGate
+
+
+def test_pipeline_takes_the_operating_points_filter_threshold():
+    """With the classifier on, the temporal filter runs at the threshold recorded with the
+    model, unless ``detect.threshold`` is set; the rule gate keeps the calibrated one."""
+    from saa.core.camera import Camera
+    from saa.detect.detector import default_threshold
+    from saa.pipeline.config import PipelineConfig
+    from saa.pipeline.pipeline import Pipeline
+
+    cam = Camera.from_hfov(51.0, 160, 120)
+    video = PipelineConfig().for_compressed_video()
+    g = TreeModel.load().meta["filter_threshold"]
+    assert Pipeline(video.with_stage("classifier", enabled=True), cam).detector.threshold == g
+    assert Pipeline(video, cam).detector.threshold == default_threshold("bank")
+    own = video.with_stage("classifier", enabled=True).with_stage("detect", threshold=5.5)
+    assert Pipeline(own, cam).detector.threshold == 5.5
+    fixed = video.with_stage("classifier", enabled=True, threshold_from_model=False, filter_threshold=3.7)
+    assert Pipeline(fixed, cam).detector.threshold == 3.7
