@@ -20,12 +20,14 @@ remove it from the filter's input for a while, as the rule gate does (``combine 
 the rule gate's structures).
 
 The model is trained by ``saa train`` (:mod:`saa.eval.candidates`, :mod:`saa.eval.learn`)
-and shipped as ``saa/data/candidate_classifier.npz`` (``docs/classifier.md``: data,
-splits, metrics). Inference is NumPy only: ``depth`` vectorised steps down all trees.
-Off by default (``classifier.enabled``): replayed on the held-out visible clips, no
-threshold of the model alone beats the rule gate at its false-detection level (Pd 0.764
-at 33 false declarations per 10 min against 0.756 at 13), and the operating point the
-validation clips choose (with the rule gate, p >= 0.05) declares what the gate declares.
+and shipped as ``saa/data/candidate_classifier.npz`` with its operating point (``p``
+threshold, ``combine``, the temporal filter's threshold: the pipeline lowers
+``detect.threshold`` to it). Inference is NumPy only: ``depth`` vectorised steps down all
+trees. Off by default (``classifier.enabled``): on the 30 held-out visible clips
+(``saa dataset``, ``docs/classifier.md``) the shipped point takes drones from 80.7 % to
+86.1 % and false detections from 0.67 per minute to 0, but aeroplanes from 86.7 % to 79.4 %
+and birds from 32.0 % to 26.7 %, and it misses most thermal targets (trained on visible
+clips only).
 """
 
 from __future__ import annotations

@@ -227,7 +227,8 @@ def score_report(caches: Sequence[Path], model_path: str = "", *, threshold: flo
 def plot_roc_grid(rows: Sequence[dict[str, Any]], path: Path) -> None:
     """One panel per (cache, split, sensor): Pd against false detections per hour, the
     classifier's curve over its ``p`` threshold per filter threshold, the rule gate a point
-    per filter threshold (zero false detections drawn at a floor below the axis' least)."""
+    per filter threshold (zero false detections drawn at a floor below the axis' least); sets
+    without targets (no Pd) are left out."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -235,7 +236,9 @@ def plot_roc_grid(rows: Sequence[dict[str, Any]], path: Path) -> None:
 
     from ..io.atomic import AtomicFile
 
-    panels = sorted({(r["cache"], r["split"], r["sensor"]) for r in rows})
+    panels = sorted({(r["cache"], r["split"], r["sensor"]) for r in rows if np.isfinite(r["pd"])})   # with targets
+    if not panels:
+        return
     fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.6), squeeze=False)
     for ax, key in zip(axes[0], panels):
         sel = [r for r in rows if (r["cache"], r["split"], r["sensor"]) == key]
@@ -254,7 +257,7 @@ def plot_roc_grid(rows: Sequence[dict[str, Any]], path: Path) -> None:
                             label=f"rule gate, gamma > {gv:g}")
         ax.set_xscale("log")
         ax.axvline(floor * 1.5, color="0.8", lw=0.8)
-        ax.set_xlabel("false detections per hour (0 drawn left of the grey line)")
+        ax.set_xlabel("false detections per hour (0: left of the grey line)", fontsize=8)
         ax.set_ylabel("Pd (labelled frames)")
         ax.set_title(" / ".join(key), fontsize=9)
         ax.grid(alpha=0.3)
