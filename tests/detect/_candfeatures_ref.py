@@ -7,7 +7,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from saa.detect.candfeatures import FEATURES, LAGS, MATCH_LAG, PATCH, RINGS, R_IN, RAYS, SEARCH
+from saa.detect.candfeatures import FEATURES, LAGS, MATCH_LAG, PATCH, R_IN, RAYS, RINGS, SEARCH
 
 H = PATCH // 2
 

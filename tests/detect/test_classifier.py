@@ -10,13 +10,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from _candfeatures_ref import reference
 
 from saa.core.errors import ConfigError, InputError
 from saa.detect.candfeatures import FEATURES, LAGS, PATCH, features, patch_stack
 from saa.detect.classifier import CandidateClassifier, ClassifierConfig, TreeModel, select_declared
 from saa.detect.declare import DeclarationGate
-
-from _candfeatures_ref import reference
 
 FIXTURE = Path(__file__).parent / "data" / "classifier_fixture.npz"
 

@@ -43,7 +43,8 @@ def test_a_test_set_of_one_condition(tmp_path):
     names = write_dataset(tmp_path, clips_per_kind=2, seed=7, frames=10, width=96, height=80,
                           kinds=("NONE", "POINT"), snr=2.5, coverage=(0.6, 0.7))
     assert names == ["V_SYNNONE_700000", "V_SYNNONE_700001", "V_SYNPOINT_701000", "V_SYNPOINT_701001"]
-    rows = list(csv.DictReader(open(tmp_path / "sequences.csv", encoding="utf-8")))
+    with open(tmp_path / "sequences.csv", encoding="utf-8") as fh:
+        rows = list(csv.DictReader(fh))
     assert [r["distance_bin"] for r in rows] == ["COV60", "COV70", "COV60", "COV70"]
     with pytest.raises(ValueError, match="kinds"):
         write_dataset(tmp_path, kinds=("CLOUD",))

@@ -80,9 +80,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     if args.verb == "extract":
         return _extract(args)
     if args.verb == "synth":
-        from ..sim.clutter import write_dataset
-
-        from ..sim.clutter import KINDS
+        from ..sim.clutter import KINDS, write_dataset
 
         if args.clips < 1 or args.frames < 10:
             raise InputError("saa train synth: --clips must be >= 1 and --frames >= 10")

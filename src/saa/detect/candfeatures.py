@@ -78,7 +78,7 @@ def _geometry() -> dict[str, NDArray]:
     py = np.rint(uy * radii[None, :, None] + ux * across).astype(int) + h
     rays = np.clip(py, 0, PATCH - 1) * PATCH + np.clip(px, 0, PATCH - 1)      # (RAYS, radii, 3)
     f32 = np.float32
-    box = lambda k: np.flatnonzero((np.abs(xx) <= k) & (np.abs(yy) <= k))   # noqa: E731 - row-major centre
+    box = lambda k: np.flatnonzero((np.abs(xx) <= k) & (np.abs(yy) <= k))   # row-major centre indices
     return {"xx": xx, "yy": yy, "rad": rad.astype(f32), "ring": np.flatnonzero(ring), "fit": fit.astype(f32),
             "basis": basis.astype(f32), "W": (W / W.sum(1, keepdims=True)).T.astype(f32),
             "moments": np.column_stack([np.ones(xx.size), xx, yy, xx * xx, yy * yy, xx * yy]).astype(f32),
