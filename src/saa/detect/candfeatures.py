@@ -28,9 +28,10 @@ template match):
   ``TM_CCOEFF_NORMED``). Missing history (the first frames, after a re-basing of the
   reference) gives -1.
 
-Cost (``saa bench --only classifier``): about 1.5 ms for 32 candidates on one core, a
-third of it the 32 template matches (``docs/classifier.md``); ``tests/detect`` holds a
-candidate-by-candidate reference of every feature and a test that the two agree.
+Cost (``saa bench --only classifier``): 2.2-2.6 ms of CPU at least for 32 candidates on the
+loaded 2-core development VM, about a fifth of it the 32 template matches
+(``docs/classifier.md``); ``tests/detect`` holds a candidate-by-candidate reference of every
+feature and a test that the two agree.
 """
 
 from __future__ import annotations
