@@ -16,11 +16,13 @@ import io
 import os
 import subprocess
 import sys
+import tempfile
 import time
+from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-import numpy as np  # noqa: E402
+import numpy as np
 
 
 def _show(commit: str, path: str) -> bytes:
@@ -32,11 +34,12 @@ def main(commit: str) -> int:
     from saa.detect import candfeatures as cf
     from saa.detect.classifier import TreeModel
 
-    src = _show(commit, "src/saa/detect/candfeatures.py").decode()
-    spec = importlib.util.spec_from_loader("old_candfeatures", loader=None)
-    assert spec is not None
+    tmp = Path(tempfile.mkdtemp()) / "old_candfeatures.py"
+    tmp.write_bytes(_show(commit, "src/saa/detect/candfeatures.py"))
+    spec = importlib.util.spec_from_file_location("old_candfeatures", tmp)
+    assert spec is not None and spec.loader is not None
     old_cf = importlib.util.module_from_spec(spec)
-    exec(compile(src, f"{commit}:candfeatures.py", "exec"), old_cf.__dict__)
+    spec.loader.exec_module(old_cf)
     with np.load(io.BytesIO(_show(commit, "src/saa/data/candidate_classifier.npz"))) as z:
         old_m = TreeModel(z["feature"], z["threshold"], z["left"], z["right"], z["value"], float(z["bias"]),
                           tuple(str(n) for n in z["names"]))
