@@ -24,25 +24,17 @@ with them (a slow IMU also repeats values, and agrees).
 
 Diagnosis models, each fitted by least squares to ``e = r_img - r_imu``:
 
-- axes: ``r_img = A r_imu`` (A 3x3); A's nearest orthogonal matrix, in body
-  axes (roll x, pitch y, yaw z), names a sign error (det -1: reversed axes), a
-  mounting rotation (a signed axis permutation) or a boresight error (a small
-  rotation, its angle);
+- axes: ``r_img = A r_imu``; A's nearest orthogonal matrix, in body axes,
+  names a sign error (det -1), a mounting rotation (a signed axis permutation)
+  or a boresight error (a small rotation, its angle);
 - time offset: ``r_img(t) = r_imu(t + delta)`` within each reference epoch
   (interpolated; ``delta`` on a 10 ms grid, > 0: the IMU lags);
 - bias: ``e = b (t - t_ref)`` (an integrated gyro bias, rad/s).
 
-A small mounting rotation ``M`` (a boresight error) keeps the two within the
-gate, since it errs by only ``|M - I| |r|``; it is looked for while the IMU
-agrees (:func:`mount_rotation`, every ``mount_every`` textured frames once
-``diagnose_samples`` are stored): ``r_img - r_imu = d x r_imu`` fitted by
-weighted least squares on the rotation vectors detrended per reference epoch
-(the offset and the slow drift removed), and reported once as a warning when
-``|d| >= mount_warn_deg`` and ``d`` is significant, ``d^T C^-1 d >= mount_chi2``
-(``C`` its covariance from the fit's residual; the residuals are correlated in
-time, so the bound sits well above the 3-dof 0.1 % point, 16.3). A flight with
-little rotation cannot show it and stays silent. The IMU stays in use (the
-error is a few per cent of the motion): ``saa calibrate-imu`` measures the correction.
+A small mounting rotation (boresight error) stays within the gate; while the
+IMU agrees it is fitted, ``r_img - r_imu = d x r_imu`` (:func:`mount_rotation`,
+detrended per epoch), and warned about once when ``|d| >= mount_warn_deg`` and
+``d^T C^-1 d >= mount_chi2`` (``C`` from the fit's residual); the IMU stays in use.
 """
 
 from __future__ import annotations
@@ -217,7 +209,8 @@ class ImuMonitor:
         last ``missing_window`` frames.
     mount_warn_deg, mount_chi2, mount_every : float, float, int
         The mounting-rotation check (module docstring): smallest angle reported, the
-        significance it needs, and how often (textured frames) it runs.
+        significance it needs (the residuals are correlated in time, so the bound sits
+        well above the 3-dof 0.1 % point, 16.3), and how often (textured frames) it runs.
     """
 
     def __init__(self, f_px: float, *, roll_px: float | None = None, gate_px: float = 2.0, verify_frames: int = 10, fault_frames: int = 8,
