@@ -219,8 +219,8 @@ def test_auto_rejects_an_image_match_the_imu_contradicts(cloudy):
     st = Stabiliser(StabiliseConfig(method="auto", verify_frames=3), cloudy.camera)
     real = st._measure_image
 
-    def fooled(frame):
-        m = real(frame)
+    def fooled(frame, m_imu):
+        m = real(frame, m_imu)
         return Motion(m.tx + 10.0, m.ty, m.theta, 0.9, True) if frame.index == 5 else m
 
     st._measure_image = fooled

@@ -133,27 +133,45 @@ def _cpu_ms(fn: Callable[[], object], repeat: int) -> float:
     return (time.process_time() - t0) / repeat * 1e3
 
 
+def _interleaved(fns: list[Callable[[], object]], repeat: int, rounds: int = 5) -> list[tuple[float, float]]:
+    """(median wall ms, CPU ms) per call of each function, timed in alternating rounds of
+    ``repeat / rounds`` calls so that a change of load on a shared machine falls on all alike."""
+    import time
+
+    per = max(1, repeat // rounds)
+    walls: list[list[float]] = [[] for _ in fns]
+    cpus = [0.0] * len(fns)
+    for fn in fns:
+        for _ in range(3):
+            fn()
+    for _ in range(rounds):
+        for i, fn in enumerate(fns):
+            c0 = time.process_time()
+            for _ in range(per):
+                t0 = time.perf_counter()
+                fn()
+                walls[i].append(time.perf_counter() - t0)
+            cpus[i] += time.process_time() - c0
+    return [(float(np.median(w) * 1e3), c / (rounds * per) * 1e3) for w, c in zip(walls, cpus)]
+
+
 def run(quick: bool) -> list[BenchRow]:
     """Per-frame time of each stabiliser (estimate + warp) on a jittered cloudy 1024x768 flight.
 
     ``ms_per_frame`` is the median wall time; the note adds the process CPU
     time per frame (all threads), which a machine shared with other jobs
-    inflates less than the wall time.
+    inflates less than the wall time. The rotation model's projection correlation
+    (reduced frame, :mod:`saa.stabilise.prc_aligned`) has a baseline: the same method
+    measuring the full frame (``prc_level = 0``: one full-frame warp per pass), timed in
+    alternating rounds with it.
     """
     from ..stabilise import StabiliseConfig, Stabiliser
 
     fl = jitter_flight(16, seed=3, sky="cloudy", jitter_deg=0.0534, roll_jitter_deg=0.0267)
     rows = []
     repeat = 15 if quick else 90
-    for label, cfg in (
-        ("prc rigid (translation) + warpAffine", StabiliseConfig(method="prc", model="rigid", prc_rotation=False)),
-        ("prc rigid (translation + roll) + warpAffine", StabiliseConfig(method="prc", model="rigid")),
-        ("prc rotation (2 pre-aligned passes) + warp", StabiliseConfig(method="prc")),
-        ("flow rigid + warpAffine", StabiliseConfig(method="flow", model="rigid")),
-        ("flow rotation + warp", StabiliseConfig(method="flow")),
-        ("imu rotation + warp", StabiliseConfig(method="imu")),
-        ("auto (prc+imu, checked) + warp", StabiliseConfig(method="auto")),
-    ):
+
+    def stepper(cfg: StabiliseConfig) -> Callable[[], None]:
         st = Stabiliser(cfg, fl.camera)
         st.step(fl.frames[0])
         i = [1]
@@ -161,11 +179,28 @@ def run(quick: bool) -> list[BenchRow]:
         def one() -> None:
             st.step(fl.frames[i[0]])
             i[0] = 1 + i[0] % (len(fl.frames) - 1)
+        return one
 
-        ms = time_ms(one, repeat=repeat, warmup=3)
-        cpu = _cpu_ms(one, repeat)
-        goal = "goal <= 2 ms"
-        rows.append(BenchRow("stabilise", label, ms, note=f"cpu {cpu:.2f} ms ({1e3 / cpu:.0f} fps) {goal}".rstrip()))
+    full = dict(prc_level=0)
+    for label, cfg, base in (
+        ("prc rigid (translation) + warpAffine", StabiliseConfig(method="prc", model="rigid", prc_rotation=False),
+         None),
+        ("prc rigid (translation + roll) + warpAffine", StabiliseConfig(method="prc", model="rigid"), None),
+        ("prc rotation (1/2 frame, pre-aligned, 2 passes) + warp", StabiliseConfig(method="prc"),
+         StabiliseConfig(method="prc", **full)),
+        ("flow rigid + warpAffine", StabiliseConfig(method="flow", model="rigid"), None),
+        ("flow rotation + warp", StabiliseConfig(method="flow"), None),
+        ("imu rotation + warp", StabiliseConfig(method="imu"), None),
+        ("auto (prc+imu, checked) + warp", StabiliseConfig(method="auto"), StabiliseConfig(method="auto", **full)),
+    ):
+        fns = [stepper(cfg)] + ([stepper(base)] if base is not None else [])
+        times = _interleaved(fns, repeat)
+        (ms, cpu) = times[0]
+        note = f"cpu {cpu:.2f} ms ({1e3 / cpu:.0f} fps) goal <= 2 ms"
+        if base is not None:
+            note += f"; baseline: the full frame (prc_level 0), cpu {times[1][1]:.2f} ms"
+        rows.append(BenchRow("stabilise", label, ms, baseline_ms=times[1][0] if base is not None else float("nan"),
+                             note=note))
     img = fl.frames[1].image
     M = np.array([[1.0, 0.001, 2.3], [-0.001, 1.0, 1.7]])
 

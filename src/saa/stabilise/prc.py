@@ -323,6 +323,52 @@ def solve_strips(dy: NDArray[np.float64], wy: NDArray[np.float64], xk: NDArray[n
     return _solve_eqs(eqs, rotation)
 
 
+def fit_strips(dy: NDArray[np.float64], qy: NDArray[np.float64], xk: NDArray[np.float64],
+               dx: NDArray[np.float64], qx: NDArray[np.float64], yk: NDArray[np.float64],
+               centre: tuple[float, float], *, rotation: bool, min_ncc: float, consistency_px: float,
+               texture_conf: float) -> Motion:
+    """The motion of strip shifts ``dy`` (row projections, strips at ``xk``) and ``dx`` (columns,
+    strips at ``yk``) with normalised correlations ``qy``, ``qx``: :func:`solve_strips` with weights
+    ``(ncc - min_ncc)^2``, dropping the worst strip while one is further than ``consistency_px``
+    from the fit and more strips remain than unknowns; confidence as in :class:`PRCEstimator`.
+    """
+    # a handful of numbers from here on: plain Python is faster than numpy
+    mn = min_ncc
+    cx, cy = centre
+    # equations: (is_y, shift, weight, lever) with dy = ty + theta a, dx = tx + theta b
+    eqs = []
+    qsum = 0.0
+    for is_y, ds, qs, pos, c0, sign in ((True, dy, qy, xk, cx, 1.0), (False, dx, qx, yk, cy, -1.0)):
+        for d, q, x in zip(ds.tolist(), qs.tolist(), pos.tolist()):
+            q = q if q == q else 0.0  # NaN -> 0
+            qsum += min(1.0, max(0.0, (q - mn) / (1.0 - mn)))
+            if d == d and q > mn:
+                eqs.append((is_y, d, (q - mn) ** 2, sign * (x - c0)))
+    ncc_conf = qsum / (len(dy) + len(dx))
+    # drop the worst strip while the strips disagree and there is redundancy to spare
+    while True:
+        ny = sum(1 for e in eqs if e[0])
+        nx = len(eqs) - ny
+        if ny < 1 or nx < 1:
+            return Motion(confidence=0.0, ok=False)
+        # rotation needs two strips on one axis and one on the other; else translation only
+        rot = rotation and max(ny, nx) >= 2
+        tx, ty, th = _solve_eqs(eqs, rot)
+        res = [abs(d - ((ty if y else tx) + th * lev)) for y, d, _, lev in eqs]
+        n_par = 3 if rot else 2
+        worst = max(range(len(res)), key=res.__getitem__)
+        if res[worst] <= consistency_px or len(eqs) <= n_par:
+            break
+        del eqs[worst]
+        ncc_conf *= 0.8
+    if rotation and len(eqs) <= n_par:  # nothing checks the estimate
+        ncc_conf *= 0.5
+    if rotation and not rot:
+        ncc_conf *= 0.5
+    conf = ncc_conf * texture_conf
+    return Motion(tx, ty, th, conf, ok=bool(conf > 0.0))
+
+
 class PRCEstimator(Estimator):
     """Projection-correlation motion estimate against a stored reference.
 
@@ -422,43 +468,9 @@ class PRCEstimator(Estimator):
                                     tol_px=tol)
         dx_a, qx = correlate_shifts(self._spec[1], cur.cols, max_shift_px=self.max_shift_px, s0=off[0],
                                     tol_px=tol)
-        # a handful of numbers from here on: plain Python is faster than numpy
-        mn = self.min_ncc
-        cx, cy = self.centre
-        # equations: (is_y, shift, weight, lever) with dy = ty + theta a, dx = tx + theta b
-        eqs = []
-        qsum = 0.0
-        for is_y, ds, qs, pos, c0, sign in ((True, dy_a, qy, self._ref.xk, cx, 1.0),
-                                            (False, dx_a, qx, self._ref.yk, cy, -1.0)):
-            for d, q, x in zip(ds.tolist(), qs.tolist(), pos.tolist()):
-                q = q if q == q else 0.0  # NaN -> 0
-                qsum += min(1.0, max(0.0, (q - mn) / (1.0 - mn)))
-                if d == d and q > mn:
-                    eqs.append((is_y, d, (q - mn) ** 2, sign * (x - c0)))
-        ncc_conf = qsum / (len(dy_a) + len(dx_a))
-        # drop the worst strip while the strips disagree and there is redundancy to spare
-        while True:
-            ny = sum(1 for e in eqs if e[0])
-            nx = len(eqs) - ny
-            if ny < 1 or nx < 1:
-                return Motion(confidence=0.0, ok=False)
-            # rotation needs two strips on one axis and one on the other; else translation only
-            rot = self.rotation and max(ny, nx) >= 2
-            tx, ty, th = _solve_eqs(eqs, rot)
-            res = [abs(d - ((ty if y else tx) + th * lev)) for y, d, _, lev in eqs]
-            n_par = 3 if rot else 2
-            worst = max(range(len(res)), key=res.__getitem__)
-            if res[worst] <= self.consistency_px or len(eqs) <= n_par:
-                break
-            del eqs[worst]
-            ncc_conf *= 0.8
-        if self.rotation and len(eqs) <= n_par:  # nothing checks the estimate
-            ncc_conf *= 0.5
-        if self.rotation and not rot:
-            ncc_conf *= 0.5
         tex_conf = min(1.0, max(0.0, (self.texture - self.min_texture_snr) / (2.0 * self.min_texture_snr)))
-        conf = ncc_conf * tex_conf
-        return Motion(tx, ty, th, conf, ok=bool(conf > 0.0))
+        return fit_strips(dy_a, qy, self._ref.xk, dx_a, qx, self._ref.yk, self.centre, rotation=self.rotation,
+                          min_ncc=self.min_ncc, consistency_px=self.consistency_px, texture_conf=tex_conf)
 
     def measure_aligned(self, image: NDArray[np.uint8]) -> Motion:
         """Motion of an image already warped close to the reference (a small residual), measured

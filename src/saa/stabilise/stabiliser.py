@@ -57,6 +57,7 @@ from .flow import FlowEstimator
 from .imu import AttitudeLog, IMUEstimator
 from .monitor import ImuMonitor
 from .prc import PRCEstimator
+from .prc_aligned import AlignedPRC
 from .rotation import (
     raw_to_ref,
     rigid_of_rotation,
@@ -93,6 +94,9 @@ class StabiliseConfig:
     prc_passes : int
         Projection correlation passes: again (up to ``prc_passes - 1`` times) on the frame
         warped by the new estimate while the last residual exceeds 0.3 px.
+    prc_level : int
+        Pre-aligned projection correlation: reductions of the frame by 2 (area average) before it
+        is warped and measured (:mod:`.prc_aligned`); 0 warps and measures the full frame.
     prc_rotation : bool
         Projection correlation: estimate the rotation as well (from strips of the image).
     prc_strips : int
@@ -155,6 +159,7 @@ class StabiliseConfig:
     prc_rotation: bool = True
     prc_prealign: bool = True
     prc_passes: int = 2
+    prc_level: int = 1
     prc_strips: int = 3
     prc_min_ncc: float = 0.5
     max_shift_px: float = 64.0
@@ -190,6 +195,7 @@ class StabiliseConfig:
         check_choice(p + "prc_rotation", self.prc_rotation, (True, False))
         check_choice(p + "prc_prealign", self.prc_prealign, (True, False))
         check_range(p + "prc_passes", self.prc_passes, 1, 4, integer=True)
+        check_range(p + "prc_level", self.prc_level, 0, 4, integer=True)
         check_range(p + "min_confidence", self.min_confidence, 0, 1)
         check_range(p + "min_texture_snr", self.min_texture_snr, 0, None)
         check_range(p + "prc_strips", self.prc_strips, 1, 16, integer=True)
@@ -280,7 +286,11 @@ class Stabiliser:
         self._img: Estimator | None = None
         self._imu: IMUEstimator | None = None
         image_method = c.method if c.method in ("prc", "flow") else (c.auto_image if c.method == "auto" else None)
-        if image_method == "prc":
+        if image_method == "prc" and self.rotation and c.prc_prealign and c.prc_level > 0 and c.prc_rotation:
+            self._img = AlignedPRC(self.K, level=c.prc_level, n_strips=c.prc_strips, max_shift_px=c.max_shift_px,
+                                   detrend_sigma_px=c.detrend_sigma_px, min_ncc=c.prc_min_ncc,
+                                   min_texture_snr=c.min_texture_snr, passes=c.prc_passes)
+        elif image_method == "prc":
             self._img = PRCEstimator(self.centre, rotation=c.prc_rotation, n_strips=c.prc_strips,
                                      max_shift_px=c.max_shift_px, detrend_sigma_px=c.detrend_sigma_px,
                                      min_ncc=c.prc_min_ncc, min_texture_snr=c.min_texture_snr)
@@ -417,11 +427,18 @@ class Stabiliser:
                     "featureless; imu verified" if mon.state == "verified" else "featureless; imu unverified")
         return None, 0.0, self._method_name(), "featureless; no imu attitude"
 
-    def _measure_image(self, frame: Frame) -> Motion:
-        """The image method's motion; projection correlation pre-aligned under the rotation model."""
+    def _measure_image(self, frame: Frame, m_imu: Motion) -> Motion:
+        """The image method's motion; projection correlation pre-aligned under the rotation model,
+        starting from the verified IMU's rotation where there is one (``auto``), else from the
+        previous frame's."""
         img = self._img
         if img is None:
             return Motion()
+        if isinstance(img, AlignedPRC):
+            start = self._last_p
+            if m_imu.ok and self.monitor is not None and self.monitor.state == "verified":
+                start = self._params(m_imu) + self._offset
+            return img.measure_rotation(frame.image, rotation_from_rotvec(start))
         if not (isinstance(img, PRCEstimator) and self.rotation and self.config.prc_prealign):
             return img.measure(frame)
         R0 = rotation_from_rotvec(self._last_p)
@@ -455,8 +472,8 @@ class Stabiliser:
             self._set_reference(frame)
             self.last_choice = "reference"
             return Transform(self._eye(), True, 1.0, self._method_name(), reason="reference")
-        m_img = self._measure_image(frame)
         m_imu = self._imu.measure(frame) if self._imu is not None else Motion()
+        m_img = self._measure_image(frame, m_imu)
         chosen, conf, name, reason = self._choose(frame, m_img, m_imu)
         self.last_choice = name if chosen is not None else "failed"
         if chosen is None:
