@@ -61,35 +61,49 @@ def run(quick: bool) -> list[BenchRow]:
     rows = []
     chapter = (PipelineConfig().with_stage("tbd", filter="bank")
                .with_stage("enhance", clutter=ClutterConfig(enabled=False)))
-    for label, cfg, threads, ahead in (
-        ("pipeline, default (auto stabilise, clutter front end + local), run()", PipelineConfig(), "auto", True),
-        ("pipeline, default, run(), front 1 frame ahead on a thread", PipelineConfig(), "auto", "thread"),
-        ("pipeline, default, step() frame by frame", PipelineConfig(), "auto", False),
-        ("pipeline, default, step(), worker threads on", PipelineConfig(), True, False),
-        ("pipeline, default, step(), no worker threads", PipelineConfig(), False, False),
-        ("pipeline, stabilise=none, run()", PipelineConfig().with_stage("stabilise", method="none"), "auto", True),
-        ("pipeline, chapter chain (bottom-hat + bank), run()", chapter, "auto", True),
+    full_prc = PipelineConfig().with_stage("stabilise", prc_level=0)
+    for label, cfg, threads, ahead, base in (
+        ("pipeline, default (auto stabilise, clutter front end + local), run()", PipelineConfig(), "auto", True,
+         full_prc),
+        ("pipeline, default, run(), front 1 frame ahead on a thread", PipelineConfig(), "auto", "thread", None),
+        ("pipeline, default, step() frame by frame", PipelineConfig(), "auto", False, None),
+        ("pipeline, default, step(), worker threads on", PipelineConfig(), True, False, None),
+        ("pipeline, default, step(), no worker threads", PipelineConfig(), False, False, None),
+        ("pipeline, stabilise=none, run()", PipelineConfig().with_stage("stabilise", method="none"), "auto", True,
+         None),
+        ("pipeline, chapter chain (bottom-hat + bank), run()", chapter, "auto", True, None),
     ):
-        p = Pipeline(cfg, cam, threads=threads, ahead="thread" if ahead == "thread" else "auto")
         lookahead = 1 if ahead == "thread" else 2   # "thread": the front one frame ahead on a thread
-        for f in frames[:TUNE_FRAMES + 2]:   # warm-up; threads="auto" settles within TUNE_FRAMES
-            p.step(f)
-        passes = []
+        pipes = [Pipeline(c, cam, threads=threads, ahead="thread" if ahead == "thread" else "auto")
+                 for c in ([cfg] if base is None else [cfg, base])]
+        for p in pipes:
+            for f in frames[:TUNE_FRAMES + 2]:   # warm-up; threads="auto" settles within TUNE_FRAMES
+                p.step(f)
+        passes: list[list[tuple[float, dict]]] = [[] for _ in pipes]
         for _ in range(1 if quick else PASSES):
-            p.reset()
-            t0 = time.perf_counter()
-            if ahead:                  # Pipeline.run: the front stages ahead (worker process)
-                for _ in p.run(frames, lookahead=lookahead):
-                    pass
-            else:
-                for f in frames:
-                    p.step(f)
-            passes.append(((time.perf_counter() - t0) * 1e3 / len(frames), p.timings()))
-        passes.sort(key=lambda x: x[0])
-        wall, tim = passes[len(passes) // 2]          # the median pass
+            for p, out in zip(pipes, passes):   # with a baseline: its passes alternate with these
+                p.reset()
+                t0 = time.perf_counter()
+                if ahead:                  # Pipeline.run: the front stages ahead (worker process)
+                    for _ in p.run(frames, lookahead=lookahead):
+                        pass
+                else:
+                    for f in frames:
+                        p.step(f)
+                out.append(((time.perf_counter() - t0) * 1e3 / len(frames), p.timings()))
+        for out in passes:
+            out.sort(key=lambda x: x[0])
+        p = pipes[0]
+        wall, tim = passes[0][len(passes[0]) // 2]          # the median pass
         parts = ", ".join(f"{s} {tim[s]['ms_per_frame']:.2f}" for s in STAGES if s in tim)
         how = "in a worker process" if p._fork_ahead() else "on a worker thread"
         mode = (f"front {lookahead} frame(s) ahead {how}, stage threads off" if ahead and p.pipelined
                 else "threads on" if p.threads_on else "threads off")
-        rows.append(BenchRow("pipeline", label, wall, note=f"{mode}; ms/stage: {parts}"))
+        note = f"{mode}; ms/stage: {parts}"
+        base_ms = float("nan")
+        if base is not None:
+            base_ms, btim = passes[1][len(passes[1]) // 2]
+            note += (f"; baseline: projection correlation on the full frame (stabilise.prc_level = 0), "
+                     f"stabilise {btim['stabilise']['ms_per_frame']:.2f} ms/frame")
+        rows.append(BenchRow("pipeline", label, wall, baseline_ms=base_ms, note=note))
     return rows

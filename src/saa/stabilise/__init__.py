@@ -2,7 +2,8 @@
 
 ``Stabiliser(StabiliseConfig, camera).step(frame) -> (stabilised uint8 image, Transform)``
 where :class:`saa.core.types.Transform` maps raw-frame pixels to reference pixels.
-Methods live in sibling modules: :mod:`.prc` (image projection correlation),
+Methods live in sibling modules: :mod:`.prc` (image projection correlation;
+:mod:`.prc_aligned` its pre-aligned form on the reduced frame),
 :mod:`.flow` (optical flow + least squares, eqs. 10.2/10.3), :mod:`.imu`
 (inertial); :mod:`.base` holds the role (:class:`StabiliserProtocol`), the estimators'
 interface and the shared geometry.

@@ -94,14 +94,22 @@ def attitude_motion(camera: Camera, att: Attitude, ref_att: Attitude, *,
     return solve_rigid(g, q, (camera.cx, camera.cy))
 
 
+_GRID: dict[tuple[object, ...], tuple[NDArray[np.float64], NDArray[np.float64]]] = {}
+
+
 def rigid_fit(camera: Camera, R: NDArray[np.float64], *, n_grid: int = 6) -> tuple[float, float, float]:
     """Least-squares rigid motion (tx, ty, theta) reference -> raw of the camera rotation ``R``
     (``H_raw<-ref = K R K^-1`` on an ``n_grid`` x ``n_grid`` grid): the rigid model's input."""
     from .flow import solve_rigid  # one solver for both methods
 
     K = camera.K
-    H = K @ R @ np.linalg.inv(K)
-    g = grid_points(camera.width, camera.height, n_grid, 0.0)
+    key = (camera.width, camera.height, n_grid, K.tobytes())
+    if key not in _GRID:  # the grid and K^-1 of this camera, once
+        if len(_GRID) > 16:
+            _GRID.clear()
+        _GRID[key] = (grid_points(camera.width, camera.height, n_grid, 0.0), np.linalg.inv(K))
+    g, Kinv = _GRID[key]
+    H = K @ R @ Kinv
     return solve_rigid(g, apply_homography(H, g), (camera.cx, camera.cy))
 
 

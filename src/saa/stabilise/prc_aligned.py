@@ -37,6 +37,9 @@ from .prc import _fast_len, _phase_peak, detrend, fit_strips, raised_cosine
 from .rotation import rigid_of_rotation, rotation_from_rigid, rotvec
 
 
+_EYE = np.eye(3)
+
+
 def decimate(image: NDArray[np.uint8], level: int) -> NDArray[np.uint8]:
     """The image reduced ``level`` times by 2 (2x2 area mean, rounded; an odd last row or
     column is left out): ``out[i, j] = (sum of the 2x2 block + 2) // 4`` per level."""
@@ -107,8 +110,8 @@ def windows(lengths: list[int], shifts: NDArray[np.float64], nfft: int) -> NDArr
 
 
 def lag_shifts(ref_spec: NDArray[np.complex128], e_ref: NDArray[np.float64], cur: NDArray[np.float64],
-               lengths: list[int], nfft: int, m: int, *, passes: int = 2,
-               tol: float = 0.02) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+               lengths: list[int], nfft: int, m: int, *, passes: int = 2, tol: float = 0.02,
+               w0: NDArray[np.float64] | None = None) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Shifts ``s_i`` with ``cur_i(k) ~ ref_i(k - s_i)`` and their normalised correlations.
 
     ``cur`` ``(K, nfft)``: detrended signals of ``lengths[i]`` samples, zero-padded;
@@ -117,6 +120,7 @@ def lag_shifts(ref_spec: NDArray[np.complex128], e_ref: NDArray[np.float64], cur
     of the linear cross-correlation over lags ``-m .. m``, a parabola through it, then the phase
     slope (:func:`saa.stabilise.prc._phase_peak`); a second pass when a shift moved by ``tol``
     or more (the algorithm of :func:`saa.stabilise.prc.correlate_shifts`, all signals in one batch).
+    ``w0``: the unmoved windows (``windows(lengths, 0, nfft)``), when the caller keeps them.
     NaN (ncc 0) where the peak is on the edge of the range.
     """
     k = len(cur)
@@ -124,8 +128,8 @@ def lag_shifts(ref_spec: NDArray[np.complex128], e_ref: NDArray[np.float64], cur
     s = np.zeros(k)
     bad = np.zeros(k, bool)
     ncc = np.zeros(k)
-    for _ in range(max(1, passes)):
-        g = cur * windows(lengths, s, nfft)
+    for p in range(max(1, passes)):
+        g = cur * (w0 if p == 0 and w0 is not None else windows(lengths, s, nfft))
         X = ref_spec * np.fft.rfft(g, axis=1)
         c = np.fft.irfft(X, nfft, axis=1)
         lags = np.concatenate([c[:, nfft - m:], c[:, : m + 1]], axis=1)  # tau = -m .. m
@@ -221,7 +225,8 @@ class AlignedPRC(Estimator):
     def set_reference(self, frame: Frame) -> bool:
         self.texture = texture_snr(frame.image)
         q = self._projections(decimate(frame.image, self.level))
-        g = q * windows(self._lengths, np.zeros(len(q)), self._nfft)
+        self._w0 = windows(self._lengths, np.zeros(len(q)), self._nfft)
+        g = q * self._w0
         self._spec = np.conj(np.fft.rfft(g, axis=1))
         self._e_ref = np.einsum("ij,ij->i", g, g)
         return True
@@ -231,7 +236,7 @@ class AlignedPRC(Estimator):
         # the windows move only for a shift of half a small pixel or more: below, the bias of a centred
         # Hann window is under 0.001 px per px of shift (tests/stabilise/test_prc_aligned.py)
         s, q = lag_shifts(self._spec, self._e_ref, self._projections(small), self._lengths, self._nfft, self._m,
-                          tol=0.5)
+                          tol=0.5, w0=self._w0)
         n = self.n_strips
         m = fit_strips(s[:n], q[:n], self._op.xk, s[n:], q[n:], self._op.yk, self._centre_s, rotation=True,
                        min_ncc=self.min_ncc, consistency_px=self.consistency_px / self.d, texture_conf=tex_conf)
@@ -256,7 +261,7 @@ class AlignedPRC(Estimator):
         f = self.K[0, 0]
         for k in range(self.passes):
             H = self._small_map(R)
-            aligned = small if np.allclose(H, np.eye(3), rtol=0.0, atol=1e-12) else cv2.warpPerspective(
+            aligned = small if np.array_equal(R, _EYE) else cv2.warpPerspective(
                 small, H, hw, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
             mk = self._once(aligned, tex_conf)
             self.passes_used = k + 1

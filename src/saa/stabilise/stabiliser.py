@@ -6,7 +6,8 @@ distant scene at any field of view); every method feeds it: flow fits ``R``
 to its vectors, the IMU gives ``R`` itself, projection correlation's
 translation and roll become the rotation that moves the principal point and
 rolls about it; under this model projection correlation measures the frame
-after warping it by the previous frame's rotation (``prc_prealign``), so that it
+reduced by 2 (``prc_level``) after warping it by the previous frame's rotation, or in
+``auto`` the verified IMU's (``prc_prealign``, :mod:`.prc_aligned`), so that it
 only sees a small residual, which projections measure well (the perspective
 and roll of a large motion smear them). ``"rigid"`` keeps the 2x3 translation + roll map (the
 chapter's; cheaper to warp), exact enough while ``f a (r/f)^2`` stays small
@@ -90,10 +91,11 @@ class StabiliseConfig:
         below which a sky is featureless; about 1 on blue sky, tens with clouds.
     prc_prealign : bool
         Under the rotation model, measure projection correlation on the frame warped by the
-        previous frame's rotation (one more warp per frame).
+        previous frame's rotation (in ``auto`` by the verified IMU's, where there is one).
     prc_passes : int
         Projection correlation passes: again (up to ``prc_passes - 1`` times) on the frame
-        warped by the new estimate while the last residual exceeds 0.3 px.
+        warped by the new estimate while the last pass moved it by 1 px or more (0.3 px of
+        residual at ``prc_level = 0``).
     prc_level : int
         Pre-aligned projection correlation: reductions of the frame by 2 (area average) before it
         is warped and measured (:mod:`.prc_aligned`); 0 warps and measures the full frame.
