@@ -4,15 +4,21 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from test_prc import band_limited, fourier_shift
 
 from saa.bench.stabilise import jitter_flight
 from saa.core.frame import Frame
 from saa.stabilise.prc import _fast_len, correlate_shift, detrend, raised_cosine
-from saa.stabilise.prc_aligned import (AlignedPRC, ProjectionOperator, decimate, lag_shifts, small_homography,
-                                       strip_edges, windows)
+from saa.stabilise.prc_aligned import (
+    AlignedPRC,
+    ProjectionOperator,
+    decimate,
+    lag_shifts,
+    small_homography,
+    strip_edges,
+    windows,
+)
 from saa.stabilise.rotation import rigid_of_rotation, rotation_from_rigid
-
-from test_prc import band_limited, fourier_shift
 
 
 def test_decimate_is_the_rounded_block_mean(rng):
@@ -32,7 +38,7 @@ def test_small_homography_maps_the_small_pixels(rng, d):
     p = rng.uniform(0, 500, (20, 2))
     q = np.c_[p, np.ones(20)] @ H.T
     q = q[:, :2] / q[:, 2:]
-    small = lambda x: (x + 0.5) / d - 0.5  # noqa: E731  (pixel centres of the area reduction)
+    small = lambda x: (x + 0.5) / d - 0.5
     Hs = small_homography(H, d)
     r = np.c_[small(p), np.ones(20)] @ Hs.T
     np.testing.assert_allclose(r[:, :2] / r[:, 2:], small(q), atol=1e-9)

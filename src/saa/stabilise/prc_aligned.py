@@ -1,31 +1,30 @@
 """Projection correlation under the rotation model, on a reduced, pre-aligned frame.
 
-The frame is reduced ``level`` times by 2 (area average, :func:`decimate`: ``d = 2^level``), the
-small image warped by the rotation estimated so far (``S H S^-1``, ``H = K R^T K^-1``, :func:`small_homography`)
-and its strip projections correlated with the reference's (:mod:`.prc`: strips, detrend, window,
-sub-pixel phase-slope peak, strip fit); the rigid residual ``(d t_s, theta)`` becomes a rotation
-``R <- R rotation_from_rigid(d t_s, theta)``, and the frame is measured again while the residual
-exceeds ``tol_px`` (at most ``passes`` times). The residual a pass measures shrinks towards zero,
-where the windowed correlation has no bias, so the estimate converges on the alignment of the
-projections; a shift of ``e`` small pixels is ``d e`` full-resolution pixels, and the phase slope
-resolves hundredths of a small pixel (``saa stabilisation``).
+The frame is reduced ``level`` times by 2 (2x2 area mean, :func:`decimate`: ``d = 2^level``), the
+small image warped by the rotation estimated so far (``S H S^-1``, ``H = K R^T K^-1``,
+:func:`small_homography`) and its strip projections correlated with the reference's, as
+:mod:`.prc` does on the full frame (whole-pixel strips, detrend, Hann window, integer peak,
+parabola, phase slope; :class:`ProjectionOperator`, :func:`lag_shifts`), and fitted by
+:func:`saa.stabilise.prc.fit_strips`. The rigid residual ``(d t_s, theta)`` of the small image
+becomes the rotation ``R <- R rotation_from_rigid(d t_s, theta)``; the frame is measured again
+(at most ``passes`` times) while a pass moves the estimate by ``tol_px`` or more. The start is the
+previous frame's rotation, or in ``auto`` the verified IMU's (:class:`~saa.stabilise.Stabiliser`),
+so that a pass only sees a residual of a fraction of a pixel, which projections measure well
+(roll and perspective of a large motion smear them).
 
-Per pass the projections, detrend and window are one precomputed linear map of the small image
-(:class:`ProjectionOperator`): row projections of vertical strip ``k`` are ``p_k = I W_x[:, k]``
-with ``W_x[x, k]`` the overlap of pixel ``x`` with the strip ``[a_k - 1/2, b_k - 1/2)`` over
-``b_k - a_k`` (:func:`saa.stabilise.prc.projections`' box integration), the columns
-``W_y^T I``; detrend (:func:`saa.stabilise.prc.detrend`, linear) is the matrix ``D`` with
-``D e_j = detrend(e_j)``; the window multiplies. Cost at 1024x768, level 2: two ``/2`` area
-reductions, one 256x192 warp and a few small products per pass, against a full-frame
-warp per pass at level 0 (``saa bench --only stabilise``).
+Why reduce: the warp that pre-aligns is the cost of the full-frame method (one full-frame
+``cv2.warpPerspective`` per pass, ``prc_level = 0``); on the half frame it costs a quarter,
+and the projections, FFTs and strips shrink with it. The price is accuracy: shifts are
+measured in small pixels (``d`` full pixels each), so errors that are fixed in small pixels
+(interpolation of the warp, aliasing of the reduction) grow with ``d``. On the walk flight of
+``saa stabilisation`` (RMS over the whole frame): about 0.06 px on the full frame, 0.08 px at
+level 1 (the default), 0.14 px at level 2 (docs/stabilisation.md).
 
 Pixel centres: area reduction by 2 averages full pixels ``2i, 2i + 1``, so small pixel ``x_s``
 is centred on ``x = d (x_s + 1/2) - 1/2``.
 """
 
 from __future__ import annotations
-
-import math
 
 import cv2
 import numpy as np
@@ -35,7 +34,6 @@ from ..core.frame import Frame
 from .base import Estimator, Motion, texture_snr
 from .prc import _fast_len, _phase_peak, detrend, fit_strips, raised_cosine
 from .rotation import rigid_of_rotation, rotation_from_rigid, rotvec
-
 
 _EYE = np.eye(3)
 
