@@ -447,11 +447,14 @@ def walk_sequence(n_frames: int, seed: int, *, fog: bool = True, **overrides: An
 
 
 def walk_study(n_frames: int, seed: int) -> list[dict[str, Any]]:
-    """Rows "walk": each method under the rotation model (judged against :data:`WALK_GOAL_PX`) and
-    under the rigid 2x3 model (unjudged: what the perspective of the lens costs it)."""
+    """Rows "walk": each method under the rotation model (judged against :data:`WALK_GOAL_PX`),
+    under the rigid 2x3 model (unjudged: what the perspective of the lens costs it) and
+    projection correlation on the full frame (``prc_level = 0``, unjudged: what the reduction costs)."""
     seq = walk_sequence(n_frames, seed)
     rows = [_row("walk", m, seq, m, judge="walk") for m in ("prc", "flow", "imu", "auto")]
     rows += [_row("walk", f"{m} (rigid)", seq, m, judge=False, model="rigid") for m in ("prc", "flow", "imu")]
+    # projection correlation on the full frame (prc_level 0), against which the reduced frame is judged
+    rows += [_row("walk", f"{m} (full frame)", seq, m, judge=False, prc_level=0) for m in ("prc", "auto")]
     return rows
 
 
