@@ -477,6 +477,8 @@ class PRCEstimator(Estimator):
         from zero with the tight tolerances; the estimator's frame-to-frame state is left alone."""
         if self._ref is None:
             return Motion()
+        if self.texture <= self.min_texture_snr:  # featureless: confidence 0 whatever the match
+            return Motion(confidence=0.0, ok=False)
         m = self._once(image, (0.0, 0.0), 0.05)
         if m.ok and max(abs(m.tx), abs(m.ty)) > 0.3:
             m2 = self._once(image, (m.tx, m.ty), 0.05)
@@ -486,6 +488,8 @@ class PRCEstimator(Estimator):
     def measure(self, frame: Frame) -> Motion:
         if self._ref is None:
             return Motion()
+        if self.texture <= self.min_texture_snr:  # featureless: confidence 0 whatever the match
+            return Motion(confidence=0.0, ok=False)
         off = self._last
         cold = self._cold  # first frame after the reference: no motion known yet, be thorough
         tol, refine = (0.05, 0.3) if cold else (self.window_tol_px, self.refine_px)

@@ -249,7 +249,8 @@ class AlignedPRC(Estimator):
         self.passes_used = 0
         if self._spec is None:
             return Motion()
-        tex_conf = min(1.0, max(0.0, (self.texture - self.min_texture_snr) / (2.0 * self.min_texture_snr)))
+        mn = self.min_texture_snr
+        tex_conf = min(1.0, max(0.0, (self.texture - mn) / (2.0 * mn))) if mn > 0 else 1.0
         if tex_conf <= 0.0:  # featureless: the measurement could not be trusted anyway
             return Motion(confidence=0.0, ok=False)
         small = decimate(image, self.level)
