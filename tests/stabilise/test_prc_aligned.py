@@ -145,3 +145,33 @@ def test_featureless_sky_is_refused_before_any_work():
     m = est.measure_rotation(fl.frames[1].image, np.eye(3))
     assert not m.ok and m.confidence == 0.0 and est.passes_used == 0
     assert not AlignedPRC(fl.camera.K).measure(Frame(0, 0.0, fl.frames[1].image)).ok  # no reference
+
+
+def test_stabiliser_reduces_only_frames_wide_enough():
+    from saa.core.camera import Camera
+    from saa.stabilise import StabiliseConfig, Stabiliser
+    from saa.stabilise.prc import PRCEstimator
+
+    for width, cfg, level, kind in ((1024, {}, 1, AlignedPRC), (640, {}, 0, PRCEstimator),
+                                    (2048, {"prc_level": 2}, 2, AlignedPRC), (1024, {"prc_level": 2}, 1, AlignedPRC),
+                                    (320, {"prc_min_width_px": 160}, 1, AlignedPRC),
+                                    (1024, {"model": "rigid"}, 1, PRCEstimator)):
+        st = Stabiliser(StabiliseConfig(method="auto", **cfg), Camera.from_hfov(51, width, width * 3 // 4))
+        assert st.prc_level == level and isinstance(st._img, kind), (width, cfg)
+        if kind is AlignedPRC:
+            assert st._img.level == level
+
+
+def test_stabiliser_with_the_reduced_frame_follows_the_flight():
+    """auto on the reduced frame (IMU-started once verified) against the exact truth."""
+    from saa.stabilise import StabiliseConfig, Stabiliser
+
+    from test_stabiliser import residual_px
+
+    fl = jitter_flight(12, seed=5, sky="cloudy", width=320, height=240, jitter_deg=0.3, roll_jitter_deg=0.15)
+    st = Stabiliser(StabiliseConfig(method="auto", verify_frames=3, prc_min_width_px=160), fl.camera)
+    assert isinstance(st._img, AlignedPRC)
+    tfs = [st.step(f)[1] for f in fl.frames]
+    assert st.monitor.state == "verified"
+    assert {tf.method for tf in tfs[1:]} == {"prc+imu"}
+    assert residual_px(fl, tfs) < 0.3

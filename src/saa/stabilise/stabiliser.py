@@ -97,8 +97,11 @@ class StabiliseConfig:
         warped by the new estimate while the last pass moved it by 1 px or more (0.3 px of
         residual at ``prc_level = 0``).
     prc_level : int
-        Pre-aligned projection correlation: reductions of the frame by 2 (area average) before it
-        is warped and measured (:mod:`.prc_aligned`); 0 warps and measures the full frame.
+        Pre-aligned projection correlation: most reductions of the frame by 2 (area average) before
+        it is warped and measured (:mod:`.prc_aligned`); 0 warps and measures the full frame.
+    prc_min_width_px : int
+        Fewer reductions while the reduced frame would be narrower than this: a smaller frame is
+        cheap to measure whole, and the reduction's error grows as the frame shrinks.
     prc_rotation : bool
         Projection correlation: estimate the rotation as well (from strips of the image).
     prc_strips : int
@@ -162,6 +165,7 @@ class StabiliseConfig:
     prc_prealign: bool = True
     prc_passes: int = 2
     prc_level: int = 1
+    prc_min_width_px: int = 512
     prc_strips: int = 3
     prc_min_ncc: float = 0.5
     max_shift_px: float = 64.0
@@ -198,6 +202,7 @@ class StabiliseConfig:
         check_choice(p + "prc_prealign", self.prc_prealign, (True, False))
         check_range(p + "prc_passes", self.prc_passes, 1, 4, integer=True)
         check_range(p + "prc_level", self.prc_level, 0, 4, integer=True)
+        check_range(p + "prc_min_width_px", self.prc_min_width_px, 16, 100000, integer=True)
         check_range(p + "min_confidence", self.min_confidence, 0, 1)
         check_range(p + "min_texture_snr", self.min_texture_snr, 0, None)
         check_range(p + "prc_strips", self.prc_strips, 1, 16, integer=True)
@@ -288,8 +293,11 @@ class Stabiliser:
         self._img: Estimator | None = None
         self._imu: IMUEstimator | None = None
         image_method = c.method if c.method in ("prc", "flow") else (c.auto_image if c.method == "auto" else None)
-        if image_method == "prc" and self.rotation and c.prc_prealign and c.prc_level > 0 and c.prc_rotation:
-            self._img = AlignedPRC(self.K, level=c.prc_level, n_strips=c.prc_strips, max_shift_px=c.max_shift_px,
+        self.prc_level = c.prc_level  # the reductions this camera gets
+        while self.prc_level > 0 and camera.width < c.prc_min_width_px * 2 ** self.prc_level:
+            self.prc_level -= 1
+        if image_method == "prc" and self.rotation and c.prc_prealign and self.prc_level > 0 and c.prc_rotation:
+            self._img = AlignedPRC(self.K, level=self.prc_level, n_strips=c.prc_strips, max_shift_px=c.max_shift_px,
                                    detrend_sigma_px=c.detrend_sigma_px, min_ncc=c.prc_min_ncc,
                                    min_texture_snr=c.min_texture_snr, passes=c.prc_passes)
         elif image_method == "prc":
