@@ -174,4 +174,4 @@ def test_stabiliser_with_the_reduced_frame_follows_the_flight():
     tfs = [st.step(f)[1] for f in fl.frames]
     assert st.monitor.state == "verified"
     assert {tf.method for tf in tfs[1:]} == {"prc+imu"}
-    assert residual_px(fl, tfs) < 0.3
+    assert residual_px(fl, tfs) < 0.08  # the IMU alone: 0.17 px, the full frame: 0.03 px
