@@ -19,7 +19,12 @@ from saa.cli import main
 from saa.eval.stats import wilson
 from saa.sim.closedloop_flight import World, fly
 from saa.sim.closedloop_metrics import approach_class, breakdown, model_summary, ratio_interval
-from saa.sim.closedloop_model import COLUMNS, BatchOptions, fly_chunk, fly_encounter, sample, straight_open_loop
+from saa.core.camera import Camera
+from saa.pipeline.array import array_avoid_config
+from saa.pipeline.config import PipelineConfig
+from saa.sim.closedloop_model import (
+    COLUMNS, BatchOptions, fly_chunk, fly_encounter, fly_fast, sample, straight_open_loop,
+)
 from saa.sim.closedloop_sets import EncounterSpec
 from saa.sim.executor import RowJournal, run_tasks
 from saa.sim.sensormodel import FittedPerception, SensorModel, fit_logistic
@@ -45,29 +50,51 @@ def test_straight_open_loop_is_the_point_mass_flight():
         assert a.sep.nmac == b.sep.nmac and a.sep.miss_h_m == pytest.approx(b.sep.miss_h_m, abs=1e-6)
 
 
-def test_fast_flight_started_late_equals_the_whole_flight():
-    """Skipping the frames where the sensor cannot see the intruder changes nothing."""
-    o = _opts()
-    for i in range(4):
+@pytest.mark.parametrize("cameras", [1, 3])
+def test_fast_flight_started_late_equals_the_whole_flight(cameras):
+    """Flying from the frame before the sensor's first warning (or not at all when none comes)
+    gives the flight of the whole loop from frame 0."""
+    o = _opts(cameras=cameras)
+    yaws = tuple(math.radians(y) for y in o.yaws_deg())
+    flown = 0
+    for i in range(6):
         e = sample(o, i)
         scn = e.scenario()
         spec = EncounterSpec("cor", i, e.seed, scn, e.closing_mps)
         without = straight_open_loop(spec, e)
+        late = fly_fast(o, e, spec, PipelineConfig(), without)
         cam = scn.camera()
-        runs = []
-        for k0 in (0, int(np.argmin(np.linalg.norm(without.intr - without.own, axis=1) > SM.range_at(1e-4)))):
-            fp = FittedPerception(cam, Avoider(AvoidConfig(), cam), SM, seed=e.seed, fps=scn.fps,
-                                  n_frames=scn.n_frames)
-            w = World(scn, [e.trajectory()])
-            w.ship.position = without.own[k0].copy()
+        fp = FittedPerception(cam, Avoider(array_avoid_config(AvoidConfig(), cameras), cam), SM, seed=e.seed,
+                              fps=scn.fps, n_frames=scn.n_frames, yaws_rad=yaws)
 
-            def perceive(t, k, world, fp=fp):
-                p, v = world.intruder_states()[0]
-                return fp.step(t, world.ship.position, world.ship.velocity, world.ship.attitude(), p, v)
+        def perceive(t, k, world, fp=fp):
+            p, v = world.intruder_states()[0]
+            return fp.step(t, world.ship.position, world.ship.velocity, world.ship.attitude(), p, v)
 
-            runs.append(fly(spec, perceive, w, prefix=without, k0=k0))
-        assert np.allclose(runs[0].own, runs[1].own, atol=1e-9)
-        assert runs[0].sep == runs[1].sep
+        whole = fly(spec, perceive, World(scn, [e.trajectory()]))
+        np.testing.assert_allclose(late.own, whole.own, atol=1e-6)
+        assert late.sep.nmac == whole.sep.nmac and late.sep.miss_h_m == pytest.approx(whole.sep.miss_h_m, abs=1e-6)
+        assert late.t_first_cmd_s == whole.t_first_cmd_s or not (math.isfinite(late.t_first_cmd_s)
+                                                                 or math.isfinite(whole.t_first_cmd_s))
+        flown += math.isfinite(whole.t_first_cmd_s)
+    assert flown >= 2  # some encounters were avoided, so the late start was exercised
+
+
+def test_array_sensor_sees_by_the_most_central_camera():
+    cam = Camera.from_hfov(51.0, 1024, 768)
+    yaws = tuple(math.radians(y) for y in (-51.0, 0.0, 51.0))
+    fp = FittedPerception(cam, Avoider(AvoidConfig(), cam), SM, yaws_rad=yaws)
+    one = FittedPerception(cam, Avoider(AvoidConfig(), cam), SM)
+    own = np.array([0.0, 0.0, -500.0])
+    for az in (-70.0, -30.0, 0.0, 20.0, 60.0, 76.0, 80.0):
+        a = math.radians(az)
+        tgt = own + 1000.0 * np.array([math.cos(a), math.sin(a), -0.01])
+        b, e, r, vis = fp.los(own, (0.0, 0.0, 0.0), tgt)
+        assert vis == (abs(az) <= 76.5) and r == pytest.approx(1000.0 * math.sqrt(1.0001))
+        if vis:
+            assert b == pytest.approx(a, abs=1e-12)
+        b1, _e1, _r1, vis1 = one.los(own, (0.0, 0.0, 0.0), tgt)
+        assert vis1 == (abs(az) <= 25.5)
 
 
 def test_fly_encounter_is_reproducible_and_avoids():

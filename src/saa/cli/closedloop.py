@@ -39,6 +39,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
                    "(default: the one shipped in saa/data)")
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="--model: run on this Dask cluster")
     p.add_argument("--lens", default="wide51", help="--model: camera lens (default wide51)")
+    p.add_argument("--cameras", type=int, default=1, metavar="N",
+                   help="--model: a camera array of N lenses edge to edge, centred on the nose "
+                        "(3 x wide51: +-76.5 deg azimuth; default 1, the forward camera)")
     p.add_argument("--all-encounters", action="store_true",
                    help="--model: every sampled encounter (default: only those with an NMAC risk: "
                         "hmd < 500 ft and vmd < 100 ft at CPA)")

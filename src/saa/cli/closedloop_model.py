@@ -38,6 +38,8 @@ def check_common(args: argparse.Namespace) -> Path:
         raise InputError(f"--n: must be >= 1, got {args.n}")
     if args.workers < 1:
         raise InputError(f"--workers: must be >= 1, got {args.workers}")
+    if not 1 <= args.cameras <= 7:
+        raise InputError(f"--cameras: must be 1 to 7, got {args.cameras}")
     if args.lens not in LENSES:
         raise InputError(f"--lens: unknown lens {args.lens!r} (known: {', '.join(LENSES)})")
     if args.fps is not None and not 0 < args.fps <= 120:
@@ -69,7 +71,8 @@ def run_model_cli(args: argparse.Namespace) -> int:
     fps = args.fps or (15.0 if args.fidelity == "full" else 5.0)
     opts = BatchOptions(model=args.model, seed=args.seed, fidelity=args.fidelity, dynamics=args.dynamics,
                         lens=args.lens, fps=fps, nmac_risk=not args.all_encounters, hmd_max_ft=args.hmd_max_ft,
-                        vmd_max_ft=args.vmd_max_ft, sensor=sensor, config=cfg)
+                        vmd_max_ft=args.vmd_max_ft, sensor=sensor, config=cfg,
+                        cameras=args.cameras)
     out.mkdir(parents=True, exist_ok=True)
     meta = {k: v for k, v in vars(opts).items() if k not in ("config", "sensor")}
     meta_path = out / "options.json"

@@ -76,3 +76,19 @@ def wrap_pi(a: ArrayLike) -> NDArray[np.float64]:
     """Wrap angles to [-pi, pi)."""
     a = np.asarray(a, dtype=float)
     return (a + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def body_from_cam(yaw_rad: float = 0.0, pitch_rad: float = 0.0) -> NDArray[np.float64]:
+    """``R_body_from_cam`` of a camera mounted turned ``yaw_rad`` (positive right) and pitched
+    up ``pitch_rad`` from the nose: ``Rz(yaw) @ Ry(pitch) @ R_BODY_FROM_CAM``.
+
+    A line of sight at bearing ``b`` in that camera lies at bearing ``b + yaw`` in the body
+    frame when the camera is not pitched (a yaw mount keeps the horizontal plane).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> np.round(body_from_cam(np.pi / 2) @ [0.0, 0.0, 1.0], 12)   # optical axis: the right wing
+    array([0., 1., 0.])
+    """
+    return rot_z(yaw_rad) @ rot_y(pitch_rad) @ R_BODY_FROM_CAM

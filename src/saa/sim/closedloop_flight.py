@@ -53,18 +53,26 @@ def predicted_miss(own_pos, own_vel, intr_pos, intr_vel) -> tuple[float, float]:
     return tc, (float(np.hypot(d[0] + v[0] * tc, d[1] + v[1] * tc)) if tc > 0 else math.inf)
 
 
+def camera_los(camera: Camera, d: NDArray[np.float64]) -> tuple[float, float, bool]:
+    """(bearing, elevation, in the image) of a camera-frame direction; :meth:`Camera.project`'s test."""
+    if d[2] <= 1e-6:
+        return math.nan, math.nan, False
+    if camera.dist and any(camera.dist):
+        vis = bool(camera.project(d.reshape(1, 3))[2][0])
+    else:
+        x = camera.fx * (d[0] / d[2]) + camera.cx
+        y = camera.fy * (d[1] / d[2]) + camera.cy
+        vis = bool(-0.5 <= x <= camera.width - 0.5 and -0.5 <= y <= camera.height - 0.5)
+    return math.atan2(d[0], d[2]), math.atan2(-d[1], d[2]), vis
+
+
 def los_from_truth(camera: Camera, own_pos: NDArray, attitude: tuple[float, float, float],
                    target_pos: NDArray) -> tuple[float, float, float, bool]:
     """(bearing, elevation, range, in_view) of a target from the own-ship state."""
     R_nb = ned_from_body(*attitude)
     d_cam = R_BODY_FROM_CAM.T @ (R_nb.T @ (np.asarray(target_pos, float) - np.asarray(own_pos, float)))
-    rng = float(np.linalg.norm(d_cam))
-    if d_cam[2] <= 1e-6:
-        return math.nan, math.nan, rng, False
-    x, y, vis = camera.project(d_cam.reshape(1, 3))
-    bearing = math.atan2(d_cam[0], d_cam[2])
-    elevation = math.atan2(-d_cam[1], d_cam[2])
-    return bearing, elevation, rng, bool(vis[0])
+    b, e, vis = camera_los(camera, d_cam)
+    return b, e, float(np.linalg.norm(d_cam)), vis
 
 
 #: Detection ranges of the ideal perception stub per lens (the chapter's flight results:
@@ -257,30 +265,48 @@ def _nan_none(v: float) -> float | None:
 
 
 def fly_pipeline(spec: EncounterSpec, cfg: "PipelineConfig | None" = None, intruders: Sequence[Any] | None = None,
-                 ship: Any = None) -> EncounterRun:
+                 ship: Any = None, yaws_deg: Sequence[float] = (0.0,)) -> EncounterRun:
     """Fly one encounter with the whole pipeline in the loop.
 
     Each frame is rendered by :class:`saa.sim.Simulator` from the current
     geometry and processed by :class:`saa.pipeline.pipeline.Pipeline`; its command acts
     over the next frame interval (``Simulator.step(command)``). ``intruders`` and
     ``ship`` replace the simulator's intruder paths and own-ship (same interfaces).
+    ``yaws_deg``: a camera array (:class:`saa.pipeline.array.ArrayPipeline`): one simulator
+    per camera mount sharing the own-ship (the first moves it), the same sky and IMU, an
+    independent sensor-noise stream per camera; one fused command.
     """
     from ..pipeline.config import PipelineConfig
     from ..pipeline.pipeline import Pipeline
+    from .sensor import Sensor
     from .simulator import Simulator
 
-    sim = Simulator(spec.scenario, seed=spec.seed)
-    if intruders is not None:
-        sim.intruders = list(intruders)
-    if ship is not None:
-        sim.ownship = ship
-    pipe = Pipeline(cfg or PipelineConfig(), sim.camera)
+    cfg = cfg or PipelineConfig()
+    sims = [Simulator(spec.scenario, seed=spec.seed, camera_yaw_deg=y) for y in yaws_deg]
+    for i, sim in enumerate(sims):
+        if intruders is not None:
+            sim.intruders = list(intruders)
+        if ship is not None or i > 0:
+            sim.ownship = ship if ship is not None else sims[0].ownship
+        if i > 0:
+            rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence([spec.seed, 100 + i])))
+            sim.sensor = Sensor(sim.camera, spec.scenario.read_noise_grey, spec.scenario.shot_gain,
+                                spec.scenario.vignetting, rng)
+    sim = sims[0]
+    if len(sims) == 1 and yaws_deg[0] == 0.0:
+        pipe: Any = Pipeline(cfg, sim.camera)
+        step = lambda frames: pipe.step(frames[0])  # noqa: E731
+    else:
+        from ..pipeline.array import ArrayPipeline
+
+        arr = ArrayPipeline(cfg, sim.camera, yaws_deg)
+        step = arr.step
     trace = _Trace(sim.n_frames)
     cmd: Command | None = None
     for k in range(sim.n_frames):
-        frame, _truth = sim.step(cmd)
-        cmd = pipe.step(frame).command
-        trace.record(k, frame.time_s, sim.ownship.position, sim.intruder_positions(frame.time_s)[0], cmd)
+        frames = [s.step(cmd, advance=(i == 0))[0] for i, s in enumerate(sims)]
+        cmd = step(frames).command
+        trace.record(k, frames[0].time_s, sim.ownship.position, sim.intruder_positions(frames[0].time_s)[0], cmd)
     return trace.run(spec, True)
 
 

@@ -18,8 +18,11 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
-from ..avoid.avoider import Avoider
 import numpy as np
+
+from ..avoid.avoider import Avoider
+from ..core.camera import LENSES
+from ..pipeline.array import array_avoid_config, array_yaws_deg
 
 from .closedloop_flight import EncounterRun, World, fly, fly_pipeline
 from .closedloop_metrics import separation
@@ -55,6 +58,11 @@ class BatchOptions:
     model_folder: str | None = None
     sensor: dict[str, Any] = field(default_factory=dict)
     config: Any = None
+    cameras: int = 1
+
+    def yaws_deg(self) -> tuple[float, ...]:
+        """Mount yaws of the camera array: ``cameras`` lenses edge to edge on the nose."""
+        return array_yaws_deg(self.cameras, LENSES[self.lens][0])
 
 
 @functools.lru_cache(maxsize=4)
@@ -90,27 +98,10 @@ def fly_encounter(opts: BatchOptions, index: int) -> dict[str, Any]:
                fly(spec, None, World(scn, [enc.trajectory()], make_ship(enc, opts.dynamics))))
     cfg = opts.config or PipelineConfig()
     if opts.fidelity == "full":
-        with_ = fly_pipeline(spec, cfg, intruders=[enc.trajectory()], ship=make_ship(enc, opts.dynamics))
+        with_ = fly_pipeline(spec, cfg, intruders=[enc.trajectory()], ship=make_ship(enc, opts.dynamics),
+                             yaws_deg=opts.yaws_deg())
     elif opts.fidelity == "fast":
-        from .sensormodel import FittedPerception, load_sensor_model
-
-        if opts.lens not in opts.sensor:
-            raise ValueError(f"fast fidelity: no sensor model for lens {opts.lens!r}")
-        cam = scn.camera()
-        sm = load_sensor_model(opts.sensor[opts.lens])
-        fp = FittedPerception(cam, Avoider(cfg.avoid, cam), sm, seed=enc.seed, fps=scn.fps, n_frames=scn.n_frames)
-
-        def perceive(t: float, k: int, world: World) -> Any:
-            p, v = world.intruder_states()[0]
-            return fp.step(t, world.ship.position, world.ship.velocity, world.ship.attitude(), p, v)
-
-        ship, k0 = make_ship(enc, opts.dynamics), 0
-        if opts.dynamics == "pointmass":  # start where the sensor could first see it (exact, see fly)
-            r_far = sm.range_at(1e-4)
-            far = np.linalg.norm(without.intr - without.own, axis=1) > r_far
-            k0 = int(np.argmin(far)) if not far.all() else len(far) - 1
-            ship.position = without.own[k0].copy()
-        with_ = fly(spec, perceive, World(scn, [enc.trajectory()], ship), prefix=without, k0=k0)
+        with_ = fly_fast(opts, enc, spec, cfg, without)
     else:
         raise ValueError(f"fidelity must be 'full' or 'fast', got {opts.fidelity!r}")
     row = enc.describe()
@@ -124,6 +115,44 @@ def fly_encounter(opts: BatchOptions, index: int) -> dict[str, Any]:
         "max_heading_cmd_deg": round(float(abs(with_.heading_cmd_deg).max()) if len(with_.t) else 0.0, 3),
     })
     return row
+
+
+def fly_fast(opts: BatchOptions, enc: ModelEncounter, spec: EncounterSpec, cfg: Any,
+             without: EncounterRun) -> EncounterRun:
+    """The flight with avoidance under the fitted sensor.
+
+    Point mass: until the sensor raises its first warning the avoider commands nothing, so
+    the flight is the open loop's; :meth:`FittedPerception.first_warning` finds that frame on
+    the open loop (vectorised) and the loop is flown from the frame before it (the avoider
+    stepped idle once, as it would have been), or not at all when no warning comes.
+    """
+    from .sensormodel import FittedPerception, load_sensor_model
+
+    if opts.lens not in opts.sensor:
+        raise ValueError(f"fast fidelity: no sensor model for lens {opts.lens!r}")
+    scn = spec.scenario
+    cam = scn.camera()
+    sm = load_sensor_model(opts.sensor[opts.lens])
+    yaws = tuple(math.radians(y) for y in opts.yaws_deg())
+    fp = FittedPerception(cam, Avoider(array_avoid_config(cfg.avoid, len(yaws)), cam), sm, seed=enc.seed, fps=scn.fps, n_frames=scn.n_frames,
+                          yaws_rad=yaws)
+    traj = enc.trajectory()
+
+    def perceive(t: float, k: int, world: World) -> Any:
+        p, v = world.intruder_states()[0]
+        return fp.step(t, world.ship.position, world.ship.velocity, world.ship.attitude(), p, v)
+
+    ship, k0 = make_ship(enc, opts.dynamics), 0
+    if opts.dynamics == "pointmass":
+        v_rel = traj.rows(without.t)[:, 3:6] - ship.velocity
+        k_warn = fp.first_warning(without.t, without.intr - without.own, v_rel)
+        if k_warn >= len(without.t):
+            return EncounterRun(spec, True, without.t, without.own, without.intr, without.heading_cmd_deg,
+                                without.active, without.sep, math.nan, 0.0, without.frames)
+        k0 = max(k_warn - 1, 0)
+        fp.resume_at(float(without.t[k0]))
+        ship.position = without.own[k0].copy()
+    return fly(spec, perceive, World(scn, [traj], ship), prefix=without, k0=k0)
 
 
 def straight_open_loop(spec: EncounterSpec, enc: ModelEncounter) -> EncounterRun:

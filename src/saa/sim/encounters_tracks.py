@@ -72,6 +72,16 @@ class TabulatedTrajectory:
         f = min(max(x - k, 0.0), 1.0) if len(self.t) > 1 else 0.0
         return self._tab[k] + f * (self._tab[k + 1] - self._tab[k]) if len(self.t) > 1 else self._tab[0]
 
+    def rows(self, t: NDArray[np.float64]) -> NDArray[np.float64]:
+        """:meth:`_row` at every time of ``t`` ((N, 8), the same arithmetic element by element)."""
+        t = np.asarray(t, float)
+        if len(self.t) < 2:
+            return np.repeat(self._tab[:1], len(t), axis=0)
+        x = (t - self.t[0]) / self._dt
+        k = np.clip(np.floor(x), 0, len(self.t) - 2).astype(int)
+        f = np.clip(x - k, 0.0, 1.0)[:, None]
+        return self._tab[k] + f * (self._tab[k + 1] - self._tab[k])
+
     def positions(self, t: NDArray[np.float64]) -> NDArray[np.float64]:
         """(N, 3) positions at the times ``t`` (vectorised)."""
         return np.column_stack([np.interp(t, self.t, self.pos[:, j]) for j in range(3)])

@@ -169,13 +169,23 @@ class OwnShip:
         n = max(1, math.ceil(dt / self.max_substep_s - 1e-9))
         h = dt / n
         a_climb = 1.0 - math.exp(-h / lim.tau_climb_s)
+        # the loop below is the Notes' equations on scalars (wrap as wrap_pi, velocity as the property)
+        V, cmd, two_pi = self.speed, self.heading_cmd, 2.0 * math.pi
+        psi, phi, c = self.heading, self.bank, self.climb_rate
+        n_, e_, d_ = (float(v) for v in self.position)
         for _ in range(n):
-            err = float(wrap_pi(self.heading_cmd - self.heading))
+            err = (cmd - psi + math.pi) % two_pi - math.pi
             r_des = err / lim.tau_heading_s
-            phi_des = max(-phi_max, min(phi_max, math.atan(r_des * self.speed / G_MPS2)))
-            self.bank += max(-p_max * h, min(p_max * h, phi_des - self.bank))
-            v0 = self.velocity
-            self.heading += self.turn_rate * h
-            self.climb_rate += (c_cmd - self.climb_rate) * a_climb
-            self.position += 0.5 * (v0 + self.velocity) * h
+            phi_des = max(-phi_max, min(phi_max, math.atan(r_des * V / G_MPS2)))
+            phi += max(-p_max * h, min(p_max * h, phi_des - phi))
+            vh0 = V * math.cos(math.asin(max(-1.0, min(1.0, c / V))))
+            vn0, ve0, vd0 = vh0 * math.cos(psi), vh0 * math.sin(psi), -c
+            psi += G_MPS2 * math.tan(phi) / V * h
+            c += (c_cmd - c) * a_climb
+            vh1 = V * math.cos(math.asin(max(-1.0, min(1.0, c / V))))
+            n_ += 0.5 * (vn0 + vh1 * math.cos(psi)) * h
+            e_ += 0.5 * (ve0 + vh1 * math.sin(psi)) * h
+            d_ += 0.5 * (vd0 + -c) * h
             self.time_s += h
+        self.heading, self.bank, self.climb_rate = psi, phi, c
+        self.position = np.array([n_, e_, d_])

@@ -36,7 +36,8 @@ from scipy.optimize import minimize
 
 from ..core.camera import Camera
 from ..core.types import Alert, Command, Track
-from .closedloop_flight import los_from_truth, predicted_miss
+from ..core.geometry import body_from_cam, ned_from_body
+from .closedloop_flight import camera_los, los_from_truth, predicted_miss
 
 
 @dataclass(frozen=True)
@@ -163,7 +164,13 @@ MIN_BIN_FRAMES = 20
 
 @dataclass
 class FittedPerception:
-    """Tracks and alerts drawn from a :class:`SensorModel` (see the module notes)."""
+    """Tracks and alerts drawn from a :class:`SensorModel` (see the module notes).
+
+    ``yaws_rad``: the cameras' mount yaws (:func:`saa.pipeline.array.array_yaws_deg`); the
+    intruder is seen when it lies in any camera's image, by the most central one, and its
+    track carries the body-frame bearing (camera bearing + yaw) and the camera's elevation,
+    as :func:`saa.pipeline.array.fuse_tracks` gives the avoider.
+    """
 
     camera: Camera
     avoider: Any
@@ -171,6 +178,7 @@ class FittedPerception:
     seed: int = 0
     fps: float = 15.0
     n_frames: int = 10_000
+    yaws_rad: tuple[float, ...] = (0.0,)
     draws: NDArray[np.float64] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -179,10 +187,26 @@ class FittedPerception:
         self.avoider.reset()
         self.t_first = math.nan
         self.t_last = -math.inf
+        self._cam_from_body = [body_from_cam(y).T for y in self.yaws_rad]
+
+    def los(self, own_pos: NDArray, attitude: tuple[float, float, float], intr_pos: NDArray
+            ) -> tuple[float, float, float, bool]:
+        """(body bearing, elevation, range, seen by a camera) of the intruder."""
+        if self.yaws_rad == (0.0,):
+            return los_from_truth(self.camera, own_pos, attitude, intr_pos)
+        d_body = ned_from_body(*attitude).T @ (np.asarray(intr_pos, float) - np.asarray(own_pos, float))
+        r = float(np.linalg.norm(d_body))
+        seen = False
+        bb = eb = prev_yaw = math.nan
+        for yaw, R in zip(self.yaws_rad, self._cam_from_body):
+            b, e, vis = camera_los(self.camera, R @ d_body)
+            if vis and (not seen or abs(b) < abs(bb - prev_yaw)):
+                seen, bb, eb, prev_yaw = True, b + yaw, e, yaw
+        return bb, eb, r, seen
 
     def step(self, time_s: float, own_pos: NDArray, own_vel: NDArray, attitude: tuple[float, float, float],
              intr_pos: NDArray, intr_vel: NDArray) -> Command:
-        b, e, r, vis = los_from_truth(self.camera, own_pos, attitude, intr_pos)
+        b, e, r, vis = self.los(own_pos, attitude, intr_pos)
         u = self.draws[min(int(round(time_s * self.fps)), self.n_frames)]
         if vis and u[0] < float(self.model.pd(r)):
             if math.isnan(self.t_first):
@@ -202,3 +226,41 @@ class FittedPerception:
                 level = "warning" if (miss < self.model.warn_miss_m and old) else "none"
                 alerts.append(Alert(1, level, f"sensor model: predicted miss {miss:.0f} m", ttc_s=tc))
         return self.avoider.step(time_s, tracks, alerts)
+
+    def first_warning(self, t: NDArray[np.float64], d_body: NDArray[np.float64],
+                      v_rel: NDArray[np.float64]) -> int:
+        """The first frame at which :meth:`step` would raise a warning, for a flight whose frames
+        ``t`` hold the intruder at ``d_body`` (body frame, (K, 3)) with the relative velocity
+        ``v_rel`` (NED, (K, 3)), the avoider idle until then; ``len(t)`` when none.
+
+        :meth:`step`'s detection, coasting and warning rules, vectorised over the frames (the
+        open loop: while no warning is raised the avoider commands nothing, so these frames are
+        the open loop's). :meth:`resume_at` then sets the detection state of a later start.
+        """
+        r = np.linalg.norm(d_body, axis=1)
+        vis = np.zeros(len(t), bool)
+        for R in self._cam_from_body:
+            d = d_body @ R.T
+            vis |= self.camera.project(d)[2] & (d[:, 2] > 1e-6)
+        u = self.draws[np.minimum(np.round(t * self.fps).astype(int), self.n_frames), 0]
+        det = vis & (u < self.model.pd(r))
+        self._det_t = t[det]
+        if not det.any():
+            return len(t)
+        t_first = self._det_t[0]
+        k_last = np.maximum.accumulate(np.where(det, np.arange(len(t)), -1))
+        t_last = np.where(k_last >= 0, t[np.maximum(k_last, 0)], -math.inf)
+        vh2 = v_rel[:, 0] ** 2 + v_rel[:, 1] ** 2
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tc = np.where(vh2 > 0, -(d_body[:, 0] * v_rel[:, 0] + d_body[:, 1] * v_rel[:, 1]) / vh2, -1.0)
+            miss = np.hypot(d_body[:, 0] + v_rel[:, 0] * tc, d_body[:, 1] + v_rel[:, 1] * tc)
+        warn = (vis & (t - t_last <= self.model.coast_s) & (tc > 0) & (miss < self.model.warn_miss_m)
+                & (t - t_first >= self.model.latency_s))
+        return int(np.argmax(warn)) if warn.any() else len(t)
+
+    def resume_at(self, t0: float) -> None:
+        """Detection state (first and last detection) of a flight resumed at time ``t0``, from
+        :meth:`first_warning`'s frames before it."""
+        before = self._det_t[self._det_t < t0]
+        self.t_first = float(before[0]) if len(before) else math.nan
+        self.t_last = float(before[-1]) if len(before) else -math.inf

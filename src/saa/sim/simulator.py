@@ -43,7 +43,7 @@ from numpy.typing import NDArray
 from .. import __version__
 from ..core.camera import Camera
 from ..core.frame import Attitude, Frame
-from ..core.geometry import R_BODY_FROM_CAM, ned_from_body, rot_y, wrap_pi
+from ..core.geometry import R_BODY_FROM_CAM, body_from_cam, ned_from_body, rot_y, wrap_pi
 from ..io.source import Source
 from ..core.validate import check_range
 from .encounter import IntruderTrajectory, Scenario, make_ownship, place_intruder, planned_heading_cmd
@@ -101,6 +101,9 @@ class Simulator:
     scenario : Scenario
     seed : int
         Everything random (sky, jitter, IMU, noise) comes from independent streams of this seed.
+    camera_yaw_deg : float
+        The camera's mount turned from the nose (positive right; one camera of an array,
+        :mod:`saa.pipeline.array`): ``R_body_from_cam = Rz(yaw) Ry(pitch) R_BODY_FROM_CAM``.
 
     Attributes
     ----------
@@ -124,10 +127,12 @@ class Simulator:
     [0, 1, 2]
     """
 
-    def __init__(self, scenario: Scenario, *, seed: int = 0) -> None:
+    def __init__(self, scenario: Scenario, *, seed: int = 0, camera_yaw_deg: float = 0.0) -> None:
         check_range("seed", seed, 0, 2**63 - 1, integer=True)
+        check_range("camera_yaw_deg", camera_yaw_deg, -180, 180)
         self.scenario = scn = scenario
         self.seed = int(seed)
+        self.camera_yaw_deg = float(camera_yaw_deg)
         self.camera: Camera = scn.camera()
         ss = np.random.SeedSequence(self.seed)
         r_sky, r_noise, r_jit, r_imu = (np.random.Generator(np.random.PCG64(s)) for s in ss.spawn(4))
@@ -140,9 +145,10 @@ class Simulator:
                      if scn.jitter_walk_px > 0 or scn.roll_osc_deg > 0 else None)
         self.imu = Imu(math.radians(scn.imu_noise_deg), math.radians(scn.imu_bias_deg), scn.imu_offset_s, r_imu,
                        fault=scn.imu_fault)
-        self.sky = SkyCanvas(scn, self.camera, r_sky, math.radians(scn.own_heading_deg))
+        self.sky = SkyCanvas(scn, self.camera, r_sky, math.radians(scn.own_heading_deg + camera_yaw_deg))
         self.sensor = Sensor(self.camera, scn.read_noise_grey, scn.shot_gain, scn.vignetting, r_noise)
-        self.R_body_from_cam = rot_y(math.radians(scn.camera_pitch_deg)) @ R_BODY_FROM_CAM
+        self.R_body_from_cam = (body_from_cam(math.radians(camera_yaw_deg), math.radians(scn.camera_pitch_deg))
+                                if camera_yaw_deg else rot_y(math.radians(scn.camera_pitch_deg)) @ R_BODY_FROM_CAM)
         self.dt = 1.0 / scn.fps
         self.n_frames = scn.n_frames
         self.index = 0
@@ -157,7 +163,7 @@ class Simulator:
 
     def reset(self) -> None:
         """Back to frame 0 with the same scenario and seed (the same flight again)."""
-        self.__init__(self.scenario, seed=self.seed)  # type: ignore[misc]
+        self.__init__(self.scenario, seed=self.seed, camera_yaw_deg=self.camera_yaw_deg)  # type: ignore[misc]
 
     # ------------------------------------------------------------------ access
     @property
@@ -189,14 +195,16 @@ class Simulator:
         while not self.done:
             yield self.step()
 
-    def step(self, command: Any = None) -> tuple[Frame, list[TargetTruth]]:
+    def step(self, command: Any = None, *, advance: bool = True) -> tuple[Frame, list[TargetTruth]]:
         """Advance to the next frame under ``command`` and render it.
 
         ``command`` is anything with ``heading_cmd_deg`` (relative to the original course,
         positive right) and ``climb_cmd_mps`` (e.g. :class:`saa.core.types.Command`); ``None`` or
-        ``active=False`` holds the original course, level.
+        ``active=False`` holds the original course, level. ``advance=False`` renders the next
+        frame without moving the own-ship: another simulator sharing ``ownship`` (a second
+        camera of the same aircraft) moves it.
         """
-        if self.index > 0:
+        if self.index > 0 and advance:
             self._advance(command)
         out = self._render()
         self.index += 1
