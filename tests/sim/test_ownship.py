@@ -69,3 +69,44 @@ def test_bad_input() -> None:
         OwnShip([0, 0, 0], 0.0, 0.0)
     with pytest.raises(ValueError, match="dt"):
         OwnShip([0, 0, 0], 10.0, 0.0).step(-1.0)
+
+
+def _reference_step(s, dt, heading_cmd, climb_cmd):
+    """OwnShip.step written with the velocity property and wrap_pi, as the Notes state it."""
+    from saa.core.geometry import wrap_pi
+    from saa.sim.ownship import G_MPS2
+
+    if heading_cmd is not None:
+        s.heading_cmd = float(heading_cmd)
+    if climb_cmd is not None:
+        s.climb_cmd = float(climb_cmd)
+    lim = s.limits
+    phi_max, p_max = math.radians(lim.bank_limit_deg), math.radians(lim.bank_rate_limit_dps)
+    c_cmd = max(-lim.climb_limit_mps, min(lim.climb_limit_mps, s.climb_cmd))
+    n = max(1, math.ceil(dt / s.max_substep_s - 1e-9))
+    h = dt / n
+    a_climb = 1.0 - math.exp(-h / lim.tau_climb_s)
+    for _ in range(n):
+        err = float(wrap_pi(s.heading_cmd - s.heading))
+        phi_des = max(-phi_max, min(phi_max, math.atan(err / lim.tau_heading_s * s.speed / G_MPS2)))
+        s.bank += max(-p_max * h, min(p_max * h, phi_des - s.bank))
+        v0 = s.velocity
+        s.heading += G_MPS2 * math.tan(s.bank) / s.speed * h
+        s.climb_rate += (c_cmd - s.climb_rate) * a_climb
+        s.position = s.position + 0.5 * (v0 + s.velocity) * h
+        s.time_s += h
+
+
+def test_step_is_the_reference_integration_bit_for_bit():
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        args = ([0.0, 0.0, -300.0], rng.uniform(20, 60), rng.uniform(-3, 3), rng.uniform(-3, 3))
+        a, b = OwnShip(*args), OwnShip(*args)
+        for _k in range(40):
+            dt = float(rng.choice([0.2, 1 / 15, 0.5, 0.013]))
+            hc = rng.uniform(-4, 4) if rng.random() < 0.8 else None
+            cc = rng.uniform(-5, 5) if rng.random() < 0.8 else None
+            a.step(dt, hc, cc)
+            _reference_step(b, dt, hc, cc)
+            assert np.array_equal(a.position, b.position)
+            assert (a.heading, a.bank, a.climb_rate, a.time_s) == (b.heading, b.bank, b.climb_rate, b.time_s)

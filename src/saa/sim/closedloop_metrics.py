@@ -222,9 +222,16 @@ def closing_class(v: float) -> str:
             return f"<{hi} m/s"
     return ">=150 m/s"
 
+def bearing_class(deg: float) -> str:
+    """|bearing| of the intruder 12.5 s before CPA: one 51-degree camera's field (25.5), three's
+    (76.5), beyond."""
+    a = abs(deg)
+    return "<=25.5 deg" if a <= 25.5 else ("25.5-76.5 deg" if a <= 76.5 else (">76.5 deg" if a == a else "n/a"))
+
 
 BREAKDOWNS = {
     "approach": lambda r: approach_class(_f(r["approach_deg"])),
+    "bearing at CPA-12.5 s": lambda r: bearing_class(_f(r.get("bearing_12s_deg", math.nan))),
     "closing": lambda r: closing_class(_f(r["closing_mps"])),
     "layer": lambda r: f"L{int(_f(r['layer']))}",
     "category": lambda r: str(r["category"]),

@@ -38,7 +38,7 @@ COLUMNS = [
     "own_speed_mps", "own_alt_m", "layer", "airspace", "category", "weight", "wingspan_m",
     "nmac_without", "nmac_with", "lowc_without", "lowc_with", "miss_h_without_m", "miss_v_without_m",
     "miss_h_with_m", "miss_v_with_m", "min_range_without_m", "min_range_with_m", "t_first_cmd_s",
-    "tcpa_at_first_cmd_s", "max_heading_cmd_deg",
+    "tcpa_at_first_cmd_s", "max_heading_cmd_deg", "bearing_12s_deg",
 ]
 
 
@@ -113,6 +113,7 @@ def fly_encounter(opts: BatchOptions, index: int) -> dict[str, Any]:
         "min_range_without_m": round(without.sep.min_range_m, 3), "min_range_with_m": round(with_.sep.min_range_m, 3),
         "t_first_cmd_s": _r(with_.t_first_cmd_s), "tcpa_at_first_cmd_s": _r(with_.tcpa_at_first_cmd_s),
         "max_heading_cmd_deg": round(float(abs(with_.heading_cmd_deg).max()) if len(with_.t) else 0.0, 3),
+        "bearing_12s_deg": round(bearing_before_cpa(without, enc.t_cpa_s - PILOT_RESPONSE_S), 3),
     })
     return row
 
@@ -167,6 +168,14 @@ def straight_open_loop(spec: EncounterSpec, enc: ModelEncounter) -> EncounterRun
     intr = enc.trajectory().positions(t)
     return EncounterRun(spec, False, t, own, intr, np.zeros(len(t)), np.zeros(len(t), bool),
                         separation(t, own, intr), math.nan, 0.0, len(t))
+
+
+def bearing_before_cpa(run: EncounterRun, t: float) -> float:
+    """The intruder's bearing (deg, from the own-ship's course, positive right) at time ``t``
+    (clipped to the flight) of an open-loop run: the geometry when an alert is needed."""
+    k = int(np.argmin(np.abs(run.t - max(t, 0.0))))
+    d = run.intr[k] - run.own[k]
+    return math.degrees(math.atan2(d[1], d[0]))
 
 
 def _r(v: float) -> float | str:
