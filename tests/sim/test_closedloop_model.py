@@ -258,6 +258,8 @@ def test_cli_closedloop_model_bad_input(tmp_path, capsys):
                  "--out", str(tmp_path / "x")]) == 2
     assert "no.json" in capsys.readouterr().err
     assert main(["closedloop", "--model", "cor", "--scheduler", "127.0.0.1:1", "--out", str(tmp_path / "x")]) == 2
+    assert main(["closedloop", "--model", "cor", "--cameras", "0", "--out", str(tmp_path / "x")]) == 2
+    assert "--cameras" in capsys.readouterr().err
 
 
 def test_fitted_table_is_the_hit_rate_per_range_bin():
