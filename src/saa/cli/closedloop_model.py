@@ -119,7 +119,8 @@ def run_model_cli(args: argparse.Namespace) -> int:
         from ..sim.closedloop_plots import plot_model_rows
 
         plot_model_rows(rows, str(out / "miss_distance.png"),
-                        f"{args.model}, {args.fidelity}, {args.dynamics}, seed {args.seed}")
+                        f"{args.model}, {args.fidelity}, {args.dynamics}, seed {args.seed}"
+                        + (f", {args.cameras} cameras" if args.cameras > 1 else ""))
     print(format_model_table(summary, parts))
     if args.compare:
         print(format_agreement(result["agreement"], args.compare))

@@ -27,7 +27,7 @@ The error function ``Gamma = Phi_max exp(-c lambda^2)`` is shaped for one camera
 (``c = 15 / rad^2``: 5 % of ``Phi_max`` at a 51-degree camera's edge). An array of ``n``
 cameras edge to edge sees ``n`` times as wide; :func:`array_avoid_config` divides ``c`` by
 ``n^2`` so that ``Gamma`` falls to the same fraction at the array's edge. Otherwise a target
-35 degrees or more off the nose (``Gamma < 0.3 %`` of ``Phi_max``) gets no turn at all,
+35 degrees or more off the nose (``Gamma < 0.4 %`` of ``Phi_max``) gets no turn at all,
 only the vertical escape.
 """
 
