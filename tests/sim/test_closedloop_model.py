@@ -16,14 +16,25 @@ import pytest
 
 from saa.avoid.avoider import AvoidConfig, Avoider
 from saa.cli import main
-from saa.eval.stats import wilson
-from saa.sim.closedloop_flight import World, fly
-from saa.sim.closedloop_metrics import approach_class, breakdown, model_summary, ratio_interval
 from saa.core.camera import Camera
+from saa.eval.stats import wilson
 from saa.pipeline.array import array_avoid_config
 from saa.pipeline.config import PipelineConfig
+from saa.sim.closedloop_flight import World, fly
+from saa.sim.closedloop_metrics import (
+    approach_class,
+    breakdown,
+    model_summary,
+    ratio_interval,
+)
 from saa.sim.closedloop_model import (
-    COLUMNS, BatchOptions, fly_chunk, fly_encounter, fly_fast, sample, straight_open_loop,
+    COLUMNS,
+    BatchOptions,
+    fly_chunk,
+    fly_encounter,
+    fly_fast,
+    sample,
+    straight_open_loop,
 )
 from saa.sim.closedloop_sets import EncounterSpec
 from saa.sim.executor import RowJournal, run_tasks
@@ -89,11 +100,11 @@ def test_array_sensor_sees_by_the_most_central_camera():
     for az in (-70.0, -30.0, 0.0, 20.0, 60.0, 76.0, 80.0):
         a = math.radians(az)
         tgt = own + 1000.0 * np.array([math.cos(a), math.sin(a), -0.01])
-        b, e, r, vis = fp.los(own, (0.0, 0.0, 0.0), tgt)
+        b, _e, r, vis = fp.los(own, (0.0, 0.0, 0.0), tgt)
         assert vis == (abs(az) <= 76.5) and r == pytest.approx(1000.0 * math.sqrt(1.0001))
         if vis:
             assert b == pytest.approx(a, abs=1e-12)
-        b1, _e1, _r1, vis1 = one.los(own, (0.0, 0.0, 0.0), tgt)
+        vis1 = one.los(own, (0.0, 0.0, 0.0), tgt)[3]
         assert vis1 == (abs(az) <= 25.5)
 
 

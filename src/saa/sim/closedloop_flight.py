@@ -294,8 +294,10 @@ def fly_pipeline(spec: EncounterSpec, cfg: "PipelineConfig | None" = None, intru
                                 spec.scenario.vignetting, rng)
     sim = sims[0]
     if len(sims) == 1 and yaws_deg[0] == 0.0:
-        pipe: Any = Pipeline(cfg, sim.camera)
-        step = lambda frames: pipe.step(frames[0])  # noqa: E731
+        pipe = Pipeline(cfg, sim.camera)
+
+        def step(frames: list[Any]) -> Any:
+            return pipe.step(frames[0])
     else:
         from ..pipeline.array import ArrayPipeline
 

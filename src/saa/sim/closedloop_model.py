@@ -23,13 +23,12 @@ import numpy as np
 from ..avoid.avoider import Avoider
 from ..core.camera import LENSES
 from ..pipeline.array import array_avoid_config, array_yaws_deg
-
 from .closedloop_flight import EncounterRun, World, fly, fly_pipeline
 from .closedloop_metrics import separation
 from .closedloop_sets import EncounterSpec
+from .encounter import make_ownship
 from .encounters import load_model
 from .encounters_tracks import FT, ModelEncounter, sample_encounter
-from .encounter import make_ownship
 
 PILOT_RESPONSE_S = 12.5
 
