@@ -105,3 +105,26 @@ def test_simulator_side_camera_sees_the_side():
     assert t_f.bearing_deg == pytest.approx(az, abs=1e-6)
     assert t_r.bearing_deg == pytest.approx(az - 51.0, abs=1e-6)
     assert Camera.from_hfov(51.0, 64, 48).hfov_deg == pytest.approx(51.0)
+
+
+def test_side_camera_stabiliser_verifies_the_imu_through_the_mount():
+    """A camera turned 51 deg, rolling: told the mount, its stabiliser finds the IMU agreeing with
+    the image and combines them; not told, the IMU record does not fit its image motion."""
+    from saa.pipeline.config import PipelineConfig
+    from saa.pipeline.pipeline import Pipeline
+    from saa.sim import make_scenario
+    from saa.sim.simulator import Simulator
+
+    scn = dataclasses.replace(make_scenario("head-on", duration_s=2.0, clouds=0.3), width=320, height=240,
+                              roll_osc_deg=3.0, roll_osc_hz=0.5)
+    choice = {}
+    for told in (True, False):
+        sim = Simulator(scn, seed=2, camera_yaw_deg=51.0)
+        cfg = PipelineConfig()
+        if told:
+            cfg = cfg.with_stage("stabilise", imu_mount=imu_mount_for(math.radians(51.0)))
+        p = Pipeline(cfg, sim.camera)
+        for f, _ in sim.frames():
+            p.step(f)
+        choice[told] = p.stabiliser.last_choice
+    assert choice[True] == "prc+imu" and choice[False] != "prc+imu"
