@@ -152,6 +152,11 @@ def test_signals_at_random_points_then_rerun(tmp_path: Path) -> None:
             assert p.returncode == -sig
         else:
             assert p.returncode in (130, 143) and len(lines) == 1, lines
+        now = _snapshot(out)
+        if now != before:      # the signal came after the commit: a complete new output, said so
+            assert sig == signal.SIGKILL or "after committing" in lines[0], lines
+            assert now.keys() == before.keys() and json.loads(now["run.json"])["frames"] == 40
+            before = now
         assert _snapshot(out) == before                  # the earlier output, byte for byte
         assert not any(n.endswith(".partial") for n in os.listdir(out))
     assert main(args) == 0

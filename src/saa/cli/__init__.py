@@ -7,7 +7,8 @@ wrong ends as one line on stderr, ``saa CMD: FILE: FIELD: problem``, with no tra
 * bad input (:class:`saa.core.errors.InputError`, its ``ConfigError``) and a file-system
   fault (an ``OSError``: read-only folder, full disk, a path that is not a folder) exit 2;
 * an interrupt (Ctrl-C, or SIGTERM, handled the same way) exits 130 (143 for SIGTERM) with
-  nothing committed;
+  nothing committed (or, when it comes after the output was swapped in, says so: that output
+  is complete);
 * anything else is a bug: exit 1 with its one-line description.
 
 Warnings go through :mod:`logging` as ``saa CMD: warning: ...`` lines. FFmpeg's and
@@ -117,6 +118,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError:                  # not the main thread (an embedding program's worker)
         pass
     cmd = "?"
+    from ..io.outdir import COMMITTED
+
+    n_committed = len(COMMITTED)
     try:
         parser = build_parser()
         args = parser.parse_args(argv)
@@ -127,7 +131,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _run(args)
     except KeyboardInterrupt as exc:
         what = "terminated" if isinstance(exc, Terminated) else "interrupted"
-        print(f"saa {cmd}: {what}; no output was committed", file=sys.stderr)
+        done = COMMITTED[n_committed:]
+        if done:   # after the output was swapped in: it is whole, only the exit was cut short
+            print(f"saa {cmd}: {what} after committing {done[-1]} (that output is complete)", file=sys.stderr)
+        else:
+            print(f"saa {cmd}: {what}; no output was committed", file=sys.stderr)
         return 143 if isinstance(exc, Terminated) else 130
     finally:
         if old_term is not None:

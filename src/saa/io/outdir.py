@@ -33,6 +33,10 @@ from ..core.errors import InputError
 STAGING = "saa-staging"
 OLD = "saa-old"
 
+#: Output folders committed by this process, in order (the CLI names the last one when an
+#: interrupt comes after it: that output is complete).
+COMMITTED: list[Path] = []
+
 
 def _debris_name(out: Path, kind: str, pid: int | None = None) -> Path:
     return out.with_name(f".{out.name}.{os.getpid() if pid is None else pid}.{kind}")
@@ -201,6 +205,10 @@ class StagedOutput:
 
     def commit(self) -> None:
         """Swap the staged folder into place and delete the previous output."""
+        self._swap()
+        COMMITTED.append(self.path)
+
+    def _swap(self) -> None:
         if not (self.path.exists() or self.path.is_symlink()):
             os.replace(self.tmp, self.path)
             return
