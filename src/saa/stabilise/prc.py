@@ -189,27 +189,38 @@ def correlate_shifts(spectrum: tuple[NDArray[np.complex128], int, NDArray[np.flo
     s = np.broadcast_to(np.asarray(s0, dtype=np.float64), (k,)).copy()
     ncc = np.zeros(k)
     bad = np.zeros(k, bool)
-    rows = np.arange(k)
     for _ in range(max(1, passes)):
         g = cur * raised_cosine(n, s)
         X = R * np.fft.rfft(g, nfft, axis=1)
-        c = np.fft.irfft(X, nfft, axis=1)
-        lags = np.concatenate([c[:, nfft - m:], c[:, : m + 1]], axis=1)  # tau = -m .. m
-        i = np.argmax(lags, axis=1)
-        bad = (i == 0) | (i == 2 * m)
-        ic = np.clip(i, 1, 2 * m - 1)
-        ym, y0, yp = lags[rows, ic - 1], lags[rows, ic], lags[rows, ic + 1]
-        den = ym - 2.0 * y0 + yp
-        frac = np.where(den < 0, 0.5 * (ym - yp) / np.where(den < 0, den, -1.0), 0.0)
-        s_new = _phase_peak(X, nfft, (ic - m) + frac)
-        norm = np.sqrt(e_ref * np.einsum("ij,ij->i", g, g))
-        ncc = np.where(norm > 0, y0 / np.where(norm > 0, norm, 1.0), 0.0)
-        bad |= ~np.isfinite(s_new) | (np.abs(s_new) > max_shift_px)
+        s_new, ncc, bad = correlation_peak(X, g, e_ref, nfft, m, max_shift_px)
         moved = np.abs(s_new - s)
         s = np.where(bad, s, s_new)
         if not np.any(moved[~bad] >= tol_px):
             break
     return np.where(bad, np.nan, s), np.where(bad, 0.0, ncc)
+
+
+def correlation_peak(X: NDArray[np.complex128], g: NDArray[np.float64], e_ref: NDArray[np.float64] | float,
+                     nfft: int, m: int, limit: float) -> tuple[NDArray[np.float64], NDArray[np.float64],
+                                                             NDArray[np.bool_]]:
+    """The peak of each row's cross-correlation spectrum ``X`` (of the windowed signal ``g``
+    against a reference of energy ``e_ref``), searched over lags ``-m .. m``: the sub-pixel
+    shift (parabola, then the phase, :func:`_phase_peak`), the normalised correlation at it, and
+    ``bad`` where the peak is on the range's edge, not finite, or beyond ``limit``."""
+    rows = np.arange(len(g))
+    c = np.fft.irfft(X, nfft, axis=1)
+    lags = np.concatenate([c[:, nfft - m:], c[:, : m + 1]], axis=1)  # tau = -m .. m
+    i = np.argmax(lags, axis=1)
+    bad = (i == 0) | (i == 2 * m)
+    ic = np.clip(i, 1, 2 * m - 1)
+    ym, y0, yp = lags[rows, ic - 1], lags[rows, ic], lags[rows, ic + 1]
+    den = ym - 2.0 * y0 + yp
+    frac = np.where(den < 0, 0.5 * (ym - yp) / np.where(den < 0, den, -1.0), 0.0)
+    s_new = _phase_peak(X, nfft, (ic - m) + frac)
+    norm = np.sqrt(e_ref * np.einsum("ij,ij->i", g, g))
+    ncc = np.where(norm > 0, y0 / np.where(norm > 0, norm, 1.0), 0.0)
+    bad |= ~np.isfinite(s_new) | (np.abs(s_new) > limit)
+    return s_new, ncc, bad
 
 
 def correlate_shift(ref_w: NDArray[np.float64], cur: NDArray[np.float64], *, max_shift_px: float,

@@ -32,7 +32,7 @@ from numpy.typing import NDArray
 
 from ..core.frame import Frame
 from .base import Estimator, Motion, texture_snr
-from .prc import _fast_len, _phase_peak, detrend, fit_strips, raised_cosine
+from .prc import _fast_len, correlation_peak, detrend, fit_strips, raised_cosine
 from .rotation import rigid_of_rotation, rotation_from_rigid, rotvec
 
 _EYE = np.eye(3)
@@ -122,25 +122,13 @@ def lag_shifts(ref_spec: NDArray[np.complex128], e_ref: NDArray[np.float64], cur
     NaN (ncc 0) where the peak is on the edge of the range.
     """
     k = len(cur)
-    rows = np.arange(k)
     s = np.zeros(k)
     bad = np.zeros(k, bool)
     ncc = np.zeros(k)
     for p in range(max(1, passes)):
         g = cur * (w0 if p == 0 and w0 is not None else windows(lengths, s, nfft))
         X = ref_spec * np.fft.rfft(g, axis=1)
-        c = np.fft.irfft(X, nfft, axis=1)
-        lags = np.concatenate([c[:, nfft - m:], c[:, : m + 1]], axis=1)  # tau = -m .. m
-        i = np.argmax(lags, axis=1)
-        bad = (i == 0) | (i == 2 * m)
-        ic = np.clip(i, 1, 2 * m - 1)
-        ym, y0, yp = lags[rows, ic - 1], lags[rows, ic], lags[rows, ic + 1]
-        den = ym - 2.0 * y0 + yp
-        frac = np.where(den < 0, 0.5 * (ym - yp) / np.where(den < 0, den, -1.0), 0.0)
-        s_new = _phase_peak(X, nfft, (ic - m) + frac)
-        norm = np.sqrt(e_ref * np.einsum("ij,ij->i", g, g))
-        ncc = np.where(norm > 0, y0 / np.where(norm > 0, norm, 1.0), 0.0)
-        bad |= ~np.isfinite(s_new) | (np.abs(s_new) > m)
+        s_new, ncc, bad = correlation_peak(X, g, e_ref, nfft, m, m)
         moved = np.abs(s_new - s)
         s = np.where(bad, s, s_new)
         if not np.any(moved[~bad] >= tol):
