@@ -147,6 +147,19 @@ def test_auto_warns_of_a_boresight_error_and_not_of_a_good_mount():
         assert any("boresight" in w for w in st.warnings) == warned, (fault, st.monitor.mount_deg, st.warnings)
 
 
+def test_no_mount_warning_on_motion_too_small_to_measure_it():
+    """A pixel of jitter, the frames replayed in a loop (as `saa bench` steps them): the image
+    estimate's own errors fit as a rotation of degrees; the check must stay silent."""
+    from saa.bench.stabilise import jitter_flight
+
+    fl = jitter_flight(16, seed=3, sky="cloudy", jitter_deg=0.0534, roll_jitter_deg=0.0267)
+    st = Stabiliser(StabiliseConfig(method="auto"), fl.camera)
+    st.step(fl.frames[0])
+    for k in range(90):
+        st.step(fl.frames[1 + k % 15])
+    assert st.monitor.state == "verified" and st.warnings == []
+
+
 def test_config_validates_mount():
     with pytest.raises(ConfigError, match="imu_mount"):
         StabiliseConfig(imu_mount=(1.0, 0, 0, 0, 2.0, 0, 0, 0, 1.0))

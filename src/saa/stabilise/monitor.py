@@ -34,7 +34,8 @@ Diagnosis models, each fitted by least squares to ``e = r_img - r_imu``:
 A small mounting rotation (boresight error) stays within the gate; while the
 IMU agrees it is fitted, ``r_img - r_imu = d x r_imu`` (:func:`mount_rotation`,
 detrended per epoch), and warned about once when ``|d| >= mount_warn_deg`` and
-``d^T C^-1 d >= mount_chi2`` (``C`` from the fit's residual); the IMU stays in use.
+``d^T C^-1 d >= mount_chi2`` (``C`` from the fit's residual), on motion of at
+least ``mount_motion_px``; the IMU stays in use.
 """
 
 from __future__ import annotations
@@ -162,8 +163,9 @@ def mount_rotation(t: NDArray[np.float64], epoch: NDArray[np.int64], r_img: NDAr
                    r_imu: NDArray[np.float64], W: NDArray[np.float64]) -> tuple[float, float, float]:
     """The small rotation ``d`` (rotation vector) that best maps ``r_imu`` onto ``r_img``,
     ``r_img - r_imu = d x r_imu``, fitted by weighted least squares (weights ``W``, as the gate
-    weighs) on the vectors detrended per epoch: ``(angle_deg, chi2, rms_after_px)``, where
-    ``chi2 = d^T C^-1 d`` with ``C`` the covariance of ``d`` from the fit's own residual."""
+    weighs) on the vectors detrended per epoch: ``(angle_deg, chi2, motion_px)``, where
+    ``chi2 = d^T C^-1 d`` with ``C`` the covariance of ``d`` from the fit's own residual and
+    ``motion_px`` the RMS of ``W r_imu`` detrended (the motion the fit has to work with)."""
     a, b = _detrend(t, epoch, r_imu), _detrend(t, epoch, r_img)
     n = len(a)
     if n < 6:
@@ -181,7 +183,7 @@ def mount_rotation(t: NDArray[np.float64], epoch: NDArray[np.int64], r_img: NDAr
     s2 = float(res @ res) / dof
     N = Jw.T @ Jw
     chi2 = float(d @ N @ d) / s2 if s2 > 0 else 0.0
-    return math.degrees(float(np.linalg.norm(d))), chi2, math.sqrt(float(res @ res) / n)
+    return math.degrees(float(np.linalg.norm(d))), chi2, _rms(W * a)
 
 
 class ImuMonitor:
@@ -211,12 +213,17 @@ class ImuMonitor:
         The mounting-rotation check (module docstring): smallest angle reported, the
         significance it needs (the residuals are correlated in time, so the bound sits
         well above the 3-dof 0.1 % point, 16.3), and how often (textured frames) it runs.
+    mount_motion_px : float
+        Least RMS motion (px, detrended) the mount check needs: against a pixel or two of motion,
+        the image estimate's own errors (its scale, its sub-pixel bias) fit as a rotation of
+        several degrees; a boresight error is measurable only on motion of several pixels.
     """
 
     def __init__(self, f_px: float, *, roll_px: float | None = None, gate_px: float = 2.0, verify_frames: int = 10, fault_frames: int = 8,
                  fault_window: int = 12, missing_frac: float = 0.1, missing_window: int = 30,
                  keep: int = 120, diagnose_samples: int = 45, max_drift_dps: float = 0.2,
-                 mount_warn_deg: float = 1.0, mount_chi2: float = 25.0, mount_every: int = 15) -> None:
+                 mount_warn_deg: float = 1.0, mount_chi2: float = 25.0, mount_every: int = 15,
+                 mount_motion_px: float = 3.0) -> None:
         self.f_px = float(f_px)
         self.W = np.array([f_px, f_px, f_px if roll_px is None else roll_px], dtype=np.float64)
         self.gate_px = gate_px
@@ -227,6 +234,7 @@ class ImuMonitor:
         self.diagnose_samples = diagnose_samples
         self.max_drift = math.radians(max_drift_dps)
         self.mount_warn_deg, self.mount_chi2, self.mount_every = mount_warn_deg, mount_chi2, mount_every
+        self.mount_motion_px = mount_motion_px
         self._recent: deque[bool] = deque(maxlen=fault_window)
         self._avail: deque[int] = deque(maxlen=missing_window)   # 0 fine, 1 missing, 2 repeated
         self.reset()
@@ -312,9 +320,11 @@ class ImuMonitor:
         s = list(self._samples)
         t, ep = np.array([x[0] for x in s]), np.array([x[2] for x in s], dtype=np.int64)
         ri, rm = np.array([x[3] for x in s]), np.array([x[4] for x in s])
-        ang, chi2, _ = mount_rotation(t, ep, ri, rm, self.W)
+        ang, chi2, motion = mount_rotation(t, ep, ri, rm, self.W)
+        if motion < self.mount_motion_px:
+            return   # the image estimate's own errors on motion this small look like a large rotation
         self.mount_deg, self.mount_significance = ang, chi2
-        if ang >= self.mount_warn_deg and chi2 >= self.mount_chi2:
+        if self.mount_warn_deg <= ang <= 20.0 and chi2 >= self.mount_chi2:
             self._warn("mount", f"mounting (boresight) error of about {ang:.1f} deg (the IMU agrees within the gate "
                                 "and stays in use); see `saa calibrate-imu`")
 
