@@ -330,6 +330,7 @@ def residuals(seq: TruthSequence, cfg: Any) -> dict[str, Any]:
     epochs_att: list[list[NDArray[np.float64]]] = []
     floor: list[list[NDArray[np.float64]]] = []
     methods: Counter[str] = Counter()
+    reasons: Counter[str] = Counter()
     ok = n = 0
     ref = 0
     import time as _time
@@ -347,6 +348,7 @@ def residuals(seq: TruthSequence, cfg: Any) -> dict[str, Any]:
         n += 1
         ok += int(tf.ok)
         methods[tf.method if tf.ok else "failed"] += 1
+        reasons[tf.reason.split(":")[0].split(" (")[0]] += 1
         q = apply_homography(seq.true_h(k, ref), g)
         epochs[-1].append(tf.to_ref(g) - q)
         if seq.attitude_h is not None:
@@ -367,6 +369,8 @@ def residuals(seq: TruthSequence, cfg: Any) -> dict[str, Any]:
     return {"rms_px": rms(demeaned), "abs_px": rms(allerr), "floor_px": rms(demean(floor)),
             "rms_att_px": rms(demean(epochs_att)),
             "ok_frac": ok / max(n, 1), "rebases": st.n_rebases, "methods": dict(methods),
+            "reasons": dict(reasons), "warnings": st.warnings,
+            "imu_state": st.monitor.state if st.monitor is not None else "",
             "ms_per_frame": 1e3 * t_total / max(len(seq.frames), 1)}
 
 
@@ -466,22 +470,16 @@ FAULTS = ("", "sign-roll", "sign-roll-pitch", "mount-90", "boresight-2", "offset
 def fault_study(n_frames: int = 120, seed: int = 0) -> list[dict[str, Any]]:
     """Each IMU fault on the walk flight (cloudy, with the simulator's IMU model plus the fault):
     the warning ``auto`` gives, the IMU state, how often the image estimate was used, the residual."""
-    from collections import Counter
-
-    from ..stabilise import StabiliseConfig, Stabiliser
+    from ..stabilise import StabiliseConfig
 
     out = []
     for fault in FAULTS:
         seq = walk_sequence(n_frames, seed, fog=False, imu_fault=fault, imu_noise_deg=FOG_IMU_DEG)
-        st = Stabiliser(StabiliseConfig(method="auto"), seq.camera)
         r = residuals(seq, StabiliseConfig(method="auto"))
-        reasons: Counter[str] = Counter()
-        for f in seq.frames:
-            reasons[st.step(f)[1].reason.split(":")[0].split(" (")[0]] += 1
-        image = sum(v for k, v in reasons.items() if not k.startswith("featureless"))
-        out.append({"fault": fault or "none", "state": st.monitor.state if st.monitor else "",
-                    "warnings": st.warnings, "rms_px": r["rms_px"], "methods": r["methods"],
-                    "reasons": dict(reasons), "frames": len(seq.frames), "image_frames": image})
+        image = sum(v for k, v in r["reasons"].items() if not k.startswith("featureless"))
+        out.append({"fault": fault or "none", "state": r["imu_state"], "warnings": r["warnings"],
+                    "rms_px": r["rms_px"], "methods": r["methods"], "reasons": r["reasons"],
+                    "frames": len(seq.frames), "image_frames": image})
     return out
 
 
