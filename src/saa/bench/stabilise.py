@@ -462,9 +462,13 @@ def walk_study(n_frames: int, seed: int) -> list[dict[str, Any]]:
     return rows
 
 
-#: IMU faults of the fault study (``saa stabilisation --faults``).
-FAULTS = ("", "sign-roll", "sign-roll-pitch", "mount-90", "boresight-2", "offset-0.08", "bias", "dropout",
-          "frozen")
+#: Words the warning about each fault must hold to name it (``None``: no warning at all).
+FAULT_WORDS = {"none": None, "sign-roll": "roll reversed", "sign-roll-pitch": "roll and pitch reversed",
+               "mount-90": "about yaw", "boresight-2": "boresight", "offset-0.08": "time offset",
+               "bias": "bias", "dropout": "dropped values", "frozen": "frozen values"}
+
+#: IMU faults of the fault study (``saa stabilisation --faults``; "" is the sound IMU).
+FAULTS = tuple("" if k == "none" else k for k in FAULT_WORDS)
 
 
 def fault_study(n_frames: int = 120, seed: int = 0) -> list[dict[str, Any]]:
@@ -481,12 +485,6 @@ def fault_study(n_frames: int = 120, seed: int = 0) -> list[dict[str, Any]]:
                     "rms_px": r["rms_px"], "methods": r["methods"], "reasons": r["reasons"],
                     "frames": len(seq.frames), "image_frames": image})
     return out
-
-
-#: Words the warning about each fault must hold to name it (``None``: no warning at all).
-FAULT_WORDS = {"none": None, "sign-roll": "roll reversed", "sign-roll-pitch": "roll and pitch reversed",
-               "mount-90": "about yaw", "boresight-2": "boresight", "offset-0.08": "time offset",
-               "bias": "bias", "dropout": "dropped values", "frozen": "frozen values"}
 
 
 def fault_named(row: dict[str, Any]) -> bool:
