@@ -99,3 +99,24 @@ def test_flow_estimator_recovers_image_motion(texture, motion):
     assert m.ok and m.confidence > 0.5
     assert abs(m.tx - motion[0]) < 0.1 and abs(m.ty - motion[1]) < 0.1
     assert abs(m.theta - motion[2]) < math.radians(0.05)
+
+
+def test_flow_started_from_the_previous_motion_agrees_with_a_fresh_search(texture):
+    """Each frame tracked from the previous frame's fitted motion (two pyramid levels) gives the
+    motion a full-pyramid search from the reference gives; a misleading start falls back to it."""
+    motions = [(0.0, 0.0, 0.0), (1.4, -0.6, 0.0), (3.1, -1.7, math.radians(0.2)), (5.3, -2.2, math.radians(0.4)),
+               (-4.0, 6.5, math.radians(-0.3))]  # the last a jump of over 9 px
+    ref = Frame(0, 0.0, render(texture, 0, 0, 0, seed=1))
+    chained = FlowEstimator((159.5, 119.5), level=1)
+    chained.set_reference(ref)
+    for k, motion in enumerate(motions):
+        frame = Frame(k + 1, 0.1 * (k + 1), render(texture, *motion, seed=k + 2))
+        fresh = FlowEstimator((159.5, 119.5), level=1)
+        fresh.set_reference(ref)
+        a, b = chained.measure(frame), fresh.measure(frame)
+        assert a.ok and b.ok
+        assert abs(a.tx - b.tx) < 0.02 and abs(a.ty - b.ty) < 0.02 and abs(a.theta - b.theta) < 1e-4
+        assert abs(a.tx - motion[0]) < 0.1 and abs(a.ty - motion[1]) < 0.1
+    chained._pred = chained._pred + np.float32(40.0)  # a start far from the truth
+    m = chained.measure(frame)
+    assert m.ok and abs(m.tx - motions[-1][0]) < 0.1 and abs(m.ty - motions[-1][1]) < 0.1

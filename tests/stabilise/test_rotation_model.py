@@ -232,3 +232,18 @@ def test_monitor_reports_dropped_values_once_and_not_for_a_source_without_imu():
     for k in range(60):
         mon.observe_attitude(None if k % 4 == 3 else (0.0, 0.0, 0.001 * k))
     assert len(mon.warnings) == 1 and "dropped values" in mon.warnings[0]
+
+
+def test_cross_det_and_kabsch_match_their_written_out_forms(rng):
+    from saa.stabilise.rotation import _cross, _det3
+
+    a, b = rng.normal(size=(7, 5, 3)), rng.normal(size=(7, 5, 3))
+    np.testing.assert_array_equal(_cross(a, b), np.cross(a, b))
+    for M in rng.normal(size=(20, 3, 3)):
+        assert _det3(M) == pytest.approx(np.linalg.det(M), rel=1e-12, abs=1e-12)
+    # Wahba: the rotation maximising sum w v^T R u, searched over reflections written out
+    u, v, w = rng.normal(size=(30, 3)), rng.normal(size=(30, 3)), rng.uniform(0.1, 1.0, 30)
+    U, _, Vt = np.linalg.svd(sum(wi * np.outer(vi, ui) for ui, vi, wi in zip(u, v, w)))
+    R = U @ np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))]) @ Vt
+    np.testing.assert_allclose(kabsch(u, v, w), R, atol=1e-12)
+    assert np.linalg.det(kabsch(u, -v)) == pytest.approx(1.0)

@@ -50,7 +50,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..core.frame import Frame
 from .base import Estimator, Motion, texture_snr
-from .rotation import rigid_of_rotation, robust_rotation
+from .rotation import project, rays, rigid_of_rotation, robust_rotation
 
 
 def solve_rigid(p_ref: ArrayLike, p_raw: ArrayLike, centre: tuple[float, float],
@@ -166,6 +166,12 @@ def robust_rigid(p_ref: ArrayLike, p_raw: ArrayLike, centre: tuple[float, float]
     return est, res < inlier_px
 
 
+#: Pyramid levels above the tracking level that Lucas-Kanade searches when it starts from the
+#: previous frame's motion (0: the tracking level only): up to about ``win / 2 * (2^(L+1) - 1)``
+#: px of change between frames at the tracking level.
+PREDICTED_LEVELS = 1
+
+
 class FlowEstimator(Estimator):
     """Sparse optical flow from the reference plus the robust eq. 10.3 fit.
 
@@ -207,6 +213,7 @@ class FlowEstimator(Estimator):
     def reset(self) -> None:
         self._pyr: list[NDArray[np.uint8]] | tuple[NDArray[np.uint8], ...] | None = None
         self._pts: NDArray[np.float32] | None = None
+        self._pred: NDArray[np.float32] | None = None
         self.texture = 0.0
         self.n_inliers = 0
 
@@ -235,7 +242,22 @@ class FlowEstimator(Estimator):
             self._pts = pts.astype(np.float32)
         _, pyr = cv2.buildOpticalFlowPyramid(small, (self.win_px, self.win_px), 3)
         self._pyr = pyr
+        self._pred = None
         return True
+
+    def _track(self, small: NDArray[np.uint8]) -> tuple[NDArray[np.float32] | None, NDArray[np.uint8]]:
+        """Lucas-Kanade from the reference: started at the previous frame's fitted motion
+        (two pyramid levels suffice for a frame's change of motion) when there is one, else
+        from the reference positions through the whole pyramid."""
+        crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 0.01)
+        win = (self.win_px, self.win_px)
+        assert self._pyr is not None and self._pts is not None
+        if self._pred is not None:
+            return cv2.calcOpticalFlowPyrLK(self._pyr[0], small, self._pts, self._pred.copy(), winSize=win,
+                                            maxLevel=PREDICTED_LEVELS, criteria=crit,
+                                            flags=cv2.OPTFLOW_USE_INITIAL_FLOW)[:2]
+        return cv2.calcOpticalFlowPyrLK(self._pyr[0], small, self._pts, None, winSize=win, maxLevel=3,
+                                        criteria=crit)[:2]
 
     def measure(self, frame: Frame) -> Motion:
         if self._pts is None or self._pyr is None:
@@ -244,9 +266,27 @@ class FlowEstimator(Estimator):
             self.n_inliers = 0
             return Motion(confidence=0.0, ok=False)
         small = self._small(frame.image)
-        nxt, st, err = cv2.calcOpticalFlowPyrLK(
-            self._pyr[0], small, self._pts, None, winSize=(self.win_px, self.win_px), maxLevel=3,
-            criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 0.01))
+        m = self._fit(*self._track(small))
+        if not m.ok and self._pred is not None:  # the prediction misled: from the reference again
+            self._pred = None
+            m = self._fit(*self._track(small))
+        self._pred = self._predict(m) if m.ok else None
+        return m
+
+    def _predict(self, m: Motion) -> NDArray[np.float32]:
+        """The reference features moved by the fitted motion ``m`` (reduced-frame pixels)."""
+        assert self._pts is not None
+        s = float(2 ** self.level)
+        P = self._pts.reshape(-1, 2).astype(np.float64) * s
+        if m.R is not None and self.K is not None:
+            Q = project(self.K, rays(self.K, P) @ m.R.T)
+        else:
+            Q = _apply(P, m.tx, m.ty, m.theta, np.asarray(self.centre, dtype=np.float64))
+        return (Q / s).astype(np.float32).reshape(-1, 1, 2)
+
+    def _fit(self, nxt: NDArray[np.float32] | None, st: NDArray[np.uint8]) -> Motion:
+        """The robust rotation (or rigid) fit of the tracked features, and its confidence."""
+        assert self._pts is not None
         if nxt is None:
             return Motion(confidence=0.0, ok=False)
         good = st.ravel() == 1

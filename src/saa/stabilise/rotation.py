@@ -31,6 +31,7 @@ R. Hartley and A. Zisserman, *Multiple View Geometry*, 2nd ed., sec. 8.4.2.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import cv2
@@ -64,17 +65,43 @@ def kabsch(u: ArrayLike, v: ArrayLike, weights: ArrayLike | None = None) -> NDAr
     """
     U_ = np.asarray(u, dtype=np.float64).reshape(-1, 3)
     V_ = np.asarray(v, dtype=np.float64).reshape(-1, 3)
-    w = np.ones(len(U_)) if weights is None else np.asarray(weights, dtype=np.float64).ravel()
-    S = (V_ * w[:, None]).T @ U_
+    S = V_.T @ U_ if weights is None else (V_ * np.asarray(weights, dtype=np.float64).reshape(-1, 1)).T @ U_
     U, _, Vt = np.linalg.svd(S)
-    d = 1.0 if np.linalg.det(U @ Vt) >= 0 else -1.0
-    return U @ np.diag([1.0, 1.0, d]) @ Vt
+    if _det3(U @ Vt) < 0:
+        U = U * [1.0, 1.0, -1.0]
+    return U @ Vt
+
+
+def _det3(M: NDArray[np.float64]) -> float:
+    """Determinant of a 3x3 matrix by the rule of Sarrus (its sign decides Kabsch's reflection)."""
+    return float(M[0, 0] * (M[1, 1] * M[2, 2] - M[1, 2] * M[2, 1])
+                 - M[0, 1] * (M[1, 0] * M[2, 2] - M[1, 2] * M[2, 0])
+                 + M[0, 2] * (M[1, 0] * M[2, 1] - M[1, 1] * M[2, 0]))
+
+
+def _cross(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Row-wise cross product of ``(..., 3)`` arrays (the products of :func:`numpy.cross`,
+    without its axis handling)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
 
 
 def _triad(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
-    n = np.cross(a, b)
-    n /= np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-300)
-    return np.stack([a, n, np.cross(a, n)], axis=-1)  # columns
+    n = _cross(a, b)
+    n /= np.maximum(np.sqrt(np.einsum("...i,...i->...", n, n))[..., None], 1e-300)
+    return np.stack([a, n, _cross(a, n)], axis=-1)  # columns
+
+
+@functools.lru_cache(maxsize=64)
+def _pairs(n: int, n_hypotheses: int, seed: int) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """The two-point samples of :func:`robust_rotation` (fixed by ``seed``, so cached)."""
+    rng = np.random.default_rng(seed)
+    i = rng.integers(0, n, n_hypotheses)
+    j = (i + rng.integers(1, n, n_hypotheses)) % n
+    i.setflags(write=False)
+    j.setflags(write=False)
+    return i, j
 
 
 def robust_rotation(p_ref: ArrayLike, p_raw: ArrayLike, K: NDArray[np.float64], *, inlier_px: float = 1.0,
@@ -93,9 +120,7 @@ def robust_rotation(p_ref: ArrayLike, p_raw: ArrayLike, K: NDArray[np.float64], 
     if n < 2:
         return None, np.zeros(n, bool)
     u, v = rays(K, P), rays(K, Q)
-    rng = np.random.default_rng(seed)
-    i = rng.integers(0, n, n_hypotheses)
-    j = (i + rng.integers(1, n, n_hypotheses)) % n
+    i, j = _pairs(n, n_hypotheses, seed)
     Rh = _triad(v[i], v[j]) @ np.swapaxes(_triad(u[i], u[j]), -1, -2)  # (H, 3, 3)
     ru = Rh @ u.T  # (H, 3, N)
     z = ru[:, 2]
