@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from saa.cli import main
 
 
@@ -24,3 +26,25 @@ def test_bad_frames_is_one_line_exit_2(capsys):
     assert main(["stabilisation", "--frames", "1"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--frames" in err[0]
+
+
+def test_fault_study_checks_with_the_image_method_asked_for(tmp_path, capsys, monkeypatch):
+    import saa.bench.stabilise as bs
+
+    seen = []
+
+    def fake(n_frames, seed, *, auto_image=None):
+        seen.append((n_frames, seed, auto_image))
+        return [{"fault": "none", "state": "verified", "warnings": [], "rms_px": 0.03, "methods": {"flow+imu": 5},
+                 "reasons": {}, "frames": n_frames, "image_frames": n_frames}]
+
+    monkeypatch.setattr(bs, "fault_study", fake)
+    out = tmp_path / "f"
+    assert main(["stabilisation", "--faults", "--frames", "6", "--seeds", "2", "--auto-image", "flow",
+                 "--out", str(out)]) == 0
+    assert seen == [(6, 0, "flow"), (6, 1, "flow")]
+    assert "method auto (flow)" in capsys.readouterr().out
+    assert json.loads((out / "faults.json").read_text())["auto_image"] == "flow"
+    with pytest.raises(SystemExit) as e:
+        main(["stabilisation", "--faults", "--frames", "6", "--auto-image", "sift"])
+    assert e.value.code == 2

@@ -156,7 +156,7 @@ def test_stabiliser_reduces_only_frames_wide_enough():
                                     (2048, {"prc_level": 2}, 2, AlignedPRC), (1024, {"prc_level": 2}, 1, AlignedPRC),
                                     (320, {"prc_min_width_px": 160}, 1, AlignedPRC),
                                     (1024, {"model": "rigid"}, 1, PRCEstimator)):
-        st = Stabiliser(StabiliseConfig(method="auto", **cfg), Camera.from_hfov(51, width, width * 3 // 4))
+        st = Stabiliser(StabiliseConfig(method="auto", auto_image="prc", **cfg), Camera.from_hfov(51, width, width * 3 // 4))
         assert st.prc_level == level and isinstance(st._img, kind), (width, cfg)
         if kind is AlignedPRC:
             assert st._img.level == level
@@ -169,7 +169,8 @@ def test_stabiliser_with_the_reduced_frame_follows_the_flight():
     from test_stabiliser import residual_px
 
     fl = jitter_flight(12, seed=5, sky="cloudy", width=320, height=240, jitter_deg=0.3, roll_jitter_deg=0.15)
-    st = Stabiliser(StabiliseConfig(method="auto", verify_frames=3, prc_min_width_px=160), fl.camera)
+    st = Stabiliser(StabiliseConfig(method="auto", auto_image="prc", verify_frames=3, prc_min_width_px=160),
+                    fl.camera)
     assert isinstance(st._img, AlignedPRC)
     tfs = [st.step(f)[1] for f in fl.frames]
     assert st.monitor.state == "verified"

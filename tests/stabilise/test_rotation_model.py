@@ -185,7 +185,7 @@ def test_auto_warns_once_naming_the_fault_and_uses_the_image(fault):
     tfs = [st.estimate(f) for f in frames]
     assert len(st.warnings) == 1
     assert ("roll and pitch reversed" if fault == "sign-roll-pitch" else "90 deg about yaw") in st.warnings[0]
-    assert all(tf.method == "prc" for tf in tfs[-30:])
+    assert all(tf.method == StabiliseConfig().auto_image for tf in tfs[-30:])
 
 
 def test_calibration_recovers_known_mount_errors():

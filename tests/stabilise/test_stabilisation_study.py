@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 
 from saa.bench.stabilise import IMAGE_GOAL_PX, IMU_GOAL_PX, residual_study
+from saa.stabilise import StabiliseConfig
 
 
 @pytest.mark.slow
@@ -19,8 +20,9 @@ def test_goals_on_simulated_jitter():
         assert rows[("blue", m)]["ok_frac"] == 0.0
     for m in ("auto", "auto (FOG 0.005deg)"):  # fallback to inertial on every blue-sky frame
         assert set(rows[("blue", m)]["methods"]) == {"imu"}
-        assert set(rows[("cloudy", m)]["methods"]) <= {"prc+imu", "prc"}
-        assert rows[("cloudy", m)]["methods"].get("prc+imu", 0) >= 0.5 * sum(rows[("cloudy", m)]["methods"].values())
+        img = StabiliseConfig().auto_image
+        assert set(rows[("cloudy", m)]["methods"]) <= {f"{img}+imu", img}
+        assert rows[("cloudy", m)]["methods"].get(f"{img}+imu", 0) >= 0.5 * sum(rows[("cloudy", m)]["methods"].values())
     for sky in ("cloudy", "blue"):
         assert rows[(sky, "imu (FOG 0.005deg)")]["rms_px"] < IMU_GOAL_PX
         # the simulator's own IMU (0.02 deg white noise) is ~0.37 px per axis: worse than the FOG one

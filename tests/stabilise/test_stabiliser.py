@@ -96,7 +96,7 @@ def test_blue_sky_image_methods_say_so_and_auto_falls_back(blue):
 
 def test_auto_combines_image_and_imu_on_clouds(cloudy):
     _, out = run(cloudy, StabiliseConfig(method="auto"))
-    assert {tf.method for _, tf in out[1:]} == {"prc+imu"}
+    assert {tf.method for _, tf in out[1:]} == {StabiliseConfig().auto_image + "+imu"}
     _, out = run(cloudy, StabiliseConfig(method="auto", combine=False, auto_image="flow"))
     assert {tf.method for _, tf in out[1:]} == {"flow"}
 
@@ -226,6 +226,6 @@ def test_auto_rejects_an_image_match_the_imu_contradicts(cloudy):
     st._measure_image = fooled
     out = [st.step(f)[1] for f in cloudy.frames]
     assert out[5].method == "imu" and out[5].ok and st.n_gated == 1
-    assert {tf.method for tf in out[1:5] + out[6:]} == {"prc+imu"}
+    assert {tf.method for tf in out[1:5] + out[6:]} == {StabiliseConfig().auto_image + "+imu"}
     assert out[5].reason == "image rejected: disagrees with verified imu"
     assert residual_px(cloudy, out) < 0.5

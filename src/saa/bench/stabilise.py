@@ -182,23 +182,27 @@ def run(quick: bool) -> list[BenchRow]:
         return one
 
     full = dict(prc_level=0)
-    for label, cfg, base in (
+    whole = "the full frame (prc_level 0)"
+    for label, cfg, base, base_label in (
         ("prc rigid (translation) + warpAffine", StabiliseConfig(method="prc", model="rigid", prc_rotation=False),
-         None),
-        ("prc rigid (translation + roll) + warpAffine", StabiliseConfig(method="prc", model="rigid"), None),
+         None, ""),
+        ("prc rigid (translation + roll) + warpAffine", StabiliseConfig(method="prc", model="rigid"), None, ""),
         ("prc rotation (1/2 frame, pre-aligned, 2 passes) + warp", StabiliseConfig(method="prc"),
-         StabiliseConfig(method="prc", **full)),
-        ("flow rigid + warpAffine", StabiliseConfig(method="flow", model="rigid"), None),
-        ("flow rotation + warp", StabiliseConfig(method="flow"), None),
-        ("imu rotation + warp", StabiliseConfig(method="imu"), None),
-        ("auto (prc+imu, checked) + warp", StabiliseConfig(method="auto"), StabiliseConfig(method="auto", **full)),
+         StabiliseConfig(method="prc", **full), whole),
+        ("flow rigid + warpAffine", StabiliseConfig(method="flow", model="rigid"), None, ""),
+        ("flow rotation + warp", StabiliseConfig(method="flow"), None, ""),
+        ("imu rotation + warp", StabiliseConfig(method="imu"), None, ""),
+        ("auto (prc+imu, checked) + warp", StabiliseConfig(method="auto"), StabiliseConfig(method="auto", **full),
+         whole),
+        ("auto (flow+imu, checked) + warp", StabiliseConfig(method="auto", auto_image="flow"),
+         StabiliseConfig(method="auto"), "auto with projection correlation (the default)"),
     ):
         fns = [stepper(cfg)] + ([stepper(base)] if base is not None else [])
         times = _interleaved(fns, repeat)
         (ms, cpu) = times[0]
         note = f"cpu {cpu:.2f} ms ({1e3 / cpu:.0f} fps) goal <= 2 ms"
         if base is not None:
-            note += f"; baseline: the full frame (prc_level 0), cpu {times[1][1]:.2f} ms"
+            note += f"; baseline: {base_label}, cpu {times[1][1]:.2f} ms"
         rows.append(BenchRow("stabilise", label, ms, baseline_ms=times[1][0] if base is not None else float("nan"),
                              note=note))
     img = fl.frames[1].image
@@ -451,11 +455,13 @@ def walk_sequence(n_frames: int, seed: int, *, fog: bool = True, **overrides: An
 
 
 def walk_study(n_frames: int, seed: int) -> list[dict[str, Any]]:
-    """Rows "walk": each method under the rotation model (judged against :data:`WALK_GOAL_PX`),
-    under the rigid 2x3 model (unjudged: what the perspective of the lens costs it) and
-    projection correlation on the full frame (``prc_level = 0``, unjudged: what the reduction costs)."""
+    """Rows "walk": each method under the rotation model (judged against :data:`WALK_GOAL_PX`;
+    ``auto`` with each image method), under the rigid 2x3 model (unjudged: what the perspective
+    of the lens costs it) and projection correlation on the full frame (``prc_level = 0``,
+    unjudged: what the reduction costs)."""
     seq = walk_sequence(n_frames, seed)
     rows = [_row("walk", m, seq, m, judge="walk") for m in ("prc", "flow", "imu", "auto")]
+    rows.append(_row("walk", "auto (flow)", seq, "auto", judge="walk", auto_image="flow"))
     rows += [_row("walk", f"{m} (rigid)", seq, m, judge=False, model="rigid") for m in ("prc", "flow", "imu")]
     # projection correlation on the full frame (prc_level 0), against which the reduced frame is judged
     rows += [_row("walk", f"{m} (full frame)", seq, m, judge=False, prc_level=0) for m in ("prc", "auto")]
@@ -471,15 +477,17 @@ FAULT_WORDS = {"none": None, "sign-roll": "roll reversed", "sign-roll-pitch": "r
 FAULTS = tuple("" if k == "none" else k for k in FAULT_WORDS)
 
 
-def fault_study(n_frames: int = 120, seed: int = 0) -> list[dict[str, Any]]:
+def fault_study(n_frames: int = 120, seed: int = 0, *, auto_image: str | None = None) -> list[dict[str, Any]]:
     """Each IMU fault on the walk flight (cloudy, with the simulator's IMU model plus the fault):
-    the warning ``auto`` gives, the IMU state, how often the image estimate was used, the residual."""
+    the warning ``auto`` gives (checking with ``auto_image``, None: the default), the IMU state,
+    how often the image estimate was used, the residual."""
     from ..stabilise import StabiliseConfig
 
+    cfg = StabiliseConfig(method="auto") if auto_image is None else StabiliseConfig(method="auto", auto_image=auto_image)
     out = []
     for fault in FAULTS:
         seq = walk_sequence(n_frames, seed, fog=False, imu_fault=fault, imu_noise_deg=FOG_IMU_DEG)
-        r = residuals(seq, StabiliseConfig(method="auto"))
+        r = residuals(seq, cfg)
         image = sum(v for k, v in r["reasons"].items() if not k.startswith("featureless"))
         out.append({"fault": fault or "none", "state": r["imu_state"], "warnings": r["warnings"],
                     "rms_px": r["rms_px"], "methods": r["methods"], "reasons": r["reasons"],

@@ -31,6 +31,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
                    help="instead: Pd and false declarations of the whole pipeline on still, walking and empty "
                         "cloudy flights, with each IMU fault (slow: about 15 pipeline runs)")
     p.add_argument("--seconds", type=float, default=12.0, help="flight length of --detection (default 12 s)")
+    p.add_argument("--auto-image", choices=("prc", "flow"), default=None,
+                   help="--faults: the image method auto checks the IMU with (default: the configured default, "
+                        "stabilise.auto_image)")
     p.set_defaults(func=run_cli)
 
 
@@ -63,16 +66,16 @@ def run_cli(args: argparse.Namespace) -> int:
         _write(out, "detection.json", {"seconds": args.seconds, "seed": args.seed, "rows": drows})
         return 0
     if args.faults:
-        from ..bench.stabilise import fault_study, format_fault_table
-
-        from ..bench.stabilise import fault_named, format_fault_summary
+        from ..bench.stabilise import fault_named, fault_study, format_fault_summary, format_fault_table
+        from ..stabilise import StabiliseConfig
 
         if not 1 <= args.seeds <= 1000:
             raise InputError(f"--seeds: must be in [1, 1000], got {args.seeds}")
         by_seed = {}
         for seed in range(args.seed, args.seed + args.seeds):
-            by_seed[seed] = frows = fault_study(args.frames, seed)
-            print(f"IMU fault study: walk flight, {args.frames} frames, seed {seed}, method auto")
+            by_seed[seed] = frows = fault_study(args.frames, seed, auto_image=args.auto_image)
+            print(f"IMU fault study: walk flight, {args.frames} frames, seed {seed}, method auto"
+                  + (f" ({args.auto_image})" if args.auto_image else ""))
             print(format_fault_table(frows))
         if args.seeds > 1:
             print(f"over seeds {args.seed}..{args.seed + args.seeds - 1}: named = the warning names the fault "
@@ -80,6 +83,7 @@ def run_cli(args: argparse.Namespace) -> int:
             print(format_fault_summary(by_seed))
         named = all(fault_named(r) for rows in by_seed.values() for r in rows)
         _write(out, "faults.json", {"frames": args.frames, "seeds": sorted(by_seed), "all_named": named,
+                                    "auto_image": args.auto_image or StabiliseConfig().auto_image,
                                     "rows": {str(k): v for k, v in by_seed.items()}})
         return 0
     rows = residual_study(args.frames, args.seed, source=args.source)
