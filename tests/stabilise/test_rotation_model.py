@@ -185,7 +185,7 @@ def test_auto_warns_once_naming_the_fault_and_uses_the_image(fault):
     tfs = [st.estimate(f) for f in frames]
     assert len(st.warnings) == 1
     assert ("roll and pitch reversed" if fault == "sign-roll-pitch" else "90 deg about yaw") in st.warnings[0]
-    assert all(tf.method == "prc" for tf in tfs[-30:])
+    assert all(tf.method == StabiliseConfig().auto_image for tf in tfs[-30:])
 
 
 def test_calibration_recovers_known_mount_errors():
@@ -232,3 +232,18 @@ def test_monitor_reports_dropped_values_once_and_not_for_a_source_without_imu():
     for k in range(60):
         mon.observe_attitude(None if k % 4 == 3 else (0.0, 0.0, 0.001 * k))
     assert len(mon.warnings) == 1 and "dropped values" in mon.warnings[0]
+
+
+def test_cross_det_and_kabsch_match_their_written_out_forms(rng):
+    from saa.stabilise.rotation import _cross, _det3
+
+    a, b = rng.normal(size=(7, 5, 3)), rng.normal(size=(7, 5, 3))
+    np.testing.assert_array_equal(_cross(a, b), np.cross(a, b))
+    for M in rng.normal(size=(20, 3, 3)):
+        assert _det3(M) == pytest.approx(np.linalg.det(M), rel=1e-12, abs=1e-12)
+    # Wahba: the rotation maximising sum w v^T R u, searched over reflections written out
+    u, v, w = rng.normal(size=(30, 3)), rng.normal(size=(30, 3)), rng.uniform(0.1, 1.0, 30)
+    U, _, Vt = np.linalg.svd(sum(wi * np.outer(vi, ui) for ui, vi, wi in zip(u, v, w)))
+    R = U @ np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))]) @ Vt
+    np.testing.assert_allclose(kabsch(u, v, w), R, atol=1e-12)
+    assert np.linalg.det(kabsch(u, -v)) == pytest.approx(1.0)
