@@ -239,3 +239,24 @@ def test_mask_is_read_only_and_the_same_array_while_unchanged(rng: np.random.Gen
     assert b is not a and not np.array_equal(a, b) and not b.flags.writeable
     off = SkyMasker(SkyMaskConfig(enabled=False))
     assert off.step(img) is off.step(img) and off.step(img).all()
+
+
+@pytest.mark.parametrize("shape", [(768, 1024), (4, 4), (60, 84), (62, 84), (61, 83), (3, 9)])
+def test_area_quarter_equals_the_block_mean_rounded_and_opencv(rng: np.random.Generator, shape) -> None:
+    """4x4 block sums ``S`` by hand: ``round(S / 16)`` with ties to even, as OpenCV's area resize;
+    sizes 4 does not divide go to OpenCV itself."""
+    import cv2
+
+    from saa.enhance.skymask import area_quarter
+
+    h, w = shape
+    for img in (rng.integers(0, 256, shape, dtype=np.uint8), np.full(shape, 255, np.uint8),
+                rng.choice(np.array([0, 1, 2, 254, 255], np.uint8), shape)):   # many exact ties
+        got = area_quarter(img)
+        ref = cv2.resize(img, (max(1, w // 4), max(1, h // 4)), interpolation=cv2.INTER_AREA)
+        assert got.dtype == np.uint8 and np.array_equal(got, ref)
+        if h % 4 == 0 and w % 4 == 0:
+            S = img.astype(np.int64).reshape(h // 4, 4, w // 4, 4).sum(axis=(1, 3))
+            q, r = np.divmod(S, 16)
+            by_hand = q + ((r > 8) | ((r == 8) & (q % 2 == 1)))   # ties to even
+            assert np.array_equal(got, by_hand.astype(np.uint8))

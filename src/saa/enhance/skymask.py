@@ -141,8 +141,7 @@ def cell_features(image: NDArray[np.uint8], *, block_px: int = 8) -> tuple[NDArr
         raise ValueError(f"cell_features: image must be 2-D, got shape {image.shape}")
     h, w = image.shape
     gr, gc = _grid_shape(h, w, block_px)
-    sh, sw = max(1, h // 4), max(1, w // 4)
-    small = cv2.resize(image, (sw, sh), interpolation=cv2.INTER_AREA)
+    small = area_quarter(image)
     # open then close (3x3 at 1/4 scale = 12 px): removes few-pixel targets of both polarities,
     # keeps edges and extended texture, so a target never reads as terrain.
     k = np.ones((3, 3), np.uint8)
@@ -153,6 +152,22 @@ def cell_features(image: NDArray[np.uint8], *, block_px: int = 8) -> tuple[NDArr
     T = cv2.resize(grad, (gc, gr), interpolation=cv2.INTER_AREA)
     I = cv2.resize(small, (gc, gr), interpolation=cv2.INTER_AREA)
     return T.reshape(gr, gc), I.reshape(gr, gc)
+
+
+def area_quarter(image: NDArray[np.uint8]) -> NDArray[np.uint8]:
+    """``cv2.resize(image, (max(1, w // 4), max(1, h // 4)), interpolation=cv2.INTER_AREA)``.
+
+    When 4 divides both sides, OpenCV's result is ``round(S / 16)`` (ties to even), ``S`` the
+    sum of each 4x4 block. Here ``S / 16`` comes exactly from two 2x area reductions in float32
+    (each sum of 4 and its quarter are exact in float32 for sums up to 4080) and is rounded by
+    ``cv2.convertScaleAbs`` (ties to even): the same bytes, 2x faster (OpenCV's 2x area
+    reduction is vectorised, its 4x one is not). Other sizes: ``cv2.resize`` itself.
+    """
+    h, w = image.shape
+    if h % 4 or w % 4:
+        return cv2.resize(image, (max(1, w // 4), max(1, h // 4)), interpolation=cv2.INTER_AREA)
+    half = cv2.resize(image.astype(np.float32), (w // 2, h // 2), interpolation=cv2.INTER_AREA)
+    return cv2.convertScaleAbs(cv2.resize(half, (w // 4, h // 4), interpolation=cv2.INTER_AREA))
 
 
 def _column_boundary(g: NDArray[np.float32], sky_weight: float) -> NDArray[np.int64]:
@@ -207,7 +222,7 @@ def _sky_line(I: NDArray[np.float32], sky: NDArray[np.bool_]) -> tuple[NDArray[n
         mad = float(np.median(np.abs(res[keep]))) * 1.4826 + 1e-6
         keep = np.abs(res) <= 3.0 * mad + 1.0
     line = np.polyval(coef, np.arange(rows, dtype=float))
-    resid = I[sky] - line[np.nonzero(sky)[0]]
+    resid = (I - line[:, None])[sky]                   # float64, row-major: I[sky] - line[row]
     sigma = float(np.median(np.abs(resid - np.median(resid)))) * 1.4826 if resid.size else float("inf")
     return line, sigma
 
