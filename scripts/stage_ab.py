@@ -6,7 +6,10 @@
 default pipeline of both (``Pipeline.step``, every worker thread off), and runs both over the
 same in-memory frames (:func:`saa.bench.scale.sky_frames`), frame by frame in alternating order,
 so that the load of a shared machine falls on both alike. Each stage is timed by the CPU time of
-the calling thread (``time.thread_time``): what the stage itself costs, not the wait for a core.
+the calling thread (``time.thread_time``): what the stage itself costs, not the wait for a core;
+``--clock process`` times it by the CPU time of the whole process instead, which adds the work of
+OpenCV's own worker threads (from about 2 MP up OpenCV splits the large kernels over both cores;
+``--cv-threads 1`` keeps them on the calling thread).
 Prints each stage's median over the passes (ms per frame), base against this checkout, and the
 speed-up; the sum is the total stage work of one frame.
 """
@@ -43,9 +46,11 @@ def _base_package(ref: str, into: Path) -> None:
             f.write_text(s.replace('", "saa.', '", "saa_base.'))
 
 
-def _pipeline(name: str, shape: tuple[int, int], stabilise: str) -> tuple[object, type, tuple]:
+def _pipeline(name: str, shape: tuple[int, int], stabilise: str, clock: str = "thread"
+              ) -> tuple[object, type, tuple]:
     stages = importlib.import_module(name + ".pipeline.stages")
-    stages.time = types.SimpleNamespace(perf_counter=time.thread_time)   # the stage timer: CPU
+    cpu = time.thread_time if clock == "thread" else time.process_time
+    stages.time = types.SimpleNamespace(perf_counter=cpu)                # the stage timer: CPU
     camera = importlib.import_module(name + ".core.camera").Camera.from_hfov(51.0, shape[1], shape[0])
     config = importlib.import_module(name + ".pipeline.config").PipelineConfig()
     if stabilise != "auto":
@@ -63,12 +68,19 @@ def main() -> int:
     ap.add_argument("--passes", type=int, default=5, help="passes over the frames (median)")
     ap.add_argument("--frames", type=int, default=30, help="frames per pass")
     ap.add_argument("--targets", type=int, default=1, help="dim targets in the frames")
+    ap.add_argument("--clock", choices=("thread", "process"), default="thread",
+                    help="CPU time of the calling thread (default) or of the whole process")
+    ap.add_argument("--cv-threads", type=int, default=None, metavar="N",
+                    help="cv2.setNumThreads(N) first (default: OpenCV's own choice)")
     a = ap.parse_args()
+    if a.cv_threads is not None:
+        import cv2
+        cv2.setNumThreads(a.cv_threads)
     w, h = (int(v) for v in a.size.lower().split("x"))
     with tempfile.TemporaryDirectory(prefix="saa-ab-") as tmp:
         _base_package(a.base, Path(tmp))
         sys.path.insert(0, tmp)
-        pipes = {n: _pipeline(n, (h, w), a.stabilise) for n in ("saa_base", "saa")}
+        pipes = {n: _pipeline(n, (h, w), a.stabilise, a.clock) for n in ("saa_base", "saa")}
         from saa.bench.scale import sky_frames
         frames = sky_frames(a.frames, (h, w), targets=a.targets)
         own = {n: [fr(f.index, f.time_s, f.image) for f in frames] for n, (_, fr, _) in pipes.items()}
@@ -86,7 +98,7 @@ def main() -> int:
             for n, (p, _, stages) in pipes.items():
                 t = p.timings()
                 res[n].append({s: t[s]["ms_per_frame"] for s in stages if s in t})
-    print(f"{w}x{h}, stabilise={a.stabilise}, {a.targets} target(s): thread CPU ms per frame, "
+    print(f"{w}x{h}, stabilise={a.stabilise}, {a.targets} target(s): {a.clock} CPU ms per frame, "
           f"median of {a.passes} passes of {a.frames} frames")
     print(f"{'stage':10s} {a.base:>9s} {'this':>9s} {'speed-up':>9s}")
     tb = tn = 0.0

@@ -187,3 +187,22 @@ def test_bad_arguments() -> None:
         blob_measure(img, [[20.0, 20.0]], min_size_px=4, full_size_px=4)
     xy, a, s = blob_measure(img, np.zeros((0, 2)))
     assert xy.shape == (0, 2) and a.shape == s.shape == (0,)
+
+
+def test_ring_medians_equal_one_median_per_window(rng) -> None:
+    """The gathered rings' medians against the window border cut out and its median taken, one
+    window at a time; NaN where the window does not fit."""
+    from saa.detect.photometry import ring_medians
+
+    img = rng.integers(0, 256, (60, 70), dtype=np.uint8)
+    r = 7
+    centres = [(int(x), int(y)) for x, y in rng.integers(-3, 75, (40, 2))] + [(7, 7), (62, 52), (63, 52)]
+    got = ring_medians(img, centres, r)
+    for (cx, cy), b in zip(centres, got):
+        if not (r <= cx < 70 - r and r <= cy < 60 - r):
+            assert np.isnan(b)
+            continue
+        win = img[cy - r:cy + r + 1, cx - r:cx + r + 1].astype(np.float32)
+        border = np.concatenate([win[0], win[-1], win[1:-1, 0], win[1:-1, -1]])
+        assert border.size == 8 * r and b == float(np.median(border))
+    assert ring_medians(img, [], r) == []

@@ -161,10 +161,13 @@ def greedy_suppress(xy: NDArray, order: Iterable[int], *, radius_px: float, max_
     >>> greedy_suppress(xy, [0, 1, 2], radius_px=5, max_keep=3, allow=lambda i, j: i == 1)
     [0, 1, 2]
     """
+    pts = np.asarray(xy)
     keep: list[int] = []
     for i in order:
         i = int(i)
-        near = [j for j in keep if np.max(np.abs(xy[i] - xy[j])) < radius_px]
+        # Chebyshev distances to the kept points, all at once (the same values as one pair each)
+        near = ([keep[k] for k in np.flatnonzero(np.abs(pts[keep] - pts[i]).max(axis=1) < radius_px).tolist()]
+                if keep else [])
         if all(allow is not None and allow(i, j) for j in near):
             keep.append(i)
             if len(keep) >= max_keep:

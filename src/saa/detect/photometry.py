@@ -22,6 +22,8 @@ anywhere on it), a point target's is kept.
 
 from __future__ import annotations
 
+import math
+
 import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -58,11 +60,40 @@ def blob_photometry(image: NDArray[np.uint8], xy: ArrayLike, *, window_px: int =
     pts = np.asarray(xy, dtype=float).reshape(-1, 2)
     amp = np.full(len(pts), np.nan)
     size = np.full(len(pts), np.nan)
-    for i, (x, y) in enumerate(pts):
-        m = _photometry_one(image, int(round(x)), int(round(y)), window_px // 2)
+    centres = [(int(round(x)), int(round(y))) for x, y in pts.tolist()]
+    r = window_px // 2
+    for i, ((cx, cy), b) in enumerate(zip(centres, ring_medians(image, centres, r))):
+        m = _photometry_one(image, cx, cy, r, b)
         if m is not None:
             amp[i], size[i] = m[0], m[1]
     return amp, size
+
+
+def ring_medians(image: NDArray[np.uint8], centres: list[tuple[int, int]], r: int) -> list[float]:
+    """The background ``b`` of each ``2r + 1`` window (module docstring): the median of its
+    border pixels; NaN where the window does not fit. All windows' rings are gathered into one
+    array and their medians taken in one call (the same values as one ``np.median`` each)."""
+    h, w = image.shape
+    fits = [r <= cx < w - r and r <= cy < h - r for cx, cy in centres]
+    out = [math.nan] * len(centres)
+    if not any(fits):
+        return out
+    cx, cy = np.array([c for c, f in zip(centres, fits) if f]).T
+    dy, dx = _ring_offsets(r)
+    ring = image[cy[:, None] + dy, cx[:, None] + dx].astype(np.float32)
+    for i, b in zip(np.flatnonzero(fits).tolist(), np.median(ring, axis=1).tolist()):
+        out[i] = b
+    return out
+
+
+def _ring_offsets(r: int) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """(dy, dx) of a ``2r + 1`` window's border from its centre, in :func:`_signed_contrast`'s
+    order: top row, bottom row, left column, right column (corners in the rows)."""
+    k = np.arange(-r, r + 1)
+    inner = k[1:-1]
+    dy = np.concatenate([np.full(k.size, -r), np.full(k.size, r), inner, inner])
+    dx = np.concatenate([k, k, np.full(inner.size, -r), np.full(inner.size, r)])
+    return dy, dx
 
 
 def blob_measure(image: NDArray[np.uint8], xy: ArrayLike, *, window_px: int = 31,
@@ -143,9 +174,9 @@ def blob_measure(image: NDArray[np.uint8], xy: ArrayLike, *, window_px: int = 31
     r, rc = window_px // 2, centroid_window_px // 2
     amp = np.full(len(pts), np.nan)
     size = np.full(len(pts), np.nan)
-    for i, (x, y) in enumerate(pts):
-        cx, cy = int(round(x)), int(round(y))
-        m = _photometry_one(image, cx, cy, r)
+    centres = [(int(round(x)), int(round(y))) for x, y in pts.tolist()]
+    for i, ((cx, cy), bg) in enumerate(zip(centres, ring_medians(image, centres, r))):
+        m = _photometry_one(image, cx, cy, r, bg)
         if m is None:
             continue
         amp[i], size[i], b, s = m
@@ -170,17 +201,19 @@ def blob_measure(image: NDArray[np.uint8], xy: ArrayLike, *, window_px: int = 31
     return out, amp, size
 
 
-def _signed_contrast(image: NDArray[np.uint8], cx: int, cy: int, r: int
+def _signed_contrast(image: NDArray[np.uint8], cx: int, cy: int, r: int, b: float | None = None
                      ) -> tuple[NDArray[np.float32], float, float, float] | None:
     """``(c, A, b, s)`` of the ``2r + 1`` window at pixel (cx, cy) (module docstring:
     background ``b`` the border's median, sign ``s`` of the 3x3 mean, ``c = s (I - b)``,
-    amplitude ``A`` the 3x3 maximum of ``c``); None if the window does not fit."""
+    amplitude ``A`` the 3x3 maximum of ``c``); None if the window does not fit. ``b``: the
+    background when already known (:func:`ring_medians`)."""
     h, w = image.shape
     if not (r <= cx < w - r and r <= cy < h - r):
         return None
     win = image[cy - r:cy + r + 1, cx - r:cx + r + 1].astype(np.float32)
-    ring = np.concatenate([win[0], win[-1], win[1:-1, 0], win[1:-1, -1]])
-    b = float(np.median(ring))
+    if b is None:
+        ring = np.concatenate([win[0], win[-1], win[1:-1, 0], win[1:-1, -1]])
+        b = float(np.median(ring))
     centre = win[r - 1:r + 2, r - 1:r + 2]
     s = -1.0 if float(centre.mean()) < b else 1.0
     c = s * (win - b)
@@ -233,10 +266,11 @@ def core_centroid(image: NDArray[np.uint8], xy: ArrayLike, *, fraction: float = 
     return out
 
 
-def _photometry_one(image: NDArray[np.uint8], cx: int, cy: int, r: int
+def _photometry_one(image: NDArray[np.uint8], cx: int, cy: int, r: int, b: float | None = None
                     ) -> tuple[float, float, float, float] | None:
-    """(amplitude, size, background, sign) at pixel (cx, cy); None if the window does not fit."""
-    m = _signed_contrast(image, cx, cy, r)
+    """(amplitude, size, background, sign) at pixel (cx, cy); None if the window does not fit
+    (``b``: the background when already known)."""
+    m = _signed_contrast(image, cx, cy, r, b)
     if m is None:
         return None
     c, a, b, s = m
