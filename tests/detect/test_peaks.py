@@ -29,4 +29,3 @@ def test_greedy_suppress_matches_the_direct_rule(rng):
         for allow in (None, lambda i, j: amp[i] >= 0.5 * amp[j]):
             assert greedy_suppress(xy, order, radius_px=radius, max_keep=cap, allow=allow) == \
                 _reference(xy.tolist(), order, radius, cap, allow)
-

@@ -334,25 +334,3 @@ def test_kept_outputs_keep_their_posterior(rng):
         del out
     for out, post in kept:
         np.testing.assert_array_equal(out.posterior, post)
-
-
-@pytest.mark.parametrize("shape,tile,offset", [((100, 130), 16, 0), ((100, 130), 16, 8), ((64, 64), 64, 32),
-                                               ((37, 91), 8, 4)])
-def test_tile_peaks_equal_a_per_tile_search(rng, shape, tile, offset):
-    """The peaks of the listed tiles: the first maximum in row-major order of each tile, as a
-    loop of ``cv2.minMaxLoc`` over the tile views finds it (values with many ties)."""
-    import cv2
-
-    from saa.tbd.local import _Grid
-
-    g = _Grid(shape, tile, offset, 1)
-    for u in (rng.random(g.cshape).astype(np.float32),
-              rng.integers(0, 3, g.cshape).astype(np.float32)):
-        tiles = rng.permutation(g.ty * g.tx)[:min(8, g.ty * g.tx)]
-        xy, val = g.peaks(u, tiles)
-        for k, t in enumerate(tiles):
-            r, c = divmod(int(t), g.tx)
-            _, vmax, _, (x, y) = cv2.minMaxLoc(u[r * tile:(r + 1) * tile, c * tile:(c + 1) * tile])
-            assert val[k] == vmax
-            assert tuple(xy[k]) == (c * tile + x - offset, r * tile + y - offset)
-        assert g.peaks(u, tiles[:0])[0].shape == (0, 2)

@@ -266,23 +266,18 @@ class _Grid:
     def peaks(self, u: NDArray[np.float32], tiles: NDArray[np.int64]
               ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Argmax image pixel (x, y) of ``u`` in each listed tile (flat indices), (K, 2),
-        and the tile belief there (the posterior probability of the peak pixel), (K,).
-
-        The listed tiles are gathered at once from the canvas viewed as (t_y, tile, t_x,
-        tile) and searched by one ``argmax``: the first maximum in row-major order of each
-        tile, as ``cv2.minMaxLoc`` on the tile (one call per tile) finds it."""
+        and the tile belief there (the posterior probability of the peak pixel), (K,)."""
         n = self.tile
-        rows, cols = np.divmod(np.asarray(tiles, np.int64).ravel(), self.tx)
+        rows, cols = np.divmod(np.asarray(tiles, np.int64), self.tx)
+        val, loc = [], []
+        for a, c in zip((rows * n).tolist(), (cols * n).tolist()):   # the K strongest tiles only
+            _, vmax, _, xy = cv2.minMaxLoc(u[a:a + n, c:c + n])
+            val.append(vmax)
+            loc.append(xy)
         out = np.column_stack([cols * n, rows * n]).astype(np.float64) - self.off
-        if not len(rows):
-            return out.reshape(-1, 2), np.zeros(0, np.float64)
-        blocks = u.reshape(self.ty, n, self.tx, n)[rows, :, cols, :].reshape(len(rows), n * n)
-        at = np.argmax(blocks, axis=1)
-        val = blocks[np.arange(len(rows)), at].astype(np.float64)
-        iy, ix = np.divmod(at, n)
-        out[:, 0] += ix
-        out[:, 1] += iy
-        return out, val
+        if loc:
+            out += np.asarray(loc, np.float64)
+        return out.reshape(-1, 2), np.asarray(val, np.float64)
 
     def crop(self, img: NDArray[np.float32]) -> NDArray[np.float32]:
         t, b, l, r = self.pad
