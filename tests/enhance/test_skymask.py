@@ -255,6 +255,8 @@ def test_area_quarter_equals_the_block_mean_rounded_and_opencv(rng: np.random.Ge
         got = area_quarter(img)
         ref = cv2.resize(img, (max(1, w // 4), max(1, h // 4)), interpolation=cv2.INTER_AREA)
         assert got.dtype == np.uint8 and np.array_equal(got, ref)
+        assert np.array_equal(area_quarter(img, band_rows=8), ref)       # bands of any height
+        assert np.array_equal(area_quarter(img, band_rows=6), ref)
         if h % 4 == 0 and w % 4 == 0:
             S = img.astype(np.int64).reshape(h // 4, 4, w // 4, 4).sum(axis=(1, 3))
             q, r = np.divmod(S, 16)

@@ -154,19 +154,26 @@ def cell_features(image: NDArray[np.uint8], *, block_px: int = 8) -> tuple[NDArr
     return T.reshape(gr, gc), I.reshape(gr, gc)
 
 
-def area_quarter(image: NDArray[np.uint8]) -> NDArray[np.uint8]:
+def area_quarter(image: NDArray[np.uint8], *, band_rows: int = 128) -> NDArray[np.uint8]:
     """``cv2.resize(image, (max(1, w // 4), max(1, h // 4)), interpolation=cv2.INTER_AREA)``.
 
     When 4 divides both sides, OpenCV's result is ``round(S / 16)`` (ties to even), ``S`` the
     sum of each 4x4 block. Here ``S / 16`` comes exactly from two 2x area reductions in float32
-    (each sum of 4 and its quarter are exact in float32 for sums up to 4080) and is rounded by
-    ``cv2.convertScaleAbs`` (ties to even): the same bytes, 2x faster (OpenCV's 2x area
-    reduction is vectorised, its 4x one is not). Other sizes: ``cv2.resize`` itself.
+    (each sum of 4 and its quarter are exact in float32 for sums up to 4080), the first one band
+    of ``band_rows`` rows at a time (the band's float copy stays in the cache), and is rounded
+    by ``cv2.convertScaleAbs`` (ties to even): the same bytes, about 1.25x faster at 0.8 and
+    5 MP (OpenCV's 2x area reduction is vectorised, its 4x one is not). Other sizes:
+    ``cv2.resize`` itself.
     """
     h, w = image.shape
     if h % 4 or w % 4:
         return cv2.resize(image, (max(1, w // 4), max(1, h // 4)), interpolation=cv2.INTER_AREA)
-    half = cv2.resize(image.astype(np.float32), (w // 2, h // 2), interpolation=cv2.INTER_AREA)
+    band = max(4, band_rows - band_rows % 4)
+    half = np.empty((h // 2, w // 2), np.float32)
+    for a in range(0, h, band):
+        e = min(a + band, h)
+        cv2.resize(image[a:e].astype(np.float32), (w // 2, (e - a) // 2), dst=half[a // 2:e // 2],
+                   interpolation=cv2.INTER_AREA)
     return cv2.convertScaleAbs(cv2.resize(half, (w // 4, h // 4), interpolation=cv2.INTER_AREA))
 
 
