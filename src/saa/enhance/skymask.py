@@ -161,9 +161,9 @@ def area_quarter(image: NDArray[np.uint8], *, band_rows: int = 128) -> NDArray[n
     sum of each 4x4 block. Here ``S / 16`` comes exactly from two 2x area reductions in float32
     (each sum of 4 and its quarter are exact in float32 for sums up to 4080), the first one band
     of ``band_rows`` rows at a time (the band's float copy stays in the cache), and is rounded
-    by ``cv2.convertScaleAbs`` (ties to even): the same bytes, about 1.25x faster at 0.8 and
-    5 MP (OpenCV's 2x area reduction is vectorised, its 4x one is not). Other sizes:
-    ``cv2.resize`` itself.
+    by ``cv2.convertScaleAbs`` (ties to even): the same bytes, 1.3x faster at 5 MP and a few
+    per cent at 0.8 MP (OpenCV's 2x area reduction is vectorised, its 4x one is not;
+    ``scripts/kernel_ab.py``). Other sizes: ``cv2.resize`` itself.
     """
     h, w = image.shape
     if h % 4 or w % 4:
