@@ -8,11 +8,15 @@ frames (:func:`saa.bench.scale.sky_frames`), pass by pass in alternating order, 
 timed by the CPU time of the whole process (``time.process_time``), so the work OpenCV hands to
 its own worker threads counts; the wall time per frame is printed beside it. Prints each stage's
 median over the passes (ms per frame), one thread against the default, and the sum.
+``--run`` times ``Pipeline.run`` instead (the front ahead in a worker process, a new pipeline
+per pass): the wall time per frame and the CPU time of both processes
+(``resource.getrusage``, the worker counted once it has exited).
 """
 
 from __future__ import annotations
 
 import argparse
+import resource
 import sys
 import time
 import types
@@ -26,7 +30,10 @@ def main() -> int:
     ap.add_argument("--size", default="2448x2048", help="frame size WxH (default 2448x2048)")
     ap.add_argument("--frames", type=int, default=8, help="frames per pass")
     ap.add_argument("--passes", type=int, default=3, help="timed passes per setting (median)")
+    ap.add_argument("--run", action="store_true", help="time Pipeline.run (wall, CPU of both processes)")
     a = ap.parse_args()
+    if a.run:
+        return _run(a)
     from saa.bench.scale import sky_frames
     from saa.core.camera import Camera
     from saa.pipeline import pipeline as pl, stages
@@ -64,6 +71,42 @@ def main() -> int:
     one, dflt = med[1][:-1].sum(), med[default][:-1].sum()
     print(f"{'sum':10s} {one:9.2f} {dflt:13.2f} {dflt / one:7.2f}")
     print(f"{'wall':10s} {med[1][-1]:9.2f} {med[default][-1]:13.2f} {med[default][-1] / med[1][-1]:7.2f}")
+    return 0
+
+
+def _cpu_s() -> float:
+    """User + system CPU seconds of this process and of its exited children."""
+    own, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+def _run(a: argparse.Namespace) -> int:
+    """``--run``: ``Pipeline.run`` with OpenCV on one thread and on its pool, alternating passes."""
+    from saa.bench.scale import sky_frames
+    from saa.core.camera import Camera
+    from saa.pipeline.config import PipelineConfig
+    from saa.pipeline.pipeline import Pipeline
+    w, h = (int(v) for v in a.size.lower().split("x"))
+    frames = sky_frames(a.frames, (h, w))
+    cam = Camera.from_hfov(51.0, w, h)
+    default = cv2.getNumThreads()
+    settings = (1, default)
+    res: dict[int, list[tuple[float, float]]] = {n: [] for n in settings}
+    for k in range(a.passes + 1):                     # pass 0 warms both up
+        for n in (settings if k % 2 else settings[::-1]):
+            cv2.setNumThreads(n)
+            p = Pipeline(PipelineConfig(), cam)
+            c0, t0 = _cpu_s(), time.perf_counter()
+            for _ in p.run(frames):
+                pass
+            wall, cpu = time.perf_counter() - t0, _cpu_s() - c0
+            if k:
+                res[n].append((wall * 1e3 / len(frames), cpu * 1e3 / len(frames)))
+    cv2.setNumThreads(default)
+    print(f"{w}x{h}: Pipeline.run, median of {a.passes} passes of {a.frames} frames (ms per frame)")
+    for n in settings:
+        r = np.median(np.array(res[n]), axis=0)
+        print(f"cv2 threads {n}: wall {r[0]:.2f}, CPU of both processes {r[1]:.2f}")
     return 0
 
 
