@@ -36,6 +36,7 @@ import pickle
 import signal
 import sys
 import warnings
+import weakref
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -45,6 +46,11 @@ from numpy.typing import NDArray
 __all__ = ["Forked", "available"]
 
 Spec = Sequence[tuple[tuple[int, ...], Any]]
+
+#: The workers of this process: a child closes its copies of the others' pipe ends, so that a
+#: worker still sees its pipe end when its parent closes it (one worker forked beside another:
+#: decoding and the front stages, :mod:`saa.io.decode`).
+_LIVE: "weakref.WeakSet[Forked]" = weakref.WeakSet()
 
 
 def available() -> bool:
@@ -135,6 +141,7 @@ class Forked:
             warnings.simplefilter("ignore", DeprecationWarning)
             self._proc.start()
         child.close()
+        _LIVE.add(self)
         self._closed = False
         self._dead = False
 
@@ -218,6 +225,9 @@ class Forked:
         signal.signal(signal.SIGINT, signal.SIG_IGN)     # Ctrl-C and SIGTERM are the parent's to
         signal.signal(signal.SIGTERM, signal.SIG_IGN)    # handle (the pipe's end stops the child)
         self._conn.close()
+        for other in list(_LIVE):                         # the other workers' parent ends
+            if other is not self:
+                other._conn.close()
         while True:
             try:
                 kind, slot, meta, rest = conn.recv()
@@ -225,18 +235,31 @@ class Forked:
                 break                                     # the parent went away
             if kind == "final":
                 try:
-                    conn.send(("ok", 0, final() if final is not None else None, None))
+                    reply = ("ok", 0, final() if final is not None else None, None)
                 except BaseException as exc:             # noqa: BLE001 - sent to the parent
-                    conn.send(("error", 0, _picklable(exc), None))
+                    reply = ("error", 0, _picklable(exc), None)
+                _reply(conn, reply)
                 break
             try:
                 arrays = self._in.get(slot, rest, copy=True)
                 meta_out, arrays_out = fn(meta, arrays, self._out.arrays[slot])
-                conn.send(("ok", slot, meta_out, self._out.put(slot, arrays_out)))
+                reply = ("ok", slot, meta_out, self._out.put(slot, arrays_out))
             except BaseException as exc:                 # noqa: BLE001 - sent to the parent
-                conn.send(("error", slot, _picklable(exc), None))
+                reply = ("error", slot, _picklable(exc), None)
+            if not _reply(conn, reply):
+                break                                     # the parent went away
         conn.close()
         os._exit(0)                                       # no atexit work of the parent's copy
+
+
+def _reply(conn: Any, msg: tuple) -> bool:
+    """Send ``msg`` to the parent; False (and no traceback on stderr) when it has gone away
+    (it closed the pipe: leaving early, an error, Ctrl-C)."""
+    try:
+        conn.send(msg)
+        return True
+    except (BrokenPipeError, EOFError, OSError):
+        return False
 
 
 def _picklable(exc: BaseException) -> BaseException:

@@ -1,0 +1,140 @@
+"""saa.io.decode: a file source's frames decoded in a worker process, as the source gives them."""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing as mp
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from saa.core.camera import Camera
+from saa.core.errors import InputError
+from saa.io.decode import decoded_ahead, decodes_ahead
+from saa.io.source import open_source
+from saa.pipeline.config import PipelineConfig
+from saa.pipeline.forked import Forked
+from saa.pipeline.pipeline import Pipeline
+from saa.runner.warnlog import collecting
+
+
+def _flight(root: Path, n: int, shape: tuple[int, int] = (24, 32), seed: int = 3) -> Path:
+    """A flight folder: ``n`` noisy PNG frames, a state log and meta.json."""
+    rng = np.random.default_rng(seed)
+    (root / "frames").mkdir(parents=True)
+    for k in range(n):
+        cv2.imwrite(str(root / "frames" / f"{k:06d}.png"), rng.integers(0, 256, shape, dtype=np.uint8))
+    rows = "".join(f"{k},{k / 10},{0.01 * k},{-0.02 * k},{0.03 * k}\n" for k in range(n))
+    (root / "state.csv").write_text("frame,time_s,roll_rad,pitch_rad,yaw_rad\n" + rows)
+    (root / "meta.json").write_text('{"fps": 10.0}')
+    return root
+
+
+def _children() -> list[str]:
+    return [p.name for p in mp.active_children()]
+
+
+def test_frames_are_the_sources_to_the_bit(tmp_path: Path) -> None:
+    d = _flight(tmp_path / "f", 9)
+    want = list(open_source(d))
+    got = list(decoded_ahead(open_source(d), depth=2))
+    assert len(got) == len(want) == 9
+    for a, b in zip(got, want):
+        assert (a.index, a.time_s, a.attitude, a.name) == (b.index, b.time_s, b.attitude, b.name)
+        assert a.image.dtype == np.uint8 and np.array_equal(a.image, b.image)
+        assert a.image.base is None                   # its own copy, not the shared slot
+    assert len({id(f.image) for f in got}) == 9 and len({f.image.ctypes.data for f in got}) == 9
+    assert "saa-decode" not in _children()
+
+
+def test_a_video_decodes_the_same(tmp_path: Path) -> None:
+    rng = np.random.default_rng(5)
+    path = tmp_path / "v.mkv"
+    vw = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"FFV1"), 10.0, (32, 24), isColor=False)
+    for _ in range(7):
+        vw.write(rng.integers(0, 256, (24, 32), dtype=np.uint8))
+    vw.release()
+    want = [f.image for f in open_source(path)]
+    got = [f.image for f in decoded_ahead(open_source(path))]
+    assert len(got) == 7 and all(np.array_equal(a, b) for a, b in zip(got, want))
+
+
+def test_an_error_comes_in_its_turn_after_the_frames_before_it(tmp_path: Path) -> None:
+    d = _flight(tmp_path / "f", 6)
+    (d / "frames" / "000003.png").write_bytes(b"not a png")
+    got = []
+    with pytest.raises(InputError, match=r"000003\.png: cannot decode image"):
+        for f in decoded_ahead(open_source(d)):
+            got.append(f.index)
+    assert got == [0, 1, 2]
+    assert "saa-decode" not in _children()
+
+
+def test_skipped_frames_warn_once_here_and_are_counted_on_the_source(tmp_path: Path, caplog) -> None:
+    d = _flight(tmp_path / "f", 6)
+    (d / "frames" / "000002.png").write_bytes(b"")
+    src = open_source(d, skip_bad_frames=True)
+    with collecting() as warnings, caplog.at_level(logging.WARNING, logger="saa"):
+        got = [f.index for f in decoded_ahead(src)]
+    assert got == [0, 1, 3, 4, 5]
+    assert src.skipped == ["000002.png"]
+    assert warnings.count == 1 and "000002.png: cannot decode image" in warnings.messages[0]
+
+
+def test_leaving_early_ends_the_worker_quietly(tmp_path: Path, capfd) -> None:
+    d = _flight(tmp_path / "f", 30)
+    with decoded_ahead(open_source(d), depth=3) as dec:
+        it = iter(dec)
+        assert [next(it).index for _ in range(4)] == [0, 1, 2, 3]
+        assert "saa-decode" in _children()
+    t0 = time.perf_counter()
+    while "saa-decode" in _children() and time.perf_counter() - t0 < 5:
+        time.sleep(0.01)
+    assert "saa-decode" not in _children()
+    assert "Traceback" not in capfd.readouterr().err      # the child's reply to a closed pipe
+
+
+def test_a_worker_forked_beside_another_still_ends_when_its_pipe_closes() -> None:
+    """The second worker's child must not hold the first one's pipe end: the first child then
+    sees the end of its pipe at once (else ``_end`` waits 10 s and kills it)."""
+    first = Forked(lambda m, a, o: (m, []), [], [], name="saa-first")
+    second = Forked(lambda m, a, o: (m, []), [], [], name="saa-second")
+    try:
+        first.submit(1)
+        assert first.result()[0] == 1
+        t0 = time.perf_counter()
+        first.__exit__(None, None, None)
+        assert time.perf_counter() - t0 < 3.0
+    finally:
+        second.__exit__(None, None, None)
+
+
+def test_only_file_sources_decode_ahead(tmp_path: Path) -> None:
+    d = _flight(tmp_path / "f", 2)
+    assert decodes_ahead(open_source(d))
+    assert not decodes_ahead([1, 2])
+
+
+def test_the_pipeline_gives_the_same_results(tmp_path: Path) -> None:
+    """Pipeline.run on the frames decoded ahead (three processes) == on the source itself."""
+    rng = np.random.default_rng(11)
+    h, w = 256, 256
+    (tmp_path / "f" / "frames").mkdir(parents=True)
+    sky = (150 + 40 * np.linspace(0, 1, h)[:, None] + np.zeros((1, w))).astype(np.float32)
+    for k in range(8):
+        img = sky + rng.normal(0, 2, (h, w))
+        img[100 + k, 60 + 2 * k] -= 30
+        cv2.imwrite(str(tmp_path / "f" / "frames" / f"{k:06d}.png"), np.clip(img, 0, 255).astype(np.uint8))
+    cam = Camera.from_hfov(51.0, w, h)
+
+    def results(frames):
+        p = Pipeline(PipelineConfig(), cam, threads=True)
+        assert p.pipelined
+        return [(r.index, r.statistic, r.detections.xy.tolist(), r.candidates.xy.tolist(),
+                 r.candidates.score.tolist()) for r in p.run(frames)]
+
+    d = tmp_path / "f"
+    assert results(decoded_ahead(open_source(d))) == results(open_source(d))
