@@ -19,6 +19,7 @@ from saa.pipeline.config import PipelineConfig
 from saa.pipeline.forked import Forked
 from saa.pipeline.pipeline import Pipeline
 from saa.runner.warnlog import collecting
+from _flights import dot_flight
 
 
 def _flight(root: Path, n: int, shape: tuple[int, int] = (24, 32), seed: int = 3) -> Path:
@@ -138,3 +139,69 @@ def test_the_pipeline_gives_the_same_results(tmp_path: Path) -> None:
 
     d = tmp_path / "f"
     assert results(decoded_ahead(open_source(d))) == results(open_source(d))
+
+
+# ---------------------------------------------------------------------------- in the runner
+@pytest.fixture(scope="module")
+def big_flight(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A flight large enough for the front ahead (256 x 256), so the runner decodes ahead."""
+    return dot_flight(tmp_path_factory.mktemp("decode") / "flight", n=16, shape=(256, 256),
+                      start=(120.0, 100.0))
+
+
+def _tables(out: Path) -> dict[str, str]:
+    """The results' CSV files without the wall-clock column (``ms``)."""
+    got = {}
+    for p in sorted(out.glob("*.csv")):
+        rows = p.read_text().splitlines()
+        col = rows[0].split(",").index("ms") if "ms" in rows[0].split(",") else None
+        got[p.name] = "\n".join(",".join(c for i, c in enumerate(r.split(",")) if i != col) for r in rows)
+    return got
+
+
+def test_the_runner_decodes_ahead_with_the_same_results(big_flight: Path, tmp_path: Path, monkeypatch) -> None:
+    import json
+
+    from saa.runner import job
+
+    a = job.run(big_flight, tmp_path / "ahead")
+    info = json.loads((tmp_path / "ahead" / "run.json").read_text())
+    assert info["decoding"] == "worker process" and info["frames"] == 16
+    monkeypatch.setattr(job, "decodes_ahead", lambda src: False)
+    b = job.run(big_flight, tmp_path / "turn")
+    assert json.loads((tmp_path / "turn" / "run.json").read_text())["decoding"] == "in turn"
+    assert a.detections == b.detections > 0
+    assert _tables(tmp_path / "ahead") == _tables(tmp_path / "turn")
+
+
+def test_a_bad_frame_is_one_line_and_exit_2(big_flight: Path, tmp_path: Path, capfd) -> None:
+    import shutil
+
+    from saa.cli import main
+
+    bad = tmp_path / "bad"
+    shutil.copytree(big_flight, bad)
+    (bad / "frames" / "000009.png").write_bytes(b"\x89PNG truncated")
+    assert main(["detect", str(bad), "--out", str(tmp_path / "out"), "--quiet"]) == 2
+    lines = [ln for ln in capfd.readouterr().err.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "000009.png: cannot decode image" in lines[0], lines
+    assert not (tmp_path / "out").exists()
+    assert "saa-decode" not in _children() and "saa-front" not in _children()
+
+
+def test_an_interrupt_commits_nothing_and_leaves_no_worker(big_flight: Path, tmp_path: Path, capfd) -> None:
+    from saa.runner import job
+
+    out = tmp_path / "out"
+    job.run(big_flight, out)
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+
+    def interrupt(frame, result) -> None:
+        if frame.index == 5:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        job.run(big_flight, out, observers=[interrupt])
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    assert "saa-decode" not in _children() and "saa-front" not in _children()
+    assert "Traceback" not in capfd.readouterr().err

@@ -14,7 +14,7 @@ The frames, their order, and every error and warning are those of the source ite
 an error is raised in its frame's turn, after the frames before it; a warning logged by the
 source in the child (a skipped frame) is logged again here, in its turn, so that it reaches
 stderr and ``run.json`` once. When the iteration ends the source's ``skipped`` and ``missing``
-are those the child counted. Leaving early (``close()``, an exception, Ctrl-C: the child
+are those the child counted (when it ends early, as far as it had read). Leaving early (``close()``, an exception, Ctrl-C: the child
 ignores SIGINT) ends the child.
 """
 
@@ -73,7 +73,7 @@ class DecodedAhead:
         self.depth = depth
         self._it: Iterator[Frame] | None = None          # in the child
         self._capture: _Capture | None = None            # in the child
-        self._fk: Any = None
+        self._fk: Any = None                             # None: not started; False: ended
 
     # ------------------------------------------------------------------ in the child
     def _next(self, meta: Any, arrays: list[Any], outs: list[NDArray]) -> tuple[Any, list[Any]]:
@@ -103,6 +103,7 @@ class DecodedAhead:
 
         if self._fk is not None:
             raise RuntimeError("DecodedAhead: iterated once only")
+        self._fk = False
         w, h = self.source.frame_size()
         self._fk = fk = Forked(self._next, [], [((h, w), np.uint8)], final=self._counts,
                                slots=self.depth + 1, name="saa-decode")
@@ -120,16 +121,21 @@ class DecodedAhead:
                 image = np.array(arrays[0], copy=True)   # the slot is written again after submit
                 fk.submit(None)
                 yield dataclasses.replace(frame, image=image)
-            counts = fk.close()
-            for k, v in (counts or {}).items():
-                setattr(self.source, k, v)
         finally:
             self.close()
 
     def close(self) -> None:
-        """End the worker (nothing when it has ended)."""
-        if self._fk is not None:
-            self._fk.__exit__(None, None, None)
+        """End the worker, the source's counts copied back from it (nothing when it has
+        ended)."""
+        fk, self._fk = self._fk, False
+        if not fk:
+            return
+        try:
+            counts = fk.close()                  # waits for the frames in flight (at most depth)
+        except Exception:                        # noqa: BLE001 - the worker is gone: no counts
+            counts = None
+        for k, v in (counts or {}).items():
+            setattr(self.source, k, v)
 
     def __enter__(self) -> "DecodedAhead":
         return self

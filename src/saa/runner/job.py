@@ -31,7 +31,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Iterable, Sequence
 
 
 from .. import __version__
@@ -40,6 +40,7 @@ from ..pipeline.config import PipelineConfig, dump_toml
 from ..core.errors import InputError
 from ..core.frame import Frame
 from ..io.atomic import AtomicFile, CsvSink, write_json
+from ..io.decode import decoded_ahead, decodes_ahead
 from ..io.outdir import StagedOutput, claim_output
 from ..io.source import CameraSource, Source, open_source
 from ..pipeline.pipeline import FrameResult, Pipeline
@@ -191,6 +192,7 @@ class _Job:
     writer: Any = None
     bar: Any = None
     observers: Sequence[Callable[[Frame, FrameResult], None]] = ()
+    decoder: Any = None            # saa.io.decode.DecodedAhead when the source decodes in a worker
 
     def abort(self) -> None:
         self.sinks.abort()
@@ -242,11 +244,29 @@ def _set_up(source: str | Path | Source, out: str | Path, cfg: PipelineConfig, *
 
 def _loop(job: _Job, max_frames: int | None, on_result: Callable[[FrameResult], None] | None) -> None:
     """Every frame through the pipeline into the sinks and the observers."""
-    summary, bar = job.summary, job.bar
+    summary = job.summary
     t_start = time.perf_counter()
     # a live camera: one frame of look-ahead (each further frame waits for the camera)
     live = isinstance(job.src, CameraSource) or bool(getattr(job.src, "live", False))
-    for frame, r in job.pipeline.iterate(job.src, lookahead=1 if live else 2):
+    # a recording with the front ahead: decoding in a process of its own (saa.io.decode), so
+    # that decode, front and back spread over the two cores
+    job.decoder = decoded_ahead(job.src) if job.pipeline.pipelined and decodes_ahead(job.src) else None
+    try:
+        _frames(job, job.decoder if job.decoder is not None else job.src, live, max_frames, on_result, t_start)
+    finally:
+        if job.decoder is not None:
+            job.decoder.close()
+    if summary.frames == 0:
+        raise InputError(f"{job.src.path}: no usable frames")
+    summary.wall_s = time.perf_counter() - t_start
+    summary.fps = summary.frames / summary.wall_s if summary.wall_s > 0 else float("inf")
+
+
+def _frames(job: _Job, frames: Iterable[Frame], live: bool, max_frames: int | None,
+            on_result: Callable[[FrameResult], None] | None, t_start: float) -> None:
+    """:func:`_loop`'s frames through the pipeline, the sinks and the observers."""
+    summary, bar = job.summary, job.bar
+    for frame, r in job.pipeline.iterate(frames, lookahead=1 if live else 2):
         job.sinks.write(r, job.camera)
         if job.writer is not None:
             job.writer.write(frame.image, r)
@@ -271,10 +291,6 @@ def _loop(job: _Job, max_frames: int | None, on_result: Callable[[FrameResult], 
                 bar.set_postfix(fps=f"{summary.frames / el:.1f}", det=summary.detections)
         if max_frames is not None and summary.frames >= max_frames:
             break
-    if summary.frames == 0:
-        raise InputError(f"{job.src.path}: no usable frames")
-    summary.wall_s = time.perf_counter() - t_start
-    summary.fps = summary.frames / summary.wall_s if summary.wall_s > 0 else float("inf")
 
 
 def _finish(job: _Job, *, report: bool, truth: str | Path | None) -> None:
@@ -308,6 +324,7 @@ def _finish(job: _Job, *, report: bool, truth: str | Path | None) -> None:
         "first_command_frame": summary.first_command_frame,
         "wall_s": summary.wall_s,
         "fps_end_to_end": summary.fps,
+        "decoding": "worker process" if job.decoder is not None else "in turn",
         "timings": summary.timings,
         "warnings": summary.warnings,
         "warnings_count": job.warnings.count,
