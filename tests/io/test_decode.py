@@ -159,7 +159,7 @@ def _tables(out: Path) -> dict[str, str]:
     return got
 
 
-def test_the_runner_decodes_ahead_with_the_same_results(big_flight: Path, tmp_path: Path, monkeypatch) -> None:
+def test_the_runner_decodes_ahead_with_the_same_results(big_flight: Path, tmp_path: Path) -> None:
     import json
 
     from saa.runner import job
@@ -167,8 +167,7 @@ def test_the_runner_decodes_ahead_with_the_same_results(big_flight: Path, tmp_pa
     a = job.run(big_flight, tmp_path / "ahead")
     info = json.loads((tmp_path / "ahead" / "run.json").read_text())
     assert info["decoding"] == "worker process" and info["frames"] == 16
-    monkeypatch.setattr(job, "decodes_ahead", lambda src: False)
-    b = job.run(big_flight, tmp_path / "turn")
+    b = job.run(big_flight, tmp_path / "turn", decode_ahead=False)
     assert json.loads((tmp_path / "turn" / "run.json").read_text())["decoding"] == "in turn"
     assert a.detections == b.detections > 0
     assert _tables(tmp_path / "ahead") == _tables(tmp_path / "turn")

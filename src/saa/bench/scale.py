@@ -10,9 +10,10 @@ style: sky gradient, soft clouds, noise, dim targets):
   memory floor: one read and one write of the frame (``np.copyto`` of a uint8 frame), each
   stage's time given as a multiple of it (how many frame-passes the stage costs);
 * ``targets``: 0, 1, 4 and 16 targets at 1024x768 (total stage work);
-* ``decode``: a PNG flight folder against the same frames as a lossless FFV1 Matroska file,
-  decoding alone and decoding plus :meth:`~saa.pipeline.pipeline.Pipeline.run` end to end,
-  with the decoding in turn and on its own thread (:func:`saa.io.prefetch.prefetch`).
+* ``decode`` and ``e2e``: a PNG flight folder against the same frames as a lossless FFV1
+  Matroska file, decoding alone and decoding plus :meth:`~saa.pipeline.pipeline.Pipeline.run`
+  end to end, the decoding in turn, on a thread or in a worker process of its own; ``saa
+  detect``'s run end to end at 5 MP with its peak memory (:mod:`saa.bench.endtoend`).
 
 The peak resident memory of the process after the largest frame size is in that row's note.
 """
@@ -38,6 +39,8 @@ GROUP = "scale"
 SIZES = (("0.3 MP 640x480", (480, 640)), ("0.8 MP 1024x768", (768, 1024)),
          ("2 MP 1600x1200", (1200, 1600)), ("5 MP 2448x2048", (2048, 2448)))
 TARGETS = (0, 1, 4, 16)
+#: The frame size of the ``decode`` and ``e2e`` rows on recordings (the 5 MP row: ``SIZES[-1]``).
+E2E = (768, 1024)
 
 
 def sky_frames(n: int, shape: tuple[int, int], *, targets: int = 1, seed: int = 0) -> list[Frame]:
@@ -102,55 +105,17 @@ def _floor_ms(frames: list[Frame]) -> float:
     return time_ms(copy, repeat=60, warmup=len(frames))
 
 
-def _decode_rows(frames: list[Frame], cam: Camera) -> list[BenchRow]:
-    """PNG folder vs FFV1 .mkv: decoding alone and end to end through ``Pipeline.run``."""
-    from ..io.prefetch import prefetch
-    from ..io.source import open_source
+def _decode_rows(frames: list[Frame], cam: Camera, rounds: int) -> list[BenchRow]:
+    """PNG folder vs FFV1 .mkv: decoding alone and end to end, the decoding in turn, on a
+    thread and in a worker process (:func:`saa.bench.endtoend.format_rows`)."""
+    from .endtoend import format_rows, write_ffv1, write_png
 
-    rows = []
     with tempfile.TemporaryDirectory(prefix="saa-bench-") as tmp:
-        png = Path(tmp) / "png"
-        png.mkdir()
-        for f in frames:
-            cv2.imwrite(str(png / f"{f.index:06d}.png"), f.image)
-        mkv = Path(tmp) / "flight.mkv"
-        h, w = frames[0].image.shape
-        vw = cv2.VideoWriter(str(mkv), cv2.VideoWriter_fourcc(*"FFV1"), 15.0, (w, h), isColor=False)
-        for f in frames:
-            vw.write(f.image)
-        vw.release()
-        for label, path in (("PNG flight folder", png), ("FFV1 .mkv (lossless)", mkv)):
-            if not path.exists():
-                continue
-
-            def decode() -> None:
-                for _ in open_source(path, fps=15.0):
-                    pass
-
-            dec = time_ms(decode, repeat=3, warmup=1) / len(frames)
-            p = Pipeline(PipelineConfig(), cam)
-
-            def e2e() -> None:
-                p.reset()
-                for _ in p.run(open_source(path, fps=15.0)):
-                    pass
-
-            total = time_ms(e2e, repeat=2, warmup=1) / len(frames)
-
-            def e2e_prefetch() -> None:
-                p.reset()
-                for _ in p.run(prefetch(open_source(path, fps=15.0))):
-                    pass
-
-            ahead = time_ms(e2e_prefetch, repeat=2, warmup=1) / len(frames)
-            size = sum(q.stat().st_size for q in ([path] if path.is_file() else path.iterdir()))
-            rows.append(BenchRow("decode", f"decode only, {label}", dec,
-                                 note=f"{size / len(frames) / 1e6:.2f} MB per frame"))
-            rows.append(BenchRow("decode", f"decode + Pipeline.run, {label}", total,
-                                 note="end to end, decoding in this process, front ahead in a worker"))
-            rows.append(BenchRow("decode", f"decode on a thread + Pipeline.run, {label}", ahead, total,
-                                 note="saa.io.prefetch: decoding overlaps the back stages; "
-                                      "baseline: decoding in turn"))
+        png = write_png(frames, Path(tmp) / "png")
+        mkv = write_ffv1(frames, Path(tmp) / "flight.mkv")
+        rows = format_rows(png, "PNG flight folder", cam, rounds)
+        if mkv.exists():
+            rows += format_rows(mkv, "FFV1 .mkv (lossless)", cam, rounds)
     return rows
 
 
@@ -174,5 +139,10 @@ def run(quick: bool) -> list[BenchRow]:
         work, parts = _stage_work(sky_frames(n, (768, 1024), targets=k, seed=1), cam)
         rows.append(BenchRow("targets", f"total stage work, {k} target(s), 1024x768", work,
                              note=", ".join(f"{s} {v:.2f}" for s, v in parts.items())))
-    rows += _decode_rows(sky_frames(n, (768, 1024)), cam)
+    h, w = E2E
+    rows += _decode_rows(sky_frames(24 if quick else 120, E2E), Camera.from_hfov(51.0, w, h), 1 if quick else 3)
+    from .endtoend import large_rows
+
+    label, shape = SIZES[-1]
+    rows += large_rows(sky_frames(8 if quick else 30, shape), label, 1 if quick else 2)
     return rows

@@ -242,7 +242,8 @@ def _set_up(source: str | Path | Source, out: str | Path, cfg: PipelineConfig, *
     return job
 
 
-def _loop(job: _Job, max_frames: int | None, on_result: Callable[[FrameResult], None] | None) -> None:
+def _loop(job: _Job, max_frames: int | None, on_result: Callable[[FrameResult], None] | None,
+          decode_ahead: bool = True) -> None:
     """Every frame through the pipeline into the sinks and the observers."""
     summary = job.summary
     t_start = time.perf_counter()
@@ -250,7 +251,8 @@ def _loop(job: _Job, max_frames: int | None, on_result: Callable[[FrameResult], 
     live = isinstance(job.src, CameraSource) or bool(getattr(job.src, "live", False))
     # a recording with the front ahead: decoding in a process of its own (saa.io.decode), so
     # that decode, front and back spread over the two cores
-    job.decoder = decoded_ahead(job.src) if job.pipeline.pipelined and decodes_ahead(job.src) else None
+    ahead = decode_ahead and job.pipeline.pipelined and decodes_ahead(job.src)
+    job.decoder = decoded_ahead(job.src) if ahead else None
     try:
         _frames(job, job.decoder if job.decoder is not None else job.src, live, max_frames, on_result, t_start)
     finally:
@@ -359,6 +361,7 @@ def run(
     on_result: Callable[[FrameResult], None] | None = None,
     force: bool = False,
     observers: Sequence[Callable[[Frame, FrameResult], None]] = (),
+    decode_ahead: bool = True,
 ) -> RunSummary:
     """Run the pipeline over ``source`` and write the results folder ``out``.
 
@@ -396,6 +399,10 @@ def run(
         loop (the autopilot link, the live monitor, the recorder: :mod:`saa.onboard`);
         an observer must not block (they queue and return). One with an ``attach``
         method gets the :class:`Pipeline` first (the monitor's operator controls).
+    decode_ahead : bool
+        Decode a file source in a worker process of its own (:mod:`saa.io.decode`) when the
+        pipeline runs its front ahead (:attr:`Pipeline.pipelined`); False: in turn, in this
+        process (the same results; ``saa bench --only scale`` compares the two).
     """
     cfg = cfg or PipelineConfig()
     with collecting() as warnings:
@@ -407,7 +414,7 @@ def run(
                 attach = getattr(observe, "attach", None)
                 if attach is not None:
                     attach(job.pipeline)
-            _loop(job, max_frames, on_result)
+            _loop(job, max_frames, on_result, decode_ahead)
             _finish(job, report=report, truth=truth)
         except BaseException:
             job.abort()
