@@ -57,20 +57,46 @@ def test_run_on_a_recording_gives_the_live_results_to_the_bit(flight, tmp_path, 
     assert meta["recorder"]["state_log"] is True and meta["camera"] == json.loads((flight / "meta.json").read_text())["camera"]
 
 
-def test_record_is_lossless_and_keeps_index_time_and_attitude(flight, tmp_path, capsys):
-    assert main(["record", str(flight), "--out", str(tmp_path / "rec")]) == 0
+@pytest.mark.parametrize("codec", ["png", "ffv1"])
+def test_record_is_lossless_and_keeps_index_time_and_attitude(flight, tmp_path, capsys, codec):
+    assert main(["record", str(flight), "--out", str(tmp_path / "rec"), "--codec", codec]) == 0
     assert "recorded 45 frames" in capsys.readouterr().out
     a, b = list(open_source(flight)), list(open_source(tmp_path / "rec"))
     assert len(a) == len(b) == 45
     for fa, fb in zip(a, b):
         assert fa.index == fb.index and fa.time_s == fb.time_s and fa.attitude == fb.attitude
         np.testing.assert_array_equal(fa.image, fb.image)
+    seg = tmp_path / "rec" / "video" / "000000"
+    assert (seg / "000000.png").is_file() if codec == "png" else seg.with_suffix(".mkv").is_file()
+    assert json.loads((tmp_path / "rec" / "meta.json").read_text())["recorder"]["codec"] == codec.upper()
 
 
-def test_frames_without_attitude_and_link_columns(tmp_path):
+def test_a_png_segment_reads_up_to_its_first_missing_or_broken_frame(tmp_path):
+    rng = np.random.default_rng(4)
+    rec = FlightRecorder(tmp_path / "r", (64, 48), 10.0, segment_frames=4, block=True)
+    for k in range(10):
+        rec(Frame(k, k / 10, rng.integers(0, 256, (48, 64), dtype=np.uint8)))
+    rec.close()
+    assert sorted(p.name for p in (tmp_path / "r" / "video").iterdir()) == [
+        "000000", "000000.csv", "000001", "000001.csv", "000002", "000002.csv"]
+    assert [f.index for f in open_source(tmp_path / "r")] == list(range(10))
+    png = tmp_path / "r" / "video" / "000001" / "000002.png"
+    png.write_bytes(png.read_bytes()[:100])              # a frame cut short: the recording ends before it
+    assert [f.index for f in open_source(tmp_path / "r")] == [0, 1, 2, 3, 4, 5]
+    png.unlink()
+    assert [f.index for f in open_source(tmp_path / "r")] == [0, 1, 2, 3, 4, 5]
+
+
+def test_an_unknown_codec_is_refused(tmp_path):
+    with pytest.raises(ValueError, match="codec"):
+        FlightRecorder(tmp_path / "r", (64, 48), 10.0, codec="h264")
+
+
+@pytest.mark.parametrize("codec", ["png", "ffv1"])
+def test_frames_without_attitude_and_link_columns(tmp_path, codec):
     rng = np.random.default_rng(0)
     imgs = [rng.integers(0, 256, (48, 64), dtype=np.uint8) for _ in range(6)]
-    rec = FlightRecorder(tmp_path / "r", (64, 48), 10.0, {"hfov_deg": 40.0},
+    rec = FlightRecorder(tmp_path / "r", (64, 48), 10.0, {"hfov_deg": 40.0}, codec=codec,
                          extras=lambda f: {"lat_deg": 56.0 + f.index * 1e-7, "utc_s": 1.7e9 + f.index / 3})
     for k, img in enumerate(imgs):
         att = Attitude(0.1 * k, -0.2, 3.1 - k / 7) if k % 2 else None

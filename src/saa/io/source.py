@@ -39,9 +39,9 @@ IGNORED_NAMES = {".DS_Store", "Thumbs.db", "desktop.ini"}
 
 STATE_REQUIRED = ("frame", "time_s", "roll_rad", "pitch_rad", "yaw_rad")
 
-#: A flight recording (``saa record``, :mod:`saa.onboard.recorder`): the frames in segments
-#: ``video/NNNNNN.mkv`` (FFV1, lossless grey), each with its index ``video/NNNNNN.csv``
-#: (frame, time_s), beside ``state.csv`` and ``meta.json``.
+#: A flight recording (``saa record``, :mod:`saa.onboard.recorder`): the frames in segments,
+#: folders ``video/NNNNNN/`` of PNG frames or files ``video/NNNNNN.mkv`` (FFV1, lossless grey),
+#: each with its index ``video/NNNNNN.csv`` (frame, time_s), beside ``state.csv`` and ``meta.json``.
 RECORDING_DIR = "video"
 
 
@@ -499,7 +499,8 @@ class CameraSource(Source):
 
 
 class RecordingSource(Source):
-    """A flight recording: ``video/NNNNNN.mkv`` + ``.csv`` segments, ``state.csv``, ``meta.json``.
+    """A flight recording: ``video/NNNNNN/`` (PNG frames) or ``video/NNNNNN.mkv`` (FFV1) segments
+    with their ``.csv`` index, ``state.csv``, ``meta.json``.
 
     Each frame gets the index and time it had when it was recorded (the segment's ``.csv``)
     and the attitude it carried (the ``state.csv`` row of its index; none without one), so
@@ -514,7 +515,8 @@ class RecordingSource(Source):
     def __init__(self, path: str | Path, *, fps: float | None = None) -> None:
         self.path = Path(path)
         self.meta = read_meta(self.path / "meta.json")
-        self.segments = sorted((self.path / RECORDING_DIR).glob("*.mkv"))
+        video = self.path / RECORDING_DIR
+        self.segments = sorted([*video.glob("*.mkv"), *(p for p in video.glob("[0-9]*") if p.is_dir())])
         if not self.segments:
             raise InputError(f"{self.path / RECORDING_DIR}: no video segments")
         self.index: list[list[tuple[int, float]]] = []
@@ -536,10 +538,8 @@ class RecordingSource(Source):
         self.fps = float(fps if fps is not None else self.meta.get("fps", 15.0))  # type: ignore[arg-type]
         self.n_frames = sum(len(rows) for rows in self.index)
         self.skipped = []
-        cap = self._open(self.segments[0])
-        ok, img = cap.read()
-        cap.release()
-        if not ok or img is None:
+        img = next((im for im in self._images(self.segments[0])), None)
+        if img is None:
             raise InputError(f"{self.segments[0]}: no decodable frames")
         self._size = (img.shape[1], img.shape[0])
 
@@ -551,24 +551,42 @@ class RecordingSource(Source):
         cap.set(cv2.CAP_PROP_CONVERT_RGB, 0)        # FFV1 grey decodes to one channel as is
         return cap
 
+    @classmethod
+    def _images(cls, seg: Path) -> Iterator[NDArray[np.generic]]:
+        """A segment's frames in order, up to the first that does not decode (or is missing)."""
+        if seg.is_dir():                             # PNG frames 000000.png, 000001.png, ...
+            k = 0
+            while True:
+                img = ImageFolderSource._read(seg / f"{k:06d}.png")
+                if img is None:
+                    return
+                yield img
+                k += 1
+        cap = cls._open(seg)
+        try:
+            while True:
+                ok, img = cap.read()
+                if not ok or img is None:
+                    return
+                yield img
+        finally:
+            cap.release()
+
     def frame_size(self) -> tuple[int, int]:
         return self._size
 
     def __iter__(self) -> Iterator[Frame]:
         log = self.attitude_log
         for seg, rows in zip(self.segments, self.index):
-            cap = self._open(seg)
+            images = self._images(seg)
             n = 0
             try:
-                for index, t in rows:
-                    ok, img = cap.read()
-                    if not ok or img is None:
-                        break
+                for (index, t), img in zip(rows, images):
                     n += 1
                     att = log.at_frame(index) if log is not None else None
                     yield Frame(index, t, to_grey(img, f"{seg}#{index}"), att, f"{seg.name}#{index}")
             finally:
-                cap.release()
+                images.close()
             if n < len(rows):
                 return                               # cut short: up to the last complete frame
 

@@ -1,11 +1,18 @@
-"""Flight recorder: frames losslessly to FFV1 in Matroska, with their state and meta.
+"""Flight recorder: frames losslessly to PNG (default) or FFV1 in Matroska, with their state and meta.
 
 ::
 
     FLIGHT/
-      video/000000.mkv  FFV1 (lossless 8-bit grey) through OpenCV's VideoWriter (FFmpeg),
+      video/000000/     codec "png" (default): the segment's frames, 000000.png, 000001.png, ...
+                        (lossless 8-bit grey, zlib level 1 with run-length matching)
+      video/000000.mkv  codec "ffv1": FFV1 (lossless 8-bit grey) through OpenCV's VideoWriter (FFmpeg)
       video/000000.csv  frame,time_s: one row per frame of the segment, in video order
       ...               segments of ``segment_frames`` frames
+
+Why PNG by default: on the same 1024x768 sky frames it writes about as fast as FFV1 and as
+small (17 against 14-17 ms of CPU per frame, 338 against 336 kB), and decodes three times
+faster (6-7 against 18 ms), and a replay's decoding shares the two cores with the pipeline
+(``saa bench --only scale``, rows ``decode`` and ``e2e``; ``docs/evaluation.md``).
       state.csv         frame,time_s,roll_rad,pitch_rad,yaw_rad[,lat_deg,lon_deg,alt_m,...]
                         one row per frame that carried an attitude (exact: floats as repr)
       meta.json         the source's meta + "recorder": {codec, state_log, frames, dropped, ...}
@@ -58,6 +65,35 @@ def _num(v: Any) -> str:
     return repr(float(v))
 
 
+#: The codecs (``FlightRecorder(codec=)``) and their containers.
+CODECS = {"png": "folder", "ffv1": "matroska"}
+
+#: PNG settings of a recording: zlib level 1 with run-length matching (the fastest to write and
+#: to read of the levels and strategies, and the smallest of the fast ones; module docstring).
+PNG_PARAMS = (cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE)
+
+
+class _PngSegment:
+    """A segment of PNG frames (``video/NNNNNN/PPPPPP.png``), written as a VideoWriter is: each
+    frame's file is complete before :meth:`write` returns (its index row comes after)."""
+
+    def __init__(self, folder: Path) -> None:
+        folder.mkdir()
+        self.folder = folder
+        self.n = 0
+
+    def write(self, image: np.ndarray) -> None:
+        ok, buf = cv2.imencode(".png", image, list(PNG_PARAMS))
+        if not ok:
+            raise OSError(f"{self.folder}: cannot encode frame {self.n} as PNG")
+        with open(self.folder / f"{self.n:06d}.png", "wb") as f:
+            f.write(buf.tobytes())
+        self.n += 1
+
+    def release(self) -> None:
+        pass
+
+
 class FlightRecorder:
     """Record frames (and the state each carried) into ``out``.
 
@@ -83,12 +119,17 @@ class FlightRecorder:
         Wait for room in the queue instead of dropping (converting a file, not a live feed).
     writers, segment_frames : int
         Writer threads, and frames per video segment (the writers take segments in turn).
+    codec : {"png", "ffv1"}
+        How the frames are stored (module docstring).
     """
 
     def __init__(self, out: str | Path, size: tuple[int, int], fps: float, meta: dict[str, Any] | None = None,
                  *, state: StateLog | None = None, extras: Callable[[Frame], dict[str, float]] | None = None,
                  queue_s: float = 3.0, min_free_bytes: int = 64 << 20, source: str = "", block: bool = False,
-                 writers: int = 2, segment_frames: int = 64) -> None:
+                 writers: int = 2, segment_frames: int = 64, codec: str = "png") -> None:
+        if codec not in CODECS:
+            raise ValueError(f"codec: must be one of {', '.join(CODECS)}, got {codec!r}")
+        self.codec = codec
         self.out = Path(out)
         if self.out.exists() and (not self.out.is_dir() or any(self.out.iterdir())):
             raise InputError(f"{self.out}: exists and is not an empty folder (a recording is never overwritten)")
@@ -114,7 +155,8 @@ class FlightRecorder:
         self._meta = dict(meta or {})
         self._meta["fps"] = self.fps
         self._rec: dict[str, Any] = {
-            "video": RECORDING_DIR, "codec": "FFV1", "container": "matroska", "segment_frames": self.segment_frames,
+            "video": RECORDING_DIR, "codec": codec.upper(), "container": CODECS[codec],
+            "segment_frames": self.segment_frames,
             "source": str(source), "state_log": state is not None,
             "started_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"), "complete": False,
         }
@@ -122,13 +164,14 @@ class FlightRecorder:
         self._state = open(self.out / "state.csv", "w", encoding="utf-8", newline="")
         self._state.write(",".join(STATE_HEADER + tuple(self._extra_cols)) + "\n")
         self._state.flush()
-        self._probe = cv2.VideoWriter(str(self.out / RECORDING_DIR / ".probe.mkv"), cv2.CAP_FFMPEG,
-                                      cv2.VideoWriter_fourcc(*"FFV1"), self.fps, self.size, False)
-        ok = self._probe.isOpened()
-        self._probe.release()
-        (self.out / RECORDING_DIR / ".probe.mkv").unlink(missing_ok=True)
-        if not ok:
-            raise InputError(f"{self.out / RECORDING_DIR}: cannot open an FFV1 video writer")
+        if codec == "ffv1":
+            self._probe = cv2.VideoWriter(str(self.out / RECORDING_DIR / ".probe.mkv"), cv2.CAP_FFMPEG,
+                                          cv2.VideoWriter_fourcc(*"FFV1"), self.fps, self.size, False)
+            ok = self._probe.isOpened()
+            self._probe.release()
+            (self.out / RECORDING_DIR / ".probe.mkv").unlink(missing_ok=True)
+            if not ok:
+                raise InputError(f"{self.out / RECORDING_DIR}: cannot open an FFV1 video writer")
         depth = max(2, int(queue_s * fps / max(writers, 1)))
         self._queues: list[queue.Queue[tuple[int, int, Frame] | None]] = [queue.Queue(maxsize=depth) for _ in range(writers)]
         self._threads = [threading.Thread(target=self._drain, args=(q,), name=f"saa-recorder-{i}", daemon=True)
@@ -196,10 +239,13 @@ class FlightRecorder:
 
     def _begin_segment(self, seg: int) -> tuple[int, Any, Any]:
         base = self.out / RECORDING_DIR / f"{seg:06d}"
-        writer = cv2.VideoWriter(str(base.with_suffix(".mkv")), cv2.CAP_FFMPEG, cv2.VideoWriter_fourcc(*"FFV1"),
-                                 self.fps, self.size, False)
-        if not writer.isOpened():
-            raise OSError(f"{base}.mkv: cannot open an FFV1 video writer")
+        if self.codec == "png":
+            writer: Any = _PngSegment(base)
+        else:
+            writer = cv2.VideoWriter(str(base.with_suffix(".mkv")), cv2.CAP_FFMPEG, cv2.VideoWriter_fourcc(*"FFV1"),
+                                     self.fps, self.size, False)
+            if not writer.isOpened():
+                raise OSError(f"{base}.mkv: cannot open an FFV1 video writer")
         index = open(base.with_suffix(".csv"), "w", encoding="utf-8", newline="")
         index.write("frame,time_s\n")
         return seg, writer, index
@@ -257,4 +303,4 @@ class FlightRecorder:
         write_json(self.out / "meta.json", {**self._meta, "recorder": self._rec})
 
 
-__all__ = ["FlightRecorder", "LINK_EXTRA", "STATE_HEADER"]
+__all__ = ["CODECS", "FlightRecorder", "LINK_EXTRA", "STATE_HEADER"]

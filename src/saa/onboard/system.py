@@ -70,7 +70,7 @@ def run_onboard(source: str | Path | Source, out: str | Path, cfg: PipelineConfi
 
 
 def record(source: str | Path, out: str | Path, *, fps: float | None = None, max_frames: int | None = None,
-           realtime: bool = False) -> dict[str, Any]:
+           realtime: bool = False, codec: str = "png") -> dict[str, Any]:
     """``saa record``: every frame of ``source`` into the recording ``out``; the recorder's figures.
 
     ``realtime`` paces a file source at its frame rate, as a camera delivers (the recorder's
@@ -82,7 +82,7 @@ def record(source: str | Path, out: str | Path, *, fps: float | None = None, max
     src = open_source(source, fps=fps)
     live = realtime or isinstance(src, CameraSource)
     rec = FlightRecorder(out, src.frame_size(), src.fps, dict(src.meta), state=src.state, source=str(src.path),
-                         block=not live)
+                         block=not live, codec=codec)
     n = 0
     t0 = time.monotonic()
     try:
