@@ -204,3 +204,28 @@ def test_an_interrupt_commits_nothing_and_leaves_no_worker(big_flight: Path, tmp
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
     assert "saa-decode" not in _children() and "saa-front" not in _children()
     assert "Traceback" not in capfd.readouterr().err
+
+
+def test_a_grey_video_decodes_to_one_channel_with_the_values_of_bgr_and_back(tmp_path: Path) -> None:
+    """FFV1 grey (Y800) without the BGR round trip: the same values as decoding to BGR and
+    converting back (VideoSource._open)."""
+    rng = np.random.default_rng(8)
+    path = tmp_path / "g.mkv"
+    imgs = [rng.integers(0, 256, (24, 32), dtype=np.uint8) for _ in range(5)]
+    vw = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"FFV1"), 10.0, (32, 24), isColor=False)
+    for im in imgs:
+        vw.write(im)
+    vw.release()
+    cap = cv2.VideoCapture(str(path))
+    bgr = []
+    while True:
+        ok, im = cap.read()
+        if not ok:
+            break
+        assert im.ndim == 3
+        bgr.append(cv2.cvtColor(im, cv2.COLOR_BGR2GRAY))
+    cap.release()
+    got = [f.image for f in open_source(path)]
+    assert len(got) == len(bgr) == 5
+    for a, b, im in zip(got, bgr, imgs):
+        assert a.shape == (24, 32) and np.array_equal(a, b) and np.array_equal(a, im)

@@ -301,6 +301,10 @@ class ImageFolderSource(Source):
             yield Frame(i, i / self.fps, img, self._attitude(i), p.name)
 
 
+#: The FOURCC of FFmpeg's 8-bit grey pixel format.
+_Y800 = cv2.VideoWriter_fourcc(*"Y800")
+
+
 class VideoSource(Source):
     """A video file decoded with OpenCV (FFmpeg backend); colour converted to grey.
 
@@ -322,7 +326,7 @@ class VideoSource(Source):
         self.skipped = []
         self.missing = 0
         with cv_path(self.path) as p:
-            cap = cv2.VideoCapture(p)
+            cap = self._open(p)
             try:
                 if not cap.isOpened():
                     raise InputError(f"{self.path}: cannot open video (unsupported, truncated or corrupt)")
@@ -349,6 +353,15 @@ class VideoSource(Source):
         state_path = self.path.with_name(self.path.stem + "_state.csv")
         self.state = StateLog.read(state_path) if state_path.is_file() else None
 
+    @staticmethod
+    def _open(p: str) -> cv2.VideoCapture:
+        """The capture; a grey stream (FFV1 grey, ``Y800``) decodes to one channel as it is,
+        not to BGR and back (the same values: OpenCV's grey weights sum to one exactly)."""
+        cap = cv2.VideoCapture(p)
+        if cap.isOpened() and int(cap.get(cv2.CAP_PROP_CODEC_PIXEL_FORMAT)) == _Y800:
+            cap.set(cv2.CAP_PROP_CONVERT_RGB, 0)
+        return cap
+
     def _first_frame(self, cap: cv2.VideoCapture) -> NDArray[np.generic]:
         tries = self.MAX_BAD_RUN if self.skip_bad_frames else 1
         for _ in range(tries):
@@ -365,7 +378,7 @@ class VideoSource(Source):
         bad: list[tuple[int, str]] = []           # the current run of undecodable frames
         i = 0
         with cv_path(self.path) as p:
-            cap = cv2.VideoCapture(p)
+            cap = self._open(p)
             try:
                 while self.n_frames is None or i < self.n_frames or not bad:
                     ok, img = cap.read()
