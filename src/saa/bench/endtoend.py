@@ -141,14 +141,18 @@ def _pss_kb(pid: int) -> int:
     return total
 
 
-_RUN = ("import json, sys\nfrom saa.runner.job import run\n"
+_RUN = ("import json, resource, sys\nfrom saa.runner.job import run\n"
+        "def cpu():\n"
+        "    a, b = (resource.getrusage(w) for w in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN))\n"
+        "    return a.ru_utime + a.ru_stime + b.ru_utime + b.ru_stime\n"
+        "c0 = cpu()\n"
         "s = run(sys.argv[1], sys.argv[2], progress=False, decode_ahead=sys.argv[3] == '1')\n"
-        "print(json.dumps({'fps': s.fps, 'frames': s.frames}))\n")
+        "print(json.dumps({'fps': s.fps, 'frames': s.frames, 'cpu_ms': (cpu() - c0) * 1e3 / s.frames}))\n")
 
 
-def detect_run(path: Path, out: Path, *, decode_ahead: bool) -> tuple[float, float]:
-    """``(end-to-end ms per frame, peak MB)`` of :func:`saa.runner.job.run` on ``path`` in a
-    fresh interpreter (module docstring)."""
+def detect_run(path: Path, out: Path, *, decode_ahead: bool) -> tuple[float, float, float]:
+    """``(end-to-end ms per frame, CPU ms per frame over all its processes, peak MB)`` of
+    :func:`saa.runner.job.run` on ``path`` in a fresh interpreter (module docstring)."""
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in sys.path if p))
     proc = subprocess.Popen([sys.executable, "-c", _RUN, str(path), str(out), "1" if decode_ahead else "0"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
@@ -165,8 +169,8 @@ def detect_run(path: Path, out: Path, *, decode_ahead: bool) -> tuple[float, flo
     t.join()
     if proc.returncode != 0:
         raise RuntimeError(f"saa bench: the run on {path} failed: {stderr.strip().splitlines()[-1:]}")
-    fps = json.loads(stdout.strip().splitlines()[-1])["fps"]
-    return 1e3 / fps, peak[0] / 1024
+    got = json.loads(stdout.strip().splitlines()[-1])
+    return 1e3 / got["fps"], got["cpu_ms"], peak[0] / 1024
 
 
 def large_rows(frames: list[Frame], label: str, rounds: int) -> list[BenchRow]:
@@ -174,17 +178,19 @@ def large_rows(frames: list[Frame], label: str, rounds: int) -> list[BenchRow]:
     its worker against in turn, and the peak memory of each."""
     with tempfile.TemporaryDirectory(prefix="saa-bench-") as tmp:
         folder = write_png(frames, Path(tmp) / "flight")
-        got: dict[bool, list[tuple[float, float]]] = {True: [], False: []}
+        got: dict[bool, list[tuple[float, float, float]]] = {True: [], False: []}
         for _ in range(rounds):
             for ahead in (False, True):
                 got[ahead].append(detect_run(folder, Path(tmp) / "out", decode_ahead=ahead))
     med = {k: np.median(np.array(v), axis=0) for k, v in got.items()}
     rows = []
     for ahead in (False, True):
-        ms, mb = med[ahead]
+        ms, cpu, mb = med[ahead]
         where = "in a worker process" if ahead else "in turn"
         rows.append(BenchRow("e2e", f"saa detect, decode {where}, {label}", float(ms),
                              float(med[False][0]) if ahead else float("nan"),
-                             note=f"results written; peak memory {mb:.0f} MB (Pss, all processes); "
+                             note=f"results written; CPU {cpu:.0f} ms per frame over all processes "
+                                  f"({1e3 / (cpu / 2):.1f} fps if two cores shared it evenly); "
+                                  f"peak memory {mb:.0f} MB (Pss, all processes); "
                                   f"{len(frames)} frames, median of {rounds}; baseline: decoding in turn"))
     return rows
