@@ -229,3 +229,21 @@ def test_a_grey_video_decodes_to_one_channel_with_the_values_of_bgr_and_back(tmp
     assert len(got) == len(bgr) == 5
     for a, b, im in zip(got, bgr, imgs):
         assert a.shape == (24, 32) and np.array_equal(a, b) and np.array_equal(a, im)
+
+
+def test_an_error_that_does_not_pickle_comes_as_its_text(tmp_path: Path) -> None:
+    d = _flight(tmp_path / "f", 3)
+
+    class Local(Exception):                          # a local class: it does not pickle
+        pass
+
+    class Failing(type(open_source(d))):
+        def __iter__(self):
+            yield from list(super().__iter__())[:1]
+            raise Local("frame 1: the camera went away")
+
+    got = []
+    with pytest.raises(RuntimeError, match="Local: frame 1: the camera went away"):
+        for f in decoded_ahead(Failing(d)):
+            got.append(f.index)
+    assert got == [0]
