@@ -7,15 +7,15 @@ pipeline's front stages in their own worker (:meth:`saa.pipeline.pipeline.Pipeli
 a run then has three processes, decode, front and back, and the kernel spreads them over the
 two cores; decoding on a thread of the main process instead (:func:`saa.io.prefetch.prefetch`)
 or in turn adds its time to the back's, which shares that core. Decoding in the front's worker
-would add it to the longer half. Figures: ``saa bench --only scale`` (rows ``decode``),
-``docs/evaluation.md``.
+would add it to the longer half. Figures: ``saa bench --only scale`` (rows ``decode`` and
+``e2e``), ``docs/clutter.md``.
 
 The frames, their order, and every error and warning are those of the source iterated here:
 an error is raised in its frame's turn, after the frames before it; a warning logged by the
 source in the child (a skipped frame) is logged again here, in its turn, so that it reaches
 stderr and ``run.json`` once. When the iteration ends the source's ``skipped`` and ``missing``
-are those the child counted (when it ends early, as far as it had read). Leaving early (``close()``, an exception, Ctrl-C: the child
-ignores SIGINT) ends the child.
+are those the child counted (when it ends early, as far as it had read). Leaving early
+(``close()``, an exception, Ctrl-C: the child ignores SIGINT) ends the child.
 """
 
 from __future__ import annotations
