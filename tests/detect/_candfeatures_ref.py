@@ -4,7 +4,6 @@
 
 from __future__ import annotations
 
-import cv2
 import numpy as np
 
 from saa.detect.candfeatures import FEATURES, LAGS, MATCH_LAG, PATCH, R_IN, RAYS, RINGS, SEARCH
@@ -79,12 +78,19 @@ def reference(stack: np.ndarray, score: np.ndarray, statistic: float) -> np.ndar
             co = s * _plane_residual(old.astype(float))[0]
             f[f"centre_lag{lag}"] = co[H - 2:H + 3, H - 2:H + 3].max() / A
             f[f"diff_lag{lag}"] = np.abs(c - co)[H - 4:H + 5, H - 4:H + 5].max() / A
-            if lag == MATCH_LAG:
-                w = co[H - 4 - SEARCH:H + 5 + SEARCH, H - 4 - SEARCH:H + 5 + SEARCH].astype(np.float32)
-                res = cv2.matchTemplate(w, c[H - 4:H + 5, H - 4:H + 5].astype(np.float32), cv2.TM_CCOEFF_NORMED)
-                by, bx = np.unravel_index(np.argmax(res), res.shape)
-                f[f"shift_lag{lag}"] = np.hypot(bx - SEARCH, by - SEARCH)
-                f[f"ncc_lag{lag}"] = res[by, bx]
+            if lag == MATCH_LAG:                         # the old contrast's first largest 3 x 3 sum within +-SEARCH
+                best, by, bx = -np.inf, 0, 0
+                for dy in range(-SEARCH, SEARCH + 1):
+                    for dx in range(-SEARCH, SEARCH + 1):
+                        v = co[H + dy - 1:H + dy + 2, H + dx - 1:H + dx + 2].sum()     # its 3 x 3 sum
+                        if v > best:
+                            best, by, bx = v, dy, dx
+                f[f"shift_lag{lag}"] = np.hypot(bx, by)
+                t = c[H - 4:H + 5, H - 4:H + 5].ravel()
+                w = co[H + by - 4:H + by + 5, H + bx - 4:H + bx + 5].ravel()
+                t, w = t - t.mean(), w - w.mean()
+                den = np.sqrt((t * t).sum() * (w * w).sum())
+                f[f"ncc_lag{lag}"] = (t * w).sum() / den if den > 0 else 0.0
         for name, v in f.items():
             out[n, FEATURES.index(name)] = v
     return out

@@ -56,6 +56,19 @@ def test_trees_agree_with_a_node_by_node_walk():
         m.margin(np.zeros((3, 4)))
 
 
+def test_trees_compare_float32_inputs_with_float64_thresholds_exactly():
+    """A float32 ``x`` on either side of a float64 threshold a hair from it goes where
+    ``x <= thr`` in float64 sends it."""
+    x0 = np.float32(0.3)
+    for thr in (float(x0), np.nextafter(float(x0), 1.0), np.nextafter(float(x0), 0.0), 1e39, -1e39):
+        feat = np.zeros((1, 3), np.intp)
+        m = TreeModel(feat, np.array([[thr, np.inf, np.inf]]), np.array([[1, 1, 2]]), np.array([[2, 1, 2]]),
+                      np.array([[0.0, -1.0, 1.0]]), 0.0, ("f0",))
+        for x in (x0, np.nextafter(x0, np.float32(1)), np.nextafter(x0, np.float32(0))):
+            want = -1.0 if float(x) <= thr else 1.0
+            assert m.margin(np.array([[x]], np.float32))[0] == want, (thr, x)
+
+
 def test_model_save_and_load(tmp_path):
     rng = np.random.default_rng(2)
     m = _random_trees(rng, T=3, depth=2, F=len(FEATURES))

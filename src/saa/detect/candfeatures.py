@@ -4,8 +4,7 @@
 (``P = 40``, edge-replicated at the image border) from the stabilised frame and from the
 frames ``LAGS`` = 1 and 3 frames ago (the same reference, so a static structure stays in
 place). :func:`features` turns a stack into the rows of :data:`FEATURES`, batched over the
-candidates (float32 NumPy on ``(N, P*P)`` arrays; the only loop over candidates is the
-template match):
+candidates (float32 NumPy on ``(N, P*P)`` arrays, no loop over candidates):
 
 * background: the least-squares plane ``b = a0 + a1 x + a2 y`` through the patch's border ring
   ``R`` (3 px wide), residual ``r = I - b``; ``sigma = 1.4826 MAD(r_R)``; polarity
@@ -23,27 +22,28 @@ template match):
 * the filter's evidence: ``log`` score, score over the frame's best, rank, ``log(1 + gamma)``;
 * motion, per lag: the centre's contrast there over ``A`` (the old patch's own plane, the
   same ``s``) and the largest ``|c - c_lag|`` of the ``9 x 9`` centre over ``A``; for
-  ``MATCH_LAG`` = 3 also the displacement and normalised cross-correlation of the best match
-  of the ``9 x 9`` centre of ``c`` within +-6 px in ``c_lag`` (``cv2.matchTemplate``,
-  ``TM_CCOEFF_NORMED``). Missing history (the first frames, after a re-basing of the
-  reference) gives -1.
+  ``MATCH_LAG`` = 3 also where the old contrast ``c_lag`` peaks within +-6 px of the centre
+  (the distance ``|d|`` of the first largest ``3 x 3`` sum of ``c_lag``, row-major) and the normalised
+  cross-correlation of the ``9 x 9`` centre of ``c`` with the ``9 x 9`` window of ``c_lag``
+  around that peak (0 when either is flat). Missing history (the first frames, after a
+  re-basing of the reference) gives -1.
 
-Cost (``saa bench --only classifier``): 2.2-2.6 ms of CPU at least for 32 candidates on the
-loaded 2-core development VM, about a fifth of it the 32 template matches
-(``docs/classifier.md``); ``tests/detect`` holds a candidate-by-candidate reference of every
-feature and a test that the two agree.
+The lag patches' residuals are formed in their 21 x 21 centre only (the plane from the full
+border ring), and the match is one argmax and one dot product per candidate: every feature
+is a float32 array operation over all candidates at once. Cost: ``saa bench --only
+classifier`` (``docs/classifier.md``); ``tests/detect`` holds a candidate-by-candidate
+reference of every feature and a test that the two agree.
 """
 
 from __future__ import annotations
 
-import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = ["FEATURES", "LAGS", "MATCH_LAG", "PATCH", "RINGS", "features", "patch_stack"]
 
 #: Changes whenever :func:`features` computes anything differently (cached features are then recomputed).
-VERSION = 3
+VERSION = 4
 PATCH = 40
 LAGS = (1, 3)
 #: The lag whose patch is searched for the best match of the centre (shift, NCC).
@@ -80,13 +80,26 @@ def _geometry() -> dict[str, NDArray]:
     rays = np.clip(py, 0, PATCH - 1) * PATCH + np.clip(px, 0, PATCH - 1)      # (RAYS, radii, 3)
     f32 = np.float32
     box = lambda k: np.flatnonzero((np.abs(xx) <= k) & (np.abs(yy) <= k))   # row-major centre indices
+    # the lag patches are used in their (2 SEARCH + 9)-px centre only; indices into that centre
+    L = 2 * SEARCH + 9
+    ly, lx = np.divmod(np.arange(L * L), L)
+    lbox = lambda k: np.flatnonzero((np.abs(lx - L // 2) <= k) & (np.abs(ly - L // 2) <= k))
+    oy, ox = np.divmod(np.arange((2 * SEARCH + 1) ** 2), 2 * SEARCH + 1)       # shift (dy, dx) + SEARCH
+    wy, wx = np.divmod(np.arange(81), 9)
+    win = (oy[:, None] + wy[None, :]) * L + ox[:, None] + wx[None, :]          # shift -> its 9 x 9 window
+    cl = box(L // 2)
     return {"xx": xx, "yy": yy, "rad": rad.astype(f32), "ring": np.flatnonzero(ring), "fit": fit.astype(f32),
-            "basis": basis.astype(f32), "W": (W / W.sum(1, keepdims=True)).T.astype(f32),
-            "moments": np.column_stack([np.ones(xx.size), xx, yy, xx * xx, yy * yy, xx * yy]).astype(f32),
-            "c5": box(2), "c9": box(4), "c11": box(5), "in12": np.flatnonzero(rad <= R_IN), "rays": rays}
+            "basis": basis.astype(f32), "basis_ring": basis[:, ring].astype(f32), "basis_lag": basis[:, cl].astype(f32),
+            "W": (W / W.sum(1, keepdims=True)).T.astype(f32),
+            "moments": np.column_stack([rad <= R_IN, np.ones(xx.size), xx, yy, xx * xx, yy * yy, xx * yy]).astype(f32),
+            "c5": box(2), "c9": box(4), "c11": box(5), "lag": cl, "l5": lbox(2), "l9": lbox(4),
+            "win": win, "shift": np.hypot(ox - SEARCH, oy - SEARCH).astype(f32),
+            "rays": rays}
 
 
 _G = _geometry()
+#: Features before the motion ones.
+_N_STATIC = FEATURES.index(f"centre_lag{LAGS[0]}")
 
 
 def patch_stack(images: list[NDArray | None], xy: ArrayLike) -> NDArray[np.uint8]:
@@ -121,20 +134,18 @@ def _median_rows(v: NDArray[np.float32]) -> NDArray[np.float32]:
     return q[:, n // 2] if n % 2 else (q[:, n // 2 - 1] + q[:, n // 2]) * np.float32(0.5)
 
 
-def _plane(P: NDArray[np.float32]) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
-    """``(r, a)``: the residual from the border ring's least-squares plane and the plane's
-    coefficients ``(a0, a1, a2)`` (``a0`` its level at the centre)."""
-    a = P[:, _G["ring"]] @ _G["fit"]
-    return P - a @ _G["basis"], a
-
-
 def _contrast(P: NDArray[np.float32]) -> tuple[NDArray[np.float32], ...]:
-    """``(c, s, r, sigma, level)`` of flattened patches ``P`` (N, P*P) (module docstring)."""
-    r, a = _plane(P)
-    rr = r[:, _G["ring"]]
+    """``(c, s, r_R, sigma, level)`` of flattened patches ``P`` (N, P*P) (module docstring):
+    ``r_R`` the residual on the border ring."""
+    g = _G
+    pr = P[:, g["ring"]]
+    a = pr @ g["fit"]                                     # the ring's plane (a0, a1, a2)
+    rr = pr - a @ g["basis_ring"]
     sigma = np.float32(1.4826) * _median_rows(np.abs(rr - _median_rows(rr)[:, None]))
-    s = np.where(r[:, _G["c5"]].mean(axis=1) >= 0.0, np.float32(1.0), np.float32(-1.0))
-    return r * s[:, None], s, r, sigma, a[:, 0]
+    r = P - a @ g["basis"]
+    s = np.where(r[:, g["c5"]].sum(axis=1) >= 0.0, np.float32(1.0), np.float32(-1.0))
+    r *= s[:, None]
+    return r, s, rr, sigma, a[:, 0]
 
 
 def features(stack: ArrayLike, score: ArrayLike, statistic: float) -> NDArray[np.float32]:
@@ -146,22 +157,22 @@ def features(stack: ArrayLike, score: ArrayLike, statistic: float) -> NDArray[np
     if N == 0:
         return F
     g = _G
-    P = S[:, 0].reshape(N, -1).astype(np.float32)
-    c, s, r, sigma, level = _contrast(P)
-    A = np.maximum(c[:, g["c5"]].max(axis=1), 1.0)
+    c, s, rr, sigma, level = _contrast(S[:, 0].reshape(N, -1).astype(np.float32))
+    A = np.maximum(c[:, g["c5"]].max(axis=1), np.float32(1.0))
     An = A[:, None]
     score = np.asarray(score, np.float64).reshape(N)
-    high = c >= An / 4
+    masks = np.concatenate([c >= An / 4, c >= An / 2, c <= -An / 2]).astype(np.float32)   # high, pos, neg
+    sums = masks @ g["moments"]                        # (3N, 7): in 12 px, count, moments
     F[:, 0] = np.log1p(A)
     F[:, 1] = np.minimum(A / np.maximum(sigma, 0.25), 200.0)
-    F[:, 2] = np.minimum(np.abs(r[:, g["ring"]]).max(axis=1) / A, 20.0)
-    F[:, 3] = (high * g["rad"]).max(axis=1) / (PATCH / 2)
-    F[:, 4] = np.count_nonzero(high[:, g["in12"]], axis=1)
+    F[:, 2] = np.minimum(np.abs(rr).max(axis=1) / A, 20.0)
+    F[:, 3] = (masks[:N] * g["rad"]).max(axis=1) / (PATCH / 2)
+    F[:, 4] = sums[:N, 0]
     C11 = c[:, g["c11"]].reshape(N, 11, 11)                       # the 9 x 9 centre and its neighbours
-    gx = (C11[:, 1:-1, 2:] - C11[:, 1:-1, :-2]) / 2
-    gy = (C11[:, 2:, 1:-1] - C11[:, :-2, 1:-1]) / 2
-    F[:, 5] = np.sqrt((gx * gx + gy * gy).reshape(N, -1).max(axis=1)) / A
-    samp = np.abs(c)[:, g["rays"]].max(axis=3)                    # (N, RAYS, radii)
+    gx = C11[:, 1:-1, 2:] - C11[:, 1:-1, :-2]
+    gy = C11[:, 2:, 1:-1] - C11[:, :-2, 1:-1]
+    F[:, 5] = np.sqrt((gx * gx + gy * gy).reshape(N, -1).max(axis=1)) / (2 * A)
+    samp = np.abs(c[:, g["rays"]]).max(axis=3)                    # (N, RAYS, radii)
     F[:, 6] = _tenth(samp).max(axis=1) / A
     F[:, 7] = np.log(np.maximum(score, 1e-300))
     F[:, 8] = score / max(float(score.max()), 1e-300)
@@ -170,24 +181,14 @@ def features(stack: ArrayLike, score: ArrayLike, statistic: float) -> NDArray[np
     j = 11
     F[:, j:j + len(RINGS) - 1] = (c @ g["W"]) / An
     j += len(RINGS) - 1
-    pos = c >= An / 2
-    F[:, j] = np.count_nonzero(pos, axis=1) / c.shape[1]
-    F[:, j + 1] = np.count_nonzero(c <= -An / 2, axis=1) / c.shape[1]
-    F[:, j + 2] = _elongation(pos)
+    F[:, j] = sums[N:2 * N, 1] / c.shape[1]
+    F[:, j + 1] = sums[2 * N:, 1] / c.shape[1]
+    F[:, j + 2] = _elongation(sums[N:2 * N, 1:])
     F[:, j + 3] = s
     F[:, j + 4] = level / 255.0
     F[:, j + 5] = sigma / 255.0
     j += 6
-    for k, lag in enumerate(LAGS):
-        old = S[:, 1 + k].reshape(N, -1)
-        have = old.any(axis=1)
-        m = lag == MATCH_LAG
-        w = 4 if m else 2
-        if have.all():
-            F[:, j:j + w] = _motion(c, s, A, old.astype(np.float32), m)
-        elif have.any():
-            F[have, j:j + w] = _motion(c[have], s[have], A[have], old[have].astype(np.float32), m)
-        j += w
+    F[:, j:] = _motion(c, s, A, S[:, 1:].reshape(N, len(LAGS), -1))
     return F
 
 
@@ -197,16 +198,14 @@ def _tenth(v: NDArray[np.float32]) -> NDArray[np.float32]:
     n = v.shape[-1]
     if not 2 <= n <= 10:
         raise ValueError(f"_tenth: rows of 2 to 10 values, got {n}")
-    a = v.min(axis=-1)
-    at_min = v == a[..., None]
-    b = np.where(at_min, np.inf, v).min(axis=-1)
-    b = np.where(at_min.sum(axis=-1) >= 2, a, b)            # a repeated minimum: b = a
-    return a + np.float32(0.1 * (n - 1)) * (b - a)
+    q = np.partition(v, 1, axis=-1)
+    return q[..., 0] + np.float32(0.1 * (n - 1)) * (q[..., 1] - q[..., 0])
 
 
-def _elongation(mask: NDArray[np.bool_]) -> NDArray[np.float32]:
-    """``sqrt((l1 + 1/4) / (l2 + 1/4))`` of the second moments ``l1 >= l2`` of each mask."""
-    m0, sx, sy, sxx, syy, sxy = (mask.astype(np.float32) @ _G["moments"]).astype(np.float64).T
+def _elongation(mom: NDArray[np.float32]) -> NDArray[np.float64]:
+    """``sqrt((l1 + 1/4) / (l2 + 1/4))`` of the second moments ``l1 >= l2`` of each mask,
+    from its sums ``(m0, sx, sy, sxx, syy, sxy)``."""
+    m0, sx, sy, sxx, syy, sxy = mom.astype(np.float64).T
     m = np.maximum(m0, 1.0)
     mx, my = sx / m, sy / m
     vxx, vyy, vxy = sxx / m - mx ** 2, syy / m - my ** 2, sxy / m - mx * my
@@ -215,26 +214,36 @@ def _elongation(mask: NDArray[np.bool_]) -> NDArray[np.float32]:
     return np.sqrt((tr / 2 + disc + 0.25) / (np.maximum(tr / 2 - disc, 0.0) + 0.25))
 
 
-def _motion(c: NDArray[np.float32], s: NDArray[np.float32], A: NDArray[np.float32], old: NDArray[np.float32],
-            match: bool) -> NDArray[np.float32]:
-    """Centre ratio, centre difference and (``match``) match shift and NCC per candidate
-    (module docstring)."""
+def _motion(c: NDArray[np.float32], s: NDArray[np.float32], A: NDArray[np.float32],
+            old: NDArray[np.uint8]) -> NDArray[np.float32]:
+    """Per lag (``old``: ``(N, len(LAGS), P*P)``), the centre ratio and centre difference, and
+    for ``MATCH_LAG`` the shift of the old contrast's peak and the NCC there (module
+    docstring); -1 where the lag patch is all zero (no history). Only the lag patches'
+    ``(2 SEARCH + 9)``-px centre is used: their residuals are formed there alone."""
     g = _G
-    N = len(c)
-    co = _plane(old)[0] * s[:, None]
-    out = np.empty((N, 4 if match else 2), np.float32)
-    out[:, 0] = co[:, g["c5"]].max(axis=1) / A
-    out[:, 1] = np.abs(c[:, g["c9"]] - co[:, g["c9"]]).max(axis=1) / A
-    if not match:
-        return out
-    h = PATCH // 2
-    C = c.reshape(N, PATCH, PATCH)
-    O = co.reshape(N, PATCH, PATCH)
-    for i in range(N):                          # OpenCV's NCC: about 15 us each
-        res = cv2.matchTemplate(O[i, h - 4 - SEARCH:h + 5 + SEARCH, h - 4 - SEARCH:h + 5 + SEARCH],
-                                C[i, h - 4:h + 5, h - 4:h + 5], cv2.TM_CCOEFF_NORMED)
-        _, best, _, (bx, by) = cv2.minMaxLoc(res)
-        ok = np.isfinite(best)
-        out[i, 2] = np.hypot(bx - SEARCH, by - SEARCH) if ok else 0.0
-        out[i, 3] = best if ok else 0.0
+    N, nl = old.shape[:2]
+    flat = old.reshape(N * nl, -1)
+    a = flat[:, g["ring"]].astype(np.float32) @ g["fit"]                      # (N lags, 3)
+    co = ((flat[:, g["lag"]].astype(np.float32) - a @ g["basis_lag"]).reshape(N, nl, -1)) * s[:, None, None]
+    t = c[:, g["c9"]]
+    cols = [co[:, :, g["l5"]].max(axis=2) / A[:, None], np.abs(t[:, None] - co[:, :, g["l9"]]).max(axis=2) / A[:, None]]
+    m = LAGS.index(MATCH_LAG)
+    L = 2 * SEARCH + 9
+    C3 = co[:, m].reshape(N, L, L)
+    rows = C3[:, 3:L - 5] + C3[:, 4:L - 4] + C3[:, 5:L - 3]                  # 3 x 3 sums, separably
+    box = rows[:, :, 3:L - 5] + rows[:, :, 4:L - 4] + rows[:, :, 5:L - 3]
+    k = box.reshape(N, -1).argmax(axis=1)                                   # the old contrast's peak
+    w = np.take_along_axis(co[:, m], g["win"][k], axis=1)                  # the 9 x 9 window around it
+    t = t - t.mean(axis=1, keepdims=True)
+    w -= w.mean(axis=1, keepdims=True)
+    den = np.sqrt((t * t).sum(axis=1) * (w * w).sum(axis=1))
+    ncc = np.where(den > 0, (t * w).sum(axis=1) / np.where(den > 0, den, 1.0), 0.0)
+    out = np.empty((N, len(FEATURES) - _N_STATIC), np.float32)
+    j = 0
+    for i, lag in enumerate(LAGS):
+        out[:, j], out[:, j + 1] = cols[0][:, i], cols[1][:, i]
+        if lag == MATCH_LAG:
+            out[:, j + 2], out[:, j + 3] = g["shift"][k], ncc
+        out[~old[:, i].any(axis=1), j:j + (4 if lag == MATCH_LAG else 2)] = -1.0
+        j += 4 if lag == MATCH_LAG else 2
     return out

@@ -45,6 +45,7 @@ from ..core.types import Detections, Transform
 from ..core.validate import check_choice, check_range, note_allowed
 from ..tbd.base import TBDOutput
 from .candfeatures import FEATURES, LAGS, features, patch_stack
+from .candfeatures import VERSION as FEATURE_VERSION
 from .declare import DeclarationGate, DeclareConfig
 
 __all__ = ["CandidateClassifier", "ClassifierConfig", "FEATURES", "TreeModel", "classifier_filter_threshold",
@@ -125,8 +126,12 @@ class TreeModel:
         self.depth = _depth(self.left, self.right)
         base = np.arange(T)[:, None] * M                      # flat arrays of all trees
         self._base = base.T
-        self._feat, self._thr, self._val = self.feature.ravel(), self.threshold.ravel(), self.value.ravel()
-        self._left, self._right = (self.left + base).ravel(), (self.right + base).ravel()
+        self._feat, self._val = self.feature.ravel(), self.value.ravel()
+        thr = self.threshold.ravel()
+        with np.errstate(over="ignore"):           # the largest float32 <= thr: the same test for float32 x
+            t32 = thr.astype(np.float32)
+        self._thr = np.where(t32.astype(np.float64) > thr, np.nextafter(t32, np.float32(-np.inf)), t32)
+        self._child = np.stack([(self.left + base).ravel(), (self.right + base).ravel()], axis=1).ravel()
 
     @classmethod
     def constant(cls, p: float = 0.5) -> "TreeModel":
@@ -142,9 +147,9 @@ class TreeModel:
         node = np.broadcast_to(self._base, (len(x), self._base.shape[1])).copy()   # flat (tree, node) index
         xoff = (np.arange(len(x)) * x.shape[1])[:, None]
         xf = x.ravel()
-        for _ in range(self.depth):
-            go_left = xf[xoff + self._feat.take(node)].astype(np.float64) <= self._thr.take(node)
-            node = np.where(go_left, self._left.take(node), self._right.take(node))
+        for _ in range(self.depth):                   # children at 2 node (left) and 2 node + 1 (right)
+            right = ~(xf[xoff + self._feat.take(node)] <= self._thr.take(node))
+            node = self._child.take(2 * node + right)
         return self.bias + self._val.take(node).sum(axis=1)
 
     def predict(self, X: ArrayLike) -> NDArray[np.float64]:
@@ -155,7 +160,7 @@ class TreeModel:
         np.savez_compressed(path, feature=self.feature.astype(np.int16), threshold=self.threshold,
                             left=self.left.astype(np.int16), right=self.right.astype(np.int16),
                             value=self.value, bias=np.float64(self.bias), names=np.array(self.names),
-                            meta=np.array(json.dumps(self.meta)))
+                            meta=np.array(json.dumps(self.meta)), feature_version=np.int64(FEATURE_VERSION))
 
     @classmethod
     def load(cls, path: str | Path = "") -> "TreeModel":
@@ -164,8 +169,10 @@ class TreeModel:
         try:
             with src.open("rb") as fh, np.load(fh, allow_pickle=False) as z:
                 names = tuple(str(n) for n in z["names"])
-                if names != FEATURES:
-                    raise InputError(f"{path or DEFAULT_MODEL}: model features differ from this version's")
+                fv = int(z["feature_version"]) if "feature_version" in z.files else None
+                if names != FEATURES or fv != FEATURE_VERSION:
+                    raise InputError(f"{path or DEFAULT_MODEL}: model features differ from this version's (fitted on "
+                                     f"features version {fv}, this is {FEATURE_VERSION}; refit: saa train fit)")
                 return cls(z["feature"], z["threshold"], z["left"], z["right"], z["value"], float(z["bias"]),
                            names, json.loads(str(z["meta"])))
         except (OSError, KeyError, ValueError) as exc:
