@@ -58,7 +58,7 @@ def test_training_path_end_to_end(tmp_path):
     pytest.importorskip("sklearn")
     from sklearn.ensemble import GradientBoostingClassifier
 
-    from saa.eval.learn import GRID, choose_threshold, export_trees, fit, score_report
+    from saa.eval.learn import GRID, choose_threshold, export_hist_trees, export_trees, fit, out_of_fold, score_report
     from saa.io.halmstad import read_sequences
     from saa.pipeline.config import PipelineConfig
     from saa.sim.clutter import write_dataset
@@ -82,6 +82,14 @@ def test_training_path_end_to_end(tmp_path):
     g = GradientBoostingClassifier(n_estimators=10, max_depth=2, init="zero", random_state=0).fit(X, y)
     m = export_trees(g)
     assert np.allclose(m.predict(X), g.predict_proba(X)[:, 1], atol=1e-12)
+    from sklearn.ensemble import HistGradientBoostingClassifier
+
+    h = HistGradientBoostingClassifier(max_iter=8, max_depth=3, early_stopping=False, random_state=0).fit(X, y)
+    assert np.allclose(export_hist_trees(h).margin(X), h.decision_function(X), atol=1e-9)
+    hm = fit(back, trees=6, depth=2, kind="hgb")
+    assert hm.depth <= 2 and hm.predict(X).shape == (len(X),)
+    oof = out_of_fold(back, folds=2, trees=4, depth=2, kind="hgb")
+    assert [len(p) for p in oof] == [len(b.label) for b in back]
     model = fit(back, trees=5, depth=2)
     assert isinstance(model, TreeModel) and model.predict(X).shape == (len(X),)
     s = score_frames(back, [declared_mask(b, model.predict(b.X), 0.5) for b in back])
@@ -93,6 +101,14 @@ def test_training_path_end_to_end(tmp_path):
     assert gf in (3.0, 4.0) and best["false"] <= rule["false"]
     assert all(r["pd"] <= best["pd"] for r in curve if r["combine"] != "rule" and r["false"] <= rule["false"]
                and r["filter_threshold"] in (3.0, 4.0))
+    # per class: no class below the rule gate's Pd, when some point has that
+    combine, t, gf, curve = choose_threshold(model, back, filter_grid=(3.0, 4.0), default_filter=4.81, ps=oof,
+                                             per_class=True)
+    rule = [r for r in curve if r["combine"] == "rule" and r["filter_threshold"] == 4.81][0]
+    best = [r for r in curve if (r["combine"], r["threshold"], r["filter_threshold"]) == (combine, t, gf)][0]
+    fair = [r for r in curve if r["combine"] != "rule" and r["false"] <= rule["false"] and r["filter_threshold"] != 4.81
+            and all(not np.isfinite(v) or r["pd_class"][k] >= v for k, v in rule["pd_class"].items())]
+    assert best["false"] <= rule["false"] and (not fair or best in fair)
     model.meta = {"threshold": t, "combine": combine, "filter_threshold": gf}
     model.save(tmp_path / "m.npz")
     table = score_report([tmp_path / "cache"], str(tmp_path / "m.npz"), default_filter=4.81,

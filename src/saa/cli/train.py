@@ -50,6 +50,12 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     f.add_argument("--seed", type=int, default=0)
     f.add_argument("--trees", type=int, default=150)
     f.add_argument("--depth", type=int, default=3)
+    f.add_argument("--kind", choices=("gbc", "hgb"), default="gbc", help="boosted trees: gbc, scikit-learn's "
+                   "GradientBoostingClassifier (default); hgb, its HistGradientBoostingClassifier")
+    f.add_argument("--select", choices=("val", "oof"), default="val", help="clips the operating point is chosen "
+                   "on: val, the validation split (default); oof, those and the training clips' out-of-fold scores")
+    f.add_argument("--per-class", action="store_true", help="the operating point must not lose Pd against the "
+                   "rule gate on any class of those clips (when some point does not)")
     f.add_argument("--sensor", choices=("V", "IR"), action="append", help="training clips' sensor(s)")
     f.add_argument("--fixture", metavar="FILE.npz", help="also write a small fixture of held-out "
                    "candidates with the model's scores on it (for the tests)")
@@ -105,7 +111,8 @@ def cmd_train(args: argparse.Namespace) -> int:
         meta = fit_cache([Path(c) for c in args.cache], Path(args.out),
                          seed=args.seed, trees=args.trees, depth=args.depth, sensors=args.sensor,
                          fixture=Path(args.fixture) if args.fixture else None,
-                         filter_grid=_grid(args.filter_grid), default_filter=_default_filter(args.default_filter))
+                         filter_grid=_grid(args.filter_grid), default_filter=_default_filter(args.default_filter),
+                         kind=args.kind, select=args.select, per_class=args.per_class)
         print(json.dumps(meta, indent=1))
         return 0
     if args.verb == "score":

@@ -1,23 +1,27 @@
 """Fitting and scoring the candidate classifier (``saa train fit``, ``saa train score``).
 
-The model is scikit-learn's :class:`~sklearn.ensemble.GradientBoostingClassifier`
-(log-loss, ``init="zero"``, depth-3 trees, learning rate 0.1, row subsampling 0.8, seeded):
-boosted trees need no feature scaling, handle the mixed figures of
-:data:`saa.detect.classifier.FEATURES` and the -1 of missing history, fit the training
-split on this machine in about a minute, and export to arrays that NumPy evaluates
-(:func:`export_trees`, :class:`saa.detect.classifier.TreeModel`) so the flight core needs no
-scikit-learn. scikit-learn is the ``train`` extra.
+Two boosted-tree models, both scikit-learn (the ``train`` extra), both exported to arrays
+that NumPy evaluates (:class:`saa.detect.classifier.TreeModel`: the flight core needs no
+scikit-learn): ``--kind gbc``, :class:`~sklearn.ensemble.GradientBoostingClassifier`
+(log-loss, ``init="zero"``, depth-3 trees, learning rate 0.1, row subsampling 0.8, seeded;
+:func:`export_trees`), and ``--kind hgb``, :class:`~sklearn.ensemble.HistGradientBoostingClassifier`
+(features binned to 255 levels, ``2^depth`` leaves, L2 1.0, learning rate 0.1;
+:func:`export_hist_trees`), which fits the training split in seconds rather than minutes.
+Boosted trees need no feature scaling and handle the mixed figures of
+:data:`saa.detect.classifier.FEATURES` and the -1 of missing history.
 
 **Weights.** Each clip's positives and its negatives carry a total weight of 1 each
 (a long clip with many candidates counts as much as a short one; the classes balance).
 
 **Operating point** (:func:`choose_threshold`). Over the temporal filter's threshold (a
 grid at or above the extraction's), ``combine`` (the classifier alone, or with the rule gate)
-and a ``p`` threshold grid 0.05 .. 0.95, replayed on the validation clips
-(:func:`saa.eval.candidates.score_frames`): the largest Pd at no more false detections than
-the rule gate at the detector's calibrated threshold, then the highest ``p`` threshold of
-that point's plateau. :func:`score_report` replays a model per split, sensor and class
-and writes the ROC (Pd against false detections per hour, per filter threshold).
+and a ``p`` threshold grid 0.05 .. 0.95, replayed (:func:`saa.eval.candidates.score_frames`)
+on the validation clips, or (``--select oof``) on those and the training clips scored by
+models fitted without them (:func:`out_of_fold`, 5 folds by clip): the largest Pd at no more
+false detections than the rule gate at the detector's calibrated threshold (``--per-class``:
+and no class's Pd below the rule gate's), then the highest ``p`` threshold of that point's
+plateau. :func:`score_report` replays a model per split, sensor and class and writes the
+ROC (Pd against false detections per hour, per filter threshold).
 """
 
 from __future__ import annotations
@@ -64,6 +68,29 @@ def export_trees(gbc: Any) -> TreeModel:
     return TreeModel(feat, thr, left, right, val, 0.0, FEATURES)
 
 
+def export_hist_trees(hgb: Any) -> TreeModel:
+    """The trees of a fitted binary ``HistGradientBoostingClassifier`` (numeric features, no
+    missing values) as a :class:`TreeModel`: its nodes send ``x`` left when
+    ``x[f] <= num_threshold``, its leaf values carry the learning rate, and its baseline is
+    the bias, so ``margin`` equals its ``decision_function``."""
+    trees = [it[0].nodes for it in hgb._predictors]
+    M = max(len(n) for n in trees)
+    T = len(trees)
+    feat = np.zeros((T, M), np.intp)
+    thr = np.full((T, M), np.inf)
+    left = np.tile(np.arange(M), (T, 1))
+    right = left.copy()
+    val = np.zeros((T, M))
+    for t, nodes in enumerate(trees):
+        idx = np.flatnonzero(~nodes["is_leaf"].astype(bool))
+        feat[t, idx] = nodes["feature_idx"][idx]
+        thr[t, idx] = nodes["num_threshold"][idx]
+        left[t, idx] = nodes["left"][idx]
+        right[t, idx] = nodes["right"][idx]
+        val[t, :len(nodes)] = nodes["value"]
+    return TreeModel(feat, thr, left, right, val, float(np.ravel(hgb._baseline_prediction)[0]), FEATURES)
+
+
 def _weights(clips: Sequence[ClipCandidates]) -> NDArray[np.float64]:
     w = []
     for c in clips:
@@ -76,56 +103,100 @@ def _weights(clips: Sequence[ClipCandidates]) -> NDArray[np.float64]:
     return np.concatenate(w) if w else np.zeros(0)
 
 
-def fit(clips: Sequence[ClipCandidates], *, seed: int = 0, trees: int = 150, depth: int = 3) -> TreeModel:
-    """Fit the model on ``clips`` (module docstring)."""
+def fit(clips: Sequence[ClipCandidates], *, seed: int = 0, trees: int = 150, depth: int = 3,
+        kind: str = "gbc") -> TreeModel:
+    """Fit the model on ``clips`` (module docstring): ``kind`` ``"gbc"``, scikit-learn's
+    ``GradientBoostingClassifier``; ``"hgb"``, its ``HistGradientBoostingClassifier`` (binned
+    features, ``2^depth`` leaves at most, L2 1.0 on the leaf values, no early stopping)."""
     try:
-        from sklearn.ensemble import GradientBoostingClassifier
+        from sklearn.ensemble import GradientBoostingClassifier, HistGradientBoostingClassifier
     except ImportError:  # pragma: no cover - the train extra
         raise InputError("saa train fit needs scikit-learn: pip install -e .[train]") from None
     X = np.concatenate([c.X for c in clips]).astype(np.float32)
     y = np.concatenate([c.label for c in clips]).astype(int)
     if len(np.unique(y)) < 2:
         raise InputError("saa train fit: the training clips need positive and negative candidates")
+    w = _weights(clips) * len(y)
+    if kind == "hgb":
+        hgb = HistGradientBoostingClassifier(max_iter=trees, max_depth=depth, max_leaf_nodes=2 ** depth,
+                                             learning_rate=0.1, l2_regularization=1.0, early_stopping=False,
+                                             random_state=seed)
+        hgb.fit(X, y, sample_weight=w)
+        return export_hist_trees(hgb)
+    if kind != "gbc":
+        raise InputError(f"saa train fit: --model must be gbc or hgb, got {kind}")
     gbc = GradientBoostingClassifier(n_estimators=trees, max_depth=depth, learning_rate=0.1, subsample=0.8,
                                      init="zero", random_state=seed)
-    gbc.fit(X, y, sample_weight=_weights(clips) * len(y))
+    gbc.fit(X, y, sample_weight=w)
     return export_trees(gbc)
 
 
-def _curve(clips: Sequence[ClipCandidates], ps: Sequence[NDArray[np.float64]], filter_grid: Sequence[float | None]
-           ) -> list[dict[str, Any]]:
+def out_of_fold(clips: Sequence[ClipCandidates], *, folds: int = 5, **kw: Any) -> list[NDArray[np.float64]]:
+    """``p`` of every candidate of ``clips`` from a model fitted on the other folds (clips
+    dealt to ``folds`` folds in name order): scores on clips no fit saw, for choosing the
+    operating point on the training clips as well as the validation ones."""
+    order = sorted(range(len(clips)), key=lambda i: clips[i].name)
+    fold = np.empty(len(clips), int)
+    fold[order] = np.arange(len(clips)) % folds
+    ps: list[NDArray[np.float64]] = [np.zeros(0)] * len(clips)
+    for k in range(folds):
+        model = fit([c for c, f in zip(clips, fold) if f != k], **kw)
+        for i in np.flatnonzero(fold == k):
+            ps[i] = model.predict(clips[i].X)
+    return ps
+
+
+def _curve(clips: Sequence[ClipCandidates], ps: Sequence[NDArray[np.float64]], filter_grid: Sequence[float | None],
+           by_class: bool = False) -> list[dict[str, Any]]:
     """Pd and false detections of the rule gate and of every (filter threshold, combine,
-    threshold) point, replayed on ``clips``."""
+    threshold) point, replayed on ``clips`` (``by_class``: also each class's Pd)."""
+    classes = sorted({c.cls for c in clips}) if by_class else []
+
+    def row(g: float | None, combine: str, t: float, masks: list[NDArray[np.bool_]]) -> dict[str, Any]:
+        sc = score_frames(clips, masks)
+        r = {"filter_threshold": g if g is None else float(g), "combine": combine, "threshold": t, "pd": sc.pd,
+             "false": sc.false, "fd_per_hour": sc.fd_per_hour, "frames": sc.frames}
+        if classes:
+            r["pd_class"] = {k: score_frames(*zip(*[(c, m) for c, m in zip(clips, masks) if c.cls == k])).pd
+                             for k in classes}
+        return r
+
     rows = []
     for g in filter_grid:
-        r = score_frames(clips, [declared_mask(c, None, 0.0, filter_threshold=g) for c in clips])
-        rows.append({"filter_threshold": g if g is None else float(g), "combine": "rule", "threshold": float("nan"), "pd": r.pd,
-                     "false": r.false, "fd_per_hour": r.fd_per_hour, "frames": r.frames})
+        rows.append(row(g, "rule", float("nan"), [declared_mask(c, None, 0.0, filter_threshold=g) for c in clips]))
         for combine in ("replace", "and"):
             for t in GRID:
-                sc = score_frames(clips, [declared_mask(c, p, t, combine=combine, filter_threshold=g)
-                                          for c, p in zip(clips, ps)])
-                rows.append({"filter_threshold": g if g is None else float(g), "combine": combine, "threshold": float(t), "pd": sc.pd,
-                             "false": sc.false, "fd_per_hour": sc.fd_per_hour, "frames": sc.frames})
+                rows.append(row(g, combine, float(t), [declared_mask(c, p, t, combine=combine, filter_threshold=g)
+                                                       for c, p in zip(clips, ps)]))
     return rows
 
 
+def _no_class_worse(r: dict[str, Any], rule: dict[str, Any]) -> bool:
+    return all(not np.isfinite(v) or r["pd_class"][k] >= v for k, v in rule["pd_class"].items())
+
+
 def choose_threshold(model: TreeModel, clips: Sequence[ClipCandidates], *, filter_grid: Sequence[float] = (),
-                     default_filter: float | None = None) -> tuple[str, float, float | None, list[dict[str, Any]]]:
-    """``(combine, threshold, filter_threshold, curve)`` on ``clips`` (the validation split):
-    the rule gate at ``default_filter`` (the detector's calibrated threshold) is the
-    reference; among the points (filter threshold in ``filter_grid``, combine, threshold) with
-    no more false detections than it, the largest Pd (ties: fewer false detections, the
-    higher filter threshold), then, at its filter threshold and combine, the highest ``p``
-    threshold within ``PD_SLACK`` of that Pd (a small validation set measures false detections
-    coarsely: the stricter point of a plateau); when none, the fewest false detections. An empty ``filter_grid`` keeps the extraction's threshold."""
-    ps = [model.predict(c.X) for c in clips]
+                     default_filter: float | None = None, ps: Sequence[NDArray[np.float64]] | None = None,
+                     per_class: bool = False) -> tuple[str, float, float | None, list[dict[str, Any]]]:
+    """``(combine, threshold, filter_threshold, curve)`` on ``clips`` (the validation split,
+    or with ``ps`` given, any clips with scores no fit of theirs made): the rule gate at
+    ``default_filter`` (the detector's calibrated threshold) is the reference; among the
+    points (filter threshold in ``filter_grid``, combine, threshold) with no more false
+    detections than it (``per_class``: and no class's Pd below the rule gate's, when any
+    point has that), the largest Pd (ties: fewer false detections, the higher filter
+    threshold), then, at its filter threshold and combine, the highest ``p`` threshold within
+    ``PD_SLACK`` of that Pd (a small selection set measures false detections coarsely: the
+    stricter point of a plateau); when none, the fewest false detections. An empty
+    ``filter_grid`` keeps the extraction's threshold."""
+    ps = [model.predict(c.X) for c in clips] if ps is None else list(ps)
     grid: list[float | None] = list(filter_grid) or [None]
     ref = default_filter if default_filter is not None else grid[-1]
-    curve = _curve(clips, ps, grid + ([ref] if ref not in grid else []))
+    curve = _curve(clips, ps, grid + ([ref] if ref not in grid else []), by_class=per_class)
     rule = next(r for r in curve if r["combine"] == "rule" and r["filter_threshold"] == ref)
     pts = [r for r in curve if r["combine"] != "rule" and r["filter_threshold"] in grid]
     ok = [r for r in pts if r["false"] <= rule["false"]]
+    if per_class and any(_no_class_worse(r, rule) for r in ok):
+        ok = [r for r in ok if _no_class_worse(r, rule)]
     if ok:
         best = max(ok, key=lambda r: (r["pd"], -r["false"], r["filter_threshold"] or 0.0, r["threshold"]))
         near = [r for r in ok if r["filter_threshold"] == best["filter_threshold"] and r["combine"] == best["combine"]
@@ -138,10 +209,12 @@ def choose_threshold(model: TreeModel, clips: Sequence[ClipCandidates], *, filte
 
 def fit_cache(caches: Sequence[Path], out: Path, *, seed: int = 0, trees: int = 150, depth: int = 3,
               sensors: Sequence[str] | None = None, fixture: Path | None = None,
-              filter_grid: Sequence[float] = (), default_filter: float | None = None) -> dict[str, Any]:
-    """``saa train fit``: fit on the caches' training clips, choose the operating point on
-    their validation clips (:func:`choose_threshold`), save the model (with its metadata) to
-    ``out``; returns the metadata."""
+              filter_grid: Sequence[float] = (), default_filter: float | None = None, kind: str = "gbc",
+              select: str = "val", per_class: bool = False, folds: int = 5) -> dict[str, Any]:
+    """``saa train fit``: fit on the caches' training clips, choose the operating point
+    (:func:`choose_threshold`) on their validation clips (``select="val"``) or on those and
+    the training clips' out-of-fold scores (``"oof"``, :func:`out_of_fold`), save the model
+    (with its metadata) to ``out``; returns the metadata."""
     clips = [c for cache in caches for c in load_cache(cache)]
     if not clips:
         raise InputError(f"{', '.join(map(str, caches))}: no extracted clips (run saa train extract first)")
@@ -150,10 +223,17 @@ def fit_cache(caches: Sequence[Path], out: Path, *, seed: int = 0, trees: int = 
     val = [c for c in use if c.split == "val"]
     if not train or not val:
         raise InputError(f"{', '.join(map(str, caches))}: needs training and validation clips ({len(train)}, {len(val)})")
-    model = fit(train, seed=seed, trees=trees, depth=depth)
-    combine, thr, g, curve = choose_threshold(model, val, filter_grid=filter_grid, default_filter=default_filter)
+    if select not in ("val", "oof"):
+        raise InputError(f"saa train fit: --select must be val or oof, got {select}")
+    kw = dict(seed=seed, trees=trees, depth=depth, kind=kind)
+    model = fit(train, **kw)
+    sel, ps = list(val), [model.predict(c.X) for c in val]
+    if select == "oof":
+        sel, ps = list(train) + sel, out_of_fold(train, folds=folds, **kw) + ps
+    combine, thr, g, curve = choose_threshold(model, sel, filter_grid=filter_grid, default_filter=default_filter,
+                                              ps=ps, per_class=per_class)
     model.meta = {"threshold": thr, "combine": combine, "filter_threshold": g, "seed": seed, "trees": trees,
-                  "depth": depth, "train_clips": sorted(c.name for c in train), "val_clips": sorted(c.name for c in val),
+                  "depth": depth, "kind": kind, "select": select, "per_class": per_class, "train_clips": sorted(c.name for c in train), "val_clips": sorted(c.name for c in val),
                   "train_candidates": int(sum(len(c.label) for c in train)),
                   "train_positive": int(sum(int(c.label.sum()) for c in train)), "val_curve": curve}
     if fixture is not None:
