@@ -38,6 +38,7 @@ reference of every feature and a test that the two agree.
 from __future__ import annotations
 
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = ["FEATURES", "LAGS", "MATCH_LAG", "PATCH", "RINGS", "features", "patch_stack"]
@@ -104,24 +105,28 @@ _N_STATIC = FEATURES.index(f"centre_lag{LAGS[0]}")
 
 def patch_stack(images: list[NDArray | None], xy: ArrayLike) -> NDArray[np.uint8]:
     """``(N, len(images), P, P)`` patches around the rounded ``xy`` in each image (all of
-    one size; a ``None`` image gives zeros), edge-replicated at the border. Inside the
-    image a patch is a slice copy (for 32 candidates and 3 frames faster than one gather
-    through index arrays); at the border, a gather through clipped indices."""
+    one size; a ``None`` image gives zeros), edge-replicated at the border. The patches inside
+    the image are one fancy index per image into its ``P x P`` sliding-window view; at the
+    border, a gather through clipped indices."""
     xy = np.asarray(xy, np.float64).reshape(-1, 2)
     ref = next(im for im in images if im is not None)
     H, W = ref.shape[:2]
     h = PATCH // 2
     out = np.zeros((len(xy), len(images), PATCH, PATCH), np.uint8)
     c = np.rint(xy).astype(np.intp)
-    x0s = (np.clip(c[:, 0], 0, W - 1) - h).tolist()
-    y0s = (np.clip(c[:, 1], 0, H - 1) - h).tolist()
+    x0 = np.clip(c[:, 0], 0, W - 1) - h
+    y0 = np.clip(c[:, 1], 0, H - 1) - h
+    inside = (x0 >= 0) & (y0 >= 0) & (x0 + PATCH <= W) & (y0 + PATCH <= H)
     have = [(j, im) for j, im in enumerate(images) if im is not None]
-    for i, (x0, y0) in enumerate(zip(x0s, y0s)):
-        if x0 >= 0 and y0 >= 0 and x0 + PATCH <= W and y0 + PATCH <= H:
-            for j, im in have:
-                out[i, j] = im[y0:y0 + PATCH, x0:x0 + PATCH]
-            continue
-        ix = np.ix_(np.clip(np.arange(y0, y0 + PATCH), 0, H - 1), np.clip(np.arange(x0, x0 + PATCH), 0, W - 1))
+    if inside.all():
+        for j, im in have:
+            out[:, j] = sliding_window_view(im, (PATCH, PATCH))[y0, x0]
+        return out
+    k = np.flatnonzero(inside)
+    for j, im in have:
+        out[k, j] = sliding_window_view(im, (PATCH, PATCH))[y0[k], x0[k]]
+    for i in np.flatnonzero(~inside):
+        ix = np.ix_(np.clip(np.arange(y0[i], y0[i] + PATCH), 0, H - 1), np.clip(np.arange(x0[i], x0[i] + PATCH), 0, W - 1))
         for j, im in have:
             out[i, j] = im[ix]
     return out
