@@ -237,15 +237,21 @@ def fit_cache(caches: Sequence[Path], out: Path, *, seed: int = 0, trees: int = 
                   "train_candidates": int(sum(len(c.label) for c in train)),
                   "train_positive": int(sum(int(c.label.sum()) for c in train)), "val_curve": curve}
     if fixture is not None:
-        held = [c for c in clips if c.split == "test"]
-        rng = np.random.default_rng(seed)
-        X = np.concatenate([c.X for c in held])
-        pick = np.sort(rng.choice(len(X), size=min(256, len(X)), replace=False))
-        np.savez_compressed(fixture, X=X[pick], p=model.predict(X[pick]))
-        model.meta["fixture"] = fixture.name
+        write_fixture(model, clips, fixture, seed=seed)
     out.parent.mkdir(parents=True, exist_ok=True)
     model.save(out)
     return {k: v for k, v in model.meta.items() if k not in ("train_clips", "val_clips", "val_curve")}
+
+
+def write_fixture(model: TreeModel, clips: Sequence[ClipCandidates], path: Path, *, seed: int = 0) -> None:
+    """Write 256 held-out candidates of ``clips`` (drawn with ``seed``) and the model's ``p``
+    on them to ``path`` (the tests check that the shipped weights reproduce them)."""
+    held = [c for c in clips if c.split == "test"]
+    rng = np.random.default_rng(seed)
+    X = np.concatenate([c.X for c in held])
+    pick = np.sort(rng.choice(len(X), size=min(256, len(X)), replace=False))
+    np.savez_compressed(path, X=X[pick], p=model.predict(X[pick]))
+    model.meta["fixture"] = path.name
 
 
 def _groups(clips: Sequence[ClipCandidates], by_class: bool, pool: bool = False
