@@ -89,7 +89,7 @@ def _geometry() -> dict[str, NDArray]:
     wy, wx = np.divmod(np.arange(81), 9)
     win = (oy[:, None] + wy[None, :]) * L + ox[:, None] + wx[None, :]          # shift -> its 9 x 9 window
     cl = box(L // 2)
-    return {"xx": xx, "yy": yy, "rad": rad.astype(f32), "ring": np.flatnonzero(ring), "fit": fit.astype(f32),
+    return {"rad": rad.astype(f32), "ring": np.flatnonzero(ring), "fit": fit.astype(f32),
             "basis": basis.astype(f32), "basis_ring": basis[:, ring].astype(f32), "basis_lag": basis[:, cl].astype(f32),
             "W": (W / W.sum(1, keepdims=True)).T.astype(f32),
             "moments": np.column_stack([rad <= R_IN, np.ones(xx.size), xx, yy, xx * xx, yy * yy, xx * yy]).astype(f32),

@@ -22,12 +22,10 @@ the rule gate's structures).
 The model is trained by ``saa train`` (:mod:`saa.eval.candidates`, :mod:`saa.eval.learn`)
 and shipped as ``saa/data/candidate_classifier.npz`` with its operating point (``p``
 threshold, ``combine``, the temporal filter's threshold: the pipeline lowers
-``detect.threshold`` to it). Inference is NumPy only: ``depth`` vectorised steps down all
-trees. Off by default (``classifier.enabled``): on the 30 held-out visible clips
-(``saa dataset``, ``docs/classifier.md``) the shipped point takes drones from 80.7 % to
-86.1 % and false detections from 0.67 per minute to 0, but aeroplanes from 86.7 % to 79.4 %
-and birds from 32.0 % to 26.7 %, and it misses most thermal targets (trained on visible
-clips only).
+``detect.threshold`` to it) and the features version it was fitted on (a model of other
+features is refused). Inference is NumPy only: ``depth`` vectorised steps down all trees.
+Off by default (``classifier.enabled``); the held-out figures against the rule gate, and why
+it stays off: ``docs/classifier.md``.
 """
 
 from __future__ import annotations
