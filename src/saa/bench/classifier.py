@@ -3,7 +3,10 @@
 One declared frame's work for 32 candidate peaks: their patch stacks (now, 1 and 3 frames
 ago), the features of :func:`saa.detect.candfeatures.features` and the shipped model's
 trees; the baseline is the rule gate's own test of the same peaks
-(:meth:`DeclarationGate.measure`, stabilised frame only). The note splits the time.
+(:meth:`DeclarationGate.measure`, stabilised frame only). The note splits the time. One core:
+the BLAS thread pool is held to one thread while it runs (``threadpoolctl``, when installed;
+OpenBLAS threads on these small products cost several times the CPU: 8.9 against 2.2 ms in one
+run at load 10); the note says which.
 """
 
 from __future__ import annotations
@@ -33,6 +36,15 @@ def _scene(seed: int = 0) -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
 
 
 def run(quick: bool) -> list[BenchRow]:
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover - threadpoolctl comes with scikit-learn
+        return _run(quick, "BLAS threads as set")
+    with threadpool_limits(limits=1):
+        return _run(quick, "one BLAS thread")
+
+
+def _run(quick: bool, threads: str) -> list[BenchRow]:
     from ..detect.candfeatures import features, patch_stack
     from ..detect.classifier import TreeModel
     from ..detect.declare import DeclarationGate
@@ -57,4 +69,4 @@ def run(quick: bool) -> list[BenchRow]:
     t_rule = time_ms(lambda: gate.measure(frames[3], xy), repeat=repeat)
     return [BenchRow("classifier", f"classify {N} candidates ({len(model.feature)} trees, depth {model.depth})",
                      t_all, t_rule, note=f"cpu {cpu:.2f} ms; patches {t_cut:.2f} + features {t_feat:.2f} + trees {t_tree:.2f} ms; "
-                     f"baseline: the rule gate's test of the same peaks (stabilised frame only)")]
+                     f"{threads}; baseline: the rule gate's test of the same peaks (stabilised frame only)")]
