@@ -124,7 +124,7 @@ def fit(clips: Sequence[ClipCandidates], *, seed: int = 0, trees: int = 150, dep
         hgb.fit(X, y, sample_weight=w)
         return export_hist_trees(hgb)
     if kind != "gbc":
-        raise InputError(f"saa train fit: --model must be gbc or hgb, got {kind}")
+        raise InputError(f"saa train fit: --kind must be gbc or hgb, got {kind}")
     gbc = GradientBoostingClassifier(n_estimators=trees, max_depth=depth, learning_rate=0.1, subsample=0.8,
                                      init="zero", random_state=seed)
     gbc.fit(X, y, sample_weight=w)
