@@ -97,15 +97,18 @@ def _reference_step(s, dt, heading_cmd, climb_cmd):
         s.time_s += h
 
 
-def test_step_is_the_reference_integration_bit_for_bit():
+@pytest.mark.parametrize("level", [False, True])
+def test_step_is_the_reference_integration_bit_for_bit(level):
+    """Random heading and climb commands; ``level``: climb rate and command zero throughout
+    (the step's level-flight branch), then a climb command leaves it."""
     rng = np.random.default_rng(0)
     for _ in range(20):
-        args = ([0.0, 0.0, -300.0], rng.uniform(20, 60), rng.uniform(-3, 3), rng.uniform(-3, 3))
+        args = ([0.0, 0.0, -300.0], rng.uniform(20, 60), rng.uniform(-3, 3), 0.0 if level else rng.uniform(-3, 3))
         a, b = OwnShip(*args), OwnShip(*args)
-        for _k in range(40):
+        for k in range(40):
             dt = float(rng.choice([0.2, 1 / 15, 0.5, 0.013]))
             hc = rng.uniform(-4, 4) if rng.random() < 0.8 else None
-            cc = rng.uniform(-5, 5) if rng.random() < 0.8 else None
+            cc = (0.0 if k < 30 else 2.0) if level else (rng.uniform(-5, 5) if rng.random() < 0.8 else None)
             a.step(dt, hc, cc)
             _reference_step(b, dt, hc, cc)
             assert np.array_equal(a.position, b.position)

@@ -140,9 +140,22 @@ class World:
         self.intruders: list[IntruderTrajectory] = (
             [place_intruder(scenario, s) for s in scenario.intruders] if intruders is None else list(intruders))
         self.time_s = 0.0
+        self._table: dict[float, list[tuple[NDArray[np.float64], NDArray[np.float64]]]] = {}
+
+    def tabulate(self, times: Sequence[float]) -> None:
+        """Compute the intruders' states at ``times`` at once (the intruders fly fixed paths).
+
+        Done only when every path has ``rows`` (:class:`saa.sim.encounters_tracks.TabulatedTrajectory`:
+        the arithmetic of its ``state`` element by element, so the same floats).
+        """
+        if not self.intruders or not all(hasattr(tr, "rows") for tr in self.intruders):
+            return
+        tab = [tr.rows(np.array(times, float)) for tr in self.intruders]
+        self._table = {t: [(r[i, 0:3], r[i, 3:6]) for r in tab] for i, t in enumerate(times)}
 
     def intruder_states(self) -> list[tuple[NDArray[np.float64], NDArray[np.float64]]]:
-        return [tr.state(self.time_s)[:2] for tr in self.intruders]
+        hit = self._table.get(self.time_s)
+        return hit if hit is not None else [tr.state(self.time_s)[:2] for tr in self.intruders]
 
     def advance(self, dt: float, cmd: Command | None) -> None:
         if cmd is None:
@@ -187,7 +200,9 @@ def fly(spec: EncounterSpec, perceive: PerceiveFn | None, world: World | None = 
     trace = _Trace(scn.n_frames)
     if prefix is not None and k0 > 0:
         trace.ts[:k0], trace.own[:k0], trace.intr[:k0] = prefix.t[:k0], prefix.own[:k0], prefix.intr[:k0]
-    for k in range(k0 if prefix is not None else 0, scn.n_frames):
+    ks = range(k0 if prefix is not None else 0, scn.n_frames)
+    world.tabulate([k * dt for k in ks])
+    for k in ks:
         t = k * dt
         world.time_s = t
         cmd = perceive(t, k, world) if perceive is not None else None

@@ -169,23 +169,37 @@ class OwnShip:
         n = max(1, math.ceil(dt / self.max_substep_s - 1e-9))
         h = dt / n
         a_climb = 1.0 - math.exp(-h / lim.tau_climb_s)
-        # the loop below is the Notes' equations on scalars (wrap as wrap_pi, velocity as the property)
-        V, cmd, two_pi = self.speed, self.heading_cmd, 2.0 * math.pi
+        # the loop below is the Notes' equations on scalars (wrap as wrap_pi, velocity as the property);
+        # the clips are written as comparisons, and the horizontal speed and the heading's cosine
+        # and sine of one sub-step's end are those of the next one's start (the same floats)
+        V, cmd, two_pi, pi = self.speed, self.heading_cmd, 2.0 * math.pi, math.pi
+        tau_h, ph = lim.tau_heading_s, p_max * h
         psi, phi, c = self.heading, self.bank, self.climb_rate
         n_, e_, d_ = (float(v) for v in self.position)
+        level = c == 0.0 and c_cmd == 0.0 and d_ != 0.0  # c stays +-0: |v| horizontal = V, d unchanged
+        vh0 = V * math.cos(math.asin(-1.0 if c / V < -1.0 else (1.0 if c / V > 1.0 else c / V)))
+        cos0, sin0 = math.cos(psi), math.sin(psi)
         for _ in range(n):
-            err = (cmd - psi + math.pi) % two_pi - math.pi
-            r_des = err / lim.tau_heading_s
-            phi_des = max(-phi_max, min(phi_max, math.atan(r_des * V / G_MPS2)))
-            phi += max(-p_max * h, min(p_max * h, phi_des - phi))
-            vh0 = V * math.cos(math.asin(max(-1.0, min(1.0, c / V))))
-            vn0, ve0, vd0 = vh0 * math.cos(psi), vh0 * math.sin(psi), -c
+            err = (cmd - psi + pi) % two_pi - pi
+            a = math.atan(err / tau_h * V / G_MPS2)
+            dphi = (-phi_max if a < -phi_max else (phi_max if a > phi_max else a)) - phi
+            phi += -ph if dphi < -ph else (ph if dphi > ph else dphi)
             psi += G_MPS2 * math.tan(phi) / V * h
-            c += (c_cmd - c) * a_climb
-            vh1 = V * math.cos(math.asin(max(-1.0, min(1.0, c / V))))
-            n_ += 0.5 * (vn0 + vh1 * math.cos(psi)) * h
-            e_ += 0.5 * (ve0 + vh1 * math.sin(psi)) * h
-            d_ += 0.5 * (vd0 + -c) * h
+            cos1, sin1 = math.cos(psi), math.sin(psi)
+            if level:
+                c += (c_cmd - c) * a_climb
+                n_ += 0.5 * (vh0 * cos0 + vh0 * cos1) * h
+                e_ += 0.5 * (vh0 * sin0 + vh0 * sin1) * h
+            else:
+                c0 = c
+                c += (c_cmd - c) * a_climb
+                q = c / V
+                vh1 = V * math.cos(math.asin(-1.0 if q < -1.0 else (1.0 if q > 1.0 else q)))
+                n_ += 0.5 * (vh0 * cos0 + vh1 * cos1) * h
+                e_ += 0.5 * (vh0 * sin0 + vh1 * sin1) * h
+                d_ += 0.5 * (-c0 + -c) * h
+                vh0 = vh1
+            cos0, sin0 = cos1, sin1
             self.time_s += h
         self.heading, self.bank, self.climb_rate = psi, phi, c
         self.position = np.array([n_, e_, d_])

@@ -36,7 +36,7 @@ from scipy.optimize import minimize
 
 from ..core.camera import Camera
 from ..core.types import Alert, Command, Track
-from ..core.geometry import body_from_cam, ned_from_body
+from ..core.geometry import R_BODY_FROM_CAM, body_from_cam, ned_from_body
 from .closedloop_flight import camera_los, los_from_truth, predicted_miss
 
 
@@ -184,40 +184,78 @@ class FittedPerception:
     def __post_init__(self) -> None:
         # one row of uniforms per frame, so a flight started at a later frame sees the same draws
         self.draws = np.random.default_rng(self.seed).random((self.n_frames + 1, 3))
+        self._u = self.draws.tolist()
         self.avoider.reset()
         self.t_first = math.nan
         self.t_last = -math.inf
         self._cam_from_body = [body_from_cam(y).T for y in self.yaws_rad]
+        self._single = single = self.yaws_rad == (0.0,)
+        # per camera: rows of R_cam_from_body as floats (single camera: R_BODY_FROM_CAM^T, as in
+        # los_from_truth), the camera's yaw; the pinhole test needs no distortion
+        self._cams = [(tuple(map(tuple, (R_BODY_FROM_CAM.T if single else R).tolist())), yaw)
+                      for yaw, R in zip(self.yaws_rad, self._cam_from_body)]
+        self._pinhole = not (self.camera.dist and any(self.camera.dist))
+        self._pd_table = ((np.asarray(self.model.table_range_m, float), np.asarray(self.model.table_pd, float))
+                          if self.model.table_range_m else None)
+        self._att: tuple[float, float, float] | None = None
+        self._nb: tuple[tuple[float, ...], ...] = ()
 
     def los(self, own_pos: NDArray, attitude: tuple[float, float, float], intr_pos: NDArray
             ) -> tuple[float, float, float, bool]:
-        """(body bearing, elevation, range, seen by a camera) of the intruder."""
-        if self.yaws_rad == (0.0,):
-            return los_from_truth(self.camera, own_pos, attitude, intr_pos)
-        d_body = ned_from_body(*attitude).T @ (np.asarray(intr_pos, float) - np.asarray(own_pos, float))
-        r = float(np.linalg.norm(d_body))
+        """(body bearing, elevation, range, seen by a camera) of the intruder.
+
+        :func:`saa.sim.closedloop_flight.los_from_truth` (one camera) and its per-camera
+        form on floats: ``d_body = R_nb^T (p_intr - p_own)``, ``d_cam = R_cam_from_body d_body``,
+        each product summed in index order as NumPy's matrix-vector product sums it;
+        ``R_nb`` (:func:`ned_from_body`, NumPy's matrix product) is kept while the attitude holds.
+        """
+        if attitude != self._att or (0.0 in attitude and repr(attitude) != repr(self._att)):  # -0.0 apart
+            self._att, self._nb = attitude, tuple(map(tuple, ned_from_body(*attitude).T.tolist()))
+        (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = self._nb
+        p, o = intr_pos, own_pos
+        x, y, z = float(p[0]) - float(o[0]), float(p[1]) - float(o[1]), float(p[2]) - float(o[2])
+        d0, d1, d2 = a0 * x + a1 * y + a2 * z, b0 * x + b1 * y + b2 * z, c0 * x + c1 * y + c2 * z
+        single = self._single
+        r = 0.0 if single else math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
         seen = False
         bb = eb = prev_yaw = math.nan
-        for yaw, R in zip(self.yaws_rad, self._cam_from_body):
-            b, e, vis = camera_los(self.camera, R @ d_body)
+        for ((m0, m1, m2), (n0, n1, n2), (q0, q1, q2)), yaw in self._cams:
+            u, v, w = m0 * d0 + m1 * d1 + m2 * d2, n0 * d0 + n1 * d1 + n2 * d2, q0 * d0 + q1 * d1 + q2 * d2
+            if single:
+                r = math.sqrt(u * u + v * v + w * w)
+            b, e, vis = self._camera_los(u, v, w)
+            if single:
+                return b, e, r, vis
             if vis and (not seen or abs(b) < abs(bb - prev_yaw)):
                 seen, bb, eb, prev_yaw = True, b + yaw, e, yaw
         return bb, eb, r, seen
 
+    def _camera_los(self, u: float, v: float, w: float) -> tuple[float, float, bool]:
+        """:func:`saa.sim.closedloop_flight.camera_los` of the camera-frame direction (u, v, w)."""
+        if w <= 1e-6:
+            return math.nan, math.nan, False
+        cam = self.camera
+        if self._pinhole:
+            x = cam.fx * (u / w) + cam.cx
+            y = cam.fy * (v / w) + cam.cy
+            vis = -0.5 <= x <= cam.width - 0.5 and -0.5 <= y <= cam.height - 0.5
+            return math.atan2(u, w), math.atan2(-v, w), vis
+        return camera_los(cam, np.array([u, v, w]))
+
     def step(self, time_s: float, own_pos: NDArray, own_vel: NDArray, attitude: tuple[float, float, float],
              intr_pos: NDArray, intr_vel: NDArray) -> Command:
         b, e, r, vis = self.los(own_pos, attitude, intr_pos)
-        u = self.draws[min(int(round(time_s * self.fps)), self.n_frames)]
-        if vis and u[0] < float(self.model.pd(r)):
+        u0, u1, u2 = self._u[min(int(round(time_s * self.fps)), self.n_frames)]
+        if vis and u0 < float(np.interp(r, *self._pd_table) if self._pd_table else self.model.pd(r)):
             if math.isnan(self.t_first):
                 self.t_first = time_s
             self.t_last = time_s
         tracks: list[Track] = []
         alerts: list[Alert] = []
         if vis and time_s - self.t_last <= self.model.coast_s:
-            sd = self.model.angle_sd_rad
-            b += sd * math.sqrt(-2 * math.log(max(u[1], 1e-300))) * math.cos(2 * math.pi * u[2])
-            e += sd * math.sqrt(-2 * math.log(max(u[1], 1e-300))) * math.sin(2 * math.pi * u[2])
+            rho = self.model.angle_sd_rad * math.sqrt(-2 * math.log(max(u1, 1e-300)))
+            b += rho * math.cos(2 * math.pi * u2)
+            e += rho * math.sin(2 * math.pi * u2)
             x, y = self.camera.los_to_pixel(b, e)
             tracks.append(Track(1, np.array([float(x), float(y)]), b, e, 0.0, 0.0, np.zeros(2), "confirmed"))
             tc, miss = predicted_miss(own_pos, own_vel, intr_pos, intr_vel)
