@@ -175,7 +175,7 @@ class OwnShip:
         V, cmd, two_pi, pi = self.speed, self.heading_cmd, 2.0 * math.pi, math.pi
         tau_h, ph = lim.tau_heading_s, p_max * h
         psi, phi, c = self.heading, self.bank, self.climb_rate
-        n_, e_, d_ = (float(v) for v in self.position)
+        n_, e_, d_ = self.position.tolist()
         level = c == 0.0 and c_cmd == 0.0 and d_ != 0.0  # c stays +-0: |v| horizontal = V, d unchanged
         vh0 = V * math.cos(math.asin(-1.0 if c / V < -1.0 else (1.0 if c / V > 1.0 else c / V)))
         cos0, sin0 = math.cos(psi), math.sin(psi)
