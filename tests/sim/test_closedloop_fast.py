@@ -30,11 +30,11 @@ REFERENCE = Path(__file__).with_name("fast_reference.json")
 
 #: name: (options, number of encounters)
 BATCHES = {
-    "cor-1cam": (dict(model="cor", seed=11, cameras=1), 16),
-    "cor-3cam": (dict(model="cor", seed=12, cameras=3), 24),
-    "uncor-3cam": (dict(model="uncor", seed=13, cameras=3), 16),
-    "cor-5cam": (dict(model="cor", seed=14, cameras=5), 8),
-    "cor-1cam-15fps": (dict(model="cor", seed=15, cameras=1, fps=15.0), 6),
+    "cor-1cam": ({"model": "cor", "seed": 11, "cameras": 1}, 16),
+    "cor-3cam": ({"model": "cor", "seed": 12, "cameras": 3}, 24),
+    "uncor-3cam": ({"model": "uncor", "seed": 13, "cameras": 3}, 16),
+    "cor-5cam": ({"model": "cor", "seed": 14, "cameras": 5}, 8),
+    "cor-1cam-15fps": ({"model": "cor", "seed": 15, "cameras": 1, "fps": 15.0}, 6),
 }
 
 
@@ -63,7 +63,7 @@ def test_fast_table_is_the_recorded_one(name):
 
 
 def test_tabulated_intruder_states_are_the_interpolated_ones():
-    opts = _opts(dict(model="cor", seed=5))
+    opts = _opts({"model": "cor", "seed": 5})
     for i in range(4):
         e = sample(opts, i)
         scn = e.scenario()
@@ -85,7 +85,7 @@ def test_sensor_line_of_sight_is_the_numpy_products(cameras):
     from saa.core.geometry import R_BODY_FROM_CAM, body_from_cam, ned_from_body
     from saa.sim.closedloop_flight import camera_los
 
-    opts = _opts(dict(model="cor", seed=5, cameras=cameras))
+    opts = _opts({"model": "cor", "seed": 5, "cameras": cameras})
     cam = sample(opts, 0).scenario().camera()
     yaws = tuple(math.radians(y) for y in opts.yaws_deg())
     fp = FittedPerception(cam, Avoider(AvoidConfig(), cam), load_sensor_model(opts.sensor["wide51"]), yaws_rad=yaws)

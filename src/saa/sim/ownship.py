@@ -37,7 +37,6 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..core.geometry import wrap_pi
 from ..core.validate import check_range
 
 G_MPS2 = 9.80665
@@ -141,8 +140,8 @@ class OwnShip:
         return G_MPS2 * math.tan(self.bank) / self.speed
 
     def attitude(self) -> tuple[float, float, float]:
-        """(roll, pitch, yaw) in radians of the airframe."""
-        return self.bank, self.flight_path_angle + self.pitch_trim, float(wrap_pi(self.heading))
+        """(roll, pitch, yaw) in radians of the airframe (yaw wrapped as :func:`wrap_pi`, on a float)."""
+        return self.bank, self.flight_path_angle + self.pitch_trim, (self.heading + math.pi) % (2.0 * math.pi) - math.pi
 
     def copy(self) -> "OwnShip":
         other = OwnShip.__new__(OwnShip)
@@ -177,13 +176,13 @@ class OwnShip:
         psi, phi, c = self.heading, self.bank, self.climb_rate
         n_, e_, d_ = self.position.tolist()
         level = c == 0.0 and c_cmd == 0.0 and d_ != 0.0  # c stays +-0: |v| horizontal = V, d unchanged
-        vh0 = V * math.cos(math.asin(-1.0 if c / V < -1.0 else (1.0 if c / V > 1.0 else c / V)))
+        vh0 = V * math.cos(math.asin(max(-1.0, min(1.0, c / V))))
         cos0, sin0 = math.cos(psi), math.sin(psi)
         for _ in range(n):
             err = (cmd - psi + pi) % two_pi - pi
             a = math.atan(err / tau_h * V / G_MPS2)
-            dphi = (-phi_max if a < -phi_max else (phi_max if a > phi_max else a)) - phi
-            phi += -ph if dphi < -ph else (ph if dphi > ph else dphi)
+            dphi = (-phi_max if a < -phi_max else (phi_max if a > phi_max else a)) - phi  # noqa: FURB136 (no call)
+            phi += -ph if dphi < -ph else (ph if dphi > ph else dphi)  # noqa: FURB136 (no call)
             psi += G_MPS2 * math.tan(phi) / V * h
             cos1, sin1 = math.cos(psi), math.sin(psi)
             if level:
@@ -194,7 +193,7 @@ class OwnShip:
                 c0 = c
                 c += (c_cmd - c) * a_climb
                 q = c / V
-                vh1 = V * math.cos(math.asin(-1.0 if q < -1.0 else (1.0 if q > 1.0 else q)))
+                vh1 = V * math.cos(math.asin(-1.0 if q < -1.0 else (1.0 if q > 1.0 else q)))  # noqa: FURB136 (no call)
                 n_ += 0.5 * (vh0 * cos0 + vh1 * cos1) * h
                 e_ += 0.5 * (vh0 * sin0 + vh1 * sin1) * h
                 d_ += 0.5 * (-c0 + -c) * h

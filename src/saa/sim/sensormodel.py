@@ -35,9 +35,9 @@ from numpy.typing import NDArray
 from scipy.optimize import minimize
 
 from ..core.camera import Camera
-from ..core.types import Alert, Command, Track
 from ..core.geometry import R_BODY_FROM_CAM, body_from_cam, ned_from_body
-from .closedloop_flight import camera_los, los_from_truth, predicted_miss
+from ..core.types import Alert, Command, Track
+from .closedloop_flight import camera_los
 
 
 @dataclass(frozen=True)
@@ -157,6 +157,15 @@ def fit_sensor_model(records: Sequence[dict[str, Any]], lens: str) -> SensorMode
                        table_range_m=tuple(centres), table_pd=tuple(rates))
 
 
+def _predicted_miss(own_pos: NDArray, own_vel: NDArray, intr_pos: NDArray, intr_vel: NDArray) -> tuple[float, float]:
+    """:func:`saa.sim.closedloop_flight.predicted_miss` on floats (``**`` and ``np.hypot`` as there)."""
+    d0, d1 = float(intr_pos[0]) - float(own_pos[0]), float(intr_pos[1]) - float(own_pos[1])
+    v0, v1 = float(intr_vel[0]) - float(own_vel[0]), float(intr_vel[1]) - float(own_vel[1])
+    vh2 = v0 ** 2 + v1 ** 2
+    tc = -(d0 * v0 + d1 * v1) / vh2 if vh2 > 0 else -1.0
+    return tc, (float(np.hypot(d0 + v0 * tc, d1 + v1 * tc)) if tc > 0 else math.inf)
+
+
 #: Range bins of the measured Pd table (m) and the frames a bin needs to enter it.
 RANGE_EDGES_M = (0.0, 250.0, 500.0, 750.0, 1000.0, 1250.0, 1500.0, 2000.0, 2500.0, 3000.0, 5000.0)
 MIN_BIN_FRAMES = 20
@@ -198,6 +207,7 @@ class FittedPerception:
         self._pd_table = ((np.asarray(self.model.table_range_m, float), np.asarray(self.model.table_pd, float))
                           if self.model.table_range_m else None)
         self._att: tuple[float, float, float] | None = None
+        self._zeros2, self._nan2 = np.zeros(2), np.full(2, np.nan)  # read-only fields of every track
         self._nb: tuple[tuple[float, ...], ...] = ()
 
     def los(self, own_pos: NDArray, attitude: tuple[float, float, float], intr_pos: NDArray
@@ -230,6 +240,14 @@ class FittedPerception:
                 seen, bb, eb, prev_yaw = True, b + yaw, e, yaw
         return bb, eb, r, seen
 
+    def _pixel(self, b: float, e: float) -> NDArray[np.float64]:
+        """:meth:`Camera.los_to_pixel` of one line of sight."""
+        cam = self.camera
+        if self._pinhole:
+            return np.array([cam.fx * float(np.tan(b)) + cam.cx, cam.fy * -float(np.tan(e)) + cam.cy])
+        x, y = cam.los_to_pixel(b, e)
+        return np.array([float(x), float(y)])
+
     def _camera_los(self, u: float, v: float, w: float) -> tuple[float, float, bool]:
         """:func:`saa.sim.closedloop_flight.camera_los` of the camera-frame direction (u, v, w)."""
         if w <= 1e-6:
@@ -256,9 +274,9 @@ class FittedPerception:
             rho = self.model.angle_sd_rad * math.sqrt(-2 * math.log(max(u1, 1e-300)))
             b += rho * math.cos(2 * math.pi * u2)
             e += rho * math.sin(2 * math.pi * u2)
-            x, y = self.camera.los_to_pixel(b, e)
-            tracks.append(Track(1, np.array([float(x), float(y)]), b, e, 0.0, 0.0, np.zeros(2), "confirmed"))
-            tc, miss = predicted_miss(own_pos, own_vel, intr_pos, intr_vel)
+            tracks.append(Track(1, self._pixel(b, e), b, e, 0.0, 0.0, self._zeros2, "confirmed",
+                                angle_std=self._nan2))
+            tc, miss = _predicted_miss(own_pos, own_vel, intr_pos, intr_vel)
             if tc > 0:
                 old = time_s - self.t_first >= self.model.latency_s
                 level = "warning" if (miss < self.model.warn_miss_m and old) else "none"
