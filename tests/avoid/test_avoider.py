@@ -119,6 +119,23 @@ def test_yaw_rate_on_horizon_is_eta_gamma():
         assert yaw_rate_command(b * DEG, 0.0, CAM, gamma=0.3, sense=-1, eta=0.6) == pytest.approx(-0.18)
 
 
+def test_yaw_rate_is_the_pseudo_inverse_of_the_yaw_column_bit_for_bit():
+    """``-eta * pinv(L_psi) @ e`` written with the interaction matrix and np.linalg.pinv."""
+    rng = np.random.default_rng(4)
+    cams = (CAM, Camera(1024, 768, 900.0, 1100.0, 511.5, 383.5))
+    for k in range(3000):
+        cam = cams[k % 2]
+        b, e = rng.uniform(-1.2, 1.2), (0.0 if k % 7 == 0 else rng.uniform(-0.6, 0.6))
+        gamma = 0.0 if k % 11 == 0 else rng.uniform(-1.0, 1.0)
+        sense, eta = int(rng.choice([-1, 1])), rng.uniform(0.1, 2.0)
+        x = math.tan(b)
+        L_psi = interaction_matrix_px(cam, b, e)[:, 4]
+        err = sense * gamma * np.array([cam.fx * (1.0 + x * x), 0.0])
+        want = float(-eta * (np.linalg.pinv(L_psi.reshape(2, 1)) @ err)[0])
+        got = yaw_rate_command(b, e, cam, gamma=gamma, sense=sense, eta=eta)
+        assert repr(got) == repr(want)
+
+
 @pytest.mark.parametrize("fy_scale", [1.0, 1.3])
 def test_yaw_rate_off_horizon_matches_closed_form(fy_scale):
     cam = Camera(1024, 768, 1000.0, 1000.0 * fy_scale, 511.5, 383.5)

@@ -233,10 +233,17 @@ def yaw_rate_command(
     if sense not in (1, -1):
         raise ValueError(f"sense must be +1 or -1, got {sense!r}")
     x = math.tan(bearing)
-    L_psi = interaction_matrix_px(camera, bearing, elevation)[:, 4]
-    e = sense * gamma * np.array([camera.fx * (1.0 + x * x), 0.0])
-    L_pinv = np.linalg.pinv(L_psi.reshape(2, 1))  # (1, 2)
-    return float(-eta * (L_pinv @ e)[0])
+    y = -math.tan(elevation)
+    # the column of diag(fx, fy) @ L (one product per entry) and np.linalg.pinv's steps on its SVD
+    # (rcond 1e-15; the (1, 1) @ (1, 2) product is one product per entry): the same floats,
+    # without the general routine's overhead
+    L_psi = np.array([camera.fx * -(1.0 + x * x), camera.fy * (-x * y)])
+    u, s, vt = np.linalg.svd(L_psi.reshape(2, 1), full_matrices=False)
+    s0 = float(s[0])
+    s_inv = 1.0 / s0 if s0 > 1e-15 * s0 else 0.0
+    p0, p1 = float(vt[0, 0]) * (s_inv * float(u[0, 0])), float(vt[0, 0]) * (s_inv * float(u[1, 0]))
+    e0, e1 = sense * gamma * (camera.fx * (1.0 + x * x)), sense * gamma * 0.0
+    return -eta * (0.0 + p0 * e0 + p1 * e1)  # the product sums from +0, as NumPy's does
 
 
 def turn_sense(bearing: float, *, lambda_d: float = 0.0, dead_ahead: float = 0.0,
