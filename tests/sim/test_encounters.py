@@ -200,3 +200,44 @@ def test_bad_model_file_names_the_file(tmp_path):
     bad.write_text("# labels_initial\n\"a\"\n# G_initial\n0\n# r_initial\n2\n# N_initial\n1 2 3\n")
     with pytest.raises(InputError, match="bad.txt"):
         load_model(bad)
+
+
+def _fly_track_reference(v0, vdot, hdot, psidot, v_lim, dt=1.0):
+    """fly_track with NumPy arrays and np.clip, step by step as its docstring states it."""
+    n = len(vdot)
+    pos, vel, psi = np.zeros((n + 1, 3)), np.zeros((n + 1, 3)), np.zeros(n + 1)
+    v = float(np.clip(v0, *v_lim))
+    for k in range(n + 1):
+        hd = float(np.clip(hdot[min(k, n - 1)], -v * math.sin(math.pi / 4), v * math.sin(math.pi / 4)))
+        vh = math.sqrt(max(v * v - hd * hd, 0.0))
+        vel[k] = (vh * math.cos(psi[k]), vh * math.sin(psi[k]), -hd)
+        if k == n:
+            break
+        psi[k + 1] = psi[k] + psidot[k] * dt
+        mid = 0.5 * (psi[k] + psi[k + 1])
+        pos[k + 1] = pos[k] + dt * np.array([vh * math.cos(mid), vh * math.sin(mid), -hd])
+        v = float(np.clip(v + vdot[k] * dt, *v_lim))
+    return pos, vel, psi
+
+
+def test_fly_track_is_the_array_integration_bit_for_bit():
+    rng = np.random.default_rng(8)
+    for _ in range(30):
+        n = int(rng.integers(1, 50))
+        args = (rng.uniform(5, 90), rng.normal(0, 3, n), rng.normal(0, 30, n), rng.normal(0, 0.1, n), (10.0, 80.0))
+        got, want = fly_track(*args), _fly_track_reference(*args)
+        for g, w in zip(got[:3], want):
+            assert g.tolist() == w.tolist()
+
+
+def test_network_draw_is_the_searchsorted_draw():
+    m = load_model("cor")
+    net = m.initial
+    rng_a, rng_b = np.random.default_rng(2), np.random.default_rng(2)
+    for _ in range(300):
+        bins = m.sample_bins(np.random.default_rng(int(rng_a.integers(1 << 30))))
+        rng_b.integers(1 << 30)
+        for i in net.order:
+            cdf = net.cdf[i][:, net.config(i, bins)]
+            want = int(min(np.searchsorted(cdf, rng_b.random() * cdf[-1], side="right"), len(cdf) - 1))
+            assert net.draw(i, bins, rng_a) == want

@@ -26,6 +26,7 @@ same whatever the batch size, the worker, or the machine (PCG64 is portable).
 
 from __future__ import annotations
 
+import bisect
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -74,6 +75,9 @@ class Network:
             tot = t.sum(axis=0, keepdims=True)
             p = np.where(tot > 0, t / np.where(tot > 0, tot, 1), 1.0 / t.shape[0])
             self.cdf.append(np.cumsum(p, axis=0))
+        self._pa = [pa.tolist() for pa in self.parents]
+        self._rad = [rd.tolist() for rd in self.radix]
+        self._cols: dict[tuple[int, int], tuple[list[float], float]] = {}
 
     def index(self, name: str) -> int:
         return self.labels.index(name)
@@ -83,14 +87,27 @@ class Network:
         pa = self.parents[i]
         return int(np.dot(bins[pa], self.radix[i])) if len(pa) else 0
 
+    def _column(self, i: int, j: int) -> tuple[list[float], float]:
+        """Column ``j`` of ``cdf[i]`` as floats and its last value (kept: draws read it often)."""
+        key = (i, j)
+        col = self._cols.get(key)
+        if col is None:
+            c = self.cdf[i][:, j]
+            col = self._cols[key] = (c.tolist(), float(c[-1]))
+        return col
+
     def probabilities(self, i: int, j: int, alpha: float = 0.0) -> NDArray[np.float64]:
         c = self.N[i][:, j] + alpha
         s = c.sum()
         return c / s if s > 0 else np.full(len(c), 1.0 / len(c))
 
-    def draw(self, i: int, bins: NDArray[np.int64], rng: np.random.Generator) -> int:
-        cdf = self.cdf[i][:, self.config(i, bins)]
-        return int(min(np.searchsorted(cdf, rng.random() * cdf[-1], side="right"), len(cdf) - 1))
+    def draw(self, i: int, bins: NDArray[np.int64] | list[int], rng: np.random.Generator) -> int:
+        """A bin of variable ``i`` given its parents' bins: the first CDF value above ``u * cdf[-1]``
+        (``np.searchsorted(cdf, u * cdf[-1], side="right")`` on the cached column), at most the last."""
+        pa, rad = self._pa[i], self._rad[i]
+        j = sum(int(bins[p]) * r for p, r in zip(pa, rad))
+        cdf, last = self._column(i, j)
+        return min(bisect.bisect_right(cdf, rng.random() * last), len(cdf) - 1)
 
 
 @dataclass

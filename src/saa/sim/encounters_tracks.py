@@ -170,20 +170,25 @@ def fly_track(v0_mps: float, vdot: NDArray, hdot: NDArray, psidot: NDArray, v_li
     ``|hdot| <= v sin 45 deg``, ``v`` clipped to ``v_lim``. Heading starts at 0 (north).
     """
     n = len(vdot)
-    pos = np.zeros((n + 1, 3))
-    vel = np.zeros((n + 1, 3))
-    psi = np.zeros(n + 1)
-    v = float(np.clip(v0_mps, *v_lim))
+    vdot, hdot, psidot = (np.asarray(x, float).tolist() for x in (vdot, hdot, psidot))
+    lo, hi = float(v_lim[0]), float(v_lim[1])
+    pos = [(0.0, 0.0, 0.0)]
+    vel = []
+    psi = [0.0]
+    v = min(max(float(v0_mps), lo), hi)  # np.clip's minimum(maximum(x, lo), hi), on floats
+    s45 = math.sin(math.pi / 4)
     for k in range(n + 1):
-        hd = float(np.clip(hdot[min(k, n - 1)], -v * math.sin(math.pi / 4), v * math.sin(math.pi / 4)))
+        hd = min(max(hdot[min(k, n - 1)], -v * s45), v * s45)
         vh = math.sqrt(max(v * v - hd * hd, 0.0))
-        vel[k] = (vh * math.cos(psi[k]), vh * math.sin(psi[k]), -hd)
+        vel.append((vh * math.cos(psi[k]), vh * math.sin(psi[k]), -hd))
         if k == n:
             break
-        psi[k + 1] = psi[k] + psidot[k] * dt
+        psi.append(psi[k] + psidot[k] * dt)
         mid = 0.5 * (psi[k] + psi[k + 1])
-        pos[k + 1] = pos[k] + dt * np.array([vh * math.cos(mid), vh * math.sin(mid), -hd])
-        v = float(np.clip(v + vdot[k] * dt, *v_lim))
+        p = pos[k]
+        pos.append((p[0] + dt * (vh * math.cos(mid)), p[1] + dt * (vh * math.sin(mid)), p[2] + dt * -hd))
+        v = min(max(v + vdot[k] * dt, lo), hi)
+    pos, vel, psi = np.array(pos), np.array(vel), np.array(psi)
     return pos, vel, psi, np.concatenate([np.asarray(psidot, float), [float(psidot[-1])]])
 
 
