@@ -114,6 +114,43 @@ def test_sensor_line_of_sight_is_the_numpy_products(cameras):
     assert seen > 300
 
 
+def test_attitude_matrix_is_ned_from_body():
+    from saa.core.geometry import ned_from_body
+    from saa.sim.sensormodel import _ned_from_body
+
+    rng = np.random.default_rng(3)
+    for k in range(20000):
+        att = [rng.uniform(-math.pi, math.pi) if rng.random() < 0.8 else float(rng.choice([0.0, -0.0]))
+               for _ in range(3)]
+        assert _ned_from_body(*att).tolist() == ned_from_body(*att).tolist()
+
+
+@pytest.mark.parametrize("cameras", [1, 3])
+def test_intruder_outside_the_cone_is_in_no_image(cameras):
+    """:meth:`FittedPerception._outside` only where :meth:`FittedPerception.los` sees nothing, and
+    it holds for most directions off the nose (so the shortcut is taken)."""
+    from saa.avoid.avoider import AvoidConfig, Avoider
+
+    opts = _opts({"model": "cor", "seed": 5, "cameras": cameras})
+    cam = sample(opts, 0).scenario().camera()
+    yaws = tuple(math.radians(y) for y in opts.yaws_deg())
+    fp = FittedPerception(cam, Avoider(AvoidConfig(), cam), load_sensor_model(opts.sensor["wide51"]), yaws_rad=yaws)
+    rng = np.random.default_rng(2)
+    outside = near_edge = 0
+    for _ in range(20000):
+        own = np.array([0.0, 0.0, -600.0])
+        tgt = own + rng.normal(0, 1, 3) * [1500, 1500, 300]
+        att = (rng.uniform(-0.6, 0.6), rng.uniform(-0.2, 0.2), rng.uniform(-math.pi, math.pi))
+        out = fp._outside(own, att, tgt)
+        vis = fp.los(own, att, tgt)[3]
+        assert not (out and vis)
+        outside += out
+        near_edge += vis
+    assert 0.3 * 20000 < outside < 0.95 * 20000 and near_edge > 300
+    five = FittedPerception(cam, Avoider(AvoidConfig(), cam), load_sensor_model(opts.sensor["wide51"]), yaws_rad=(-1.8, -0.9, 0, 0.9, 1.8))
+    assert not five._outside(np.zeros(3), (0.0, 0.0, 0.0), np.array([-1000.0, 0.0, 0.0]))  # reaches past 90 deg
+
+
 if __name__ == "__main__":
     REFERENCE.write_text(json.dumps({name: table_text(name) for name in sorted(BATCHES)}, indent=1) + "\n")
     print(f"wrote {REFERENCE}", file=sys.stderr)

@@ -35,7 +35,7 @@ from numpy.typing import NDArray
 from scipy.optimize import minimize
 
 from ..core.camera import Camera
-from ..core.geometry import R_BODY_FROM_CAM, body_from_cam, ned_from_body
+from ..core.geometry import R_BODY_FROM_CAM, body_from_cam, rot_x
 from ..core.types import Alert, Command, Track
 from .closedloop_flight import camera_los
 
@@ -157,6 +157,19 @@ def fit_sensor_model(records: Sequence[dict[str, Any]], lens: str) -> SensorMode
                        table_range_m=tuple(centres), table_pd=tuple(rates))
 
 
+def _ned_from_body(roll: float, pitch: float, yaw: float) -> NDArray[np.float64]:
+    """:func:`saa.core.geometry.ned_from_body`'s values with one matrix product.
+
+    Every entry of ``rot_z(yaw) @ rot_y(pitch)`` is one product (the other terms are products
+    with 0), so it is written out (``+ 0.0``: a sum of zeros is +0); ``@ rot_x(roll)`` stays
+    NumPy's product, whose rounding the other entries depend on.
+    """
+    cz, sz, cp, sp = np.cos(yaw), np.sin(yaw), np.cos(pitch), np.sin(pitch)
+    m = np.array([[cz * cp + 0.0, -sz + 0.0, cz * sp + 0.0], [sz * cp + 0.0, cz + 0.0, sz * sp + 0.0],
+                  [-sp + 0.0, 0.0, cp + 0.0]])
+    return m @ rot_x(roll)
+
+
 def _predicted_miss(own_pos: NDArray, own_vel: NDArray, intr_pos: NDArray, intr_vel: NDArray) -> tuple[float, float]:
     """:func:`saa.sim.closedloop_flight.predicted_miss` on floats (``**`` and ``np.hypot`` as there)."""
     d0, d1 = float(intr_pos[0]) - float(own_pos[0]), float(intr_pos[1]) - float(own_pos[1])
@@ -204,6 +217,7 @@ class FittedPerception:
         self._cams = [(tuple(map(tuple, (R_BODY_FROM_CAM.T if single else R).tolist())), yaw)
                       for yaw, R in zip(self.yaws_rad, self._cam_from_body)]
         self._pinhole = not (self.camera.dist and any(self.camera.dist))
+        self._cos_out = self._outside_cosine()
         self._pd_table = ((np.asarray(self.model.table_range_m, float), np.asarray(self.model.table_pd, float))
                           if self.model.table_range_m else None)
         self._att: tuple[float, float, float] | None = None
@@ -217,10 +231,11 @@ class FittedPerception:
         :func:`saa.sim.closedloop_flight.los_from_truth` (one camera) and its per-camera
         form on floats: ``d_body = R_nb^T (p_intr - p_own)``, ``d_cam = R_cam_from_body d_body``,
         each product summed in index order as NumPy's matrix-vector product sums it;
-        ``R_nb`` (:func:`ned_from_body`, NumPy's matrix product) is kept while the attitude holds.
+        ``R_nb`` (:func:`_ned_from_body`, the values of :func:`saa.core.geometry.ned_from_body`) is kept
+        while the attitude holds.
         """
         if attitude != self._att or (0.0 in attitude and repr(attitude) != repr(self._att)):  # -0.0 apart
-            self._att, self._nb = attitude, tuple(map(tuple, ned_from_body(*attitude).T.tolist()))
+            self._att, self._nb = attitude, tuple(map(tuple, _ned_from_body(*attitude).T.tolist()))
         (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = self._nb
         p, o = intr_pos, own_pos
         x, y, z = float(p[0]) - float(o[0]), float(p[1]) - float(o[1]), float(p[2]) - float(o[2])
@@ -239,6 +254,38 @@ class FittedPerception:
             if vis and (not seen or abs(b) < abs(bb - prev_yaw)):
                 seen, bb, eb, prev_yaw = True, b + yaw, e, yaw
         return bb, eb, r, seen
+
+    def _outside_cosine(self) -> float:
+        """``cos(theta)``, ``theta`` the largest angle from the nose of a ray in any camera's image
+        (at an image corner: each camera's image is a spherical quadrilateral with sides under
+        90 deg) plus 1 mrad; an intruder further than ``theta`` from the nose is in no image.
+        ``-2`` (no such test) for distorted cameras or an array reaching 90 deg from the nose."""
+        cam = self.camera
+        if not self._pinhole:
+            return -2.0
+        xs = ((-0.5 - cam.cx) / cam.fx, (cam.width - 0.5 - cam.cx) / cam.fx)
+        ys = ((-0.5 - cam.cy) / cam.fy, (cam.height - 0.5 - cam.cy) / cam.fy)
+        worst = 1.0
+        for R in self._cam_from_body:
+            for x in xs:
+                for y in ys:
+                    ray = R.T @ np.array([x, y, 1.0])  # body frame
+                    worst = min(worst, float(ray[0] / np.linalg.norm(ray)))
+        theta = math.acos(max(-1.0, min(1.0, worst))) + 1e-3
+        return math.cos(theta) if theta < math.pi / 2 else -2.0
+
+    def _outside(self, own_pos: NDArray, attitude: tuple[float, float, float], intr_pos: NDArray) -> bool:
+        """True when the intruder is surely in no camera's image: further from the nose (body x axis,
+        ``(cos(yaw) cos(pitch), sin(yaw) cos(pitch), -sin(pitch))`` in NED) than :meth:`_outside_cosine`'s
+        angle (its 1 mrad margin covers this product's rounding)."""
+        if self._cos_out < -1.0:
+            return False
+        _, pitch, yaw = attitude
+        cp = math.cos(pitch)
+        x, y, z = (float(intr_pos[0]) - float(own_pos[0]), float(intr_pos[1]) - float(own_pos[1]),
+                   float(intr_pos[2]) - float(own_pos[2]))
+        along = math.cos(yaw) * cp * x + math.sin(yaw) * cp * y - math.sin(pitch) * z
+        return along < self._cos_out * math.sqrt(x * x + y * y + z * z)
 
     def _pixel(self, b: float, e: float) -> NDArray[np.float64]:
         """:meth:`Camera.los_to_pixel` of one line of sight."""
@@ -262,7 +309,9 @@ class FittedPerception:
 
     def step(self, time_s: float, own_pos: NDArray, own_vel: NDArray, attitude: tuple[float, float, float],
              intr_pos: NDArray, intr_vel: NDArray) -> Command:
-        b, e, r, vis = self.los(own_pos, attitude, intr_pos)
+        # out of every image: the line of sight is not needed (step uses it only when seen)
+        b, e, r, vis = ((math.nan, math.nan, math.nan, False) if self._outside(own_pos, attitude, intr_pos)
+                        else self.los(own_pos, attitude, intr_pos))
         u0, u1, u2 = self._u[min(int(round(time_s * self.fps)), self.n_frames)]
         if vis and u0 < float(np.interp(r, *self._pd_table) if self._pd_table else self.model.pd(r)):
             if math.isnan(self.t_first):
