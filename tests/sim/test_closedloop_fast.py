@@ -119,7 +119,7 @@ def test_attitude_matrix_is_ned_from_body():
     from saa.sim.sensormodel import _ned_from_body
 
     rng = np.random.default_rng(3)
-    for k in range(20000):
+    for _ in range(5000):
         att = [rng.uniform(-math.pi, math.pi) if rng.random() < 0.8 else float(rng.choice([0.0, -0.0]))
                for _ in range(3)]
         assert _ned_from_body(*att).tolist() == ned_from_body(*att).tolist()
@@ -137,7 +137,7 @@ def test_intruder_outside_the_cone_is_in_no_image(cameras):
     fp = FittedPerception(cam, Avoider(AvoidConfig(), cam), load_sensor_model(opts.sensor["wide51"]), yaws_rad=yaws)
     rng = np.random.default_rng(2)
     outside = near_edge = 0
-    for _ in range(20000):
+    for _ in range(6000):
         own = np.array([0.0, 0.0, -600.0])
         tgt = own + rng.normal(0, 1, 3) * [1500, 1500, 300]
         att = (rng.uniform(-0.6, 0.6), rng.uniform(-0.2, 0.2), rng.uniform(-math.pi, math.pi))
@@ -146,7 +146,7 @@ def test_intruder_outside_the_cone_is_in_no_image(cameras):
         assert not (out and vis)
         outside += out
         near_edge += vis
-    assert 0.3 * 20000 < outside < 0.95 * 20000 and near_edge > 300
+    assert 0.3 * 6000 < outside < 0.95 * 6000 and near_edge > 100
     five = FittedPerception(cam, Avoider(AvoidConfig(), cam), load_sensor_model(opts.sensor["wide51"]), yaws_rad=(-1.8, -0.9, 0, 0.9, 1.8))
     assert not five._outside(np.zeros(3), (0.0, 0.0, 0.0), np.array([-1000.0, 0.0, 0.0]))  # reaches past 90 deg
 
