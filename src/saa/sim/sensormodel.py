@@ -35,9 +35,9 @@ from numpy.typing import NDArray
 from scipy.optimize import minimize
 
 from ..core.camera import Camera
+from ..core.geometry import R_BODY_FROM_CAM, body_from_cam, rot_x
 from ..core.types import Alert, Command, Track
-from ..core.geometry import body_from_cam, ned_from_body
-from .closedloop_flight import camera_los, los_from_truth, predicted_miss
+from .closedloop_flight import camera_los
 
 
 @dataclass(frozen=True)
@@ -157,6 +157,28 @@ def fit_sensor_model(records: Sequence[dict[str, Any]], lens: str) -> SensorMode
                        table_range_m=tuple(centres), table_pd=tuple(rates))
 
 
+def _ned_from_body(roll: float, pitch: float, yaw: float) -> NDArray[np.float64]:
+    """:func:`saa.core.geometry.ned_from_body`'s values with one matrix product.
+
+    Every entry of ``rot_z(yaw) @ rot_y(pitch)`` is one product (the other terms are products
+    with 0), so it is written out (``+ 0.0``: a sum of zeros is +0); ``@ rot_x(roll)`` stays
+    NumPy's product, whose rounding the other entries depend on.
+    """
+    cz, sz, cp, sp = np.cos(yaw), np.sin(yaw), np.cos(pitch), np.sin(pitch)
+    m = np.array([[cz * cp + 0.0, -sz + 0.0, cz * sp + 0.0], [sz * cp + 0.0, cz + 0.0, sz * sp + 0.0],
+                  [-sp + 0.0, 0.0, cp + 0.0]])
+    return m @ rot_x(roll)
+
+
+def _predicted_miss(own_pos: NDArray, own_vel: NDArray, intr_pos: NDArray, intr_vel: NDArray) -> tuple[float, float]:
+    """:func:`saa.sim.closedloop_flight.predicted_miss` on floats (``**`` and ``np.hypot`` as there)."""
+    d0, d1 = float(intr_pos[0]) - float(own_pos[0]), float(intr_pos[1]) - float(own_pos[1])
+    v0, v1 = float(intr_vel[0]) - float(own_vel[0]), float(intr_vel[1]) - float(own_vel[1])
+    vh2 = v0 ** 2 + v1 ** 2
+    tc = -(d0 * v0 + d1 * v1) / vh2 if vh2 > 0 else -1.0
+    return tc, (float(np.hypot(d0 + v0 * tc, d1 + v1 * tc)) if tc > 0 else math.inf)
+
+
 #: Range bins of the measured Pd table (m) and the frames a bin needs to enter it.
 RANGE_EDGES_M = (0.0, 250.0, 500.0, 750.0, 1000.0, 1250.0, 1500.0, 2000.0, 2500.0, 3000.0, 5000.0)
 MIN_BIN_FRAMES = 20
@@ -184,43 +206,126 @@ class FittedPerception:
     def __post_init__(self) -> None:
         # one row of uniforms per frame, so a flight started at a later frame sees the same draws
         self.draws = np.random.default_rng(self.seed).random((self.n_frames + 1, 3))
+        self._u = self.draws.tolist()
         self.avoider.reset()
         self.t_first = math.nan
         self.t_last = -math.inf
         self._cam_from_body = [body_from_cam(y).T for y in self.yaws_rad]
+        self._single = single = self.yaws_rad == (0.0,)
+        # per camera: rows of R_cam_from_body as floats (single camera: R_BODY_FROM_CAM^T, as in
+        # los_from_truth), the camera's yaw; the pinhole test needs no distortion
+        self._cams = [(tuple(map(tuple, (R_BODY_FROM_CAM.T if single else R).tolist())), yaw)
+                      for yaw, R in zip(self.yaws_rad, self._cam_from_body)]
+        self._pinhole = not (self.camera.dist and any(self.camera.dist))
+        self._cos_out = self._outside_cosine()
+        self._pd_table = ((np.asarray(self.model.table_range_m, float), np.asarray(self.model.table_pd, float))
+                          if self.model.table_range_m else None)
+        self._att: tuple[float, float, float] | None = None
+        self._zeros2, self._nan2 = np.zeros(2), np.full(2, np.nan)  # read-only fields of every track
+        self._nb: tuple[tuple[float, ...], ...] = ()
 
     def los(self, own_pos: NDArray, attitude: tuple[float, float, float], intr_pos: NDArray
             ) -> tuple[float, float, float, bool]:
-        """(body bearing, elevation, range, seen by a camera) of the intruder."""
-        if self.yaws_rad == (0.0,):
-            return los_from_truth(self.camera, own_pos, attitude, intr_pos)
-        d_body = ned_from_body(*attitude).T @ (np.asarray(intr_pos, float) - np.asarray(own_pos, float))
-        r = float(np.linalg.norm(d_body))
+        """(body bearing, elevation, range, seen by a camera) of the intruder.
+
+        :func:`saa.sim.closedloop_flight.los_from_truth` (one camera) and its per-camera
+        form on floats: ``d_body = R_nb^T (p_intr - p_own)``, ``d_cam = R_cam_from_body d_body``,
+        each product summed in index order as NumPy's matrix-vector product sums it;
+        ``R_nb`` (:func:`_ned_from_body`, the values of :func:`saa.core.geometry.ned_from_body`) is kept
+        while the attitude holds.
+        """
+        if attitude != self._att or (0.0 in attitude and repr(attitude) != repr(self._att)):  # -0.0 apart
+            self._att, self._nb = attitude, tuple(map(tuple, _ned_from_body(*attitude).T.tolist()))
+        (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = self._nb
+        p, o = intr_pos, own_pos
+        x, y, z = float(p[0]) - float(o[0]), float(p[1]) - float(o[1]), float(p[2]) - float(o[2])
+        d0, d1, d2 = a0 * x + a1 * y + a2 * z, b0 * x + b1 * y + b2 * z, c0 * x + c1 * y + c2 * z
+        single = self._single
+        r = 0.0 if single else math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
         seen = False
         bb = eb = prev_yaw = math.nan
-        for yaw, R in zip(self.yaws_rad, self._cam_from_body):
-            b, e, vis = camera_los(self.camera, R @ d_body)
+        for ((m0, m1, m2), (n0, n1, n2), (q0, q1, q2)), yaw in self._cams:
+            u, v, w = m0 * d0 + m1 * d1 + m2 * d2, n0 * d0 + n1 * d1 + n2 * d2, q0 * d0 + q1 * d1 + q2 * d2
+            if single:
+                r = math.sqrt(u * u + v * v + w * w)
+            b, e, vis = self._camera_los(u, v, w)
+            if single:
+                return b, e, r, vis
             if vis and (not seen or abs(b) < abs(bb - prev_yaw)):
                 seen, bb, eb, prev_yaw = True, b + yaw, e, yaw
         return bb, eb, r, seen
 
+    def _outside_cosine(self) -> float:
+        """``cos(theta)``, ``theta`` the largest angle from the nose of a ray in any camera's image
+        (at an image corner: each camera's image is a spherical quadrilateral with sides under
+        90 deg) plus 1 mrad; an intruder further than ``theta`` from the nose is in no image.
+        ``-2`` (no such test) for distorted cameras or an array reaching 90 deg from the nose."""
+        cam = self.camera
+        if not self._pinhole:
+            return -2.0
+        xs = ((-0.5 - cam.cx) / cam.fx, (cam.width - 0.5 - cam.cx) / cam.fx)
+        ys = ((-0.5 - cam.cy) / cam.fy, (cam.height - 0.5 - cam.cy) / cam.fy)
+        worst = 1.0
+        for R in self._cam_from_body:
+            for x in xs:
+                for y in ys:
+                    ray = R.T @ np.array([x, y, 1.0])  # body frame
+                    worst = min(worst, float(ray[0] / np.linalg.norm(ray)))
+        theta = math.acos(max(-1.0, min(1.0, worst))) + 1e-3
+        return math.cos(theta) if theta < math.pi / 2 else -2.0
+
+    def _outside(self, own_pos: NDArray, attitude: tuple[float, float, float], intr_pos: NDArray) -> bool:
+        """True when the intruder is surely in no camera's image: further from the nose (body x axis,
+        ``(cos(yaw) cos(pitch), sin(yaw) cos(pitch), -sin(pitch))`` in NED) than :meth:`_outside_cosine`'s
+        angle (its 1 mrad margin covers this product's rounding)."""
+        if self._cos_out < -1.0:
+            return False
+        _, pitch, yaw = attitude
+        cp = math.cos(pitch)
+        x, y, z = (float(intr_pos[0]) - float(own_pos[0]), float(intr_pos[1]) - float(own_pos[1]),
+                   float(intr_pos[2]) - float(own_pos[2]))
+        along = math.cos(yaw) * cp * x + math.sin(yaw) * cp * y - math.sin(pitch) * z
+        return along < self._cos_out * math.sqrt(x * x + y * y + z * z)
+
+    def _pixel(self, b: float, e: float) -> NDArray[np.float64]:
+        """:meth:`Camera.los_to_pixel` of one line of sight."""
+        cam = self.camera
+        if self._pinhole:
+            return np.array([cam.fx * float(np.tan(b)) + cam.cx, cam.fy * -float(np.tan(e)) + cam.cy])
+        x, y = cam.los_to_pixel(b, e)
+        return np.array([float(x), float(y)])
+
+    def _camera_los(self, u: float, v: float, w: float) -> tuple[float, float, bool]:
+        """:func:`saa.sim.closedloop_flight.camera_los` of the camera-frame direction (u, v, w)."""
+        if w <= 1e-6:
+            return math.nan, math.nan, False
+        cam = self.camera
+        if self._pinhole:
+            x = cam.fx * (u / w) + cam.cx
+            y = cam.fy * (v / w) + cam.cy
+            vis = -0.5 <= x <= cam.width - 0.5 and -0.5 <= y <= cam.height - 0.5
+            return math.atan2(u, w), math.atan2(-v, w), vis
+        return camera_los(cam, np.array([u, v, w]))
+
     def step(self, time_s: float, own_pos: NDArray, own_vel: NDArray, attitude: tuple[float, float, float],
              intr_pos: NDArray, intr_vel: NDArray) -> Command:
-        b, e, r, vis = self.los(own_pos, attitude, intr_pos)
-        u = self.draws[min(int(round(time_s * self.fps)), self.n_frames)]
-        if vis and u[0] < float(self.model.pd(r)):
+        # out of every image: the line of sight is not needed (step uses it only when seen)
+        b, e, r, vis = ((math.nan, math.nan, math.nan, False) if self._outside(own_pos, attitude, intr_pos)
+                        else self.los(own_pos, attitude, intr_pos))
+        u0, u1, u2 = self._u[min(int(round(time_s * self.fps)), self.n_frames)]
+        if vis and u0 < float(np.interp(r, *self._pd_table) if self._pd_table else self.model.pd(r)):
             if math.isnan(self.t_first):
                 self.t_first = time_s
             self.t_last = time_s
         tracks: list[Track] = []
         alerts: list[Alert] = []
         if vis and time_s - self.t_last <= self.model.coast_s:
-            sd = self.model.angle_sd_rad
-            b += sd * math.sqrt(-2 * math.log(max(u[1], 1e-300))) * math.cos(2 * math.pi * u[2])
-            e += sd * math.sqrt(-2 * math.log(max(u[1], 1e-300))) * math.sin(2 * math.pi * u[2])
-            x, y = self.camera.los_to_pixel(b, e)
-            tracks.append(Track(1, np.array([float(x), float(y)]), b, e, 0.0, 0.0, np.zeros(2), "confirmed"))
-            tc, miss = predicted_miss(own_pos, own_vel, intr_pos, intr_vel)
+            rho = self.model.angle_sd_rad * math.sqrt(-2 * math.log(max(u1, 1e-300)))
+            b += rho * math.cos(2 * math.pi * u2)
+            e += rho * math.sin(2 * math.pi * u2)
+            tracks.append(Track(1, self._pixel(b, e), b, e, 0.0, 0.0, self._zeros2, "confirmed",
+                                angle_std=self._nan2))
+            tc, miss = _predicted_miss(own_pos, own_vel, intr_pos, intr_vel)
             if tc > 0:
                 old = time_s - self.t_first >= self.model.latency_s
                 level = "warning" if (miss < self.model.warn_miss_m and old) else "none"
