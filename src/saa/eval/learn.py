@@ -42,6 +42,14 @@ GRID = tuple(np.round(np.arange(0.05, 0.96, 0.05), 2))
 PD_SLACK = 0.01
 
 
+def _blank_trees(T: int, M: int) -> tuple[NDArray[np.intp], NDArray[np.float64], NDArray[np.intp],
+                                          NDArray[np.intp], NDArray[np.float64]]:
+    """``T`` trees of ``M`` nodes that are all leaves pointing to themselves (threshold ``+inf``,
+    value 0): features, thresholds, left and right children, values, filled in by the exporters."""
+    left = np.tile(np.arange(M), (T, 1))
+    return np.zeros((T, M), np.intp), np.full((T, M), np.inf), left, left.copy(), np.zeros((T, M))
+
+
 def export_trees(gbc: Any) -> TreeModel:
     """The trees of a fitted ``GradientBoostingClassifier(init="zero")`` (binary) as a
     :class:`TreeModel`: leaves point to themselves with threshold ``+inf``; values are
@@ -50,11 +58,7 @@ def export_trees(gbc: Any) -> TreeModel:
     ests = gbc.estimators_[:, 0]
     M = max(e.tree_.node_count for e in ests)
     T = len(ests)
-    feat = np.zeros((T, M), np.intp)
-    thr = np.full((T, M), np.inf)
-    left = np.tile(np.arange(M), (T, 1))
-    right = left.copy()
-    val = np.zeros((T, M))
+    feat, thr, left, right, val = _blank_trees(T, M)
     for t, e in enumerate(ests):
         tr = e.tree_
         n = tr.node_count
@@ -76,11 +80,7 @@ def export_hist_trees(hgb: Any) -> TreeModel:
     trees = [it[0].nodes for it in hgb._predictors]
     M = max(len(n) for n in trees)
     T = len(trees)
-    feat = np.zeros((T, M), np.intp)
-    thr = np.full((T, M), np.inf)
-    left = np.tile(np.arange(M), (T, 1))
-    right = left.copy()
-    val = np.zeros((T, M))
+    feat, thr, left, right, val = _blank_trees(T, M)
     for t, nodes in enumerate(trees):
         idx = np.flatnonzero(~nodes["is_leaf"].astype(bool))
         feat[t, idx] = nodes["feature_idx"][idx]

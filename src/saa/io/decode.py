@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import pickle
 from typing import Any, Iterator
 
 import numpy as np
@@ -44,15 +43,6 @@ def decodes_ahead(source: object) -> bool:
 
     return (isinstance(source, (ImageFolderSource, VideoSource, RecordingSource))
             and not getattr(source, "live", False) and available())
-
-
-def _picklable(exc: Exception) -> Exception:
-    """``exc`` itself when it pickles (an InputError does), else a RuntimeError with its text."""
-    try:
-        pickle.loads(pickle.dumps(exc))
-        return exc
-    except Exception:                                    # noqa: BLE001
-        return RuntimeError(f"{type(exc).__name__}: {exc}")
 
 
 class _Capture(logging.Handler):
@@ -99,7 +89,9 @@ class DecodedAhead:
         try:
             frame = next(self._it, None)
         except Exception as exc:                         # raised in the parent, in its turn
-            return (None, self._capture.take(), _picklable(exc)), []
+            from ..pipeline.forked import picklable
+
+            return (None, self._capture.take(), picklable(exc)), []
         if frame is None:
             return (None, self._capture.take(), None), []
         return (dataclasses.replace(frame, image=None), self._capture.take(), None), [frame.image]

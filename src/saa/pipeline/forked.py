@@ -43,7 +43,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["Forked", "available"]
+__all__ = ["Forked", "available", "picklable"]
 
 Spec = Sequence[tuple[tuple[int, ...], Any]]
 
@@ -237,7 +237,7 @@ class Forked:
                 try:
                     reply = ("ok", 0, final() if final is not None else None, None)
                 except BaseException as exc:             # noqa: BLE001 - sent to the parent
-                    reply = ("error", 0, _picklable(exc), None)
+                    reply = ("error", 0, picklable(exc), None)
                 _reply(conn, reply)
                 break
             try:
@@ -245,7 +245,7 @@ class Forked:
                 meta_out, arrays_out = fn(meta, arrays, self._out.arrays[slot])
                 reply = ("ok", slot, meta_out, self._out.put(slot, arrays_out))
             except BaseException as exc:                 # noqa: BLE001 - sent to the parent
-                reply = ("error", slot, _picklable(exc), None)
+                reply = ("error", slot, picklable(exc), None)
             if not _reply(conn, reply):
                 break                                     # the parent went away
         conn.close()
@@ -262,7 +262,7 @@ def _reply(conn: Any, msg: tuple) -> bool:
         return False
 
 
-def _picklable(exc: BaseException) -> BaseException:
+def picklable(exc: BaseException) -> BaseException:
     """``exc`` itself when it pickles, else a RuntimeError with its text."""
     try:
         pickle.loads(pickle.dumps(exc))
