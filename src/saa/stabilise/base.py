@@ -236,6 +236,17 @@ def _band(img: NDArray[np.float32], s1: float, s2: float) -> NDArray[np.float32]
     return cv2.GaussianBlur(img, (0, 0), s1) - cv2.GaussianBlur(img, (0, 0), s2)
 
 
+def texture_confidence(texture: float, min_snr: float) -> float:
+    """Confidence (0..1) an image method may place in a reference of :func:`texture_snr`
+    ``texture``: 0 at or below ``min_snr`` (featureless), rising linearly to 1 at ``3 min_snr``;
+    1 whatever the texture when ``min_snr`` is 0.
+
+    >>> texture_confidence(1.0, 2.0), texture_confidence(4.0, 2.0), texture_confidence(30.0, 2.0)
+    (0.0, 0.5, 1.0)
+    """
+    return min(1.0, max(0.0, (texture - min_snr) / (2.0 * min_snr))) if min_snr > 0 else 1.0
+
+
 def texture_snr(image: NDArray[np.generic], *, scale: int = 4, sigma_fine_px: float = 1.0,
                 sigma_coarse_px: float = 6.0) -> float:
     """How much trackable structure a frame holds, in units of its own noise.

@@ -50,7 +50,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..core.frame import Frame
-from .base import Estimator, Motion, texture_snr
+from .base import Estimator, Motion, texture_confidence, texture_snr
 
 
 _TRIG: dict[int, tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]] = {}
@@ -479,7 +479,7 @@ class PRCEstimator(Estimator):
                                     tol_px=tol)
         dx_a, qx = correlate_shifts(self._spec[1], cur.cols, max_shift_px=self.max_shift_px, s0=off[0],
                                     tol_px=tol)
-        tex_conf = min(1.0, max(0.0, (self.texture - self.min_texture_snr) / (2.0 * self.min_texture_snr)))
+        tex_conf = texture_confidence(self.texture, self.min_texture_snr)
         return fit_strips(dy_a, qy, self._ref.xk, dx_a, qx, self._ref.yk, self.centre, rotation=self.rotation,
                           min_ncc=self.min_ncc, consistency_px=self.consistency_px, texture_conf=tex_conf)
 

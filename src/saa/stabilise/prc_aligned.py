@@ -31,7 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..core.frame import Frame
-from .base import Estimator, Motion, texture_snr
+from .base import Estimator, Motion, texture_confidence, texture_snr
 from .prc import _fast_len, correlation_peak, detrend, fit_strips, raised_cosine
 from .rotation import rigid_of_rotation, rotation_from_rigid, rotvec
 
@@ -237,8 +237,7 @@ class AlignedPRC(Estimator):
         self.passes_used = 0
         if self._spec is None:
             return Motion()
-        mn = self.min_texture_snr
-        tex_conf = min(1.0, max(0.0, (self.texture - mn) / (2.0 * mn))) if mn > 0 else 1.0
+        tex_conf = texture_confidence(self.texture, self.min_texture_snr)
         if tex_conf <= 0.0:  # featureless: the measurement could not be trusted anyway
             return Motion(confidence=0.0, ok=False)
         small = decimate(image, self.level)
