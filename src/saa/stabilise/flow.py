@@ -49,7 +49,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..core.frame import Frame
-from .base import Estimator, Motion, texture_snr
+from .base import Estimator, Motion, texture_confidence, texture_snr
 from .rotation import project, rays, rigid_of_rotation, robust_rotation
 
 
@@ -213,6 +213,8 @@ class FlowEstimator(Estimator):
     def reset(self) -> None:
         self._pyr: list[NDArray[np.uint8]] | tuple[NDArray[np.uint8], ...] | None = None
         self._pts: NDArray[np.float32] | None = None
+        self._P: NDArray[np.float64] = np.zeros((0, 2))   # the features, full-resolution pixels
+        self._u: NDArray[np.float64] | None = None
         self._pred: NDArray[np.float32] | None = None
         self.texture = 0.0
         self.n_inliers = 0
@@ -240,6 +242,9 @@ class FlowEstimator(Estimator):
             self._pts = np.zeros((0, 1, 2), np.float32)
         else:
             self._pts = pts.astype(np.float32)
+        # cv2.pyrDown keeps the even pixels: small pixel x is full-resolution pixel 2^level x
+        self._P = self._pts.reshape(-1, 2).astype(np.float64) * float(2 ** self.level)
+        self._u = rays(self.K, self._P) if self.K is not None else None   # their rays, for the prediction
         _, pyr = cv2.buildOpticalFlowPyramid(small, (self.win_px, self.win_px), 3)
         self._pyr = pyr
         self._pred = None
@@ -275,14 +280,11 @@ class FlowEstimator(Estimator):
 
     def _predict(self, m: Motion) -> NDArray[np.float32]:
         """The reference features moved by the fitted motion ``m`` (reduced-frame pixels)."""
-        assert self._pts is not None
-        s = float(2 ** self.level)
-        P = self._pts.reshape(-1, 2).astype(np.float64) * s
-        if m.R is not None and self.K is not None:
-            Q = project(self.K, rays(self.K, P) @ m.R.T)
+        if m.R is not None and self._u is not None and self.K is not None:
+            Q = project(self.K, self._u @ m.R.T)
         else:
-            Q = _apply(P, m.tx, m.ty, m.theta, np.asarray(self.centre, dtype=np.float64))
-        return (Q / s).astype(np.float32).reshape(-1, 1, 2)
+            Q = _apply(self._P, m.tx, m.ty, m.theta, np.asarray(self.centre, dtype=np.float64))
+        return (Q / float(2 ** self.level)).astype(np.float32).reshape(-1, 1, 2)
 
     def _fit(self, nxt: NDArray[np.float32] | None, st: NDArray[np.uint8]) -> Motion:
         """The robust rotation (or rigid) fit of the tracked features, and its confidence."""
@@ -290,10 +292,8 @@ class FlowEstimator(Estimator):
         if nxt is None:
             return Motion(confidence=0.0, ok=False)
         good = st.ravel() == 1
-        s = float(2 ** self.level)
-        # cv2.pyrDown keeps the even pixels: small pixel x is full-resolution pixel s * x
-        P = self._pts.reshape(-1, 2)[good].astype(np.float64) * s
-        Q = nxt.reshape(-1, 2)[good].astype(np.float64) * s
+        P = self._P[good]
+        Q = nxt.reshape(-1, 2)[good].astype(np.float64) * float(2 ** self.level)
         R = None
         if self.K is not None:
             R, inl = robust_rotation(P, Q, self.K, inlier_px=self.inlier_px)
@@ -304,7 +304,7 @@ class FlowEstimator(Estimator):
         if not np.isfinite(tx) or self.n_inliers < self.min_inliers:
             return Motion(confidence=0.0, ok=False)
         frac = self.n_inliers / len(self._pts)
-        tex_conf = float(np.clip((self.texture - self.min_texture_snr) / (2.0 * self.min_texture_snr), 0.0, 1.0))
+        tex_conf = texture_confidence(self.texture, self.min_texture_snr)
         count_conf = min(1.0, self.n_inliers / (3.0 * self.min_inliers))
         conf = count_conf * min(1.0, frac / 0.3) * tex_conf
         return Motion(tx, ty, th, conf, ok=bool(conf > 0.0), R=R)
