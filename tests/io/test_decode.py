@@ -13,7 +13,7 @@ import pytest
 
 from saa.core.camera import Camera
 from saa.core.errors import InputError
-from saa.io.decode import decoded_ahead, decodes_ahead
+from saa.io.decode import DecodedAhead, chosen, decode_cost_ms, decoded_ahead, decodes_ahead
 from saa.io.source import open_source
 from saa.pipeline.config import PipelineConfig
 from saa.pipeline.forked import Forked
@@ -141,6 +141,42 @@ def test_the_pipeline_gives_the_same_results(tmp_path: Path) -> None:
     assert results(decoded_ahead(open_source(d))) == results(open_source(d))
 
 
+# ---------------------------------------------------------------------------- the choice
+def test_the_decode_cost_is_measured_and_leaves_the_source_as_it_was(tmp_path: Path, caplog) -> None:
+    d = _flight(tmp_path / "f", 6)
+    (d / "frames" / "000002.png").write_bytes(b"\x89PNG truncated")
+    src = open_source(d, skip_bad_frames=True)
+    with caplog.at_level(logging.WARNING, logger="saa"):
+        cost = decode_cost_ms(src)
+        assert cost is not None and 0 <= cost < 1e3
+        assert src.skipped == [] and not caplog.records          # the probe's skip: not counted, not logged
+        frames = [f.index for f in src]
+    assert frames == [0, 1, 3, 4, 5] and src.skipped == ["000002.png"]
+    assert len([r for r in caplog.records if "000002.png" in r.getMessage()]) == 1
+
+
+def test_the_decode_cost_needs_two_frames_and_a_failure_is_left_to_the_run(tmp_path: Path) -> None:
+    assert decode_cost_ms(open_source(_flight(tmp_path / "one", 1))) is None
+    d = _flight(tmp_path / "bad", 4)
+    (d / "frames" / "000001.png").write_bytes(b"\x89PNG truncated")
+    src = open_source(d)
+    assert decode_cost_ms(src) is None                            # frame 1 raises: swallowed here
+    with pytest.raises(InputError, match="000001.png"):
+        list(src)
+
+
+def test_the_worker_is_chosen_from_the_least_cost_up(tmp_path: Path) -> None:
+    d = _flight(tmp_path / "f", 5)
+    frames, cost = chosen(open_source(d), min_ms=0.0)
+    assert isinstance(frames, DecodedAhead) and cost is not None
+    assert [f.index for f in frames] == [0, 1, 2, 3, 4]
+    src = open_source(d)
+    frames, cost = chosen(src, min_ms=float("inf"))
+    assert frames is src and cost is not None
+    listed = [np.zeros((4, 4), np.uint8)]
+    assert chosen(listed, min_ms=0.0) == (listed, None)             # type: ignore[arg-type]
+
+
 # ---------------------------------------------------------------------------- in the runner
 @pytest.fixture(scope="module")
 def big_flight(tmp_path_factory: pytest.TempPathFactory) -> Path:
@@ -164,13 +200,29 @@ def test_the_runner_decodes_ahead_with_the_same_results(big_flight: Path, tmp_pa
 
     from saa.runner import job
 
-    a = job.run(big_flight, tmp_path / "ahead")
+    a = job.run(big_flight, tmp_path / "ahead", decode_ahead=True)
     info = json.loads((tmp_path / "ahead" / "run.json").read_text())
     assert info["decoding"] == "worker process" and info["frames"] == 16
     b = job.run(big_flight, tmp_path / "turn", decode_ahead=False)
     assert json.loads((tmp_path / "turn" / "run.json").read_text())["decoding"] == "in turn"
     assert a.detections == b.detections > 0
     assert _tables(tmp_path / "ahead") == _tables(tmp_path / "turn")
+
+
+def test_the_runner_chooses_by_the_decode_cost(big_flight: Path, tmp_path: Path, monkeypatch) -> None:
+    import json
+
+    from saa.io import decode
+    from saa.runner import job
+
+    job.run(big_flight, tmp_path / "cheap")                 # 256 x 256 PNG: far below the least cost
+    info = json.loads((tmp_path / "cheap" / "run.json").read_text())
+    assert info["decoding"] == "in turn" and 0 <= info["decode_cost_ms"] < decode.DECODE_AHEAD_MIN_MS
+    monkeypatch.setattr(decode, "DECODE_AHEAD_MIN_MS", 0.0)
+    job.run(big_flight, tmp_path / "costly")
+    info = json.loads((tmp_path / "costly" / "run.json").read_text())
+    assert info["decoding"] == "worker process" and info["frames"] == 16
+    assert _tables(tmp_path / "cheap") == _tables(tmp_path / "costly")
 
 
 def test_a_bad_frame_is_one_line_and_exit_2(big_flight: Path, tmp_path: Path, capfd) -> None:

@@ -108,7 +108,7 @@ def format_rows(path: Path, label: str, cam: Camera, rounds: int) -> list[BenchR
     med = {m: np.median(np.array(v), axis=0) for m, v in got.items()}
     dw, dc, _ = np.median(np.array(dec), axis=0)
     rows = [BenchRow("decode", f"decode only, {label}", float(dw),
-                     note=f"CPU {dc:.2f} ms per frame; {size / n / 1e6:.2f} MB per frame")]
+                     note=f"CPU {dc:.2f} ms per frame; {size / n / 1e6:.2f} MB per frame; {_choice(path)}")]
     base = float(med["in turn"][0])
     for m, (w, here, workers) in med.items():
         # each process's CPU per frame: the decoding's is the decode-only row's
@@ -122,6 +122,19 @@ def format_rows(path: Path, label: str, cam: Camera, rounds: int) -> list[BenchR
                                   f"two-core bound {bound:.1f} ms ({1e3 / bound:.0f} fps: the busiest "
                                   f"process or half the total); median of {rounds}; baseline: decoding in turn"))
     return rows
+
+
+def _choice(path: Path) -> str:
+    """Where ``saa detect`` decodes ``path`` (:func:`saa.io.decode.chosen`), and why."""
+    from ..io.decode import DECODE_AHEAD_MIN_MS, decode_cost_ms
+    from ..io.source import open_source
+
+    cost = decode_cost_ms(open_source(path))
+    if cost is None:
+        return "saa detect decodes it in turn (its decoding not measured)"
+    where = "in a worker process" if cost >= DECODE_AHEAD_MIN_MS else "in turn"
+    return (f"saa detect decodes it {where} (first frames {cost:.1f} ms of CPU per frame; "
+            f"a worker from {DECODE_AHEAD_MIN_MS:g} ms)")
 
 
 def _pss_kb(pid: int) -> int:

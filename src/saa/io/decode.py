@@ -7,7 +7,10 @@ pipeline's front stages in their own worker (:meth:`saa.pipeline.pipeline.Pipeli
 a run then has three processes, decode, front and back, and the kernel spreads them over the
 two cores; decoding on a thread of the main process instead (:func:`saa.io.prefetch.prefetch`)
 or in turn adds its time to the back's, which shares that core. Decoding in the front's worker
-would add it to the longer half. Figures: ``saa bench --only scale`` (rows ``decode`` and
+would add it to the longer half. The worker costs CPU of its own (the third process, the
+copies through shared memory), which cheap frames do not repay: :func:`chosen` times the
+decoding of the source's first frames (:func:`decode_cost_ms`) and takes the worker only from
+:data:`DECODE_AHEAD_MIN_MS` up. Figures: ``saa bench --only scale`` (rows ``decode`` and
 ``e2e``), ``docs/clutter.md``.
 
 The frames, their order, and every error and warning are those of the source iterated here:
@@ -22,7 +25,9 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-from typing import Any, Iterator
+import statistics
+import time
+from typing import Any, Iterable, Iterator
 
 import numpy as np
 from numpy.typing import NDArray
@@ -30,10 +35,17 @@ from numpy.typing import NDArray
 from ..core.frame import Frame
 from .source import ImageFolderSource, RecordingSource, Source, VideoSource
 
-__all__ = ["DecodedAhead", "decoded_ahead", "decodes_ahead"]
+__all__ = ["DECODE_AHEAD_MIN_MS", "DecodedAhead", "chosen", "decode_cost_ms", "decoded_ahead",
+           "decodes_ahead"]
 
 #: The source attributes the child's iteration changes (copied back at the end).
 _COUNTS = ("skipped", "missing")
+
+#: Least CPU time per frame of decoding (ms) for which :func:`chosen` decodes in a worker.
+#: ``saa bench --only scale`` on the idle 2-core VM: PNG at 1024x768 (8 ms per frame) runs
+#: 0.92x as fast with the worker as decoding in turn; FFV1 at 1024x768 (20 ms) 1.09x, PNG
+#: at 2448x2048 1.06x (``docs/clutter.md``).
+DECODE_AHEAD_MIN_MS = 12.0
 
 
 def decodes_ahead(source: object) -> bool:
@@ -161,3 +173,48 @@ def decoded_ahead(source: Source, depth: int = 3) -> DecodedAhead:
     [0, 1, 2]
     """
     return DecodedAhead(source, depth)
+
+
+def decode_cost_ms(source: Source, frames: int = 3) -> float | None:
+    """The median CPU time (ms, this process's, :func:`time.process_time`) of decoding each of
+    ``source``'s frames 2 to ``frames + 1``, read by an iteration of its own (the first frame
+    is left out: a video's includes opening the file); None when fewer than two decode.
+
+    The source is left as it was: its counts (``skipped``, ``missing``) are restored, and what
+    it logs or raises meanwhile is dropped (the run's own iteration meets it in its turn).
+    """
+    saved = {k: (list(v) if isinstance(v, list) else v) for k in _COUNTS if (v := getattr(source, k, None)) is not None}
+    was = logging.root.manager.disable
+    logging.disable(logging.CRITICAL)
+    took: list[float] = []
+    it = iter(source)
+    try:
+        t = time.process_time()
+        for _ in range(frames + 1):
+            if next(it, None) is None:
+                break
+            now = time.process_time()
+            took.append(now - t)
+            t = now
+    except Exception:                                    # noqa: BLE001 - the run reports it
+        pass
+    finally:
+        close = getattr(it, "close", None)
+        if close is not None:
+            close()
+        logging.disable(was)
+        for k, v in saved.items():
+            setattr(source, k, v)
+    return statistics.median(took[1:]) * 1e3 if len(took) >= 2 else None
+
+
+def chosen(source: Source, min_ms: float | None = None) -> tuple[Iterable[Frame], float | None]:
+    """``(frames, cost)``: ``source`` decoded in a worker (:func:`decoded_ahead`) when it can be
+    (:func:`decodes_ahead`) and its decoding costs ``min_ms`` (default
+    :data:`DECODE_AHEAD_MIN_MS`) or more per frame (:func:`decode_cost_ms`, the ``cost``
+    returned; None when not measured), else ``source`` itself, decoded in turn."""
+    if not decodes_ahead(source):
+        return source, None
+    cost = decode_cost_ms(source)
+    least = DECODE_AHEAD_MIN_MS if min_ms is None else min_ms
+    return (decoded_ahead(source) if cost is not None and cost >= least else source), cost

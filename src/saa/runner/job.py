@@ -40,7 +40,7 @@ from ..pipeline.config import PipelineConfig, dump_toml
 from ..core.errors import InputError
 from ..core.frame import Frame
 from ..io.atomic import AtomicFile, CsvSink, write_json
-from ..io.decode import decoded_ahead, decodes_ahead
+from ..io.decode import chosen, decoded_ahead, decodes_ahead
 from ..io.outdir import StagedOutput, claim_output
 from ..io.source import CameraSource, Source, open_source
 from ..pipeline.pipeline import FrameResult, Pipeline
@@ -193,6 +193,7 @@ class _Job:
     bar: Any = None
     observers: Sequence[Callable[[Frame, FrameResult], None]] = ()
     decoder: Any = None            # saa.io.decode.DecodedAhead when the source decodes in a worker
+    decode_cost_ms: float | None = None   # the first frames' decoding, CPU ms per frame (measured or not)
 
     def abort(self) -> None:
         self.sinks.abort()
@@ -243,18 +244,22 @@ def _set_up(source: str | Path | Source, out: str | Path, cfg: PipelineConfig, *
 
 
 def _loop(job: _Job, max_frames: int | None, on_result: Callable[[FrameResult], None] | None,
-          decode_ahead: bool = True) -> None:
+          decode_ahead: bool | None = None) -> None:
     """Every frame through the pipeline into the sinks and the observers."""
     summary = job.summary
     t_start = time.perf_counter()
     # a live camera: one frame of look-ahead (each further frame waits for the camera)
     live = isinstance(job.src, CameraSource) or bool(getattr(job.src, "live", False))
     # a recording with the front ahead: decoding in a process of its own (saa.io.decode), so
-    # that decode, front and back spread over the two cores
-    ahead = decode_ahead and job.pipeline.pipelined and decodes_ahead(job.src)
-    job.decoder = decoded_ahead(job.src) if ahead else None
+    # that decode, front and back spread over the two cores, when its decoding is costly enough
+    frames: Iterable[Frame] = job.src
+    if job.pipeline.pipelined and decode_ahead is None:
+        frames, job.decode_cost_ms = chosen(job.src)
+    elif job.pipeline.pipelined and decode_ahead and decodes_ahead(job.src):
+        frames = decoded_ahead(job.src)
+    job.decoder = frames if frames is not job.src else None
     try:
-        _frames(job, job.decoder if job.decoder is not None else job.src, live, max_frames, on_result, t_start)
+        _frames(job, frames, live, max_frames, on_result, t_start)
     finally:
         if job.decoder is not None:
             job.decoder.close()
@@ -327,6 +332,7 @@ def _finish(job: _Job, *, report: bool, truth: str | Path | None) -> None:
         "wall_s": summary.wall_s,
         "fps_end_to_end": summary.fps,
         "decoding": "worker process" if job.decoder is not None else "in turn",
+        "decode_cost_ms": job.decode_cost_ms,
         "timings": summary.timings,
         "warnings": summary.warnings,
         "warnings_count": job.warnings.count,
@@ -361,7 +367,7 @@ def run(
     on_result: Callable[[FrameResult], None] | None = None,
     force: bool = False,
     observers: Sequence[Callable[[Frame, FrameResult], None]] = (),
-    decode_ahead: bool = True,
+    decode_ahead: bool | None = None,
 ) -> RunSummary:
     """Run the pipeline over ``source`` and write the results folder ``out``.
 
@@ -399,10 +405,13 @@ def run(
         loop (the autopilot link, the live monitor, the recorder: :mod:`saa.onboard`);
         an observer must not block (they queue and return). One with an ``attach``
         method gets the :class:`Pipeline` first (the monitor's operator controls).
-    decode_ahead : bool
+    decode_ahead : bool, optional
         Decode a file source in a worker process of its own (:mod:`saa.io.decode`) when the
         pipeline runs its front ahead (:attr:`Pipeline.pipelined`); False: in turn, in this
-        process (the same results; ``saa bench --only scale`` compares the two).
+        process (the same results; ``saa bench --only scale`` compares the two); None (the
+        default): in the worker when the first frames' decoding costs
+        :data:`saa.io.decode.DECODE_AHEAD_MIN_MS` or more per frame (:func:`saa.io.decode.chosen`;
+        ``run.json``: ``decoding``, ``decode_cost_ms``).
     """
     cfg = cfg or PipelineConfig()
     with collecting() as warnings:
