@@ -175,10 +175,12 @@ def decoded_ahead(source: Source, depth: int = 3) -> DecodedAhead:
     return DecodedAhead(source, depth)
 
 
-def decode_cost_ms(source: Source, frames: int = 3) -> float | None:
-    """The median CPU time (ms, this process's, :func:`time.process_time`) of decoding each of
-    ``source``'s frames 2 to ``frames + 1``, read by an iteration of its own (the first frame
-    is left out: a video's includes opening the file); None when fewer than two decode.
+def decode_cost_ms(source: Source, frames: int = 8, budget_ms: float = 100.0) -> float | None:
+    """The CPU time per frame (ms, this process's and its threads', :func:`time.process_time`)
+    of decoding ``source``'s frames from the second on, read by an iteration of its own: up to
+    ``frames`` of them, or fewer once ``budget_ms`` is spent. The first frame is left out (a
+    video's includes opening the file); a decoder's threads working ahead are counted with the
+    frames read. None when fewer than two frames decode.
 
     The source is left as it was: its counts (``skipped``, ``missing``) are restored, and what
     it logs or raises meanwhile is dropped (the run's own iteration meets it in its turn).
@@ -186,16 +188,14 @@ def decode_cost_ms(source: Source, frames: int = 3) -> float | None:
     saved = {k: (list(v) if isinstance(v, list) else v) for k in _COUNTS if (v := getattr(source, k, None)) is not None}
     was = logging.root.manager.disable
     logging.disable(logging.CRITICAL)
-    took: list[float] = []
+    n, spent = 0, 0.0
     it = iter(source)
     try:
-        t = time.process_time()
-        for _ in range(frames + 1):
-            if next(it, None) is None:
-                break
-            now = time.process_time()
-            took.append(now - t)
-            t = now
+        if next(it, None) is not None:
+            t0 = time.process_time()
+            while n < frames and spent < budget_ms and next(it, None) is not None:
+                n += 1
+                spent = (time.process_time() - t0) * 1e3
     except Exception:                                    # noqa: BLE001 - the run reports it
         pass
     finally:
@@ -205,7 +205,7 @@ def decode_cost_ms(source: Source, frames: int = 3) -> float | None:
         logging.disable(was)
         for k, v in saved.items():
             setattr(source, k, v)
-    return statistics.median(took[1:]) * 1e3 if len(took) >= 2 else None
+    return spent / n if n else None
 
 
 def chosen(source: Source, min_ms: float | None = None) -> tuple[Iterable[Frame], float | None]:
