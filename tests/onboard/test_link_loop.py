@@ -31,7 +31,11 @@ def test_closed_loop_over_mavlink_avoids_the_nmac_and_records_it(tmp_path):
     hb = _intervals(rx["HEARTBEAT"])
     assert np.all(hb > 0.8) and np.all(hb < 1.3)                 # the companion's HEARTBEAT at 1 Hz
     sp_t = _intervals(rx["SET_POSITION_TARGET_GLOBAL_INT"])
-    assert len(sp_t) >= 10 and np.min(sp_t) >= 0.18              # setpoints at most 5 Hz ...
+    # setpoints at most 5 Hz: counted in 2 s windows at the receiver, where a loaded machine
+    # delays one message and delivers the next on time (intervals 0.77 s then 0.14 s)
+    arrive = np.asarray(rx["SET_POSITION_TARGET_GLOBAL_INT"], float)
+    in_2s = np.searchsorted(arrive, arrive + 2.0, side="left") - np.arange(len(arrive))
+    assert len(sp_t) >= 10 and in_2s.max() <= 11 and np.median(sp_t) >= 0.19    # ...
     assert np.median(sp_t) <= 0.5                                 # ... and at least PX4's 2 Hz
     assert vehicle["modes"][0][1] == "guided" and vehicle["modes"][-1][1] == "mission"   # and back
     col = vehicle.get("collisions", [])
