@@ -60,3 +60,20 @@ def test_tiny_study_runs_and_records_the_rule(tmp_path) -> None:
     assert "| target x1 |" in (out / "table.md").read_text()
     assert main(["clutter-study", "--out", str(tmp_path / "bad"), "--confirm", "3", "2"]) == 2
     assert not (tmp_path / "bad").exists()
+
+
+def test_set_overrides_reach_both_chains_and_a_bad_one_is_one_line(tmp_path, capsys) -> None:
+    from saa.cli.clutter import _chains
+
+    chains = _chains(overrides={"tbd": {"beta": 0.97}})
+    assert chains["before"].tbd.beta == chains["after"].tbd.beta == 0.97
+    assert chains["after"].tbd.filter == "local" and chains["after"].detect.threshold == -1e9
+    out = tmp_path / "study"
+    assert main(["clutter-study", "--out", str(out), "--covers", "0", "--jitter", "0", "--seeds", "1",
+                 "--duration", "1", "--free-duration", "0", "--size", "160x120", "--chains", "after",
+                 "--set", "tbd.beta=0.97"]) == 0
+    assert json.loads((out / "study.json").read_text())["overrides"] == {"tbd": {"beta": 0.97}}
+    capsys.readouterr()
+    assert main(["clutter-study", "--out", str(tmp_path / "bad"), "--set", "tbd.beta=2"]) == 2
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+    assert len(err) == 1 and "tbd.beta" in err[0] and not (tmp_path / "bad").exists()

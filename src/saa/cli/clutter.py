@@ -41,14 +41,16 @@ from typing import Any
 import numpy as np
 
 from ..core.errors import ConfigError, InputError
+from .sets import add_set_option, parse_sets
 
 MATCH_PX = 5.0
 NEAR_PX = 40
 
 
-def _chains(skymask: bool = False) -> dict[str, Any]:
-    """The two pipeline configs (tracking off, no threshold, sky mask off unless asked)."""
-    from ..pipeline.config import PipelineConfig
+def _chains(skymask: bool = False, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The two pipeline configs (tracking off, no threshold, sky mask off unless asked), each
+    with ``overrides`` (``--set``: a nested dict, :func:`saa.pipeline.config.load_config`)."""
+    from ..pipeline.config import PipelineConfig, load_config
 
     base = PipelineConfig().replace(track_enabled=False, avoid_enabled=False, candidates_k=0)
     if not skymask:
@@ -56,18 +58,20 @@ def _chains(skymask: bool = False) -> dict[str, Any]:
     base = base.with_stage("detect", threshold=-1e9, confirm_frames=1)   # replayed in score_flight
     after = base.with_stage("enhance", clutter=dataclasses.replace(base.enhance.clutter, enabled=True))
     after = after.with_stage("tbd", filter="local")
+    if overrides:
+        base, after = (load_config(None, overrides, base=c) for c in (base, after))
     return {"before": base, "after": after}
 
 
 def run_flight(scn: Any, seed: int, chains: tuple[str, ...] = ("before", "after"),
-               skymask: bool = False) -> dict[str, Any]:
+               skymask: bool = False, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
     """Run one flight through both chains; per-frame records for each."""
     from ..enhance.clutter import edge_gate
     from ..pipeline.pipeline import Pipeline
     from ..sim import Simulator
 
     sim = Simulator(scn, seed=seed)
-    cfgs = _chains(skymask)
+    cfgs = _chains(skymask, overrides)
     pipes = {k: Pipeline(c, sim.camera) for k, c in cfgs.items() if k in chains}
     rec: dict[str, list] = {k: [] for k in pipes}
     truth: list = []
@@ -187,6 +191,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--skymask", action="store_true",
                    help="keep the sky mask on (default off: the simulated skies have no ground)")
     p.add_argument("--chains", nargs="+", default=["before", "after"], choices=["before", "after"])
+    add_set_option(p)
     p.add_argument("--confirm", type=int, nargs=2, default=None, metavar=("K", "N"),
                    help="persistence rule: declare a new point seen on K of the last N frames "
                         "(default: the pipeline's detect.confirm_frames / confirm_window_frames; 1 1: off)")
@@ -203,6 +208,11 @@ def _main(args: argparse.Namespace) -> int:
     except ConfigError as exc:
         raise InputError(f"--confirm: {exc}") from None
     confirm = (dc.confirm_frames, dc.confirm_window_frames)
+    overrides = parse_sets(args.set)
+    try:
+        _chains(args.skymask, overrides)
+    except ConfigError as exc:
+        raise InputError(f"--set: {exc}") from None
     w, h = _size(args.size)
     thr = {"before": default_threshold("bank"), "after": default_threshold("local")}
     if args.thresholds:
@@ -226,7 +236,7 @@ def _main(args: argparse.Namespace) -> int:
                     scn = make_scenario(name, clouds=cover, jitter_px=jit, duration_s=dur,
                                         width=w, height=h, **kw)
                     t0 = time.perf_counter()
-                    fl = run_flight(scn, seed, tuple(args.chains), args.skymask)
+                    fl = run_flight(scn, seed, tuple(args.chains), args.skymask, overrides)
                     fl.update(kind=kind, cover=cover, jitter=jit, seed=seed, scenario=name)
                     flights.append(fl)
                     print(f"{kind:6s} cover {cover:.2f} jitter {jit:.1f} seed {seed}: "
@@ -234,6 +244,7 @@ def _main(args: argparse.Namespace) -> int:
     table = summarise(flights, thr, args.warmup, confirm)
     (out / "table.md").write_text(table, encoding="utf-8")
     (out / "study.json").write_text(json.dumps({"thresholds": thr, "confirm": list(confirm), "size": [w, h],
+                                                "overrides": overrides,
                                                 "flights": flights}),
                                     encoding="utf-8")
     print(table)

@@ -17,6 +17,7 @@ from typing import Any
 
 from ..tbd.base import FILTERS
 from ..core.errors import InputError
+from .sets import add_set_option, parse_sets
 
 DEFAULT_DATASET = Path("../shared/data/real/halmstad_drone_detection")
 CONDITIONS = ("none", "grid", "polarity", "both")
@@ -40,8 +41,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--filter", choices=FILTERS,
                    help="detection chain: local (default, clutter-aware) or a chapter filter (hmm, viterbi, bank)")
     p.add_argument("--config", metavar="FILE", help="pipeline TOML configuration")
-    p.add_argument("--set", action="append", default=[], metavar="STAGE.KEY=VALUE",
-                   help="config override, e.g. detect.max_targets=1 (TOML value syntax)")
+    add_set_option(p)
     p.add_argument("--condition", choices=CONDITIONS, default="none",
                    help="real-footage conditioning (saa.enhance.conditioning): codec grid, polarity, both, none (default)")
     p.add_argument("--declare", choices=("detections", "tracks"), default="detections",
@@ -60,26 +60,6 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
                         "fainter targets, a proxy for a longer range (default 1)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=cmd_dataset)
-
-
-def _parse_sets(items: list[str]) -> dict[str, Any]:
-    import tomllib
-
-    out: dict[str, Any] = {}
-    for it in items:
-        if "=" not in it or "." not in it.split("=", 1)[0]:
-            raise InputError(f"--set {it!r}: expected STAGE.KEY=VALUE")
-        key, val = it.split("=", 1)
-        try:
-            v = tomllib.loads(f"v = {val}")["v"]
-        except tomllib.TOMLDecodeError:
-            v = val  # a bare word: a string
-        d = out
-        parts = key.strip().split(".")
-        for k in parts[:-1]:
-            d = d.setdefault(k, {})
-        d[parts[-1]] = v
-    return out
 
 
 def _select(clips: list[Any], args: argparse.Namespace) -> list[Any]:
@@ -124,7 +104,7 @@ def build_config(args: argparse.Namespace) -> Any:
     """
     from ..pipeline.config import PipelineConfig, load_config
 
-    overrides = _parse_sets(args.set)
+    overrides = parse_sets(args.set)
     if args.filter is None and args.config is None and args.condition == "none":
         return load_config(None, overrides, base=PipelineConfig().for_compressed_video())
     cfg = load_config(args.config, overrides)
