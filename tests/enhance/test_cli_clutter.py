@@ -77,3 +77,17 @@ def test_set_overrides_reach_both_chains_and_a_bad_one_is_one_line(tmp_path, cap
     assert main(["clutter-study", "--out", str(tmp_path / "bad"), "--set", "tbd.beta=2"]) == 2
     err = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
     assert len(err) == 1 and "tbd.beta" in err[0] and not (tmp_path / "bad").exists()
+
+
+def test_rescore_scores_the_records_again_without_rendering(tmp_path, capsys) -> None:
+    out = tmp_path / "study"
+    assert main(["clutter-study", "--out", str(out), "--covers", "0", "--jitter", "0", "--seeds", "1",
+                 "--duration", "2", "--free-duration", "0", "--size", "160x120", "--chains", "after"]) == 0
+    table = (out / "table.md").read_text()
+    capsys.readouterr()
+    assert main(["clutter-study", "--out", str(out), "--rescore", "--thresholds", "4.81", "1e9", "--warmup", "0"]) == 0
+    low = capsys.readouterr().out
+    assert "| after | 1e+09 |" in low and "| 0.000 |" in low          # nothing passes a huge threshold
+    assert (out / "table.md").read_text() == table
+    assert main(["clutter-study", "--out", str(tmp_path / "none"), "--rescore"]) == 2
+    assert "study.json: no such file" in capsys.readouterr().err

@@ -36,6 +36,7 @@ import dataclasses
 import json
 import math
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -192,6 +193,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="keep the sky mask on (default off: the simulated skies have no ground)")
     p.add_argument("--chains", nargs="+", default=["before", "after"], choices=["before", "after"])
     add_set_option(p)
+    p.add_argument("--rescore", action="store_true",
+                   help="render nothing: score OUT/study.json again at --thresholds / --warmup / --confirm "
+                        "and print the table (OUT/table.md is left as it is)")
     p.add_argument("--confirm", type=int, nargs=2, default=None, metavar=("K", "N"),
                    help="persistence rule: declare a new point seen on K of the last N frames "
                         "(default: the pipeline's detect.confirm_frames / confirm_window_frames; 1 1: off)")
@@ -219,6 +223,8 @@ def _main(args: argparse.Namespace) -> int:
         if len(args.thresholds) != 2:
             raise InputError("--thresholds: give two values (before after)")
         thr = dict(zip(("before", "after"), args.thresholds))
+    if args.rescore:
+        return _rescore(Path(args.out) / "study.json", thr, args.warmup, confirm)
     from ..io.outdir import claim_folder
 
     out = claim_folder(args.out, "study.json", force=args.force)
@@ -248,6 +254,18 @@ def _main(args: argparse.Namespace) -> int:
                                                 "flights": flights}),
                                     encoding="utf-8")
     print(table)
+    return 0
+
+
+def _rescore(path: Path, thr: dict[str, float], warmup: int, confirm: tuple[int, int]) -> int:
+    """``--rescore``: the table of a written study at other thresholds (nothing rendered)."""
+    try:
+        flights = json.loads(path.read_text(encoding="utf-8"))["flights"]
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such file (--rescore reads the study.json of --out)") from None
+    except (json.JSONDecodeError, KeyError, UnicodeDecodeError) as exc:
+        raise InputError(f"{path}: not a study.json of saa clutter-study ({type(exc).__name__})") from None
+    print(summarise(flights, thr, warmup, confirm), end="")
     return 0
 
 
