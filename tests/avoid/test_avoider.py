@@ -203,7 +203,8 @@ def run_frames(av, n, dt, tracks_fn, alerts_fn, t0=0.0):
 
 
 def test_avoider_magnitude_and_rate_limits():
-    cfg = AvoidConfig(phi_max_deg=60, eta_per_s=5.0, heading_rate_max_dps=10.0, heading_max_deg=40.0)
+    cfg = AvoidConfig(phi_max_deg=60, eta_per_s=5.0, heading_rate_max_dps=10.0, heading_max_deg=40.0,
+                      escape_heading_deg=0.0)
     av = Avoider(cfg, CAM)
     dt = 0.1
     cmds = run_frames(av, 200, dt, lambda k: [track(0.0)], lambda k: [warn()])  # target stays dead ahead
@@ -236,7 +237,7 @@ def test_avoider_vertical_escape():
 
 
 def test_avoider_returns_to_course_after_hold():
-    cfg = AvoidConfig(hold_s=2.0, return_rate_dps=5.0)
+    cfg = AvoidConfig(hold_s=2.0, return_rate_dps=5.0, escape_heading_deg=0.0)  # the law alone
     av = Avoider(cfg, CAM)
     dt = 0.1
     run_frames(av, 30, dt, lambda k: [track(-2.0)], lambda k: [warn()])
@@ -322,7 +323,7 @@ def test_coasting_and_tentative_tracks_not_acted_on():
     assert select_threat([coast, tent], al, act_on="warning", coasting=True)[0].track_id == 1
     assert select_threat([coast, tent], al, act_on="warning", keep_id=1)[0].track_id == 1
     assert select_threat([coast, tent], al, act_on="warning", keep_id=2) is None  # tentative: never
-    av = Avoider(AvoidConfig(), CAM)
+    av = Avoider(AvoidConfig(escape_heading_deg=0.0), CAM)  # the law alone (the escape ramps on in holding)
     run_frames(av, 10, 0.1, lambda k: [track(-3.0, tid=7)], lambda k: [warn(7)])
     h = av.heading_cmd
     cmds = run_frames(av, 10, 0.1, lambda k: [coast], lambda k: [warn(1)], t0=1.0)
@@ -377,3 +378,38 @@ def test_turn_against_the_drift_widens_the_miss():
         assert _miss_after_turn(s, p0, v_intr, turn_deg=turn) > max(no_turn, _miss_after_turn(-s, p0, v_intr, turn_deg=turn))
     assert _miss_after_turn(-s, p0, v_intr, turn_deg=10.0) < 0.5 * no_turn  # the side rule's small turn is worse
     assert turn_sense(bearing, drift=drift, drift_std=drift, pass_sigma=2.0) == 1  # too uncertain: side rule
+
+
+# --------------------------------------------------------------------------- well-clear escape
+def test_escape_heading_floor_is_the_rate_limited_ramp():
+    # A target 70 deg right: Gamma = 30 deg exp(-15 (70 deg)^2) ~ 6e-9 rad, so the law alone
+    # barely turns; the escape holds |psi_c| >= min(rate_max t, psi_e), t from the conflict's start.
+    cfg = AvoidConfig(escape_heading_deg=80.0, heading_max_deg=85.0, heading_rate_max_dps=12.0, hold_s=2.0)
+    av = Avoider(cfg, CAM)
+    dt = 0.1
+    cmds = run_frames(av, 50, dt, lambda k: [track(70.0)], lambda k: [warn()])
+    h = np.array([c.heading_cmd_deg for c in cmds])
+    want = -np.minimum(12.0 * dt * np.arange(50), 80.0)  # left: away from a target on the right
+    np.testing.assert_allclose(h, want, atol=1e-6)
+    # Holding (the target left the field of view): the ramp goes on to psi_e.
+    cmds = run_frames(av, 20, dt, lambda k: [], lambda k: [], t0=5.0)
+    h2 = np.array([c.heading_cmd_deg for c in cmds])
+    np.testing.assert_allclose(h2, -np.minimum(12.0 * dt * np.arange(50, 70), 80.0), atol=1e-6)
+    assert all("holding" in c.reason for c in cmds) and h2[-1] == -80.0
+    # Returning: back to course at return_rate, the floor gone; the next conflict ramps from 0 again.
+    cmds = run_frames(av, 300, dt, lambda k: [], lambda k: [], t0=6.5)
+    assert cmds[-1].heading_cmd_deg == 0.0 and not cmds[-1].active
+
+
+def test_escape_heading_zero_is_the_law_alone():
+    law = Avoider(AvoidConfig(escape_heading_deg=0.0), CAM)
+    esc = Avoider(AvoidConfig(), CAM)
+    a = run_frames(law, 40, 0.1, lambda k: [track(-20.0)], lambda k: [warn()])
+    b = run_frames(esc, 40, 0.1, lambda k: [track(-20.0)], lambda k: [warn()])
+    ha, hb = (np.array([c.heading_cmd_deg for c in x]) for x in (a, b))
+    # the law alone: eta Gamma(-20 deg) on the horizon, 0.6 x 30 deg x exp(-15 (20 deg)^2) = 2.93 deg/s
+    rate = 0.6 * 30.0 * math.exp(-15.0 * (20 * DEG) ** 2)
+    np.testing.assert_allclose(ha, rate * 0.1 * np.arange(40), atol=1e-9)
+    np.testing.assert_allclose(hb, np.minimum(12.0 * 0.1 * np.arange(40), 90.0), atol=1e-9)  # the escape's ramp
+    with pytest.raises(ConfigError, match="avoid.escape_heading_deg"):
+        AvoidConfig(escape_heading_deg=100.0, heading_max_deg=90.0)

@@ -13,7 +13,9 @@ hold time.
   ``r_cmd = eta sigma Gamma w(x, y)``, ``w`` in (0, 1], 1 on the horizon;
 * heading command ``psi_c[k] = clip(psi_c[k-1] + clip(r_cmd, +-rate_max) dt, +-psi_max)``;
 * turn sense against the side on which the intruder will pass (right when it is dead
-  ahead), vertical sense away from its elevation, both latched for the conflict.
+  ahead), vertical sense away from its elevation, both latched for the conflict;
+* well-clear escape: for the conflict's duration ``|psi_c| >= min(rate_max t, psi_e)``
+  in the turn sense (``psi_e = 90 deg``: the own-ship abeam a head-on intruder's track).
 
 The derivations are in the Notes of :class:`Avoider`.
 
@@ -97,6 +99,10 @@ class AvoidConfig:
     pass_side_sigma : float
         The turn is against the intruder's bearing drift when the drift exceeds
         this many of its one-sigma (0 disables: always away from its side).
+    escape_heading_deg : float
+        Well-clear escape: while a conflict lasts (avoiding or holding) the heading
+        command is at least this far in the turn sense, approached at
+        ``heading_rate_max_dps`` (0 disables; at most ``heading_max_deg``).
     """
 
     phi_max_deg: float = 30.0
@@ -104,7 +110,7 @@ class AvoidConfig:
     c_per_rad2: float = 15.0
     eta_per_s: float = 0.6
     heading_rate_max_dps: float = 12.0
-    heading_max_deg: float = 75.0
+    heading_max_deg: float = 90.0
     dead_ahead_deg: float = 1.0
     act_on: str = "warning"
     act_on_coasting: bool = False
@@ -118,6 +124,7 @@ class AvoidConfig:
     sense_memory_s: float = 20.0
     ttc_trust_s: float = 60.0
     pass_side_sigma: float = 2.0
+    escape_heading_deg: float = 90.0
 
     def __post_init__(self) -> None:
         check_range("avoid.phi_max_deg", self.phi_max_deg, 0, 90, lo_open=True)
@@ -139,6 +146,7 @@ class AvoidConfig:
         check_range("avoid.ttc_trust_s", self.ttc_trust_s, 0, None)
         check_range("avoid.sense_memory_s", self.sense_memory_s, 0, None)
         check_range("avoid.pass_side_sigma", self.pass_side_sigma, 0, 100)
+        check_range("avoid.escape_heading_deg", self.escape_heading_deg, 0, self.heading_max_deg)
 
 
 # --------------------------------------------------------------------------- pure functions
@@ -462,6 +470,12 @@ class Avoider:
       makes a descent the better escape, one clearly below a climb; near co-altitude
       the avoider climbs when ``climb_when_level`` (the chapter's law is horizontal
       only; the vertical escape is our addition). Latched for the conflict.
+    - Well-clear escape. The law's turn fades as the target nears the image edge: sized
+      for a few hundred metres of miss, not well clear's 609.6 m (or 76.2 m vertical: at
+      4 m/s through the climb lag ``tau``, ``w (T - tau (1 - exp(-T/tau)))`` = 40 m in
+      11.5 s, too slow; :mod:`saa.sim.closedloop_wellclear`). The lateral offset from a
+      head-on intruder's track grows at ``V sin(psi)``, fastest at 90 deg, so in the
+      avoiding and holding phases ``|psi_c| >= min(rate_max t, escape_heading)``.
     - Clear of conflict (no acting alert) for ``hold_s`` seconds, and past the
       last predicted time of collision plus ``hold_past_ttc_s`` when the alerts
       gave one: the climb stops and the heading command returns to 0 at
@@ -477,6 +491,7 @@ class Avoider:
         self._rate_max = math.radians(cfg.heading_rate_max_dps)
         self._psi_max = math.radians(cfg.heading_max_deg)
         self._ret_rate = math.radians(cfg.return_rate_dps)
+        self._esc_max = math.radians(cfg.escape_heading_deg)
         self._vthr = math.radians(cfg.vertical_deg)
         self.reset()
 
@@ -493,6 +508,15 @@ class Avoider:
         self._pass_time: float = -math.inf  # predicted time the threat has passed
         self._idle_since: float = -math.inf  # end of the last conflict
         self._last_senses = (0, 0)
+        self._esc = 0.0  # the well-clear escape's heading floor (radians, in the turn sense)
+
+    def _escape_floor(self, dt: float) -> None:
+        """The well-clear escape: ``|psi_c| >= e``, ``e`` ramped to ``escape_heading`` at the rate limit."""
+        if self._esc_max <= 0 or not self.turn_sense:
+            return
+        self._esc = min(self._esc + self._rate_max * dt, self._esc_max)
+        if self.turn_sense * self.heading_cmd < self._esc:
+            self.heading_cmd = self.turn_sense * self._esc
 
     def step(self, time_s: float, tracks: Sequence[Track], alerts: Sequence[Alert]) -> Command:
         """One frame: update the conflict state and return the command."""
@@ -528,6 +552,7 @@ class Avoider:
                                     sense=self.turn_sense, eta=cfg.eta_per_s)
             self.heading_cmd = limit_heading(self.heading_cmd, rate, dt, rate_max=self._rate_max,
                                              heading_max=self._psi_max)
+            self._escape_floor(dt)
             self.climb_cmd = self.vert_sense * cfg.climb_rate_mps
             side = "right" if self.turn_sense > 0 else "left"
             reason = (f"{alert.level} on track {trk.track_id}: bearing {math.degrees(trk.bearing):+.1f} deg, "
@@ -540,9 +565,11 @@ class Avoider:
             if time_s - self._clear_since >= cfg.hold_s and time_s >= self._pass_time:
                 self.phase = "returning"
                 self.climb_cmd = 0.0
+                self._esc = 0.0
                 reason = "clear of conflict: returning to course"
             else:
                 self.phase = "holding"
+                self._escape_floor(dt)
                 reason = f"clear of conflict: holding ({time_s - self._clear_since:.1f} s)"
         elif self.phase == "returning":
             reason = "returning to course"
