@@ -25,7 +25,7 @@ from saa.sim.ownship import OwnShip, OwnShipLimits
 def _gain_reference(t_end: float, w: float, tau: float, h: float = 1e-4) -> float:
     """Euler integration of hdot' = (w - hdot) / tau, z' = hdot from level flight."""
     hdot = z = 0.0
-    for _ in range(int(round(t_end / h))):
+    for _ in range(round(t_end / h)):
         z += hdot * h
         hdot += (w - hdot) / tau * h
     return z
@@ -35,7 +35,7 @@ def _gain_reference(t_end: float, w: float, tau: float, h: float = 1e-4) -> floa
 def test_climb_gain_is_the_first_order_response(t_end, w, tau):
     assert float(climb_gain_m(t_end, w, tau)) == pytest.approx(_gain_reference(t_end, w, tau), abs=2e-3)
     ship = OwnShip([0.0, 0.0, -500.0], 50.0, 0.0, limits=OwnShipLimits(climb_limit_mps=10.0, tau_climb_s=tau))
-    for _ in range(int(round(t_end / 0.1))):
+    for _ in range(round(t_end / 0.1)):
         ship.step(0.1, 0.0, w)
     # the point mass's sub-steps (0.02 s) integrate the same response
     assert -ship.position[2] - 500.0 == pytest.approx(float(climb_gain_m(t_end, w, tau)), abs=0.05 * abs(w))
