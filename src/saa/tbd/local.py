@@ -284,6 +284,60 @@ class _Grid:
         return img[t:self.cshape[0] - b, l:self.cshape[1] - r]
 
 
+def tile_peaks(g: _Grid, u: NDArray[np.float32]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Each tile's belief peak over its image part: canvas pixel ``(x, y)`` (t_y * t_x, 2) and its
+    value (t_y * t_x,), tiles in row-major order (the first maximum where several are equal)."""
+    n = g.tile
+    t, b, l, r = g.pad
+    img = np.full(g.cshape, -1.0, np.float32)        # the padding never holds a peak
+    img[t:g.cshape[0] - b, l:g.cshape[1] - r] = u[t:g.cshape[0] - b, l:g.cshape[1] - r]
+    blocks = img.reshape(g.ty, n, g.tx, n).transpose(0, 2, 1, 3).reshape(g.ty * g.tx, n * n)
+    k = np.argmax(blocks, axis=1)
+    val = blocks[np.arange(len(k)), k].astype(np.float64)
+    rows, cols = np.divmod(np.arange(g.ty * g.tx), g.tx)
+    dy, dx = np.divmod(k, n)
+    return np.column_stack([cols * n + dx, rows * n + dy]).astype(np.float64), val
+
+
+def carry_statistics(g: _Grid, Mc: NDArray[np.float64], xy: NDArray[np.float64], val: NDArray[np.float64],
+                     stats: tuple[NDArray[np.float64], ...], shape: tuple[int, int]
+                     ) -> tuple[NDArray[np.float64], ...]:
+    """Per-tile statistics ``stats`` ((t_y, t_x) each) moved with the belief by the canvas map ``Mc``.
+
+    The statistics of a tile (``gamma^t``, ``r^t``, ``ln N^t``) are the evidence for the object at
+    its belief peak: old tile ``t`` with peak ``p_t`` (canvas pixel ``xy[t]``, value ``val[t]``)
+    gives them to the new tile holding ``Mc p_t`` when that lies in the image; a tile given
+    several takes those of the highest peak (the one its renormalised belief peaks at); a tile
+    given none (its old peaks went elsewhere, or it shows area new to the reference) takes the
+    median of the old tiles' statistics, the level of a tile of noise. The identity keeps every
+    statistic; a target moved into another tile keeps its evidence there, and the tile it left
+    holds no target and no longer its statistic.
+    """
+    H, W = shape
+    n, o = g.tile, g.off
+    P = np.column_stack([xy, np.ones(len(xy))]) @ np.asarray(Mc, np.float64).T
+    if P.shape[1] == 3:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            P = P[:, :2] / P[:, 2:3]
+    x, y = P[:, 0], P[:, 1]
+    inside = np.isfinite(x) & np.isfinite(y) & (x >= o - 0.5) & (x < o + W - 0.5) & (y >= o - 0.5) & (y < o + H - 0.5)
+    src = np.flatnonzero(inside)
+    dst = (np.floor((y[src] + 0.5) / n).astype(np.int64) * g.tx
+           + np.floor((x[src] + 0.5) / n).astype(np.int64))
+    order = np.lexsort((-val[src], dst))                  # by new tile, highest peak first
+    dst, src = dst[order], src[order]
+    first = np.ones(len(dst), bool)
+    first[1:] = dst[1:] != dst[:-1]
+    out = []
+    for s in stats:
+        flat = s.ravel()
+        fin = flat[np.isfinite(flat)]
+        new = np.full(flat.shape, float(np.median(fin)) if fin.size else np.nan)
+        new[dst[first]] = flat[src[first]]
+        out.append(new.reshape(s.shape))
+    return tuple(out)
+
+
 class LocalHMMFilter(TBDFilter):
     """HMM filter(s) with tile-local normalisation and statistics; see module docstring.
 
@@ -382,8 +436,11 @@ class LocalHMMFilter(TBDFilter):
             g.ln_avg[...] = 0.0
 
     def shift(self, matrix_2x3: NDArray) -> None:
-        """Warp the belief (image part of each canvas); every tile is renormalised."""
+        """Warp the belief (image part of each canvas); every tile is renormalised, and each
+        tile's statistics move with the belief peak they belong to (:func:`carry_statistics`)."""
         M = np.asarray(matrix_2x3, dtype=np.float64)
+        if M.shape not in ((2, 3), (3, 3)) or not np.isfinite(M).all():
+            raise ValueError(f"matrix must be a finite (2, 3) affine map or (3, 3) homography, got shape {M.shape}")
         for g in self.grids:
             # canvas map: shift by the pad offset on both sides
             # canvas c = p + off:  c' = A c + (t + off - A off)
@@ -394,7 +451,10 @@ class LocalHMMFilter(TBDFilter):
             else:
                 Mc = M.copy()
                 Mc[:, 2] = M[:, 2] + g.off - M[:, :2] @ np.array([g.off, g.off], np.float64)
-            for u in g.u:
+            for r, u in enumerate(g.u):
+                xy, val = tile_peaks(g, u)
+                g.gamma[r], g.ln_avg[r], g.log_norm[r] = carry_statistics(
+                    g, Mc, xy, val, (g.gamma[r], g.ln_avg[r], g.log_norm[r]), self.shape)
                 w = warp_state(u, Mc)
                 s = g.sums(w)
                 ok = (s > 0) & np.isfinite(s)
