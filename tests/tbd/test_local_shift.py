@@ -21,9 +21,10 @@ def _canvas_map(M, off):
     return T @ M3 @ np.linalg.inv(T)
 
 
-def _carry_reference(g, M3, u, stat, shape):
+def _carry_reference(g, M3, u, stat, shape, key):
     """Obvious loop over the old tiles: peak pixel, its image under ``M3``, the new tile there;
-    the highest peak wins a new tile; tiles given none take the old statistics' median."""
+    the largest ``key`` (then the highest peak) wins a new tile; tiles given none take the old
+    statistics' median."""
     H, W = shape
     n, o = g.tile, g.off
     best = {}
@@ -38,8 +39,9 @@ def _carry_reference(g, M3, u, stat, shape):
             if not (o - 0.5 <= x < o + W - 0.5 and o - 0.5 <= y < o + H - 0.5):
                 continue
             d = (int(np.floor((y + 0.5) / n)), int(np.floor((x + 0.5) / n)))
-            if d not in best or blk[i, j] > best[d][0]:
-                best[d] = (blk[i, j], stat[ty, tx])
+            rank = (key[ty, tx], blk[i, j])
+            if d not in best or rank > best[d][0]:
+                best[d] = (rank, stat[ty, tx])
     out = np.full(stat.shape, np.median(stat))
     for d, (_, s) in best.items():
         out[d] = s
@@ -75,8 +77,8 @@ def test_statistics_follow_the_loop_reference(M, patch):
     for g, us, gamma, ln_avg in before:
         M3 = _canvas_map(M, g.off)
         for r, u in enumerate(us):
-            np.testing.assert_array_equal(g.gamma[r], _carry_reference(g, M3, u, gamma[r], shape))
-            np.testing.assert_array_equal(g.ln_avg[r], _carry_reference(g, M3, u, ln_avg[r], shape))
+            np.testing.assert_array_equal(g.gamma[r], _carry_reference(g, M3, u, gamma[r], shape, gamma[r]))
+            np.testing.assert_array_equal(g.ln_avg[r], _carry_reference(g, M3, u, ln_avg[r], shape, gamma[r]))
 
 
 def test_a_target_keeps_its_evidence_in_its_new_tile():
@@ -140,3 +142,20 @@ def test_statistics_of_peaks_moved_out_of_the_image_are_dropped():
     far = _canvas_map(np.array([[1.0, 0.0, 500.0], [0.0, 1.0, 0.0]]), g.off)
     (moved,) = carry_statistics(g, far, xy, val, (gamma,), shape)
     np.testing.assert_array_equal(moved, np.full(gamma.shape, np.median(gamma)))
+
+
+def test_the_strongest_evidence_wins_a_tile_not_the_highest_peak():
+    """Two peaks land in one tile: the target's (statistic 7, peak 0.5) and a noise tile's
+    (statistic 0.3, peak 0.9: one noise pixel holds most of a noise tile's belief)."""
+    f = LocalHMMFilter(TBDConfig(filter="local", tile_px=16), (48, 80))
+    g = f.grids[0]
+    rows, cols = np.divmod(np.arange(g.ty * g.tx), g.tx)
+    xy = np.column_stack([cols * 16 + 8.0, rows * 16 + 8.0])
+    val = np.full(len(xy), 0.01)
+    gamma = np.zeros(g.ty * g.tx)
+    t, u = 1 * g.tx + 1, 1 * g.tx + 2                   # neighbours in tile row 1
+    xy[t], val[t], gamma[t] = (31.0, 24.0), 0.5, 7.0     # the target, at its tile's right edge
+    xy[u], val[u], gamma[u] = (32.0, 24.0), 0.9, 0.3     # noise, at its tile's left edge
+    M = _canvas_map(np.array([[1.0, 0.0, 8.0], [0.0, 1.0, 0.0]]), g.off)
+    (moved,) = carry_statistics(g, M, xy, val, (gamma.reshape(g.ty, g.tx),), (48, 80))
+    assert moved[1, 2] == 7.0 and moved[1, 1] == 0.0

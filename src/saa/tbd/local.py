@@ -28,6 +28,10 @@ model on the remaining clear sky: ``(m+, s+)`` the sigma-clipped mean and std of
 A second tiling, offset by half a tile, runs beside the first, so every target lies at least a
 quarter tile inside a tile of one of them.
 
+Re-basing (``shift``, the stabiliser's new reference): the belief is warped and renormalised per
+tile, and each tile's ``gamma^t``, ``r^t`` and ``ln N^t`` go to the tile that now holds its belief
+peak (:func:`carry_statistics`), so a target moved across a tile boundary keeps its evidence.
+
 Implementation: each tiling lives on a canvas padded to whole tiles (padding has ``b = 1``);
 tile sums are ``cv2.resize`` area averages; per-tile factors are a broadcast multiply over the
 canvas viewed as ``(t_y, n, t_x, n)``; no Python loop over pixels.
@@ -304,14 +308,15 @@ def carry_statistics(g: _Grid, Mc: NDArray[np.float64], xy: NDArray[np.float64],
                      ) -> tuple[NDArray[np.float64], ...]:
     """Per-tile statistics ``stats`` ((t_y, t_x) each) moved with the belief by the canvas map ``Mc``.
 
-    The statistics of a tile (``gamma^t``, ``r^t``, ``ln N^t``) are the evidence for the object at
-    its belief peak: old tile ``t`` with peak ``p_t`` (canvas pixel ``xy[t]``, value ``val[t]``)
-    gives them to the new tile holding ``Mc p_t`` when that lies in the image; a tile given
-    several takes those of the highest peak (the one its renormalised belief peaks at); a tile
-    given none (its old peaks went elsewhere, or it shows area new to the reference) takes the
-    median of the old tiles' statistics, the level of a tile of noise. The identity keeps every
-    statistic; a target moved into another tile keeps its evidence there, and the tile it left
-    holds no target and no longer its statistic.
+    The statistics of a tile (``gamma^t``, ``r^t``, ``ln N^t``, in that order in ``stats``) are the
+    evidence for the object at its belief peak: old tile ``t`` with peak ``p_t`` (canvas pixel
+    ``xy[t]``, value ``val[t]``) gives them to the new tile holding ``Mc p_t`` when that lies in
+    the image; a tile given several takes those of the largest ``stats[0]`` (the strongest
+    evidence; the larger peak on a tie). Not the largest peak: a tile of noise is as peaked as a
+    target's (one pixel of noise holds most of its belief). A tile given none (its old peaks went
+    elsewhere, or it shows area new to the reference) takes the median of the old tiles'
+    statistics, the level of a tile of noise. The identity keeps every statistic; a target moved
+    into another tile keeps its evidence there, and the tile it left no longer holds it.
     """
     H, W = shape
     n, o = g.tile, g.off
@@ -324,7 +329,8 @@ def carry_statistics(g: _Grid, Mc: NDArray[np.float64], xy: NDArray[np.float64],
     src = np.flatnonzero(inside)
     dst = (np.floor((y[src] + 0.5) / n).astype(np.int64) * g.tx
            + np.floor((x[src] + 0.5) / n).astype(np.int64))
-    order = np.lexsort((-val[src], dst))                  # by new tile, highest peak first
+    key = np.nan_to_num(np.asarray(stats[0], np.float64).ravel()[src], nan=-np.inf)
+    order = np.lexsort((-val[src], -key, dst))            # by new tile, strongest evidence first
     dst, src = dst[order], src[order]
     first = np.ones(len(dst), bool)
     first[1:] = dst[1:] != dst[:-1]
