@@ -88,6 +88,7 @@ def test_training_path_end_to_end(tmp_path):
     assert np.allclose(export_hist_trees(h).margin(X), h.decision_function(X), atol=1e-9)
     hm = fit(back, trees=6, depth=2, kind="hgb")
     assert hm.depth <= 2 and hm.predict(X).shape == (len(X),)
+    assert np.array_equal(fit(back, trees=6, depth=2, kind="hgb", balance="sensor").predict(X), hm.predict(X))
     oof = out_of_fold(back, folds=2, trees=4, depth=2, kind="hgb")
     assert [len(p) for p in oof] == [len(b.label) for b in back]
     model = fit(back, trees=5, depth=2)
@@ -117,3 +118,55 @@ def test_training_path_end_to_end(tmp_path):
     assert "| cache |" in table and (tmp_path / "roc.png").stat().st_size > 1000
     rows = (tmp_path / "roc.csv").read_text().splitlines()
     assert rows[0].startswith("cache,split,sensor,filter_threshold") and len(rows) > 1 + 2 * len(GRID)
+
+
+def _sensor_clip(name, sensor, cls, label, rule_declared, truth_frames=()):
+    """One candidate on each of frames 30..59 at (50, 50); labelled objects there on ``truth_frames``."""
+    import dataclasses
+
+    f = np.arange(30, 60)
+    c = _clip(f, [[50, 50]] * 30, label, rule_declared, list(truth_frames), [[50, 50, 10, 10]] * len(truth_frames))
+    return dataclasses.replace(c, name=name, sensor=sensor, cls=cls, score=np.ones(30))
+
+
+def test_weights_and_balanced_subset():
+    from saa.eval.learn import _weights, balanced_subset
+
+    lab = np.arange(30) % 3 == 0
+    v = [_sensor_clip(f"V_DRONE_{i:03d}", "V", "DRONE", lab, lab) for i in range(2)]
+    ir = [_sensor_clip("IR_DRONE_001", "IR", "DRONE", lab, lab)]
+    w = _weights(v + ir)
+    assert np.allclose([w[k * 30:(k + 1) * 30][lab].sum() for k in range(3)], 1.0)     # each clip's positives: 1
+    assert np.allclose([w[k * 30:(k + 1) * 30][~lab].sum() for k in range(3)], 1.0)    # and its negatives: 1
+    ws = _weights(v + ir, "sensor")
+    assert ws[:60].sum() == pytest.approx(ws[60:].sum()) and ws.sum() == pytest.approx(w.sum())
+    clips = ([_sensor_clip(f"IR_DRONE_{i:03d}", "IR", "DRONE", lab, lab) for i in range(7)]
+             + [_sensor_clip(f"IR_BIRD_{i:03d}", "IR", "BIRD", lab, lab) for i in range(2)] + v)
+    sub = balanced_subset(clips, 3, seed=1)
+    count = {k: sum((c.sensor, c.cls) == k for c in sub) for k in {(c.sensor, c.cls) for c in clips}}
+    assert count == {("IR", "DRONE"): 3, ("IR", "BIRD"): 2, ("V", "DRONE"): 2}
+    assert [c.name for c in sub] == sorted(c.name for c in sub)
+    assert [c.name for c in balanced_subset(clips, 3, seed=1)] == [c.name for c in sub]
+    assert len({tuple(c.name for c in balanced_subset(clips, 3, seed=s)) for s in range(8)}) > 1
+
+
+def test_operating_point_holds_each_sensors_false_detections():
+    """The rule gate: 10 false detections on the visible clip, none on the thermal one and none
+    of its 5 targets. p = 0.5 on the targets and on 5 thermal non-targets: at p >= 0.5, Pd 1 at
+    5 false detections in all (under the rule gate's 10) but 5 on the thermal clip (above its 0):
+    not allowed; the chosen point is above 0.5."""
+    from saa.eval.learn import choose_threshold
+
+    f = np.arange(30, 60)
+    v = _sensor_clip("V_DRONE_001", "V", "DRONE", np.zeros(30, bool), f < 40)
+    ir = _sensor_clip("IR_DRONE_001", "IR", "DRONE", (f >= 40) & (f < 45), np.zeros(30, bool),
+                      truth_frames=range(40, 45))
+    p_ir = np.where((f >= 40) & (f < 50), 0.5, 0.0)
+    model = TreeModel.load("")
+    combine, t, g, curve = choose_threshold(model, [v, ir], ps=[np.zeros(30), p_ir], per_class=True)
+    rule = next(r for r in curve if r["combine"] == "rule")
+    assert (rule["pd"], rule["false"], rule["false_sensor"]) == (0.0, 10, {"IR": 0, "V": 10})
+    assert set(rule["pd_class"]) == {"IR_DRONE", "V_DRONE"} and rule["pd_class"]["IR_DRONE"] == 0.0
+    low = next(r for r in curve if r["combine"] == "replace" and r["threshold"] == 0.5)
+    assert (low["pd"], low["false"], low["false_sensor"]) == (1.0, 5, {"IR": 5, "V": 0})
+    assert t > 0.5

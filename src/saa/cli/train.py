@@ -3,10 +3,12 @@
 ``saa train synth --out DIR`` renders synthetic clips with real-scene clutter
 (:mod:`saa.sim.clutter`) in the Halmstad layout; ``saa train extract --cache DIR`` records the labelled candidates of the Halmstad clips
 (:mod:`saa.eval.candidates`; one ``.npz`` per clip, clips already there are kept);
-``saa train fit --cache DIR --out MODEL.npz`` fits the boosted trees on the training split
-and picks the threshold on the validation split (:mod:`saa.eval.learn`; needs the
+``saa train fit --cache DIR [--cache DIR ...] --sensor V,IR --out MODEL.npz`` fits the boosted
+trees on the training split of the caches' clips of those sensors and picks the operating point
+on the validation split (:mod:`saa.eval.learn`; needs the
 ``train`` extra: ``pip install -e .[train]``); ``saa train score --cache DIR`` replays the
-rule gate and a model on each split and class.
+rule gate and a model on each split and class; ``saa train separate`` measures how well the
+features alone tell thermal candidates from visible ones.
 """
 
 from __future__ import annotations
@@ -30,6 +32,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     e.add_argument("--sensor", choices=("V", "IR"), action="append", help="sensor(s) (default both)")
     e.add_argument("--splits", default="train,val,test", help="splits to extract (default all)")
     e.add_argument("--clips", help="comma-separated clip names (only those)")
+    e.add_argument("--clips-per-class", type=int, default=None, metavar="N", help="at most N clips of each "
+                   "sensor and class (of those selected), drawn with --seed (default all)")
+    e.add_argument("--seed", type=int, default=0, help="the draw of --clips-per-class (default 0)")
     e.add_argument("--max-frames", type=int, default=None, metavar="N", help="at most N frames per clip")
     e.add_argument("--scale", type=float, default=1.0, help="resize the clips by S (0 < S <= 1)")
     e.add_argument("--filter-threshold", type=float, default=None, metavar="G",
@@ -56,7 +61,12 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
                    "on: val, the validation split (default); oof, those and the training clips' out-of-fold scores")
     f.add_argument("--per-class", action="store_true", help="the operating point must not lose Pd against the "
                    "rule gate on any class of those clips (when some point does not)")
-    f.add_argument("--sensor", choices=("V", "IR"), action="append", help="training clips' sensor(s)")
+    f.add_argument("--sensor", action="append", metavar="V,IR", help="training clips' sensor(s): V, IR or V,IR "
+                   "(default every sensor in the caches)")
+    f.add_argument("--balance", choices=("clip", "sensor"), default="clip", help="weights: clip, each clip's "
+                   "positives and negatives 1 in all (default); sensor, and each sensor's clips the same total")
+    f.add_argument("--clips-per-class", type=int, default=None, metavar="N", help="at most N training clips of "
+                   "each sensor and class, drawn with --seed (default all)")
     f.add_argument("--fixture", metavar="FILE.npz", help="also write a small fixture of held-out "
                    "candidates with the model's scores on it (for the tests)")
     f.add_argument("--filter-grid", metavar="G,G,...", help="temporal-filter thresholds the operating point may "
@@ -77,8 +87,13 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     s.add_argument("--filter-grid", metavar="G,G,...", help="filter thresholds of the --roc / --plot curves")
     s.add_argument("--roc", metavar="FILE.csv", help="write Pd and false detections per hour per threshold")
     s.add_argument("--plot", metavar="FILE.png", help="plot those curves")
+    s.add_argument("--clips", help="comma-separated clip names (only those)")
     s.add_argument("--pool", action="store_true", help="score the splits as one (a test set no fit saw, "
                    "e.g. saa train synth --seed 7)")
+    q = verbs.add_parser("separate", help="how well the features alone tell thermal from visible candidates")
+    q.add_argument("--cache", required=True, metavar="DIR", action="append")
+    q.add_argument("--splits", default="train,val", help="splits to use (default train,val)")
+    q.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=cmd_train)
 
 
@@ -109,7 +124,8 @@ def cmd_train(args: argparse.Namespace) -> int:
         from ..eval.learn import fit_cache
 
         meta = fit_cache([Path(c) for c in args.cache], Path(args.out),
-                         seed=args.seed, trees=args.trees, depth=args.depth, sensors=args.sensor,
+                         seed=args.seed, trees=args.trees, depth=args.depth, sensors=_sensors(args.sensor),
+                         balance=args.balance, clips_per_class=args.clips_per_class,
                          fixture=Path(args.fixture) if args.fixture else None,
                          filter_grid=_grid(args.filter_grid), default_filter=_default_filter(args.default_filter),
                          kind=args.kind, select=args.select, per_class=args.per_class)
@@ -122,9 +138,28 @@ def cmd_train(args: argparse.Namespace) -> int:
                            filter_threshold=args.filter_threshold,
                            default_filter=_default_filter(args.default_filter), splits=args.splits.split(","),
                            roc=Path(args.roc) if args.roc else None, filter_grid=_grid(args.filter_grid),
-                           plot=Path(args.plot) if args.plot else None, pool=args.pool))
+                           plot=Path(args.plot) if args.plot else None, pool=args.pool,
+                           names=args.clips.split(",") if args.clips else None))
         return 0
-    raise InputError("give a verb: synth, extract, fit or score (saa train --help)")
+    if args.verb == "separate":
+        from ..eval.candidates import load_cache
+        from ..eval.learn import sensor_separability
+
+        splits = args.splits.split(",")
+        clips = [c for cache in args.cache for c in load_cache(Path(cache)) if c.split in splits]
+        print(json.dumps(sensor_separability(clips, seed=args.seed), indent=1))
+        return 0
+    raise InputError("give a verb: synth, extract, fit, score or separate (saa train --help)")
+
+
+def _sensors(values: list[str] | None) -> list[str] | None:
+    """``--sensor V --sensor IR`` or ``--sensor V,IR``: the sensors named (None: every one)."""
+    if not values:
+        return None
+    out = [v for text in values for v in text.split(",") if v]
+    if not out or any(v not in ("V", "IR") for v in out):
+        raise InputError(f"saa train fit: --sensor: V, IR or V,IR, got {','.join(values)}")
+    return out
 
 
 def _grid(text: str | None) -> tuple[float, ...]:
@@ -161,6 +196,12 @@ def _extract(args: argparse.Namespace) -> int:
     names = set(args.clips.split(",")) if args.clips else None
     clips = [c for c in clips if (not args.sensor or c.sensor in args.sensor) and split_of(c.sequence) in splits
              and (names is None or c.sequence in names)]
+    if args.clips_per_class is not None:
+        from ..eval.learn import balanced_subset
+
+        if args.clips_per_class < 1:
+            raise InputError(f"--clips-per-class: must be >= 1, got {args.clips_per_class}")
+        clips = balanced_subset(clips, args.clips_per_class, args.seed)
     cache = Path(args.cache)
     cache.mkdir(parents=True, exist_ok=True)
     cfg = PipelineConfig().for_compressed_video()

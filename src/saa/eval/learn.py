@@ -35,7 +35,7 @@ from numpy.typing import NDArray
 
 from ..core.errors import InputError
 from ..detect.classifier import FEATURES, TreeModel
-from .candidates import ClipCandidates, declared_mask, load_cache, score_frames
+from .candidates import ClipCandidates, FrameScore, declared_mask, load_cache, score_frames
 
 GRID = tuple(np.round(np.arange(0.05, 0.96, 0.05), 2))
 #: Pd given up on the validation clips for the highest ``p`` threshold of the best point's plateau.
@@ -91,7 +91,12 @@ def export_hist_trees(hgb: Any) -> TreeModel:
     return TreeModel(feat, thr, left, right, val, float(np.ravel(hgb._baseline_prediction)[0]), FEATURES)
 
 
-def _weights(clips: Sequence[ClipCandidates]) -> NDArray[np.float64]:
+def _weights(clips: Sequence[ClipCandidates], balance: str = "clip") -> NDArray[np.float64]:
+    """Each clip's positives and its negatives weigh 1 in all; ``balance="sensor"``: then each
+    sensor's clips are scaled to the same total (``n_clips / (n_sensors * n_clips_of_sensor)``)."""
+    n_sensor: dict[str, int] = {}
+    for c in clips:
+        n_sensor[c.sensor] = n_sensor.get(c.sensor, 0) + 1
     w = []
     for c in clips:
         wc = np.zeros(len(c.label))
@@ -99,15 +104,35 @@ def _weights(clips: Sequence[ClipCandidates]) -> NDArray[np.float64]:
             m = c.label == cls
             if m.any():
                 wc[m] = 1.0 / m.sum()
+        if balance == "sensor":
+            wc *= len(clips) / (len(n_sensor) * n_sensor[c.sensor])
         w.append(wc)
     return np.concatenate(w) if w else np.zeros(0)
 
 
+def balanced_subset(clips: Sequence[Any], per_class: int, seed: int = 0) -> list[Any]:
+    """At most ``per_class`` clips of each (sensor, class), drawn without replacement with
+    ``seed`` (a class-balanced training set; every clip of a smaller class is kept), in name
+    order; ``clips`` are :class:`ClipCandidates` or :class:`saa.io.halmstad.Clip` (named by
+    ``sequence``), so ``saa train extract`` and ``fit`` draw the same clips."""
+    def name(c: Any) -> str:
+        return str(getattr(c, "sequence", None) or c.name)
+
+    rng = np.random.default_rng(seed)
+    keep: list[Any] = []
+    for key in sorted({(c.sensor, c.cls) for c in clips}):
+        grp = sorted((c for c in clips if (c.sensor, c.cls) == key), key=name)
+        pick = rng.permutation(len(grp))[:per_class] if len(grp) > per_class else range(len(grp))
+        keep += [grp[i] for i in pick]
+    return sorted(keep, key=name)
+
+
 def fit(clips: Sequence[ClipCandidates], *, seed: int = 0, trees: int = 150, depth: int = 3,
-        kind: str = "gbc") -> TreeModel:
+        kind: str = "gbc", balance: str = "clip") -> TreeModel:
     """Fit the model on ``clips`` (module docstring): ``kind`` ``"gbc"``, scikit-learn's
     ``GradientBoostingClassifier``; ``"hgb"``, its ``HistGradientBoostingClassifier`` (binned
-    features, ``2^depth`` leaves at most, L2 1.0 on the leaf values, no early stopping)."""
+    features, ``2^depth`` leaves at most, L2 1.0 on the leaf values, no early stopping); the
+    weights of :func:`_weights` (``balance``)."""
     try:
         from sklearn.ensemble import GradientBoostingClassifier, HistGradientBoostingClassifier
     except ImportError:  # pragma: no cover - the train extra
@@ -116,7 +141,9 @@ def fit(clips: Sequence[ClipCandidates], *, seed: int = 0, trees: int = 150, dep
     y = np.concatenate([c.label for c in clips]).astype(int)
     if len(np.unique(y)) < 2:
         raise InputError("saa train fit: the training clips need positive and negative candidates")
-    w = _weights(clips) * len(y)
+    if balance not in ("clip", "sensor"):
+        raise InputError(f"saa train fit: --balance must be clip or sensor, got {balance}")
+    w = _weights(clips, balance) * len(y)
     if kind == "hgb":
         hgb = HistGradientBoostingClassifier(max_iter=trees, max_depth=depth, max_leaf_nodes=2 ** depth,
                                              learning_rate=0.1, l2_regularization=1.0, early_stopping=False,
@@ -149,16 +176,23 @@ def out_of_fold(clips: Sequence[ClipCandidates], *, folds: int = 5, **kw: Any) -
 def _curve(clips: Sequence[ClipCandidates], ps: Sequence[NDArray[np.float64]], filter_grid: Sequence[float | None],
            by_class: bool = False) -> list[dict[str, Any]]:
     """Pd and false detections of the rule gate and of every (filter threshold, combine,
-    threshold) point, replayed on ``clips`` (``by_class``: also each class's Pd)."""
-    classes = sorted({c.cls for c in clips}) if by_class else []
+    threshold) point, replayed on ``clips`` (``by_class``: also each class's Pd, and with
+    clips of several sensors each sensor's false detections, the classes then named
+    ``SENSOR_CLASS``)."""
+    multi = len({c.sensor for c in clips}) > 1
+    key = [f"{c.sensor}_{c.cls}" if multi else c.cls for c in clips]
+    classes = sorted(set(key)) if by_class else []
+    sensors = sorted({c.sensor for c in clips}) if by_class and multi else []
 
     def row(g: float | None, combine: str, t: float, masks: list[NDArray[np.bool_]]) -> dict[str, Any]:
-        sc = score_frames(clips, masks)
+        per = [score_frames([c], [m]) for c, m in zip(clips, masks)]
+        sc = _pooled(per)
         r = {"filter_threshold": g if g is None else float(g), "combine": combine, "threshold": t, "pd": sc.pd,
              "false": sc.false, "fd_per_hour": sc.fd_per_hour, "frames": sc.frames}
         if classes:
-            r["pd_class"] = {k: score_frames(*zip(*[(c, m) for c, m in zip(clips, masks) if c.cls == k])).pd
-                             for k in classes}
+            r["pd_class"] = {k: _pooled([q for q, kk in zip(per, key) if kk == k]).pd for k in classes}
+        if sensors:
+            r["false_sensor"] = {s: _pooled([q for q, c in zip(per, clips) if c.sensor == s]).false for s in sensors}
         return r
 
     rows = []
@@ -171,8 +205,20 @@ def _curve(clips: Sequence[ClipCandidates], ps: Sequence[NDArray[np.float64]], f
     return rows
 
 
+def _pooled(scores: Sequence[FrameScore]) -> FrameScore:
+    """The clips' scores as one (what :func:`score_frames` gives for their union)."""
+    return FrameScore(sum(q.objects for q in scores), sum(q.detected for q in scores),
+                      sum(q.false for q in scores), sum(q.frames for q in scores),
+                      scores[-1].fps if scores else 30.0)
+
+
 def _no_class_worse(r: dict[str, Any], rule: dict[str, Any]) -> bool:
     return all(not np.isfinite(v) or r["pd_class"][k] >= v for k, v in rule["pd_class"].items())
+
+
+def _no_more_false(r: dict[str, Any], rule: dict[str, Any]) -> bool:
+    """No more false detections than the rule gate, in all and on each sensor."""
+    return r["false"] <= rule["false"] and all(r["false_sensor"][k] <= v for k, v in rule.get("false_sensor", {}).items())
 
 
 def choose_threshold(model: TreeModel, clips: Sequence[ClipCandidates], *, filter_grid: Sequence[float] = (),
@@ -182,7 +228,8 @@ def choose_threshold(model: TreeModel, clips: Sequence[ClipCandidates], *, filte
     or with ``ps`` given, any clips with scores no fit of theirs made): the rule gate at
     ``default_filter`` (the detector's calibrated threshold) is the reference; among the
     points (filter threshold in ``filter_grid``, combine, threshold) with no more false
-    detections than it (``per_class``: and no class's Pd below the rule gate's, when any
+    detections than it, in all and on each sensor (``per_class``: and no class's Pd, each
+    sensor's classes apart, below the rule gate's, when any
     point has that), the largest Pd (ties: fewer false detections, the higher filter
     threshold), then, at its filter threshold and combine, the highest ``p`` threshold within
     ``PD_SLACK`` of that Pd (a small selection set measures false detections coarsely: the
@@ -194,7 +241,7 @@ def choose_threshold(model: TreeModel, clips: Sequence[ClipCandidates], *, filte
     curve = _curve(clips, ps, grid + ([ref] if ref not in grid else []), by_class=per_class)
     rule = next(r for r in curve if r["combine"] == "rule" and r["filter_threshold"] == ref)
     pts = [r for r in curve if r["combine"] != "rule" and r["filter_threshold"] in grid]
-    ok = [r for r in pts if r["false"] <= rule["false"]]
+    ok = [r for r in pts if _no_more_false(r, rule)]
     if per_class and any(_no_class_worse(r, rule) for r in ok):
         ok = [r for r in ok if _no_class_worse(r, rule)]
     if ok:
@@ -210,22 +257,28 @@ def choose_threshold(model: TreeModel, clips: Sequence[ClipCandidates], *, filte
 def fit_cache(caches: Sequence[Path], out: Path, *, seed: int = 0, trees: int = 150, depth: int = 3,
               sensors: Sequence[str] | None = None, fixture: Path | None = None,
               filter_grid: Sequence[float] = (), default_filter: float | None = None, kind: str = "gbc",
-              select: str = "val", per_class: bool = False, folds: int = 5) -> dict[str, Any]:
-    """``saa train fit``: fit on the caches' training clips, choose the operating point
-    (:func:`choose_threshold`) on their validation clips (``select="val"``) or on those and
-    the training clips' out-of-fold scores (``"oof"``, :func:`out_of_fold`), save the model
-    (with its metadata) to ``out``; returns the metadata."""
+              select: str = "val", per_class: bool = False, folds: int = 5, balance: str = "clip",
+              clips_per_class: int | None = None) -> dict[str, Any]:
+    """``saa train fit``: fit on the caches' training clips of ``sensors`` (at most
+    ``clips_per_class`` of each sensor and class: :func:`balanced_subset`, drawn with ``seed``),
+    choose the operating point (:func:`choose_threshold`) on their validation clips
+    (``select="val"``) or on those and the training clips' out-of-fold scores (``"oof"``,
+    :func:`out_of_fold`), save the model (with its metadata) to ``out``; returns the metadata."""
     clips = [c for cache in caches for c in load_cache(cache)]
     if not clips:
         raise InputError(f"{', '.join(map(str, caches))}: no extracted clips (run saa train extract first)")
     use = [c for c in clips if not sensors or c.sensor in sensors]
     train = [c for c in use if c.split == "train"]
+    if clips_per_class is not None:
+        if clips_per_class < 1:
+            raise InputError(f"saa train fit: --clips-per-class must be >= 1, got {clips_per_class}")
+        train = balanced_subset(train, clips_per_class, seed)
     val = [c for c in use if c.split == "val"]
     if not train or not val:
         raise InputError(f"{', '.join(map(str, caches))}: needs training and validation clips ({len(train)}, {len(val)})")
     if select not in ("val", "oof"):
         raise InputError(f"saa train fit: --select must be val or oof, got {select}")
-    kw = dict(seed=seed, trees=trees, depth=depth, kind=kind)
+    kw = dict(seed=seed, trees=trees, depth=depth, kind=kind, balance=balance)
     model = fit(train, **kw)
     sel, ps = list(val), [model.predict(c.X) for c in val]
     if select == "oof":
@@ -233,7 +286,9 @@ def fit_cache(caches: Sequence[Path], out: Path, *, seed: int = 0, trees: int = 
     combine, thr, g, curve = choose_threshold(model, sel, filter_grid=filter_grid, default_filter=default_filter,
                                               ps=ps, per_class=per_class)
     model.meta = {"threshold": thr, "combine": combine, "filter_threshold": g, "seed": seed, "trees": trees,
-                  "depth": depth, "kind": kind, "select": select, "per_class": per_class, "train_clips": sorted(c.name for c in train), "val_clips": sorted(c.name for c in val),
+                  "depth": depth, "kind": kind, "select": select, "per_class": per_class, "balance": balance,
+                  "clips_per_class": clips_per_class, "sensors": sorted({c.sensor for c in train}),
+                  "train_clips": sorted(c.name for c in train), "val_clips": sorted(c.name for c in val),
                   "train_candidates": int(sum(len(c.label) for c in train)),
                   "train_positive": int(sum(int(c.label.sum()) for c in train)), "val_curve": curve}
     if fixture is not None:
@@ -267,8 +322,9 @@ def score_report(caches: Sequence[Path], model_path: str = "", *, threshold: flo
                  combine: str | None = None, filter_threshold: float | None = None,
                  default_filter: float | None = None, splits: Sequence[str] = ("train", "val"),
                  roc: Path | None = None, filter_grid: Sequence[float] = (), plot: Path | None = None,
-                 pool: bool = False) -> str:
-    """The replayed table (markdown): per cache, split, sensor and class, the rule gate at
+                 pool: bool = False, names: Sequence[str] | None = None) -> str:
+    """The replayed table (markdown): per cache, split, sensor and class (``names``: of
+    those clips only), the rule gate at
     ``default_filter`` and the classifier at its operating point (its threshold, combine and
     filter threshold; each overridable): Pd, false detections per hour and per frame.
     ``roc``: a CSV of every (filter threshold in ``filter_grid``, ``p`` threshold) point
@@ -286,7 +342,7 @@ def score_report(caches: Sequence[Path], model_path: str = "", *, threshold: flo
              "|---|---|---|---|---|---|---|---|---|---|---|"]
     roc_rows: list[list[Any]] = []
     for cache in caches:
-        clips = [c for c in load_cache(cache) if c.split in splits]
+        clips = [c for c in load_cache(cache) if c.split in splits and (names is None or c.name in names)]
         ps = {c.name: model.predict(c.X) for c in clips}
         for (sp, sensor, cls), grp in _groups(clips, True, pool).items():
             a = score_frames(grp, [declared_mask(c, None, 0.0, filter_threshold=default_filter) for c in grp])
@@ -355,6 +411,38 @@ def plot_roc_grid(rows: Sequence[dict[str, Any]], path: Path) -> None:
     plt.close(fig)
     with AtomicFile(path, "wb") as f:
         f.write(buf.getvalue())
+
+
+def sensor_separability(clips: Sequence[ClipCandidates], *, folds: int = 5, seed: int = 0,
+                        trees: int = 50, depth: int = 3) -> dict[str, Any]:
+    """How well the features alone tell a thermal candidate from a visible one (the model is
+    never told the sensor): the out-of-fold AUC (folds by clip, dealt in name order) of
+    ``trees`` histogram-boosted trees predicting ``sensor == "IR"``, each clip weighing 1, and
+    each feature's own AUC (``max(a, 1 - a)``: either direction), the five best first."""
+    try:
+        from sklearn.ensemble import HistGradientBoostingClassifier
+        from sklearn.metrics import roc_auc_score
+    except ImportError:  # pragma: no cover - the train extra
+        raise InputError("saa train separate needs scikit-learn: pip install -e .[train]") from None
+    clips = sorted(clips, key=lambda c: c.name)
+    if len({c.sensor for c in clips}) < 2 or len(clips) < folds:
+        raise InputError(f"saa train separate: needs clips of both sensors, at least {folds}")
+    X = np.concatenate([c.X for c in clips]).astype(np.float32)
+    y = np.concatenate([np.full(len(c.label), c.sensor == "IR") for c in clips]).astype(int)
+    w = np.concatenate([np.full(len(c.label), 1.0 / max(len(c.label), 1)) for c in clips])
+    fold = np.concatenate([np.full(len(c.label), i % folds) for i, c in enumerate(clips)])
+    p = np.zeros(len(y))
+    for k in range(folds):
+        tr = fold != k
+        h = HistGradientBoostingClassifier(max_iter=trees, max_depth=depth, early_stopping=False, random_state=seed)
+        h.fit(X[tr], y[tr], sample_weight=w[tr] * tr.sum())
+        p[~tr] = h.predict_proba(X[~tr])[:, 1]
+    single = {f: float(roc_auc_score(y, X[:, j], sample_weight=w)) for j, f in enumerate(FEATURES)}
+    single = {f: max(a, 1.0 - a) for f, a in single.items()}
+    best = sorted(single, key=lambda f: -single[f])[:5]
+    return {"clips": {s: sum(c.sensor == s for c in clips) for s in sorted({c.sensor for c in clips})},
+            "candidates": int(len(y)), "oof_auc": float(roc_auc_score(y, p, sample_weight=w)),
+            "best_single": {f: round(single[f], 4) for f in best}}
 
 
 def model_summary(path: str | Path) -> str:
