@@ -51,6 +51,42 @@ def test_replayed_score_counts_by_hand():
     assert s.fd_per_hour == pytest.approx(3600 * 30 / 30) and s.fd_per_frame == pytest.approx(1 / 30)
 
 
+def _score_by_loop(clips, declared, warmup_s=1.0):
+    """The replayed score as its definition reads: per labelled object after the warm-up,
+    detected when a declared candidate of its frame matches its box."""
+    from saa.eval.dataset import match_boxes
+
+    obj = det = false = 0
+    for c, d in zip(clips, declared):
+        warm = int(round(warmup_s * c.fps))
+        live = d & (c.frame >= warm)
+        false += int((live & ~c.label).sum())
+        for f, box in zip(c.truth_frame, c.truth_box):
+            if f < warm:
+                continue
+            obj += 1
+            m = live & (c.frame == f)
+            det += bool(m.any() and match_boxes(c.xy[m], box[None]).any())
+    return obj, det, false
+
+
+def test_replayed_score_agrees_with_the_loop_over_objects():
+    rng = np.random.default_rng(5)
+    clips, masks = [], []
+    for _ in range(6):
+        n = 400
+        frames = np.sort(rng.integers(0, 60, n))
+        xy = rng.uniform(0, 120, (n, 2))
+        tf = np.sort(rng.integers(0, 60, 50))
+        tb = np.column_stack([rng.uniform(0, 120, (50, 2)), rng.uniform(2, 20, (50, 2))])
+        clips.append(_clip(frames, xy, rng.random(n) < 0.3, rng.random(n) < 0.5, tf, tb))
+        masks.append(rng.random(n) < 0.4)
+    s = score_frames(clips, masks)
+    assert (s.objects, s.detected, s.false) == _score_by_loop(clips, masks) and s.detected > 10
+    s2 = score_frames(clips, [~m for m in masks])                   # the cached pairs serve any mask
+    assert (s2.objects, s2.detected, s2.false) == _score_by_loop(clips, [~m for m in masks])
+
+
 @pytest.mark.slow
 def test_training_path_end_to_end(tmp_path):
     """Render one clip of each kind, extract its candidates through the video profile,

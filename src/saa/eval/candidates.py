@@ -224,10 +224,28 @@ def score_frames(clips: Iterable[ClipCandidates], declared: Iterable[NDArray[np.
         frames += max(c.n_frames - warm, 0)
         live = d & (c.frame >= warm)
         false += int((live & ~c.label).sum())
-        tsel = c.truth_frame >= warm
-        obj += int(tsel.sum())
-        for f, box in zip(c.truth_frame[tsel], c.truth_box[tsel]):
-            m = live & (c.frame == f)
-            if m.any() and match_boxes(c.xy[m], box[None], margin_px=margin_px, gate_px=gate_px).any():
-                det += 1
+        obj += int((c.truth_frame >= warm).sum())
+        cand, obj_idx = _truth_pairs(c, margin_px, gate_px)
+        det += len(np.unique(obj_idx[live[cand]]))       # a live candidate shares its object's frame
     return FrameScore(obj, det, false, frames, fps)
+
+
+def _truth_pairs(c: ClipCandidates, margin_px: float, gate_px: float) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """Every (candidate, labelled object) pair of the same frame that matches (the dataset's
+    rule), computed once per clip and match rule (kept on the clip): the replay then counts a
+    labelled object as detected when any of its candidates is declared."""
+    key = (float(margin_px), float(gate_px), len(c.frame), len(c.truth_frame))
+    got = c.__dict__.get("_pairs")
+    if got is not None and got[0] == key:
+        return got[1], got[2]
+    cand: list[NDArray[np.intp]] = [np.zeros(0, np.intp)]
+    obj: list[NDArray[np.intp]] = [np.zeros(0, np.intp)]
+    for t, (f, box) in enumerate(zip(c.truth_frame, c.truth_box)):
+        idx = np.flatnonzero(c.frame == f)
+        if len(idx):
+            m = match_boxes(c.xy[idx], box[None], margin_px=margin_px, gate_px=gate_px)[0]
+            cand.append(idx[m])
+            obj.append(np.full(int(m.sum()), t, np.intp))
+    pairs = (np.concatenate(cand), np.concatenate(obj))
+    c.__dict__["_pairs"] = (key, *pairs)
+    return pairs
