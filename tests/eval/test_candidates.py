@@ -87,6 +87,38 @@ def test_replayed_score_agrees_with_the_loop_over_objects():
     assert (s2.objects, s2.detected, s2.false) == _score_by_loop(clips, [~m for m in masks])
 
 
+def test_declared_mask_agrees_with_the_frame_by_frame_selection():
+    """The grouped selection against select_declared called frame by frame (candidates best
+    first within a frame, the filter's statistic one per frame)."""
+    from saa.detect.classifier import select_declared
+
+    rng = np.random.default_rng(2)
+    n = 900
+    frames = np.sort(rng.integers(0, 120, n))
+    score = rng.uniform(0.1, 5, n)
+    order = np.lexsort((-score, frames))
+    c = _clip(frames, rng.uniform(0, 100, (n, 2)), rng.random(n) < 0.3, rng.random(n) < 0.5, [], np.zeros((0, 4)))
+    c.score = score[order]
+    c.X[:, FEATURES.index("logA")] = np.log1p(rng.uniform(1, 60, n))
+    c.rule_ok = rng.random(n) < 0.6
+    c.statistic = rng.uniform(2, 6, 120)[frames]
+    p = rng.random(n)
+    A = np.expm1(c.X[:, FEATURES.index("logA")].astype(np.float64))
+    for combine, rc, rs, mt, g in [("replace", 0.25, 0.5, 3, None), ("and", 0.25, 0.5, 3, 4.0),
+                                   ("replace", 0.0, 0.0, 2, 3.0), ("and", 0.6, 0.9, 1, None)]:
+        want = np.zeros(n, bool)
+        for f in np.unique(frames):
+            idx = np.flatnonzero(frames == f)
+            if g is not None and not c.statistic[idx[0]] > g:
+                continue
+            ok = (p[idx] >= 0.5) & (c.rule_ok[idx] if combine == "and" else True)
+            want[idx[select_declared(ok, A[idx], c.score[idx], relative_contrast=rc, relative_score=rs,
+                                     max_targets=mt)]] = True
+        got = declared_mask(c, p, 0.5, combine=combine, relative_contrast=rc, relative_score=rs, max_targets=mt,
+                            filter_threshold=g)
+        assert np.array_equal(got, want) and 0 < got.sum() < n
+
+
 @pytest.mark.slow
 def test_training_path_end_to_end(tmp_path):
     """Render one clip of each kind, extract its candidates through the video profile,

@@ -195,22 +195,36 @@ def declared_mask(c: ClipCandidates, p: NDArray[np.float64] | None, threshold: f
     live = np.ones(len(c.frame), bool) if filter_threshold is None else c.statistic > filter_threshold
     if p is None:
         return c.rule_declared & live
-    out = np.zeros(len(c.frame), bool)
-    if len(out) == 0:
-        return out
-    A = np.expm1(c.X[:, FEATURES.index("logA")].astype(np.float64))
-    starts = np.flatnonzero(np.r_[True, np.diff(c.frame) != 0])
-    ends = np.r_[starts[1:], len(c.frame)]
-    for a, b in zip(starts, ends):
-        if not live[a]:
-            continue
-        ok = p[a:b] >= threshold
-        if combine == "and":
-            ok &= c.rule_ok[a:b]
-        idx = select_declared(ok, A[a:b], c.score[a:b], relative_contrast=relative_contrast,
-                              relative_score=relative_score, max_targets=max_targets)
-        out[a + idx] = True
-    return out
+    if len(c.frame) == 0:
+        return np.zeros(0, bool)
+    A = np.nan_to_num(np.expm1(c.X[:, FEATURES.index("logA")].astype(np.float64)), nan=0.0)
+    ok = live & (p >= threshold)
+    if combine == "and":
+        ok &= c.rule_ok
+    return _select_by_frame(c.frame, ok, A, c.score, relative_contrast, relative_score, max_targets)
+
+
+def _select_by_frame(frame: NDArray[np.int64], ok: NDArray[np.bool_], A: NDArray[np.float64],
+                     score: NDArray[np.float64], relative_contrast: float, relative_score: float,
+                     max_targets: int) -> NDArray[np.bool_]:
+    """:func:`saa.detect.classifier.select_declared` on every frame's candidates (consecutive,
+    best first) at once, as grouped reductions: per frame, the passing candidates with
+    ``A >= f_c max A`` over them (when two or more pass), then ``score >= relative_score`` times
+    the first one's, at most ``max_targets`` of those, in order."""
+    n = len(frame)
+    starts = np.flatnonzero(np.r_[True, np.diff(frame) != 0])
+    group = np.cumsum(np.r_[False, np.diff(frame) != 0])
+    if relative_contrast > 0:
+        count = np.add.reduceat(ok.astype(np.int64), starts)[group]
+        amax = np.maximum.reduceat(np.where(ok, A, -np.inf), starts)[group]
+        ok = ok & ((count < 2) | (A >= relative_contrast * amax))
+    pos = np.arange(n)
+    first = np.minimum.reduceat(np.where(ok, pos, n), starts)[group]
+    best = score[np.minimum(first, n - 1)]
+    sel = ok & (score >= relative_score * best)
+    rank = np.cumsum(sel)
+    before = (rank - sel)[starts][group]                     # selected in the frames before
+    return sel & (rank - before <= max_targets)
 
 
 def score_frames(clips: Iterable[ClipCandidates], declared: Iterable[NDArray[np.bool_]], *,
