@@ -11,15 +11,19 @@ Boosted trees need no feature scaling and handle the mixed figures of
 :data:`saa.detect.classifier.FEATURES` and the -1 of missing history.
 
 **Weights.** Each clip's positives and its negatives carry a total weight of 1 each
-(a long clip with many candidates counts as much as a short one; the classes balance).
+(a long clip with many candidates counts as much as a short one; the classes balance);
+``--balance sensor`` scales each sensor's clips to the same total. A joint model of both
+sensors is never told the sensor (the pipeline does not know it): ``saa train separate``
+measures how well the features alone tell them apart (:func:`sensor_separability`).
 
 **Operating point** (:func:`choose_threshold`). Over the temporal filter's threshold (a
 grid at or above the extraction's), ``combine`` (the classifier alone, or with the rule gate)
-and a ``p`` threshold grid 0.05 .. 0.95, replayed (:func:`saa.eval.candidates.score_frames`)
-on the validation clips, or (``--select oof``) on those and the training clips scored by
-models fitted without them (:func:`out_of_fold`, 5 folds by clip): the largest Pd at no more
-false detections than the rule gate at the detector's calibrated threshold (``--per-class``:
-and no class's Pd below the rule gate's), then the highest ``p`` threshold of that point's
+and a ``p`` threshold grid (0.05 .. 0.95 in steps of 0.05, 0.97, 0.98, 0.99), replayed
+(:func:`saa.eval.candidates.score_frames`) on the validation clips, or (``--select oof``) on
+those and the training clips scored by models fitted without them (:func:`out_of_fold`, 5
+folds by clip): the largest Pd at no more false detections than the rule gate at the
+detector's calibrated threshold, in all and on each sensor (``--per-class``: and no class of
+any sensor with its Pd below the rule gate's), then the highest ``p`` threshold of that point's
 plateau. :func:`score_report` replays a model per split, sensor and class and writes the
 ROC (Pd against false detections per hour, per filter threshold).
 """
@@ -37,7 +41,7 @@ from ..core.errors import InputError
 from ..detect.classifier import FEATURES, TreeModel
 from .candidates import ClipCandidates, FrameScore, declared_mask, load_cache, score_frames
 
-GRID = tuple(np.round(np.arange(0.05, 0.96, 0.05), 2))
+GRID = tuple(np.round(np.arange(0.05, 0.96, 0.05), 2)) + (0.97, 0.98, 0.99)
 #: Pd given up on the validation clips for the highest ``p`` threshold of the best point's plateau.
 PD_SLACK = 0.01
 
