@@ -238,3 +238,12 @@ def test_operating_point_holds_each_sensors_false_detections():
     low = next(r for r in curve if r["combine"] == "replace" and r["threshold"] == 0.5)
     assert (low["pd"], low["false"], low["false_sensor"]) == (1.0, 5, {"IR": 5, "V": 0})
     assert t > 0.5
+
+
+def test_train_sensor_option():
+    from saa.cli.train import _sensors
+    from saa.core.errors import InputError
+
+    assert _sensors(None) is None and _sensors(["V,IR"]) == ["V", "IR"] and _sensors(["V", "IR"]) == ["V", "IR"]
+    with pytest.raises(InputError, match="--sensor"):
+        _sensors(["V,EO"])
