@@ -195,22 +195,36 @@ def declared_mask(c: ClipCandidates, p: NDArray[np.float64] | None, threshold: f
     live = np.ones(len(c.frame), bool) if filter_threshold is None else c.statistic > filter_threshold
     if p is None:
         return c.rule_declared & live
-    out = np.zeros(len(c.frame), bool)
-    if len(out) == 0:
-        return out
-    A = np.expm1(c.X[:, FEATURES.index("logA")].astype(np.float64))
-    starts = np.flatnonzero(np.r_[True, np.diff(c.frame) != 0])
-    ends = np.r_[starts[1:], len(c.frame)]
-    for a, b in zip(starts, ends):
-        if not live[a]:
-            continue
-        ok = p[a:b] >= threshold
-        if combine == "and":
-            ok &= c.rule_ok[a:b]
-        idx = select_declared(ok, A[a:b], c.score[a:b], relative_contrast=relative_contrast,
-                              relative_score=relative_score, max_targets=max_targets)
-        out[a + idx] = True
-    return out
+    if len(c.frame) == 0:
+        return np.zeros(0, bool)
+    A = np.nan_to_num(np.expm1(c.X[:, FEATURES.index("logA")].astype(np.float64)), nan=0.0)
+    ok = live & (p >= threshold)
+    if combine == "and":
+        ok &= c.rule_ok
+    return _select_by_frame(c.frame, ok, A, c.score, relative_contrast, relative_score, max_targets)
+
+
+def _select_by_frame(frame: NDArray[np.int64], ok: NDArray[np.bool_], A: NDArray[np.float64],
+                     score: NDArray[np.float64], relative_contrast: float, relative_score: float,
+                     max_targets: int) -> NDArray[np.bool_]:
+    """:func:`saa.detect.classifier.select_declared` on every frame's candidates (consecutive,
+    best first) at once, as grouped reductions: per frame, the passing candidates with
+    ``A >= f_c max A`` over them (when two or more pass), then ``score >= relative_score`` times
+    the first one's, at most ``max_targets`` of those, in order."""
+    n = len(frame)
+    starts = np.flatnonzero(np.r_[True, np.diff(frame) != 0])
+    group = np.cumsum(np.r_[False, np.diff(frame) != 0])
+    if relative_contrast > 0:
+        count = np.add.reduceat(ok.astype(np.int64), starts)[group]
+        amax = np.maximum.reduceat(np.where(ok, A, -np.inf), starts)[group]
+        ok = ok & ((count < 2) | (A >= relative_contrast * amax))
+    pos = np.arange(n)
+    first = np.minimum.reduceat(np.where(ok, pos, n), starts)[group]
+    best = score[np.minimum(first, n - 1)]
+    sel = ok & (score >= relative_score * best)
+    rank = np.cumsum(sel)
+    before = (rank - sel)[starts][group]                     # selected in the frames before
+    return sel & (rank - before <= max_targets)
 
 
 def score_frames(clips: Iterable[ClipCandidates], declared: Iterable[NDArray[np.bool_]], *,
@@ -224,10 +238,28 @@ def score_frames(clips: Iterable[ClipCandidates], declared: Iterable[NDArray[np.
         frames += max(c.n_frames - warm, 0)
         live = d & (c.frame >= warm)
         false += int((live & ~c.label).sum())
-        tsel = c.truth_frame >= warm
-        obj += int(tsel.sum())
-        for f, box in zip(c.truth_frame[tsel], c.truth_box[tsel]):
-            m = live & (c.frame == f)
-            if m.any() and match_boxes(c.xy[m], box[None], margin_px=margin_px, gate_px=gate_px).any():
-                det += 1
+        obj += int((c.truth_frame >= warm).sum())
+        cand, obj_idx = _truth_pairs(c, margin_px, gate_px)
+        det += len(np.unique(obj_idx[live[cand]]))       # a live candidate shares its object's frame
     return FrameScore(obj, det, false, frames, fps)
+
+
+def _truth_pairs(c: ClipCandidates, margin_px: float, gate_px: float) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """Every (candidate, labelled object) pair of the same frame that matches (the dataset's
+    rule), computed once per clip and match rule (kept on the clip): the replay then counts a
+    labelled object as detected when any of its candidates is declared."""
+    key = (float(margin_px), float(gate_px), len(c.frame), len(c.truth_frame))
+    got = c.__dict__.get("_pairs")
+    if got is not None and got[0] == key:
+        return got[1], got[2]
+    cand: list[NDArray[np.intp]] = [np.zeros(0, np.intp)]
+    obj: list[NDArray[np.intp]] = [np.zeros(0, np.intp)]
+    for t, (f, box) in enumerate(zip(c.truth_frame, c.truth_box)):
+        idx = np.flatnonzero(c.frame == f)
+        if len(idx):
+            m = match_boxes(c.xy[idx], box[None], margin_px=margin_px, gate_px=gate_px)[0]
+            cand.append(idx[m])
+            obj.append(np.full(int(m.sum()), t, np.intp))
+    pairs = (np.concatenate(cand), np.concatenate(obj))
+    c.__dict__["_pairs"] = (key, *pairs)
+    return pairs
