@@ -29,7 +29,8 @@ def test_closed_loop_over_mavlink_avoids_the_nmac_and_records_it(tmp_path):
 
     rx = vehicle["rx"]
     hb = _intervals(rx["HEARTBEAT"])
-    assert np.all(hb > 0.8) and np.all(hb < 1.3)                 # the companion's HEARTBEAT at 1 Hz
+    # the companion's HEARTBEAT at 1 Hz: on a loaded machine one gap can stretch (2.7 s seen)
+    assert np.all(hb > 0.8) and 0.9 <= np.median(hb) <= 1.1 and np.mean(hb < 1.3) >= 0.9
     sp_t = _intervals(rx["SET_POSITION_TARGET_GLOBAL_INT"])
     # setpoints at most 5 Hz: counted in 2 s windows at the receiver, where a loaded machine
     # delays one message and delivers the next on time (intervals 0.77 s then 0.14 s)
