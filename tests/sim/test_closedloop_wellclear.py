@@ -10,7 +10,7 @@ import pytest
 from saa.cli.closedloop_model import default_sensor_model
 from saa.pipeline.config import PipelineConfig
 from saa.sim.closedloop_metrics import WELL_CLEAR_H_M, WELL_CLEAR_V_M
-from saa.sim.closedloop_model import BatchOptions, fly_encounter
+from saa.sim.closedloop_model import BatchOptions, fly_encounter, sampled
 from saa.sim.closedloop_wellclear import (
     best_manoeuvre,
     budget_table,
@@ -77,6 +77,6 @@ def test_escape_keeps_a_head_on_encounter_well_clear(opts):
     assert law["lowc_with"] and not law["nmac_with"] and law["miss_h_with_m"] < row["miss_h_with_m"]
     b = encounter_budget(opts, {k: str(v) for k, v in row.items()}, grid=False)
     assert b["alerted"] and b["t_avail_s"] > 10 and not b["vertical_ok"]  # 4 m/s could not: the turn did it
-    ok = best_manoeuvre(opts, 9, row["t_first_cmd_s"], headings_deg=(90.0, 0.0))
+    ok = best_manoeuvre(*sampled(opts, 9), row["t_first_cmd_s"], headings_deg=(90.0, 0.0))
     assert ok["+90/+4"] and not ok["+0/+4"] and not ok["+0/-4"]
     assert "| all | 1 |" in budget_table([b])

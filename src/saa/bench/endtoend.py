@@ -126,13 +126,13 @@ def format_rows(path: Path, label: str, cam: Camera, rounds: int) -> list[BenchR
 
 def _choice(path: Path) -> str:
     """Where ``saa detect`` decodes ``path`` (:func:`saa.io.decode.chosen`), and why."""
-    from ..io.decode import DECODE_AHEAD_MIN_MS, decode_cost_ms
+    from ..io.decode import DECODE_AHEAD_MIN_MS, decode_cost_ms, pays
     from ..io.source import open_source
 
     cost = decode_cost_ms(open_source(path))
     if cost is None:
         return "saa detect decodes it in turn (its decoding not measured)"
-    where = "in a worker process" if cost >= DECODE_AHEAD_MIN_MS else "in turn"
+    where = "in a worker process" if pays(cost) else "in turn"
     return (f"saa detect decodes it {where} (first frames {cost:.1f} ms of CPU per frame; "
             f"a worker from {DECODE_AHEAD_MIN_MS:g} ms)")
 

@@ -36,7 +36,7 @@ from ..core.frame import Frame
 from .source import ImageFolderSource, RecordingSource, Source, VideoSource
 
 __all__ = ["DECODE_AHEAD_MIN_MS", "DecodedAhead", "chosen", "decode_cost_ms", "decoded_ahead",
-           "decodes_ahead"]
+           "decodes_ahead", "pays"]
 
 #: The source attributes the child's iteration changes (copied back at the end).
 _COUNTS = ("skipped", "missing")
@@ -216,5 +216,10 @@ def chosen(source: Source, min_ms: float | None = None) -> tuple[Iterable[Frame]
     if not decodes_ahead(source):
         return source, None
     cost = decode_cost_ms(source)
-    least = DECODE_AHEAD_MIN_MS if min_ms is None else min_ms
-    return (decoded_ahead(source) if cost is not None and cost >= least else source), cost
+    return (decoded_ahead(source) if pays(cost, min_ms) else source), cost
+
+
+def pays(cost_ms: float | None, min_ms: float | None = None) -> bool:
+    """Whether a decoding of ``cost_ms`` per frame (:func:`decode_cost_ms`; None: not measured)
+    goes to a worker: from ``min_ms`` (default :data:`DECODE_AHEAD_MIN_MS`) up."""
+    return cost_ms is not None and cost_ms >= (DECODE_AHEAD_MIN_MS if min_ms is None else min_ms)

@@ -75,6 +75,12 @@ def sample(opts: BatchOptions, index: int) -> ModelEncounter:
                             nmac_risk=opts.nmac_risk)
 
 
+def sampled(opts: BatchOptions, index: int) -> tuple[ModelEncounter, EncounterSpec]:
+    """Encounter ``index`` of ``opts`` (:func:`sample`) and its :class:`EncounterSpec`."""
+    enc = sample(opts, index)
+    return enc, EncounterSpec(opts.model, index, enc.seed, enc.scenario(), enc.closing_mps)
+
+
 def make_ship(enc: ModelEncounter, dynamics: str) -> Any:
     scn = enc.scenario()
     if dynamics == "pointmass":
@@ -90,9 +96,8 @@ def fly_encounter(opts: BatchOptions, index: int) -> dict[str, Any]:
     """The row of encounter ``index``: its description and both flights' separation."""
     from ..pipeline.config import PipelineConfig
 
-    enc = sample(opts, index)
-    scn = enc.scenario()
-    spec = EncounterSpec(opts.model, index, enc.seed, scn, enc.closing_mps)
+    enc, spec = sampled(opts, index)
+    scn = spec.scenario
     without = (straight_open_loop(spec, enc) if opts.dynamics == "pointmass" else
                fly(spec, None, World(scn, [enc.trajectory()], make_ship(enc, opts.dynamics))))
     cfg = opts.config or PipelineConfig()

@@ -72,17 +72,15 @@ def open_loop_entry(t: np.ndarray, own: np.ndarray, intr: np.ndarray) -> tuple[f
     return float(t[k]), float(-d[k, 2])
 
 
-def best_manoeuvre(opts: Any, index: int, t_cmd_s: float, climb_mps: float = 4.0,
+def best_manoeuvre(enc: Any, spec: Any, t_cmd_s: float, climb_mps: float = 4.0,
                    headings_deg: Sequence[float] = GRID_HEADING_DEG) -> dict[str, bool]:
     """Per fixed command ``'heading/climb'`` of the grid flown from ``t_cmd_s`` (point mass,
-    true intruder path): whether it keeps well clear."""
+    true intruder path) in the sampled encounter ``enc`` (its ``spec``,
+    :func:`saa.sim.closedloop_model.sampled`): whether it keeps well clear."""
     from .closedloop_flight import World, fly
-    from .closedloop_model import make_ship, sample
-    from .closedloop_sets import EncounterSpec
+    from .closedloop_model import make_ship
 
-    enc = sample(opts, index)
-    scn = enc.scenario()
-    spec = EncounterSpec(opts.model, index, enc.seed, scn, enc.closing_mps)
+    scn = spec.scenario
     out: dict[str, bool] = {}
     for hd, s in itertools.product(headings_deg, GRID_CLIMB_SIGNS):
         if hd == 0.0 and s == 0.0:
@@ -101,12 +99,10 @@ def best_manoeuvre(opts: Any, index: int, t_cmd_s: float, climb_mps: float = 4.0
 def encounter_budget(opts: Any, row: dict[str, str], *, grid: bool, climb_mps: float = 4.0,
                      tau_s: float = 1.5) -> dict[str, Any]:
     """One encounter's well-clear budget from its ``table.csv`` row."""
-    from .closedloop_model import sample, straight_open_loop
-    from .closedloop_sets import EncounterSpec
+    from .closedloop_model import sampled, straight_open_loop
 
     i = int(row["index"])
-    enc = sample(opts, i)
-    spec = EncounterSpec(opts.model, i, enc.seed, enc.scenario(), enc.closing_mps)
+    enc, spec = sampled(opts, i)
     ol = straight_open_loop(spec, enc)
     t_in, dz0 = open_loop_entry(ol.t, ol.own, ol.intr)
     t_cmd = float(row["t_first_cmd_s"]) if row.get("t_first_cmd_s") else math.nan
@@ -119,7 +115,7 @@ def encounter_budget(opts: Any, row: dict[str, str], *, grid: bool, climb_mps: f
         "vertical_ok_x2": math.isfinite(t_avail) and vertical_feasible(t_avail, dz0, 2 * climb_mps, tau_s),
     }
     if grid:
-        ok = best_manoeuvre(opts, i, t_cmd, climb_mps) if math.isfinite(t_cmd) else {}
+        ok = best_manoeuvre(enc, spec, t_cmd, climb_mps) if math.isfinite(t_cmd) else {}
         b["grid_ok"] = any(ok.values())
         b["grid_ok_vertical_only"] = any(v for k, v in ok.items() if k.startswith("+0/"))
     return b
