@@ -17,6 +17,7 @@ import pytest
 from saa.avoid.avoider import AvoidConfig, Avoider
 from saa.cli import main
 from saa.core.camera import Camera
+from saa.core.errors import InputError
 from saa.eval.stats import wilson
 from saa.pipeline.array import array_avoid_config
 from saa.pipeline.config import PipelineConfig
@@ -183,7 +184,7 @@ def test_row_journal_resumes_after_a_torn_line(tmp_path):
     j2.close()
     assert list(csv.DictReader(open(p))) == [{"index": "0", "v": "0"}, {"index": "1", "v": "1"},
                                              {"index": "2", "v": "4"}]
-    with pytest.raises(ValueError, match="columns"):
+    with pytest.raises(InputError, match="columns"):
         RowJournal(p, ["index", "w"])
 
 

@@ -27,6 +27,10 @@ def run_cli(args: argparse.Namespace) -> int:
         from ..core.errors import ConfigError
 
         raise ConfigError(f"--repeat: must be an integer in [1, 100], got {args.repeat}")
+    if args.json:
+        from ..io.atomic import check_out_file
+
+        check_out_file(args.json, "JSON file")
     print(f"saa bench on {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
           f"python {platform.python_version()}")
     mods = []

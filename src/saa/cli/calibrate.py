@@ -51,6 +51,10 @@ def run_cli(args: argparse.Namespace) -> int:
     from ..eval.calibrate import calibrate
     from ..enhance.enhancer import EnhanceConfig
 
+    if not (args.snr > 0 and args.snr < 1000):
+        raise InputError(f"--snr: must be in (0, 1000), got {args.snr:g}")
+    if args.runs < 1:
+        raise InputError(f"--runs: must be >= 1, got {args.runs}")
     if args.compare:
         from ..eval.calibrate import compare_filters
 

@@ -33,6 +33,11 @@ def run_cli(args: argparse.Namespace) -> int:
 
     if args.lag < 1 or args.lag > 100:
         raise InputError(f"--lag: must be in [1, 100], got {args.lag}")
+    if args.out:
+        from ..io.atomic import check_out_file
+
+        if check_out_file(args.out, "TOML file").exists() and not args.force:
+            raise InputError(f"{args.out}: exists; add --force to replace it")
     src = open_source(args.flight)
     camera = src.camera()
     try:

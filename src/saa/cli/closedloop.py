@@ -84,6 +84,8 @@ def run_cli(args: argparse.Namespace) -> int:
             raise InputError(f"--set: unknown encounter set {s!r} (known: {', '.join(ENCOUNTER_SETS)})")
     if args.n < 1:
         raise InputError(f"--n: must be >= 1, got {args.n}")
+    if args.seed < 0:
+        raise InputError(f"--seed: must be >= 0, got {args.seed}")
     if args.workers < 1:
         raise InputError(f"--workers: must be >= 1, got {args.workers}")
     if args.fps is not None and not 0 < args.fps <= 120:

@@ -44,8 +44,19 @@ def check_common(args: argparse.Namespace) -> Path:
         raise InputError(f"--lens: unknown lens {args.lens!r} (known: {', '.join(LENSES)})")
     if args.fps is not None and not 0 < args.fps <= 120:
         raise InputError(f"--fps: must be in (0, 120], got {args.fps}")
-    if args.scheduler is not None and not args.scheduler.startswith(("tcp://", "tls://", "inproc://")):
-        raise InputError(f"--scheduler: expected tcp://HOST:PORT, got {args.scheduler!r}")
+    if args.seed < 0:
+        raise InputError(f"--seed: must be >= 0, got {args.seed}")
+    for name, hi in (("hmd_max_ft", 100000.0), ("vmd_max_ft", 10000.0)):
+        v = getattr(args, name)
+        if not 0 < v <= hi:
+            raise InputError(f"--{name.replace('_', '-')}: must be in (0, {hi:.0f}] feet, got {v:g}")
+    if args.chunk < 0:
+        raise InputError(f"--chunk: must be >= 1 (or 0: automatic), got {args.chunk}")
+    if args.compare is not None and not (Path(args.compare) / "table.csv").is_file():
+        raise InputError(f"{Path(args.compare) / 'table.csv'}: no such file (--compare takes the --out folder "
+                         "of another saa closedloop --model run)")
+    if args.scheduler is not None:
+        check_scheduler(args.scheduler)
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise InputError(f"{out}: exists and is not a folder")
@@ -55,6 +66,30 @@ def check_common(args: argparse.Namespace) -> Path:
         if not available():
             raise InputError("--dynamics jsbsim: the jsbsim package is not installed (pip install jsbsim)")
     return out
+
+
+def check_scheduler(address: str, timeout_s: float = 5.0) -> None:
+    """Fail with one line unless ``address`` (``tcp://HOST:PORT``) accepts a connection: a run
+    on an unreachable cluster stops before it writes anything."""
+    import socket
+    from urllib.parse import urlsplit
+
+    if not address.startswith(("tcp://", "tls://", "inproc://")):
+        raise InputError(f"--scheduler: expected tcp://HOST:PORT, got {address!r}")
+    if address.startswith("inproc://"):
+        return
+    try:
+        u = urlsplit(address)
+        host, port = u.hostname, u.port
+    except ValueError:
+        host, port = None, None
+    if not host or port is None:
+        raise InputError(f"--scheduler: expected tcp://HOST:PORT, got {address!r}")
+    try:
+        socket.create_connection((host, port), timeout=timeout_s).close()
+    except OSError as e:
+        raise InputError(f"--scheduler {address}: no Dask scheduler answers there "
+                         f"({e.strerror or e}); start one with dask scheduler / dask worker") from None
 
 
 def run_model_cli(args: argparse.Namespace) -> int:
@@ -73,13 +108,16 @@ def run_model_cli(args: argparse.Namespace) -> int:
                         lens=args.lens, fps=fps, nmac_risk=not args.all_encounters, hmd_max_ft=args.hmd_max_ft,
                         vmd_max_ft=args.vmd_max_ft, sensor=sensor, config=cfg,
                         cameras=args.cameras)
-    out.mkdir(parents=True, exist_ok=True)
     meta = {k: v for k, v in vars(opts).items() if k not in ("config", "sensor")}
     meta_path = out / "options.json"
-    if meta_path.exists() and json.loads(meta_path.read_text()) != meta:
-        raise InputError(f"{out}: holds a run with other options ({meta_path}); use another --out")
-    write_json(meta_path, meta)
+    if meta_path.exists():
+        from ..io.table import read_json_object
+
+        if read_json_object(meta_path) != meta:
+            raise InputError(f"{out}: holds a run with other options ({meta_path}); use another --out")
+    out.mkdir(parents=True, exist_ok=True)
     journal = RowJournal(out / "encounters.csv", COLUMNS)
+    write_json(meta_path, meta)
     todo = [i for i in range(args.n) if i not in journal.done()]
     size = args.chunk or max(1, min(200, math.ceil(len(todo) / (8 * args.workers)))) if todo else 1
     jobs = [(opts, c) for c in chunks(todo, size)]

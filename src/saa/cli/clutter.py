@@ -183,9 +183,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="seeds of the target-free flights (default: --seeds)")
     p.add_argument("--scenario", default="head-on")
     p.add_argument("--snr", type=float, default=4.0)
-    p.add_argument("--duration", type=float, default=20.0, help="seconds per target flight")
+    p.add_argument("--duration", type=float, default=20.0, help="seconds per target flight (0: none)")
     p.add_argument("--size", default="1024x768")
-    p.add_argument("--free-duration", type=float, default=20.0, help="seconds per target-free flight")
+    p.add_argument("--free-duration", type=float, default=20.0, help="seconds per target-free flight (0: none)")
     p.add_argument("--warmup", type=int, default=30, help="frames ignored for Pd")
     p.add_argument("--thresholds", type=float, nargs="+", default=None,
                    help="thresholds (before after); default: the calibrated defaults")
@@ -217,6 +217,11 @@ def _main(args: argparse.Namespace) -> int:
         _chains(args.skymask, overrides)
     except ConfigError as exc:
         raise InputError(f"--set: {exc}") from None
+    for name, v in (("--duration", args.duration), ("--free-duration", args.free_duration)):
+        if not 0 <= v <= 3600:
+            raise InputError(f"{name}: must be in [0, 3600] seconds (0: no such flights), got {v:g}")
+    if args.duration == 0 and args.free_duration == 0:
+        raise InputError("--duration and --free-duration are both 0: no flight to run")
     w, h = _size(args.size)
     thr = {"before": default_threshold("bank"), "after": default_threshold("local")}
     if args.thresholds:

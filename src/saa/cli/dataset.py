@@ -156,6 +156,10 @@ def cmd_dataset(args: argparse.Namespace) -> int:
         update_docs(Path(args.docs), Path(args.out).parent)
         print(f"updated {args.docs}")
         return 0
+    if args.docs:
+        from ..io.atomic import check_out_file
+
+        check_out_file(args.docs, "markdown file")
     ds = Path(args.dataset) if args.dataset else DEFAULT_DATASET
     clips = _select(read_sequences(ds), args)
     if args.workers < 1:

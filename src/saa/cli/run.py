@@ -8,11 +8,11 @@ from typing import Any
 
 from ..tbd.base import FILTERS
 from ..core.errors import InputError
-from ..io.source import VIDEO_EXTS
+from ..io.source import VIDEO_EXTS, is_stream_url
 
 
 def _common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("source", metavar="SOURCE", help="flight folder, image folder, video file, or camera:N")
+    p.add_argument("source", metavar="SOURCE", help="flight folder, image folder, video file, camera:N, or a stream URL (rtsp://...)")
     p.add_argument("--out", required=True, metavar="OUT",
                    help="results folder (an earlier one is replaced as a whole; anything else is refused)")
     p.add_argument("--force", action="store_true", help="replace whatever is at --out")
@@ -27,7 +27,7 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--fps", type=float, metavar="N", help="frame rate (overrides meta.json / the video)")
     p.add_argument("--profile", choices=("auto", "flight", "video"), default="auto",
                    help="flight: the default chain for lossless frames; video: the compressed-video profile "
-                        "(chapter bank + conditioning); auto (default): video for video files unless "
+                        "(chapter bank + conditioning); auto (default): video for video files and streams unless "
                         "--filter or --config is given")
     p.add_argument("--video-conditioning", action="store_true",
                    help="for compressed real video: both contrast polarities, codec block grid removed, noise floor")
@@ -35,7 +35,6 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--skip-bad-frames", action="store_true",
                    help="skip corrupt frames with a warning (counted in run.json) instead of failing")
     p.add_argument("--max-frames", type=int, metavar="N", help="stop after N frames")
-    p.add_argument("--truth", metavar="PATH", help="truth (flight folder or truth.csv) for the report's markers")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--progress", dest="progress", action="store_true", default=None, help="always show a progress bar")
     g.add_argument("--quiet", dest="progress", action="store_false", help="no progress bar")
@@ -52,6 +51,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     r.add_argument("--video", choices=("lossless", "high", "none"), default="lossless",
                    help="annotated video: lossless FFV1 .mkv (default), high-quality .mp4, or none")
     r.add_argument("--no-report", action="store_true", help="skip the one-page report")
+    r.add_argument("--truth", metavar="PATH", help="truth (flight folder or truth.csv) for the report's markers "
+                   "(default: the source's own truth.csv; saa evaluate scores a run against truth)")
     o = r.add_argument_group("on the aircraft (docs/onboard.md)")
     o.add_argument("--mavlink", metavar="URL", help="autopilot link (pymavlink connection string: udpin:HOST:PORT, "
                    "udpout:..., tcp:..., a serial device): state in (replaces state.csv), COLLISION out")
@@ -87,7 +88,7 @@ def build_config(args: argparse.Namespace, **extra: Any):  # type: ignore[no-unt
         check_range("--max-frames", args.max_frames, 1, None, integer=True)
     for k, v in extra.items():
         o[k] = v  # type: ignore[assignment]
-    video_file = Path(str(args.source)).suffix.lower() in VIDEO_EXTS
+    video_file = Path(str(args.source)).suffix.lower() in VIDEO_EXTS or is_stream_url(str(args.source))
     profile = args.profile == "video" or (args.profile == "auto" and video_file and not args.filter
                                           and not args.config)
     # the config file and the command line apply on top of the profile (they win over it)
@@ -122,6 +123,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     from ..runner.job import run
 
     cfg = build_config(args)
+    if args.truth is not None:
+        from ..io.flight import Truth
+
+        Truth.read(args.truth)                       # a missing or unreadable truth fails before the run
     video = None if args.video == "none" else args.video
     kw = dict(fps=args.fps, skip_bad_frames=args.skip_bad_frames, progress=args.progress, video=video,
               report=not args.no_report, truth=args.truth, max_frames=args.max_frames, force=args.force)

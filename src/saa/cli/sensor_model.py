@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -54,9 +53,17 @@ def run_cli(args: argparse.Namespace) -> int:
         raise InputError(f"--n: must be >= 2, got {args.n}")
     if args.lens not in LENSES:
         raise InputError(f"--lens: unknown lens {args.lens!r}")
-    out = Path(args.out)
-    if out.is_dir():
-        raise InputError(f"{out}: is a folder; give a JSON file name")
+    if args.workers < 1:
+        raise InputError(f"--workers: must be >= 1, got {args.workers}")
+    if args.seed < 0:
+        raise InputError(f"--seed: must be >= 0, got {args.seed}")
+    if args.scheduler is not None:
+        from .closedloop_model import check_scheduler
+
+        check_scheduler(args.scheduler)
+    from ..io.atomic import check_out_file
+
+    out = check_out_file(args.out, "JSON file")
     opts = BatchOptions(model=args.model, seed=args.seed, fidelity="full", lens=args.lens,
                         config=load_config(args.config))
     recs: list[dict[str, Any]] = []

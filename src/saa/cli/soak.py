@@ -37,6 +37,7 @@ def run_cli(args: argparse.Namespace) -> int:
     check_range("--frames", args.frames, 1, None, integer=True)
     check_range("--fps", args.fps, MIN_FPS, MAX_FPS)
     check_range("--sample-every", args.sample_every, 1, None, integer=True)
+    check_range("--max-growth", args.max_growth, 0, None)
     try:
         w, h = (int(v) for v in args.size.lower().split("x"))
     except ValueError:

@@ -142,11 +142,10 @@ def cmd_train(args: argparse.Namespace) -> int:
                            names=args.clips.split(",") if args.clips else None))
         return 0
     if args.verb == "separate":
-        from ..eval.candidates import load_cache
-        from ..eval.learn import sensor_separability
+        from ..eval.learn import load_caches, sensor_separability
 
         splits = args.splits.split(",")
-        clips = [c for cache in args.cache for c in load_cache(Path(cache)) if c.split in splits]
+        clips = [c for c in load_caches([Path(c) for c in args.cache]) if c.split in splits]
         print(json.dumps(sensor_separability(clips, seed=args.seed), indent=1))
         return 0
     raise InputError("give a verb: synth, extract, fit, score or separate (saa train --help)")

@@ -258,6 +258,15 @@ def choose_threshold(model: TreeModel, clips: Sequence[ClipCandidates], *, filte
     return best["combine"], best["threshold"], best["filter_threshold"], curve
 
 
+def load_caches(caches: Sequence[str | Path]) -> list[ClipCandidates]:
+    """Every clip of the cache folders; one-line InputError when they hold none (a mistyped
+    ``--cache``, or ``saa train extract`` not yet run)."""
+    clips = [c for cache in caches for c in load_cache(cache)]
+    if not clips:
+        raise InputError(f"{', '.join(map(str, caches))}: no extracted clips (run saa train extract first)")
+    return clips
+
+
 def fit_cache(caches: Sequence[Path], out: Path, *, seed: int = 0, trees: int = 150, depth: int = 3,
               sensors: Sequence[str] | None = None, fixture: Path | None = None,
               filter_grid: Sequence[float] = (), default_filter: float | None = None, kind: str = "gbc",
@@ -268,9 +277,7 @@ def fit_cache(caches: Sequence[Path], out: Path, *, seed: int = 0, trees: int = 
     choose the operating point (:func:`choose_threshold`) on their validation clips
     (``select="val"``) or on those and the training clips' out-of-fold scores (``"oof"``,
     :func:`out_of_fold`), save the model (with its metadata) to ``out``; returns the metadata."""
-    clips = [c for cache in caches for c in load_cache(cache)]
-    if not clips:
-        raise InputError(f"{', '.join(map(str, caches))}: no extracted clips (run saa train extract first)")
+    clips = load_caches(caches)
     use = [c for c in clips if not sensors or c.sensor in sensors]
     train = [c for c in use if c.split == "train"]
     if clips_per_class is not None:
@@ -346,7 +353,7 @@ def score_report(caches: Sequence[Path], model_path: str = "", *, threshold: flo
              "|---|---|---|---|---|---|---|---|---|---|---|"]
     roc_rows: list[list[Any]] = []
     for cache in caches:
-        clips = [c for c in load_cache(cache) if c.split in splits and (names is None or c.name in names)]
+        clips = [c for c in load_caches([cache]) if c.split in splits and (names is None or c.name in names)]
         ps = {c.name: model.predict(c.X) for c in clips}
         for (sp, sensor, cls), grp in _groups(clips, True, pool).items():
             a = score_frames(grp, [declared_mask(c, None, 0.0, filter_threshold=default_filter) for c in grp])

@@ -108,6 +108,22 @@ def _fmt(v: Any) -> Any:
     return v
 
 
+def check_out_file(path: str | os.PathLike[str], what: str = "file") -> Path:
+    """``path`` as a Path, or one-line InputError when a file cannot be written there (a folder
+    in the way, a parent that is missing or not a folder): checked before long work starts."""
+    from ..core.errors import InputError
+
+    p = Path(path)
+    if p.is_dir():
+        raise InputError(f"{p}: is a folder; give a {what} name")
+    parent = p.parent if str(p.parent) else Path(".")
+    if not parent.is_dir():
+        raise InputError(f"{p}: {parent} is not a folder" if parent.exists() else f"{p}: no folder {parent}")
+    if not os.access(parent, os.W_OK):
+        raise InputError(f"{p}: the folder {parent} is not writable")
+    return p
+
+
 def write_json(path: str | os.PathLike[str], data: Any) -> None:
     """Write JSON atomically (indent 2, sorted keys off, NaN written as null)."""
     with AtomicFile(path) as f:

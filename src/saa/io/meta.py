@@ -61,6 +61,9 @@ def check_meta(meta: Any, where: str) -> dict[str, Any]:
         _number(where, "hfov_deg", meta["hfov_deg"], 0, 180, lo_open=True, hi_open=True)
     if "n_frames" in meta:
         _number(where, "n_frames", meta["n_frames"], 0, None, integer=True)
+    for k in ("width", "height"):
+        if k in meta:
+            _number(where, k, meta[k], 1, None, integer=True)
     cam = meta.get("camera")
     if cam is None and "camera" not in meta:
         return meta
@@ -115,6 +118,9 @@ def camera_from_meta(meta: dict[str, Any], width: int, height: int, hfov_deg: fl
         if k in cam and int(cam[k]) != n:
             raise InputError(f"{where}: camera.{k}: {int(cam[k])} does not match the frames' "
                              f"{width}x{height} (a camera block for another frame size)")
+        if k in meta and int(meta[k]) != n:
+            raise InputError(f"{where}: {k}: {int(meta[k])} does not match the frames' {width}x{height} "
+                             "(a meta.json of another recording?)")
     try:
         if hfov_deg is None and "fx" in cam:
             c = Camera(width, height, float(cam["fx"]), float(cam["fy"]), float(cam["cx"]), float(cam["cy"]),

@@ -439,10 +439,12 @@ class CameraSource(Source):
                  capture: object | None = None, stall_s: float = 5.0) -> None:
         self.path = Path(str(device))
         self.device = device
+        self.url = device if isinstance(device, str) and is_stream_url(device) else None
         # ``capture``: anything with OpenCV's read()/get()/isOpened()/release() (tests inject one)
         self.cap = capture if capture is not None else cv2.VideoCapture(device)
+        what = f"stream {device}" if self.url else f"camera {device}"
         if not self.cap.isOpened():
-            raise InputError(f"camera {device}: cannot open device")
+            raise InputError(f"{what}: cannot open " + ("the stream" if what.startswith("stream") else "device"))
         cfps = self.cap.get(cv2.CAP_PROP_FPS)
         self.fps = float(fps or (cfps if cfps and cfps > 0 else 30.0))
         self.meta = {}
@@ -454,9 +456,9 @@ class CameraSource(Source):
         self.stalled = False
         ok, img = self.cap.read()
         if not ok:
-            raise InputError(f"camera {device}: no frames")
+            raise InputError(f"{what}: no frames")
         self._first = to_grey(img, str(device))
-        check_frame_size(self._first, f"camera {device}")
+        check_frame_size(self._first, what)
 
     def frame_size(self) -> tuple[int, int]:
         return (self._first.shape[1], self._first.shape[0])
@@ -609,12 +611,22 @@ def is_recording(path: Path) -> bool:
     return (path / RECORDING_DIR).is_dir() and (path / "meta.json").is_file() and not (path / "frames").is_dir()
 
 
+def is_stream_url(spec: str) -> bool:
+    """Whether ``spec`` names a network stream (``scheme://...``, e.g. an IP camera's RTSP URL)."""
+    import re
+
+    return re.match(r"^[A-Za-z][A-Za-z0-9+.-]*://", spec) is not None and not spec.startswith("file://")
+
+
 def open_source(spec: str | Path, *, fps: float | None = None, skip_bad_frames: bool = False) -> Source:
-    """Open a flight folder, flight recording, image folder, video file, or ``camera:N`` live device."""
+    """Open a flight folder, flight recording, image folder, video file, ``camera:N`` live device or
+    a stream URL (``rtsp://...``: :class:`CameraSource` through OpenCV's FFmpeg back end)."""
     s = str(spec)
     if s.startswith("camera:"):
         dev = s.split(":", 1)[1]
         return CameraSource(int(dev) if dev.isdigit() else dev, fps=fps)
+    if is_stream_url(s):                             # rtsp://, http://, udp://: a live stream through FFmpeg
+        return CameraSource(s, fps=fps)
     p = Path(s)
     if p.is_dir() and is_recording(p):
         return RecordingSource(p, fps=fps)

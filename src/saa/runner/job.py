@@ -315,7 +315,7 @@ def _finish(job: _Job, *, report: bool, truth: str | Path | None) -> None:
         "written_by": "saa run",
         "git_commit": git_commit(),
         "python": sys.version.split()[0],
-        "source": str(src.path),
+        "source": getattr(src, "url", None) or str(src.path),
         "source_meta": src.meta,
         "camera": job.camera.to_dict(),
         "fps_source": src.fps,

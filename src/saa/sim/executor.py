@@ -23,6 +23,8 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator, Sequence
 
+from ..core.errors import InputError
+
 
 def run_tasks(fn: Callable[[Any], Any], tasks: Sequence[Any], *, workers: int = 1, scheduler: str | None = None,
               on_result: Callable[[Any], None]) -> None:
@@ -97,7 +99,10 @@ class RowJournal:
             self._f.flush()
 
     def _read_back(self) -> None:
-        text = self.path.read_text()
+        try:
+            text = self.path.read_text(encoding="utf-8")
+        except UnicodeDecodeError:
+            raise InputError(f"{self.path}: not a table of this program's (not UTF-8 text); use another --out") from None
         lines = text.splitlines(keepends=True)
         if lines and not lines[-1].endswith("\n"):
             lines = lines[:-1]  # torn last line of a killed run
@@ -106,12 +111,16 @@ class RowJournal:
             return
         reader = csv.DictReader(io.StringIO("".join(lines)))
         if reader.fieldnames != self.columns:
-            raise ValueError(f"{self.path}: columns differ from this run's; use another --out")
+            raise InputError(f"{self.path}: columns differ from this run's; use another --out")
         good = [lines[0]]
         for line, row in zip(lines[1:], reader):
             if None in row or any(v is None for v in row.values()):
                 break
-            self.rows[int(row[self.key])] = row
+            try:
+                self.rows[int(row[self.key])] = row
+            except ValueError:
+                raise InputError(f"{self.path}: line {len(good) + 1}: {self.key} {row[self.key]!r} is not an "
+                                 "encounter index; use another --out") from None
             good.append(line)
         self.path.write_text("".join(good))
 
