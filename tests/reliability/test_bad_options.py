@@ -203,3 +203,25 @@ def test_calibrate_imu_keeps_an_existing_fragment(flight, tmp_path, capsys) -> N
     assert main(["calibrate-imu", str(flight), "--out", str(frag)]) == 2
     _line(capsys, "calibrate-imu", "m.toml", "--force")
     assert frag.read_text() == "mine"
+
+
+def test_frame_lost_from_a_flight_keeps_the_numbers(flight, tmp_path, capsys) -> None:
+    """frames/000003.png gone: frame 4 stays frame 4 (its attitude row and time), and run.json
+    counts the gap with a warning."""
+    f = shutil.copytree(flight, tmp_path / "f")
+    (f / "frames" / "000003.png").unlink()
+    out = tmp_path / "o"
+    assert main(["detect", str(f), "--out", str(out), "--quiet"]) == 0
+    rows = (out / "frames.csv").read_text().splitlines()[1:]
+    assert [int(r.split(",")[0]) for r in rows] == [0, 1, 2, 4, 5, 6, 7]
+    assert float(rows[3].split(",")[1]) == pytest.approx(4 / 15.0, abs=1e-5)
+    run = json.loads((out / "run.json").read_text())
+    assert run["missing_frames"] == 1 and any("000002.png" in w for w in run["warnings"])
+    assert "1 frame(s) missing" in capsys.readouterr().err
+
+
+def test_two_files_with_one_frame_number(flight, tmp_path, capsys) -> None:
+    f = shutil.copytree(flight, tmp_path / "f")
+    shutil.copy(f / "frames" / "000002.png", f / "frames" / "2.png")
+    assert main(["detect", str(f), "--out", str(tmp_path / "o"), "--quiet"]) == 2
+    _line(capsys, "detect", "numbered as frame 2")

@@ -235,10 +235,29 @@ class ImageFolderSource(Source):
         state_path = self.path / "state.csv"
         self.state = StateLog.read(state_path) if state_path.is_file() else None
         self.files = self._list_frames()
+        self.indices = self._frame_indices()
         self.n_frames = len(self.files)
+        self.missing = int(self.indices[-1] + 1 - len(self.files))
+        if self.missing:
+            gap = next(p for p, i, j in zip(self.files, self.indices, self.indices[1:]) if j != i + 1)
+            log.warning("%s: %d frame(s) missing from the numbering, the first after %s; the frames keep "
+                        "their numbers (their attitude rows and times)", self.frames_dir, self.missing, gap.name)
         self.skip_bad_frames = skip_bad_frames
         self.skipped = []
         self._size: tuple[int, int] | None = None
+
+    def _frame_indices(self) -> list[int]:
+        """Each file's frame index: in a flight folder (``frames/000123.png``) the number in its
+        name, so a frame lost from the recording leaves a gap instead of moving every later frame
+        onto the attitude and truth rows of the one before; elsewhere the position in name order."""
+        if self.frames_dir == self.path or not all(p.stem.isdigit() for p in self.files):
+            return list(range(len(self.files)))
+        self.files.sort(key=lambda p: int(p.stem))
+        idx = [int(p.stem) for p in self.files]
+        for a, b, i, j in zip(self.files, self.files[1:], idx, idx[1:]):
+            if i == j:
+                raise InputError(f"{b}: numbered as frame {j} like {a.name}")
+        return idx
 
     def _list_frames(self) -> list[Path]:
         files = []
@@ -284,7 +303,7 @@ class ImageFolderSource(Source):
 
     def __iter__(self) -> Iterator[Frame]:
         w, h = self.frame_size()
-        for i, p in enumerate(self.files):
+        for i, p in zip(self.indices, self.files):
             img = self._read(p)
             problem = None
             if img is None:
