@@ -16,21 +16,13 @@ import numpy as np
 import pytest
 
 from saa.cli import main
+from _errors import one_line
 from _flights import dot_flight
 
 
 @pytest.fixture(scope="module")
 def flight(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return dot_flight(tmp_path_factory.mktemp("bad") / "flight", n=12, shape=(48, 64))
-
-
-def _one_line(capsys: pytest.CaptureFixture[str], cmd: str, *needles: str) -> str:
-    lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
-    assert len(lines) == 1, lines
-    assert lines[0].startswith(f"saa {cmd}: ") and "Traceback" not in lines[0]
-    for n in needles:
-        assert n in lines[0], (n, lines[0])
-    return lines[0]
 
 
 def _copy(flight: Path, tmp_path: Path) -> Path:
@@ -63,7 +55,7 @@ def test_bad_meta(flight, tmp_path, capsys, meta, field) -> None:
     f = _copy(flight, tmp_path)
     _set_meta(f, **meta)
     assert main(["detect", str(f), "--out", str(tmp_path / "o"), "--quiet"]) == 2
-    _one_line(capsys, "detect", "meta.json", field)
+    one_line(capsys, "detect", "meta.json", field)
     assert not (tmp_path / "o").exists()
 
 
@@ -93,7 +85,7 @@ def test_bad_state(flight, tmp_path, capsys, frames, times, needle) -> None:
     f = _copy(flight, tmp_path)
     _state(f, frames, times)
     assert main(["detect", str(f), "--out", str(tmp_path / "o"), "--quiet"]) == 2
-    _one_line(capsys, "detect", "state.csv", needle)
+    one_line(capsys, "detect", "state.csv", needle)
 
 
 def test_state_gap_warns_and_frames_in_it_not_stabilised(flight, tmp_path, capsys) -> None:
@@ -111,14 +103,14 @@ def test_state_gap_warns_and_frames_in_it_not_stabilised(flight, tmp_path, capsy
 
 def test_imu_without_state_is_an_error(flight, tmp_path, capsys) -> None:
     assert main(["detect", str(flight), "--out", str(tmp_path / "o"), "--quiet", "--stabilise", "imu"]) == 2
-    _one_line(capsys, "detect", "--stabilise imu", "state log")
+    one_line(capsys, "detect", "--stabilise imu", "state log")
 
 
 # ---------------------------------------------------------------------------- other inputs
 @pytest.mark.parametrize("fps", ["1e-9", "1e9", "nan", "0"])
 def test_fps_range(flight, tmp_path, capsys, fps) -> None:
     assert main(["detect", str(flight), "--out", str(tmp_path / "o"), "--quiet", "--fps", fps]) == 2
-    _one_line(capsys, "detect", "--fps")
+    one_line(capsys, "detect", "--fps")
 
 
 @pytest.mark.parametrize("shape", [(48, 1), (1, 64)])
@@ -128,7 +120,7 @@ def test_frames_one_pixel_wide_or_high(tmp_path, capsys, shape) -> None:
     for i in range(3):
         cv2.imwrite(str(d / f"{i}.png"), np.full(shape, 100, np.uint8))
     assert main(["detect", str(d), "--out", str(tmp_path / "o"), "--quiet"]) == 2
-    _one_line(capsys, "detect", "0.png", "frame size")
+    one_line(capsys, "detect", "0.png", "frame size")
 
 
 def test_first_frame_bad_is_skipped_too(flight, tmp_path, capsys) -> None:
@@ -143,7 +135,7 @@ def test_config_not_utf8(flight, tmp_path, capsys) -> None:
     c = tmp_path / "c.toml"
     c.write_bytes(b"[detect]\nthreshold = 3 # \xff\xfe\n")
     assert main(["detect", str(flight), "--out", str(tmp_path / "o"), "--quiet", "--config", str(c)]) == 2
-    _one_line(capsys, "detect", "c.toml", "UTF-8")
+    one_line(capsys, "detect", "c.toml", "UTF-8")
 
 
 def test_internal_error_is_one_line_and_debug_shows_traceback(flight, tmp_path, capsys, monkeypatch) -> None:
@@ -154,7 +146,7 @@ def test_internal_error_is_one_line_and_debug_shows_traceback(flight, tmp_path, 
 
     monkeypatch.setattr(job, "_loop", boom)
     assert main(["detect", str(flight), "--out", str(tmp_path / "o"), "--quiet"]) == 1
-    _one_line(capsys, "detect", "internal error", "injected", "--debug")
+    one_line(capsys, "detect", "internal error", "injected", "--debug")
     assert main(["detect", str(flight), "--out", str(tmp_path / "o"), "--quiet", "--debug"]) == 1
     assert "Traceback" in capsys.readouterr().err
     assert not (tmp_path / "o").exists() and list(tmp_path.iterdir()) == []
@@ -174,7 +166,7 @@ def test_bad_out_refused_and_nothing_touched(flight, tmp_path, capsys, monkeypat
     before = sorted(str(p) for p in tmp_path.rglob("*"))
     for cmd in (["detect", str(f)], ["run", str(f)]):
         assert main([*cmd, "--out", out, "--quiet"]) == 2
-        _one_line(capsys, cmd[0])
+        one_line(capsys, cmd[0])
     assert sorted(str(p) for p in tmp_path.rglob("*")) == before
     assert (user / "notes.txt").read_text() == "mine" and (tmp_path / "file").read_text() == "mine"
 
@@ -184,7 +176,7 @@ def test_user_folder_replaced_only_with_force(flight, tmp_path, capsys) -> None:
     user.mkdir()
     (user / "notes.txt").write_text("mine")
     assert main(["detect", str(flight), "--out", str(user), "--quiet"]) == 2
-    _one_line(capsys, "detect", "--force")
+    one_line(capsys, "detect", "--force")
     assert main(["detect", str(flight), "--out", str(user), "--quiet", "--force"]) == 0
     assert not (user / "notes.txt").exists() and (user / "run.json").is_file()
 
@@ -222,7 +214,7 @@ def test_simulate_never_deletes_what_is_not_a_simulated_flight(flight, tmp_path,
     capsys.readouterr()
     before = {str(p): p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
     assert main([*SIM, "--out", "." if what == "cwd" else str(target)]) == 2
-    _one_line(capsys, "simulate")
+    one_line(capsys, "simulate")
     assert {str(p): p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()} == before
 
 
@@ -258,7 +250,7 @@ def test_evaluate_checks_truth(flight, tmp_path, capsys, rows, needle) -> None:
     _truth(f, rows)
     capsys.readouterr()
     assert main(["evaluate", str(out), "--truth", str(f), "--no-plots"]) == 2
-    _one_line(capsys, "evaluate", "truth.csv", needle)
+    one_line(capsys, "evaluate", "truth.csv", needle)
     assert not (out / "metrics.json").exists()
 
 
@@ -270,4 +262,4 @@ def test_evaluate_refuses_another_flights_results(flight, tmp_path, capsys, n, s
     assert main(["detect", str(other), "--out", str(out), "--quiet"]) == 0
     capsys.readouterr()
     assert main(["evaluate", str(out), "--truth", str(flight), "--no-plots"]) == 2
-    _one_line(capsys, "evaluate", needle)
+    one_line(capsys, "evaluate", needle)

@@ -14,21 +14,13 @@ from pathlib import Path
 import pytest
 
 from saa.cli import main
+from _errors import one_line
 from _flights import dot_flight
 
 
 @pytest.fixture(scope="module")
 def flight(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return dot_flight(tmp_path_factory.mktemp("opts") / "flight", n=8, shape=(48, 64))
-
-
-def _line(capsys: pytest.CaptureFixture[str], cmd: str, *needles: str) -> str:
-    lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
-    assert len(lines) == 1, lines
-    assert lines[0].startswith(f"saa {cmd}: ") and "Traceback" not in lines[0]
-    for n in needles:
-        assert n in lines[0], (n, lines[0])
-    return lines[0]
 
 
 def _closed_port() -> int:
@@ -54,13 +46,13 @@ def test_closedloop_model_options_fail_before_the_folder(tmp_path, capsys, extra
     extra = [a.replace("PORT", str(_closed_port())) for a in extra]
     out = tmp_path / "c"
     assert main([*FAST, "--out", str(out), *extra]) == 2
-    _line(capsys, "closedloop", needle)
+    one_line(capsys, "closedloop", needle)
     assert not out.exists()
 
 
 def test_closedloop_sets_seed(tmp_path, capsys) -> None:
     assert main(["closedloop", "--set", "crossing", "--n", "1", "--seed", "-3", "--out", str(tmp_path / "c")]) == 2
-    _line(capsys, "closedloop", "--seed")
+    one_line(capsys, "closedloop", "--seed")
     assert not (tmp_path / "c").exists()
 
 
@@ -74,14 +66,14 @@ def test_sensor_model_options(tmp_path, capsys, extra, needle) -> None:
     extra = [a.replace("PORT", str(_closed_port())).replace("NODIR", str(tmp_path / "nodir")) for a in extra]
     args = ["sensor-model", "--n", "2", "--out", str(tmp_path / "s.json"), *extra]
     assert main(args) == 2
-    _line(capsys, "sensor-model", needle)
+    one_line(capsys, "sensor-model", needle)
     assert list(tmp_path.iterdir()) == []
 
 
 def test_bench_json_folder_refused_before_the_bench(tmp_path, capsys) -> None:
     (tmp_path / "d").mkdir()
     assert main(["bench", "--only", "core", "--json", str(tmp_path / "d")]) == 2
-    err = _line(capsys, "bench", "is a folder")
+    err = one_line(capsys, "bench", "is a folder")
     assert "partial" not in err
     assert list((tmp_path / "d").iterdir()) == []
 
@@ -92,7 +84,7 @@ def test_run_truth_checked_first(flight, tmp_path, capsys, truth, needle) -> Non
     out = tmp_path / "o"
     assert main(["run", str(flight), "--out", str(out), "--quiet", "--video", "none",
                  "--truth", str(tmp_path / truth)]) == 2
-    _line(capsys, "run", needle)
+    one_line(capsys, "run", needle)
     assert not out.exists()
 
 
@@ -110,14 +102,14 @@ def test_meta_size_of_another_recording(flight, tmp_path, capsys) -> None:
     meta.update(width=640, height=480)
     (f / "meta.json").write_text(json.dumps(meta))
     assert main(["detect", str(f), "--out", str(tmp_path / "o"), "--quiet"]) == 2
-    _line(capsys, "detect", "meta.json", "width: 640", "64x48")
+    one_line(capsys, "detect", "meta.json", "width: 640", "64x48")
     assert not (tmp_path / "o").exists()
 
 
 def test_unreachable_stream(tmp_path, capsys) -> None:
     url = f"rtsp://127.0.0.1:{_closed_port()}/cam"
     assert main(["detect", url, "--out", str(tmp_path / "o"), "--quiet"]) == 2
-    _line(capsys, "detect", f"stream {url}", "cannot open")
+    one_line(capsys, "detect", f"stream {url}", "cannot open")
     assert not (tmp_path / "o").exists()
 
 
@@ -155,7 +147,7 @@ def test_closedloop_journal_of_something_else(tmp_path, capsys, content, needle)
     text = content if content is not None else ",".join(COLUMNS) + "\n" + ",".join(["x"] * len(COLUMNS)) + "\n"
     (out / "encounters.csv").write_text(text)
     assert main([*FAST, "--out", str(out)]) == 2
-    _line(capsys, "closedloop", "encounters.csv", needle)
+    one_line(capsys, "closedloop", "encounters.csv", needle)
     assert sorted(p.name for p in out.iterdir()) == ["encounters.csv"]
     assert (out / "encounters.csv").read_text() == text
 
@@ -165,13 +157,13 @@ def test_closedloop_options_not_json(tmp_path, capsys) -> None:
     out.mkdir()
     (out / "options.json").write_text("{")
     assert main([*FAST, "--out", str(out)]) == 2
-    _line(capsys, "closedloop", "options.json", "not valid JSON")
+    one_line(capsys, "closedloop", "options.json", "not valid JSON")
     assert sorted(p.name for p in out.iterdir()) == ["options.json"]
 
 
 def test_closedloop_miss_distance_bound(tmp_path, capsys) -> None:
     assert main([*FAST, "--model", "uncor", "--hmd-max-ft", "1e12", "--out", str(tmp_path / "c")]) == 2
-    _line(capsys, "closedloop", "--hmd-max-ft", "(0, 100000]")
+    one_line(capsys, "closedloop", "--hmd-max-ft", "(0, 100000]")
 
 
 @pytest.mark.parametrize("args, cmd, needle", [
@@ -186,14 +178,14 @@ def test_closedloop_miss_distance_bound(tmp_path, capsys) -> None:
 def test_option_checked_before_work(tmp_path, capsys, args, cmd, needle) -> None:
     args = [a.replace("CACHE", str(tmp_path / "nocache")).replace("OUT", str(tmp_path / "o")) for a in args]
     assert main(args) == 2
-    _line(capsys, cmd, needle)
+    one_line(capsys, cmd, needle)
     assert list(tmp_path.iterdir()) == []
 
 
 def test_dataset_docs_folder_refused_first(tmp_path, capsys) -> None:
     (tmp_path / "x").mkdir()
     assert main(["dataset", str(tmp_path / "nodata"), "--out", str(tmp_path / "d"), "--docs", str(tmp_path / "x")]) == 2
-    _line(capsys, "dataset", "is a folder")
+    one_line(capsys, "dataset", "is a folder")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["x"]
 
 
@@ -201,7 +193,7 @@ def test_calibrate_imu_keeps_an_existing_fragment(flight, tmp_path, capsys) -> N
     frag = tmp_path / "m.toml"
     frag.write_text("mine")
     assert main(["calibrate-imu", str(flight), "--out", str(frag)]) == 2
-    _line(capsys, "calibrate-imu", "m.toml", "--force")
+    one_line(capsys, "calibrate-imu", "m.toml", "--force")
     assert frag.read_text() == "mine"
 
 
@@ -224,4 +216,4 @@ def test_two_files_with_one_frame_number(flight, tmp_path, capsys) -> None:
     f = shutil.copytree(flight, tmp_path / "f")
     shutil.copy(f / "frames" / "000002.png", f / "frames" / "2.png")
     assert main(["detect", str(f), "--out", str(tmp_path / "o"), "--quiet"]) == 2
-    _line(capsys, "detect", "numbered as frame 2")
+    one_line(capsys, "detect", "numbered as frame 2")
