@@ -15,7 +15,7 @@ from typing import Callable
 import numpy as np
 
 #: Modules listed by ``saa bench``, in order.
-MODULES = ("core", "clutter", "stabilise", "sim", "tracking", "pipeline", "scale", "classifier")
+MODULES = ("core", "clutter", "stabilise", "sim", "tracking", "pipeline", "scale", "ground", "classifier")
 
 
 @dataclass(frozen=True)

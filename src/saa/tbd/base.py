@@ -128,6 +128,11 @@ class TBDConfig:
         statistic (:mod:`saa.tbd.local`).
     local_patch : {"hmm", "bank"}
         ``filter="local"``: the symmetric HMM patch or the four bank patches.
+    local_skip_empty : bool
+        ``filter="local"``: tile rows above the first and below the last tile row that holds a
+        non-zero input pixel (ground zeroed by the sky mask, fully gated cloud) are not
+        propagated: their belief is held at the prior and their ``N^t`` is that of the prior
+        (:mod:`saa.tbd.local`, "Empty tile rows").
     """
 
     filter: str = "local"
@@ -143,6 +148,7 @@ class TBDConfig:
     measurement: MeasurementConfig = field(default_factory=MeasurementConfig)
     tile_px: int = 64
     local_patch: str = "hmm"
+    local_skip_empty: bool = False
 
     def __post_init__(self) -> None:
         FILTERS.check("filter", self.filter)
@@ -159,6 +165,7 @@ class TBDConfig:
         check_range("viterbi_reach_px", self.viterbi_reach_px, 1, 7, integer=True)
         check_range("tile_px", self.tile_px, 8, 4096, integer=True)
         check_choice("local_patch", self.local_patch, ("hmm", "bank"))
+        check_choice("local_skip_empty", self.local_skip_empty, (True, False))
         if not isinstance(self.measurement, MeasurementConfig):
             raise ConfigError(f"measurement: must be a MeasurementConfig, got {self.measurement!r}")
 

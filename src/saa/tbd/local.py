@@ -32,6 +32,14 @@ Re-basing (``shift``, the stabiliser's new reference): the belief is warped and 
 tile, and each tile's ``gamma^t``, ``r^t`` and ``ln N^t`` go to the tile that now holds its belief
 peak (:func:`carry_statistics`), so a target moved across a tile boundary keeps its evidence.
 
+Empty tile rows (``TBDConfig.local_skip_empty``): where the input is zero on whole tile rows
+(ground zeroed by the sky mask, fully gated cloud) ``b`` is the constant ``c_0 = b(0)``, so the
+update only diffuses the belief and ``ln N^t`` is ``ln c_0`` plus the log of the tile's
+predicted mass. Each tiling propagates only the band from the first to the last tile row with a
+non-zero input pixel (the previous belief read 2 px beyond it); the rows outside hold the prior
+``1 / A_t`` and take the prior's ``N^t = (c_0 A_img + A_pad) / A_t`` (image and padding pixels of
+the tile), so their statistics follow the same recursion at ``ln c_0``-level evidence.
+
 Implementation: each tiling lives on a canvas padded to whole tiles (padding has ``b = 1``);
 tile sums are ``cv2.resize`` area averages; per-tile factors are a broadcast multiply over the
 canvas viewed as ``(t_y, n, t_x, n)``; no Python loop over pixels.
@@ -49,7 +57,7 @@ from numpy.typing import NDArray
 
 from ..core.buffers import Reusable
 from ..core.threads import in_two
-from ._buffers import aligned_empty
+from ._buffers import ConstRows, aligned_empty
 from .base import (
     TBDConfig,
     TBDFilter,
@@ -201,6 +209,21 @@ class _Grid:
         self.ln_avg = np.zeros((nbranch, self.ty, self.tx), np.float64)
         t, b = self.pad[0], self.pad[1]
         self._tile_row = np.arange(t, self.cshape[0] - b) // tile   # tile row of each image row
+        # image pixels of each tile (the rest of its A_t = tile^2 pixels is padding)
+        rows = np.bincount(self._tile_row, minlength=self.ty).astype(np.float64)
+        cols = np.bincount(np.arange(offset, offset + W) // tile, minlength=self.tx).astype(np.float64)
+        self.img_count = np.outer(rows, cols)
+        self.prior_rows = ConstRows(self.cshape[0], 1.0 / (tile * tile))   # rows held at the prior
+
+    def band(self, row_sums: NDArray[np.float64] | None) -> tuple[int, int]:
+        """Tile rows ``[r0, r1)`` from the first to the last holding a non-zero input pixel,
+        given the image's row sums (None: every tile row); ``(0, 0)`` when the input is zero."""
+        if row_sums is None:
+            return 0, self.ty
+        nz = np.flatnonzero(row_sums)
+        if nz.size == 0:
+            return 0, 0
+        return int(self._tile_row[nz[0]]), int(self._tile_row[nz[-1]]) + 1
 
     def expand(self, t: NDArray, dst: NDArray[np.float32] | None = None) -> NDArray[np.float32]:
         """Per-tile values (t_y, t_x) -> canvas image, constant on each tile (exact)."""
@@ -215,13 +238,14 @@ class _Grid:
         t = np.ascontiguousarray(t, dtype=np.float32)
         # each value repeated over its tile's columns (nearest-neighbour x tile: exact; OpenCV
         # releases the GIL that np.repeat holds, and the pipeline's other thread needs it)
-        f = cv2.resize(t, (self.cshape[1], self.ty), interpolation=cv2.INTER_NEAREST)
-        return f.reshape(self.ty, 1, self.cshape[1])
+        f = cv2.resize(t, (self.cshape[1], t.shape[0]), interpolation=cv2.INTER_NEAREST)
+        return f.reshape(t.shape[0], 1, self.cshape[1])
 
     def scale_tiles(self, u: NDArray[np.float32], t: NDArray) -> None:
         """``u *= t`` per tile, in place (``t`` (t_y, t_x) cast to float32; the same products
-        as ``u * expand(t)`` without the expanded image)."""
-        u3 = u.reshape(self.ty, self.tile, self.cshape[1])
+        as ``u * expand(t)`` without the expanded image); ``u`` may be a band of whole tile rows
+        with ``t`` the band's rows."""
+        u3 = u.reshape(-1, self.tile, self.cshape[1])
         np.multiply(u3, self._rows(t), out=u3)
 
     def tile_product(self, u: NDArray[np.float32], t: NDArray,
@@ -241,12 +265,13 @@ class _Grid:
     def sums(self, u: NDArray[np.float32]) -> NDArray[np.float64]:
         """Per-tile sums (t_y, t_x) of a canvas image: the sums of the tile-wide row segments
         (``cv2.reduce`` over rows of ``tile`` pixels, accumulated in float64; one read of the
-        canvas, 5x faster than an INTER_AREA resize), then over the ``tile`` rows of a tile."""
+        canvas, 5x faster than an INTER_AREA resize), then over the ``tile`` rows of a tile.
+        A band of whole tile rows of the canvas gives the sums of its tiles (the same values)."""
         n = self.tile
-        if u.shape != self.cshape or not u.flags.c_contiguous:
-            u = np.ascontiguousarray(u).reshape(self.cshape)
+        if u.shape[1] != self.cshape[1] or u.shape[0] % n or not u.flags.c_contiguous:
+            u = np.ascontiguousarray(u).reshape(-1, self.cshape[1])
         seg = cv2.reduce(u.reshape(-1, n), 1, cv2.REDUCE_SUM, dtype=cv2.CV_64F)
-        return np.add.reduce(seg.reshape(self.ty, n, self.tx), axis=1)   # = .sum(axis=1), no wrapper
+        return np.add.reduce(seg.reshape(u.shape[0] // n, n, self.tx), axis=1)   # = .sum(axis=1)
 
     def image_sums(self, u: NDArray[np.float32], *, normalised: bool = False) -> NDArray[np.float64]:
         """Per-tile sums (t_y, t_x) of a canvas image over its image part only: :meth:`sums`
@@ -396,6 +421,7 @@ class LocalHMMFilter(TBDFilter):
                     for _, kh in kernels]
         self.grids = [_Grid(self.shape, n, 0, len(kernels)), _Grid(self.shape, n, n // 2, len(kernels))]
         self._birth = c.mixing / float(n * n)
+        self._reach = c.patch_px // 2                  # rows of the belief one output row reads
         self._b = aligned_empty(self.shape)
         self._scale_buf: dict[str, NDArray[np.float32]] = {}
         # the posterior canvas of each tiling, reused while no caller holds an earlier output
@@ -407,7 +433,10 @@ class LocalHMMFilter(TBDFilter):
         """Tiles of the first grid (t_y, t_x)."""
         return self.grids[0].ty, self.grids[0].tx
 
-    def _measure(self, Y: NDArray[np.float32]) -> NDArray[np.float32]:
+    def _measure(self, Y: NDArray[np.float32], rows: tuple[int, int] | None = None
+                 ) -> tuple[NDArray[np.float32], float]:
+        """``(b, c_0)``: the likelihood ratio (image rows ``[rows)`` only when given; the scale
+        from the whole frame) and its value at ``Y = 0``."""
         mc = self.cfg.measurement
         m, s = positive_scale(Y, stride_px=max(1, mc.stride_px // 2), clip_sigma=mc.clip_sigma,
                               _buf=self._scale_buf)
@@ -416,10 +445,18 @@ class LocalHMMFilter(TBDFilter):
         # robust cap, as for the chapter filters
         args = (mu / s, -mu * m / s - 0.5 * mu * mu, -mc.clip, min(mc.clip, mc.llr_max))
         H, W = self.shape
+        y0, y1 = (0, H) if rows is None else rows
         # element-wise: the lower half of the rows on the worker thread (the same values)
         pool = self._worker() if self.parallel and W % 16 == 0 else None
-        in_two(pool, H, lambda a, e: _affine_exp(Y[a:e], b[a:e], *args))
-        return b
+        if y0 < y1:
+            in_two(pool, y1 - y0, lambda a, e: _affine_exp(Y[y0 + a:y0 + e], b[y0 + a:y0 + e], *args))
+        if rows is None:
+            return b, 1.0
+        # b where Y = 0, by the same ops on a row of zeros (a (1, 1) array would be taken for a
+        # scalar by OpenCV's bindings and the result not written into it)
+        c0 = np.empty((1, 16), np.float32)
+        _affine_exp(np.zeros((1, 16), np.float32), c0, *args)
+        return b, float(c0[0, 0])
 
     def _worker(self) -> ThreadPoolExecutor:
         if self._pool is None:
@@ -470,44 +507,75 @@ class LocalHMMFilter(TBDFilter):
                     w = np.where(g.expand((~ok).astype(np.float32)) > 0,
                                  np.float32(1.0 / (g.tile * g.tile)), w)
                 u[...] = w
+            g.prior_rows.clear()                       # every buffer may differ from the prior
 
-    def _advance(self, g: _Grid, b: NDArray[np.float32]) -> None:
-        """Steps 1-3 of the module docstring for every branch of tiling ``g``."""
+    def _advance(self, g: _Grid, b: NDArray[np.float32], band: tuple[int, int] | None = None,
+                 c0: float = 1.0) -> None:
+        """Steps 1-3 of the module docstring for every branch of tiling ``g``; with ``band``
+        (tile rows ``[r0, r1)``) only there, the other tile rows held at the prior with the
+        prior's ``N^t`` (module docstring, "Empty tile rows")."""
         beta = self.cfg.beta
         H, W = self.shape
-        o = g.off
+        o, n, CH = g.off, g.tile, g.cshape[0]
+        r0, r1 = (0, g.ty) if band is None else band
+        a, e = r0 * n, r1 * n
+        ia, ie = max(0, a - self._reach), min(CH, e + self._reach)   # rows [a, e) read u[ia:ie]
+        ya, yb = max(a, o), min(e, o + H)
+        A = float(n * n)
         for r in range(len(g.u)):
-            out = g.spare
-            cv2.sepFilter2D(g.u[r], cv2.CV_32F, self._kh[r], self._kv[r], dst=out,
-                            delta=self._birth, borderType=cv2.BORDER_CONSTANT)
-            # b = 1 on the padding: multiply the image part only, in place
-            img = out[o:o + H, o:o + W]
-            cv2.multiply(img, b, dst=img)
-            N = np.maximum(g.sums(out), 1e-300)
+            out, u = g.spare, g.u[r]
+            g.prior_rows.hold(u, a, e)                  # the rows outside: the prior belief
+            if (r0, r1) == (0, g.ty):
+                N = np.empty((g.ty, g.tx))
+            else:
+                N = (c0 * g.img_count + (A - g.img_count)) / A
+            if a < e:
+                dst = out[ia:ie]
+                cv2.sepFilter2D(u[ia:ie], cv2.CV_32F, self._kh[r], self._kv[r], dst=dst,
+                                delta=self._birth, borderType=cv2.BORDER_CONSTANT)
+                g.prior_rows.written(out, ia, ie)
+                if ya < yb:                             # b = 1 on the padding: the image part only
+                    img = out[ya:yb, o:o + W]
+                    cv2.multiply(img, b[ya - o:yb - o], dst=img)
+                N[r0:r1] = np.maximum(g.sums(out[a:e]), 1e-300)
+            g.prior_rows.hold(out, a, e)
             ln = np.log(N, out=g.log_norm[r])
             g.gamma[r] = beta * g.gamma[r] + (1.0 - beta) * ln
             g.ln_avg[r] = 0.5 * g.ln_avg[r] + 0.5 * ln
-            g.scale_tiles(out, np.divide(1.0, N, out=N))
-            g.spare, g.u[r] = g.u[r], out
+            inv = np.divide(1.0, N, out=N)
+            if a < e:
+                g.scale_tiles(out[a:e], inv[r0:r1])
+            g.spare, g.u[r] = u, out
 
     def step(self, Y: NDArray) -> LocalTBDOutput:
         Y = check_frame(Y, self.shape)
-        if not np.isfinite(cv2.sumElems(Y)[0]):
+        H, W = self.shape
+        bands: list[tuple[int, int] | None] = [None] * len(self.grids)
+        rows = None
+        if self.cfg.local_skip_empty:
+            row_sums = _row_sums(Y)                      # also the NaN check
+            if not np.isfinite(row_sums.sum()):
+                raise ValueError("Y gives a non-finite likelihood (does it contain NaN or inf?)")
+            bands = [g.band(row_sums) for g in self.grids]
+            spans = [(max(0, r0 * g.tile - g.off), min(H, r1 * g.tile - g.off))
+                     for g, (r0, r1) in zip(self.grids, bands) if r0 < r1]   # type: ignore[misc]
+            rows = (min(s[0] for s in spans), max(s[1] for s in spans)) if spans else (0, 0)
+        elif not np.isfinite(cv2.sumElems(Y)[0]):
             raise ValueError("Y gives a non-finite likelihood (does it contain NaN or inf?)")
-        b = self._measure(Y)
+        b, c0 = self._measure(Y, rows)
         if self.parallel:
             # the two tilings are independent given b: the second advances on a worker thread
             # (OpenCV and NumPy release the GIL; each tiling writes only its own buffers)
-            jobs = [self._worker().submit(self._advance, g, b) for g in self.grids[1:]]
+            jobs = [self._worker().submit(self._advance, g, b, bd, c0)
+                    for g, bd in zip(self.grids[1:], bands[1:])]
             try:
-                self._advance(self.grids[0], b)
+                self._advance(self.grids[0], b, bands[0], c0)
             finally:
                 for job in jobs:
                     job.result()
         else:
-            for g in self.grids:
-                self._advance(g, b)
-        H, W = self.shape
+            for g, bd in zip(self.grids, bands):
+                self._advance(g, b, bd, c0)
         gmax = max(float(g.gamma.max()) for g in self.grids)
         stats, xys, brs, lns, pks, lnavg = [], [], [], [], [], []
         post = None
