@@ -7,7 +7,8 @@ Rows (the baseline of each is the chapter's corresponding work in the same run):
   (``gate_every = 4``: every level's gates new on every fourth frame, the CFAR scales on
   every frame), with new gates on every frame (``gate_every = 1``), and with new
   coarse-level gates on every frame (as while a resolved aircraft is in view,
-  ``gate_refresh_z = 0``); baseline: the bottom-hat itself;
+  ``gate_refresh_z = 0``); baseline: the bottom-hat itself; and without the resolved-object
+  levels (``scales = 0``: what they cost); baseline: the flight default;
 * ``full-level CFAR and product``: ``z = g Y`` of the full level from its kept gates, fused
   (:func:`saa.enhance.clutter.cfar._z_half`: the gates applied to the uint8 ``Y``, no gain
   image); baseline: the gain image :func:`~saa.enhance.clutter.cfar._gain_half`, then the
@@ -104,7 +105,8 @@ def run(quick: bool = False) -> list[BenchRow]:
 
     t_bh = timed(lambda k: bottom_hat(frames[k]))
     t_front = {}
-    for name, cfg in (("flight", flight), ("fresh", fresh), ("resolved", resolved)):
+    levels_off = dataclasses.replace(flight, scales=0)   # no resolved-object levels
+    for name, cfg in (("flight", flight), ("fresh", fresh), ("resolved", resolved), ("no levels", levels_off)):
         f = ClutterFilter(cfg)
         t_front[name] = timed(lambda k, f=f: f.step(frames[k], B8[k]))
     Z = [ClutterFilter(flight).step(f, b) for f, b in zip(frames, B)]
@@ -148,6 +150,8 @@ def run(quick: bool = False) -> list[BenchRow]:
                  "every level's gates on every frame; baseline as above"),
         BenchRow(GROUP, "front end, coarse gates every frame", t_front["resolved"], t_bh,
                  "as while a resolved aircraft is in view (gate_refresh_z = 0); baseline as above"),
+        BenchRow(GROUP, "front end without the resolved-object levels (scales = 0)", t_front["no levels"],
+                 t_front["flight"], "the full level alone: the levels' cost; baseline: the flight default"),
         passes_rows[0],
         BenchRow(GROUP, "tile-local HMM step", t_local, t_bank, "baseline: chapter bank step"),
         passes_rows[1],
