@@ -32,18 +32,12 @@ Re-basing (``shift``, the stabiliser's new reference): the belief is warped and 
 tile, and each tile's ``gamma^t``, ``r^t`` and ``ln N^t`` go to the tile that now holds its belief
 peak (:func:`carry_statistics`), so a target moved across a tile boundary keeps its evidence.
 
-Empty tile rows (``TBDConfig.local_skip_empty``): where the input is zero on whole tile rows
-(ground zeroed by the sky mask, fully gated cloud) ``b`` is the constant ``c_0 = b(0)``, so the
-update only diffuses the belief and ``ln N^t`` is ``ln c_0`` plus the log of the tile's
-predicted mass. Each tiling propagates only the band from the first to the last tile row with a
-non-zero input pixel (the previous belief read 2 px beyond it); the rows outside hold the prior
-``1 / A_t`` and take the prior's ``N^t = (c_0 A_img + A_pad) / A_t`` (image and padding pixels of
-the tile), so their statistics follow the same recursion at ``ln c_0``-level evidence.
+Empty tile rows (``TBDConfig.local_skip_empty``; a zero input has ``b = c_0 = b(0) < 1``): only
+the tile rows from the first to the last with a non-zero input are propagated; the rest hold the
+prior ``1 / A_t`` with its ``N^t = (c_0 A_img + A_pad) / A_t <= 1`` (image, padding pixels).
 
-Implementation: each tiling lives on a canvas padded to whole tiles (padding has ``b = 1``);
-tile sums are ``cv2.resize`` area averages; per-tile factors are a broadcast multiply over the
-canvas viewed as ``(t_y, n, t_x, n)``; no Python loop over pixels.
-"""
+Implementation: a canvas padded to whole tiles per tiling (padding ``b = 1``); tile sums and
+factors by ``cv2.reduce`` and broadcast passes."""
 
 from __future__ import annotations
 
@@ -381,7 +375,7 @@ class LocalHMMFilter(TBDFilter):
     cfg : TBDConfig
         ``beta``, ``patch_px``, ``spread_px`` (``local_patch="hmm"``) or the bank
         kernels (``"bank"``), ``mixing``, ``tile_px``, ``measurement.snr``,
-        ``measurement.clip`` and ``measurement.clip_sigma`` are used.
+        ``measurement.clip``, ``measurement.clip_sigma`` and ``local_skip_empty`` are used.
     shape : (H, W)
         Image shape.
     parallel : bool
