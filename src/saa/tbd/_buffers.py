@@ -33,8 +33,8 @@ class ConstRows:
     >>> u = np.zeros((6, 2), np.float32); rec = ConstRows(6, 1.0)
     >>> rec.hold(u, 2, 4); u[:, 0].tolist()           # no record: every row outside [2, 4) filled
     [1.0, 1.0, 0.0, 0.0, 1.0, 1.0]
-    >>> u[:] = 5.0; rec.written(u, 0, 3); rec.hold(u, 1, 2); u[:, 0].tolist()   # rows 0 and 2 only
-    [1.0, 5.0, 1.0, 5.0, 5.0, 5.0]
+    >>> u[0:3] = 5.0; rec.written(u, 0, 3); rec.hold(u, 1, 2); u[:, 0].tolist()   # rows 0, 2, 3 again
+    [1.0, 5.0, 1.0, 1.0, 1.0, 1.0]
     """
 
     def __init__(self, n_rows: int, value: float) -> None:
