@@ -24,7 +24,8 @@ is calibrated for the maximum over the tiles. ``local_patch = "hmm"``: the symme
 Measurement model: the input is standardised by the clutter front end (zero in gated clutter);
 zeros are ignored when the scale is estimated, so the share of gated pixels does not change the
 model on the remaining clear sky: ``(m+, s+)`` the sigma-clipped mean and std of ``{y > 0}``,
-``b(p) = exp(clip(mu (y(p) - m+) / s+ - mu^2 / 2, -c, min(c, llr_max)))``.
+``b(p) = exp(clip(mu (y(p) - m+) / s+ - mu^2 / 2, -c, min(c, llr_max)))``, ``y`` the input or,
+with ``measurement.matched_px > 0``, its matched output (:func:`saa.tbd.measurement.matched_output`).
 A second tiling, offset by half a tile, runs beside the first, so every target lies at least a
 quarter tile inside a tile of one of them.
 
@@ -60,6 +61,7 @@ from .base import (
     gaussian_kernel,
     warp_state,
 )
+from .measurement import matched_output
 
 #: Strongest tiles per tiling reported in :class:`LocalTBDOutput` (with their peaks).
 TOP_TILES = 8
@@ -397,6 +399,7 @@ class LocalHMMFilter(TBDFilter):
         self.grids = [_Grid(self.shape, n, 0, len(kernels)), _Grid(self.shape, n, n // 2, len(kernels))]
         self._birth = c.mixing / float(n * n)
         self._b = aligned_empty(self.shape)
+        self._matched: NDArray[np.float32] | None = None     # measurement.matched_px > 0
         self._scale_buf: dict[str, NDArray[np.float32]] = {}
         # the posterior canvas of each tiling, reused while no caller holds an earlier output
         self._post = [Reusable() for _ in self.grids]
@@ -409,6 +412,8 @@ class LocalHMMFilter(TBDFilter):
 
     def _measure(self, Y: NDArray[np.float32]) -> NDArray[np.float32]:
         mc = self.cfg.measurement
+        if mc.matched_px > 0:       # the point target's energy summed over its pixels
+            Y = self._matched = matched_output(Y, mc.matched_px, self._matched)
         m, s = positive_scale(Y, stride_px=max(1, mc.stride_px // 2), clip_sigma=mc.clip_sigma,
                               _buf=self._scale_buf)
         mu = float(mc.snr)

@@ -29,6 +29,10 @@ likelihood ratio, after Huber): one 7-sigma noise pixel would otherwise claim ``
 dominate ``N_k``; capped at 9 (z = 4.5 for mu = 3) one pixel counts at most as a solid
 4.5-sigma return, and a real target wins by persisting (effect: ``docs/evaluation.md``).
 
+With ``matched_px > 0`` the tile-local filter first correlates ``Y`` with a Gaussian kernel matched
+to a point target's image (:func:`matched_output`), so ``b`` weighs the target's energy over its
+2-4 pixels rather than its peak pixel alone (``docs/clutter.md``, "Dim point targets").
+
 This module also gives the standardised output ``Y / sigma`` used as the Viterbi filter's input.
 """
 
@@ -41,10 +45,11 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from ..core.validate import check_choice, check_range
+from ..core.errors import ConfigError
+from ..core.validate import check_choice, check_range, note_allowed
 from ._buffers import aligned_empty as _aligned_empty
 
-__all__ = ["MeasurementConfig", "Measurement", "likelihood_ratio", "robust_scale"]
+__all__ = ["MeasurementConfig", "Measurement", "likelihood_ratio", "matched_kernel", "matched_output", "robust_scale"]
 
 _MAD_TO_SIGMA = 1.4826
 #: Floor on the noise scale, as a fraction of the frame's dynamic range, and absolute.
@@ -81,6 +86,10 @@ class MeasurementConfig:
         is exactly 0 on most pixels; without a floor the scale collapses and the
         faintest speck becomes a many-sigma event. 0.5 grey levels is above the
         quantisation noise of 8-bit frames (1/sqrt(12) = 0.29).
+    matched_px : float
+        ``filter="local"``: standard deviation (px) of the Gaussian kernel matched to a
+        point target's image that smooths ``Y`` before the model (:func:`matched_output`);
+        0: none, the model sees single pixels.
     """
 
     model: str = "gaussian"
@@ -93,6 +102,7 @@ class MeasurementConfig:
     clip_sigma: float = 4.0
     llr_max: float = 9.0
     sigma_floor: float = 0.5
+    matched_px: float = 0.0
 
     def __post_init__(self) -> None:
         check_choice("model", self.model, ("gaussian",))
@@ -105,6 +115,10 @@ class MeasurementConfig:
         check_range("clip_sigma", self.clip_sigma, 1.5, 100)
         check_range("llr_max", self.llr_max, 0, 80, lo_open=True)
         check_range("sigma_floor", self.sigma_floor, 0, 1e6)
+        note_allowed("matched_px", "0 or in [0.3, 3]")
+        check_range("matched_px", self.matched_px, 0, 3)
+        if self.matched_px != 0 and not 0.3 <= self.matched_px:
+            raise ConfigError(f"matched_px: must be 0 or in [0.3, 3], got {self.matched_px!r}")
 
 
 def robust_scale(Y: NDArray, *, stride_px: int = 4, clip_sigma: float = 4.0,
@@ -135,6 +149,36 @@ def robust_scale(Y: NDArray, *, stride_px: int = 4, clip_sigma: float = 4.0,
         mean, sdv = cv2.meanStdDev(s, mask=mask)
         m, sd = float(mean[0, 0]), float(sdv[0, 0])
     return m, max(sd, _SIGMA_FLOOR * max(1.0, abs(m)))
+
+
+def matched_kernel(sigma_px: float) -> NDArray[np.float32]:
+    """The 1-D kernel of :func:`matched_output`: ``k(o) = exp(-o^2 / (2 s^2)) / sum``, ``|o| <= ceil(2 s)``."""
+    h = max(1, int(math.ceil(2.0 * sigma_px)))
+    o = np.arange(-h, h + 1, dtype=np.float64)
+    k = np.exp(-0.5 * (o / sigma_px) ** 2)
+    return (k / k.sum()).astype(np.float32)
+
+
+def matched_output(Y: NDArray[np.float32], sigma_px: float,
+                   out: NDArray[np.float32] | None = None) -> NDArray[np.float32]:
+    """``Y`` correlated with the separable Gaussian ``k(a) k(b)`` of :func:`matched_kernel`
+    (zero outside the image): ``Y_m(p) = sum_{a,b} k(a) k(b) Y(p + (a, b))``.
+
+    A point target's energy is spread over 2-4 pixels (optical blur, pixel integration, the
+    stabiliser's bilinear warp) in proportions set by its sub-pixel position; one pixel holds
+    31 % of a centred target's light and 19 % of one on a pixel corner (PSF sigma 0.65 px).
+    The kernel matched to that image sums the neighbours' evidence, so the model sees the
+    target's whole energy, nearly independent of its pixel phase.
+
+    Examples
+    --------
+    >>> Y = np.zeros((5, 5), np.float32); Y[2, 2] = 1.0
+    >>> m = matched_output(Y, 0.7)
+    >>> round(float(m.sum()), 6), bool(m[2, 2] == m.max())
+    (1.0, True)
+    """
+    k = matched_kernel(sigma_px)
+    return cv2.sepFilter2D(Y, cv2.CV_32F, k, k, dst=out, borderType=cv2.BORDER_CONSTANT)
 
 
 def _local_maps(Y: NDArray, tile_px: int, stride_px: int, clip_sigma: float) -> tuple[NDArray, NDArray]:
