@@ -103,11 +103,14 @@ def _flight(kind: str, matched: float, **kw) -> dict:
 
 
 def test_a_dim_point_target_is_declared_with_the_matched_model_and_missed_without() -> None:
-    """SNR 2.5 (peak pixel), 1 px of jitter, clear sky, threshold 4 and the 2-of-3 rule."""
-    kw = dict(snr=2.5, jitter_px=1.0, clouds=0.0, duration_s=6.0)
+    """SNR 2.5 (peak pixel), 1 px of jitter, clear sky, 320x240, 10 s, threshold 4 and the
+    2-of-3 rule: the default declares none of the 120 frames after the warm-up; the matched model
+    holds the target from 7.9 s on (60 frames), with no false declaration."""
+    kw = dict(snr=2.5, jitter_px=1.0, clouds=0.0, duration_s=10.0)
     off, on = _flight("target", 0.0, **kw), _flight("target", 0.7, **kw)
-    assert off["tp"] / off["vis"] < 0.3
-    assert on["tp"] / on["vis"] > 0.8
+    assert off["vis"] == on["vis"] == 120
+    assert off["tp"] <= 6
+    assert on["tp"] >= 50 and on["decl_s"] < 9.0
     assert on["fa"] == 0
 
 
