@@ -56,7 +56,7 @@ def main() -> None:
         ref = r.transform.to_ref(np.array([[t.x, t.y]]))[0]
         Y = seen["Y"]
         m, s = positive_scale(Y, stride_px=2)
-        xi, yi = int(round(ref[0])), int(round(ref[1]))
+        xi, yi = round(ref[0]), round(ref[1])
         z = (float(Y[max(yi - 3, 0):yi + 4, max(xi - 3, 0):xi + 4].max()) - m) / s
         gam, ln, mass = -math.inf, math.nan, math.nan
         for g in pipe.tbd.grids:
@@ -65,7 +65,7 @@ def main() -> None:
             if g.gamma[0, ty, tx] > gam:
                 gam, ln = float(g.gamma[0, ty, tx]), float(g.log_norm[0, ty, tx])
                 u = g.u[0][ty * g.tile:(ty + 1) * g.tile, tx * g.tile:(tx + 1) * g.tile]
-                ly, lx = int(round(cy)) - ty * g.tile, int(round(cx)) - tx * g.tile
+                ly, lx = round(cy) - ty * g.tile, round(cx) - tx * g.tile
                 mass = float(u[max(ly - 2, 0):ly + 3, max(lx - 2, 0):lx + 3].sum())
         rows.append((frame.index, *ref, t.x, t.y, z, gam, ln, mass, r.transform.rebase is not None, r.transform.method))
     k = np.array([r[0] for r in rows], float)

@@ -106,7 +106,7 @@ def test_a_dim_point_target_is_declared_with_the_matched_model_and_missed_withou
     """SNR 2.5 (peak pixel), 1 px of jitter, clear sky, 320x240, 10 s, threshold 4 and the
     2-of-3 rule: the default declares none of the 120 frames after the warm-up; the matched model
     holds the target from 7.9 s on (60 frames), with no false declaration."""
-    kw = dict(snr=2.5, jitter_px=1.0, clouds=0.0, duration_s=10.0)
+    kw = {"snr": 2.5, "jitter_px": 1.0, "clouds": 0.0, "duration_s": 10.0}
     off, on = _flight("target", 0.0, **kw), _flight("target", 0.7, **kw)
     assert off["vis"] == on["vis"] == 120
     assert off["tp"] <= 6

@@ -49,7 +49,7 @@ from ..core.errors import ConfigError
 from ..core.validate import check_choice, check_range, note_allowed
 from ._buffers import aligned_empty as _aligned_empty
 
-__all__ = ["MeasurementConfig", "Measurement", "likelihood_ratio", "matched_kernel", "matched_output", "robust_scale"]
+__all__ = ["Measurement", "MeasurementConfig", "likelihood_ratio", "matched_kernel", "matched_output", "robust_scale"]
 
 _MAD_TO_SIGMA = 1.4826
 #: Floor on the noise scale, as a fraction of the frame's dynamic range, and absolute.
@@ -153,7 +153,7 @@ def robust_scale(Y: NDArray, *, stride_px: int = 4, clip_sigma: float = 4.0,
 
 def matched_kernel(sigma_px: float) -> NDArray[np.float32]:
     """The 1-D kernel of :func:`matched_output`: ``k(o) = exp(-o^2 / (2 s^2)) / sum``, ``|o| <= ceil(2 s)``."""
-    h = max(1, int(math.ceil(2.0 * sigma_px)))
+    h = max(1, math.ceil(2.0 * sigma_px))
     o = np.arange(-h, h + 1, dtype=np.float64)
     k = np.exp(-0.5 * (o / sigma_px) ** 2)
     return (k / k.sum()).astype(np.float32)
