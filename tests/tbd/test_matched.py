@@ -55,7 +55,7 @@ def test_local_filter_likelihood_is_the_model_on_the_matched_output(rng) -> None
     f = LocalHMMFilter(TBDConfig(filter="local", tile_px=16, measurement=mc), (32, 48))
     Y = np.abs(rng.normal(0.0, 1.0, (32, 48))).astype(np.float32)
     Y[10, 20] += 8.0
-    b = f._measure(Y).astype(np.float64)
+    b = f._measure(Y)[0].astype(np.float64)
     Ym = _matched_ref(Y, 0.7).astype(np.float32)
     m, s = positive_scale(Ym, stride_px=max(1, mc.stride_px // 2), clip_sigma=mc.clip_sigma)
     mu = mc.snr
@@ -65,7 +65,7 @@ def test_local_filter_likelihood_is_the_model_on_the_matched_output(rng) -> None
     f0 = LocalHMMFilter(TBDConfig(filter="local", tile_px=16), (32, 48))
     m0, s0 = positive_scale(Y, stride_px=max(1, mc.stride_px // 2), clip_sigma=mc.clip_sigma)
     want0 = np.exp(np.clip(mu * (Y.astype(np.float64) - m0) / s0 - mu * mu / 2, -mc.clip, mc.llr_max))
-    np.testing.assert_allclose(f0._measure(Y).astype(np.float64), want0, rtol=1e-4)
+    np.testing.assert_allclose(f0._measure(Y)[0].astype(np.float64), want0, rtol=1e-4)
 
 
 def test_the_matched_peak_depends_less_on_the_pixel_phase() -> None:
