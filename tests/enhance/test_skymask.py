@@ -140,7 +140,7 @@ def test_boundary_to_mask_hand_worked() -> None:
 
 @pytest.mark.parametrize("kw, field", [({"block_px": 6}, "block_px"), ({"smooth_cols": 4}, "smooth_cols"),
                                        ({"temporal_alpha": 0.0}, "temporal_alpha"),
-                                       ({"margin_px": -1.0}, "margin_px")])
+                                       ({"margin_px": -1.0}, "margin_px"), ({"line_reach": -0.5}, "line_reach")])
 def test_bad_config(kw: dict, field: str) -> None:
     with pytest.raises(ValueError, match=field):
         SkyMaskConfig(**kw)
@@ -262,3 +262,57 @@ def test_area_quarter_equals_the_block_mean_rounded_and_opencv(rng: np.random.Ge
             q, r = np.divmod(S, 16)
             by_hand = q + ((r > 8) | ((r == 8) & (q % 2 == 1)))   # ties to even
             assert np.array_equal(got, by_hand.astype(np.uint8))
+
+
+def _deck_over_haze(rng: np.random.Generator, h: int = 256, w: int = 320) -> np.ndarray:
+    """Cloud deck over haze, no terrain: smooth sky in the top 24 rows, a textured cloud deck on
+    rows 24-150 with one smooth gap reaching from the top to row 90 (darkening downwards), and
+    smooth haze (sky) below. The texture-only first pass finds sky in the top rows and the gap
+    only, so the brightness line is fitted to rows 0-11 of 32 cell rows."""
+    yy, xx = np.mgrid[0:h, 0:w].astype(float)
+    img = 200.0 + 0.02 * yy + rng.normal(0, 1.0, (h, w))
+    tex = np.kron(rng.uniform(-30, 30, (h // 4 + 1, w // 4 + 1)), np.ones((4, 4)))[:h, :w]
+    img = np.where((yy >= 24) & (yy < 150), 185.0 + tex, img)
+    gap = (yy < 90) & (np.abs(xx - 112) < 32)
+    img = np.where(gap, 200.0 - 0.78 * yy + rng.normal(0, 1.0, (h, w)), img)
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def test_cloud_deck_over_haze_is_sky_the_line_judges_its_reach_only(rng: np.random.Generator) -> None:
+    """The line through the top rows and the gap falls by ~7 grey levels per cell row; carried
+    to the bottom of the frame (``line_reach`` unlimited) it calls the haze ground and, with the
+    deck above it, the ground check keeps the columns: nearly the whole frame is masked. Judged
+    only within its reach, the haze is sky by texture and the deck a cloud above clear sky."""
+    frames = [_deck_over_haze(rng) for _ in range(3)]
+    new, old = SkyMasker(SkyMaskConfig(border_px=0)), SkyMasker(SkyMaskConfig(border_px=0, line_reach=1e4))
+    for f in frames:
+        m_new, m_old = new.step(f), old.step(f)
+    assert m_new.all()
+    assert m_old.mean() < 0.2 and not m_old[160:].any()       # the failure the reach removes
+
+
+def test_groundness_beyond_the_reach_equals_a_loop_over_cells(rng: np.random.Generator) -> None:
+    """``g[r, c] = max(T / T_thr, A / A_thr)`` with ``A = 0`` on rows below
+    ``hi + line_reach (hi - lo)``, written cell by cell from the pieces of steps 1-3."""
+    from saa.enhance.skymask import _column_boundary, _sky_line, cell_features, groundness, line_reach_row
+
+    for img in (_deck_over_haze(rng), scene(rng, row0=120)[0], scene(rng, row0=40, slope=0.2)[0]):
+        T, I = cell_features(img)
+        rows, cols = T.shape
+        t_thr1 = max(4.0 * max(float(np.percentile(T, 25)), 1e-3), 1.5)
+        b1 = _column_boundary((T / t_thr1).astype(np.float32), 4.0)
+        sky1 = np.array([[r < b1[c] for c in range(cols)] for r in range(rows)])
+        t_thr = max(4.0 * max(float(np.median(T[sky1])), 1e-3), 1.5)
+        line, sigma, (lo, hi) = _sky_line(I, sky1)
+        assert sky1[lo].any() and sky1[hi].any() and not sky1[:lo].any() and not sky1[hi + 1:].any()
+        a_thr = max(6.0 * sigma, 20.0)
+        for reach in (0.0, 0.5, 1.0, 3.0, None):
+            last = math.inf if reach is None else hi + reach * (hi - lo)
+            assert line_reach_row((lo, hi), reach) == last
+            ref = np.zeros((rows, cols), np.float32)
+            for r in range(rows):
+                for c in range(cols):
+                    a = abs(float(I[r, c]) - float(np.float32(line[r]))) if r <= last else 0.0
+                    ref[r, c] = max(float(T[r, c]) / t_thr, a / a_thr)
+            got, _ = groundness(img, line_reach=reach)
+            np.testing.assert_allclose(got, ref, rtol=1e-6, atol=1e-6)

@@ -13,7 +13,12 @@ a coarse grid of ``block_px`` cells:
    ``A = |I - s(r)|``. With ``sky_line_from_top`` (compressed-video profile) a second line is
    fitted to the upper half of those rows, then refitted to the cells within ``A_min`` of it, so
    smooth dark ground taken for sky does not drag the line down to itself; its boundary is
-   used only in the columns whose plain boundary step 4b removed.
+   used only in the columns whose plain boundary step 4b removed. The line is trusted down to
+   ``hi + line_reach (hi - lo)``, ``lo..hi`` the rows of the sky cells it was fitted to; farther
+   down ``A = 0`` (a line fitted to a sliver of sky says nothing of the rows far below it:
+   textured cloud at the top of the frame over smooth haze must not read as terrain). The line
+   from the top is not limited: it is asked only for columns the plain fit left all sky, and
+   its evidence for a smooth field below trees is that very extrapolation.
 3. Groundness ``g = max(T / T_thr, A / A_thr)``, ``T_thr = max(k_T T_sky, T_min)``,
    ``A_thr = max(k_A sigma, A_min)``; smoothed in time (``temporal_alpha``).
 4. Per column ``c`` the boundary ``b_c`` (sky cells from the top) minimises
@@ -88,6 +93,10 @@ class SkyMaskConfig:
         Recompute every N frames (the mask is reused in between).
     sky_line_from_top : bool
         Fit the sky's brightness line from the upper half of the first-pass sky rows (step 2).
+    line_reach : float
+        The brightness line fitted to sky rows ``lo..hi`` judges the rows down to
+        ``hi + line_reach * (hi - lo)`` (step 2); below them only texture is evidence of ground.
+        The line from the top (``sky_line_from_top``) is not limited.
     """
 
     enabled: bool = True
@@ -106,6 +115,7 @@ class SkyMaskConfig:
     update_every: int = 1
     min_ground_fraction: float = 0.6
     sky_line_from_top: bool = False
+    line_reach: float = 1.0
 
     def __post_init__(self) -> None:
         check_range("block_px", self.block_px, 4, 256, integer=True)
@@ -125,6 +135,7 @@ class SkyMaskConfig:
         check_range("border_px", self.border_px, 0, 10_000, integer=True)
         check_range("temporal_alpha", self.temporal_alpha, 0.0, 1.0, lo_open=True)
         check_range("update_every", self.update_every, 1, 10_000, integer=True)
+        check_range("line_reach", self.line_reach, 0.0, 1e4)
 
 
 def _grid_shape(h: int, w: int, block_px: int) -> tuple[int, int]:
@@ -191,7 +202,8 @@ def _column_boundary(g: NDArray[np.float32], sky_weight: float) -> NDArray[np.in
     return (rows - np.argmin(J[::-1], axis=0)).astype(np.int64)
 
 
-def _sky_line_from_top(I: NDArray[np.float32], sky: NDArray[np.bool_], near: float) -> tuple[NDArray[np.float64], float]:
+def _sky_line_from_top(I: NDArray[np.float32], sky: NDArray[np.bool_], near: float
+                       ) -> tuple[NDArray[np.float64], float, tuple[int, int]]:
     """:func:`_sky_line` fitted first to the upper half of the sky rows, then to the sky cells
     within ``near`` grey levels of that line (step 2, ``sky_line_from_top``)."""
     rows = np.flatnonzero(sky.any(axis=1))
@@ -199,18 +211,19 @@ def _sky_line_from_top(I: NDArray[np.float32], sky: NDArray[np.bool_], near: flo
         return _sky_line(I, sky)
     upper = sky.copy()
     upper[rows[len(rows) // 2]:] = False
-    line, _ = _sky_line(I, upper)
+    line, _, _ = _sky_line(I, upper)
     keep = sky & (np.abs(I - line[:, None].astype(np.float32)) <= near)
     return _sky_line(I, keep if keep.any() else sky)
 
 
-def _sky_line(I: NDArray[np.float32], sky: NDArray[np.bool_]) -> tuple[NDArray[np.float64], float]:
-    """Robust straight-line fit of sky brightness against row: (s(r) per row, sigma)."""
+def _sky_line(I: NDArray[np.float32], sky: NDArray[np.bool_]) -> tuple[NDArray[np.float64], float, tuple[int, int]]:
+    """Robust straight-line fit of sky brightness against row: (s(r) per row, sigma,
+    (lo, hi) the first and last row holding a sky cell)."""
     rows = I.shape[0]
     cnt_all = sky.sum(axis=1)
     have = cnt_all > 0
     if not have.any():
-        return np.full(rows, float(np.median(I))), float("inf")
+        return np.full(rows, float(np.median(I))), float("inf"), (0, rows - 1)
     # per-row median of the sky cells: sort each row with non-sky cells pushed to +inf
     srt = np.sort(np.where(sky, I, np.inf), axis=1)[have]
     c = cnt_all[have]
@@ -231,7 +244,20 @@ def _sky_line(I: NDArray[np.float32], sky: NDArray[np.bool_]) -> tuple[NDArray[n
     line = np.polyval(coef, np.arange(rows, dtype=float))
     resid = (I - line[:, None])[sky]                   # float64, row-major: I[sky] - line[row]
     sigma = float(np.median(np.abs(resid - np.median(resid)))) * 1.4826 if resid.size else float("inf")
-    return line, sigma
+    support = np.flatnonzero(have)
+    return line, sigma, (int(support[0]), int(support[-1]))
+
+
+def line_reach_row(support: tuple[int, int], reach: float | None) -> float:
+    """The last row the sky line judges: ``hi + reach (hi - lo)`` (``inf`` for ``reach=None``).
+
+    Examples
+    --------
+    >>> line_reach_row((0, 2), 1.0), line_reach_row((4, 20), 0.5), line_reach_row((0, 2), None)
+    (4.0, 28.0, inf)
+    """
+    lo, hi = support
+    return float("inf") if reach is None else hi + reach * (hi - lo)
 
 
 def groundness(
@@ -245,6 +271,7 @@ def groundness(
     sky_weight: float = 4.0,
     sky_texture_prior: float | None = None,
     sky_line_from_top: bool = False,
+    line_reach: float | None = None,
     features: tuple[NDArray[np.float32], NDArray[np.float32]] | None = None,
 ) -> tuple[NDArray[np.float32], float]:
     """Groundness ``g`` per grid cell (steps 1-3 of the module docstring).
@@ -253,8 +280,9 @@ def groundness(
     from earlier frames) caps this frame's sky texture at 1.25 times the prior, so a view of
     terrain only is not taken for sky; without it, a frame textured everywhere has no
     reference and reads as sky. ``sky_line_from_top``: the sky line of step 2 is fitted
-    from the upper sky rows (:func:`_sky_line_from_top`). ``features``: this image's
-    :func:`cell_features`, when already computed.
+    from the upper sky rows (:func:`_sky_line_from_top`). ``line_reach``: rows below
+    :func:`line_reach_row` of the line's sky rows have ``A = 0`` (None: the line judges every
+    row). ``features``: this image's :func:`cell_features`, when already computed.
     """
     T, I = features if features is not None else cell_features(image, block_px=block_px)
     rows = T.shape[0]
@@ -273,9 +301,13 @@ def groundness(
     t_thr = max(texture_k * t_sky, texture_min)
     if brightness_k <= 0:
         return (T / t_thr).astype(np.float32), t_sky
-    line, sigma = _sky_line_from_top(I, sky1, brightness_min) if sky_line_from_top else _sky_line(I, sky1)
+    line, sigma, support = _sky_line_from_top(I, sky1, brightness_min) if sky_line_from_top else _sky_line(I, sky1)
     a_thr = max(brightness_k * sigma, brightness_min)
     A = np.abs(I - line[:, None].astype(np.float32))
+    # the line from the top is a fallback that extrapolates by design (a smooth field below trees)
+    last = line_reach_row(support, None if sky_line_from_top else line_reach)
+    if last < rows - 1:
+        A[int(np.floor(last)) + 1:] = 0.0
     return np.maximum(T / t_thr, A / a_thr).astype(np.float32), t_sky
 
 
@@ -365,7 +397,7 @@ class SkyMasker:
             return self._mask_out()
         kw = dict(block_px=c.block_px, texture_k=c.texture_k, texture_min=c.texture_min,
                   brightness_k=c.brightness_k, brightness_min=c.brightness_min,
-                  sky_weight=c.sky_weight, sky_texture_prior=self._t_sky)
+                  sky_weight=c.sky_weight, sky_texture_prior=self._t_sky, line_reach=c.line_reach)
         feats = cell_features(image, block_px=c.block_px)
         g, t_sky = groundness(image, features=feats, **kw)  # type: ignore[arg-type]
         # slow running sky texture (about 20 updates of memory)
