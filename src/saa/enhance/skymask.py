@@ -13,12 +13,9 @@ a coarse grid of ``block_px`` cells:
    ``A = |I - s(r)|``. With ``sky_line_from_top`` (compressed-video profile) a second line is
    fitted to the upper half of those rows, then refitted to the cells within ``A_min`` of it, so
    smooth dark ground taken for sky does not drag the line down to itself; its boundary is
-   used only in the columns whose plain boundary step 4b removed. The line is trusted down to
-   ``hi + line_reach (hi - lo)``, ``lo..hi`` the rows of the sky cells it was fitted to; farther
-   down ``A = 0`` (a line fitted to a sliver of sky says nothing of the rows far below it:
-   textured cloud at the top of the frame over smooth haze must not read as terrain). The line
-   from the top is not limited: it is asked only for columns the plain fit left all sky, and
-   its evidence for a smooth field below trees is that very extrapolation.
+   used only in the columns whose plain boundary step 4b removed. The plain line judges rows
+   down to ``hi + line_reach (hi - lo)``, ``lo..hi`` the rows of its sky cells; below, ``A = 0``
+   (a line through a sliver of sky above a cloud deck says nothing of the haze far below it).
 3. Groundness ``g = max(T / T_thr, A / A_thr)``, ``T_thr = max(k_T T_sky, T_min)``,
    ``A_thr = max(k_A sigma, A_min)``; smoothed in time (``temporal_alpha``).
 4. Per column ``c`` the boundary ``b_c`` (sky cells from the top) minimises
@@ -304,7 +301,8 @@ def groundness(
     line, sigma, support = _sky_line_from_top(I, sky1, brightness_min) if sky_line_from_top else _sky_line(I, sky1)
     a_thr = max(brightness_k * sigma, brightness_min)
     A = np.abs(I - line[:, None].astype(np.float32))
-    # the line from the top is a fallback that extrapolates by design (a smooth field below trees)
+    # the line from the top is not limited: it is asked only for columns the plain fit left all
+    # sky, and its evidence for a smooth field below trees is that very extrapolation
     last = line_reach_row(support, None if sky_line_from_top else line_reach)
     if last < rows - 1:
         A[int(np.floor(last)) + 1:] = 0.0
