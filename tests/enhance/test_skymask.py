@@ -294,7 +294,7 @@ def test_cloud_deck_over_haze_is_sky_the_line_judges_its_reach_only(rng: np.rand
 def test_groundness_beyond_the_reach_equals_a_loop_over_cells(rng: np.random.Generator) -> None:
     """``g[r, c] = max(T / T_thr, A / A_thr)`` with ``A = 0`` on rows below
     ``hi + line_reach (hi - lo)``, written cell by cell from the pieces of steps 1-3."""
-    from saa.enhance.skymask import _column_boundary, _sky_line, cell_features, groundness, line_reach_row
+    from saa.enhance.skymask import _column_boundary, _sky_line, groundness, line_reach_row
 
     for img in (_deck_over_haze(rng), scene(rng, row0=120)[0], scene(rng, row0=40, slope=0.2)[0]):
         T, I = cell_features(img)
