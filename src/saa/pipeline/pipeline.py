@@ -125,6 +125,24 @@ class _ThreadAhead:
         self._jobs.clear()
 
 
+def _cpus() -> int:
+    """The CPUs this process may run on."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+def opencv_threads_per_process(cpus: int) -> int:
+    """OpenCV's threads in each of the forked pipeline's two processes: the CPUs shared between
+    them. Each process keeping OpenCV's default pool (one thread per CPU) puts two threads on
+    every core, whose hand-offs cost more than they gain: on two cores, one thread per process
+    gave ``saa detect`` 13-24 % more frames per second for 13-18 % less CPU time at 1024x768 and
+    2448x2048 (``docs/clutter.md``, "OpenCV's threads in the forked pipeline").
+
+    >>> [opencv_threads_per_process(n) for n in (1, 2, 3, 8)]
+    [1, 1, 1, 4]
+    """
+    return max(1, cpus // 2)
+
+
 class _ForkAhead:
     """:meth:`Pipeline.iterate`'s front stages ahead in a forked process
     (:class:`saa.pipeline.forked.Forked`): the frame goes in and the stabilised image and ``Y`` come
@@ -545,7 +563,9 @@ class Pipeline:
         have an interpreter lock each: on a thread they slowed each other by 27-43 % per
         frame (measured in ``docs/clutter.md``). Meanwhile every stage's own
         worker threads are off (and the ``threads="auto"`` trial of :meth:`step` waits):
-        with two cores they only compete with the other stage. The front stages
+        with two cores they only compete with the other stage; and with the front in a
+        process, OpenCV's threads are shared out between the two processes
+        (:func:`opencv_threads_per_process`; restored afterwards). The front stages
         never read what the back stages write, so the order of the results and the results
         themselves are unchanged (after the last frame the pipeline takes over the worker's
         front stages, so :meth:`step` goes on from their state); an error in a frame is
@@ -560,13 +580,17 @@ class Pipeline:
         it = iter(frames)
         clock = time.perf_counter
         saved = self._threads_on
+        saved_cv = cv2.getNumThreads()
         self._use_threads(False)
         self._ahead = True
         front: _ThreadAhead | _ForkAhead | None = None
         try:
+            fork = self._fork_ahead()
+            if fork:                                 # the child inherits the setting at the fork
+                cv2.setNumThreads(opencv_threads_per_process(_cpus()))
             # the worker before the first frame is read: a source's own threads (a live
             # camera's grabber) start after the fork, so the child has none of them
-            front = _ForkAhead(self) if self._fork_ahead() else _ThreadAhead(self)
+            front = _ForkAhead(self) if fork else _ThreadAhead(self)
             frame = next(it, None)
             if frame is None:
                 return
@@ -602,6 +626,7 @@ class Pipeline:
                 front.close()
             self._ahead = False
             self._use_threads(saved)
+            cv2.setNumThreads(saved_cv)
 
     def _fork_ahead(self) -> bool:
         """Whether :meth:`iterate` runs the front ahead in a forked process: ``ahead =
@@ -615,8 +640,7 @@ class Pipeline:
         """Whether :meth:`iterate` runs the front stages one frame ahead: ``threads`` True, or
         ``"auto"`` with two or more CPUs, and images of 256 x 256 pixels or more."""
         h, w = self.camera.shape
-        cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-        return (self.threads is True or (self.threads == "auto" and cpus >= 2)) and h * w >= 1 << 16
+        return (self.threads is True or (self.threads == "auto" and _cpus() >= 2)) and h * w >= 1 << 16
 
     # ------------------------------------------------------------------ reporting
     def timings(self) -> dict[str, dict[str, float]]:
