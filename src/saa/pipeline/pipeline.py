@@ -23,7 +23,6 @@ the temporal filter is built on the first frame (it needs the image size).
 from __future__ import annotations
 
 import math
-import os
 import threading
 import time
 from collections import defaultdict, deque
@@ -37,6 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..core.camera import Camera
+from .ahead import ForkAhead, Front, ThreadAhead, cpus, opencv_threads_per_process
 from ..detect.classifier import CandidateClassifier, classifier_filter_threshold
 from ..core.frame import Frame
 from ..core.types import Alert, Command, Detections, Track, Transform
@@ -93,96 +93,6 @@ class FrameResult:
     command: Command = field(default_factory=Command)
     ms: dict[str, float] = field(default_factory=dict)
     sky_fraction: float = 1.0
-
-
-@dataclass
-class _Front:
-    """What :meth:`Pipeline._front` hands to :meth:`Pipeline._back` for one frame."""
-
-    image: NDArray[np.uint8]
-    transform: Transform
-    Y: NDArray[np.float32]
-    sky_fraction: float | None          # None: the sky mask is left to the back (ahead)
-    ms: dict[str, float]
-
-
-class _ThreadAhead:
-    """:meth:`Pipeline.iterate`'s front stages ahead on a worker thread."""
-
-    def __init__(self, pipe: "Pipeline") -> None:
-        self._pipe = pipe
-        self._jobs: list[Future[_Front]] = []
-
-    def submit(self, frame: Frame) -> None:
-        self._jobs.append(self._pipe._worker("front").submit(self._pipe._front, frame))
-
-    def result(self) -> _Front:
-        return self._jobs.pop(0).result()
-
-    def close(self) -> None:
-        for job in self._jobs:
-            job.cancel() or job.exception()
-        self._jobs.clear()
-
-
-def _cpus() -> int:
-    """The CPUs this process may run on."""
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-
-
-def opencv_threads_per_process(cpus: int) -> int:
-    """OpenCV's threads in each of the forked pipeline's two processes: the CPUs shared between
-    them. Each process keeping OpenCV's default pool (one thread per CPU) puts two threads on
-    every core, whose hand-offs cost more than they gain: on two cores, one thread per process
-    gave ``saa detect`` 13-24 % more frames per second for 13-18 % less CPU time at 1024x768 and
-    2448x2048 (``docs/clutter.md``, "OpenCV's threads in the forked pipeline").
-
-    >>> [opencv_threads_per_process(n) for n in (1, 2, 3, 8)]
-    [1, 1, 1, 4]
-    """
-    return max(1, cpus // 2)
-
-
-class _ForkAhead:
-    """:meth:`Pipeline.iterate`'s front stages ahead in a forked process
-    (:class:`saa.pipeline.forked.Forked`): the frame goes in and the stabilised image and ``Y`` come
-    back through shared memory. On :meth:`close` the pipeline takes over the child's front
-    stages (stabiliser, enhancer, and the sky mask when it ran there), so their state is the
-    one they would have had on a thread."""
-
-    def __init__(self, pipe: "Pipeline") -> None:
-        from .forked import Forked
-
-        self._pipe = pipe
-        shape = pipe.camera.shape
-        self._fk = Forked(self._call, [(shape, np.uint8)], [(shape, np.uint8), (shape, np.float32)],
-                          final=self._state, name="saa-front")
-
-    def _call(self, frame: Frame, arrays: list[Any], outs: list[NDArray]
-              ) -> tuple[Any, list[Any]]:                                         # in the child
-        f = self._pipe._front(dataclasses.replace(frame, image=arrays[0]), out=outs[1])
-        return (f.transform, f.sky_fraction, f.ms), [f.image, f.Y]
-
-    def _state(self) -> tuple[Any, ...]:                                          # in the child
-        p = self._pipe
-        return p.stabiliser, None if p.mask_in_back else p.skymasker, p.enhancer
-
-    def submit(self, frame: Frame) -> None:
-        self._fk.submit(dataclasses.replace(frame, image=None), [frame.image])
-
-    def result(self) -> _Front:
-        (transform, sky, ms), (image, Y) = self._fk.result()
-        # the image is the back's to keep (the hold, the gate); Y lives in its slot until a
-        # frame is submitted after the next result: iterate's back is done with it by then
-        return _Front(image.copy(), transform, Y, sky, ms)
-
-    def close(self) -> None:
-        state = self._fk.close()
-        if state is not None:
-            p = self._pipe
-            p.stabiliser, mask, p.enhancer = state
-            if mask is not None:                     # the sky mask ran in the child
-                p.skymasker = mask
 
 
 class Pipeline:
@@ -327,7 +237,7 @@ class Pipeline:
         self.wall_ms += (time.perf_counter() - t0) * 1e3
         return result
 
-    def _front(self, frame: Frame, out: NDArray[np.float32] | None = None) -> _Front:
+    def _front(self, frame: Frame, out: NDArray[np.float32] | None = None) -> Front:
         """Stabilise, sky mask and enhance one frame: the stages that depend on earlier frames
         only through their own state (never on the temporal filter, the declaration gate or
         the tracker), so :meth:`iterate` can run them one frame ahead (``out``: where the
@@ -357,11 +267,11 @@ class Pipeline:
         elif self._ahead and self.mask_in_back:
             # ahead (iterate) with the clutter front end: the sky mask is the back's
             # (:meth:`_sky`), which has less to do per frame; the same results. ``out``: the
-            # worker process's shared buffer for Y (:class:`_ForkAhead`)
+            # worker process's shared buffer for Y (:class:`ForkAhead`)
             assert isinstance(self.enhancer, Enhancer)                # mask_in_back
             with timer("enhance"):
                 Y = self.enhancer.step(image, refresh=rebased, out=out)
-            return _Front(image, transform, Y, None, timer.ms)
+            return Front(image, transform, Y, None, timer.ms)
         else:
             with timer("skymask"):
                 mask = self.skymasker.step(image, refresh=rebased)
@@ -369,7 +279,7 @@ class Pipeline:
                 Y = self.enhancer.step(image, refresh=rebased)
         with timer("enhance"):
             Y, sky = self._mask_ground(Y, mask)
-        return _Front(image, transform, Y, sky, timer.ms)
+        return Front(image, transform, Y, sky, timer.ms)
 
     def _mask_ground(self, Y: NDArray[np.float32], mask: NDArray[np.bool_]
                      ) -> tuple[NDArray[np.float32], float]:
@@ -387,7 +297,7 @@ class Pipeline:
             Y = self._zero_ground(Y, self._ground)
         return Y, self._sky_kept[1]
 
-    def _sky(self, front: _Front) -> _Front:
+    def _sky(self, front: Front) -> Front:
         """``front`` with its sky mask applied, when the front left it to the back (ahead)."""
         if front.sky_fraction is not None:
             return front
@@ -396,7 +306,7 @@ class Pipeline:
         Y, sky = self._mask_ground(front.Y, mask)
         return dataclasses.replace(front, Y=Y, sky_fraction=sky)
 
-    def _back(self, frame: Frame, front: _Front, t0: float) -> FrameResult:
+    def _back(self, frame: Frame, front: Front, t0: float) -> FrameResult:
         """The temporal filter, detection, tracking, assessment and avoidance of one frame whose
         :meth:`_front` is done (``t0``: when its processing started, for ``threads="auto"``)."""
         if self._pending:
@@ -436,7 +346,7 @@ class Pipeline:
         return FrameResult(frame.index, frame.time_s, front.transform, float(out.statistic), detections,
                            candidates, tracks, alerts, command, timer.ms, front.sky_fraction)
 
-    def _filter(self, front: _Front) -> TBDOutput:
+    def _filter(self, front: Front) -> TBDOutput:
         """The temporal filter's output on ``front.Y``, the declaration memories moved into a
         new reference and the gate's rejected structures removed from ``Y`` first."""
         transform, Y = front.transform, front.Y
@@ -453,7 +363,7 @@ class Pipeline:
             self.tbd.shift(transform.rebase)
         return self.tbd.step(Y)
 
-    def _detect(self, frame: Frame, front: _Front, out: TBDOutput
+    def _detect(self, frame: Frame, front: Front, out: TBDOutput
                 ) -> tuple[Detections, Future[Any] | None]:
         """This frame's detections (raw-frame pixels): the detector, the declaration gate, the
         persistence rule, the blobs' centroids and photometry, the held resolved targets; and
@@ -583,14 +493,14 @@ class Pipeline:
         saved_cv = cv2.getNumThreads()
         self._use_threads(False)
         self._ahead = True
-        front: _ThreadAhead | _ForkAhead | None = None
+        front: ThreadAhead | ForkAhead | None = None
         try:
             fork = self._fork_ahead()
             if fork:                                 # the child inherits the setting at the fork
-                cv2.setNumThreads(opencv_threads_per_process(_cpus()))
+                cv2.setNumThreads(opencv_threads_per_process(cpus()))
             # the worker before the first frame is read: a source's own threads (a live
             # camera's grabber) start after the fork, so the child has none of them
-            front = _ForkAhead(self) if fork else _ThreadAhead(self)
+            front = ForkAhead(self) if fork else ThreadAhead(self)
             frame = next(it, None)
             if frame is None:
                 return
@@ -640,7 +550,7 @@ class Pipeline:
         """Whether :meth:`iterate` runs the front stages one frame ahead: ``threads`` True, or
         ``"auto"`` with two or more CPUs, and images of 256 x 256 pixels or more."""
         h, w = self.camera.shape
-        return (self.threads is True or (self.threads == "auto" and _cpus() >= 2)) and h * w >= 1 << 16
+        return (self.threads is True or (self.threads == "auto" and cpus() >= 2)) and h * w >= 1 << 16
 
     # ------------------------------------------------------------------ reporting
     def timings(self) -> dict[str, dict[str, float]]:

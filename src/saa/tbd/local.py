@@ -37,8 +37,7 @@ Empty tile rows (``TBDConfig.local_skip_empty``; a zero input has ``b = c_0 = b(
 the tile rows from the first to the last with a non-zero input are propagated; the rest hold the
 prior ``1 / A_t`` with its ``N^t = (c_0 A_img + A_pad) / A_t <= 1`` (image, padding pixels).
 
-Implementation: a canvas padded to whole tiles per tiling (padding ``b = 1``); tile sums and
-factors by ``cv2.reduce`` and broadcast passes."""
+Implementation: a canvas padded to whole tiles per tiling (padding ``b = 1``); tile sums and factors by ``cv2.reduce``."""
 
 from __future__ import annotations
 
