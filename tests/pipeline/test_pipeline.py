@@ -297,3 +297,33 @@ def test_ground_zeroing_follows_each_mask(rng: np.random.Generator) -> None:
         z, sky = p._mask_ground(Y.copy(), live)
         assert sky == rows / 48
         np.testing.assert_array_equal(z, np.where(live, Y, 0.0))
+
+
+@pytest.mark.skipif(not available(), reason="needs fork")
+def test_iterate_shares_opencv_threads_between_its_processes_and_restores_them(rng: np.random.Generator) -> None:
+    """With the front in a forked process each process runs OpenCV on its share of the CPUs,
+    the same results as step(), and OpenCV's pool is as it was afterwards (also after an error)."""
+    import cv2
+
+    from saa.pipeline.ahead import cpus, opencv_threads_per_process
+
+    cam = Camera.from_hfov(51.0, 320, 256)
+    frames = _frames(8, rng, shape=(256, 320), xy=(150.0, 60.0))
+    seq = Pipeline(PipelineConfig(), cam, threads=False)
+    want = [_key(seq.step(f)) for f in frames]
+    before = cv2.getNumThreads()
+    p = Pipeline(PipelineConfig(), cam, threads=True, ahead="process")
+    seen, got = set(), []
+    for r in p.run(frames):
+        seen.add(cv2.getNumThreads())
+        got.append(_key(r))
+    assert got == want
+    assert seen == {opencv_threads_per_process(cpus())}
+    assert cv2.getNumThreads() == before
+    p.opencv_threads = 3                     # a chosen count instead of the share
+    p.reset()
+    it = p.run(frames)
+    next(it)
+    assert cv2.getNumThreads() == 3
+    it.close()
+    assert cv2.getNumThreads() == before

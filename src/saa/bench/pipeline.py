@@ -65,6 +65,8 @@ def run(quick: bool) -> list[BenchRow]:
     for label, cfg, threads, ahead, base in (
         ("pipeline, default (auto stabilise, clutter front end + local), run()", PipelineConfig(), "auto", True,
          full_prc),
+        ("pipeline, default, run(): OpenCV's threads shared by the two processes", PipelineConfig(), "auto", True,
+         "pool"),
         ("pipeline, default, run(), front 1 frame ahead on a thread", PipelineConfig(), "auto", "thread", None),
         ("pipeline, default, step() frame by frame", PipelineConfig(), "auto", False, None),
         ("pipeline, default, step(), worker threads on", PipelineConfig(), True, False, None),
@@ -75,7 +77,9 @@ def run(quick: bool) -> list[BenchRow]:
     ):
         lookahead = 1 if ahead == "thread" else 2   # "thread": the front one frame ahead on a thread
         pipes = [Pipeline(c, cam, threads=threads, ahead="thread" if ahead == "thread" else "auto")
-                 for c in ([cfg] if base is None else [cfg, base])]
+                 for c in ([cfg] if base is None else [cfg, cfg if base == "pool" else base])]
+        if base == "pool":                 # the baseline: OpenCV's own pool in each process
+            pipes[1].opencv_threads = cv2.getNumThreads()
         for p in pipes:
             for f in frames[:TUNE_FRAMES + 2]:   # warm-up; threads="auto" settles within TUNE_FRAMES
                 p.step(f)
@@ -103,7 +107,9 @@ def run(quick: bool) -> list[BenchRow]:
         base_ms = float("nan")
         if base is not None:
             base_ms, btim = passes[1][len(passes[1]) // 2]
-            note += (f"; baseline: projection correlation on the full frame (stabilise.prc_level = 0), "
+            note += (f"; baseline: OpenCV's pool of {pipes[1].opencv_threads} threads in each process"
+                     if base == "pool" else
+                     f"; baseline: projection correlation on the full frame (stabilise.prc_level = 0), "
                      f"stabilise {btim['stabilise']['ms_per_frame']:.2f} ms/frame")
         rows.append(BenchRow("pipeline", label, wall, baseline_ms=base_ms, note=note))
     return rows

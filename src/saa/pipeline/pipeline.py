@@ -146,6 +146,9 @@ class Pipeline:
         if ahead not in ("auto", "process", "thread"):
             raise ValueError(f"ahead: must be 'auto', 'process' or 'thread', got {ahead!r}")
         self.ahead = ahead
+        #: OpenCV's threads in each process while the front runs in a forked one; None: shared
+        #: out (:func:`saa.pipeline.ahead.opencv_threads_per_process`)
+        self.opencv_threads: int | None = None
         if cfg.declare.enabled and cfg.classifier.enabled and cfg.detect.threshold is None:
             g = classifier_filter_threshold(cfg.classifier)     # the classifier's operating point
             if g is not None:
@@ -497,7 +500,7 @@ class Pipeline:
         try:
             fork = self._fork_ahead()
             if fork:                                 # the child inherits the setting at the fork
-                cv2.setNumThreads(opencv_threads_per_process(cpus()))
+                cv2.setNumThreads(self.opencv_threads or opencv_threads_per_process(cpus()))
             # the worker before the first frame is read: a source's own threads (a live
             # camera's grabber) start after the fork, so the child has none of them
             front = ForkAhead(self) if fork else ThreadAhead(self)
