@@ -24,8 +24,9 @@ def loop_b(Y: np.ndarray, *, snr: float = 3.0, clip: float = 40.0, llr_max: floa
     return b
 
 
-def loop_predict(alpha: np.ndarray, T: np.ndarray, eps: float) -> np.ndarray:
-    """abar(i,j) = (1-eps) sum_{a,b} T(a,b) alpha(i-a, j-b) + eps/(HW), alpha = 0 outside."""
+def loop_predict(alpha: np.ndarray, T: np.ndarray, eps: float, uniform: float | None = None) -> np.ndarray:
+    """abar(i,j) = (1-eps) sum_{a,b} T(a,b) alpha(i-a, j-b) + eps u, alpha = 0 outside;
+    ``u = uniform``, or ``1/(HW)`` (the whole image's uniform belief)."""
     H, W = alpha.shape
     h = T.shape[0] // 2
     out = np.zeros((H, W))
@@ -37,7 +38,7 @@ def loop_predict(alpha: np.ndarray, T: np.ndarray, eps: float) -> np.ndarray:
                     ii, jj = i - a, j - b
                     if 0 <= ii < H and 0 <= jj < W:
                         s += T[a + h, b + h] * alpha[ii, jj]
-            out[i, j] = (1.0 - eps) * s + eps / (H * W)
+            out[i, j] = (1.0 - eps) * s + eps * (1.0 / (H * W) if uniform is None else uniform)
     return out
 
 

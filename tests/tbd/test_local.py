@@ -13,6 +13,7 @@ from saa.tbd import HMMFilterBank, TBDConfig, make_filter
 from saa.tbd.base import gaussian_kernel
 from saa.tbd.local import LocalHMMFilter, positive_scale
 from saa.detect.tiles import local_detections
+from _tbd_helpers import loop_predict
 
 
 def _noise(rng, shape):
@@ -42,17 +43,7 @@ class _LoopLocal:
         b = np.ones((self.CH, self.CW))
         e = np.clip(mu * (Y.astype(np.float64) - m) / s - mu * mu / 2, -mc.clip, min(mc.clip, mc.llr_max))
         b[self.o:self.o + H, self.o:self.o + W] = np.exp(e)
-        h = len(self.k) // 2
-        pred = np.zeros_like(self.alpha)
-        for i in range(self.CH):
-            for j in range(self.CW):
-                acc = 0.0
-                for a in range(-h, h + 1):
-                    for c in range(-h, h + 1):
-                        ii, jj = i - a, j - c
-                        if 0 <= ii < self.CH and 0 <= jj < self.CW:
-                            acc += self.k[a + h] * self.k[c + h] * self.alpha[ii, jj]
-                pred[i, j] = (1 - self.eps) * acc + self.eps / (self.n * self.n)
+        pred = loop_predict(self.alpha, np.outer(self.k, self.k), self.eps, uniform=1.0 / (self.n * self.n))
         u = b * pred
         n = self.n
         for t in range(self.ty):

@@ -11,6 +11,7 @@ import numpy as np
 from saa.tbd import TBDConfig
 from saa.tbd.base import gaussian_kernel
 from saa.tbd.local import LocalHMMFilter, positive_scale
+from _tbd_helpers import loop_predict
 
 
 def _noise(rng, shape):
@@ -48,17 +49,7 @@ class _LoopSkip:
         for t in range(self.ty):
             if t not in band:
                 self.alpha[t * n:(t + 1) * n] = 1.0 / A
-        h = len(self.k) // 2
-        pred = np.zeros_like(self.alpha)
-        for i in range(self.CH):
-            for j in range(self.CW):
-                acc = 0.0
-                for a in range(-h, h + 1):
-                    for c in range(-h, h + 1):
-                        ii, jj = i - a, j - c
-                        if 0 <= ii < self.CH and 0 <= jj < self.CW:
-                            acc += self.k[a + h] * self.k[c + h] * self.alpha[ii, jj]
-                pred[i, j] = (1 - self.eps) * acc + self.eps / A
+        pred = loop_predict(self.alpha, np.outer(self.k, self.k), self.eps, uniform=1.0 / A)
         u = b * pred
         for t in range(self.ty):
             for c in range(self.tx):
