@@ -133,6 +133,9 @@ def test_stream_url_is_read(tmp_path) -> None:
         server.shutdown()
     run = json.loads((out / "run.json").read_text())
     assert run["source"] == url and run["frames"] >= 1
+    # a live source: what the pipeline could not take is counted (of the 6, the first is read when
+    # the stream opens, for its size)
+    assert run["frames"] + run["dropped_frames"] == 5
 
 
 @pytest.mark.parametrize("content, needle", [

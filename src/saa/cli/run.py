@@ -102,6 +102,9 @@ def _print_summary(summary: Any) -> None:
     print(f"{summary.frames} frames at {summary.fps:.1f} fps; {summary.detections} detections"
           + (f", first at frame {summary.first_detection_frame}" if summary.first_detection_frame >= 0 else "")
           + (f"; first warning at frame {summary.first_warning_frame}" if summary.first_warning_frame >= 0 else ""))
+    if summary.dropped:
+        print(f"dropped {summary.dropped} frame(s) of the live source while the pipeline was busy "
+              "(a live camera or stream is read at its own rate; a recording file is read whole)")
     if summary.skipped:
         print(f"skipped {len(summary.skipped)} bad frame(s): {', '.join(summary.skipped[:5])}"
               + (" ..." if len(summary.skipped) > 5 else ""))

@@ -78,6 +78,8 @@ class RunSummary:
     statistic: list[float] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
     missing: int = 0
+    #: Frames a live source (camera, stream) delivered while the pipeline was busy, left out.
+    dropped: int = 0
 
 
 def git_commit() -> str:
@@ -305,6 +307,7 @@ def _finish(job: _Job, *, report: bool, truth: str | Path | None) -> None:
     src, summary, cfg = job.src, job.summary, job.cfg
     summary.skipped = list(src.skipped)
     summary.missing = int(getattr(src, "missing", 0))
+    summary.dropped = int(getattr(src, "dropped", 0))
     summary.timings = job.pipeline.timings()
     summary.files = job.sinks.close()
     if job.writer is not None:
@@ -324,7 +327,7 @@ def _finish(job: _Job, *, report: bool, truth: str | Path | None) -> None:
         "skipped_frames": len(summary.skipped),
         "skipped_names": summary.skipped,
         "missing_frames": summary.missing,
-        "dropped_frames": int(getattr(src, "dropped", 0)),
+        "dropped_frames": summary.dropped,
         "detections": summary.detections,
         "first_detection_frame": summary.first_detection_frame,
         "first_warning_frame": summary.first_warning_frame,
