@@ -38,6 +38,7 @@ from numpy.typing import NDArray
 from ..core.errors import ConfigError
 from ..core.registry import Registry, Spec
 from ..core.validate import as_float32, check_choice, check_range
+from ._kernels import gaussian_kernel
 from .measurement import MeasurementConfig
 
 __all__ = [
@@ -168,20 +169,6 @@ class TBDConfig:
         check_choice("local_skip_empty", self.local_skip_empty, (True, False))
         if not isinstance(self.measurement, MeasurementConfig):
             raise ConfigError(f"measurement: must be a MeasurementConfig, got {self.measurement!r}")
-
-
-def gaussian_kernel(size_px: int, center: float, sigma: float) -> NDArray[np.float64]:
-    """Discretised, normalised Gaussian ``k(o; center, sigma)`` on ``o = -h..h``.
-
-    Examples
-    --------
-    >>> np.round(gaussian_kernel(3, 0.0, 1.0), 3)
-    array([0.274, 0.452, 0.274])
-    """
-    h = size_px // 2
-    o = np.arange(-h, h + 1, dtype=np.float64)
-    k = np.exp(-0.5 * ((o - center) / sigma) ** 2)
-    return k / k.sum()
 
 
 def branch_kernels(cfg: TBDConfig) -> list[tuple[NDArray[np.float64], NDArray[np.float64]]]:

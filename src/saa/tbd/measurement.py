@@ -48,6 +48,7 @@ from numpy.typing import NDArray
 from ..core.errors import ConfigError
 from ..core.validate import check_choice, check_range, note_allowed
 from ._buffers import aligned_empty as _aligned_empty
+from ._kernels import gaussian_kernel
 
 __all__ = ["Measurement", "MeasurementConfig", "likelihood_ratio", "matched_kernel", "matched_output", "robust_scale"]
 
@@ -153,10 +154,7 @@ def robust_scale(Y: NDArray, *, stride_px: int = 4, clip_sigma: float = 4.0,
 
 def matched_kernel(sigma_px: float) -> NDArray[np.float32]:
     """The 1-D kernel of :func:`matched_output`: ``k(o) = exp(-o^2 / (2 s^2)) / sum``, ``|o| <= ceil(2 s)``."""
-    h = max(1, math.ceil(2.0 * sigma_px))
-    o = np.arange(-h, h + 1, dtype=np.float64)
-    k = np.exp(-0.5 * (o / sigma_px) ** 2)
-    return (k / k.sum()).astype(np.float32)
+    return gaussian_kernel(2 * max(1, math.ceil(2.0 * sigma_px)) + 1, 0.0, sigma_px).astype(np.float32)
 
 
 def matched_output(Y: NDArray[np.float32], sigma_px: float,
